@@ -28,7 +28,7 @@ import sympy as sp
 
 from .mechanics import Mechanics, simplify_trig
 from .model_file import WHEEL_SUFFIX, WHEELS
-from .program import Program, SafeSqrt, solve_small
+from .program import IsZero, Program, SafeSqrt, solve_small
 
 # mode name -> contacts that stick
 MODES = {
@@ -285,8 +285,9 @@ def mode_program(mech: Mechanics, bf: BodyFrame, mode: str, traction: str = "cou
         cap = {wh: prog.let(f"cap_{WHEEL_SUFFIX[wh]}",
                             sp.sqrt(sp.Max(limit[wh] ** 2 - F_lo[wh] ** 2, 0))) for wh in WHEELS}
         cap_sum = prog.let("cap_sum", cap["right"] + cap["left"])
-        share_r = prog.let("share_r", sp.Piecewise((cap["right"] / cap_sum, sp.Gt(cap_sum, 0)),
-                                                   (sp.Rational(1, 2), True)))
+        # (both capacities used up: cap_sum = 0, the split is then half and half)
+        none_left = IsZero(cap_sum)
+        share_r = prog.let("share_r", (cap["right"] + none_left / 2) / (cap_sum + none_left))
         F_la["right"] = prog.let("F_la_r", F_lat * share_r)
         F_la["left"] = prog.let("F_la_l", F_lat - F_la["right"])
     demand = {wh: prog.let(f"demand_{WHEEL_SUFFIX[wh]}", sp.sqrt(F_lo[wh] ** 2 + F_la[wh] ** 2)) for wh in WHEELS}

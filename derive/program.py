@@ -38,6 +38,15 @@ class SafeSqrt(sp.Function):
         return sp.sqrt(self.args[0])
 
 
+class IsZero(sp.Function):
+    """1 where the argument is exactly 0, else 0 (an indicator, not a regularization)."""
+
+    nargs = 1
+
+    def _eval_derivative(self, s):
+        return sp.Integer(0)
+
+
 def plain(expr):
     """Replace SafeSqrt by sqrt (for symbolic comparison)."""
     if isinstance(expr, sp.MatrixBase):
@@ -166,3 +175,39 @@ def solve_small(prog: Program, name: str, A: sp.Matrix, rhs: sp.Matrix) -> sp.Ma
         acc = rhs[k] - sum((A[k, j] * z[j] for j in range(k + 1, n) if A[k, j] != 0), sp.Integer(0))
         z[k] = prog.let(f"{name}_z{k}", acc * A[k, k])
     return sp.Matrix(z)
+
+
+def _safe_sqrt_numpy(a):
+    import numpy as np
+    a = np.asarray(a, dtype=float)
+    return np.sqrt(a + (a == 0))
+
+
+def _safe_sqrt_math(a):
+    import math
+    return math.sqrt(a + (a == 0))
+
+
+def lambdify_program(prog: Program, outputs=None, module: str = "numpy"):
+    """A plain-Python/numpy function of the program's inputs (flattened, in input
+    order) returning the chosen outputs, evaluated step by step (SymPy lambdify
+    with the program's assignments as its common subexpressions)."""
+    outputs = list(prog.outputs) if outputs is None else list(outputs)
+    pruned = prog.pruned(outputs)
+    args = [s for syms in prog.inputs.values() for s in syms]
+    exprs = [list(pruned.outputs[o]) for o in outputs]
+    safe = _safe_sqrt_numpy if module == "numpy" else _safe_sqrt_math
+    mods = [{"SafeSqrt": safe, "IsZero": lambda a: 1.0 * (a == 0)}, module]
+    fn = sp.lambdify(args, exprs, modules=mods, cse=lambda e: (pruned.steps, e))
+    shapes = [pruned.outputs[o].shape for o in outputs]
+
+    def call(*values):
+        raw = fn(*values)
+        return [_shaped(r, shape) for r, shape in zip(raw, shapes)]
+    return call
+
+
+def _shaped(values, shape):
+    import numpy as np
+    arr = np.array(values, dtype=float)
+    return arr.reshape(shape) if shape[1] > 1 else arr.reshape(shape[0])

@@ -11,7 +11,7 @@ from __future__ import annotations
 import casadi as ca
 import sympy as sp
 
-from .program import Program, SafeSqrt
+from .program import IsZero, Program, SafeSqrt
 
 
 class Converter:
@@ -89,6 +89,8 @@ class Converter:
         if isinstance(e, SafeSqrt):
             a = self(e.args[0])
             return ca.sqrt(a + (a == 0))
+        if isinstance(e, IsZero):
+            return self(e.args[0]) == 0
         if isinstance(e, sp.sin):
             return ca.sin(self(e.args[0]))
         if isinstance(e, sp.cos):

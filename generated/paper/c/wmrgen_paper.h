@@ -73,7 +73,7 @@ int wmrgen_paper_noslip_jac_p(const double x[13], const double u[2], const doubl
 
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[13], u[2], p[12]; outputs: constraint_force[3], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[6], power[2] (matrices dense, row-major).
- * Work arrays: none; 208 double temporaries on the stack, 184 operations.  Returns 0. */
+ * Work arrays: none; 207 double temporaries on the stack, 183 operations.  Returns 0. */
 int wmrgen_paper_noslip_outputs(const double x[13], const double u[2], const double p[12], double constraint_force[3], double slip_velocity[3], double normal_load[2], double traction[4], double contact_force[3], double friction[6], double guard[6], double power[2]);
 
 /* implicit residual of mode noslip: residual(xdot, x, u, z, p) = 0

@@ -73,7 +73,7 @@ int wmrgen_unequal_wheels_noslip_jac_p_f(const float x[13], const float u[2], co
 
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[13], u[2], p[14]; outputs: constraint_force[3], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[6], power[2] (matrices dense, row-major).
- * Work arrays: none; 213 float temporaries on the stack, 187 operations.  Returns 0. */
+ * Work arrays: none; 212 float temporaries on the stack, 186 operations.  Returns 0. */
 int wmrgen_unequal_wheels_noslip_outputs_f(const float x[13], const float u[2], const float p[14], float constraint_force[3], float slip_velocity[3], float normal_load[2], float traction[4], float contact_force[3], float friction[6], float guard[6], float power[2]);
 
 /* implicit residual of mode noslip: residual(xdot, x, u, z, p) = 0

@@ -1,0 +1,84 @@
+"""generated/ is exactly what the pipeline writes from models/, byte for byte.
+
+To update it after changing derive/ or a model file: run `wmrgen derive`
+(and commit the result).  `wmrgen derive --check` does what this test does."""
+
+from __future__ import annotations
+
+import functools
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from .conftest import GENERATED, ROOT
+
+
+@functools.lru_cache(maxsize=None)
+def rendered():
+    from derive.pipeline import default_models, render_all
+    files, _ = render_all(default_models(ROOT), jobs=2)
+    return files
+
+
+def test_generated_is_up_to_date():
+    from derive.pipeline import diff_tree
+    problems = diff_tree(rendered(), GENERATED)
+    assert not problems, "generated/ is out of date; run `wmrgen derive`:\n" + "\n".join(problems)
+
+
+def test_every_file_has_a_do_not_modify_preamble():
+    for rel, data in rendered().items():
+        if rel.endswith((".c", ".h")):
+            head = data[:400].decode()
+            assert "DO NOT MODIFY" in head and "SymPy 1.14.0" in head and "CasADi 3.8.2" in head, rel
+        elif rel.endswith(".md"):
+            assert "do not edit" in data[:600].decode(), rel
+
+
+def test_check_flags_changed_missing_and_stale_files(tmp_path):
+    out = tmp_path / "generated"
+    shutil.copytree(GENERATED, out)
+    (out / "paper" / "equations.md").write_text("edited by hand\n")
+    (out / "paper" / "casadi" / "slip_rhs.casadi").unlink()
+    (out / "paper" / "casadi" / "old_function.casadi").write_text("stale")
+    proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--check", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 1
+    assert "out of date: paper/equations.md" in proc.stderr and "-edited by hand" in proc.stderr
+    assert "missing: paper/casadi/slip_rhs.casadi" in proc.stderr
+    assert "stale (no longer generated): paper/casadi/old_function.casadi" in proc.stderr
+    # and writing repairs it
+    proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    from derive.pipeline import diff_tree
+    assert diff_tree(rendered(), out) == []
+
+
+def test_versions_are_pinned():
+    import casadi
+    import sympy
+    from derive.pipeline import PINNED
+    assert sympy.__version__ == PINNED["sympy"] and casadi.__version__ == PINNED["casadi"]
+    text = (ROOT / "pyproject.toml").read_text()
+    assert f'sympy=={PINNED["sympy"]}' in text and f'casadi=={PINNED["casadi"]}' in text
+
+
+@pytest.mark.parametrize("seed", ["4242"])
+def test_output_does_not_depend_on_hash_seed(seed, tmp_path):
+    """Two fresh interpreters with different hash seeds write identical files."""
+    code = ("import hashlib, sys; from pathlib import Path; from derive.pipeline import render_all, default_models;"
+            "f,_=render_all(default_models(Path(sys.argv[1])), jobs=2); h=hashlib.sha256();"
+            "[h.update(k.encode()+f[k]) for k in sorted(f)]; print(h.hexdigest())")
+    import hashlib
+    files = rendered()
+    h = hashlib.sha256()
+    for k in sorted(files):
+        h.update(k.encode() + files[k])
+    env = {**__import__("os").environ, "PYTHONHASHSEED": seed}
+    proc = subprocess.run([sys.executable, "-c", code, str(ROOT)], capture_output=True, text=True, env=env,
+                          timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == h.hexdigest()
