@@ -88,6 +88,7 @@ class Parameter:
     unit: str
     source: str
     meaning: str
+    rule: str = "finite"
 
     def as_dict(self) -> dict:
         return {
@@ -96,6 +97,7 @@ class Parameter:
             "wheel": self.wheel,
             "value": self.value,
             "unit": self.unit,
+            "rule": self.rule,
             "source": self.source,
             "meaning": self.meaning,
         }
@@ -110,6 +112,17 @@ class ModelSpec:
     description: str
     per_wheel: tuple[str, ...]  # base symbols that differ per wheel, in schema order
     parameters: tuple[Parameter, ...]
+
+    @property
+    def source_name(self) -> str:
+        """The model file as written into generated files: relative to the
+        repository when inside it, else its bare name (never an absolute path)."""
+        path = Path(self.path).resolve()
+        root = Path(__file__).resolve().parent.parent
+        try:
+            return path.relative_to(root).as_posix()
+        except ValueError:
+            return path.name
 
     @property
     def symbols(self) -> tuple[str, ...]:
@@ -221,10 +234,12 @@ def load_model(path: str | Path) -> ModelSpec:
             raise ModelFileError(path, spec.path, "missing field")
         values, source = _entry(path, spec, data[spec.section][spec.key])
         if None in values:
-            parameters.append(Parameter(spec.symbol, spec.path, None, values[None], spec.unit, source, spec.meaning))
+            parameters.append(Parameter(spec.symbol, spec.path, None, values[None], spec.unit, source, spec.meaning,
+                                        spec.rule))
         else:
             per_wheel.append(spec.symbol)
             for wheel in WHEELS:
                 parameters.append(Parameter(f"{spec.symbol}_{WHEEL_SUFFIX[wheel]}", spec.path, wheel,
-                                            values[wheel], spec.unit, source, f"{spec.meaning} ({wheel} wheel)"))
+                                            values[wheel], spec.unit, source, f"{spec.meaning} ({wheel} wheel)",
+                                            spec.rule))
     return ModelSpec(str(path), name, model["description"], tuple(per_wheel), tuple(parameters))

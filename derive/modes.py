@@ -28,7 +28,7 @@ import sympy as sp
 
 from .mechanics import Mechanics, simplify_trig
 from .model_file import WHEEL_SUFFIX, WHEELS
-from .program import IsZero, Program, SafeSqrt, solve_small
+from .program import IsZero, Program, SafeSqrt, Sign, solve_small
 
 # mode name -> contacts that stick
 MODES = {
@@ -40,8 +40,10 @@ MODES = {
 MODE_DOC = {
     "slip": "both contacts slide: Coulomb traction at each wheel (paper, Sec. II-D)",
     "noslip": "both wheels roll without slipping (paper, Sec. II-E, eqs. 31-33)",
-    "slip_r": "right wheel slides longitudinally, left wheel rolls and holds the lateral force",
-    "slip_l": "left wheel slides longitudinally, right wheel rolls and holds the lateral force",
+    "slip_r": "right wheel slides longitudinally, left wheel rolls and holds the lateral force "
+              "(not in the paper: a single wheel spinning or skidding)",
+    "slip_l": "left wheel slides longitudinally, right wheel rolls and holds the lateral force "
+              "(not in the paper: a single wheel spinning or skidding)",
 }
 ROW_LON = {"right": 0, "left": 1}
 ROW_LAT = 2
@@ -172,13 +174,28 @@ def _contact_model(prog: Program, mech: Mechanics, bf: BodyFrame, mode: str, tra
     w_lon = {"right": w[0], "left": w[1]}
     w_lat = w[2]
 
-    # Coulomb factors k_i = mu_i / |w_i| of the sliding contacts.
-    kfac, speed = {}, {}
+    # Coulomb factors k_i = mu_i / |w_i| of the sliding contacts.  In a mixed mode the
+    # rolling wheel holds the shared lateral slip at zero, so the sliding wheel slides
+    # longitudinally only: its slip is w_lon alone (a 2-D law would add a lateral term
+    # ~ mu N w_lat/|w| that the constraint force must cancel, losing ~1/|w| in accuracy).
+    kfac, speed, mu_dir_lon, mu_dir_lat = {}, {}, {}, {}
+    lateral_slides = not stuck
     for wheel in sliding:
-        sq = w_lon[wheel] ** 2 + w_lat ** 2
-        speed[wheel] = prog.let(f"s_{WHEEL_SUFFIX[wheel]}", SafeSqrt(sq) if traction == "coulomb"
+        sfx, mu_i = WHEEL_SUFFIX[wheel], S.wheel("mu", wheel)
+        sq = w_lon[wheel] ** 2 + (w_lat ** 2 if lateral_slides else 0)
+        speed[wheel] = prog.let(f"s_{sfx}", SafeSqrt(sq) if traction == "coulomb"
                                 else sp.sqrt(sq + prog.inputs["eps"][0] ** 2))
-        kfac[wheel] = prog.let(f"k_{WHEEL_SUFFIX[wheel]}", S.wheel("mu", wheel) / speed[wheel])
+        if lateral_slides or traction != "coulomb":
+            kfac[wheel] = prog.let(f"k_{sfx}", mu_i / speed[wheel])
+            mu_dir_lon[wheel] = prog.let(f"mu_dir_lon_{sfx}", kfac[wheel] * w_lon[wheel])
+            mu_dir_lat[wheel] = (prog.let(f"mu_dir_lat_{sfx}", kfac[wheel] * w_lat) if lateral_slides
+                                 else sp.Integer(0))
+        else:
+            # 1-D Coulomb: mu sign(w_lon), whose derivative is exactly zero away from 0
+            # (w/|w| would differentiate to 1/|w| - w^2/|w|^3, zero only up to rounding).
+            mu_dir_lon[wheel] = prog.let(f"mu_dir_lon_{sfx}", mu_i * Sign(w_lon[wheel]))
+            mu_dir_lat[wheel] = sp.Integer(0)
+    coulomb_lat = w_lat if lateral_slides else sp.Integer(0)
 
     rows = sorted({ROW_LON[wh] for wh in stuck} | ({ROW_LAT} if stuck else set()))
     N0 = {wh: prog.const(f"N0_{WHEEL_SUFFIX[wh]}", bf.N_const[wh]) for wh in WHEELS}
@@ -187,9 +204,9 @@ def _contact_model(prog: Program, mech: Mechanics, bf: BodyFrame, mode: str, tra
     # Total lateral force: constraint part + Coulomb parts, which depend on it
     # through the load transfer N_i = N0_i + Nl_i * F_La (eq. 26, derived):
     # F_La = (lambda_lat - sum_i k_i w_lat N0_i) / (1 + sum_i k_i w_lat Nl_i).
-    lat_den = 1 + sum((kfac[wh] * w_lat * Nl[wh] for wh in sliding), sp.Integer(0))
+    lat_den = 1 + sum((mu_dir_lat[wh] * Nl[wh] for wh in sliding), sp.Integer(0))
     lat_den_inv = prog.let("lat_den_inv", 1 / lat_den) if lat_den != 1 else sp.Integer(1)
-    F_lat0 = -sum((kfac[wh] * w_lat * N0[wh] for wh in sliding), sp.Integer(0)) * lat_den_inv
+    F_lat0 = -sum((mu_dir_lat[wh] * N0[wh] for wh in sliding), sp.Integer(0)) * lat_den_inv
     F_lat0 = prog.let("F_lat0", F_lat0) if F_lat0 != 0 else sp.Integer(0)
     Lam0, P = [None, None, F_lat0], sp.zeros(3, len(rows))
     col = {k: i for i, k in enumerate(rows)}
@@ -202,11 +219,13 @@ def _contact_model(prog: Program, mech: Mechanics, bf: BodyFrame, mode: str, tra
             P[k, col[k]] = 1
         else:
             N_at0 = prog.let(f"N_{WHEEL_SUFFIX[wh]}0", N0[wh] + Nl[wh] * F_lat0)
-            Lam0[k] = prog.let(f"F_lo{WHEEL_SUFFIX[wh]}0", -kfac[wh] * w_lon[wh] * N_at0)
+            Lam0[k] = prog.let(f"F_lo{WHEEL_SUFFIX[wh]}0", -mu_dir_lon[wh] * N_at0)
             if ROW_LAT in col:
-                P[k, col[ROW_LAT]] = prog.let(f"P{k}", -kfac[wh] * w_lon[wh] * Nl[wh] * lat_den_inv)
+                P[k, col[ROW_LAT]] = prog.let(f"P{k}", -mu_dir_lon[wh] * Nl[wh] * lat_den_inv)
     return dict(stuck=stuck, sliding=sliding, cphi=cphi, sphi=sphi, nu_val=nu_val, w=w, w_lon=w_lon,
-                w_lat=w_lat, kfac=kfac, speed=speed, rows=rows, N0=N0, Nl=Nl, Lam0=sp.Matrix(Lam0), P=P)
+                w_lat=w_lat, coulomb_lat=coulomb_lat, kfac=kfac, mu_dir_lon=mu_dir_lon,
+                mu_dir_lat=mu_dir_lat, speed=speed, rows=rows, N0=N0, Nl=Nl,
+                Lam0=sp.Matrix(Lam0), P=P)
 
 
 def mode_program(mech: Mechanics, bf: BodyFrame, mode: str, traction: str = "coulomb") -> Program:
@@ -224,6 +243,7 @@ def mode_program(mech: Mechanics, bf: BodyFrame, mode: str, traction: str = "cou
     stuck, sliding, rows = cm["stuck"], cm["sliding"], cm["rows"]
     cphi, sphi, nu_val = cm["cphi"], cm["sphi"], cm["nu_val"]
     w, w_lon, w_lat, kfac, speed = cm["w"], cm["w_lon"], cm["w_lat"], cm["kfac"], cm["speed"]
+    coulomb_lat, mu_dir_lat = cm["coulomb_lat"], cm["mu_dir_lat"]
     N0, Nl, Lam0, P = cm["N0"], cm["Nl"], cm["Lam0"], cm["P"]
     phi = S.phi
 
@@ -278,7 +298,7 @@ def mode_program(mech: Mechanics, bf: BodyFrame, mode: str, traction: str = "cou
     limit = {wh: prog.let(f"limit_{WHEEL_SUFFIX[wh]}", S.wheel("mu", wh) * Nval[wh]) for wh in WHEELS}
     F_la = {}
     for wh in sliding:
-        F_la[wh] = prog.let(f"F_la_{WHEEL_SUFFIX[wh]}", -kfac[wh] * w_lat * Nval[wh])
+        F_la[wh] = prog.let(f"F_la_{WHEEL_SUFFIX[wh]}", -mu_dir_lat[wh] * Nval[wh])
     if len(stuck) == 1:
         F_la[stuck[0]] = prog.let(f"F_la_{WHEEL_SUFFIX[stuck[0]]}", F_lat - F_la[sliding[0]])
     elif len(stuck) == 2:
@@ -319,7 +339,7 @@ def mode_program(mech: Mechanics, bf: BodyFrame, mode: str, traction: str = "cou
         guards += [limit[wh] - demand[wh]]
         glabels += [f"margin_{WHEEL_SUFFIX[wh]}"]
     for wh in sliding:
-        guards.append(speed[wh] if traction == "coulomb" else sp.sqrt(w_lon[wh] ** 2 + w_lat ** 2))
+        guards.append(speed[wh] if traction == "coulomb" else sp.sqrt(w_lon[wh] ** 2 + coulomb_lat ** 2))
         glabels.append(f"speed_{WHEEL_SUFFIX[wh]}")
     guards += [Nval["right"], Nval["left"]]
     glabels += ["N_r", "N_l"]
@@ -398,4 +418,48 @@ def implicit_program(mech: Mechanics, bf: BodyFrame, mode: str, traction: str = 
     labels += [f"Euler-Lagrange {n}" for n in ("x_c", "y_c", "phi", "theta_r", "theta_l")]
     labels += [f"constraint {CONTACT_ROWS[k]}" for k in rows]
     prog.output("residual", residual, labels, "implicit residual, zero on solutions")
+    return prog
+
+
+def velocity_reset_program(mech: Mechanics, bf: BodyFrame) -> Program:
+    """Impulsive velocity reset at a mode switch, in the mass metric.
+
+    Contact rows k with select[k] = 1 get the slip velocity s_k = slip_target[k] by a
+    contact impulse A_k^T lambda_k; the other rows get no impulse.  s = (delta_r_dot,
+    delta_l_dot, zeta_dot) as in eqs. 19-21, i.e. s = (-w_0, -w_1, w_2) in terms of
+    the contact-point velocities w = A_b nu.  With all targets
+    zero this is the mass-metric projection onto the rolling constraints, which never
+    increases the kinetic energy.  In the body frame M_b and A_b are constant:
+        nu+ = nu + M_b^-1 A_b^T lambda,  (D G D + I - D) lambda = D (w_target - A_b nu),
+    with w_target = (-s_0, -s_1, s_2),
+    G = A_b M_b^-1 A_b^T, D = diag(select).  (The paper does not say how velocities
+    are made consistent on entering the no-slip model.)"""
+    S = mech.S
+    sel = [sp.Symbol(f"select_{k}", real=True) for k in range(3)]
+    st = [sp.Symbol(f"slip_target_{k}", real=True) for k in range(3)]
+    wt = [-st[0], -st[1], st[2]]
+    prog = Program("velocity_reset", "mass-metric velocity reset of selected contact rows",
+                   {"x": list(S.q) + list(S.v), "select": sel, "slip_target": st, "p": list(S.params)})
+    cphi, sphi = prog.let("cphi", sp.cos(S.phi)), prog.let("sphi", sp.sin(S.phi))
+    v = S.v
+    nu = [prog.let("v_lon", cphi * v[0] + sphi * v[1]), prog.let("v_lat", -sphi * v[0] + cphi * v[1]),
+          v[2], v[3], v[4]]
+    Minv = _inverse_entries(prog, bf.Mb)
+    Ab = bf.Ab.applyfunc(lambda e: prog.const("Ab", e))
+    W = (Minv * Ab.T).applyfunc(lambda e: prog.let("W", e) if not sp.sympify(e).is_Atom else e)
+    G = (Ab * W).applyfunc(lambda e: prog.let("G", e) if not sp.sympify(e).is_Atom else e)
+    w = [prog.let(f"w{k}", (Ab[k, :] * sp.Matrix(nu))[0]) for k in range(3)]
+    D = sp.diag(*sel)
+    K = D * G * D + sp.eye(3) - D
+    K = K.applyfunc(lambda e: prog.let("K", e) if not sp.sympify(e).is_Atom else e)
+    rhs = sp.Matrix([prog.let(f"r{k}", sel[k] * (wt[k] - w[k])) for k in range(3)])
+    lam = solve_small(prog, "lam", K, rhs)
+    dnu = W * lam
+    nu_new = [prog.let(f"nu_new{k}", nu[k] + dnu[k]) for k in range(5)]
+    v_new = [cphi * nu_new[0] - sphi * nu_new[1], sphi * nu_new[0] + cphi * nu_new[1], *nu_new[2:]]
+    prog.output("x_new", list(S.q) + v_new,
+                [f"{n}+" for n in ("x_c", "y_c", "phi", "theta_r", "theta_l", "rho_r", "rho_l", "zeta",
+                                   "xdot_c", "ydot_c", "phidot", "thetadot_r", "thetadot_l")],
+                "state after the reset (configuration unchanged)")
+    prog.output("impulse", list(lam), list(CONTACT_ROWS), "contact impulses of the selected rows [N s]")
     return prog

@@ -47,6 +47,19 @@ class IsZero(sp.Function):
         return sp.Integer(0)
 
 
+class Sign(sp.Function):
+    """sign(a) (0 at a == 0), kept unevaluated: SymPy's own sign() queries the
+    assumptions of its argument, which on large arguments can take minutes."""
+
+    nargs = 1
+
+    def _eval_derivative(self, s):
+        return sp.Integer(0)
+
+    def _latex(self, printer):
+        return r"\operatorname{sign}\left(%s\right)" % printer._print(self.args[0])
+
+
 def plain(expr):
     """Replace SafeSqrt by sqrt (for symbolic comparison)."""
     if isinstance(expr, sp.MatrixBase):
@@ -197,7 +210,7 @@ def lambdify_program(prog: Program, outputs=None, module: str = "numpy"):
     args = [s for syms in prog.inputs.values() for s in syms]
     exprs = [list(pruned.outputs[o]) for o in outputs]
     safe = _safe_sqrt_numpy if module == "numpy" else _safe_sqrt_math
-    mods = [{"SafeSqrt": safe, "IsZero": lambda a: 1.0 * (a == 0)}, module]
+    mods = [{"SafeSqrt": safe, "IsZero": lambda a: 1.0 * (a == 0), "Sign": _sign}, module]
     fn = sp.lambdify(args, exprs, modules=mods, cse=lambda e: (pruned.steps, e))
     shapes = [pruned.outputs[o].shape for o in outputs]
 
@@ -205,6 +218,10 @@ def lambdify_program(prog: Program, outputs=None, module: str = "numpy"):
         raw = fn(*values)
         return [_shaped(r, shape) for r, shape in zip(raw, shapes)]
     return call
+
+
+def _sign(a):
+    return (a > 0) * 1.0 - (a < 0) * 1.0
 
 
 def _shaped(values, shape):

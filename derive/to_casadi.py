@@ -11,7 +11,7 @@ from __future__ import annotations
 import casadi as ca
 import sympy as sp
 
-from .program import IsZero, Program, SafeSqrt
+from .program import IsZero, Program, SafeSqrt, Sign
 
 
 class Converter:
@@ -97,7 +97,7 @@ class Converter:
             return ca.cos(self(e.args[0]))
         if isinstance(e, sp.Abs):
             return ca.fabs(self(e.args[0]))
-        if isinstance(e, sp.sign):
+        if isinstance(e, (sp.sign, Sign)):
             return ca.sign(self(e.args[0]))
         if isinstance(e, sp.Max):
             args = [self(a) for a in e.args]

@@ -106,7 +106,8 @@ def test_sliding_contacts_obey_coulomb(paper, rng, mode):
         for k, wheel in enumerate(("right", "left")):
             if wheel in MODES[mode]:
                 continue
-            wi = np.array([w[k], w[2]])
+            # both sliding: 2-D slip (w_lon, w_lat); one sliding: longitudinal only
+            wi = np.array([w[k], w[2] if mode == "slip" else 0.0])
             F = np.array([tr[2 * k], tr[2 * k + 1]])
             mu = pv[spec.wheel_symbol("mu", wheel)]
             expected = -mu * N[k] * wi / np.linalg.norm(wi)

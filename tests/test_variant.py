@@ -8,7 +8,7 @@ import pytest
 import sympy as sp
 
 from derive.modes import MODES
-from derive.program import lambdify_program, plain
+from derive.program import Sign, lambdify_program, plain
 
 from .test_derivation import evaluate, sample
 
@@ -20,8 +20,14 @@ def _maps(paper, variant):
     return {**equal, **same}
 
 
+_SGN = sp.Function("sgn")
+
+
 def _zero(expr):
-    expr = sp.expand(plain(expr))
+    # Sign(a) and Sign(b) cancel only if a and b are recognisably equal: canonicalise
+    # the argument first.
+    expr = plain(expr).replace(Sign, lambda a: _SGN(sp.expand(a)))
+    expr = sp.expand(expr)
     return expr == 0 or sp.simplify(sp.together(expr)) == 0
 
 

@@ -6,3 +6,4 @@ Needs only CasADi and numpy; the SymPy derivation lives in ``derive/`` and write
 __version__ = "0.1.0"
 
 from .errors import GeneratedMismatch, InputError, ModelValidityError, WmrgenError  # noqa: E402,F401
+from .model import MODES, Model, available_models  # noqa: E402,F401

@@ -1,0 +1,275 @@
+"""Load the generated functions of a model and call them safely.
+
+Every .casadi file is checked against generated/<model>/manifest.json (its
+SHA-256 and its input/output signature) before it is used, and the manifest is
+checked against the model it is loaded for: files from another model, or from
+an out-of-date derivation, are refused with a clear error.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .errors import GeneratedMismatch, InputError
+from .locate import generated_dir, repo_root
+from .validate import finite_outputs, scalar, vector
+
+MODES = ("slip", "noslip", "slip_r", "slip_l")
+TRACTIONS = ("coulomb", "smooth")
+
+
+@dataclass(frozen=True)
+class ParameterInfo:
+    symbol: str
+    value: float
+    unit: str
+    rule: str
+    source: str
+    meaning: str
+    field: str
+    wheel: str | None
+
+
+class Model:
+    """The generated dynamics of one robot model.
+
+    >>> m = Model("paper")
+    >>> p = m.parameters(mu=0.3)
+    >>> xdot = m.rhs("noslip", x, u, p)
+    """
+
+    def __init__(self, name: str = "paper", generated: str | Path | None = None, model_file: str | Path | None = None):
+        if not isinstance(name, str):
+            raise InputError(f"model name must be a string, got {type(name).__name__}")
+        base = Path(generated) if generated is not None else generated_dir()
+        self.folder = base / name
+        manifest_path = self.folder / "manifest.json"
+        if not manifest_path.exists():
+            available = sorted(p.parent.name for p in base.glob("*/manifest.json"))
+            raise GeneratedMismatch(f"no generated model {name!r} in {base} (available: {available}); "
+                                    f"run `wmrgen derive` for its model file")
+        try:
+            self.manifest = json.loads(manifest_path.read_text())
+            owner = self.manifest["model"]["name"]
+            self.info = [ParameterInfo(p["symbol"], float(p["value"]), p["unit"], p["rule"], p["source"],
+                                       p["meaning"], p["field"], p["wheel"]) for p in self.manifest["parameters"]]
+            self.state_labels = tuple(self.manifest["state"])
+            self.input_labels = tuple(self.manifest["input"])
+            self.modes = tuple(self.manifest["modes"])
+            if not isinstance(self.manifest["functions"], dict):
+                raise TypeError("'functions' is not a table")
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
+            what = f"lacks the entry {e}" if isinstance(e, KeyError) else f"is not a valid manifest ({e})"
+            raise GeneratedMismatch(f"{manifest_path} {what}; run `wmrgen derive`") from None
+        if owner != name:
+            raise GeneratedMismatch(f"{manifest_path} belongs to model {owner!r}, not {name!r}")
+        self.name = name
+        self.parameter_names = tuple(p.symbol for p in self.info)
+        self._functions: dict[str, ca.Function] = {}
+        if model_file is not None:
+            self.check_model_file(model_file)
+
+    # --- provenance -----------------------------------------------------------
+    def check_model_file(self, path: str | Path) -> None:
+        """Refuse if ``path`` describes a different structure than generated/ was made from."""
+        from derive.model_file import load_model  # pure Python, no SymPy
+        spec = load_model(path)
+        have = self.manifest["model"]["structure_hash"]
+        if spec.structure_hash() != have or spec.name != self.name:
+            raise GeneratedMismatch(
+                f"{path} (model {spec.name!r}, structure {spec.structure_hash()}) does not match "
+                f"{self.folder} (model {self.name!r}, structure {have}); run `wmrgen derive`")
+
+    def function(self, name: str) -> ca.Function:
+        """A generated CasADi function, verified against the manifest."""
+        if name in self._functions:
+            return self._functions[name]
+        meta = self.manifest["functions"].get(name)
+        if meta is None:
+            raise InputError(f"model {self.name!r} has no generated function {name!r}; "
+                             f"available: {', '.join(sorted(self.manifest['functions']))}")
+        manifest_path = self.folder / "manifest.json"
+        try:
+            path = self.folder / meta["file"]
+            sha256 = str(meta["sha256"])
+            expected = ([(i["name"], i["rows"], i["cols"]) for i in meta["inputs"]],
+                        [(o["name"], o["rows"], o["cols"]) for o in meta["outputs"]])
+        except (KeyError, TypeError) as e:
+            raise GeneratedMismatch(f"{manifest_path}: the entry of function {name!r} is incomplete ({e!r}); "
+                                    f"run `wmrgen derive`") from None
+        try:
+            data = path.read_bytes()
+        except OSError:
+            raise GeneratedMismatch(f"{path} is missing; run `wmrgen derive`") from None
+        digest = hashlib.sha256(data).hexdigest()
+        if digest != sha256:
+            raise GeneratedMismatch(f"{path} does not match {manifest_path} (sha256 {digest[:12]} "
+                                    f"!= {sha256[:12]}): it was not generated for model {self.name!r} "
+                                    f"by this derivation; run `wmrgen derive`")
+        try:
+            f = ca.Function.load(str(path))
+        except RuntimeError as e:
+            reason = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
+            raise GeneratedMismatch(f"{path} is not a loadable CasADi function ({reason}); "
+                                    f"run `wmrgen derive`") from None
+        if f.name() != name:
+            raise GeneratedMismatch(f"{path} holds function {f.name()!r}, not {name!r}; run `wmrgen derive`")
+        signature = ([(f.name_in(i), f.size1_in(i), f.size2_in(i)) for i in range(f.n_in())],
+                     [(f.name_out(i), f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())])
+        if signature != expected:
+            raise GeneratedMismatch(f"{path}: function signature {signature} differs from the manifest {expected}")
+        # The vectors the runtime validates must have the lengths the function takes.
+        sizes = {"x": len(self.state_labels), "xdot": len(self.state_labels), "u": len(self.input_labels),
+                 "p": len(self.parameter_names)}
+        for arg, rows, cols in signature[0]:
+            if arg in sizes and (rows, cols) != (sizes[arg], 1):
+                raise GeneratedMismatch(f"{path}: input {arg} has {rows}x{cols} entries but {manifest_path} "
+                                        f"lists {sizes[arg]}; run `wmrgen derive`")
+        self._functions[name] = f
+        return f
+
+    def labels(self, function: str, output: str) -> list[str]:
+        if function not in self.manifest["functions"]:
+            raise InputError(f"model {self.name!r} has no generated function {function!r}")
+        for o in self.manifest["functions"][function]["outputs"]:
+            if o["name"] == output:
+                return o["labels"]
+        raise InputError(f"{function} has no output {output!r}")
+
+    # --- parameters -------------------------------------------------------------
+    def parameters(self, values=None, **overrides) -> np.ndarray:
+        """The parameter vector p: defaults from the model file, overridden by name.
+
+        A per-wheel parameter can be set for both wheels with its base name
+        (``mu=0.3`` sets mu_r and mu_l in a per-wheel model)."""
+        if values is not None:
+            p = vector(values, "p", self.parameter_names).copy()
+        else:
+            p = np.array([i.value for i in self.info])
+        for key, val in overrides.items():
+            targets = [k for k, n in enumerate(self.parameter_names)
+                       if n == key or (n.rsplit("_", 1)[0] == key and n.endswith(("_r", "_l"))
+                                       and key not in self.parameter_names)]
+            if not targets:
+                raise InputError(f"unknown parameter {key!r} for model {self.name!r}; "
+                                 f"parameters: {', '.join(self.parameter_names)}")
+            val = scalar(val, f"parameter {key}")
+            for k in targets:
+                p[k] = val
+        return self.check_parameters(p)
+
+    def check_parameters(self, p) -> np.ndarray:
+        p = vector(p, "p", self.parameter_names)
+        for val, info in zip(p, self.info):
+            if info.rule == "positive" and val <= 0:
+                raise InputError(f"parameter {info.symbol} ({info.meaning}) must be > 0, got {val!r}")
+            if info.rule == "nonnegative" and val < 0:
+                raise InputError(f"parameter {info.symbol} ({info.meaning}) must be >= 0, got {val!r}")
+        d = dict(zip(self.parameter_names, p))
+        if "mu" in d:
+            lever, formula = d["mu"] * d["h"] / d["b"], "mu h / b"
+        else:
+            lever, formula = (d["mu_r"] + d["mu_l"]) * d["h"] / (2 * d["b"]), "(mu_r + mu_l) h / (2 b)"
+        if lever >= 1:
+            raise InputError(f"{formula} = {lever:.3g} >= 1: the slip-mode load transfer (eq. 26) can become "
+                             f"singular; with this friction and mass-centre height the robot tips before it slides")
+        return p
+
+    def parameter_dict(self, p=None) -> dict[str, float]:
+        p = self.parameters() if p is None else self.check_parameters(p)
+        return dict(zip(self.parameter_names, map(float, p)))
+
+    # --- validated calls ----------------------------------------------------------
+    def _mode(self, mode: str) -> str:
+        if mode not in self.modes:
+            raise InputError(f"unknown mode {mode!r}; modes: {', '.join(self.modes)}")
+        return mode
+
+    def _p(self, p) -> np.ndarray:
+        return self.parameters() if p is None else self.check_parameters(p)
+
+    def _call(self, fname: str, args: dict, batch: bool):
+        f = self.function(fname)
+        if batch:
+            n = next(len(a) for a in args.values() if np.ndim(a) == 2)
+            f = f.map(n)
+            args = {k: (a.T if np.ndim(a) == 2 else np.tile(np.reshape(a, (-1, 1)), (1, n))) for k, a in args.items()}
+        res = f.call(args)
+        out = {}
+        for k, v in res.items():
+            a = np.array(v)
+            if batch:
+                rows = next(o["rows"] for o in self.manifest["functions"][fname]["outputs"] if o["name"] == k)
+                cols = next(o["cols"] for o in self.manifest["functions"][fname]["outputs"] if o["name"] == k)
+                a = a.T if cols == 1 else a.reshape(rows, cols, -1, order="F").transpose(2, 0, 1)
+            elif a.shape[1] == 1:
+                a = a[:, 0]
+            out[k] = a
+        return finite_outputs(out, fname)
+
+    def _xup(self, x, u, p):
+        x = vector(x, "x", self.state_labels, allow_batch=True)
+        u = vector(u, "u", self.input_labels, allow_batch=True)
+        batch = x.ndim == 2 or u.ndim == 2
+        if x.ndim == 2 and u.ndim == 2 and len(x) != len(u):
+            raise InputError(f"x has {len(x)} rows but u has {len(u)}")
+        return x, u, self._p(p), batch
+
+    def rhs(self, mode: str, x, u, p=None) -> np.ndarray:
+        """Explicit ODE xdot = f(x, u, p) of a mode."""
+        x, u, p, batch = self._xup(x, u, p)
+        return self._call(f"{self._mode(mode)}_rhs", {"x": x, "u": u, "p": p}, batch)["xdot"]
+
+    def outputs(self, mode: str, x, u, p=None) -> dict[str, np.ndarray]:
+        """Slip velocities, normal loads, traction, friction, switching functions, power."""
+        x, u, p, batch = self._xup(x, u, p)
+        return self._call(f"{self._mode(mode)}_outputs", {"x": x, "u": u, "p": p}, batch)
+
+    def linearize(self, mode: str, x, u, p=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A = df/dx, B = df/du, P = df/dp at (x, u, p), by CasADi automatic differentiation."""
+        x, u, p, batch = self._xup(x, u, p)
+        if batch:
+            raise InputError("linearize takes one state at a time")
+        out = self._call(f"{self._mode(mode)}_jacobian", {"x": x, "u": u, "p": p}, False)
+        return out["df_dx"], out["df_du"], out["df_dp"]
+
+    def energy(self, x, p=None) -> float | np.ndarray:
+        x = vector(x, "x", self.state_labels, allow_batch=True)
+        out = self._call("energy", {"x": x, "p": self._p(p)}, x.ndim == 2)["kinetic_energy"]
+        return out.ravel() if x.ndim == 2 else float(out[0])
+
+    def slip_velocities(self, x, p=None) -> np.ndarray:
+        x = vector(x, "x", self.state_labels, allow_batch=True)
+        return self._call("slip_velocities", {"x": x, "p": self._p(p)}, x.ndim == 2)["slip_velocity"]
+
+    def kinematics(self, x, p=None) -> tuple[np.ndarray, np.ndarray]:
+        """Mass matrix M(q) (5x5) and contact Jacobian A(q) (3x5) over v."""
+        x = vector(x, "x", self.state_labels)
+        out = self._call("kinematics", {"x": x, "p": self._p(p)}, False)
+        return out["mass_matrix"], out["contact_jacobian"]
+
+    def descriptor(self, mode: str, x, p=None, printed: bool = False) -> dict[str, np.ndarray]:
+        """The M, C, B, F of the paper's 8-coordinate form (derived, or as printed)."""
+        if mode not in ("slip", "noslip"):
+            raise InputError(f"descriptor matrices exist for the paper's modes slip and noslip, not {mode!r}")
+        name = f"paper_{mode}_descriptor" if printed else f"{mode}_descriptor"
+        if name not in self.manifest["functions"]:
+            raise InputError(f"model {self.name!r} has no {name} (the paper's printed form exists only for "
+                             f"the paper's model)")
+        x = vector(x, "x", self.state_labels)
+        return self._call(name, {"x": x, "p": self._p(p)}, False)
+
+
+def available_models(generated: str | Path | None = None) -> list[str]:
+    base = Path(generated) if generated is not None else generated_dir()
+    return sorted(p.parent.name for p in base.glob("*/manifest.json"))
+
+
+def model_file(name: str) -> Path:
+    return repo_root() / "models" / f"{name}.toml"
