@@ -1,0 +1,755 @@
+#!/usr/bin/env python3
+"""Time per call of the generated dynamics: C vs. SymPy lambdify vs. CasADi from Python.
+
+A benchmark script, not a test: it prints numbers and never fails on them.
+
+For one model (default: paper) it times, side by side in one run,
+
+  * the slip-mode right-hand side            <prefix>_slip_rhs
+  * the no-slip right-hand side              <prefix>_noslip_rhs
+  * the no-slip outputs                      <prefix>_noslip_outputs
+    (the only generated C function that returns the no-slip constraint forces;
+    it also returns slip velocities, normal loads, traction, friction,
+    switching functions and power)
+  * "no-slip with its constraint forces"     <prefix>_noslip_rhs followed by
+                                             <prefix>_noslip_outputs, in one loop
+  * every Jacobian block                     <prefix>_{slip,noslip}_jac_{x,u,p}
+  * (extra rows) all three Jacobian blocks   jac_x + jac_u + jac_p, as
+                                             wmrgen.Model.linearize needs them
+
+in these implementations:
+
+  C      the generated double-precision C (generated/<model>/c/<prefix>.c),
+         compiled with `gcc -O2` and, as an extra column, `gcc -O3 -march=native`;
+         also the generated float build (<prefix>_f.c, `gcc -O2`).  Timed by a C
+         harness written to a temporary directory (see HARNESS below).
+  (a)    numpy code from sympy.lambdify of the same straight-line programs, via
+         derive.program.lambdify_program (the path the tests use), called once
+         per evaluation with 27 Python-float scalars, as a user would call it.
+         An extra column uses the same code with the `math` module instead of
+         numpy.  There is no lambdify path for Jacobians in derive/, so this
+         script differentiates the program step by step (forward-mode chain
+         rule in SymPy, see jacobian_program) and lambdifies the result.
+  (b)    the CasADi Function loaded from generated/<model>/casadi/*.casadi (via
+         wmrgen.Model.function, which checks it against the manifest), called
+         from Python with numpy arrays: f(x, u, p).  For one Jacobian block the
+         function is built from <mode>_jacobian.casadi exactly as derive/
+         builds the C function of that block (one output, cse=True).  An extra
+         column passes casadi.DM arguments converted beforehand: on this
+         CasADi, converting the three numpy arrays costs more than the call.
+
+Before timing, every implementation is evaluated at a few of the benchmark
+inputs and compared with CasADi, so a stale generated/ (derive/ changed since
+`wmrgen derive`) or a wrongly wired harness shows up as a warning.
+
+Usage:
+    python3 benchmarks/bench_functions.py            # full run (about 2 minutes, one core)
+    python3 benchmarks/bench_functions.py --quick    # short smoke run (about 20 s; noisy)
+    python3 benchmarks/bench_functions.py --model unequal_wheels
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import gc
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # run from a source checkout without installing
+
+import casadi as ca  # noqa: E402
+import numpy as np  # noqa: E402
+import sympy as sp  # noqa: E402
+
+import wmrgen  # noqa: E402
+from derive.model_file import load_model  # noqa: E402
+from derive.pipeline import derive_model  # noqa: E402
+from derive.program import Program, lambdify_program  # noqa: E402
+
+# The issue's targets for the generated C [ns per call].
+TARGET_RHS = 40.0
+TARGET_JAC = 150.0
+
+RING = 64  # distinct random inputs cycled through by every timing loop (power of 2)
+N_CHECK = 8  # of which this many are used to cross-check the implementations
+
+
+# --- the functions to time ----------------------------------------------------
+
+@dataclass
+class Part:
+    """One call inside a timed row, in all three implementations."""
+    c_name: str  # C function without prefix/suffix, a key of manifest["c_functions"]
+    mode: str  # derived Program it comes from: "slip" or "noslip"
+    outputs: list[str]  # program outputs the call returns (order of the C/CasADi outputs)
+    jacobian: bool = False  # outputs are Jacobian blocks ("df_dx", ...) of xdot
+    casadi: str = ""  # CasADi function file (without .casadi); blocks are cut out of it
+
+
+@dataclass
+class Row:
+    label: str
+    parts: list[Part]
+    target: float | None = None  # ns per call of the C (gcc -O2, double), or None
+    target_text: str = ""
+    # Optional: one fused call replacing the parts in (a) and (b) (CasADi file, program outputs).
+    fused: tuple[str, list[str]] | None = None
+    timings: dict[str, float] = field(default_factory=dict)  # column -> ns per call
+
+
+OUTPUT_ORDER = {}  # filled from the manifest: C function -> its output names, in order
+
+
+def build_rows(manifest: dict) -> list[Row]:
+    cf = manifest["c_functions"]
+    for name, sig in cf.items():
+        OUTPUT_ORDER[name] = [o[0] for o in sig["outputs"]]
+
+    def part(c_name, mode):
+        if c_name.endswith(("_jac_x", "_jac_u", "_jac_p")):
+            return Part(c_name, mode, OUTPUT_ORDER[c_name], True, f"{mode}_jacobian")
+        return Part(c_name, mode, OUTPUT_ORDER[c_name], False, c_name)
+
+    rows = [
+        Row("slip rhs", [part("slip_rhs", "slip")], TARGET_RHS, "slip rhs"),
+        Row("noslip rhs", [part("noslip_rhs", "noslip")]),
+        Row("noslip outputs (incl. constraint forces)", [part("noslip_outputs", "noslip")]),
+        Row("noslip rhs + outputs", [part("noslip_rhs", "noslip"), part("noslip_outputs", "noslip")],
+            TARGET_RHS, "no-slip with its constraint forces"),
+    ]
+    for mode in ("slip", "noslip"):
+        for k in ("x", "u", "p"):
+            rows.append(Row(f"{mode} jac_{k}", [part(f"{mode}_jac_{k}", mode)], TARGET_JAC, "each Jacobian"))
+    for mode in ("slip", "noslip"):
+        rows.append(Row(f"{mode} jac_x + jac_u + jac_p", [part(f"{mode}_jac_{k}", mode) for k in "xup"],
+                        fused=(f"{mode}_jacobian", ["df_dx", "df_du", "df_dp"])))
+    return rows
+
+
+# --- inputs -------------------------------------------------------------------
+
+def sample_inputs(model: wmrgen.Model, n: int, seed: int = 1) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """n random (x, u, p) with valid parameters (the defaults perturbed by up to
+    30 %, friction drawn from [0.05, 1], rejected if Model.check_parameters
+    refuses them), as in tests/test_c_code.py.  Every output is finite there."""
+    rng = np.random.default_rng(seed)
+    base = model.parameters()
+    pts = []
+    while len(pts) < n:
+        p = base * (1 + 0.3 * rng.uniform(-1, 1, size=base.size))
+        for k, name in enumerate(model.parameter_names):
+            if name.startswith("mu"):
+                p[k] = rng.uniform(0.05, 1.0)
+        try:
+            model.check_parameters(p)
+        except wmrgen.InputError:
+            continue
+        pts.append((rng.normal(size=len(model.state_labels)) * 2, rng.normal(size=len(model.input_labels)) * 4, p))
+    return pts
+
+
+# --- (a) SymPy lambdify ---------------------------------------------------------
+
+def jacobian_program(prog: Program, wrt=("x", "u", "p")) -> Program:
+    """A Program whose outputs df_d<k> are the Jacobians of prog's xdot with
+    respect to the inputs ``wrt``, by the chain rule through prog's steps:
+    for each step s = e(a_1, ..., a_m), ds/dv = sum_j de/da_j * da_j/dv.
+    Every partial and every nonzero derivative becomes a step of its own, so the
+    result stays a straight-line program (no expression swell).  The derivative
+    of sign() (a DiracDelta) is taken as 0, as CasADi does."""
+    base = prog.pruned(["xdot"])
+    out = Program(prog.name + "_jac", "Jacobians of " + prog.name, prog.inputs, list(base.steps))
+    variables = [s for k in wrt for s in prog.inputs[k]]
+    deriv: dict[sp.Symbol, dict[sp.Symbol, sp.Expr]] = {v: {v: sp.Integer(1)} for v in variables}
+
+    def d(expr) -> dict:
+        """{v: d expr/dv} (nonzero entries), partials bound as steps."""
+        acc: dict = {}
+        for a in sorted(expr.free_symbols, key=str):
+            if a not in deriv:
+                continue  # an input that is not differentiated (none here) or a constant
+            partial = sp.diff(expr, a).replace(sp.DiracDelta, lambda *args: sp.Integer(0))
+            if partial == 0:
+                continue
+            partial = out.let("dp", partial)
+            for v, dav in deriv[a].items():
+                acc[v] = acc.get(v, sp.Integer(0)) + partial * dav
+        return {v: e for v, e in acc.items() if e != 0}
+
+    for sym, expr in base.steps:
+        deriv[sym] = {v: out.let("d", e) for v, e in d(expr).items()}
+    xdot = prog.outputs["xdot"]
+    rows = [d(e) for e in xdot]
+    for k in wrt:
+        cols = prog.inputs[k]
+        J = sp.Matrix(len(rows), len(cols), lambda i, j: rows[i].get(cols[j], sp.Integer(0)))
+        out.output(f"df_d{k}", J)
+    return out
+
+
+class Lambdified:
+    """(a): the numpy (and math) functions of every Part, built once."""
+
+    def __init__(self, spec_path: Path):
+        self.derivation = derive_model(load_model(spec_path), with_check=False)
+        self.jac_programs: dict[str, Program] = {}
+        self.cache: dict = {}
+
+    def program(self, part_mode: str, jacobian: bool) -> Program:
+        prog = self.derivation.programs[part_mode]
+        if not jacobian:
+            return prog
+        if part_mode not in self.jac_programs:
+            self.jac_programs[part_mode] = jacobian_program(prog)
+        return self.jac_programs[part_mode]
+
+    def function(self, mode: str, outputs: list[str], jacobian: bool, module: str):
+        key = (mode, tuple(outputs), jacobian, module)
+        if key not in self.cache:
+            self.cache[key] = lambdify_program(self.program(mode, jacobian), outputs, module=module)
+        return self.cache[key]
+
+
+# --- (b) CasADi ------------------------------------------------------------------
+
+def casadi_function(model: wmrgen.Model, file: str, outputs: list[str]) -> ca.Function:
+    """The generated CasADi function ``file`` with the outputs ``outputs``: the
+    function as saved if they are all its outputs, else a function of the same
+    SX graph restricted to them (how derive/pipeline.py cuts one Jacobian block
+    out of <mode>_jacobian for C)."""
+    f = model.function(file)
+    names = [f.name_out(i) for i in range(f.n_out())]
+    if names == outputs:
+        return f
+    sx_in = f.sx_in()
+    res = f.call(sx_in)
+    return ca.Function(f"{file}_{'_'.join(outputs)}", sx_in, [res[names.index(o)] for o in outputs],
+                       [f.name_in(k) for k in range(f.n_in())], outputs, {"cse": True})
+
+
+# --- (C) the C harness -------------------------------------------------------------
+
+HARNESS = r"""/* Written by benchmarks/bench_functions.py; timing harness for the generated C. */
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include "@HEADER@"
+
+#ifdef BENCH_FLOAT
+typedef float real;
+#define FN(name) name##_f
+#define FMT "%.9g"
+#else
+typedef double real;
+#define FN(name) name
+#define FMT "%.17g"
+#endif
+
+#define RING @RING@
+#define NX @NX@
+#define NU @NU@
+#define NP @NP@
+
+/* Precomputed random valid inputs (see sample_inputs in the script). */
+static const real X[RING][NX] = {@X@};
+static const real U[RING][NU] = {@U@};
+static const real P[RING][NP] = {@P@};
+
+/* Sink for the accumulated outputs: keeps every call observable. */
+volatile double bench_sink;
+
+/* An empty function in its own translation unit: the loop + call overhead. */
+int bench_noop(const real *x, const real *u, const real *p, real *out);
+
+static double now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
+}
+
+@LOOPS@
+
+typedef double (*loop_fn)(long n);
+static const loop_fn LOOPS[] = {@LOOP_TABLE@};
+static const char *const NAMES[] = {@NAME_TABLE@};
+#define N_LOOPS ((int)(sizeof LOOPS / sizeof LOOPS[0]))
+
+static int by_value(const void *a, const void *b)
+{
+    const double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+@CHECK@
+
+int main(int argc, char **argv)
+{
+    if (argc > 1 && strcmp(argv[1], "check") == 0) {
+        check();
+        return 0;
+    }
+    const double seconds = argc > 1 ? atof(argv[1]) : 0.2; /* per repeat */
+    int repeats = argc > 2 ? atoi(argv[2]) : 5;
+    if (repeats > 64) repeats = 64;
+    for (int e = 0; e < N_LOOPS; e++) {
+        /* Calibrate (and warm up): grow n until one run takes 5 % of the target. */
+        long n = RING;
+        double per_call = LOOPS[e](n);
+        while (per_call * (double)n < 0.05 * seconds * 1e9 && n < (1L << 40)) {
+            n *= 4;
+            per_call = LOOPS[e](n);
+        }
+        n = (long)(seconds * 1e9 / per_call);
+        if (n < RING) n = RING;
+        double t[64];
+        for (int r = 0; r < repeats; r++) t[r] = LOOPS[e](n);
+        qsort(t, (size_t)repeats, sizeof t[0], by_value);
+        printf("%s\t%ld\t%.4f\t%.4f\n", NAMES[e], n, t[0], t[repeats / 2]);
+        fflush(stdout);
+    }
+    return 0;
+}
+"""
+
+NOOP = """/* Written by benchmarks/bench_functions.py: the empty call the overhead is measured with. */
+#ifdef BENCH_FLOAT
+typedef float real;
+#else
+typedef double real;
+#endif
+int bench_noop(const real *x, const real *u, const real *p, real *out);
+int bench_noop(const real *x, const real *u, const real *p, real *out)
+{
+    out[0] = x[0] + u[0] + p[0];
+    return 0;
+}
+"""
+
+
+def _c_array(rows: list[np.ndarray]) -> str:
+    return ", ".join("{" + ", ".join(repr(float(v)) for v in r) + "}" for r in rows)
+
+
+def _c_call(prefix: str, c_name: str, sig: dict, bufs: list[str]) -> str:
+    args = {"x": "X[i]", "u": "U[i]", "p": "P[i]"}
+    ins = [args[n] for n, _ in sig["inputs"]]
+    return f"FN({prefix}_{c_name})({', '.join(ins + bufs)});"
+
+
+def harness_source(prefix: str, header: str, entries: list[tuple[str, list[str]]], manifest: dict,
+                   inputs: list[tuple]) -> str:
+    """The C harness: one timing loop per entry (a name and the C functions
+    called, in order, per iteration), a check() that prints the outputs of the
+    single functions at the first N_CHECK inputs, and main()."""
+    cf = manifest["c_functions"]
+    loops, names = [], []
+    entries = [("noop", [])] + entries
+    for e, (name, calls) in enumerate(entries):
+        decl, body, acc = [], [], []
+        if not calls:  # the overhead loop
+            decl.append("real o_0_0[1];")
+            body.append("bench_noop(X[i], U[i], P[i], o_0_0);")
+            acc.append("o_0_0[0]")
+        for c, c_name in enumerate(calls):
+            sig = cf[c_name]
+            bufs = []
+            for o, (oname, rows, cols) in enumerate(sig["outputs"]):
+                buf = f"o_{c}_{o}"
+                decl.append(f"real {buf}[{rows * cols}]; /* {oname} */")
+                bufs.append(buf)
+            body.append(_c_call(prefix, c_name, sig, bufs))
+            # Read one element of the first output of each call (a different one
+            # each time): the calls are opaque (separate translation unit, no LTO),
+            # so this is belt and braces against dead-code elimination.
+            size = sig["outputs"][0][1] * sig["outputs"][0][2]
+            acc.append(f"o_{c}_0[k % {size}]")
+        loops.append("\n".join([
+            f"/* {name}: {' + '.join(calls) or 'empty call'} */",
+            f"static double loop_{e}(long n)",
+            "{",
+            *[f"    {d}" for d in decl],
+            "    double acc = 0.0;",
+            "    const double t0 = now_ns();",
+            "    for (long k = 0; k < n; k++) {",
+            "        const int i = (int)(k & (RING - 1));",
+            *[f"        {b}" for b in body],
+            f"        acc += {' + '.join(acc)};",
+            "    }",
+            "    const double t1 = now_ns();",
+            "    bench_sink += acc;",
+            "    return (t1 - t0) / (double)n;",
+            "}",
+        ]))
+        names.append(name)
+    # check(): every single function, all outputs, at the first N_CHECK inputs.
+    singles = sorted({c for _, calls in entries for c in calls})
+    check = ["static void check(void)", "{"]
+    for c_name in singles:
+        sig = cf[c_name]
+        check.append("    {")
+        bufs = []
+        for o, (oname, rows, cols) in enumerate(sig["outputs"]):
+            check.append(f"        real b{o}[{rows * cols}];")
+            bufs.append(f"b{o}")
+        check.append(f"        for (int i = 0; i < {N_CHECK}; i++) {{")
+        check.append(f"            {_c_call(prefix, c_name, sig, bufs)}")
+        check.append(f'            printf("{c_name} %d", i);')
+        for o, (oname, rows, cols) in enumerate(sig["outputs"]):
+            check.append(f"            for (int j = 0; j < {rows * cols}; j++) printf(\" \" FMT, (double)b{o}[j]);")
+        check.append('            printf("\\n");')
+        check.append("        }")
+        check.append("    }")
+    check.append("}")
+    x, u, p = zip(*inputs)
+    subst = {
+        "@HEADER@": header, "@RING@": str(RING), "@NX@": str(len(x[0])), "@NU@": str(len(u[0])),
+        "@NP@": str(len(p[0])), "@X@": _c_array(x), "@U@": _c_array(u), "@P@": _c_array(p),
+        "@LOOPS@": "\n\n".join(loops), "@LOOP_TABLE@": ", ".join(f"loop_{e}" for e in range(len(entries))),
+        "@NAME_TABLE@": ", ".join(f'"{n}"' for n in names), "@CHECK@": "\n".join(check),
+    }
+    text = HARNESS
+    for k, v in subst.items():
+        text = text.replace(k, v)
+    return text
+
+
+@dataclass
+class CBuild:
+    column: str  # table column
+    flags: list[str]
+    precision: str  # "double" or "float"
+
+
+def run(cmd: list[str], **kw) -> str:
+    proc = subprocess.run(cmd, capture_output=True, text=True, **kw)
+    if proc.returncode != 0:
+        raise RuntimeError(f"command failed ({proc.returncode}): {' '.join(cmd)}\n{proc.stdout}\n{proc.stderr}")
+    return proc.stdout
+
+
+def compile_harness(build: CBuild, work: Path, cdir: Path, prefix: str, harness: str) -> Path:
+    """gen.c (the generated C, untouched), noop.c and harness.c compiled
+    separately with the same flags and linked: the generated functions are
+    real out-of-line calls, as from a user's program without LTO."""
+    cc = os.environ.get("CC", "gcc")
+    suffix = "_f" if build.precision == "float" else ""
+    out = work / build.column.replace(" ", "_").replace("/", "_")
+    out.mkdir()
+    define = ["-DBENCH_FLOAT"] if build.precision == "float" else []
+    (out / "harness.c").write_text(harness)
+    (out / "noop.c").write_text(NOOP)
+    run([cc, *build.flags, "-c", str(cdir / f"{prefix}{suffix}.c"), "-o", str(out / "gen.o")])
+    run([cc, *build.flags, *define, "-c", str(out / "noop.c"), "-o", str(out / "noop.o")])
+    run([cc, *build.flags, *define, "-I", str(cdir), "-c", str(out / "harness.c"), "-o", str(out / "harness.o")])
+    exe = out / "bench"
+    run([cc, str(out / "harness.o"), str(out / "gen.o"), str(out / "noop.o"), "-o", str(exe), "-lm"])
+    return exe
+
+
+def parse_check(text: str) -> dict[str, list[np.ndarray]]:
+    out: dict[str, list[np.ndarray]] = {}
+    for line in text.splitlines():
+        name, i, *vals = line.split()
+        out.setdefault(name, []).append(np.array([float(v) for v in vals]))
+    return out
+
+
+def parse_times(text: str) -> dict[str, tuple[int, float, float]]:
+    out = {}
+    for line in text.splitlines():
+        name, n, best, median = line.split("\t")
+        out[name] = (int(n), float(best), float(median))
+    return out
+
+
+# --- Python timing -------------------------------------------------------------------
+
+def time_python(calls: list, args: list[list[tuple]], seconds: float, repeats: int) -> tuple[float, float]:
+    """Best and median ns per iteration of calling ``calls`` in order,
+    calls[c](*args[c][i]) for the ring inputs i in turn (garbage collector off,
+    as timeit does)."""
+    ring = list(zip(*args))  # ring[i] = (args of call 0, args of call 1, ...)
+    pairs = list(zip(calls, range(len(calls))))
+
+    def loop(n: int) -> float:
+        seq = [ring[k % len(ring)] for k in range(n)]
+        t0 = time.perf_counter_ns()
+        for a in seq:
+            for f, c in pairs:
+                f(*a[c])
+        return (time.perf_counter_ns() - t0) / n
+
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        n = 4
+        per = loop(n)  # warm-up and first estimate
+        while per * n < 0.05 * seconds * 1e9:
+            n *= 4
+            per = loop(n)
+        n = max(4, int(seconds * 1e9 / per))
+        t = sorted(loop(n) for _ in range(repeats))
+    finally:
+        if was:
+            gc.enable()
+    return t[0], t[len(t) // 2]
+
+
+# --- machine ---------------------------------------------------------------------------
+
+def machine_info() -> dict[str, str]:
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    cc = os.environ.get("CC", "gcc")
+    try:
+        compiler = run([cc, "--version"]).splitlines()[0]
+    except (OSError, RuntimeError):
+        compiler = f"{cc}: not found"
+    return {
+        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "cpu": f"{cpu} ({os.cpu_count()} logical CPUs)",
+        "os": platform.platform(),
+        "compiler": compiler,
+        "python": f"{platform.python_version()}, numpy {np.__version__}, sympy {sp.__version__}, "
+                  f"casadi {ca.__version__}",
+        "load": "load average %.2f %.2f %.2f" % os.getloadavg(),
+    }
+
+
+# --- cross-check ------------------------------------------------------------------------
+
+def rel_error(a: np.ndarray, b: np.ndarray) -> float:
+    """max|a - b| / max(max|b|, 1e-12): one number per output vector."""
+    a, b = np.ravel(a), np.ravel(b)
+    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-12))
+
+
+# --- main ----------------------------------------------------------------------------------
+
+def fmt_ns(v: float | None) -> str:
+    if v is None:
+        return "-"
+    return f"{v:,.0f}" if v >= 100 else f"{v:.1f}"
+
+
+def time_c(builds: list[CBuild], exes: dict[str, Path], seconds: float, repeats: int, rounds: int) -> dict:
+    """{column: {entry: ns per call}}.  The machine may be shared: the builds run
+    in turn, for several rounds, and each entry keeps its best, so that a burst
+    of foreign load hits no column alone."""
+    times: dict[str, dict] = {b.column: {} for b in builds}
+    for rnd in range(rounds):
+        for b in builds:
+            print(f"timing {b.column} (round {rnd + 1} of {rounds}) ...", flush=True)
+            out = parse_times(run([str(exes[b.column]), str(seconds), str(repeats)]))
+            for name, (_n, best, _median) in out.items():
+                times[b.column][name] = min(best, times[b.column].get(name, float("inf")))
+    return times
+
+
+def cross_check(rows: list[Row], casadi_fns: dict, lam: Lambdified, c_check: dict, builds: list[CBuild],
+                array_args: list, scalar_args: list) -> list[str]:
+    """Every single function of (a) and of each C build against CasADi at the
+    first N_CHECK inputs; returns warnings (none expected)."""
+    warnings = []
+    parts = {p.c_name: p for r in rows for p in r.parts}
+    for c_name, part in parts.items():
+        f = casadi_fns[(part.casadi, tuple(part.outputs))]
+        fl = lam.function(part.mode, part.outputs, part.jacobian, "numpy")
+        worst = {"(a)": 0.0, **{b.column: 0.0 for b in builds}}
+        for i in range(N_CHECK):
+            # np.array of a DM keeps its shape; ravel row-major like the C outputs.
+            ref = np.concatenate([np.array(v).ravel() for v in f.call(list(array_args[i]))])
+            worst["(a)"] = max(worst["(a)"], rel_error(np.concatenate([np.ravel(v) for v in fl(*scalar_args[i])]), ref))
+            for b in builds:
+                worst[b.column] = max(worst[b.column], rel_error(c_check[b.column][c_name][i], ref))
+        for b in builds:
+            tol = 1e-3 if b.precision == "float" else 1e-9
+            if worst[b.column] > tol:
+                warnings.append(f"{b.column} {c_name} differs from CasADi by {worst[b.column]:.2g}")
+        if worst["(a)"] > 1e-9:
+            warnings.append(f"(a) {c_name} differs from CasADi by {worst['(a)']:.2g} "
+                            "(derive/ changed since generated/ was written?)")
+    return warnings
+
+
+def report(rows: list[Row], cols: list[str], base: str, manifest: dict) -> str:
+    """The table (markdown)."""
+    head = ["function", "C calls timed", "ops"] + [f"{c} [ns]" for c in cols] + \
+           ["(a)/C", "(b)/C", "target (C -O2)", "met"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        ops = sum(manifest["c_functions"][p.c_name]["operations_double"] for p in r.parts)
+        calls = " + ".join(f"`{p.c_name}`" for p in r.parts)
+        c = r.timings[base]
+        met, target = "-", "-"
+        if r.target is not None:
+            target = f"<= {r.target:.0f} ({r.target_text})"
+            met = "yes" if c <= r.target else "**NO**"
+            if "C -O3 native" in r.timings:
+                met += f" (-O3 native: {'yes' if r.timings['C -O3 native'] <= r.target else 'no'})"
+        cells = [r.label, calls, str(ops)] + [fmt_ns(r.timings[col]) for col in cols] + \
+                [f"{r.timings['(a) lambdify numpy'] / c:,.0f}x", f"{r.timings['(b) CasADi'] / c:,.0f}x", target, met]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--model", default="paper", help="generated model (a folder of generated/); default paper")
+    ap.add_argument("--quick", action="store_true", help="short run: less time per measurement, fewer repeats")
+    ap.add_argument("--repeats", type=int, help="repeats per measurement and round (best is reported); default 4, quick 3")
+    ap.add_argument("--rounds", type=int, help="rounds over all measurements (best is reported); default 3, quick 1")
+    ap.add_argument("--seconds", type=float, help="seconds per repeat of one measurement; default 0.1, quick 0.02")
+    ap.add_argument("--no-extra", action="store_true",
+                    help="only the C -O2, (a) numpy and (b) numpy columns (skip -O3 native, float, math, DM)")
+    ap.add_argument("--keep", action="store_true", help="keep (and print) the temporary build directory")
+    args = ap.parse_args(argv)
+    repeats = args.repeats or (3 if args.quick else 4)
+    rounds = args.rounds or (1 if args.quick else 3)
+    seconds = args.seconds or (0.02 if args.quick else 0.1)
+
+    info = machine_info()
+    print(f"wmrgen function benchmark, model {args.model!r} ({'quick' if args.quick else 'full'} run)")
+    for k, v in info.items():
+        print(f"  {k:9s} {v}")
+    print(f"  timing    {RING} random valid (x, u, p) cycled; best of {rounds} rounds x {repeats} repeats "
+          f"of ~{seconds:g} s each")
+
+    # Snapshot generated/ now (it may be regenerated while this runs): the
+    # manifest, the C sources, and every CasADi function used.
+    model = wmrgen.Model(args.model)
+    manifest = model.manifest
+    prefix = manifest["c_prefix"]
+    rows = build_rows(manifest)
+    work = Path(tempfile.mkdtemp(prefix="wmrgen_bench_"))
+    cdir = work / "c"
+    shutil.copytree(model.folder / "c", cdir)
+    c_sha = hashlib.sha256((cdir / f"{prefix}.c").read_bytes()).hexdigest()
+    print(f"  generated {model.folder.relative_to(ROOT) if model.folder.is_relative_to(ROOT) else model.folder}: "
+          f"structure {manifest['model']['structure_hash']}, {prefix}.c sha256 {c_sha[:12]}")
+    print()
+    casadi_fns = {}
+    for r in rows:
+        wanted = [(p.casadi, tuple(p.outputs)) for p in r.parts]
+        if r.fused:
+            wanted.append((r.fused[0], tuple(r.fused[1])))
+        for key in wanted:
+            if key not in casadi_fns:
+                casadi_fns[key] = casadi_function(model, key[0], list(key[1]))
+
+    inputs = sample_inputs(model, RING)
+    scalar_args = [tuple(np.concatenate([x, u, p]).tolist()) for x, u, p in inputs]  # (a): 27 floats
+    array_args = [(x, u, p) for x, u, p in inputs]  # (b): numpy arrays
+    dm_args = [(ca.DM(x), ca.DM(u), ca.DM(p)) for x, u, p in inputs]  # (b), extra column
+
+    # (C): compile, check, time.
+    builds = [CBuild("C -O2", ["-O2"], "double")]
+    if not args.no_extra:
+        builds += [CBuild("C -O3 native", ["-O3", "-march=native"], "double"),
+                   CBuild("C float -O2", ["-O2"], "float")]
+    entries = [(r.label, [p.c_name for p in r.parts]) for r in rows]
+    exes, c_check = {}, {}
+    for b in builds:
+        header = f"{prefix}{'_f' if b.precision == 'float' else ''}.h"
+        source = harness_source(prefix, header, entries, manifest, inputs)
+        exes[b.column] = compile_harness(b, work, cdir, prefix, source)
+        c_check[b.column] = parse_check(run([str(exes[b.column]), "check"]))
+    c_times = time_c(builds, exes, seconds, repeats, rounds)
+    overhead = {col: t.pop("noop") for col, t in c_times.items()}
+
+    # (a): derive the programs (SymPy), differentiate them, lambdify everything.
+    print("deriving the programs with derive/ (SymPy), differentiating, lambdifying ...", flush=True)
+    t0 = time.perf_counter()
+    lam = Lambdified(ROOT / manifest["model"]["file"])
+    py_columns = ["(a) lambdify numpy"] + ([] if args.no_extra else ["(a) lambdify math"])
+    modules = {"(a) lambdify numpy": "numpy", "(a) lambdify math": "math"}
+    calls_a = {}
+    for r in rows:
+        parts = [(r.parts[0].mode, r.fused[1], True)] if r.fused else [(p.mode, p.outputs, p.jacobian) for p in r.parts]
+        for col in py_columns:
+            calls_a[(r.label, col)] = [lam.function(m, o, j, modules[col]) for m, o, j in parts]
+    t_setup = time.perf_counter() - t0
+
+    warnings = cross_check(rows, casadi_fns, lam, c_check, builds, array_args, scalar_args)
+
+    # (a) and (b): time, in rounds over all rows like the C, keeping the best.
+    py_overhead = time_python([lambda *a: None], [scalar_args], seconds, repeats)[0]
+    for r in rows:
+        for b in builds:
+            r.timings[b.column] = c_times[b.column][r.label]
+    for rnd in range(rounds):
+        print(f"timing (a) and (b) (round {rnd + 1} of {rounds}) ...", flush=True)
+        for r in rows:
+            measured = {}
+            for col in py_columns:
+                fns = calls_a[(r.label, col)]
+                measured[col] = time_python(fns, [scalar_args] * len(fns), seconds, repeats)[0]
+            if r.fused:  # the shipped function with all the parts' outputs, one call
+                fns = [casadi_fns[(r.fused[0], tuple(r.fused[1]))]]
+            else:
+                fns = [casadi_fns[(p.casadi, tuple(p.outputs))] for p in r.parts]
+            measured["(b) CasADi"] = time_python(fns, [array_args] * len(fns), seconds, repeats)[0]
+            if not args.no_extra:
+                measured["(b) CasADi, DM args"] = time_python(fns, [dm_args] * len(fns), seconds, repeats)[0]
+            for col, t in measured.items():
+                r.timings[col] = min(t, r.timings.get(col, float("inf")))
+    load_after = "load average %.2f %.2f %.2f" % os.getloadavg()
+
+    # Report.
+    base = builds[0].column
+    cols = [b.column for b in builds] + py_columns + ["(b) CasADi"] + ([] if args.no_extra else ["(b) CasADi, DM args"])
+    print()
+    print(report(rows, cols, base, manifest))
+    print()
+    print("Notes:")
+    print(f"  * ns per call (per iteration for the '+' rows), best of {rounds} rounds x {repeats} repeats; "
+          f"the loops cycle over {RING} inputs; consecutive calls are independent (throughput, not latency).")
+    print("  * C: " + "; ".join(f"{b.column} = gcc {' '.join(b.flags)} ({b.precision})" for b in builds)
+          + ".  Loop + call overhead (empty function in its own file): "
+          + ", ".join(f"{k} {v:.1f} ns" for k, v in overhead.items()) + " (included above, not subtracted).")
+    print("  * ops: operations of the generated C (manifest operations_double, also in the header comments).")
+    print(f"  * {prefix}_noslip_outputs is the only generated C function returning the no-slip constraint forces; "
+          "it also computes slip velocities, normal loads, traction, friction, guards and power.")
+    sep = c_times[base]["noslip rhs"] + c_times[base]["noslip outputs (incl. constraint forces)"]
+    print(f"  * 'noslip rhs + outputs': both calls in one loop, in every column; the two {base} rows summed: "
+          f"{sep:.1f} ns.")
+    print("  * 'jac_x + jac_u + jac_p': three C calls, but one call in (a) (one lambdified function of all "
+          "three blocks) and in (b) (the shipped <mode>_jacobian.casadi, as wmrgen.Model.linearize calls it).")
+    print(f"  * (a), (b): Python loop overhead (empty function, 27 arguments) {py_overhead:.0f} ns, included.  "
+          f"(a) set-up (derive, differentiate, lambdify) took {t_setup:.1f} s.")
+    print(f"  * {load_after} after the run.")
+    if warnings:
+        print("\nWARNINGS (cross-check against CasADi):")
+        for w in warnings:
+            print("  * " + w)
+    else:
+        print(f"  * cross-check: every C build and (a) agree with CasADi at {N_CHECK} inputs "
+              "(relative 1e-9, float build 1e-3).")
+    if args.keep:
+        print(f"\nbuild directory kept: {work}")
+    else:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""The generated C cross-compiles for a Cortex-M4F (single-precision FPU) with
+strict warnings, and the float build needs no double-precision arithmetic.
+
+arm-none-eabi-gcc is required: without it these tests fail (CI installs it),
+unless WMRGEN_ALLOW_NO_ARM=1 is set, which turns the failure into a skip."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+
+import pytest
+
+import wmrgen
+from .c_support import manifest, source
+from .conftest import GENERATED
+
+ARM_CC = "arm-none-eabi-gcc"
+TARGET = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
+FLAGS = ["-std=c99", *TARGET, "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+# Double-precision run-time helpers of the ARM EABI and double-precision libm.
+# __aeabi_dadd, __aeabi_dcmplt, __aeabi_d2f, __aeabi_f2d, __aeabi_i2d, ...; GCC's generic __adddf3 etc.
+DOUBLE_HELPER = re.compile(r"^__aeabi_(d\w+|\w+2d)$|^__\w*df\d?$|^__\w*(sfdf|dfsf|dfsi|sidf|dfdi|didf)\d?$")
+DOUBLE_LIBM = {"sin", "cos", "tan", "sincos", "sqrt", "fabs", "fmax", "fmin", "pow", "exp", "log", "atan2",
+               "atan", "asin", "acos", "floor", "ceil", "fmod", "hypot", "tanh", "sinh", "cosh", "copysign"}
+MODELS = wmrgen.available_models()
+
+
+def tool(name: str) -> str:
+    path = shutil.which(name)
+    if path is None:
+        if os.environ.get("WMRGEN_ALLOW_NO_ARM") == "1":
+            pytest.skip(f"{name} is not on PATH (allowed by WMRGEN_ALLOW_NO_ARM=1)")
+        pytest.fail(f"{name} is not on PATH; install gcc-arm-none-eabi and libnewlib-arm-none-eabi "
+                    f"(or set WMRGEN_ALLOW_NO_ARM=1 to skip the Cortex-M4F tests)")
+    return path
+
+
+def run(cmd):
+    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True)
+    assert proc.returncode == 0, f"{' '.join(map(str, cmd))}\n{proc.stdout}\n{proc.stderr}"
+    assert proc.stderr == "", proc.stderr  # -Werror aside, not even a note
+    return proc.stdout
+
+
+def symbols(obj, *nm_flags) -> set[str]:
+    out = run([tool("arm-none-eabi-nm"), *nm_flags, obj])
+    return {line.split()[-1] for line in out.splitlines() if line.strip()}
+
+
+def size(obj) -> dict[str, int]:
+    lines = run([tool("arm-none-eabi-size"), obj]).splitlines()
+    head, values = lines[0].split(), lines[1].split()
+    return dict(zip(head[:4], map(int, values[:4])))
+
+
+def compile_object(model: str, precision: str, out_dir) -> object:
+    obj = out_dir / f"{model}_{precision}.o"
+    extra = ["-Wdouble-promotion", "-Wfloat-conversion"] if precision == "float" else []
+    run([tool(ARM_CC), *FLAGS, *extra, "-I", GENERATED / model / "c", "-c", source(model, precision), "-o", obj])
+    return obj
+
+
+def c_symbols(model: str, precision: str) -> set[str]:
+    man = manifest(model)
+    suffix = "_f" if precision == "float" else ""
+    return {f"{man['c_prefix']}_{name}{suffix}" for name in man["c_functions"]}
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("model", MODELS)
+def test_cross_compiles_for_cortex_m4f(model, precision, tmp_path):
+    obj = compile_object(model, precision, tmp_path)
+    defined = symbols(obj, "--defined-only", "-g")
+    assert defined == c_symbols(model, precision), defined ^ c_symbols(model, precision)
+    s = size(obj)
+    # No static state: everything is code and read-only constants.
+    assert s["data"] == 0 and s["bss"] == 0, s
+    print(f"\nCortex-M4F {model} {precision}: text {s['text']} B, data {s['data']} B, bss {s['bss']} B "
+          f"({len(defined)} functions)")
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_float_object_uses_single_precision_only(model, tmp_path):
+    obj = compile_object(model, "float", tmp_path)
+    undefined = symbols(obj, "-u")
+    helpers = {s for s in undefined if DOUBLE_HELPER.match(s)}
+    assert not helpers, f"float build calls double-precision helpers: {sorted(helpers)}"
+    libm = undefined & DOUBLE_LIBM
+    assert not libm, f"float build calls double-precision libm: {sorted(libm)}"
+    assert undefined <= {"sinf", "cosf", "sincosf", "sqrtf", "fabsf", "fmaxf", "fminf", "tanf", "atan2f",
+                         "expf", "logf", "powf", "memset", "memcpy"}, undefined
+    assert {"sinf", "cosf"} & undefined or "sincosf" in undefined, undefined
+    # The check itself bites: the double build of the same model does need the helpers.
+    double = symbols(compile_object(model, "double", tmp_path), "-u")
+    assert {s for s in double if DOUBLE_HELPER.match(s)} and double & DOUBLE_LIBM, double
+
+
+def test_float_build_links_without_double_arithmetic(tmp_path):
+    """Linked with newlib's libm, a program calling every float function pulls in
+    no double-precision code (sinf etc. are single-precision all the way down)."""
+    model = "paper"
+    man = manifest(model)
+    calls, inputs, n_out = [], {}, 1
+    for name, sig in man["c_functions"].items():
+        for n, k in sig["inputs"]:
+            inputs[n] = max(k, inputs.get(n, 0))
+        n_out = max([n_out, *(rows * cols for _, rows, cols in sig["outputs"])])
+        args = [f"in_{n}" for n, _ in sig["inputs"]] + ["out" for _ in sig["outputs"]]
+        calls.append(f"    status |= {man['c_prefix']}_{name}_f({', '.join(args)});")
+    main = "\n".join([
+        f'#include "{man["c_prefix"]}_f.h"',
+        "volatile float sink;",
+        "int main(void)",
+        "{",
+        *(f"    static float in_{n}[{k}];" for n, k in inputs.items()),
+        f"    static float out[{n_out}];",
+        "    int status = 0;",
+        *calls,
+        "    sink = out[0];",
+        "    return status;",
+        "}", ""])
+    (tmp_path / "main.c").write_text(main)
+    elf = tmp_path / "firmware.elf"
+    run([tool(ARM_CC), *FLAGS, "-ffunction-sections", "-fdata-sections", "-I", GENERATED / model / "c",
+         tmp_path / "main.c", source(model, "float"), "--specs=nosys.specs", "-Wl,--gc-sections", "-lm", "-o", elf])
+    linked = symbols(elf, "--defined-only")
+    helpers = {s for s in linked if DOUBLE_HELPER.match(s)} | (linked & DOUBLE_LIBM)
+    assert not helpers, f"the linked float program contains double-precision code: {sorted(helpers)}"
+    assert c_symbols(model, "float") <= linked
+    s = size(elf)
+    print(f"\nCortex-M4F {model} float, linked with newlib: text {s['text']} B, data {s['data']} B, "
+          f"bss {s['bss']} B")
+
+
+def test_missing_toolchain_fails_unless_allowed(monkeypatch):
+    """Without arm-none-eabi-gcc the tests above fail (CI must not pass by skipping them) ..."""
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    monkeypatch.delenv("WMRGEN_ALLOW_NO_ARM", raising=False)
+    with pytest.raises(pytest.fail.Exception, match="not on PATH"):
+        tool(ARM_CC)
+    # ... and skip only when explicitly allowed.
+    monkeypatch.setenv("WMRGEN_ALLOW_NO_ARM", "1")
+    with pytest.raises(pytest.skip.Exception, match="not on PATH"):
+        tool(ARM_CC)
