@@ -9,6 +9,7 @@ from pathlib import Path
 
 from .errors import WmrgenError
 from .locate import repo_root
+from .simulate_cli import add_commands
 
 
 def _cmd_derive(args) -> int:
@@ -62,12 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", metavar="DIR", help="output folder (default: generated/ of the repository)")
     d.add_argument("--jobs", type=int, default=2, help="models derived in parallel (default 2)")
     d.set_defaults(func=_cmd_derive)
-    try:
-        from .simulate_cli import add_commands
-    except ImportError:  # pragma: no cover - only while the runtime is being built
-        add_commands = None
-    if add_commands is not None:
-        add_commands(sub)
+    add_commands(sub)
     return parser
 
 
