@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m pip install -q -e '.[dev]'
 wmrgen derive
-if wmrgen --help | grep -q reproduce; then
-    wmrgen reproduce
-fi
-echo "done: generated/paper/paper_check.md lists every discrepancy with the paper"
+wmrgen derive --check
+wmrgen reproduce
+echo "done: generated/paper/paper_check.md lists every discrepancy with the paper;"
+echo "      docs/reproduction.md compares the paper's cases with the model (figures in docs/figures/)"

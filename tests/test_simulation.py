@@ -284,3 +284,22 @@ def test_cases_are_the_papers():
     assert CASES["III"].torques == Constant(3.0, 5.0)
     u = CASES["I"].torques(math.pi / 2, np.zeros(13))
     assert np.allclose(u, [4.0, 4.0])
+
+
+def test_tipping_stops_the_run_with_a_message(monkeypatch):
+    """With accepted parameters a wheel cannot lose its load (the parameter check refuses
+    mu h / b >= 1, the condition for tipping before sliding).  Lift that check to drive
+    the robot into tipping: a fast turn in place with a high mass centre."""
+    sim = Simulator("paper")
+    names = sim.model.parameter_names
+    p = sim.model.parameters()
+    p[names.index("mu")], p[names.index("h")] = 1.0, 0.35
+    with pytest.raises(InputError, match="tips"):
+        sim.model.check_parameters(p)
+    monkeypatch.setattr(sim.model, "check_parameters", lambda q: np.asarray(q, float))
+    from wmrgen.hybrid import TippingWarning
+    with pytest.warns(TippingWarning, match="normal load reached zero"):
+        r = sim.run(torques=(-8.0, 8.0), t_end=5.0, p=p)
+    assert r.status == "tipped" and "right wheel" in r.message
+    assert 0.5 < r.t[-1] < 5.0
+    assert abs(r.normal_load[-1, 0]) < 1e-6 and np.all(r.normal_load[:-1, 0] > 0)
