@@ -63,6 +63,12 @@ def peak_ratio(res: Results) -> tuple[float, float]:
     return float(r.max()), float(res.t[r.argmax()])
 
 
+def vehicle_ratio(res: Results) -> float:
+    """Peak of the paper's whole-vehicle friction test |sum of ground forces| / mu (N_r + N_l)."""
+    f = res.data["friction"]
+    return float(np.max(f[:, 4] / f[:, 5]))
+
+
 def straight_line_closed_form(t, p: dict, amplitude=4.0):
     """Case I from rest in no-slip: (m r^2 + 2 I_w) theta'' = 2 T, T = A sin t, so
     theta = A/J (t - sin t), J = I_w + m r^2 / 2, and x_c = r theta."""
@@ -76,7 +82,8 @@ def _describe(res: Results) -> list[str]:
     ratio, t_at = peak_ratio(res)
     out = [f"- status: {res.status}; time in mode: "
            + ", ".join(f"{m} {v:.3f} s" for m, v in res.time_in_mode().items()),
-           f"- peak per-wheel friction demand / limit: {ratio:.3f} at t = {t_at:.2f} s",
+           f"- peak per-wheel friction demand / limit: {ratio:.3f} at t = {t_at:.2f} s "
+           f"(the paper's whole-vehicle test: {vehicle_ratio(res):.3f})",
            f"- peak |slip velocity|: {np.abs(res.slip_velocities).max():.3g} m/s"]
     if res.switches:
         out.append(f"- switches ({len(res.switches)}): "
