@@ -6,8 +6,8 @@ C speed and needs no Python callback.  Give one as
 * a constant pair ``(T_r, T_l)``,
 * ``Sinusoid(amplitude, omega, phase, offset)`` (both wheels or per wheel),
 * any Python function ``f(t, x)`` returning two values and built from operations
-  CasADi understands (``+ - * /``, ``casadi.sin``, ``casadi.if_else``, ...; numpy
-  ufuncs such as ``np.sin`` also work on CasADi symbols).
+  CasADi understands (``+ - * /``, ``casadi.sin``, ``casadi.if_else``, ...).  Use
+  casadi's functions, not numpy's: numpy ufuncs on CasADi symbols are deprecated.
 """
 
 from __future__ import annotations
@@ -121,10 +121,10 @@ class Expression(TorqueLaw):
     def expression(self, t, x):
         try:
             out = self.fn(t, x)
-            parts = [out[0], out[1]] if not isinstance(out, (ca.SX, ca.MX)) else [out[0], out[1]]
-            if not isinstance(out, (ca.SX, ca.MX)) and len(out) != 2:
-                raise ValueError(f"returned {len(out)} values")
-            return ca.vertcat(*[ca.SX(p) if not isinstance(p, ca.SX) else p for p in parts])
+            n = out.numel() if isinstance(out, (ca.SX, ca.MX, ca.DM)) else len(out)
+            if n != 2:
+                raise ValueError(f"returned {n} values")
+            return ca.vertcat(*[ca.SX(out[k]) if not isinstance(out[k], ca.SX) else out[k] for k in range(2)])
         except Exception as exc:  # anything a user function can raise on symbols
             raise InputError(f"torque law {self.description!r} must return two torques (T_r, T_l) built from "
                              f"CasADi-compatible operations of (t, x) (casadi.sin, casadi.if_else, ...): "
