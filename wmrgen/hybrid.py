@@ -62,7 +62,9 @@ class Options:
     rtol: float = 1e-8
     atol: float = 1e-12
     dt_output: float = 0.01      # output grid [s]; guards are sampled on it, then refined
-    chunk: int = 100             # output points per integrator call (cvodes route)
+    chunk: int = 100             # output points of the first integrator call after a switch (cvodes route)
+    max_chunk: int = 1000        # ... growing to this many while no switching function crosses zero
+    jit: bool = False            # compile the integrator's functions with the system C compiler
     event_tol: float = 1e-10     # width of the bracket left by event location [s]
     v_stick: float = 1e-6        # slip speed below which a sliding wheel may stick [m/s]
     v_seed: float = 1e-5         # seed slip speed of a contact that starts to slide [m/s]
@@ -76,8 +78,9 @@ class Options:
         for name in ("rtol", "atol", "dt_output", "event_tol", "v_stick", "v_seed"):
             scalar(getattr(self, name), f"option {name}", minimum=0, exclusive=True)
         scalar(self.stabilization, "option stabilization", minimum=0)
-        if not (isinstance(self.chunk, int) and self.chunk >= 1):
-            raise InputError(f"option chunk must be a positive integer, got {self.chunk!r}")
+        for name in ("chunk", "max_chunk"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise InputError(f"option {name} must be a positive integer, got {getattr(self, name)!r}")
         if not (isinstance(self.max_switches, int) and self.max_switches >= 0):
             raise InputError(f"option max_switches must be a non-negative integer, got {self.max_switches!r}")
         if self.integrator not in ("cvodes", "scipy"):
@@ -175,25 +178,29 @@ class Simulator:
             self._cache[key] = f
         return self._cache[key]
 
-    def _integrator(self, mode: str, law: TorqueLaw, n_out: int):
-        """CVODES over a scaled time tau in [0, 1]: t = t0 + tau H, states (x, W_torque,
-        W_friction), parameters (p, t0, H), outputs at tau = k / n_out."""
-        key = ("cvodes", mode, law.key(), n_out)
+    def _integrator(self, mode: str, law: TorqueLaw, n_out: int, max_steps: int = 3000):
+        """CVODES over a scaled time tau in [0, 1]: t = t0 + tau H, parameters (p, t0, H),
+        outputs at tau = k / n_out.  The work of the torques and of the ground forces are
+        quadratures outside the error test: in rolling modes the ground-force power is
+        rounding noise (force x ~1e-10 m/s drift) that would otherwise reject most steps."""
+        key = ("cvodes", mode, law.key(), n_out, max_steps)
         if key[2] is not None and key in self._cache:
             return self._cache[key]
-        tau, xs = ca.SX.sym("tau"), ca.SX.sym("xs", 15)
+        tau, x = ca.SX.sym("tau"), ca.SX.sym("x", 13)
         pp = ca.SX.sym("pp", self.np + 2)
         p, t0, H = pp[:self.np], pp[self.np], pp[self.np + 1]
         t = t0 + tau * H
-        u = law.expression(t, xs[:13])
-        xdot = self._xdot(mode, xs[:13], u, p)
-        power = self.model.function(f"{mode}_power")(xs[:13], u, p)
-        ode = H * ca.vertcat(xdot, power)
+        u = law.expression(t, x)
+        xdot = self._xdot(mode, x, u, p)
+        power = self.model.function(f"{mode}_power")(x, u, p)
         grid = [k / n_out for k in range(1, n_out + 1)]
-        opts = {"abstol": self.options.atol, "reltol": self.options.rtol, "max_num_steps": 5000, "disable_internal_warnings": True,
-                **self._method_options,
-                "print_stats": False, "show_eval_warnings": False}
-        intg = ca.integrator(f"I_{mode}", "cvodes", {"x": xs, "p": pp, "t": tau, "ode": ode}, 0.0, grid, opts)
+        opts = {"abstol": self.options.atol, "reltol": self.options.rtol, "max_num_steps": max_steps,
+                **self._method_options, "quad_err_con": False,
+                "print_stats": False, "show_eval_warnings": False, "disable_internal_warnings": True}
+        if self.options.jit:
+            opts.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}})
+        intg = ca.integrator(f"I_{mode}", "cvodes", {"x": x, "p": pp, "t": tau, "ode": H * xdot, "quad": H * power},
+                             0.0, grid, opts)
         if key[2] is not None:
             self._cache[key] = intg
         return intg
@@ -275,12 +282,10 @@ class Simulator:
         order = sorted(self.modes, key=lambda m: -len(self.modes[m].stuck_rows))
         best = None
         for m in order:
+            if best is not None and len(self.modes[m].stuck_rows) < len(self.modes[best[0]].stuck_rows):
+                break  # a mode holding more contacts is consistent
             c = self._candidate(m, from_mode, law, t, xs, p)
-            if c is None:
-                continue
-            if best is None or len(self.modes[m].stuck_rows) > len(self.modes[best[0]].stuck_rows):
-                best = (m, *c)
-            elif len(self.modes[m].stuck_rows) == len(self.modes[best[0]].stuck_rows) and c[1] > best[2]:
+            if c is not None and (best is None or c[1] > best[2]):  # ties: the larger friction margin
                 best = (m, *c)
         if best is None:
             # Degenerate instants (two wheels reaching their limits together, as in straight
@@ -382,21 +387,26 @@ class Simulator:
         bad = np.nonzero(np.any(vals < 0, axis=1))[0]
         return int(bad[0]) if len(bad) else None
 
-    def _integrate(self, mode, law, t0, xs0, H, n_out, p):
-        intg = self._integrator(mode, law, n_out)
+    def _integrate(self, mode, law, t0, xs0, H, n_out, p, max_steps=3000):
+        """States (x, W_torque, W_friction) at the n_out output times, shape (15, n_out)."""
+        intg = self._integrator(mode, law, n_out, max_steps)
         try:
-            r = intg(x0=xs0, p=np.r_[p, t0, H])
+            r = intg(x0=xs0[:13], p=np.r_[p, t0, H])
         except RuntimeError as exc:
             raise SimulationError(f"CVODES failed in mode {mode} on [{t0:.9g}, {t0 + H:.9g}] s: "
                                   f"{str(exc).strip().splitlines()[-1]}") from None
-        xf = np.array(r["xf"])
-        if not np.all(np.isfinite(xf)):
+        X = np.vstack([np.array(r["xf"]), np.array(r["qf"]) + np.reshape(xs0[13:], (2, 1))])
+        if not np.all(np.isfinite(X)):
             raise SimulationError(f"non-finite state in mode {mode} on [{t0:.9g}, {t0 + H:.9g}] s")
-        return xf
+        return X
 
     def _segment_cvodes(self, mode, law, t, xs, t_end, p, rec, n_chunk=None):
         o = self.options
-        n = n_chunk or o.chunk
+        # Chunks grow (x4) while nothing happens, up to max_chunk points: every CVODES call
+        # restarts its step-size history, so long quiet stretches want few calls.
+        n = n_chunk or min(o.max_chunk, o.chunk * 4 ** min(rec.quiet_chunks, 8))
+        if self.modes[mode].sliding:
+            n = min(n, 20)  # CVODES stalls where a slip passes zero: keep failed calls short
         H = min(n * o.dt_output, t_end - t, self._time_to_stick(mode, law, t, xs, p))
         n_out = max(1, min(n, int(round(H / o.dt_output))))
         try:
@@ -417,14 +427,17 @@ class Simulator:
             rec.add(mode, t_ev, x_ev)
             return t_ev, x_ev, (kind, label)
         times = t + H * np.arange(1, n_out + 1) / n_out
-        samples = rec.evaluate(mode, times, X)
-        self._check_torques(law, times, samples["u"])
-        k = self._first_crossing(mode, samples["guard"])
+        values = rec.evaluate(mode, times, X)
+        guards, u = rec.split(mode, values)
+        self._check_torques(law, times, u)
+        k = self._first_crossing(mode, guards)
         if k is None:
-            rec.extend(mode, times, X, samples)
+            rec.extend(mode, times, X, values)
+            rec.quiet_chunks += 1
             return times[-1], X[:, -1], ("none", "")
+        rec.quiet_chunks = 0
         # keep the samples before the crossing, then locate it in (t_a, t_b]
-        rec.extend(mode, times[:k], X[:, :k], {key: v[:k] for key, v in samples.items()})
+        rec.extend(mode, times[:k], X[:, :k], values[:, :k])
         t_a, x_a = (t, xs) if k == 0 else (times[k - 1], X[:, k - 1])
         t_ev, x_ev, label, kind = self._locate(mode, law, t_a, x_a, times[k], p)
         rec.add(mode, t_ev, x_ev)
@@ -462,7 +475,8 @@ class Simulator:
         state if the integrator cannot reach t (treated as past the crossing)."""
         if t > t_a:
             try:
-                x = self._integrate(mode, law, t_a, x_a, t - t_a, 1, p)[:, 0]
+                # (short refinement intervals need few steps: fail fast past a zero slip)
+                x = self._integrate(mode, law, t_a, x_a, t - t_a, 1, p, max_steps=400)[:, 0]
             except SimulationError:
                 return -math.inf, None, "integrator failure"
         else:
@@ -541,8 +555,7 @@ class Simulator:
         t_stop = sol.t[-1]
         keep = t_eval[t_eval < t_stop - 1e-12] if sol.status == 1 else t_eval
         if len(keep):
-            X = sol.sol(keep)
-            rec.extend(mode, keep, X, rec.evaluate(mode, keep, X))
+            rec.extend(mode, keep, sol.sol(keep))
         if sol.status == 1:
             j = next(j for j, te in enumerate(sol.t_events) if len(te))
             label = info.guard_labels[idx[j]]
@@ -553,46 +566,65 @@ class Simulator:
         return t_stop, sol.y[:, -1], ("none", "")
 
 
+RECORD_FIELDS = [k for k in SAMPLE_FIELDS if k != "work"]
+
+
 class _Recorder:
-    """Collects samples; outputs are evaluated in one mapped call per chunk."""
+    """Collects the samples of a run: one mapped call per chunk evaluates the switching
+    functions together with the forces, loads and powers that the results report."""
 
     def __init__(self, sim: Simulator, law, p):
         self.sim, self.law, self.p = sim, law, p
-        self.t, self.x, self.mode = [], [], []
-        self.data = {k: [] for k in SAMPLE_FIELDS}
-        self._maps = {}
+        self.t, self.X, self.mode, self.values = [], [], [], []
+        self.quiet_chunks = 0
+        self.rows = [len(SAMPLE_FIELDS[k]) for k in RECORD_FIELDS]
+
+    def _mapped(self, mode, n):
+        sim, law = self.sim, self.law
+        key = ("record", mode, law.key(), n)
+        f = sim._cache.get(key) if key[2] is not None else None
+        if f is None:
+            t, x, p, u, xdot, o = sim._symbolic(mode, law)
+            fields = [u if k == "u" else sim._energy(x, p) if k == "kinetic_energy" else o[k] for k in RECORD_FIELDS]
+            base = ca.Function("record", [t, x, p], [ca.vertcat(o["guard"], *fields)])
+            f = base.map(n) if n > 1 else base
+            if key[2] is not None:
+                sim._cache[key] = f
+        return f
 
     def evaluate(self, mode, times, X):
-        n = len(times)
-        if n == 0:
-            return {k: np.zeros((0, 1)) for k in ("guard",)}
-        key = (mode, n)
-        if key not in self._maps:
-            self._maps[key] = self.sim._sample_function(mode, self.law).map(n)
-        r = self._maps[key].call({"t": np.reshape(times, (1, -1)), "x": X, "p": self.p})
-        return {k: np.array(v).T for k, v in r.items()}
+        """All recorded values at the samples, shape (k, n); the guards are the first rows."""
+        f = self._mapped(mode, len(times))
+        return np.array(f(np.reshape(times, (1, -1)), X[:13], self.p)).reshape(-1, len(times))
 
-    def extend(self, mode, times, X, samples):
-        n = len(times)
-        if n == 0:
-            return
-        self.t.extend(times)
-        self.x.append(X[:13].T)
-        self.mode.extend([mode] * n)
-        for k in SAMPLE_FIELDS:
-            if k == "work":
-                self.data[k].append(X[13:15].T)
-            else:
-                self.data[k].append(samples[k])
+    def split(self, mode, values):
+        """(guards (n, k), torques (n, 2)) from evaluate's values."""
+        ng = len(self.sim.modes[mode].guard_labels)
+        return values[:ng].T, values[ng:ng + 2].T
+
+    def extend(self, mode, times, X, values=None):
+        if len(times):
+            X = np.asarray(X)
+            if values is None:
+                values = self.evaluate(mode, times, X)
+            ng = len(self.sim.modes[mode].guard_labels)
+            self.t.extend(times)
+            self.X.append(X)
+            self.values.append(values[ng:])
+            self.mode.extend([mode] * len(times))
 
     def add(self, mode, t, xs):
-        xs = np.asarray(xs).reshape(-1, 1)
-        self.extend(mode, [t], xs, self.evaluate(mode, [t], xs))
+        self.extend(mode, [t], np.asarray(xs).reshape(-1, 1))
 
     def results(self, switches, status, message, params, description) -> Results:
-        data = {k: np.vstack(v) for k, v in self.data.items()}
-        return Results(np.array(self.t), np.vstack(self.x), np.array(self.mode), data, switches, status,
-                       message, params, description)
+        t, X, V = np.array(self.t), np.hstack(self.X), np.hstack(self.values)
+        data, r0 = {"work": X[13:15].T.copy()}, 0
+        for k, n in zip(RECORD_FIELDS, self.rows):
+            data[k] = V[r0:r0 + n].T.copy()
+            r0 += n
+        data = {k: data[k] for k in SAMPLE_FIELDS}
+        return Results(t, X[:13].T.copy(), np.array(self.mode), data, switches, status, message, params,
+                       description)
 
 
 def simulate(model: Model | str = "paper", x0=None, torques=(0.0, 0.0), t_end: float = 10.0, p=None,
