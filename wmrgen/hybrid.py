@@ -21,7 +21,10 @@ force it would need to stick, so the Coulomb direction is defined.
 
 Two integration routes share this logic: "cvodes" (CasADi's CVODES over an output
 grid, guards sampled on the grid and then refined) and "scipy" (solve_ivp with
-terminal events on the same guards), so switching times can be cross-checked.
+terminal events on the same guards), so switching times can be cross-checked.  A
+third, "c", runs each segment in compiled C (wmrgen.cbackend: DOP853 with dense
+output, samples and event location in C) for the Constant and Sinusoid torque laws;
+segments with any other law take the CVODES route.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ import numpy as np
 from .errors import InputError, WmrgenError
 from .model import Model
 from .results import SAMPLE_FIELDS, Results, Switch
-from .torques import TorqueLaw, as_torque_law
+from .torques import Constant, Sinusoid, TorqueLaw, as_torque_law
 from .validate import scalar, vector
 
 ROW_NAMES = ("right longitudinal", "left longitudinal", "lateral")
@@ -70,7 +73,7 @@ class Options:
     v_seed: float = 1e-5         # seed slip speed of a contact that starts to slide [m/s]
     max_switches: int = 200      # more switches than this stops the run with a warning
     stabilization: float = 50.0  # rate [1/s] pulling integration drift back onto the rolling constraints
-    integrator: str = "cvodes"   # "cvodes" or "scipy"
+    integrator: str = "cvodes"   # "cvodes", "scipy" or "c" (compiled DOP853 segments, wmrgen.cbackend)
     scipy_method: str = "DOP853"
     progress: bool = False
 
@@ -83,8 +86,8 @@ class Options:
                 raise InputError(f"option {name} must be a positive integer, got {getattr(self, name)!r}")
         if not (isinstance(self.max_switches, int) and self.max_switches >= 0):
             raise InputError(f"option max_switches must be a non-negative integer, got {self.max_switches!r}")
-        if self.integrator not in ("cvodes", "scipy"):
-            raise InputError(f"option integrator must be 'cvodes' or 'scipy', got {self.integrator!r}")
+        if self.integrator not in ("cvodes", "scipy", "c"):
+            raise InputError(f"option integrator must be 'cvodes', 'scipy' or 'c', got {self.integrator!r}")
         if self.v_seed <= self.v_stick:
             raise InputError(f"option v_seed ({self.v_seed}) must exceed v_stick ({self.v_stick})")
         return self
@@ -335,7 +338,7 @@ class Simulator:
         t, switches, status, message = 0.0, [], "completed", ""
         started, last_report = _time.perf_counter(), 0.0
         while t < t_end * (1 - 1e-14):
-            seg = self._segment_cvodes if o.integrator == "cvodes" else self._segment_scipy
+            seg = {"cvodes": self._segment_cvodes, "scipy": self._segment_scipy, "c": self._segment_c}[o.integrator]
             t_new, xs_new, event = seg(mode, law, t, xs, t_end, p, rec)
             t, xs = t_new, xs_new
             if o.progress and _time.perf_counter() - last_report > 0.5:
@@ -564,6 +567,56 @@ class Simulator:
             kind = "tip" if idx[j] in info.tip_guards else "switch"
             return t_stop, x_ev, (kind, label)
         return t_stop, sol.y[:, -1], ("none", "")
+
+    # ---- one segment, compiled route (wmrgen.cbackend) -------------------------------
+    def _segment_c(self, mode, law, t, xs, t_end, p, rec):
+        """The whole segment in C: DOP853 with dense output on the scipy route's output
+        grid, the recorded outputs at the samples, and the first guard crossing located
+        on the dense output (Illinois, to event_tol).  Torque laws other than Constant
+        and Sinusoid have no C form: those segments take the CVODES route."""
+        from . import cbackend  # builds the library on first use (needs a C compiler)
+
+        o = self.options
+        c_law = _c_torque_law(law)
+        if c_law is None:
+            return self._segment_cvodes(mode, law, t, xs, t_end, p, rec)
+        if ("c", "backend") not in self._cache:
+            self._cache[("c", "backend")] = cbackend.load(self.model)
+        key = ("c", mode)
+        if key not in self._cache:
+            m = self.modes[mode]
+            idx = list(m.exit_guards) + list(m.tip_guards)
+            self._cache[key] = (
+                np.array([1.0 if k in m.stuck_rows else 0.0 for k in range(3)]),
+                np.array(idx, dtype=np.intc),
+                np.array([o.v_stick if m.guard_labels[k].startswith("speed_") else 0.0 for k in idx]),
+                np.array([1 if k in m.tip_guards else 0 for k in idx], dtype=np.intc), idx)
+        backend = self._cache[("c", "backend")]
+        select, checks, offsets, tips, idx = self._cache[key]
+        n_left = max(1, int(math.ceil((t_end - t) / o.dt_output - 1e-9)))
+        grid = np.minimum(t + o.dt_output * np.arange(1, n_left + 1), t_end)
+        status, seg = backend.segment(mode, np.ascontiguousarray(p, dtype=float), c_law, select, checks, offsets,
+                                      tips, t, xs, grid, o.rtol, o.atol, o.stabilization, o.event_tol)
+        rec.extend(mode, seg.t.tolist(), seg.X, seg.values)  # (a list: the recorder keeps Python floats)
+        if status < 0:
+            raise SimulationError(f"the C integrator failed in mode {mode} after t = "
+                                  f"{seg.t[-1] if len(seg.t) else t:.9g} s: "
+                                  f"{cbackend.STATUS.get(status, status)}")
+        if seg.kind == "none":
+            return seg.t_end, seg.x_end, ("none", "")
+        rec.extend(mode, [seg.t_end], seg.x_end.reshape(-1, 1), seg.v_end.reshape(-1, 1))
+        return seg.t_end, seg.x_end, (seg.kind, self.modes[mode].guard_labels[idx[seg.guard]])
+
+
+def _c_torque_law(law):
+    """(offset_r, offset_l, amplitude_r, amplitude_l, omega, phase_r, phase_l) of a
+    Constant or Sinusoid law, None for any other law."""
+    if type(law) is Constant:
+        return np.array([law.T_r, law.T_l, 0.0, 0.0, 0.0, 0.0, 0.0], dtype=float)
+    if type(law) is Sinusoid:
+        a, ph, off = (law._pair(v) for v in (law.amplitude, law.phase, law.offset))
+        return np.array([off[0], off[1], a[0], a[1], law.omega, ph[0], ph[1]], dtype=float)
+    return None
 
 
 RECORD_FIELDS = [k for k in SAMPLE_FIELDS if k != "work"]
