@@ -220,9 +220,24 @@ class Simulator:
         k = WHEEL_ROW[wheel]
         return math.hypot(s[k], s[LATERAL]) if lateral_slides else abs(s[k])
 
+    _PROBE = ("guard", "xdot", "power", "traction")
+
     def _outputs(self, mode, law, t, xs, p):
-        f = self._sample_function(mode, law)
-        return {k: np.array(v).ravel() for k, v in f.call({"t": t, "x": xs, "p": p}).items()}
+        """guard, xdot, power and traction at one (t, xs): one call, one conversion."""
+        key = ("probe", mode, law.key())
+        f = self._cache.get(key) if key[2] is not None else None
+        if f is None:
+            g = self._sample_function(mode, law)
+            t_, x_, p_ = ca.SX.sym("t"), ca.SX.sym("x", 15), ca.SX.sym("p", self.np)
+            o = g.call({"t": t_, "x": x_, "p": p_})
+            f = ca.Function("probe", [t_, x_, p_], [ca.vertcat(*[o[k] for k in self._PROBE])])
+            sizes = [o[k].numel() for k in self._PROBE]
+            f = (f, np.cumsum([0] + sizes))
+            if key[2] is not None:
+                self._cache[key] = f
+        fn, edges = f
+        v = np.array(fn(t, xs, p)).ravel()
+        return {k: v[edges[i]:edges[i + 1]] for i, k in enumerate(self._PROBE)}
 
     def _candidate(self, mode: str, from_mode: str, law, t, xs, p, look_ahead=True):
         """Try to enter `mode` at (t, xs).  Returns (xs_new, min_margin) or None."""

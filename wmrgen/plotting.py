@@ -16,8 +16,8 @@ MODE_COLORS = {"noslip": "tab:green", "slip_r": "tab:orange", "slip_l": "tab:pur
 
 def _pyplot():
     try:
-        import matplotlib
-        matplotlib.use("Agg")
+        # (no matplotlib.use(): the default picks Agg on a headless machine and keeps a
+        # notebook's inline backend)
         import matplotlib.pyplot as plt
     except ImportError:
         raise WmrgenError("plots need matplotlib: pip install 'wmrgen[plot]'") from None
