@@ -12,3 +12,6 @@ from .results import Results, Switch  # noqa: E402,F401
 from .cases import CASES, run_case  # noqa: E402,F401
 from .torques import Constant, Expression, Sinusoid, TorqueLaw  # noqa: E402,F401
 from .ocp import export_model  # noqa: E402,F401
+from .piecewise import PiecewiseConstant  # noqa: E402,F401
+from .estimation import MEASUREMENT_LABELS, SlipEKF, friction_lower_bound, measurement  # noqa: E402,F401
+from .cbuild import CBuildError, CLibrary  # noqa: E402,F401

@@ -1,0 +1,330 @@
+"""State and friction estimation from wheel encoders and an IMU (extended Kalman filter).
+
+Sensors (``MEASUREMENT_LABELS``): the two wheel-encoder speeds thetadot_r,
+thetadot_l [rad/s], the gyro's yaw rate phidot [rad/s], and the accelerometer's
+body-frame acceleration of the reference point C, (a_lon, a_lat) [m/s^2]: the
+world acceleration (xddot_c, yddot_c) of the mode's right-hand side rotated into
+the body frame (planar motion; the IMU sits at C, gravity is vertical).
+
+``SlipEKF`` estimates the 13 states and chosen parameters (by default the
+friction coefficient(s) mu) with the generated Jacobians (``Model.linearize``:
+df/dx and df/dp).  The contact mode is unknown to the filter: each step it
+predicts with every mode, scores the innovation of each (Gaussian
+log-likelihood, slip modes penalised by ``slip_penalty``), and updates with the
+most likely one; that choice is its slip detection.  Each hypothesis starts from
+the estimate mapped into its mode as the hybrid simulator does on a switch
+(generated ``velocity_reset``): rolling rows are projected onto zero slip in the
+mass metric, and a sliding wheel whose slip speed is below ``v_seed`` gets a slip
+of ``v_seed`` along the friction force it would need to roll, so that the
+direction of its Coulomb force is defined.
+
+What the data can say about mu depends on the mode.  While both wheels roll, the
+motion and the contact forces do not depend on mu (df/dmu = 0 in mode noslip):
+mu is not observable, its variance only grows by the random walk, and rolling
+proves only mu >= (friction used) / (normal load) -- ``friction_lower_bound``.
+While a wheel slides its traction is mu N, and mu is observable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .errors import InputError
+from .model import Model
+from .results import Results
+from .validate import scalar, vector
+
+MEASUREMENT_LABELS = ("thetadot_r", "thetadot_l", "phidot", "a_lon", "a_lat")
+
+
+def measurement(model: Model, mode: str, x, u, p, jacobians: bool = False):
+    """The sensor values y (MEASUREMENT_LABELS) of state x under torques u in a mode.
+
+    With jacobians=True returns (y, H_x, H_p): dy/dx (5 x 13) and dy/dp (5 x n_p),
+    from the generated Jacobians of the mode's right-hand side."""
+    x = vector(x, "x", model.state_labels)
+    i = {n: model.state_labels.index(n) for n in ("phi", "xdot_c", "ydot_c", *MEASUREMENT_LABELS[:3])}
+    acc_rows = [i["xdot_c"], i["ydot_c"]]  # rows of xdot holding (xddot_c, yddot_c)
+    xdot = model.rhs(mode, x, u, p)
+    c, s = np.cos(x[i["phi"]]), np.sin(x[i["phi"]])
+    Rt = np.array([[c, s], [-s, c]])  # world -> body
+    y = np.r_[[x[i[n]] for n in MEASUREMENT_LABELS[:3]], Rt @ xdot[acc_rows]]
+    if not jacobians:
+        return y
+    A, _, P = model.linearize(mode, x, u, p)
+    Hx = np.zeros((5, len(x)))
+    for k, name in enumerate(MEASUREMENT_LABELS[:3]):
+        Hx[k, i[name]] = 1.0
+    Hx[3:5] = Rt @ A[acc_rows]
+    Hx[3:5, i["phi"]] += np.array([[-s, c], [-c, -s]]) @ xdot[acc_rows]  # d(R^T)/dphi (xddot, yddot)
+    Hp = np.zeros((5, P.shape[1]))
+    Hp[3:5] = Rt @ P[acc_rows]
+    return y, Hx, Hp
+
+
+def friction_lower_bound(model: Model, x, u, p, per_wheel: bool = False):
+    """What rolling proves about the friction: the friction each wheel uses per unit
+    normal load, |F_i| / N_i, of the no-slip forces at (x, u).  These forces do not
+    depend on mu, so while both wheels roll mu_i >= |F_i| / N_i, and nothing more is
+    known.  Returns the larger of the two (the bound on a shared mu), or with
+    per_wheel=True the pair (right, left) (the bounds on mu_r, mu_l)."""
+    out = model.outputs("noslip", x, u, p)
+    f, N = out["friction"], out["normal_load"]
+    pair = (float(f[0] / N[0]), float(f[2] / N[1]))
+    return pair if per_wheel else max(pair)
+
+
+@dataclass
+class Sampled:
+    """A run on a uniform grid: states by linear interpolation, the mode of the
+    interval each time lies in, the torques, and the state derivative of that mode."""
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    mode: np.ndarray
+    xdot: np.ndarray
+
+
+def resample(model: Model, res: Results, times, p) -> Sampled:
+    """Samples of a hybrid run at the given times (e.g. a sensor's clock)."""
+    times = np.asarray(times, dtype=float).ravel()
+    if times.size == 0 or times.min() < res.t[0] - 1e-12 or times.max() > res.t[-1] + 1e-12:
+        raise InputError(f"resample: times must lie in the run's span [{res.t[0]:g}, {res.t[-1]:g}] s")
+    # A switch is stored as two samples at one time; keep the later (post-reset) one.
+    keep = np.r_[np.diff(res.t) > 0, True]
+    t, X, U, M = res.t[keep], res.x[keep], res.u[keep], res.mode[keep]
+    x = np.column_stack([np.interp(times, t, X[:, j]) for j in range(X.shape[1])])
+    u = np.column_stack([np.interp(times, t, U[:, j]) for j in range(U.shape[1])])
+    idx = np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 1)
+    mode = M[idx]
+    xdot = np.zeros_like(x)
+    for m in np.unique(mode):
+        sel = mode == m
+        xdot[sel] = np.atleast_2d(model.rhs(str(m), x[sel], u[sel], p))
+    return Sampled(times, x, u, mode, xdot)
+
+
+def sensor_values(model: Model, s: Sampled) -> np.ndarray:
+    """Noise-free sensor values (MEASUREMENT_LABELS) of resampled truth, (N, 5)."""
+    i = {n: model.state_labels.index(n) for n in ("phi", "xdot_c", "ydot_c", *MEASUREMENT_LABELS[:3])}
+    c, si = np.cos(s.x[:, i["phi"]]), np.sin(s.x[:, i["phi"]])
+    ax, ay = s.xdot[:, i["xdot_c"]], s.xdot[:, i["ydot_c"]]
+    return np.column_stack([*(s.x[:, i[n]] for n in MEASUREMENT_LABELS[:3]), c * ax + si * ay, -si * ax + c * ay])
+
+
+@dataclass
+class StepInfo:
+    """What one filter step decided: the mode it updated with (its slip detection), the
+    score (log-likelihood, slip modes after the penalty) of every mode it could evaluate,
+    and the innovation (measured minus predicted sensor values) of the chosen mode."""
+
+    mode: str
+    log_likelihood: dict
+    innovation: np.ndarray
+
+
+@dataclass
+class SlipEKF:
+    """Extended Kalman filter on (x, theta), theta = the estimated parameters.
+
+    model: the generated model; p: the parameter vector (the entries named in
+    ``estimate`` are starting guesses); x0, P0x: initial state and its covariance
+    (13 x 13, or a vector of variances); P0_param: initial variances of the
+    estimated parameters; q_state: process-noise variances per second of the 13
+    states (covering model and discretization error); q_param: random-walk
+    variances per second of the parameters (how fast mu may change); r: sensor
+    noise variances (MEASUREMENT_LABELS); slip_penalty: log-likelihood a slip mode
+    must win by before it is chosen over rolling; v_seed [m/s]: seed slip speed of a
+    wheel that starts to slide; cap_at_onset: a slip hypothesis entered from rolling
+    uses at most the friction the sliding wheel used while rolling (a wheel starts to
+    slide because it needs more than mu N, so its mu is at most |F|/N at that moment;
+    without this, a friction estimate far above the truth makes every slip hypothesis
+    predict far too much traction and delays the detection); modes: the hypotheses.
+
+    Prediction is explicit Euler over dt with Jacobian I + dt [A, P; 0, 0]."""
+
+    model: Model
+    p: np.ndarray
+    x0: np.ndarray
+    P0x: np.ndarray
+    P0_param: np.ndarray
+    q_state: np.ndarray
+    q_param: np.ndarray
+    r: np.ndarray
+    estimate: tuple = ("mu",)
+    slip_penalty: float = 3.0
+    v_seed: float = 1e-3
+    cap_at_onset: bool = True
+    modes: tuple | None = None
+    x: np.ndarray = field(init=False)
+    P: np.ndarray = field(init=False)
+    mode: str = field(init=False, default="noslip")
+
+    def __post_init__(self):
+        m = self.model
+        nx = len(m.state_labels)
+        self.p = m.check_parameters(self.p).copy()
+        self.modes = tuple(self.modes or m.modes)
+        for mode in self.modes:
+            if mode not in m.modes:
+                raise InputError(f"unknown mode {mode!r}; modes: {', '.join(m.modes)}")
+        names = []
+        for e in self.estimate:
+            hits = [n for n in m.parameter_names if n == e or (n.rsplit("_", 1)[0] == e and n.endswith(("_r", "_l"))
+                                                              and e not in m.parameter_names)]
+            if not hits:
+                raise InputError(f"cannot estimate {e!r}: parameters are {', '.join(m.parameter_names)}")
+            names += hits
+        self.param_names = tuple(names)
+        self.param_index = [m.parameter_names.index(n) for n in names]
+        nth = len(names)
+        self.x = np.r_[vector(self.x0, "x0", m.state_labels), self.p[self.param_index]]
+        P0x = np.asarray(self.P0x, dtype=float)
+        P0x = np.diag(P0x) if P0x.ndim == 1 else P0x
+        self.P = np.zeros((nx + nth, nx + nth))
+        self.P[:nx, :nx] = P0x
+        self.P[nx:, nx:] = np.diag(np.broadcast_to(np.asarray(self.P0_param, dtype=float), (nth,)))
+        self.Qc = np.diag(np.r_[np.broadcast_to(np.asarray(self.q_state, float), (nx,)),
+                                np.broadcast_to(np.asarray(self.q_param, float), (nth,))])
+        self.R = np.diag(np.broadcast_to(np.asarray(self.r, dtype=float), (len(MEASUREMENT_LABELS),)))
+        scalar(self.slip_penalty, "slip_penalty")
+        scalar(self.v_seed, "v_seed", minimum=0, exclusive=True)
+        self._sticking = {k: tuple(v["sticking"]) for k, v in m.manifest["modes"].items()}
+        reset = m.function("velocity_reset")
+        xs, sel, tgt, ps = (ca.SX.sym(n, reset.size1_in(i)) for i, n in enumerate(reset.name_in()))
+        x_new = reset(xs, sel, tgt, ps)[0]
+        self._reset = ca.Function("reset", [xs, sel, tgt, ps], [x_new, ca.jacobian(x_new, xs)])
+
+    # --- the parts ------------------------------------------------------------------
+    @property
+    def state(self) -> np.ndarray:
+        return self.x[:len(self.model.state_labels)]
+
+    @property
+    def parameters(self) -> np.ndarray:
+        """The full parameter vector with the current estimates."""
+        p = self.p.copy()
+        p[self.param_index] = self.x[len(self.model.state_labels):]
+        return p
+
+    @property
+    def param_std(self) -> np.ndarray:
+        nx = len(self.model.state_labels)
+        return np.sqrt(np.diag(self.P)[nx:])
+
+    def _valid_parameters(self, theta):
+        """The parameter vector with theta, friction kept in the model's valid range
+        (mu >= 0, and mu h / b < 1, beyond which the robot would tip before sliding)."""
+        p = self.p.copy()
+        p[self.param_index] = theta
+        d = dict(zip(self.model.parameter_names, p))
+        top = 0.99 * d["b"] / d["h"] if d["h"] > 0 else np.inf
+        for k, name in zip(self.param_index, self.param_names):
+            if name.split("_")[0] == "mu":
+                p[k] = min(max(p[k], 0.0), top)
+        return self.model.check_parameters(p)
+
+    def enter(self, mode, x, u, p):
+        """x mapped into a mode, and the Jacobian of the map (see the module doc)."""
+        stick = self._sticking[mode]
+        slip = self.model.slip_velocities(x, p)  # delta_r_dot, delta_l_dot, zeta_dot
+        select, target = np.zeros(3), np.zeros(3)
+        need = None  # the contact forces rolling would need: (F_LoR, F_LoL, F_La)
+
+        def seed(k, sign):
+            nonlocal need
+            if need is None:
+                need = self.model.outputs("noslip", x, u, p)["contact_force"]
+            # slip along the force: F_Lo ~ +delta_dot, F_La ~ -zeta_dot (eqs. 19-21, 25)
+            select[k], target[k] = 1.0, sign * self.v_seed * (1.0 if need[k] >= 0 else -1.0)
+
+        for k, wheel in enumerate(("right", "left")):
+            if wheel in stick:
+                select[k] = 1.0
+            elif abs(slip[k]) < self.v_seed:
+                seed(k, 1.0)
+        if stick:
+            select[2] = 1.0  # a rolling wheel holds the shared lateral slip at zero
+        elif abs(slip[2]) < self.v_seed:
+            seed(2, -1.0)
+        if not select.any():
+            return x, np.eye(len(x))
+        x_new, J = self._reset(x, select, target, p)
+        return np.array(x_new).ravel(), np.array(J)
+
+    def _onset_cap(self, mode, used, theta):
+        """A wheel that starts to slide needs more friction than it has: entering a slip
+        hypothesis from rolling, the friction of its sliding wheels is at most what they
+        use rolling (used: |F_i| / N_i of the no-slip forces, per wheel)."""
+        if used is None or mode == "noslip":
+            return theta
+        sliding = [w for w in ("right", "left") if w not in self._sticking[mode]]
+        theta = theta.copy()
+        for j, name in enumerate(self.param_names):
+            wheels = {"mu": sliding, "mu_r": [w for w in sliding if w == "right"],
+                      "mu_l": [w for w in sliding if w == "left"]}.get(name, [])
+            if wheels:
+                theta[j] = min(theta[j], max(used[w] for w in wheels))
+        return theta
+
+    def _predict(self, mode, u, dt, used=None):
+        nx = len(self.model.state_labels)
+        theta = self._onset_cap(mode, used, self.x[nx:])
+        p = self._valid_parameters(theta)
+        xs, J = self.enter(mode, self.x[:nx], u, p)
+        f = self.model.rhs(mode, xs, u, p)
+        A, _, Pp = self.model.linearize(mode, xs, u, p)
+        n = len(self.x)
+        F = np.eye(n)
+        F[:nx, :nx] = (np.eye(nx) + dt * A) @ J
+        F[:nx, nx:] = dt * Pp[:, self.param_index]
+        x_pred = np.r_[xs + dt * f, theta]
+        P_pred = F @ self.P @ F.T + self.Qc * dt
+        return x_pred, P_pred
+
+    def step(self, u, y, dt: float) -> StepInfo:
+        """One predict/update cycle with the torques u applied over dt and the
+        sensor values y at the end of the step."""
+        nx = len(self.model.state_labels)
+        u = vector(u, "u", self.model.input_labels)
+        y = vector(y, "y", MEASUREMENT_LABELS)
+        dt = scalar(dt, "dt", minimum=0, exclusive=True)
+        best, scores, used = None, {}, None
+        if self.cap_at_onset and self.mode == "noslip":
+            used = dict(zip(("right", "left"), friction_lower_bound(
+                self.model, self.state, u, self._valid_parameters(self.x[nx:]), per_wheel=True)))
+        for mode in self.modes:
+            try:
+                x_pred, P_pred = self._predict(mode, u, dt, used)
+                p = self._valid_parameters(x_pred[nx:])
+                yh, Hx, Hp = measurement(self.model, mode, x_pred[:nx], u, p, jacobians=True)
+            except InputError:  # a mode that cannot be evaluated here (e.g. non-finite)
+                continue
+            H = np.hstack([Hx, Hp[:, self.param_index]])
+            nu = y - yh
+            S = H @ P_pred @ H.T + self.R
+            try:
+                L = np.linalg.cholesky(S)
+            except np.linalg.LinAlgError:
+                continue
+            z = np.linalg.solve(L, nu)
+            ll = -0.5 * float(z @ z) - float(np.log(np.diag(L)).sum())
+            if mode != "noslip":
+                ll -= self.slip_penalty
+            scores[mode] = ll
+            if best is None or ll > best[0]:
+                best = (ll, mode, x_pred, P_pred, H, nu, S)
+        if best is None:
+            raise InputError("no mode could be evaluated at the current estimate")
+        _, mode, x_pred, P_pred, H, nu, S = best
+        K = np.linalg.solve(S, H @ P_pred).T
+        self.x = x_pred + K @ nu
+        I_KH = np.eye(len(self.x)) - K @ H
+        self.P = I_KH @ P_pred @ I_KH.T + K @ self.R @ K.T  # Joseph form
+        self.x[nx:] = self._valid_parameters(self.x[nx:])[self.param_index]
+        self.mode = mode
+        return StepInfo(mode, scores, nu)
