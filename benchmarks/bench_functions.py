@@ -8,12 +8,19 @@ For one model (default: paper) it times, side by side in one run,
   * the slip-mode right-hand side            <prefix>_slip_rhs
   * the no-slip right-hand side              <prefix>_noslip_rhs
   * the no-slip outputs                      <prefix>_noslip_outputs
-    (the only generated C function that returns the no-slip constraint forces;
-    it also returns slip velocities, normal loads, traction, friction,
-    switching functions and power)
-  * "no-slip with its constraint forces"     <prefix>_noslip_rhs followed by
-                                             <prefix>_noslip_outputs, in one loop
-  * every Jacobian block                     <prefix>_{slip,noslip}_jac_{x,u,p}
+    (forces, loads, slip velocities, switching functions, power, and the
+    constraint forces)
+  * "no-slip with its constraint forces"     <prefix>_noslip_rhs_cf (xdot and the
+                                             constraint forces in one pass), and the
+                                             old route <prefix>_noslip_rhs followed by
+                                             <prefix>_noslip_outputs, in one loop;
+                                             also <prefix>_slip_{r,l}_rhs_cf
+  * the two stages of rhs_cf and jac_p       <prefix>_<name>_prepare(p, c) (once per
+                                             parameter set) and <prefix>_<name>_eval
+                                             (per state, c prepared in advance), and
+                                             both in one loop (p changing every call)
+  * every Jacobian block                     <prefix>_<mode>_jac_{x,u,p}, modes slip,
+                                             noslip, slip_r, slip_l
   * (extra rows) all three Jacobian blocks   jac_x + jac_u + jac_p, as
                                              wmrgen.Model.linearize needs them
 
@@ -34,17 +41,19 @@ in these implementations:
          wmrgen.Model.function, which checks it against the manifest), called
          from Python with numpy arrays: f(x, u, p).  For one Jacobian block the
          function is built from <mode>_jacobian.casadi exactly as derive/
-         builds the C function of that block (one output, cse=True).  An extra
-         column passes casadi.DM arguments converted beforehand: on this
-         CasADi, converting the three numpy arrays costs more than the call.
+         builds the C function of that block (one output, cse=True); for an
+         rhs_cf, one function combining <mode>_rhs and <mode>_constraint_forces
+         (cse=True).  An extra column passes casadi.DM arguments converted
+         beforehand: on this CasADi, converting the three numpy arrays costs more
+         than the call.  The two-stage functions exist in C only: '-' in (a), (b).
 
 Before timing, every implementation is evaluated at a few of the benchmark
 inputs and compared with CasADi, so a stale generated/ (derive/ changed since
 `wmrgen derive`) or a wrongly wired harness shows up as a warning.
 
 Usage:
-    python3 benchmarks/bench_functions.py            # full run (about 2 minutes, one core)
-    python3 benchmarks/bench_functions.py --quick    # short smoke run (about 20 s; noisy)
+    python3 benchmarks/bench_functions.py            # full run (about 4.5 minutes, one core)
+    python3 benchmarks/bench_functions.py --quick    # short smoke run (about 45 s; noisy)
     python3 benchmarks/bench_functions.py --model unequal_wheels
 """
 
@@ -90,10 +99,13 @@ N_CHECK = 8  # of which this many are used to cross-check the implementations
 class Part:
     """One call inside a timed row, in all three implementations."""
     c_name: str  # C function without prefix/suffix, a key of manifest["c_functions"]
-    mode: str  # derived Program it comes from: "slip" or "noslip"
+    mode: str  # derived Program it comes from: "slip", "noslip", "slip_r", "slip_l"
     outputs: list[str]  # program outputs the call returns (order of the C/CasADi outputs)
     jacobian: bool = False  # outputs are Jacobian blocks ("df_dx", ...) of xdot
-    casadi: str = ""  # CasADi function file (without .casadi); blocks are cut out of it
+    # CasADi reference: (function file without .casadi, output) per output, from the
+    # manifest's "reference" map; blocks and combinations are cut out of those files.
+    refs: tuple = ()
+    stage: str = ""  # "prepare" / "eval" for the two-stage Jacobians (C only), else ""
 
 
 @dataclass
@@ -106,8 +118,15 @@ class Row:
     fused: tuple[str, list[str]] | None = None
     timings: dict[str, float] = field(default_factory=dict)  # column -> ns per call
 
+    @property
+    def c_only(self) -> bool:
+        """Rows with a two-stage function have no (a)/(b) counterpart: their Python columns are '-'."""
+        return any(p.stage for p in self.parts)
+
 
 OUTPUT_ORDER = {}  # filled from the manifest: C function -> its output names, in order
+MODES = ("slip", "noslip", "slip_r", "slip_l")
+STICK_MODES = ("noslip", "slip_r", "slip_l")
 
 
 def build_rows(manifest: dict) -> list[Row]:
@@ -116,23 +135,40 @@ def build_rows(manifest: dict) -> list[Row]:
         OUTPUT_ORDER[name] = [o[0] for o in sig["outputs"]]
 
     def part(c_name, mode):
-        if c_name.endswith(("_jac_x", "_jac_u", "_jac_p")):
-            return Part(c_name, mode, OUTPUT_ORDER[c_name], True, f"{mode}_jacobian")
-        return Part(c_name, mode, OUTPUT_ORDER[c_name], False, c_name)
+        sig = cf[c_name]
+        refs = tuple((sig["reference"][o][0], sig["reference"][o][1]) for o in OUTPUT_ORDER[c_name]
+                     if o in sig["reference"])
+        jac = any(o.startswith("df_d") for o in OUTPUT_ORDER[c_name])
+        return Part(c_name, mode, OUTPUT_ORDER[c_name], jac, refs, sig.get("stage", ""))
 
+    no_cf = "no-slip with its constraint forces"
     rows = [
         Row("slip rhs", [part("slip_rhs", "slip")], TARGET_RHS, "slip rhs"),
         Row("noslip rhs", [part("noslip_rhs", "noslip")]),
         Row("noslip outputs (incl. constraint forces)", [part("noslip_outputs", "noslip")]),
-        Row("noslip rhs + outputs", [part("noslip_rhs", "noslip"), part("noslip_outputs", "noslip")],
-            TARGET_RHS, "no-slip with its constraint forces"),
+        Row("noslip rhs + outputs (separate calls)", [part("noslip_rhs", "noslip"), part("noslip_outputs", "noslip")],
+            TARGET_RHS, no_cf + ", two calls"),
+        Row("noslip rhs_cf", [part("noslip_rhs_cf", "noslip")], TARGET_RHS, no_cf),
+        Row("slip_r rhs_cf", [part("slip_r_rhs_cf", "slip_r")], TARGET_RHS, "same, slip_r"),
+        Row("slip_l rhs_cf", [part("slip_l_rhs_cf", "slip_l")], TARGET_RHS, "same, slip_l"),
     ]
-    for mode in ("slip", "noslip"):
+    for mode in STICK_MODES:
+        rows.append(Row(f"{mode} rhs_cf_eval (per state)", [part(f"{mode}_rhs_cf_eval", mode)], TARGET_RHS,
+                        ("same, " + mode if mode != "noslip" else no_cf) + ", per state"))
+    rows.append(Row("noslip rhs_cf_prepare (per p)", [part("noslip_rhs_cf_prepare", "noslip")]))
+    for mode in MODES:
         for k in ("x", "u", "p"):
             rows.append(Row(f"{mode} jac_{k}", [part(f"{mode}_jac_{k}", mode)], TARGET_JAC, "each Jacobian"))
+        rows.append(Row(f"{mode} jac_p_eval (per state)", [part(f"{mode}_jac_p_eval", mode)], TARGET_JAC,
+                        "each Jacobian, per state"))
+        rows.append(Row(f"{mode} jac_p_prepare (per p)", [part(f"{mode}_jac_p_prepare", mode)]))
+        rows.append(Row(f"{mode} jac_p_prepare + eval", [part(f"{mode}_jac_p_prepare", mode),
+                                                        part(f"{mode}_jac_p_eval", mode)], TARGET_JAC,
+                        "each Jacobian, p changing every call"))
     for mode in ("slip", "noslip"):
         rows.append(Row(f"{mode} jac_x + jac_u + jac_p", [part(f"{mode}_jac_{k}", mode) for k in "xup"],
                         fused=(f"{mode}_jacobian", ["df_dx", "df_du", "df_dp"])))
+        rows.append(Row(f"{mode} jac_x + jac_u + jac_p_eval", [part(f"{mode}_jac_{k}", mode) for k in ("x", "u", "p_eval")]))
     return rows
 
 
@@ -222,19 +258,26 @@ class Lambdified:
 
 # --- (b) CasADi ------------------------------------------------------------------
 
-def casadi_function(model: wmrgen.Model, file: str, outputs: list[str]) -> ca.Function:
-    """The generated CasADi function ``file`` with the outputs ``outputs``: the
-    function as saved if they are all its outputs, else a function of the same
-    SX graph restricted to them (how derive/pipeline.py cuts one Jacobian block
-    out of <mode>_jacobian for C)."""
-    f = model.function(file)
-    names = [f.name_out(i) for i in range(f.n_out())]
-    if names == outputs:
-        return f
-    sx_in = f.sx_in()
-    res = f.call(sx_in)
-    return ca.Function(f"{file}_{'_'.join(outputs)}", sx_in, [res[names.index(o)] for o in outputs],
-                       [f.name_in(k) for k in range(f.n_in())], outputs, {"cse": True})
+def casadi_function(model: wmrgen.Model, refs) -> ca.Function:
+    """The CasADi function with the outputs ``refs`` ((file, output) pairs): a
+    generated function as saved if refs are all its outputs in order, else a
+    function of the same SX graphs restricted to (or combining) them, built like
+    derive/pipeline.py builds the C functions (one Function, cse=True)."""
+    refs = list(refs)
+    files = list(dict.fromkeys(f for f, _ in refs))
+    first = model.function(files[0])
+    if len(files) == 1 and [first.name_out(i) for i in range(first.n_out())] == [o for _, o in refs]:
+        return first
+    sx_in = first.sx_in()
+    names_in = [first.name_in(k) for k in range(first.n_in())]
+    by_name = dict(zip(names_in, sx_in))
+    results = {}
+    for file in files:
+        f = model.function(file)
+        results[file] = f.call({f.name_in(k): by_name[f.name_in(k)] for k in range(f.n_in())})
+    outs = [o for _, o in refs]
+    return ca.Function("reference", sx_in, [results[f][o] for f, o in refs], names_in, outs,
+                       {"cse": True})
 
 
 # --- (C) the C harness -------------------------------------------------------------
@@ -267,6 +310,9 @@ static const real X[RING][NX] = {@X@};
 static const real U[RING][NU] = {@U@};
 static const real P[RING][NP] = {@P@};
 
+/* Constants of the two-stage functions, prepared once per input p (in main). */
+@CONSTANTS@
+
 /* Sink for the accumulated outputs: keeps every call observable. */
 volatile double bench_sink;
 
@@ -297,6 +343,7 @@ static int by_value(const void *a, const void *b)
 
 int main(int argc, char **argv)
 {
+    prepare_constants();
     if (argc > 1 && strcmp(argv[1], "check") == 0) {
         check();
         return 0;
@@ -343,8 +390,10 @@ def _c_array(rows: list[np.ndarray]) -> str:
     return ", ".join("{" + ", ".join(repr(float(v)) for v in r) + "}" for r in rows)
 
 
-def _c_call(prefix: str, c_name: str, sig: dict, bufs: list[str]) -> str:
-    args = {"x": "X[i]", "u": "U[i]", "p": "P[i]"}
+def _c_call(prefix: str, c_name: str, sig: dict, bufs: list[str], prepared: str | None = None) -> str:
+    """The call of one C function on ring input i; the constants c of an _eval come from
+    `prepared` (a buffer the same iteration filled) or from the table prepared in advance."""
+    args = {"x": "X[i]", "u": "U[i]", "p": "P[i]", "c": prepared or f"CST_{sig.get('prepare', '')}[i]"}
     ins = [args[n] for n, _ in sig["inputs"]]
     return f"FN({prefix}_{c_name})({', '.join(ins + bufs)});"
 
@@ -363,6 +412,7 @@ def harness_source(prefix: str, header: str, entries: list[tuple[str, list[str]]
             decl.append("real o_0_0[1];")
             body.append("bench_noop(X[i], U[i], P[i], o_0_0);")
             acc.append("o_0_0[0]")
+        prepared = {}  # prepare function -> its output buffer in this iteration
         for c, c_name in enumerate(calls):
             sig = cf[c_name]
             bufs = []
@@ -370,7 +420,9 @@ def harness_source(prefix: str, header: str, entries: list[tuple[str, list[str]]
                 buf = f"o_{c}_{o}"
                 decl.append(f"real {buf}[{rows * cols}]; /* {oname} */")
                 bufs.append(buf)
-            body.append(_c_call(prefix, c_name, sig, bufs))
+            if sig.get("stage") == "prepare":
+                prepared[c_name] = bufs[0]
+            body.append(_c_call(prefix, c_name, sig, bufs, prepared.get(sig.get("prepare", ""))))
             # Read one element of the first output of each call (a different one
             # each time): the calls are opaque (separate translation unit, no LTO),
             # so this is belt and braces against dead-code elimination.
@@ -413,8 +465,16 @@ def harness_source(prefix: str, header: str, entries: list[tuple[str, list[str]]
         check.append("        }")
         check.append("    }")
     check.append("}")
+    # Tables of prepared constants for the _eval functions, filled by prepare_constants().
+    tables, fill = [], []
+    for c_name in sorted({cf[c]["prepare"] for _, calls in entries for c in calls if "prepare" in cf[c]}):
+        nc = cf[c_name]["outputs"][0][1]
+        tables.append(f"static real CST_{c_name}[RING][{nc}];")
+        fill.append(f"    for (int i = 0; i < RING; i++) FN({prefix}_{c_name})(P[i], CST_{c_name}[i]);")
+    tables += ["", "static void prepare_constants(void)", "{", *fill, "}"]
     x, u, p = zip(*inputs)
     subst = {
+        "@CONSTANTS@": "\n".join(tables),
         "@HEADER@": header, "@RING@": str(RING), "@NX@": str(len(x[0])), "@NU@": str(len(u[0])),
         "@NP@": str(len(p[0])), "@X@": _c_array(x), "@U@": _c_array(u), "@P@": _c_array(p),
         "@LOOPS@": "\n\n".join(loops), "@LOOP_TABLE@": ", ".join(f"loop_{e}" for e in range(len(entries))),
@@ -572,13 +632,17 @@ def cross_check(rows: list[Row], casadi_fns: dict, lam: Lambdified, c_check: dic
     warnings = []
     parts = {p.c_name: p for r in rows for p in r.parts}
     for c_name, part in parts.items():
-        f = casadi_fns[(part.casadi, tuple(part.outputs))]
-        fl = lam.function(part.mode, part.outputs, part.jacobian, "numpy")
+        if not part.refs:
+            continue  # a _prepare stage: its constants are checked through the _eval that reads them
+        f = casadi_fns[part.refs]
+        fl = None if part.stage else lam.function(part.mode, part.outputs, part.jacobian, "numpy")
         worst = {"(a)": 0.0, **{b.column: 0.0 for b in builds}}
         for i in range(N_CHECK):
             # np.array of a DM keeps its shape; ravel row-major like the C outputs.
             ref = np.concatenate([np.array(v).ravel() for v in f.call(list(array_args[i]))])
-            worst["(a)"] = max(worst["(a)"], rel_error(np.concatenate([np.ravel(v) for v in fl(*scalar_args[i])]), ref))
+            if fl is not None:
+                got = np.concatenate([np.ravel(v) for v in fl(*scalar_args[i])])
+                worst["(a)"] = max(worst["(a)"], rel_error(got, ref))
             for b in builds:
                 worst[b.column] = max(worst[b.column], rel_error(c_check[b.column][c_name][i], ref))
         for b in builds:
@@ -606,8 +670,9 @@ def report(rows: list[Row], cols: list[str], base: str, manifest: dict) -> str:
             met = "yes" if c <= r.target else "**NO**"
             if "C -O3 native" in r.timings:
                 met += f" (-O3 native: {'yes' if r.timings['C -O3 native'] <= r.target else 'no'})"
-        cells = [r.label, calls, str(ops)] + [fmt_ns(r.timings[col]) for col in cols] + \
-                [f"{r.timings['(a) lambdify numpy'] / c:,.0f}x", f"{r.timings['(b) CasADi'] / c:,.0f}x", target, met]
+        ratio = lambda col: f"{r.timings[col] / c:,.0f}x" if col in r.timings else "-"  # noqa: E731
+        cells = [r.label, calls, str(ops)] + [fmt_ns(r.timings.get(col)) for col in cols] + \
+                [ratio("(a) lambdify numpy"), ratio("(b) CasADi"), target, met]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -649,12 +714,12 @@ def main(argv=None) -> int:
     print()
     casadi_fns = {}
     for r in rows:
-        wanted = [(p.casadi, tuple(p.outputs)) for p in r.parts]
+        wanted = [p.refs for p in r.parts if p.refs]
         if r.fused:
-            wanted.append((r.fused[0], tuple(r.fused[1])))
+            wanted.append(tuple((r.fused[0], o) for o in r.fused[1]))
         for key in wanted:
             if key not in casadi_fns:
-                casadi_fns[key] = casadi_function(model, key[0], list(key[1]))
+                casadi_fns[key] = casadi_function(model, key)
 
     inputs = sample_inputs(model, RING)
     scalar_args = [tuple(np.concatenate([x, u, p]).tolist()) for x, u, p in inputs]  # (a): 27 floats
@@ -684,6 +749,8 @@ def main(argv=None) -> int:
     modules = {"(a) lambdify numpy": "numpy", "(a) lambdify math": "math"}
     calls_a = {}
     for r in rows:
+        if r.c_only:
+            continue
         parts = [(r.parts[0].mode, r.fused[1], True)] if r.fused else [(p.mode, p.outputs, p.jacobian) for p in r.parts]
         for col in py_columns:
             calls_a[(r.label, col)] = [lam.function(m, o, j, modules[col]) for m, o, j in parts]
@@ -699,14 +766,16 @@ def main(argv=None) -> int:
     for rnd in range(rounds):
         print(f"timing (a) and (b) (round {rnd + 1} of {rounds}) ...", flush=True)
         for r in rows:
+            if r.c_only:
+                continue
             measured = {}
             for col in py_columns:
                 fns = calls_a[(r.label, col)]
                 measured[col] = time_python(fns, [scalar_args] * len(fns), seconds, repeats)[0]
             if r.fused:  # the shipped function with all the parts' outputs, one call
-                fns = [casadi_fns[(r.fused[0], tuple(r.fused[1]))]]
+                fns = [casadi_fns[tuple((r.fused[0], o) for o in r.fused[1])]]
             else:
-                fns = [casadi_fns[(p.casadi, tuple(p.outputs))] for p in r.parts]
+                fns = [casadi_fns[p.refs] for p in r.parts]
             measured["(b) CasADi"] = time_python(fns, [array_args] * len(fns), seconds, repeats)[0]
             if not args.no_extra:
                 measured["(b) CasADi, DM args"] = time_python(fns, [dm_args] * len(fns), seconds, repeats)[0]
@@ -727,11 +796,14 @@ def main(argv=None) -> int:
           + ".  Loop + call overhead (empty function in its own file): "
           + ", ".join(f"{k} {v:.1f} ns" for k, v in overhead.items()) + " (included above, not subtracted).")
     print("  * ops: operations of the generated C (manifest operations_double, also in the header comments).")
-    print(f"  * {prefix}_noslip_outputs is the only generated C function returning the no-slip constraint forces; "
-          "it also computes slip velocities, normal loads, traction, friction, guards and power.")
+    print(f"  * {prefix}_<mode>_rhs_cf returns xdot and the constraint forces of the sticking contacts in one "
+          "pass; (b) for it is one CasADi function built (cse=True) from <mode>_rhs and <mode>_constraint_forces.")
     sep = c_times[base]["noslip rhs"] + c_times[base]["noslip outputs (incl. constraint forces)"]
-    print(f"  * 'noslip rhs + outputs': both calls in one loop, in every column; the two {base} rows summed: "
-          f"{sep:.1f} ns.")
+    print(f"  * 'noslip rhs + outputs (separate calls)': the API before rhs_cf, both calls in one loop; the two "
+          f"{base} rows summed: {sep:.1f} ns.")
+    print(f"  * jac_p in two stages: <mode>_jac_p_prepare(p, c) (once per parameter set) and "
+          f"<mode>_jac_p_eval(x, u, c, df_dp) (per state; its c prepared in advance for each of the {RING} "
+          "inputs).  'prepare + eval' calls both per iteration (p changing every call).  C only: '-' in (a), (b).")
     print("  * 'jac_x + jac_u + jac_p': three C calls, but one call in (a) (one lambdified function of all "
           "three blocks) and in (b) (the shipped <mode>_jacobian.casadi, as wmrgen.Model.linearize calls it).")
     print(f"  * (a), (b): Python loop overhead (empty function, 27 arguments) {py_overhead:.0f} ns, included.  "

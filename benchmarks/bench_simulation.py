@@ -176,50 +176,6 @@ class HandWritten:
         return t_all, x_all, fired, samples
 
 
-# --- what-if (experiment): the suggested changes, in a subclass, not in wmrgen -------
-
-class WhatIfSimulator(Simulator):
-    """Simulator with two changes suggested in benchmarks/README.md, for measurement only:
-    the work integrals W_torque, W_friction are CVODES quadratures that do not take part
-    in the error test (quad_err_con = False), and every integrator call gives up after
-    `max_steps` steps instead of 5000 (the hybrid logic then retries shorter chunks, as
-    it already does).  Overrides two private methods of wmrgen.hybrid.Simulator."""
-
-    max_steps = 500
-
-    def _integrator(self, mode, law, n_out):
-        key = ("whatif", mode, law.key(), n_out, self.max_steps)
-        if key in self._cache:
-            return self._cache[key]
-        tau, x = ca.SX.sym("tau"), ca.SX.sym("x", 13)
-        pp = ca.SX.sym("pp", self.np + 2)
-        p, t0, H = pp[:self.np], pp[self.np], pp[self.np + 1]
-        u = law.expression(t0 + tau * H, x)
-        xdot = self._xdot(mode, x, u, p)
-        power = self.model.function(f"{mode}_power")(x, u, p)
-        opts = {"abstol": self.options.atol, "reltol": self.options.rtol, "max_num_steps": self.max_steps,
-                "disable_internal_warnings": True, **self._method_options, "print_stats": False,
-                "show_eval_warnings": False, "quad_err_con": False}
-        grid = [k / n_out for k in range(1, n_out + 1)]
-        intg = ca.integrator(f"W_{mode}", "cvodes", {"x": x, "p": pp, "t": tau, "ode": H * xdot, "quad": H * power},
-                             0.0, grid, opts)
-        self._cache[key] = intg
-        return intg
-
-    def _integrate(self, mode, law, t0, xs0, H, n_out, p):
-        intg = self._integrator(mode, law, n_out)
-        xs0 = np.asarray(xs0, float).ravel()
-        try:
-            r = intg(x0=xs0[:13], p=np.r_[p, t0, H])
-        except RuntimeError as exc:
-            raise SimulationError(f"CVODES failed in mode {mode} on [{t0:.9g}, {t0 + H:.9g}] s: "
-                                  f"{str(exc).strip().splitlines()[-1]}") from None
-        xf = np.vstack([np.array(r["xf"]), np.array(r["qf"]) + xs0[13:, None]])
-        if not np.all(np.isfinite(xf)):
-            raise SimulationError(f"non-finite state in mode {mode} on [{t0:.9g}, {t0 + H:.9g}] s")
-        return xf
-
-
 # --- diagnostics: CVODES statistics of ours ---------------------------------------------
 
 class Instrumented:
@@ -370,11 +326,6 @@ def part1(args, derivation, t_setup) -> dict:
     like = "baseline + outputs: DOP853, lambdify numpy, all outputs at every sample (not in the ratio)"
     if not args.no_extra:
         impls[like] = lambda h=hand["numpy"]: h.run(torque, p, case.t_end, "DOP853", grid=grid, outputs=True)
-    what_if = None
-    if not args.no_what_if:
-        what_if = WhatIfSimulator(MODEL, OPTIONS)
-        impls["what-if (experiment, not wmrgen): quadratures + max_num_steps 500"] = \
-            lambda: run_case("III", simulator=what_if)
 
     results = {k: f() for k, f in impls.items()}  # warm-up; also the results compared below
     times = {k: [] for k in impls}
@@ -446,10 +397,6 @@ def part1(args, derivation, t_setup) -> dict:
     if like in best:
         print(f"  like for like (the baseline also evaluating forces, loads, slip velocities, guards and power at "
               f"the {len(grid)} samples, as ours does for Results): ours is {ratio_text(best[like] / best[k_ours])}")
-    if what_if is not None:
-        k_w = [k for k in names if k.startswith("what-if")][0]
-        print(f"  what-if (experiment): {ratio_text(best[fastest] / best[k_w])} than the fastest baseline; "
-              f"{best[k_ours] / best[k_w]:.1f}x faster than ours today")
     print()
     bx = results[fastest][1][:, -1]
     print(f"Final state: ours vs fastest baseline ({fastest}) vs reference (DOP853, rtol 1e-13, atol 1e-14)")
@@ -469,9 +416,6 @@ def diagnostics(args) -> None:
     """CVODES statistics of ours for Case III and for slipping Case II runs."""
     sim = Simulator(MODEL, OPTIONS)
     sims = [("ours", sim, Instrumented(sim))]
-    if not args.no_what_if:
-        what = WhatIfSimulator(MODEL, OPTIONS)
-        sims.append(("what-if", what, Instrumented(what)))
     print()
     print("Diagnostics (separate, instrumented Simulators; totals over one run, after a warm-up run):")
     hdr = ["run", "simulator", "wall [ms]", "in CVODES [ms]", "CVODES calls", "failed calls (their ms)",
@@ -595,26 +539,6 @@ def part2(args) -> None:
                          f"{t[m].mean() * 1e3:.0f} ms")
     print("  by mu: " + "; ".join(parts))
 
-    if not args.no_what_if:
-        k = min(n, args.what_if_runs or (30 if args.quick else 100))
-        print(f"  what-if (experiment, not wmrgen) on the first {k} runs, interleaved run by run with ours ...",
-              flush=True)
-        sim2, what = Simulator(MODEL, OPTIONS), WhatIfSimulator(MODEL, OPTIONS)
-        t_o, t_w, same_sw, dts, dxs = 0.0, 0.0, 0, [], []
-        for mu in mus[:k]:
-            a = one_run(sim2, mu)
-            b = one_run(what, mu)
-            t_o += a["time"]
-            t_w += b["time"]
-            if a["switches"] == b["switches"] and a["status"] == b["status"]:
-                same_sw += 1
-                if a["t_switch"]:
-                    dts.append(max(abs(x - y) for x, y in zip(a["t_switch"], b["t_switch"])))
-            dxs.append(float(np.max(np.abs(a["x_end"] - b["x_end"]))))
-        print(f"    ours {k / t_o:.1f} runs/s, what-if {k / t_w:.1f} runs/s ({t_o / t_w:.2f}x); same switch "
-              f"sequence length and status in {same_sw} / {k} runs; max |switch time difference| "
-              f"{max(dts) if dts else 0:.2g} s; max |x_end difference| {max(dxs):.2g}")
-
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -626,9 +550,6 @@ def main(argv=None) -> int:
     ap.add_argument("--no-pool", action="store_true", help="skip the process pool")
     ap.add_argument("--no-extra", action="store_true", help="skip the lambdify-math baselines and the "
                     "new-Simulator-per-call row")
-    ap.add_argument("--no-what-if", action="store_true", help="skip the what-if experiment rows")
-    ap.add_argument("--what-if-runs", type=int, help="batch runs repeated with the what-if simulator "
-                    "(default 100, quick 30)")
     ap.add_argument("--profile", action="store_true", help="print cProfile summaries of ours")
     ap.add_argument("--skip-batch", action="store_true", help="Case III only")
     args = ap.parse_args(argv)

@@ -8,7 +8,6 @@ import sympy as sp
 
 from .check import descriptor_matrices, noslip_descriptor
 from .mechanics import Mechanics
-from .modes import BodyFrame
 from .paper import Paper
 from .program import Program, SafeSqrt
 

@@ -6,11 +6,16 @@ promotes to double.  This emitter writes each function as straight-line code
 over scalar locals with literals and math calls of the chosen precision:
 no heap, no static state, no work arrays to pass in.  Outputs are dense and
 row-major.  Every file opens with a do-not-modify preamble.
+
+translate_staged splits a function into a stage that depends on the parameters
+only (<name>_prepare(p, c): the p-only values of the SX graph that the rest
+needs) and a stage per state (<name>_eval(x, u, c)), for functions evaluated
+many times with the same p.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 
@@ -70,6 +75,7 @@ class CFunction:
     body: list[str]
     n_temporaries: int
     n_operations: int
+    size_macros: dict[str, str] = field(default_factory=dict)  # argument name -> macro for its size
 
 
 @dataclass
@@ -129,76 +135,191 @@ def _share_reciprocals(nodes: list[Node]) -> tuple[list[Node], dict[int, int]]:
     return out, remap
 
 
+def _check_io(f: ca.Function, name: str):
+    for i in range(f.n_in()):
+        if not f.sparsity_in(i).is_dense() or f.size2_in(i) != 1:
+            raise ValueError(f"{name}: input {f.name_in(i)} must be a dense column vector")
+    shapes = []
+    for i in range(f.n_out()):
+        if not f.sparsity_out(i).is_dense():
+            raise ValueError(f"{name}: output {f.name_out(i)} must be dense")
+        shapes.append((f.size1_out(i), f.size2_out(i)))
+    return shapes
+
+
+def _expression(name: str, n: Node, prec: Precision, input_ref) -> tuple[str, bool]:
+    """C expression of one SSA node; returns (text, counts as an operation)."""
+    op, a = n.op, n.args
+    r = prec.ctype
+    t = lambda i: f"t{i}"  # noqa: E731
+    if op == "INPUT":
+        return input_ref(a[0], a[1]), False
+    if op == "CONST":
+        return prec.lit(n.const), False
+    if op in BINARY_OP:
+        expr = f"{t(a[0])} {BINARY_OP[op]} {t(a[1])}"
+    elif op == "NEG":
+        expr = f"-{t(a[0])}"
+    elif op == "SQ":
+        expr = f"{t(a[0])} * {t(a[0])}"
+    elif op == "TWICE":
+        expr = f"{t(a[0])} + {t(a[0])}"
+    elif op == "INV":
+        expr = f"{prec.lit(1.0)} / {t(a[0])}"
+    elif op in UNARY:
+        expr = _math(UNARY[op], prec, a=t(a[0]))
+    elif op in BINARY_FN:
+        expr = _math(BINARY_FN[op], prec, a=t(a[0]), b=t(a[1]))
+    elif op in COMPARE:
+        expr = f"({r})({t(a[0])} {COMPARE[op]} {t(a[1])})"
+    elif op == "NOT":
+        expr = f"({r})(!{t(a[0])})"
+    elif op == "IF_ELSE_ZERO":
+        expr = f"{t(a[0])} ? {t(a[1])} : {prec.lit(0.0)}"
+    elif op == "SIGN":
+        z = prec.lit(0.0)
+        expr = (f"({t(a[0])} > {z}) ? {prec.lit(1.0)} : "
+                f"(({t(a[0])} < {z}) ? {prec.lit(-1.0)} : {z})")
+    else:
+        raise NotImplementedError(f"{name}: CasADi operation {op} has no C translation")
+    return expr, True
+
+
+def _needed(nodes: list[Node], roots, stop=frozenset()) -> set[int]:
+    """SSA ids the roots depend on (the roots included), not looking past `stop`."""
+    seen, stack = set(), list(roots)
+    while stack:
+        i = stack.pop()
+        if i in seen:
+            continue
+        seen.add(i)
+        if i not in stop and nodes[i].op != "INPUT":
+            stack.extend(nodes[i].args)
+    return seen
+
+
+def _body(name: str, nodes: list[Node], keep: set[int], prec: Precision, input_ref, loads=None):
+    """Straight-line C for the nodes in keep, in order; loads: SSA id -> C expression read instead."""
+    body, n_ops, used = [], 0, set()
+    for i, n in enumerate(nodes):
+        if i not in keep:
+            continue
+        if loads and i in loads:
+            expr, counted = loads[i], False
+        else:
+            if n.op == "INPUT":
+                used.add(n.args[0])
+            expr, counted = _expression(name, n, prec, input_ref)
+        n_ops += counted
+        body.append(f"const {prec.ctype} t{i} = {expr};")
+    return body, n_ops, used
+
+
+def _store(out_names, out_shapes, out_index, nz, node) -> str:
+    rows, cols = out_shapes[out_index]
+    row, col = nz % rows, nz // rows  # CasADi stores column-major
+    return f"{out_names[out_index]}[{row * cols + col}] = t{node};"
+
+
 def translate(f: ca.Function, name: str, doc: str, prec: Precision) -> CFunction:
     """Translate one SX function into C: one const local per SSA value."""
     n_in, n_out = f.n_in(), f.n_out()
     in_names = [f.name_in(i) for i in range(n_in)]
     out_names = [f.name_out(i) for i in range(n_out)]
     in_sizes = [f.nnz_in(i) for i in range(n_in)]
-    for i in range(n_in):
-        if not f.sparsity_in(i).is_dense() or f.size2_in(i) != 1:
-            raise ValueError(f"{name}: input {in_names[i]} must be a dense column vector")
-    out_shapes = []
-    for i in range(n_out):
-        if not f.sparsity_out(i).is_dense():
-            raise ValueError(f"{name}: output {out_names[i]} must be dense")
-        out_shapes.append((f.size1_out(i), f.size2_out(i)))
+    out_shapes = _check_io(f, name)
     nodes, outputs = _ssa(f)
     nodes, remap = _share_reciprocals(nodes)
-    used_inputs = set()
-    body, n_ops = [], 0
-    r = prec.ctype
-    t = lambda i: f"t{i}"  # noqa: E731
-    for i, n in enumerate(nodes):
-        op, a = n.op, n.args
-        if op == "INPUT":
-            used_inputs.add(a[0])
-            expr = f"{in_names[a[0]]}[{a[1]}]"
-        elif op == "CONST":
-            expr = prec.lit(n.const)
-        else:
-            n_ops += 1
-            if op in BINARY_OP:
-                expr = f"{t(a[0])} {BINARY_OP[op]} {t(a[1])}"
-            elif op == "NEG":
-                expr = f"-{t(a[0])}"
-            elif op == "SQ":
-                expr = f"{t(a[0])} * {t(a[0])}"
-            elif op == "TWICE":
-                expr = f"{t(a[0])} + {t(a[0])}"
-            elif op == "INV":
-                expr = f"{prec.lit(1.0)} / {t(a[0])}"
-            elif op in UNARY:
-                expr = _math(UNARY[op], prec, a=t(a[0]))
-            elif op in BINARY_FN:
-                expr = _math(BINARY_FN[op], prec, a=t(a[0]), b=t(a[1]))
-            elif op in COMPARE:
-                expr = f"({r})({t(a[0])} {COMPARE[op]} {t(a[1])})"
-            elif op == "NOT":
-                expr = f"({r})(!{t(a[0])})"
-            elif op == "IF_ELSE_ZERO":
-                expr = f"{t(a[0])} ? {t(a[1])} : {prec.lit(0.0)}"
-            elif op == "SIGN":
-                z = prec.lit(0.0)
-                expr = (f"({t(a[0])} > {z}) ? {prec.lit(1.0)} : "
-                        f"(({t(a[0])} < {z}) ? {prec.lit(-1.0)} : {z})")
-            else:
-                raise NotImplementedError(f"{name}: CasADi operation {op} has no C translation")
-        body.append(f"const {r} {t(i)} = {expr};")
+    body, n_ops, used_inputs = _body(name, nodes, set(range(len(nodes))), prec,
+                                     lambda k, nz: f"{in_names[k]}[{nz}]")
     for out_index, nz, node in outputs:
-        rows, cols = out_shapes[out_index]
-        row, col = nz % rows, nz // rows  # CasADi stores column-major
-        body.append(f"{out_names[out_index]}[{row * cols + col}] = {t(remap[node])};")
+        body.append(_store(out_names, out_shapes, out_index, nz, remap[node]))
     unused = [in_names[i] for i in range(n_in) if i not in used_inputs]
     body = [f"(void){u};" for u in unused] + body
     return CFunction(name, doc, list(zip(in_names, in_sizes)), list(zip(out_names, out_shapes)), body,
                      len(nodes), n_ops)
 
 
+@dataclass
+class Staged:
+    prepare: CFunction
+    eval: CFunction
+    n_constants: int  # NC: length of the constants array c
+    n_hoisted: int  # operations moved into the prepare stage
+
+
+def translate_staged(f: ca.Function, name: str, doc: str, prec: Precision, nc_macro: str,
+                     stage_input: str = "p") -> Staged:
+    """Split one SX function into a stage that depends on `stage_input` only and a stage for the rest.
+
+    A node of the SX graph is hoisted if it depends on `stage_input` and on no other
+    input (nodes that are constants stay in the evaluation stage).  The hoisted nodes
+    that are used by a non-hoisted node or are outputs themselves form the constants
+    array c (in graph order).  <name>_prepare(p, c) computes them; <name>_eval(..., c)
+    computes the outputs from the other inputs and c, without p:
+        f(x, u, p) == eval(x, u, prepare(p))
+    with the same operations in the same order (equal up to the compiler's contraction
+    of multiply-adds, which -O2 on x86-64 does not do)."""
+    n_in, n_out = f.n_in(), f.n_out()
+    in_names = [f.name_in(i) for i in range(n_in)]
+    out_names = [f.name_out(i) for i in range(n_out)]
+    in_sizes = [f.nnz_in(i) for i in range(n_in)]
+    out_shapes = _check_io(f, name)
+    k_stage = in_names.index(stage_input)
+    nodes, outputs = _ssa(f)
+    nodes, remap = _share_reciprocals(nodes)
+    CONST_ONLY, STAGED, LATE = 0, 1, 2
+    level = []
+    for n in nodes:
+        if n.op == "INPUT":
+            level.append(STAGED if n.args[0] == k_stage else LATE)
+        elif n.op == "CONST":
+            level.append(CONST_ONLY)
+        else:
+            level.append(max((level[a] for a in n.args), default=CONST_ONLY))
+    out_nodes = [remap[node] for _, _, node in outputs]
+    frontier = set()
+    for i, n in enumerate(nodes):
+        if level[i] == LATE and n.op != "INPUT":
+            frontier |= {a for a in n.args if level[a] == STAGED}
+    frontier |= {i for i in out_nodes if level[i] == STAGED}
+    order = sorted(frontier)
+    slot = {i: k for k, i in enumerate(order)}
+    nc = len(order)
+    # prepare: the hoisted nodes the constants need
+    keep_p = _needed(nodes, order)
+    body_p, ops_p, used_p = _body(name, nodes, keep_p, prec, lambda k, nz: f"{in_names[k]}[{nz}]")
+    body_p += [f"c[{slot[i]}] = t{i};" for i in order]
+    if not used_p and nc:
+        body_p = [f"(void){stage_input};"] + body_p
+    if nc == 0:
+        body_p = [f"(void){stage_input};", "(void)c;"]
+    # eval: everything the outputs need, reading the constants instead of computing them
+    keep_e = _needed(nodes, out_nodes, stop=frontier)
+    eval_in = [k for k in range(n_in) if k != k_stage]
+    body_e, ops_e, used_e = _body(name, nodes, keep_e, prec, lambda k, nz: f"{in_names[k]}[{nz}]",
+                                  loads={i: f"c[{slot[i]}]" for i in order})
+    for out_index, nz, node in outputs:
+        body_e.append(_store(out_names, out_shapes, out_index, nz, remap[node]))
+    unused = [in_names[k] for k in eval_in if k not in used_e] + ([] if nc else ["c"])
+    body_e = [f"(void){u};" for u in unused] + body_e
+    doc_p = (f"{doc}: stage 1 of 2, the part that depends on {stage_input} only.  Call once per "
+             f"parameter set; pass c to {name}_eval.  c holds {nc_macro} = {nc} values")
+    doc_e = (f"{doc}: stage 2 of 2, from c = {name}_prepare({stage_input}) and the other inputs "
+             f"(per state: {ops_e} of the {ops_e + ops_p} operations; equals {name} with the same {stage_input})")
+    size_c = (nc if nc else 1)
+    prepare = CFunction(f"{name}_prepare", doc_p, [(stage_input, in_sizes[k_stage])], [("c", (size_c, 1))],
+                        body_p, len(keep_p), ops_p, {"c": nc_macro})
+    evaluate = CFunction(f"{name}_eval", doc_e, [(in_names[k], in_sizes[k]) for k in eval_in] + [("c", size_c)],
+                         list(zip(out_names, out_shapes)), body_e, len(keep_e), ops_e, {"c": nc_macro})
+    return Staged(prepare, evaluate, nc, ops_p)
+
+
 def signature(prefix: str, fn: CFunction, prec: Precision) -> str:
     r = prec.ctype
-    args = [f"const {r} {n}[{size}]" for n, size in fn.inputs]
-    args += [f"{r} {n}[{rows * cols}]" for n, (rows, cols) in fn.outputs]
+    size = lambda n, k: fn.size_macros.get(n, str(k))  # noqa: E731
+    args = [f"const {r} {n}[{size(n, k)}]" for n, k in fn.inputs]
+    args += [f"{r} {n}[{size(n, rows * cols)}]" for n, (rows, cols) in fn.outputs]
     return f"int {prefix}_{fn.name}{prec.suffix}({', '.join(args)})"
 
 

@@ -41,7 +41,11 @@ def shared_library(model: str, precision: str, out_dir: Path, extra_sources=(), 
 
 
 class CFunctions:
-    """Call generated C functions by their manifest signature."""
+    """Call generated C functions by their manifest signature.
+
+    Inputs are taken by name from the keyword arguments (extra ones are ignored).
+    The constants c of a two-stage <name>_eval are computed by calling its
+    <name>_prepare on the p given, unless c itself is given."""
 
     def __init__(self, lib: ctypes.CDLL, model: str, precision: str):
         self.lib, self.model, self.precision = lib, model, precision
@@ -51,6 +55,17 @@ class CFunctions:
         self.prefix = manifest(model)["c_prefix"]
 
     def __call__(self, name: str, **inputs) -> dict[str, np.ndarray]:
+        sig = self.meta[name]
+        if "prepare" in sig and "c" not in inputs:
+            inputs = {**inputs, "c": self.raw(sig["prepare"], **inputs)["c"]}
+        return {n: (o.reshape(rows, cols) if cols > 1 else o).astype(float)
+                for n, (o, rows, cols) in self._call(name, inputs).items()}
+
+    def raw(self, name: str, **inputs) -> dict[str, np.ndarray]:
+        """Outputs in the C precision, flat (to pass the constants c on unrounded)."""
+        return {n: o for n, (o, _, _) in self._call(name, inputs).items()}
+
+    def _call(self, name, inputs):
         sig = self.meta[name]
         fn = getattr(self.lib, f"{self.prefix}_{name}{self.suffix}")
         args, outs = [], {}
@@ -67,4 +82,18 @@ class CFunctions:
         fn.restype = ctypes.c_int
         status = fn(*args)
         assert status == 0
-        return {n: (o.reshape(rows, cols) if cols > 1 else o).astype(float) for n, (o, rows, cols) in outs.items()}
+        return outs
+
+
+def reference(model, sig: dict, args: dict) -> dict[str, np.ndarray]:
+    """The CasADi values a C function must reproduce: its manifest "reference" map
+    (C output -> [CasADi function, output]), each CasADi function called once on the
+    inputs it takes (by name, from args)."""
+    results = {}
+    out = {}
+    for c_out, (file, f_out) in sig["reference"].items():
+        if file not in results:
+            f = model.function(file)
+            results[file] = f.call({k: args[k] for k in f.name_in()})
+        out[c_out] = np.array(results[file][f_out])
+    return out

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import wmrgen
-from .c_support import HOST_CC, STRICT, CFunctions, manifest, run, shared_library, source
+from .c_support import HOST_CC, STRICT, CFunctions, manifest, reference, run, shared_library, source
 from .conftest import GENERATED, ROOT
 
 MODELS = ["paper", "unequal_wheels"]
@@ -64,8 +64,11 @@ def test_float_build_uses_single_precision_math_only(model, tmp_path):
 
 
 def _compare(libs, model_name, precision, rng, tol):
-    """Every C function against its CasADi function at N_POINTS random states,
-    inputs and parameters.  The error of an output vector is
+    """Every C function against its CasADi reference (the manifest's "reference" map:
+    the saved CasADi function and output each C output reproduces) at N_POINTS random
+    states, inputs and parameters.  A two-stage <name>_eval is called on the constants
+    of its <name>_prepare for the same p, so the pair is checked as a whole.  The
+    error of an output vector is
     max|C - CasADi| / max(max|CasADi|, median over the sample of max|CasADi|):
     relative to the value, or to the quantity's typical size where the value is
     small by cancellation (a power balance, a slip velocity near zero)."""
@@ -76,19 +79,24 @@ def _compare(libs, model_name, precision, rng, tol):
         xdot = rng.normal(size=13)
         z = rng.normal(size=3) * 50
         for cname, sig in c.meta.items():
-            f = model.function(sig["casadi"])
+            if not sig["reference"]:
+                continue  # a _prepare stage, checked through its _eval
             args = {"x": x, "u": u, "p": p, "eps": eps, "xdot": xdot,
                     "select": rng.integers(0, 2, size=3).astype(float), "slip_target": rng.normal(size=3)}
-            if "z" in f.name_in():
-                args["z"] = z[: f.size1_in(f.index_in("z"))]
+            zsize = dict(sig["inputs"]).get("z")
+            for file, _ in sig["reference"].values():
+                f = model.function(file)
+                if "z" in f.name_in():
+                    zsize = f.size1_in(f.index_in("z"))
+            if zsize:
+                args["z"] = z[:zsize]
             if precision == "float":
                 # The reference sees the same (float-rounded) inputs as the float build.
                 args = {k: np.asarray(v, dtype=np.float32).astype(float) for k, v in args.items()}
-            ref = f.call({k: v for k, v in args.items() if k in f.name_in()})
-            got = c(cname, **{k: args[k] for k, _ in sig["inputs"]})
-            for out in sig["outputs_of"]:
+            ref = reference(model, sig, args)
+            got = c(cname, **args)
+            for out, r in ref.items():
                 g = got[out]
-                r = np.array(ref[out])
                 r = r if g.ndim == 2 else r.ravel()
                 errors.setdefault((cname, out), []).append(np.abs(g - r).max())
                 sizes.setdefault((cname, out), []).append(np.abs(r).max())
@@ -98,7 +106,9 @@ def _compare(libs, model_name, precision, rng, tol):
         worst[key] = float(np.max(e / np.maximum(s, np.median(s))))
     bad = {k: v for k, v in worst.items() if not v <= tol}
     assert not bad, f"{precision} C differs from CasADi beyond {tol}: {bad}"
-    assert len(errors[next(iter(errors))]) >= 1000
+    checked = {name for name, _ in errors}
+    assert checked == {n for n, s in c.meta.items() if s["reference"]}, "a C function was not compared"
+    assert min(len(v) for v in errors.values()) >= 1000
     return worst
 
 
@@ -119,6 +129,58 @@ def test_c_is_finite_at_zero_slip(libs):
     for cname, sig in c.meta.items():
         args = {"x": x, "u": [1.0, -2.0], "p": p, "eps": 0.01, "xdot": np.zeros(13), "z": np.zeros(3),
                 "select": np.ones(3), "slip_target": np.zeros(3)}
-        out = c(cname, **{k: (args[k][:size] if k == "z" else args[k]) for k, size in sig["inputs"]})
+        out = c(cname, **{k: (args[k][:size] if k == "z" else args[k]) for k, size in sig["inputs"] if k != "c"},
+                **({"p": p} if "prepare" in sig else {}))
         for name, val in out.items():
             assert np.all(np.isfinite(val)), f"{cname}.{name} is not finite at zero slip"
+
+
+STAGED_MODES = ("slip", "noslip", "slip_r", "slip_l", "slip_smooth")
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_new_functions_are_emitted(model):
+    """rhs_cf for every mode with sticking contacts; jac_p (and rhs_cf) also in two stages."""
+    meta = manifest(model)["c_functions"]
+    for mode in ("noslip", "slip_r", "slip_l"):
+        sig = meta[f"{mode}_rhs_cf"]
+        assert [o[0] for o in sig["outputs"]] == ["xdot", "constraint_force"]
+        assert sig["reference"] == {"xdot": [f"{mode}_rhs", "xdot"],
+                                    "constraint_force": [f"{mode}_constraint_forces", "constraint_force"]}
+        # one pass: hardly more work than the rhs alone (the multipliers are intermediates)
+        assert sig["operations_double"] <= meta[f"{mode}_rhs"]["operations_double"] + 10
+    assert "slip_rhs_cf" not in meta
+    staged = [f"{m}_jac_p" for m in STAGED_MODES] + [f"{m}_rhs_cf" for m in ("noslip", "slip_r", "slip_l")]
+    for name in staged:
+        prep, ev, plain = meta[f"{name}_prepare"], meta[f"{name}_eval"], meta[name]
+        nc = prep["n_constants"]
+        assert prep["inputs"] == [["p", len(manifest(model)["parameters"])]] and prep["outputs"] == [["c", nc, 1]]
+        assert ev["prepare"] == f"{name}_prepare" and ev["n_constants"] == nc
+        assert "p" not in dict(ev["inputs"]) and dict(ev["inputs"])["c"] == nc
+        assert ev["outputs"] == plain["outputs"] and ev["reference"] == plain["reference"]
+        # the per-state stage does less, and the two stages together no more, than the plain function
+        assert ev["operations_double"] < plain["operations_double"]
+        assert ev["operations_double"] + prep["operations_double"] == plain["operations_double"]
+        for suffix in ("", "_f"):
+            header = (GENERATED / model / "c" / f"wmrgen_{model}{suffix}.h").read_text()
+            assert f"#define {prep['nc_macro']} {nc} " in header
+            assert f"double c[{prep['nc_macro']}]" in header or f"float c[{prep['nc_macro']}]" in header
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_two_stages_equal_the_plain_function_exactly(model, tmp_path, rng):
+    """eval(x, u, prepare(p)) performs the plain function's operations in its order: with
+    contraction of multiply-adds off the results are bit-identical (double and float)."""
+    wm = wmrgen.Model(model)
+    for precision in ("double", "float"):
+        c = CFunctions(shared_library(model, precision, tmp_path, flags=("-O2", "-ffp-contract=off")), model,
+                       precision)
+        staged = [n for n, s in c.meta.items() if s.get("stage") == "eval"]
+        assert len(staged) >= 8
+        for x, u, p, eps in random_points(wm, rng, 200):
+            args = {"x": x, "u": u, "p": p, "eps": eps}
+            for name in staged:
+                plain = c(c.meta[name]["staged_from"], **args)
+                two = c(name, **args)
+                for out, v in plain.items():
+                    assert np.array_equal(v, two[out]), (precision, name, out)

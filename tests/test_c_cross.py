@@ -145,3 +145,89 @@ def test_missing_toolchain_fails_unless_allowed(monkeypatch):
     monkeypatch.setenv("WMRGEN_ALLOW_NO_ARM", "1")
     with pytest.raises(pytest.skip.Exception, match="not on PATH"):
         tool(ARM_CC)
+
+
+# --- the simulation step (wmrgen_<model>_step{,_f}.c) --------------------------------------
+
+STEP_API = ("default_parameters", "sim_init", "sim_init_law", "sim_step", "sim_step_law", "mode_name",
+            "status_name", "guard_label")
+
+
+def step_source(model: str, precision: str):
+    suffix = "_f" if precision == "float" else ""
+    return GENERATED / model / "c" / f"{manifest(model)['c_prefix']}_step{suffix}.c"
+
+
+def compile_step(model: str, precision: str, out_dir, extra=()) -> object:
+    obj = out_dir / f"{model}_step_{precision}.o"
+    flags = ["-Wdouble-promotion", "-Wfloat-conversion"] if precision == "float" else []
+    run([tool(ARM_CC), *FLAGS, *flags, *extra, "-I", GENERATED / model / "c", "-c", step_source(model, precision),
+         "-o", obj])
+    return obj
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("model", MODELS)
+def test_stepper_cross_compiles_for_cortex_m4f(model, precision, tmp_path):
+    obj = compile_step(model, precision, tmp_path, ["-fstack-usage"])
+    suffix = "_f" if precision == "float" else ""
+    prefix = manifest(model)["c_prefix"]
+    defined = symbols(obj, "--defined-only", "-g")
+    assert defined == {f"{prefix}_{name}{suffix}" for name in STEP_API}, defined
+    s = size(obj)
+    assert s["data"] == 0 and s["bss"] == 0, s  # no static state
+    # the dynamics it calls are the generated ones (and libm)
+    undefined = symbols(obj, "-u")
+    dyn = c_symbols(model, precision)
+    assert {u for u in undefined if u.startswith(prefix)} <= dyn, undefined - dyn
+    frames = {}
+    for line in (tmp_path / f"{model}_step_{precision}.su").read_text().splitlines():
+        where, nbytes, _kind = line.rsplit("\t", 2)
+        frames[where.rsplit(":", 1)[-1]] = int(nbytes)
+    print(f"\nCortex-M4F {model} stepper {precision}: text {s['text']} B, data {s['data']} B, bss {s['bss']} B; "
+          f"largest stack frame {max(frames.values())} B ({max(frames, key=frames.get)})")
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_float_stepper_uses_single_precision_only(model, tmp_path):
+    undefined = symbols(compile_step(model, "float", tmp_path), "-u")
+    helpers = {s for s in undefined if DOUBLE_HELPER.match(s)}
+    assert not helpers, f"float stepper calls double-precision helpers: {sorted(helpers)}"
+    assert not undefined & DOUBLE_LIBM, sorted(undefined & DOUBLE_LIBM)
+
+
+def test_float_stepper_links_without_double_arithmetic(tmp_path):
+    """A firmware that simulates Case III with the float stepper, linked with newlib:
+    no double-precision code, and its size (stepper + the dynamics it needs)."""
+    model = "paper"
+    prefix = manifest(model)["c_prefix"]
+    up = prefix.upper()
+    main = "\n".join([
+        f'#include "{prefix}_step_f.h"',
+        "volatile float sink;",
+        "int main(void)",
+        "{",
+        f"    {prefix}_sim_f sim;",
+        f"    float p[{up}_NP], x0[{up}_NX] = {{0}};",
+        "    const float u[2] = {3.0F, 5.0F};",
+        "    int k, status;",
+        f"    {prefix}_default_parameters_f(p);",
+        f"    status = {prefix}_sim_init_f(&sim, x0, u, p);",
+        f"    for (k = 0; k < 1000 && status <= {up}_SIM_SWITCHED; ++k) {{",
+        f"        status = {prefix}_sim_step_f(&sim, u, p, 1e-3F);",
+        "    }",
+        "    sink = sim.x[0];",
+        "    return status;",
+        "}", ""])
+    (tmp_path / "main.c").write_text(main)
+    elf = tmp_path / "firmware.elf"
+    run([tool(ARM_CC), *FLAGS, "-Wdouble-promotion", "-Wfloat-conversion", "-ffunction-sections", "-fdata-sections",
+         "-I", GENERATED / model / "c", tmp_path / "main.c", step_source(model, "float"), source(model, "float"),
+         "--specs=nosys.specs", "-Wl,--gc-sections", "-lm", "-o", elf])
+    linked = symbols(elf, "--defined-only")
+    helpers = {s for s in linked if DOUBLE_HELPER.match(s)} | (linked & DOUBLE_LIBM)
+    assert not helpers, f"the linked float stepper contains double-precision code: {sorted(helpers)}"
+    assert f"{prefix}_sim_step_f" in linked
+    s = size(elf)
+    print(f"\nCortex-M4F {model} float stepper firmware (stepper + dynamics, gc-sections, newlib): "
+          f"text {s['text']} B, data {s['data']} B, bss {s['bss']} B")

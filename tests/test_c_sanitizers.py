@@ -47,10 +47,13 @@ def sanitizers(tmp_path_factory):
 
 
 def c_input_sizes(model_name: str) -> dict[str, int]:
-    """Every input name of the manifest's C functions and its largest size."""
+    """Every input name of the manifest's C functions and its largest size (not the
+    constants c of a two-stage _eval: the driver computes them with its _prepare)."""
     sizes: dict[str, int] = {}
     for sig in manifest(model_name)["c_functions"].values():
         for name, size in sig["inputs"]:
+            if name == "c" and "prepare" in sig:
+                continue
             sizes[name] = max(size, sizes.get(name, 0))
     return sizes
 
@@ -154,6 +157,17 @@ def driver_source(model_name: str, precision: str, points: dict[str, np.ndarray]
         lines.append(f"        {{ /* {cname} */")
         decl = []
         for arg, size in sig["inputs"]:
+            if arg == "c" and "prepare" in sig:
+                # the constants of a two-stage _eval: from its _prepare at this point's p,
+                # in a block of exactly their size
+                prep = funcs[sig["prepare"]]
+                (parg, psize), = prep["inputs"]
+                decl += [f"            real *in_c = arg_out({size});",
+                         f"            {{ real *pp = arg_in(pt_{parg}[k], {psize});",
+                         f"              if ({man['c_prefix']}_{sig['prepare']}{suffix}(pp, in_c) != 0) {{ ++failures; }}",
+                         "              free(pp); }",
+                         f'            check("{sig["prepare"]}", "c", in_c, {size}, k);']
+                continue
             assert size <= points[arg].shape[1], (cname, arg, size)
             decl.append(f"            real *in_{arg} = arg_in(pt_{arg}[k], {size});")
         for out, rows, cols in sig["outputs"]:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import math
-import warnings
 
 import casadi as ca
 import numpy as np
@@ -12,7 +11,7 @@ import pytest
 
 from wmrgen.cases import CASES, get_case, run_case
 from wmrgen.errors import InputError
-from wmrgen.hybrid import Options, SimulationError, Simulator, SwitchLimitWarning
+from wmrgen.hybrid import Options, Simulator, SwitchLimitWarning
 from wmrgen.reproduce import friction_threshold, state, straight_line_closed_form
 from wmrgen.torques import Constant, Expression, Sinusoid
 

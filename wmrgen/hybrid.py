@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 import time as _time
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -277,9 +277,11 @@ class Simulator:
         xs_new = np.r_[x_new, xs[13:]]
         out = self._outputs(mode, law, t, xs_new, p)
         g = out["guard"]
+        labels = info.guard_labels
+        # (min(exits) breaks ties between modes holding as many contacts; it mixes margins [N]
+        # and slip speeds [m/s], so a seeded speed usually decides -- kept as the C stepper has it)
         exits = [g[k] for k in info.exit_guards]
         # Margins are forces [N] and speeds are in m/s: the speed guards are offset by v_stick.
-        labels = info.guard_labels
         values = [g[k] - (o.v_stick if labels[k].startswith("speed_") else 0.0) for k in info.exit_guards]
         if any(v < 0 for v in values):
             return None

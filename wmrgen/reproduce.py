@@ -3,7 +3,6 @@ the model gives, with figures and the nearest variants that do switch."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -106,7 +105,6 @@ def write_report(out_dir: str | Path = "docs", figures: bool = True, progress=pr
              "unless said otherwise (the paper gives only \"suitable initial conditions\"), runs 10 s (the paper "
              "gives no time span), and switches per wheel as described in `wmrgen/hybrid.py`.",
              ""]
-    plots = []
 
     def show(res, name, title):
         if figures:
@@ -146,8 +144,8 @@ def write_report(out_dir: str | Path = "docs", figures: bool = True, progress=pr
               f"**Paper:** {c.paper_claim}.", "", "**Model:**", *_describe(r2),
               f"- the no-slip motion needs at most {ratio2:.1%} of the available friction: with these data the "
               f"robot does not slip at mu = 0.3; it would slip for mu < {mu2:.4f}", "",
-              f"**Verdict: not reproduced.** The paper's Fig. 5 caption itself reads \"x-y position with "
-              f"no-slip\".  The nearest variants that do slip (stated parameters unchanged otherwise):", "",
+              "**Verdict: not reproduced.** The paper's Fig. 5 caption itself reads \"x-y position with "
+              "no-slip\".  The nearest variants that do slip (stated parameters unchanged otherwise):", "",
               f"*Variant II-a: torque amplitude 2% above the threshold, A = {amp2 * 1.02:.3f} N m (mu = 0.3):*", "",
               *_describe(r2a), "",
               "*Variant II-b: mu = 0.1 (same torques):*", "", *_describe(r2b), ""]

@@ -10,12 +10,22 @@
 #define WMRGEN_PAPER_NX 13
 #define WMRGEN_PAPER_NU 2
 #define WMRGEN_PAPER_NP 12
+#define WMRGEN_PAPER_SLIP_JAC_P_NC 50 /* length of c in wmrgen_paper_slip_jac_p_prepare/_eval */
+#define WMRGEN_PAPER_NOSLIP_RHS_CF_NC 23 /* length of c in wmrgen_paper_noslip_rhs_cf_prepare/_eval */
+#define WMRGEN_PAPER_NOSLIP_JAC_P_NC 136 /* length of c in wmrgen_paper_noslip_jac_p_prepare/_eval */
+#define WMRGEN_PAPER_SLIP_R_RHS_CF_NC 22 /* length of c in wmrgen_paper_slip_r_rhs_cf_prepare/_eval */
+#define WMRGEN_PAPER_SLIP_R_JAC_P_NC 107 /* length of c in wmrgen_paper_slip_r_jac_p_prepare/_eval */
+#define WMRGEN_PAPER_SLIP_L_RHS_CF_NC 22 /* length of c in wmrgen_paper_slip_l_rhs_cf_prepare/_eval */
+#define WMRGEN_PAPER_SLIP_L_JAC_P_NC 107 /* length of c in wmrgen_paper_slip_l_jac_p_prepare/_eval */
+#define WMRGEN_PAPER_SLIP_SMOOTH_JAC_P_NC 50 /* length of c in wmrgen_paper_slip_smooth_jac_p_prepare/_eval */
 #endif
 
 /* State x (index: name): 0: x_c, 1: y_c, 2: phi, 3: theta_r, 4: theta_l, 5: rho_r, 6: rho_l, 7: zeta, 8: xdot_c, 9: ydot_c, 10: phidot, 11: thetadot_r, 12: thetadot_l. */
 /* Input u: 0: T_r, 1: T_l (wheel torques, N m). */
 /* Parameters p: 0: m_p [kg], 1: I_p [kg m^2], 2: Delta [m], 3: m_w [kg], 4: I_w [kg m^2], 5: I_m [kg m^2], 6: r [m], 7: mu [1], 8: b [m], 9: d [m], 10: h [m], 11: g [m/s^2]. */
 /* Modes: slip: both contacts slide: Coulomb traction at each wheel (paper, Sec. II-D); noslip: both wheels roll without slipping (paper, Sec. II-E, eqs. 31-33); slip_r: right wheel slides longitudinally, left wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding); slip_l: left wheel slides longitudinally, right wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding). */
+
+/* Two-stage functions: <name>_prepare(p, c) computes the *_NC values of c that depend on the parameters only (once per parameter set); <name>_eval(x, u, c, ...) then gives the same result as <name>(x, u, p, ...) at a lower cost per state.  c is plain data (no pointers): it may be copied, and it is valid for the p it was prepared from only. */
 
 #ifdef __cplusplus
 extern "C" {
@@ -41,6 +51,16 @@ int wmrgen_paper_slip_jac_u(const double x[13], const double u[2], const double 
  * Work arrays: none; 703 double temporaries on the stack, 677 operations.  Returns 0. */
 int wmrgen_paper_slip_jac_p(const double x[13], const double u[2], const double p[12], double df_dp[156]);
 
+/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_jac_p_eval.  c holds WMRGEN_PAPER_SLIP_JAC_P_NC = 50 values
+ * inputs: p[12]; outputs: c[50] (matrices dense, row-major).
+ * Work arrays: none; 139 double temporaries on the stack, 123 operations.  Returns 0. */
+int wmrgen_paper_slip_jac_p_prepare(const double p[12], double c[WMRGEN_PAPER_SLIP_JAC_P_NC]);
+
+/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_jac_p_prepare(p) and the other inputs (per state: 554 of the 677 operations; equals slip_jac_p with the same p)
+ * inputs: x[13], u[2], c[50]; outputs: df_dp[13x12] (matrices dense, row-major).
+ * Work arrays: none; 615 double temporaries on the stack, 554 operations.  Returns 0. */
+int wmrgen_paper_slip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_PAPER_SLIP_JAC_P_NC], double df_dp[156]);
+
 /* forces, loads, slip velocities, switching functions and power in mode slip
  * inputs: x[13], u[2], p[12]; outputs: slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
  * Work arrays: none; 109 double temporaries on the stack, 89 operations.  Returns 0. */
@@ -55,6 +75,21 @@ int wmrgen_paper_slip_implicit(const double xdot[13], const double x[13], const 
  * inputs: x[13], u[2], p[12]; outputs: xdot[13] (matrices dense, row-major).
  * Work arrays: none; 169 double temporaries on the stack, 151 operations.  Returns 0. */
 int wmrgen_paper_noslip_rhs(const double x[13], const double u[2], const double p[12], double xdot[13]);
+
+/* explicit ODE of mode noslip together with the constraint forces of its sticking contacts, in one pass (both wheels roll without slipping (paper, Sec. II-E, eqs. 31-33))
+ * inputs: x[13], u[2], p[12]; outputs: xdot[13], constraint_force[3] (matrices dense, row-major).
+ * Work arrays: none; 171 double temporaries on the stack, 153 operations.  Returns 0. */
+int wmrgen_paper_noslip_rhs_cf(const double x[13], const double u[2], const double p[12], double xdot[13], double constraint_force[3]);
+
+/* explicit ODE of mode noslip together with the constraint forces of its sticking contacts, in one pass (both wheels roll without slipping (paper, Sec. II-E, eqs. 31-33)): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_rhs_cf_eval.  c holds WMRGEN_PAPER_NOSLIP_RHS_CF_NC = 23 values
+ * inputs: p[12]; outputs: c[23] (matrices dense, row-major).
+ * Work arrays: none; 74 double temporaries on the stack, 64 operations.  Returns 0. */
+int wmrgen_paper_noslip_rhs_cf_prepare(const double p[12], double c[WMRGEN_PAPER_NOSLIP_RHS_CF_NC]);
+
+/* explicit ODE of mode noslip together with the constraint forces of its sticking contacts, in one pass (both wheels roll without slipping (paper, Sec. II-E, eqs. 31-33)): stage 2 of 2, from c = noslip_rhs_cf_prepare(p) and the other inputs (per state: 89 of the 153 operations; equals noslip_rhs_cf with the same p)
+ * inputs: x[13], u[2], c[23]; outputs: xdot[13], constraint_force[3] (matrices dense, row-major).
+ * Work arrays: none; 120 double temporaries on the stack, 89 operations.  Returns 0. */
+int wmrgen_paper_noslip_rhs_cf_eval(const double x[13], const double u[2], const double c[WMRGEN_PAPER_NOSLIP_RHS_CF_NC], double xdot[13], double constraint_force[3]);
 
 /* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[12]; outputs: df_dx[13x13] (matrices dense, row-major).
@@ -71,6 +106,16 @@ int wmrgen_paper_noslip_jac_u(const double x[13], const double u[2], const doubl
  * Work arrays: none; 1273 double temporaries on the stack, 1255 operations.  Returns 0. */
 int wmrgen_paper_noslip_jac_p(const double x[13], const double u[2], const double p[12], double df_dp[156]);
 
+/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_jac_p_eval.  c holds WMRGEN_PAPER_NOSLIP_JAC_P_NC = 136 values
+ * inputs: p[12]; outputs: c[136] (matrices dense, row-major).
+ * Work arrays: none; 483 double temporaries on the stack, 472 operations.  Returns 0. */
+int wmrgen_paper_noslip_jac_p_prepare(const double p[12], double c[WMRGEN_PAPER_NOSLIP_JAC_P_NC]);
+
+/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = noslip_jac_p_prepare(p) and the other inputs (per state: 783 of the 1255 operations; equals noslip_jac_p with the same p)
+ * inputs: x[13], u[2], c[136]; outputs: df_dp[13x12] (matrices dense, row-major).
+ * Work arrays: none; 927 double temporaries on the stack, 783 operations.  Returns 0. */
+int wmrgen_paper_noslip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_PAPER_NOSLIP_JAC_P_NC], double df_dp[156]);
+
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[13], u[2], p[12]; outputs: constraint_force[3], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[6], power[2] (matrices dense, row-major).
  * Work arrays: none; 207 double temporaries on the stack, 183 operations.  Returns 0. */
@@ -85,6 +130,21 @@ int wmrgen_paper_noslip_implicit(const double xdot[13], const double x[13], cons
  * inputs: x[13], u[2], p[12]; outputs: xdot[13] (matrices dense, row-major).
  * Work arrays: none; 168 double temporaries on the stack, 146 operations.  Returns 0. */
 int wmrgen_paper_slip_r_rhs(const double x[13], const double u[2], const double p[12], double xdot[13]);
+
+/* explicit ODE of mode slip_r together with the constraint forces of its sticking contacts, in one pass (right wheel slides longitudinally, left wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding))
+ * inputs: x[13], u[2], p[12]; outputs: xdot[13], constraint_force[2] (matrices dense, row-major).
+ * Work arrays: none; 169 double temporaries on the stack, 147 operations.  Returns 0. */
+int wmrgen_paper_slip_r_rhs_cf(const double x[13], const double u[2], const double p[12], double xdot[13], double constraint_force[2]);
+
+/* explicit ODE of mode slip_r together with the constraint forces of its sticking contacts, in one pass (right wheel slides longitudinally, left wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding)): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_r_rhs_cf_eval.  c holds WMRGEN_PAPER_SLIP_R_RHS_CF_NC = 22 values
+ * inputs: p[12]; outputs: c[22] (matrices dense, row-major).
+ * Work arrays: none; 65 double temporaries on the stack, 51 operations.  Returns 0. */
+int wmrgen_paper_slip_r_rhs_cf_prepare(const double p[12], double c[WMRGEN_PAPER_SLIP_R_RHS_CF_NC]);
+
+/* explicit ODE of mode slip_r together with the constraint forces of its sticking contacts, in one pass (right wheel slides longitudinally, left wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding)): stage 2 of 2, from c = slip_r_rhs_cf_prepare(p) and the other inputs (per state: 96 of the 147 operations; equals slip_r_rhs_cf with the same p)
+ * inputs: x[13], u[2], c[22]; outputs: xdot[13], constraint_force[2] (matrices dense, row-major).
+ * Work arrays: none; 126 double temporaries on the stack, 96 operations.  Returns 0. */
+int wmrgen_paper_slip_r_rhs_cf_eval(const double x[13], const double u[2], const double c[WMRGEN_PAPER_SLIP_R_RHS_CF_NC], double xdot[13], double constraint_force[2]);
 
 /* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[12]; outputs: df_dx[13x13] (matrices dense, row-major).
@@ -101,6 +161,16 @@ int wmrgen_paper_slip_r_jac_u(const double x[13], const double u[2], const doubl
  * Work arrays: none; 1094 double temporaries on the stack, 1071 operations.  Returns 0. */
 int wmrgen_paper_slip_r_jac_p(const double x[13], const double u[2], const double p[12], double df_dp[156]);
 
+/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_r_jac_p_eval.  c holds WMRGEN_PAPER_SLIP_R_JAC_P_NC = 107 values
+ * inputs: p[12]; outputs: c[107] (matrices dense, row-major).
+ * Work arrays: none; 245 double temporaries on the stack, 230 operations.  Returns 0. */
+int wmrgen_paper_slip_r_jac_p_prepare(const double p[12], double c[WMRGEN_PAPER_SLIP_R_JAC_P_NC]);
+
+/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_r_jac_p_prepare(p) and the other inputs (per state: 841 of the 1071 operations; equals slip_r_jac_p with the same p)
+ * inputs: x[13], u[2], c[107]; outputs: df_dp[13x12] (matrices dense, row-major).
+ * Work arrays: none; 957 double temporaries on the stack, 841 operations.  Returns 0. */
+int wmrgen_paper_slip_r_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_PAPER_SLIP_R_JAC_P_NC], double df_dp[156]);
+
 /* forces, loads, slip velocities, switching functions and power in mode slip_r
  * inputs: x[13], u[2], p[12]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
  * Work arrays: none; 174 double temporaries on the stack, 150 operations.  Returns 0. */
@@ -116,6 +186,21 @@ int wmrgen_paper_slip_r_implicit(const double xdot[13], const double x[13], cons
  * Work arrays: none; 169 double temporaries on the stack, 146 operations.  Returns 0. */
 int wmrgen_paper_slip_l_rhs(const double x[13], const double u[2], const double p[12], double xdot[13]);
 
+/* explicit ODE of mode slip_l together with the constraint forces of its sticking contacts, in one pass (left wheel slides longitudinally, right wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding))
+ * inputs: x[13], u[2], p[12]; outputs: xdot[13], constraint_force[2] (matrices dense, row-major).
+ * Work arrays: none; 170 double temporaries on the stack, 147 operations.  Returns 0. */
+int wmrgen_paper_slip_l_rhs_cf(const double x[13], const double u[2], const double p[12], double xdot[13], double constraint_force[2]);
+
+/* explicit ODE of mode slip_l together with the constraint forces of its sticking contacts, in one pass (left wheel slides longitudinally, right wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding)): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_l_rhs_cf_eval.  c holds WMRGEN_PAPER_SLIP_L_RHS_CF_NC = 22 values
+ * inputs: p[12]; outputs: c[22] (matrices dense, row-major).
+ * Work arrays: none; 66 double temporaries on the stack, 51 operations.  Returns 0. */
+int wmrgen_paper_slip_l_rhs_cf_prepare(const double p[12], double c[WMRGEN_PAPER_SLIP_L_RHS_CF_NC]);
+
+/* explicit ODE of mode slip_l together with the constraint forces of its sticking contacts, in one pass (left wheel slides longitudinally, right wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding)): stage 2 of 2, from c = slip_l_rhs_cf_prepare(p) and the other inputs (per state: 96 of the 147 operations; equals slip_l_rhs_cf with the same p)
+ * inputs: x[13], u[2], c[22]; outputs: xdot[13], constraint_force[2] (matrices dense, row-major).
+ * Work arrays: none; 126 double temporaries on the stack, 96 operations.  Returns 0. */
+int wmrgen_paper_slip_l_rhs_cf_eval(const double x[13], const double u[2], const double c[WMRGEN_PAPER_SLIP_L_RHS_CF_NC], double xdot[13], double constraint_force[2]);
+
 /* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[12]; outputs: df_dx[13x13] (matrices dense, row-major).
  * Work arrays: none; 356 double temporaries on the stack, 333 operations.  Returns 0. */
@@ -130,6 +215,16 @@ int wmrgen_paper_slip_l_jac_u(const double x[13], const double u[2], const doubl
  * inputs: x[13], u[2], p[12]; outputs: df_dp[13x12] (matrices dense, row-major).
  * Work arrays: none; 1097 double temporaries on the stack, 1073 operations.  Returns 0. */
 int wmrgen_paper_slip_l_jac_p(const double x[13], const double u[2], const double p[12], double df_dp[156]);
+
+/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_l_jac_p_eval.  c holds WMRGEN_PAPER_SLIP_L_JAC_P_NC = 107 values
+ * inputs: p[12]; outputs: c[107] (matrices dense, row-major).
+ * Work arrays: none; 246 double temporaries on the stack, 230 operations.  Returns 0. */
+int wmrgen_paper_slip_l_jac_p_prepare(const double p[12], double c[WMRGEN_PAPER_SLIP_L_JAC_P_NC]);
+
+/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_l_jac_p_prepare(p) and the other inputs (per state: 843 of the 1073 operations; equals slip_l_jac_p with the same p)
+ * inputs: x[13], u[2], c[107]; outputs: df_dp[13x12] (matrices dense, row-major).
+ * Work arrays: none; 959 double temporaries on the stack, 843 operations.  Returns 0. */
+int wmrgen_paper_slip_l_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_PAPER_SLIP_L_JAC_P_NC], double df_dp[156]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_l
  * inputs: x[13], u[2], p[12]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
@@ -161,6 +256,16 @@ int wmrgen_paper_slip_smooth_jac_u(const double x[13], const double u[2], const 
  * Work arrays: none; 703 double temporaries on the stack, 676 operations.  Returns 0. */
 int wmrgen_paper_slip_smooth_jac_p(const double x[13], const double u[2], const double p[12], const double eps[1], double df_dp[156]);
 
+/* Jacobians of slip_smooth_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_smooth_jac_p_eval.  c holds WMRGEN_PAPER_SLIP_SMOOTH_JAC_P_NC = 50 values
+ * inputs: p[12]; outputs: c[50] (matrices dense, row-major).
+ * Work arrays: none; 139 double temporaries on the stack, 123 operations.  Returns 0. */
+int wmrgen_paper_slip_smooth_jac_p_prepare(const double p[12], double c[WMRGEN_PAPER_SLIP_SMOOTH_JAC_P_NC]);
+
+/* Jacobians of slip_smooth_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_smooth_jac_p_prepare(p) and the other inputs (per state: 553 of the 676 operations; equals slip_smooth_jac_p with the same p)
+ * inputs: x[13], u[2], eps[1], c[50]; outputs: df_dp[13x12] (matrices dense, row-major).
+ * Work arrays: none; 615 double temporaries on the stack, 553 operations.  Returns 0. */
+int wmrgen_paper_slip_smooth_jac_p_eval(const double x[13], const double u[2], const double eps[1], const double c[WMRGEN_PAPER_SLIP_SMOOTH_JAC_P_NC], double df_dp[156]);
+
 /* Jacobians of slip_smooth_rhs by CasADi automatic differentiation: df_deps
  * inputs: x[13], u[2], p[12], eps[1]; outputs: df_deps[13] (matrices dense, row-major).
  * Work arrays: none; 158 double temporaries on the stack, 134 operations.  Returns 0. */
@@ -175,6 +280,11 @@ int wmrgen_paper_slip_smooth_outputs(const double x[13], const double u[2], cons
  * inputs: xdot[13], x[13], u[2], p[12], eps[1]; outputs: residual[13] (matrices dense, row-major).
  * Work arrays: none; 208 double temporaries on the stack, 170 operations.  Returns 0. */
 int wmrgen_paper_slip_smooth_implicit(const double xdot[13], const double x[13], const double u[2], const double p[12], const double eps[1], double residual[13]);
+
+/* slip velocities (eqs. 19-21) of a state
+ * inputs: x[13], p[12]; outputs: slip_velocity[3] (matrices dense, row-major).
+ * Work arrays: none; 28 double temporaries on the stack, 19 operations.  Returns 0. */
+int wmrgen_paper_slip_velocities(const double x[13], const double p[12], double slip_velocity[3]);
 
 /* kinetic energy T(x, p)
  * inputs: x[13], p[12]; outputs: kinetic_energy[1] (matrices dense, row-major).

@@ -10,12 +10,22 @@
 #define WMRGEN_UNEQUAL_WHEELS_NX 13
 #define WMRGEN_UNEQUAL_WHEELS_NU 2
 #define WMRGEN_UNEQUAL_WHEELS_NP 14
+#define WMRGEN_UNEQUAL_WHEELS_SLIP_JAC_P_NC 52 /* length of c in wmrgen_unequal_wheels_slip_jac_p_prepare/_eval */
+#define WMRGEN_UNEQUAL_WHEELS_NOSLIP_RHS_CF_NC 24 /* length of c in wmrgen_unequal_wheels_noslip_rhs_cf_prepare/_eval */
+#define WMRGEN_UNEQUAL_WHEELS_NOSLIP_JAC_P_NC 140 /* length of c in wmrgen_unequal_wheels_noslip_jac_p_prepare/_eval */
+#define WMRGEN_UNEQUAL_WHEELS_SLIP_R_RHS_CF_NC 23 /* length of c in wmrgen_unequal_wheels_slip_r_rhs_cf_prepare/_eval */
+#define WMRGEN_UNEQUAL_WHEELS_SLIP_R_JAC_P_NC 108 /* length of c in wmrgen_unequal_wheels_slip_r_jac_p_prepare/_eval */
+#define WMRGEN_UNEQUAL_WHEELS_SLIP_L_RHS_CF_NC 23 /* length of c in wmrgen_unequal_wheels_slip_l_rhs_cf_prepare/_eval */
+#define WMRGEN_UNEQUAL_WHEELS_SLIP_L_JAC_P_NC 108 /* length of c in wmrgen_unequal_wheels_slip_l_jac_p_prepare/_eval */
+#define WMRGEN_UNEQUAL_WHEELS_SLIP_SMOOTH_JAC_P_NC 52 /* length of c in wmrgen_unequal_wheels_slip_smooth_jac_p_prepare/_eval */
 #endif
 
 /* State x (index: name): 0: x_c, 1: y_c, 2: phi, 3: theta_r, 4: theta_l, 5: rho_r, 6: rho_l, 7: zeta, 8: xdot_c, 9: ydot_c, 10: phidot, 11: thetadot_r, 12: thetadot_l. */
 /* Input u: 0: T_r, 1: T_l (wheel torques, N m). */
 /* Parameters p: 0: m_p [kg], 1: I_p [kg m^2], 2: Delta [m], 3: m_w [kg], 4: I_w [kg m^2], 5: I_m [kg m^2], 6: r_r [m], 7: r_l [m], 8: mu_r [1], 9: mu_l [1], 10: b [m], 11: d [m], 12: h [m], 13: g [m/s^2]. */
 /* Modes: slip: both contacts slide: Coulomb traction at each wheel (paper, Sec. II-D); noslip: both wheels roll without slipping (paper, Sec. II-E, eqs. 31-33); slip_r: right wheel slides longitudinally, left wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding); slip_l: left wheel slides longitudinally, right wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding). */
+
+/* Two-stage functions: <name>_prepare(p, c) computes the *_NC values of c that depend on the parameters only (once per parameter set); <name>_eval(x, u, c, ...) then gives the same result as <name>(x, u, p, ...) at a lower cost per state.  c is plain data (no pointers): it may be copied, and it is valid for the p it was prepared from only. */
 
 #ifdef __cplusplus
 extern "C" {
@@ -41,6 +51,16 @@ int wmrgen_unequal_wheels_slip_jac_u_f(const float x[13], const float u[2], cons
  * Work arrays: none; 767 float temporaries on the stack, 739 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_jac_p_f(const float x[13], const float u[2], const float p[14], float df_dp[182]);
 
+/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_jac_p_eval.  c holds WMRGEN_UNEQUAL_WHEELS_SLIP_JAC_P_NC = 52 values
+ * inputs: p[14]; outputs: c[52] (matrices dense, row-major).
+ * Work arrays: none; 141 float temporaries on the stack, 123 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_jac_p_prepare_f(const float p[14], float c[WMRGEN_UNEQUAL_WHEELS_SLIP_JAC_P_NC]);
+
+/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_jac_p_prepare(p) and the other inputs (per state: 616 of the 739 operations; equals slip_jac_p with the same p)
+ * inputs: x[13], u[2], c[52]; outputs: df_dp[13x14] (matrices dense, row-major).
+ * Work arrays: none; 679 float temporaries on the stack, 616 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_JAC_P_NC], float df_dp[182]);
+
 /* forces, loads, slip velocities, switching functions and power in mode slip
  * inputs: x[13], u[2], p[14]; outputs: slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
  * Work arrays: none; 111 float temporaries on the stack, 89 operations.  Returns 0. */
@@ -55,6 +75,21 @@ int wmrgen_unequal_wheels_slip_implicit_f(const float xdot[13], const float x[13
  * inputs: x[13], u[2], p[14]; outputs: xdot[13] (matrices dense, row-major).
  * Work arrays: none; 173 float temporaries on the stack, 154 operations.  Returns 0. */
 int wmrgen_unequal_wheels_noslip_rhs_f(const float x[13], const float u[2], const float p[14], float xdot[13]);
+
+/* explicit ODE of mode noslip together with the constraint forces of its sticking contacts, in one pass (both wheels roll without slipping (paper, Sec. II-E, eqs. 31-33))
+ * inputs: x[13], u[2], p[14]; outputs: xdot[13], constraint_force[3] (matrices dense, row-major).
+ * Work arrays: none; 175 float temporaries on the stack, 156 operations.  Returns 0. */
+int wmrgen_unequal_wheels_noslip_rhs_cf_f(const float x[13], const float u[2], const float p[14], float xdot[13], float constraint_force[3]);
+
+/* explicit ODE of mode noslip together with the constraint forces of its sticking contacts, in one pass (both wheels roll without slipping (paper, Sec. II-E, eqs. 31-33)): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_rhs_cf_eval.  c holds WMRGEN_UNEQUAL_WHEELS_NOSLIP_RHS_CF_NC = 24 values
+ * inputs: p[14]; outputs: c[24] (matrices dense, row-major).
+ * Work arrays: none; 78 float temporaries on the stack, 67 operations.  Returns 0. */
+int wmrgen_unequal_wheels_noslip_rhs_cf_prepare_f(const float p[14], float c[WMRGEN_UNEQUAL_WHEELS_NOSLIP_RHS_CF_NC]);
+
+/* explicit ODE of mode noslip together with the constraint forces of its sticking contacts, in one pass (both wheels roll without slipping (paper, Sec. II-E, eqs. 31-33)): stage 2 of 2, from c = noslip_rhs_cf_prepare(p) and the other inputs (per state: 89 of the 156 operations; equals noslip_rhs_cf with the same p)
+ * inputs: x[13], u[2], c[24]; outputs: xdot[13], constraint_force[3] (matrices dense, row-major).
+ * Work arrays: none; 121 float temporaries on the stack, 89 operations.  Returns 0. */
+int wmrgen_unequal_wheels_noslip_rhs_cf_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_NOSLIP_RHS_CF_NC], float xdot[13], float constraint_force[3]);
 
 /* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
@@ -71,6 +106,16 @@ int wmrgen_unequal_wheels_noslip_jac_u_f(const float x[13], const float u[2], co
  * Work arrays: none; 1318 float temporaries on the stack, 1299 operations.  Returns 0. */
 int wmrgen_unequal_wheels_noslip_jac_p_f(const float x[13], const float u[2], const float p[14], float df_dp[182]);
 
+/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_jac_p_eval.  c holds WMRGEN_UNEQUAL_WHEELS_NOSLIP_JAC_P_NC = 140 values
+ * inputs: p[14]; outputs: c[140] (matrices dense, row-major).
+ * Work arrays: none; 491 float temporaries on the stack, 479 operations.  Returns 0. */
+int wmrgen_unequal_wheels_noslip_jac_p_prepare_f(const float p[14], float c[WMRGEN_UNEQUAL_WHEELS_NOSLIP_JAC_P_NC]);
+
+/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = noslip_jac_p_prepare(p) and the other inputs (per state: 820 of the 1299 operations; equals noslip_jac_p with the same p)
+ * inputs: x[13], u[2], c[140]; outputs: df_dp[13x14] (matrices dense, row-major).
+ * Work arrays: none; 968 float temporaries on the stack, 820 operations.  Returns 0. */
+int wmrgen_unequal_wheels_noslip_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_NOSLIP_JAC_P_NC], float df_dp[182]);
+
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[13], u[2], p[14]; outputs: constraint_force[3], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[6], power[2] (matrices dense, row-major).
  * Work arrays: none; 212 float temporaries on the stack, 186 operations.  Returns 0. */
@@ -85,6 +130,21 @@ int wmrgen_unequal_wheels_noslip_implicit_f(const float xdot[13], const float x[
  * inputs: x[13], u[2], p[14]; outputs: xdot[13] (matrices dense, row-major).
  * Work arrays: none; 169 float temporaries on the stack, 146 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_r_rhs_f(const float x[13], const float u[2], const float p[14], float xdot[13]);
+
+/* explicit ODE of mode slip_r together with the constraint forces of its sticking contacts, in one pass (right wheel slides longitudinally, left wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding))
+ * inputs: x[13], u[2], p[14]; outputs: xdot[13], constraint_force[2] (matrices dense, row-major).
+ * Work arrays: none; 170 float temporaries on the stack, 147 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_r_rhs_cf_f(const float x[13], const float u[2], const float p[14], float xdot[13], float constraint_force[2]);
+
+/* explicit ODE of mode slip_r together with the constraint forces of its sticking contacts, in one pass (right wheel slides longitudinally, left wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding)): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_r_rhs_cf_eval.  c holds WMRGEN_UNEQUAL_WHEELS_SLIP_R_RHS_CF_NC = 23 values
+ * inputs: p[14]; outputs: c[23] (matrices dense, row-major).
+ * Work arrays: none; 66 float temporaries on the stack, 51 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_r_rhs_cf_prepare_f(const float p[14], float c[WMRGEN_UNEQUAL_WHEELS_SLIP_R_RHS_CF_NC]);
+
+/* explicit ODE of mode slip_r together with the constraint forces of its sticking contacts, in one pass (right wheel slides longitudinally, left wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding)): stage 2 of 2, from c = slip_r_rhs_cf_prepare(p) and the other inputs (per state: 96 of the 147 operations; equals slip_r_rhs_cf with the same p)
+ * inputs: x[13], u[2], c[23]; outputs: xdot[13], constraint_force[2] (matrices dense, row-major).
+ * Work arrays: none; 127 float temporaries on the stack, 96 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_r_rhs_cf_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_R_RHS_CF_NC], float xdot[13], float constraint_force[2]);
 
 /* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
@@ -101,6 +161,16 @@ int wmrgen_unequal_wheels_slip_r_jac_u_f(const float x[13], const float u[2], co
  * Work arrays: none; 1096 float temporaries on the stack, 1072 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_r_jac_p_f(const float x[13], const float u[2], const float p[14], float df_dp[182]);
 
+/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_r_jac_p_eval.  c holds WMRGEN_UNEQUAL_WHEELS_SLIP_R_JAC_P_NC = 108 values
+ * inputs: p[14]; outputs: c[108] (matrices dense, row-major).
+ * Work arrays: none; 246 float temporaries on the stack, 230 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_r_jac_p_prepare_f(const float p[14], float c[WMRGEN_UNEQUAL_WHEELS_SLIP_R_JAC_P_NC]);
+
+/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_r_jac_p_prepare(p) and the other inputs (per state: 842 of the 1072 operations; equals slip_r_jac_p with the same p)
+ * inputs: x[13], u[2], c[108]; outputs: df_dp[13x14] (matrices dense, row-major).
+ * Work arrays: none; 959 float temporaries on the stack, 842 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_r_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_R_JAC_P_NC], float df_dp[182]);
+
 /* forces, loads, slip velocities, switching functions and power in mode slip_r
  * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
  * Work arrays: none; 176 float temporaries on the stack, 150 operations.  Returns 0. */
@@ -116,6 +186,21 @@ int wmrgen_unequal_wheels_slip_r_implicit_f(const float xdot[13], const float x[
  * Work arrays: none; 170 float temporaries on the stack, 146 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_l_rhs_f(const float x[13], const float u[2], const float p[14], float xdot[13]);
 
+/* explicit ODE of mode slip_l together with the constraint forces of its sticking contacts, in one pass (left wheel slides longitudinally, right wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding))
+ * inputs: x[13], u[2], p[14]; outputs: xdot[13], constraint_force[2] (matrices dense, row-major).
+ * Work arrays: none; 171 float temporaries on the stack, 147 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_l_rhs_cf_f(const float x[13], const float u[2], const float p[14], float xdot[13], float constraint_force[2]);
+
+/* explicit ODE of mode slip_l together with the constraint forces of its sticking contacts, in one pass (left wheel slides longitudinally, right wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding)): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_l_rhs_cf_eval.  c holds WMRGEN_UNEQUAL_WHEELS_SLIP_L_RHS_CF_NC = 23 values
+ * inputs: p[14]; outputs: c[23] (matrices dense, row-major).
+ * Work arrays: none; 67 float temporaries on the stack, 51 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_l_rhs_cf_prepare_f(const float p[14], float c[WMRGEN_UNEQUAL_WHEELS_SLIP_L_RHS_CF_NC]);
+
+/* explicit ODE of mode slip_l together with the constraint forces of its sticking contacts, in one pass (left wheel slides longitudinally, right wheel rolls and holds the lateral force (not in the paper: a single wheel spinning or skidding)): stage 2 of 2, from c = slip_l_rhs_cf_prepare(p) and the other inputs (per state: 96 of the 147 operations; equals slip_l_rhs_cf with the same p)
+ * inputs: x[13], u[2], c[23]; outputs: xdot[13], constraint_force[2] (matrices dense, row-major).
+ * Work arrays: none; 127 float temporaries on the stack, 96 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_l_rhs_cf_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_L_RHS_CF_NC], float xdot[13], float constraint_force[2]);
+
 /* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
  * Work arrays: none; 357 float temporaries on the stack, 333 operations.  Returns 0. */
@@ -130,6 +215,16 @@ int wmrgen_unequal_wheels_slip_l_jac_u_f(const float x[13], const float u[2], co
  * inputs: x[13], u[2], p[14]; outputs: df_dp[13x14] (matrices dense, row-major).
  * Work arrays: none; 1098 float temporaries on the stack, 1073 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_l_jac_p_f(const float x[13], const float u[2], const float p[14], float df_dp[182]);
+
+/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_l_jac_p_eval.  c holds WMRGEN_UNEQUAL_WHEELS_SLIP_L_JAC_P_NC = 108 values
+ * inputs: p[14]; outputs: c[108] (matrices dense, row-major).
+ * Work arrays: none; 247 float temporaries on the stack, 230 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_l_jac_p_prepare_f(const float p[14], float c[WMRGEN_UNEQUAL_WHEELS_SLIP_L_JAC_P_NC]);
+
+/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_l_jac_p_prepare(p) and the other inputs (per state: 843 of the 1073 operations; equals slip_l_jac_p with the same p)
+ * inputs: x[13], u[2], c[108]; outputs: df_dp[13x14] (matrices dense, row-major).
+ * Work arrays: none; 960 float temporaries on the stack, 843 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_l_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_L_JAC_P_NC], float df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_l
  * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
@@ -161,6 +256,16 @@ int wmrgen_unequal_wheels_slip_smooth_jac_u_f(const float x[13], const float u[2
  * Work arrays: none; 767 float temporaries on the stack, 738 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_smooth_jac_p_f(const float x[13], const float u[2], const float p[14], const float eps[1], float df_dp[182]);
 
+/* Jacobians of slip_smooth_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_smooth_jac_p_eval.  c holds WMRGEN_UNEQUAL_WHEELS_SLIP_SMOOTH_JAC_P_NC = 52 values
+ * inputs: p[14]; outputs: c[52] (matrices dense, row-major).
+ * Work arrays: none; 141 float temporaries on the stack, 123 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_smooth_jac_p_prepare_f(const float p[14], float c[WMRGEN_UNEQUAL_WHEELS_SLIP_SMOOTH_JAC_P_NC]);
+
+/* Jacobians of slip_smooth_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_smooth_jac_p_prepare(p) and the other inputs (per state: 615 of the 738 operations; equals slip_smooth_jac_p with the same p)
+ * inputs: x[13], u[2], eps[1], c[52]; outputs: df_dp[13x14] (matrices dense, row-major).
+ * Work arrays: none; 679 float temporaries on the stack, 615 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_smooth_jac_p_eval_f(const float x[13], const float u[2], const float eps[1], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_SMOOTH_JAC_P_NC], float df_dp[182]);
+
 /* Jacobians of slip_smooth_rhs by CasADi automatic differentiation: df_deps
  * inputs: x[13], u[2], p[14], eps[1]; outputs: df_deps[13] (matrices dense, row-major).
  * Work arrays: none; 160 float temporaries on the stack, 134 operations.  Returns 0. */
@@ -175,6 +280,11 @@ int wmrgen_unequal_wheels_slip_smooth_outputs_f(const float x[13], const float u
  * inputs: xdot[13], x[13], u[2], p[14], eps[1]; outputs: residual[13] (matrices dense, row-major).
  * Work arrays: none; 210 float temporaries on the stack, 170 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_smooth_implicit_f(const float xdot[13], const float x[13], const float u[2], const float p[14], const float eps[1], float residual[13]);
+
+/* slip velocities (eqs. 19-21) of a state
+ * inputs: x[13], p[14]; outputs: slip_velocity[3] (matrices dense, row-major).
+ * Work arrays: none; 29 float temporaries on the stack, 19 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_velocities_f(const float x[13], const float p[14], float slip_velocity[3]);
 
 /* kinetic energy T(x, p)
  * inputs: x[13], p[14]; outputs: kinetic_energy[1] (matrices dense, row-major).

@@ -1,0 +1,43 @@
+"""The notebooks in notebooks/ run top to bottom without errors, and are committed
+without outputs (so no stale results are ever shown)."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from .conftest import ROOT
+
+nbformat = pytest.importorskip("nbformat")
+nbclient = pytest.importorskip("nbclient")
+
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+CELL_TIMEOUT = 120  # seconds per cell
+
+
+def test_there_are_five_notebooks():
+    assert [p.name for p in NOTEBOOKS] == ["01_derivation.ipynb", "02_paper_cases.ipynb",
+                                           "03_optimal_control.ipynb", "04_slip_estimation.ipynb",
+                                           "05_embedded_c.ipynb"]
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_is_stripped(path):
+    nb = nbformat.read(path, as_version=4)
+    for k, cell in enumerate(nb.cells):
+        if cell.cell_type == "code":
+            assert cell.outputs == [] and cell.execution_count is None, f"{path.name}: cell {k} has outputs"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_runs(path):
+    nb = nbformat.read(path, as_version=4)
+    client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT, kernel_name="python3",
+                                     resources={"metadata": {"path": str(path.parent)}})
+    started = time.perf_counter()
+    client.execute()  # raises CellExecutionError with the failing cell and its traceback
+    errors = [(k, o.get("ename"), o.get("evalue")) for k, cell in enumerate(nb.cells) if cell.cell_type == "code"
+              for o in cell.outputs if o.output_type == "error"]
+    assert not errors, f"{path.name}: cells with errors: {errors}"
+    print(f"{path.name}: {time.perf_counter() - started:.1f} s")
