@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import ctypes
 import json
 import shutil
 import subprocess
@@ -10,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .conftest import GENERATED, ROOT
+from wmrgen.cbuild import CLibrary
+
+from .conftest import GENERATED
 
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 HOST_CC = shutil.which("gcc") or shutil.which("cc")
@@ -32,57 +33,22 @@ def run(cmd, **kw):
     return proc
 
 
-def shared_library(model: str, precision: str, out_dir: Path, extra_sources=(), flags=("-O2",)) -> ctypes.CDLL:
+def shared_library(model: str, precision: str, out_dir: Path, extra_sources=(), flags=("-O2",)) -> Path:
+    """The generated C of a model compiled with the strict flags into a shared library."""
     lib = out_dir / f"lib_{model}_{precision}.so"
     srcs = [str(source(model, precision)), *map(str, extra_sources)]
     run([HOST_CC, *STRICT, *flags, "-fPIC", "-shared", "-I", str(GENERATED / model / "c"), *srcs, "-o", str(lib),
          "-lm"])
-    return ctypes.CDLL(str(lib))
+    return lib
 
 
-class CFunctions:
-    """Call generated C functions by their manifest signature.
+class CFunctions(CLibrary):
+    """wmrgen.cbuild's caller of the generated C functions (by manifest signature), on a
+    library the tests compiled themselves; `meta` is the manifest's c_functions."""
 
-    Inputs are taken by name from the keyword arguments (extra ones are ignored).
-    The constants c of a two-stage <name>_eval are computed by calling its
-    <name>_prepare on the p given, unless c itself is given."""
-
-    def __init__(self, lib: ctypes.CDLL, model: str, precision: str):
-        self.lib, self.model, self.precision = lib, model, precision
-        self.meta = manifest(model)["c_functions"]
-        self.dtype = np.float32 if precision == "float" else np.float64
-        self.suffix = "_f" if precision == "float" else ""
-        self.prefix = manifest(model)["c_prefix"]
-
-    def __call__(self, name: str, **inputs) -> dict[str, np.ndarray]:
-        sig = self.meta[name]
-        if "prepare" in sig and "c" not in inputs:
-            inputs = {**inputs, "c": self.raw(sig["prepare"], **inputs)["c"]}
-        return {n: (o.reshape(rows, cols) if cols > 1 else o).astype(float)
-                for n, (o, rows, cols) in self._call(name, inputs).items()}
-
-    def raw(self, name: str, **inputs) -> dict[str, np.ndarray]:
-        """Outputs in the C precision, flat (to pass the constants c on unrounded)."""
-        return {n: o for n, (o, _, _) in self._call(name, inputs).items()}
-
-    def _call(self, name, inputs):
-        sig = self.meta[name]
-        fn = getattr(self.lib, f"{self.prefix}_{name}{self.suffix}")
-        args, outs = [], {}
-        keep = []
-        for n, size in sig["inputs"]:
-            a = np.ascontiguousarray(np.asarray(inputs[n], dtype=self.dtype).ravel())
-            assert a.size == size, (name, n, a.size, size)
-            keep.append(a)
-            args.append(a.ctypes.data_as(ctypes.c_void_p))
-        for n, rows, cols in sig["outputs"]:
-            o = np.full(rows * cols, np.nan, dtype=self.dtype)
-            outs[n] = (o, rows, cols)
-            args.append(o.ctypes.data_as(ctypes.c_void_p))
-        fn.restype = ctypes.c_int
-        status = fn(*args)
-        assert status == 0
-        return outs
+    @property
+    def meta(self) -> dict:
+        return self.signatures
 
 
 def reference(model, sig: dict, args: dict) -> dict[str, np.ndarray]:
