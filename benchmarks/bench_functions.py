@@ -60,7 +60,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import datetime
 import gc
 import hashlib
 import os
@@ -84,6 +83,7 @@ import wmrgen  # noqa: E402
 from derive.model_file import load_model  # noqa: E402
 from derive.pipeline import derive_model  # noqa: E402
 from derive.program import Program, lambdify_program  # noqa: E402
+from machine import machine_info as base_machine_info  # noqa: E402
 
 # The targets for the generated C [ns per call].
 TARGET_RHS = 40.0
@@ -571,28 +571,17 @@ def time_python(calls: list, args: list[list[tuple]], seconds: float, repeats: i
 # --- machine ---------------------------------------------------------------------------
 
 def machine_info() -> dict[str, str]:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     cc = os.environ.get("CC", "gcc")
     try:
         compiler = run([cc, "--version"]).splitlines()[0]
     except (OSError, RuntimeError):
         compiler = f"{cc}: not found"
-    return {
-        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "cpu": f"{cpu} ({os.cpu_count()} logical CPUs)",
-        "os": platform.platform(),
-        "compiler": compiler,
-        "python": f"{platform.python_version()}, numpy {np.__version__}, sympy {sp.__version__}, "
-                  f"casadi {ca.__version__}",
-        "load": "load average %.2f %.2f %.2f" % os.getloadavg(),
-    }
+    info = base_machine_info()
+    load = info.pop("load")
+    return {**info, "compiler": compiler,
+            "python": f"{platform.python_version()}, numpy {np.__version__}, sympy {sp.__version__}, "
+                      f"casadi {ca.__version__}",
+            "load": load}
 
 
 # --- cross-check ------------------------------------------------------------------------

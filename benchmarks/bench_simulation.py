@@ -52,7 +52,6 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import datetime
 import gc
 import io
 import math
@@ -82,8 +81,9 @@ from derive.model_file import load_model  # noqa: E402
 from derive.pipeline import derive_model  # noqa: E402
 from derive.program import lambdify_program  # noqa: E402
 from wmrgen.cases import CASES, run_case  # noqa: E402
-from wmrgen.hybrid import Options, SimulationError, Simulator  # noqa: E402
+from wmrgen.hybrid import Options, Simulator  # noqa: E402
 from wmrgen.torques import Constant, Sinusoid  # noqa: E402
+from machine import machine_info as base_machine_info  # noqa: E402
 
 MODEL = "paper"
 RTOL, ATOL = 1e-8, 1e-12
@@ -221,28 +221,17 @@ class Instrumented:
 # --- helpers -------------------------------------------------------------------------
 
 def machine_info() -> dict[str, str]:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     try:
         commit = subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty"], capture_output=True,
                                 text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         commit = "unknown"
-    return {
-        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "cpu": f"{cpu} ({os.cpu_count()} logical CPUs)",
-        "os": platform.platform(),
-        "python": f"{platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
-                  f"sympy {sp.__version__}, casadi {ca.__version__}, wmrgen {getattr(wmrgen, '__version__', '?')}",
-        "checkout": commit,
-        "load": "load average %.2f %.2f %.2f" % os.getloadavg(),
-    }
+    info = base_machine_info()
+    load = info.pop("load")
+    return {**info,
+            "python": f"{platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
+                      f"sympy {sp.__version__}, casadi {ca.__version__}, wmrgen {getattr(wmrgen, '__version__', '?')}",
+            "checkout": commit, "load": load}
 
 
 def timed(fn):
@@ -486,7 +475,7 @@ def part2(args) -> None:
     print()
     print(f"Case II batch: {n} runs, T = 4 sin t on both wheels, 10 s, mu ~ U{BATCH_MU} (seed {args.seed}); "
           f"rtol 1e-8, atol 1e-12")
-    print(f"  serial, one reused Simulator (its construction and every integrator build included) ...", flush=True)
+    print("  serial, one reused Simulator (its construction and every integrator build included) ...", flush=True)
     t0 = time.perf_counter()
     sim = Simulator(MODEL, OPTIONS)
     serial = []
@@ -497,7 +486,7 @@ def part2(args) -> None:
     wall_serial = time.perf_counter() - t0
     n_integrators = sum(1 for key in sim._cache if key[0] == "cvodes")
     rows = [summarize("serial, 1 reused Simulator", wall_serial, serial)]
-    print(f"  serial, one reused Simulator, c route (integrator='c') ...", flush=True)
+    print("  serial, one reused Simulator, c route (integrator='c') ...", flush=True)
     t0 = time.perf_counter()
     sim_c = Simulator(MODEL, replace(OPTIONS, integrator="c"))
     serial_c = [one_run(sim_c, mu) for mu in mus]
