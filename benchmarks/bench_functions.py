@@ -80,7 +80,7 @@ import numpy as np  # noqa: E402
 import sympy as sp  # noqa: E402
 
 import wmrgen  # noqa: E402
-from derive.model_file import load_model  # noqa: E402
+from wmrgen.model_file import load_model  # noqa: E402
 from derive.pipeline import derive_model  # noqa: E402
 from derive.program import Program, lambdify_program  # noqa: E402
 from machine import machine_info as base_machine_info  # noqa: E402

@@ -77,7 +77,7 @@ import sympy as sp  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 import wmrgen  # noqa: E402
-from derive.model_file import load_model  # noqa: E402
+from wmrgen.model_file import load_model  # noqa: E402
 from derive.pipeline import derive_model  # noqa: E402
 from derive.program import lambdify_program  # noqa: E402
 from wmrgen.cases import CASES, run_case  # noqa: E402

@@ -16,7 +16,7 @@ import numpy as np
 import sympy as sp
 from sympy.physics import mechanics as me
 
-from .model_file import ModelSpec
+from wmrgen.model_file import ModelSpec
 
 
 @dataclass

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sympy as sp
 
 from .mechanics import Mechanics
-from .model_file import WHEELS
+from wmrgen.model_file import WHEELS
 from .modes import BodyFrame
 from .program import Program
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .model_file import WHEEL_SUFFIX, WHEELS
+from wmrgen.model_file import WHEEL_SUFFIX, WHEELS
 from .symbols import Symbols
 
 

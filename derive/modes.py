@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from .mechanics import Mechanics, simplify_trig
-from .model_file import WHEEL_SUFFIX, WHEELS
+from wmrgen.model_file import WHEEL_SUFFIX, WHEELS
 from .program import IsZero, Program, SafeSqrt, Sign, solve_small
 
 # mode name -> contacts that stick

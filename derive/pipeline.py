@@ -7,7 +7,6 @@ two runs give byte-identical files.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import json
 import re
@@ -24,7 +23,9 @@ from .check import CheckResult, render_markdown, run_check
 from .descriptor import derived_descriptor_program, paper_descriptor_program
 from .latex import render_equations
 from .mechanics import Mechanics, derive_mechanics
-from .model_file import ModelFileError, ModelSpec, load_model
+from wmrgen.model_file import ModelFileError, ModelSpec, load_model
+from .tree import INDEX_MARK, read_manifest, sha256
+from wmrgen.errors import VersionMismatch
 from .modes import MODE_DOC, MODES, BodyFrame, body_frame, energy_program, implicit_program, kinematics_program, \
     mode_program, velocity_reset_program
 from .paper import transcribe
@@ -32,13 +33,9 @@ from .program import Program
 from .symbols import INPUT_LABELS, STATE_LABELS, Symbols
 from .to_casadi import program_function
 
-WMRGEN_VERSION = "0.1.0"
+from wmrgen import __version__ as WMRGEN_VERSION  # noqa: E402
 PINNED = {"sympy": "1.14.0", "casadi": "3.8.2"}
 MODE_NAMES = tuple(MODES)  # slip, noslip, slip_r, slip_l
-
-
-class VersionMismatch(RuntimeError):
-    pass
 
 
 def check_versions() -> None:
@@ -437,8 +434,12 @@ def c_step_files(d: Derivation, fns: dict[str, Generated], signatures: dict) -> 
 
 # --- Everything for one model ------------------------------------------------
 
-def render_model(spec: ModelSpec) -> tuple[dict[str, bytes], dict]:
-    """All files of one model, relative to generated/<model>/, and timing/info."""
+def render_model(spec: ModelSpec, out_root: Path | None = None) -> tuple[dict[str, bytes], dict]:
+    """All files of one model, relative to <out_root>/<model>/, and timing/info.
+
+    out_root only decides how the manifest refers to the model file (a path relative to
+    the model folder, so that the runtime can find it and notice edits); nothing else
+    depends on where the files go."""
     t0 = time.perf_counter()
     d = derive_model(spec)
     t_derive = time.perf_counter() - t0
@@ -471,6 +472,7 @@ def render_model(spec: ModelSpec) -> tuple[dict[str, bytes], dict]:
     manifest = {
         "generator": "wmrgen derive", "wmrgen": WMRGEN_VERSION, "sympy": PINNED["sympy"], "casadi": PINNED["casadi"],
         "model": {"name": spec.name, "description": spec.description, "file": spec.source_name,
+                  "path": _relative_model_path(spec, out_root),
                   "file_sha256": hashlib.sha256(model_text).hexdigest(), "structure": spec.structure(),
                   "structure_hash": spec.structure_hash()},
         "parameters": [p.as_dict() for p in spec.parameters],
@@ -480,10 +482,20 @@ def render_model(spec: ModelSpec) -> tuple[dict[str, bytes], dict]:
         "c_files": sorted(k for k in files if k.startswith("c/")),
         "c_prefix": f"wmrgen_{spec.name}", "c_functions": c_signatures,
         "paper_discrepancies": d.check.discrepancies if d.check is not None else None,
+        # every file of the model folder the pipeline wrote (what it owns, see derive/tree.py)
+        "files": {rel: sha256(data) for rel, data in sorted(files.items())},
     }
     files["manifest.json"] = (json.dumps(manifest, indent=1) + "\n").encode()
     info = {"derive_s": t_derive, "casadi_s": t_casadi, "c_s": t_c, **d.timings}
     return files, info
+
+
+def _relative_model_path(spec: ModelSpec, out_root: Path | None) -> str:
+    """The model file as seen from <out_root>/<model>/ (posix, relative)."""
+    import os
+    folder = (Path(out_root) if out_root is not None else Path(__file__).resolve().parent.parent / "generated")
+    folder = (folder / spec.name).resolve()
+    return Path(os.path.relpath(Path(spec.path).resolve(), folder)).as_posix()
 
 
 def c_readme(model: str) -> list[str]:
@@ -558,11 +570,11 @@ def default_models(root: Path) -> list[Path]:
     return sorted((root / "models").glob("*.toml"))
 
 
-def _render_path(path: str):
-    return render_model(load_model(path))
+def _render_path(args: tuple[str, Path | None]):
+    return render_model(load_model(args[0]), args[1])
 
 
-def render_all(model_paths: list[Path], jobs: int = 1) -> tuple[dict[str, bytes], dict]:
+def render_all(model_paths: list[Path], jobs: int = 1, out_root: Path | None = None) -> tuple[dict[str, bytes], dict]:
     """Validate every model file first, then derive them all (``jobs`` in parallel;
     the output does not depend on it)."""
     specs = [load_model(p) for p in model_paths]
@@ -576,68 +588,36 @@ def render_all(model_paths: list[Path], jobs: int = 1) -> tuple[dict[str, bytes]
         from concurrent.futures import ProcessPoolExecutor
         with ProcessPoolExecutor(max_workers=min(jobs, len(specs)),
                                  mp_context=multiprocessing.get_context("fork")) as pool:
-            results = list(pool.map(_render_path, [s.path for s in specs]))
+            results = list(pool.map(_render_path, [(s.path, out_root) for s in specs]))
     else:
-        results = [render_model(spec) for spec in specs]
+        results = [render_model(spec, out_root) for spec in specs]
     files, info = {}, {}
     for spec, (f, i) in zip(specs, results):
         files.update({f"{spec.name}/{k}": v for k, v in f.items()})
         info[spec.name] = i
-    index = ["# generated/", "", "Written by `wmrgen derive`; do not edit.  Regenerate with `wmrgen derive`,",
-             "check with `wmrgen derive --check`.", "", "| model | description | files |", "|---|---|---|"]
-    for spec in specs:
-        index.append(f"| `{spec.name}` | {spec.description} | equations.md, manifest.json, casadi/, c/"
-                     + (", paper_check.md" if not spec.per_wheel else "") + " |")
-    index += c_readme(specs[0].name if specs else "paper")
-    files["README.md"] = ("\n".join(index) + "\n").encode()
     return files, info
 
 
-def _managed(out_root: Path, files: dict[str, bytes]) -> set[str]:
-    """Files on disk under the model folders that the pipeline owns."""
-    present = set()
-    for top in {k.split("/")[0] for k in files if "/" in k}:
-        base = out_root / top
-        if base.is_dir():
-            present |= {p.relative_to(out_root).as_posix() for p in base.rglob("*") if p.is_file()}
-    if (out_root / "README.md").exists():
-        present.add("README.md")
-    return present
-
-
-def diff_tree(files: dict[str, bytes], out_root: Path) -> list[str]:
-    """Human-readable differences between the rendered files and the tree."""
-    problems = []
-    for rel in sorted(files):
-        path = out_root / rel
-        if not path.exists():
-            problems.append(f"missing: {rel}")
-            continue
-        old = path.read_bytes()
-        if old != files[rel]:
-            try:
-                a, b = old.decode().splitlines(), files[rel].decode().splitlines()
-                diff = list(difflib.unified_diff(a, b, f"generated/{rel} (on disk)", f"generated/{rel} (regenerated)",
-                                                 lineterm="", n=1))
-                problems.append(f"out of date: {rel}\n" + "\n".join(diff[:40]) + ("\n..." if len(diff) > 40 else ""))
-            except UnicodeDecodeError:
-                problems.append(f"out of date: {rel} (binary)")
-    for rel in sorted(_managed(out_root, files) - set(files)):
-        problems.append(f"stale (no longer generated): {rel}")
-    return problems
-
-
-def write_tree(files: dict[str, bytes], out_root: Path) -> int:
-    """Write changed files, remove stale ones; returns the number of files changed."""
-    changed = 0
-    for rel in sorted(_managed(out_root, files) - set(files)):
-        (out_root / rel).unlink()
-        changed += 1
-    for rel, data in sorted(files.items()):
-        path = out_root / rel
-        if path.exists() and path.read_bytes() == data:
-            continue
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(data)
-        changed += 1
-    return changed
+def index_readme(out_root: Path, files: dict[str, bytes]) -> str:
+    """The index README of an output folder: every model folder it will hold (the ones
+    just rendered and the ones already there), and how to build and use the C code."""
+    models: dict[str, dict] = {}
+    for folder in sorted(Path(out_root).glob("*/manifest.json")):
+        man = read_manifest(folder.parent)
+        if man and man.get("generator") == "wmrgen derive" and isinstance(man.get("model"), dict):
+            models[folder.parent.name] = man
+    for rel, data in files.items():
+        if rel.endswith("/manifest.json") and rel.count("/") == 1:
+            models[rel.split("/")[0]] = json.loads(data)
+    lines = [INDEX_MARK, "# Generated models", "",
+             "Written by `wmrgen derive`; do not edit.  Regenerate with `wmrgen derive`, check with",
+             "`wmrgen derive --check`.  The pipeline owns only the files each model's `manifest.json` lists",
+             "(and this index); anything else in these folders is left alone.", "",
+             "| model | description | files |", "|---|---|---|"]
+    for name in sorted(models):
+        man = models[name]
+        extra = ", paper_check.md" if man.get("paper_discrepancies") is not None else ""
+        lines.append(f"| `{name}` | {man['model'].get('description', '')} | equations.md, manifest.json, casadi/, "
+                     f"c/{extra} |")
+    lines += c_readme(sorted(models)[0] if models else "paper")
+    return "\n".join(lines) + "\n"

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
-from .model_file import WHEEL_SUFFIX, WHEELS, ModelSpec
+from wmrgen.model_file import WHEEL_SUFFIX, WHEELS, ModelSpec
 
 COORDINATES = ("x_c", "y_c", "phi", "theta_r", "theta_l", "rho_r", "rho_l", "zeta")
 INDEPENDENT = COORDINATES[:5]  # the Lagrangian depends on these only

@@ -15,7 +15,7 @@ GENERATED = ROOT / "generated"
 
 @functools.lru_cache(maxsize=None)
 def derivation(name: str):
-    from derive.model_file import load_model
+    from wmrgen.model_file import load_model
     from derive.pipeline import derive_model
     return derive_model(load_model(MODELS / f"{name}.toml"))
 

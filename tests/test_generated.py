@@ -6,6 +6,8 @@ To update it after changing derive/ or a model file: run `wmrgen derive`
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
 import shutil
 import subprocess
 import sys
@@ -22,9 +24,14 @@ def rendered():
     return files
 
 
+def _index(out_root, files):
+    from derive.pipeline import index_readme
+    return index_readme(out_root, files)
+
+
 def test_generated_is_up_to_date():
-    from derive.pipeline import diff_tree
-    problems = diff_tree(rendered(), GENERATED)
+    from derive.tree import diff_tree
+    problems = diff_tree(rendered(), GENERATED, _index)
     assert not problems, "generated/ is out of date; run `wmrgen derive`:\n" + "\n".join(problems)
 
 
@@ -35,6 +42,7 @@ def test_every_file_has_a_do_not_modify_preamble():
             assert "DO NOT MODIFY" in head and "SymPy 1.14.0" in head and "CasADi 3.8.2" in head, rel
         elif rel.endswith(".md"):
             assert "do not edit" in data[:600].decode(), rel
+    assert "do not edit" in _index(GENERATED, rendered())[:200]
 
 
 def test_check_flags_changed_missing_and_stale_files(tmp_path):
@@ -43,18 +51,23 @@ def test_check_flags_changed_missing_and_stale_files(tmp_path):
     (out / "paper" / "equations.md").write_text("edited by hand\n")
     (out / "paper" / "casadi" / "slip_rhs.casadi").unlink()
     (out / "paper" / "casadi" / "old_function.casadi").write_text("stale")
+    man = json.loads((out / "paper" / "manifest.json").read_text())  # as if an older derivation wrote it
+    man["files"]["casadi/old_function.casadi"] = hashlib.sha256(b"stale").hexdigest()
+    (out / "paper" / "manifest.json").write_text(json.dumps(man))
     proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--check", "--out", str(out)],
                           capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert proc.returncode == 1
-    assert "out of date: paper/equations.md" in proc.stderr and "-edited by hand" in proc.stderr
+    assert "out of date: paper/equations.md" in proc.stderr and "out of date: paper/manifest.json" in proc.stderr and "-edited by hand" in proc.stderr
     assert "missing: paper/casadi/slip_rhs.casadi" in proc.stderr
     assert "stale (no longer generated): paper/casadi/old_function.casadi" in proc.stderr
-    # and writing repairs it
-    proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--out", str(out)],
+    # and writing repairs it (--force: equations.md was edited by hand)
+    proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--force", "--out", str(out)],
                           capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
-    from derive.pipeline import diff_tree
-    assert diff_tree(rendered(), out) == []
+    from derive.pipeline import default_models, render_all
+    from derive.tree import diff_tree
+    files, _ = render_all(default_models(ROOT), jobs=2, out_root=out)  # the manifest refers to the model file
+    assert diff_tree(files, out, _index) == []
 
 
 def test_versions_are_pinned():

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from derive.model_file import ModelFileError, load_model
+from wmrgen.model_file import ModelFileError, load_model
 
 PAPER = (Path(__file__).resolve().parent.parent / "models" / "paper.toml").read_text()
 

@@ -1,17 +1,62 @@
 """wmrgen runtime: simulate and linearize the generated slip dynamics.
 
 Needs only CasADi and numpy; the SymPy derivation lives in ``derive/`` and writes
-``generated/``, which this package loads."""
+the generated model folders, which this package loads.  Names are imported on
+first use, so ``import wmrgen`` (and ``import wmrgen.errors``) stays cheap.
+"""
 
-__version__ = "0.1.0"
+from __future__ import annotations
 
-from .errors import GeneratedMismatch, InputError, ModelValidityError, WmrgenError  # noqa: E402,F401
-from .model import MODES, Model, available_models  # noqa: E402,F401
-from .hybrid import Options, SimulationError, Simulator, simulate  # noqa: E402,F401
-from .results import Results, Switch  # noqa: E402,F401
-from .cases import CASES, run_case  # noqa: E402,F401
-from .torques import Constant, Expression, Sinusoid, TorqueLaw  # noqa: E402,F401
-from .ocp import export_model  # noqa: E402,F401
-from .piecewise import PiecewiseConstant  # noqa: E402,F401
-from .estimation import MEASUREMENT_LABELS, SlipEKF, friction_lower_bound, measurement  # noqa: E402,F401
-from .cbuild import CBuildError, CLibrary  # noqa: E402,F401
+import importlib
+from typing import TYPE_CHECKING, Any
+
+__version__ = "0.2.0"
+
+# public name -> module that defines it
+_EXPORTS = {
+    "WmrgenError": "errors", "InputError": "errors", "ModelFileError": "errors", "GeneratedMismatch": "errors",
+    "SimulationError": "errors", "CBuildError": "errors", "OwnershipError": "errors", "VersionMismatch": "errors",
+    "WmrgenWarning": "errors", "SwitchLimitWarning": "errors", "TippingWarning": "errors",
+    "StaleModelWarning": "errors", "FallbackWarning": "errors",
+    "Model": "model", "MODES": "model", "available_models": "model",
+    "Options": "hybrid", "Simulator": "hybrid", "simulate": "hybrid",
+    "Results": "results", "Switch": "results",
+    "CASES": "cases", "run_case": "cases",
+    "TorqueLaw": "torques", "Constant": "torques", "Sinusoid": "torques", "Step": "torques", "Ramp": "torques",
+    "TimeSeries": "torques", "PerWheel": "torques", "Expression": "torques",
+    "PiecewiseConstant": "piecewise",
+    "export_model": "ocp",
+    "SlipEKF": "estimation", "MEASUREMENT_LABELS": "estimation", "friction_lower_bound": "estimation",
+    "measurement": "estimation",
+    "CLibrary": "cbuild",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'wmrgen' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + __all__)
+
+
+if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
+    from .cases import CASES, run_case
+    from .cbuild import CLibrary
+    from .errors import (CBuildError, FallbackWarning, GeneratedMismatch, InputError, ModelFileError,
+                         OwnershipError, SimulationError, StaleModelWarning, SwitchLimitWarning, TippingWarning,
+                         VersionMismatch, WmrgenError, WmrgenWarning)
+    from .estimation import MEASUREMENT_LABELS, SlipEKF, friction_lower_bound, measurement
+    from .hybrid import Options, Simulator, simulate
+    from .model import MODES, Model, available_models
+    from .ocp import export_model
+    from .piecewise import PiecewiseConstant
+    from .results import Results, Switch
+    from .torques import Constant, Expression, PerWheel, Ramp, Sinusoid, Step, TimeSeries, TorqueLaw

@@ -4,11 +4,16 @@ The paper states mu and the torques of each case, and says only that "suitable
 initial conditions" were used: every preset starts at rest at the origin, heading
 along x, unless an initial state is given.  It gives no simulated time span: the
 presets run 10 s.
+
+A case's friction coefficient applies to a model with one friction coefficient
+(``mu``).  A model with a friction coefficient per wheel keeps its own values (they
+are the point of such a model) unless ``mu`` is given, which then sets every wheel.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -50,6 +55,44 @@ def get_case(name: str) -> Case:
     return CASES[key]
 
 
+def friction_parameters(model: Model) -> list[str]:
+    """The model's friction coefficients (one shared ``mu``, or one per wheel)."""
+    return [i.symbol for i in model.info if i.field.endswith("friction") or i.symbol == "mu"]
+
+
+def scenario_parameters(model: Model, case: Case | None, mu: float | None = None,
+                        overrides: dict[str, Any] | None = None) -> tuple[dict[str, float], list[str]]:
+    """The parameter overrides of a run and the words that describe them.
+
+    mu (or an override named mu) sets every friction coefficient; otherwise a case's
+    mu applies to a model with a single mu; other overrides are applied as given."""
+    overrides = dict(overrides or {})
+    if "mu" in overrides:
+        if mu is not None:
+            raise InputError("mu is given twice (as mu and as the parameter override mu)")
+        mu = overrides.pop("mu")
+    params: dict[str, float] = {}
+    words: list[str] = []
+    friction = friction_parameters(model)
+    if mu is not None:
+        params.update({n: mu for n in friction})
+    elif case is not None and friction == ["mu"]:
+        params["mu"] = case.mu
+    params.update(overrides)
+    p = model.parameter_dict(model.parameters(**params))
+    def source(n: str) -> str:
+        if n in overrides or mu is not None:
+            return "given"
+        if case is not None and friction == ["mu"]:
+            return f"Case {case.name}"
+        return f"model {model.name}"
+    words.append(", ".join(f"{n} = {p[n]:g} ({source(n)})" for n in friction))
+    for k in overrides:
+        if k not in friction:
+            words.append(f"{k} = {float(overrides[k]):g} (given)")
+    return params, words
+
+
 def run_case(name: str, model: Model | str = "paper", t_end: float | None = None, mu: float | None = None,
              torques=None, x0=None, options: Options | None = None, simulator: Simulator | None = None,
              **overrides) -> Results:
@@ -57,11 +100,8 @@ def run_case(name: str, model: Model | str = "paper", t_end: float | None = None
     case = get_case(name)
     sim = simulator or Simulator(model, options)
     law = case.torques if torques is None else as_torque_law(torques)
-    params = {"mu": case.mu if mu is None else mu, **case.overrides, **overrides}
-    desc = f"Case {case.name} ({case.title}): mu = {params['mu']:g}, {law.description}"
-    if x0 is not None:
-        desc += ", given initial state"
-    else:
-        desc += ", from rest"
+    params, words = scenario_parameters(sim.model, case, mu, overrides)
+    desc = (f"Case {case.name} ({case.title}) on model {sim.model.name}: " + ", ".join(words)
+            + f"; {law.description}; " + ("given initial state" if x0 is not None else "from rest"))
     return sim.run(x0=None if x0 is None else np.asarray(x0, float), torques=law,
                    t_end=case.t_end if t_end is None else t_end, description=desc, **params)

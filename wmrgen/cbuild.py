@@ -29,16 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, WmrgenError
+from .errors import CBuildError, InputError
 from .model import Model
 
 PRECISIONS = {"double": ("", np.float64), "float": ("_f", np.float32)}
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-pedantic")
 CORTEX_M4F = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16")
-
-
-class CBuildError(WmrgenError):
-    """A compiler, the linker or a built program failed (the message carries its output)."""
 
 
 def host_compiler() -> str:

@@ -1,4 +1,27 @@
-"""Errors raised by the wmrgen runtime.  Each names what is wrong and where."""
+"""Every error and warning wmrgen raises on purpose, in one hierarchy.
+
+Each message names what is wrong and where (the argument, the file and field,
+the function), in one line, so the command line can print it as it is.
+
+    WmrgenError
+    |-- InputError          a caller passed a value of the wrong shape, type or range
+    |-- ModelFileError      a model file is unreadable, incomplete or non-physical
+    |-- GeneratedMismatch   generated files do not belong to the model, or are out of date
+    |-- VersionMismatch     the installed SymPy/CasADi differ from the pinned ones
+    |-- OwnershipError      the pipeline would overwrite a file it does not own
+    |-- SimulationError     an integrator failed, or no contact mode is consistent
+    `-- CBuildError         a compiler, linker or built program failed
+
+    WmrgenWarning (UserWarning)
+    |-- SwitchLimitWarning  a run stopped at its switch cap
+    |-- TippingWarning      a wheel lost its load: the planar model no longer holds
+    |-- StaleModelWarning   a model file's numbers differ from the manifest's defaults
+    `-- FallbackWarning     a faster route was not available; a slower one was used
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
 
 
 class WmrgenError(Exception):
@@ -9,9 +32,55 @@ class InputError(WmrgenError, ValueError):
     """A caller passed a value of the wrong shape, length, type or range."""
 
 
+class ModelFileError(WmrgenError, ValueError):
+    """A model file is unreadable, incomplete, or describes a non-physical robot.
+
+    The message starts with the file and the field (``table.key``) at fault."""
+
+    def __init__(self, path: str | Path, field: str, message: str):
+        self.path = str(path)
+        self.field = field
+        self.message = message
+        where = f"{self.path}: {field}: " if field else f"{self.path}: "
+        super().__init__(where + message)
+
+
 class GeneratedMismatch(WmrgenError):
-    """Files in generated/ do not belong to the model they are loaded for."""
+    """Files in a generated model folder do not belong to the model they are loaded
+    for, are damaged, or are out of date with the model file."""
 
 
-class ModelValidityError(WmrgenError):
-    """A state left the model's validity (e.g. a wheel lost contact)."""
+class VersionMismatch(WmrgenError):
+    """The installed SymPy or CasADi version differs from the one generated/ is pinned to."""
+
+
+class OwnershipError(WmrgenError):
+    """The pipeline was asked to overwrite or delete a file it did not write."""
+
+
+class SimulationError(WmrgenError):
+    """The integrator failed or the hybrid logic found no consistent contact mode."""
+
+
+class CBuildError(WmrgenError):
+    """A compiler, the linker or a built program failed (the message carries its output)."""
+
+
+class WmrgenWarning(UserWarning):
+    """Base class of wmrgen's warnings."""
+
+
+class SwitchLimitWarning(WmrgenWarning):
+    """More switches than the switch cap: the run was stopped (results up to there are kept)."""
+
+
+class TippingWarning(WmrgenWarning):
+    """A wheel's normal load reached zero: the planar model is no longer valid."""
+
+
+class StaleModelWarning(WmrgenWarning):
+    """The model file's numbers differ from the defaults recorded when it was derived."""
+
+
+class FallbackWarning(WmrgenWarning):
+    """A faster simulation route was not available, so a slower one was used."""

@@ -30,6 +30,7 @@ segments with any other law take the CVODES route.
 from __future__ import annotations
 
 import math
+import sys
 import time as _time
 import warnings
 from dataclasses import dataclass
@@ -37,27 +38,15 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .errors import InputError, WmrgenError
+from .errors import InputError, SimulationError, SwitchLimitWarning, TippingWarning
 from .model import Model
 from .results import SAMPLE_FIELDS, Results, Switch
-from .torques import Constant, Sinusoid, TorqueLaw, as_torque_law
+from .torques import TorqueLaw, as_torque_law
 from .validate import scalar, vector
 
 ROW_NAMES = ("right longitudinal", "left longitudinal", "lateral")
 WHEEL_ROW = {"right": 0, "left": 1}
 LATERAL = 2
-
-
-class SimulationError(WmrgenError):
-    """The integrator failed or the hybrid logic found no consistent mode."""
-
-
-class SwitchLimitWarning(UserWarning):
-    """More switches than `max_switches`: a Zeno-like (chattering) run was stopped."""
-
-
-class TippingWarning(UserWarning):
-    """A wheel's normal load reached zero: the planar model is no longer valid."""
 
 
 @dataclass(frozen=True)
@@ -360,7 +349,8 @@ class Simulator:
             t, xs = t_new, xs_new
             if o.progress and _time.perf_counter() - last_report > 0.5:
                 last_report = _time.perf_counter()
-                print(f"\r  t = {t:8.3f} / {t_end:g} s, mode {mode:6s}, {len(switches)} switches", end="", flush=True)
+                print(f"\r  t = {t:8.3f} / {t_end:g} s, mode {mode:6s}, {len(switches)} switches", end="",
+                      file=sys.stderr, flush=True)
             kind, label = event
             if kind == "none":
                 continue
@@ -386,7 +376,7 @@ class Simulator:
             mode, xs = new_mode, xs_next
         if o.progress:
             print(f"\r  t = {t:8.3f} / {t_end:g} s done in {_time.perf_counter() - started:.2f} s, "
-                  f"{len(switches)} switches" + " " * 10)
+                  f"{len(switches)} switches" + " " * 10, file=sys.stderr)
         return rec.results(switches, status, message, self.model.parameter_dict(p),
                            description or law.description)
 
@@ -626,14 +616,18 @@ class Simulator:
 
 
 def _c_torque_law(law):
-    """(offset_r, offset_l, amplitude_r, amplitude_l, omega, phase_r, phase_l) of a
-    Constant or Sinusoid law, None for any other law."""
-    if type(law) is Constant:
-        return np.array([law.T_r, law.T_l, 0.0, 0.0, 0.0, 0.0, 0.0], dtype=float)
-    if type(law) is Sinusoid:
-        a, ph, off = (law._pair(v) for v in (law.amplitude, law.phase, law.offset))
-        return np.array([off[0], off[1], a[0], a[1], law.omega, ph[0], ph[1]], dtype=float)
-    return None
+    """(offset_r, offset_l, amplitude_r, amplitude_l, omega, phase_r, phase_l) of a law
+    whose profile is a constant plus a sinusoid on each wheel (one shared omega), None
+    for any other law."""
+    prof = law.profile()
+    if prof is None or any(len(w.times) != 1 for w in prof):
+        return None
+    r, l = prof
+    omegas = {w.omega for w in prof if w.amplitude != 0.0}
+    if len(omegas) > 1:
+        return None
+    omega = omegas.pop() if omegas else 0.0
+    return np.array([r.values[0], l.values[0], r.amplitude, l.amplitude, omega, r.phase, l.phase], dtype=float)
 
 
 RECORD_FIELDS = [k for k in SAMPLE_FIELDS if k != "work"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import GeneratedMismatch, InputError
-from .locate import generated_dir, repo_root
+from .locate import generated_dir, models_dir
 from .validate import finite_outputs, scalar, vector
 
 MODES = ("slip", "noslip", "slip_r", "slip_l")
@@ -44,16 +45,17 @@ class Model:
     >>> xdot = m.rhs("noslip", x, u, p)
     """
 
-    def __init__(self, name: str = "paper", generated: str | Path | None = None, model_file: str | Path | None = None):
-        if not isinstance(name, str):
-            raise InputError(f"model name must be a string, got {type(name).__name__}")
-        base = Path(generated) if generated is not None else generated_dir()
-        self.folder = base / name
+    def __init__(self, name: str | Path = "paper", generated: str | Path | None = None,
+                 model_file: str | Path | None = None, check_model_file: bool = True):
+        """name: a shipped model ("paper"), or the folder `wmrgen derive --out DIR` wrote for a
+        model (DIR/<model>); generated: a folder holding model folders, to look `name` up in.
+        The model file the folder was derived from is compared with the manifest when it can
+        be found: edited numbers give a StaleModelWarning and become the defaults; an edited
+        structure is refused (regenerate)."""
+        if not isinstance(name, (str, Path)):
+            raise InputError(f"model must be a model name or a folder, got {type(name).__name__}")
+        self.folder = _model_folder(name, generated)
         manifest_path = self.folder / "manifest.json"
-        if not manifest_path.exists():
-            available = sorted(p.parent.name for p in base.glob("*/manifest.json"))
-            raise GeneratedMismatch(f"no generated model {name!r} in {base} (available: {available}); "
-                                    f"run `wmrgen derive` for its model file")
         try:
             self.manifest = json.loads(manifest_path.read_text())
             owner = self.manifest["model"]["name"]
@@ -67,24 +69,72 @@ class Model:
         except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
             what = f"lacks the entry {e}" if isinstance(e, KeyError) else f"is not a valid manifest ({e})"
             raise GeneratedMismatch(f"{manifest_path} {what}; run `wmrgen derive`") from None
-        if owner != name:
-            raise GeneratedMismatch(f"{manifest_path} belongs to model {owner!r}, not {name!r}")
-        self.name = name
+        expected = self.folder.name if generated is not None or not _is_path(name) else owner
+        if owner != expected:
+            raise GeneratedMismatch(f"{manifest_path} belongs to model {owner!r}, not {expected!r}")
+        self.name = owner
         self.parameter_names = tuple(p.symbol for p in self.info)
         self._functions: dict[str, ca.Function] = {}
+        self.model_file_path: Path | None = None
         if model_file is not None:
             self.check_model_file(model_file)
+        elif check_model_file:
+            found = self._find_model_file()
+            if found is not None:
+                self.check_model_file(found, numbers="adopt")
 
     # --- provenance -----------------------------------------------------------
-    def check_model_file(self, path: str | Path) -> None:
-        """Refuse if ``path`` describes a different structure than generated/ was made from."""
-        from derive.model_file import load_model  # pure Python, no SymPy
+    def _find_model_file(self) -> Path | None:
+        """The model file this folder was derived from, if it can be found: the path the
+        manifest records (relative to the folder), else a shipped model file of that name."""
+        rec = self.manifest["model"]
+        rel = rec.get("path")
+        if isinstance(rel, str):
+            cand = (self.folder / rel)
+            if cand.is_file():
+                return cand
+        shipped = models_dir()
+        if shipped is not None and isinstance(rec.get("file"), str):
+            cand = shipped / Path(rec["file"]).name
+            if cand.is_file() and self.folder.parent.resolve() == generated_dir().resolve():
+                return cand
+        return None
+
+    def check_model_file(self, path: str | Path, numbers: str = "ignore") -> None:
+        """Compare a model file with what this folder was derived from.
+
+        A different structure (or model name) is refused with GeneratedMismatch: the
+        functions no longer fit; regenerate.  Different numbers only: numbers="ignore"
+        (default, for an explicit check) accepts them, as parameters are
+        run-time inputs; numbers="adopt" (automatic check on load) warns
+        (StaleModelWarning) and makes the file's values the defaults."""
+        from .model_file import load_model
+        path = Path(path)
+        data = path.read_bytes() if path.is_file() else None
+        if data is not None and hashlib.sha256(data).hexdigest() == self.manifest["model"].get("file_sha256"):
+            self.model_file_path = path
+            return
         spec = load_model(path)
         have = self.manifest["model"]["structure_hash"]
         if spec.structure_hash() != have or spec.name != self.name:
             raise GeneratedMismatch(
                 f"{path} (model {spec.name!r}, structure {spec.structure_hash()}) does not match "
-                f"{self.folder} (model {self.name!r}, structure {have}); run `wmrgen derive`")
+                f"{self.folder} (model {self.name!r}, structure {have}): the model file changed its structure "
+                f"since it was derived; run `wmrgen derive --model {path}`")
+        self.model_file_path = path
+        if numbers != "adopt":
+            return
+        new = spec.defaults
+        changed = [(i.symbol, i.value, new[i.symbol]) for i in self.info if new.get(i.symbol) != i.value]
+        if changed:
+            import warnings
+            from .errors import StaleModelWarning
+            text = ", ".join(f"{s} {a:g} -> {b:g}" for s, a, b in changed)
+            warnings.warn(f"{path} changed since {self.folder} was derived: {text}; using the file's values as "
+                          f"the defaults (run `wmrgen derive` to update the manifest and the C defaults)",
+                          StaleModelWarning, stacklevel=3)
+            self.info = [ParameterInfo(i.symbol, float(new[i.symbol]), i.unit, i.rule, i.source, i.meaning,
+                                       i.field, i.wheel) for i in self.info]
 
     def function(self, name: str) -> ca.Function:
         """A generated CasADi function, verified against the manifest."""
@@ -271,5 +321,30 @@ def available_models(generated: str | Path | None = None) -> list[str]:
     return sorted(p.parent.name for p in base.glob("*/manifest.json"))
 
 
-def model_file(name: str) -> Path:
-    return repo_root() / "models" / f"{name}.toml"
+def _is_path(name: str | Path) -> bool:
+    text = str(name)
+    return isinstance(name, Path) or "/" in text or os.sep in text or text.startswith(".")
+
+
+def _model_folder(name: str | Path, generated: str | Path | None) -> Path:
+    """The folder of a model: generated/<name>, a folder path, or a shipped model."""
+    if generated is not None:
+        base = Path(generated)
+        folder = base / str(name)
+    elif _is_path(name):
+        folder = Path(name)
+        if folder.name == "manifest.json":
+            folder = folder.parent
+        if not (folder / "manifest.json").is_file():
+            raise GeneratedMismatch(f"{folder} is not a generated model folder (no manifest.json); "
+                                    f"write one with `wmrgen derive --model FILE --out DIR` and pass DIR/<model>")
+        return folder
+    else:
+        base = generated_dir()
+        folder = base / str(name)
+    if not (folder / "manifest.json").is_file():
+        available = sorted(p.parent.name for p in base.glob("*/manifest.json"))
+        raise GeneratedMismatch(f"no generated model {str(name)!r} in {base} (available: "
+                                f"{', '.join(map(repr, available)) or 'none'}); for a model of your own, run "
+                                f"`wmrgen derive --model FILE --out DIR` and pass DIR/<model>")
+    return folder

@@ -1,5 +1,10 @@
-"""Figures of a run (matplotlib, optional): the x-y path and the slip velocities like
-the paper's Figs. 3-8, plus the mode timeline and the friction demand against its limit."""
+"""Figures of a run (matplotlib, optional).
+
+``plot_results`` draws the x-y path with the heading and the slip velocities like
+the paper's Figs. 3-8, plus the heading, the body speeds, the wheel rates, the
+torques, the friction used per wheel, the normal loads and the contact mode over
+time.  The title names the model, the case and every override (the run's
+description)."""
 
 from __future__ import annotations
 
@@ -7,10 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import WmrgenError
+from .errors import InputError, WmrgenError
 from .results import Results
 
-MODE_ORDER = ("noslip", "slip_r", "slip_l", "slip")
 MODE_COLORS = {"noslip": "tab:green", "slip_r": "tab:orange", "slip_l": "tab:purple", "slip": "tab:red"}
 
 
@@ -24,50 +28,118 @@ def _pyplot():
     return plt
 
 
-def plot_results(res: Results, path: str | Path | None = None, title: str | None = None):
-    """A 2x2 figure: path, slip velocities, mode timeline, friction demand / limit."""
+def check_figure_path(path: str | Path) -> Path:
+    """Refuse, before any work, a figure path matplotlib cannot write: a missing folder,
+    a folder in its place, or a file type it does not know."""
     plt = _pyplot()
-    fig, ax = plt.subplots(2, 2, figsize=(11, 7.5), constrained_layout=True)
+    path = Path(path)
+    kinds = plt.figure().canvas.get_supported_filetypes()
+    plt.close("all")
+    ext = path.suffix.lower().lstrip(".")
+    if ext not in kinds:
+        raise InputError(f"--plot {path}: matplotlib cannot write .{ext or '(no extension)'} files; use one of "
+                         f"{', '.join('.' + k for k in sorted(kinds))}")
+    return check_output_path(path, "--plot")
+
+
+def check_output_path(path: str | Path, option: str) -> Path:
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{option} {path}: is a folder, not a file")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(f"{option} {path}: the folder {parent} does not exist")
+    import os
+    if not os.access(parent, os.W_OK):
+        raise InputError(f"{option} {path}: the folder {parent} is not writable")
+    return path
+
+
+def _modes(res: Results) -> list[str]:
+    known = [m for m in MODE_COLORS if m in set(res.mode)]
+    return known + sorted(set(res.mode) - set(known))
+
+
+def plot_results(res: Results, path: str | Path | None = None, title: str | None = None):
+    """A 3x3 figure of a run; saved to `path` when given (the figure is returned)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(3, 3, figsize=(15, 10.5), constrained_layout=True)
+    t, x = res.t, res.x
+    modes = _modes(res)
+    colors = {m: MODE_COLORS.get(m, f"C{k}") for k, m in enumerate(modes)}
+
     a = ax[0, 0]
-    for m in MODE_ORDER:
+    a.plot(x[:, 0], x[:, 1], "-", lw=0.6, color="k", alpha=0.4)
+    for m in modes:
         sel = res.mode == m
-        if sel.any():
-            a.plot(np.where(sel, res.x[:, 0], np.nan), np.where(sel, res.x[:, 1], np.nan), ".", ms=2,
-                   color=MODE_COLORS[m], label=m)
-    a.plot(res.x[:, 0], res.x[:, 1], "-", lw=0.6, color="k", alpha=0.4)
-    a.set_xlabel("x_c [m]")
-    a.set_ylabel("y_c [m]")
-    a.set_title("path of C (x-y)")
+        a.plot(np.where(sel, x[:, 0], np.nan), np.where(sel, x[:, 1], np.nan), ".", ms=2, color=colors[m], label=m)
+    k = np.linspace(0, len(t) - 1, 12).astype(int)
+    span = max(np.ptp(x[:, 0]), np.ptp(x[:, 1]), 1e-3)
+    a.quiver(x[k, 0], x[k, 1], np.cos(x[k, 2]), np.sin(x[k, 2]), angles="xy", scale_units="xy",
+             scale=12 / span, width=0.004, color="tab:blue", label="heading")
+    a.set(xlabel="x_c [m]", ylabel="y_c [m]", title="path of C with heading")
     a.axis("equal")
-    a.legend(loc="best", fontsize=8)
-    a = ax[0, 1]
-    for k, lab in enumerate((r"$\dot\delta_r$", r"$\dot\delta_l$", r"$\dot\zeta$")):
-        a.plot(res.t, res.slip_velocities[:, k], label=lab)
-    a.set_xlabel("t [s]")
-    a.set_ylabel("slip velocity [m/s]")
-    a.set_title("slip velocities (eqs. 19-21)")
-    a.legend(loc="best", fontsize=8)
-    a = ax[1, 0]
-    idx = np.array([MODE_ORDER.index(m) for m in res.mode])
-    a.step(res.t, idx, where="post", color="k")
-    a.set_yticks(range(len(MODE_ORDER)), MODE_ORDER)
-    a.set_xlabel("t [s]")
-    a.set_title(f"contact mode ({len(res.switches)} switches)")
-    for s in res.switches:
-        a.axvline(s.time, color="tab:red", lw=0.5, alpha=0.5)
-    a = ax[1, 1]
-    dem, lim = res.friction_demand, res.friction_limit
-    for k, (lab, c) in enumerate((("right", "tab:blue"), ("left", "tab:orange"))):
-        a.plot(res.t, dem[:, k], color=c, label=f"demand {lab}")
-        a.plot(res.t, lim[:, k], "--", color=c, label=f"limit mu N {lab}")
-    a.set_xlabel("t [s]")
-    a.set_ylabel("friction force [N]")
-    a.set_title("friction demand against its limit (per wheel)")
     a.legend(loc="best", fontsize=7)
+
+    a = ax[0, 1]
+    a.plot(t, np.degrees(x[:, 2]), color="k")
+    a.set(xlabel="t [s]", ylabel="heading phi [deg]", title="heading")
+
+    a = ax[0, 2]
+    c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
+    a.plot(t, c * x[:, 8] + s * x[:, 9], label="v_lon [m/s]")
+    a.plot(t, -s * x[:, 8] + c * x[:, 9], label="v_lat [m/s]")
+    a.plot(t, x[:, 10], label="phidot [rad/s]")
+    a.set(xlabel="t [s]", title="body speeds")
+    a.legend(loc="best", fontsize=7)
+
+    a = ax[1, 0]
+    a.plot(t, x[:, 11], label="thetadot_r")
+    a.plot(t, x[:, 12], label="thetadot_l")
+    a.set(xlabel="t [s]", ylabel="[rad/s]", title="wheel rates")
+    a.legend(loc="best", fontsize=7)
+
+    a = ax[1, 1]
+    u = res.data["u"]
+    a.plot(t, u[:, 0], label="T_r")
+    a.plot(t, u[:, 1], label="T_l")
+    a.set(xlabel="t [s]", ylabel="[N m]", title="wheel torques")
+    a.legend(loc="best", fontsize=7)
+
+    a = ax[1, 2]
+    dem, lim = res.friction_demand, res.friction_limit
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for j, lab in enumerate(("right", "left")):
+            a.plot(t, np.where(lim[:, j] > 0, dem[:, j] / lim[:, j], np.nan), label=lab)
+    a.axhline(1.0, color="k", lw=0.8, ls="--")
+    a.set(xlabel="t [s]", ylabel="|F| / (mu N)", title="friction used per wheel (1: the limit)")
+    a.legend(loc="best", fontsize=7)
+
+    a = ax[2, 0]
+    for j, lab in enumerate((r"$\dot\delta_r$", r"$\dot\delta_l$", r"$\dot\zeta$")):
+        a.plot(t, res.slip_velocities[:, j], label=lab)
+    a.set(xlabel="t [s]", ylabel="[m/s]", title="slip velocities (eqs. 19-21)")
+    a.legend(loc="best", fontsize=7)
+
+    a = ax[2, 1]
+    N = res.data["normal_load"]
+    a.plot(t, N[:, 0], label="N_r")
+    a.plot(t, N[:, 1], label="N_l")
+    a.set(xlabel="t [s]", ylabel="[N]", title="normal loads")
+    a.legend(loc="best", fontsize=7)
+
+    a = ax[2, 2]
+    idx = np.array([modes.index(m) for m in res.mode])
+    a.step(t, idx, where="post", color="k")
+    a.set_yticks(range(len(modes)), modes)
+    a.set(xlabel="t [s]", title=f"contact mode ({len(res.switches)} switches)")
+    for sw in res.switches:
+        a.axvline(sw.time, color="tab:red", lw=0.5, alpha=0.5)
+
     fig.suptitle(title or res.description, fontsize=10)
     if path is not None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110, metadata={"Software": None})
+        fig.savefig(path, dpi=100, metadata={"Software": None} if path.suffix.lower() == ".png" else None)
         plt.close(fig)
     return fig

@@ -93,9 +93,15 @@ def _describe(res: Results) -> list[str]:
     return out
 
 
-def write_report(out_dir: str | Path = "docs", figures: bool = True, progress=print) -> Path:
+REPORT_RECORD = "reproduction.json"
+
+
+def write_report(out_dir: str | Path, figures: bool = True, progress=print, force: bool = False) -> Path:
+    """Simulate the paper's cases and write <out_dir>/reproduction.md with figures in
+    <out_dir>/figures/.  Owns only the files it recorded in <out_dir>/reproduction.json
+    (wmrgen.owned): anything else in the folder is left alone."""
     out_dir = Path(out_dir)
-    fig_dir = out_dir / "figures"
+    files: dict[str, bytes] = {}
     sim = Simulator("paper")
     p = sim.model.parameter_dict()
     lines = ["# Reproducing the paper's simulation cases",
@@ -108,8 +114,16 @@ def write_report(out_dir: str | Path = "docs", figures: bool = True, progress=pr
 
     def show(res, name, title):
         if figures:
+            import io
+
+            import matplotlib.pyplot as plt
+
             from .plotting import plot_results
-            plot_results(res, fig_dir / f"{name}.png", title)
+            fig = plot_results(res, None, title)
+            buf = io.BytesIO()
+            fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
+            plt.close(fig)
+            files[f"figures/{name}.png"] = buf.getvalue()
             lines.append(f"![{title}](figures/{name}.png)")
             lines.append("")
 
@@ -171,7 +185,7 @@ def write_report(out_dir: str | Path = "docs", figures: bool = True, progress=pr
     show(r3, "case_III", "Case III: mu = 0.7, T_R = 3, T_L = 5 N m (model: no slip)")
     show(r3a, "case_III_initial_spin", "Case III variant: wheels spinning at 15 rad/s initially")
     show(r3b, "case_III_low_mu", f"Case III variant: mu = {0.9 * mu3:.4f}")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / "reproduction.md"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    files["reproduction.md"] = ("\n".join(lines) + "\n").encode()
+    from .owned import write_owned
+    write_owned(out_dir, files, REPORT_RECORD, "wmrgen reproduce", force=force)
+    return out_dir / "reproduction.md"

@@ -105,15 +105,35 @@ class Results:
                 w.writerow(row)
         return path
 
+    def final_pose(self) -> dict[str, float]:
+        """Where the run ended: position of C [m], heading [rad], speed along the heading
+        [m/s], yaw rate [rad/s], and the path length travelled by C [m]."""
+        x = self.x[-1]
+        v = float(np.cos(x[2]) * x[8] + np.sin(x[2]) * x[9])
+        steps = np.hypot(np.diff(self.x[:, 0]), np.diff(self.x[:, 1]))
+        return {"t": float(self.t[-1]), "x": float(x[0]), "y": float(x[1]), "phi": float(x[2]), "speed": v,
+                "phidot": float(x[10]), "distance": float(steps.sum())}
+
     def summary(self) -> str:
         lines = [self.description] if self.description else []
         lines.append(f"{len(self.t)} samples, t = {self.t[0]:g} .. {self.t[-1]:g} s, status {self.status}"
                      + (f": {self.message}" if self.message else ""))
+        f = self.final_pose()
+        lines.append(f"final pose at t = {f['t']:g} s: x = {f['x']:.4g} m, y = {f['y']:.4g} m, heading "
+                     f"{np.degrees(f['phi']):.4g} deg; speed {f['speed']:.4g} m/s, yaw rate {f['phidot']:.4g} rad/s; "
+                     f"path length {f['distance']:.4g} m")
         lines.append("time in mode: " + ", ".join(f"{m} {v:.4g} s" for m, v in self.time_in_mode().items()))
         dem, lim = self.friction_demand, self.friction_limit
-        ratio = np.max(dem[:, :2] / lim[:, :2], axis=1)
-        lines.append(f"peak per-wheel friction demand / limit: {ratio.max():.4g} at t = {self.t[ratio.argmax()]:.4g} s")
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.nanmax(np.where(lim[:, :2] > 0, dem[:, :2] / lim[:, :2], np.nan), axis=1)
+        if np.all(np.isnan(ratio)):
+            lines.append("peak per-wheel friction demand / limit: no friction available (mu N = 0)")
+        else:
+            k = int(np.nanargmax(ratio))
+            lines.append(f"peak per-wheel friction demand / limit: {ratio[k]:.4g} at t = {self.t[k]:.4g} s")
         lines.append(f"peak |slip velocity|: {np.abs(self.slip_velocities).max():.4g} m/s")
         lines.append(f"{len(self.switches)} switches" + (":" if self.switches else ""))
-        lines += [f"  {s}" for s in self.switches]
+        lines += [f"  {s}" for s in self.switches[:20]]
+        if len(self.switches) > 20:
+            lines.append(f"  ... and {len(self.switches) - 20} more")
         return "\n".join(lines)

@@ -19,19 +19,10 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from wmrgen.errors import ModelFileError
+
 WHEELS = ("right", "left")
 WHEEL_SUFFIX = {"right": "r", "left": "l"}
-
-
-class ModelFileError(ValueError):
-    """A model file is unreadable, incomplete, or describes a non-physical robot."""
-
-    def __init__(self, path: str | Path, field: str, message: str):
-        self.path = str(path)
-        self.field = field
-        self.message = message
-        where = f"{self.path}: {field}: " if field else f"{self.path}: "
-        super().__init__(where + message)
 
 
 @dataclass(frozen=True)

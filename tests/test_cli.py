@@ -1,0 +1,143 @@
+"""The command line as a user meets it: one line per error, a non-zero exit status, no
+traceback; outputs checked before a run; the torque laws, the summary and the figure."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from .conftest import ROOT
+
+
+def wmrgen(*args, cwd=None, env=None, timeout=300):
+    return subprocess.run([sys.executable, "-m", "wmrgen.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=cwd or ROOT, env=env)
+
+
+def one_line_error(proc, code=2) -> str:
+    assert proc.returncode == code, (proc.returncode, proc.stdout, proc.stderr)
+    err = proc.stderr.strip()
+    assert "Traceback" not in proc.stderr
+    assert len(err.splitlines()) == 1, err
+    return err
+
+
+@pytest.mark.parametrize("args, words", [
+    (["simulate", "--case", "III", "--csv", "/nonexistent/x.csv"], "/nonexistent does not exist"),
+    (["simulate", "--case", "III", "--plot", "x.txt"], "cannot write .txt"),
+    (["simulate", "--case", "III", "--param", "foo=1"], "unknown parameter 'foo'"),
+    (["simulate", "--case", "III", "--param", "mu"], "expected NAME=VALUE"),
+    (["simulate", "--case", "III", "--param", "mu=abc"], "'abc' is not a number"),
+    (["simulate", "--case", "III", "--param", "I_w=-1"], "I_w"),
+    (["simulate", "--case", "III", "--mu", "0.3", "--param", "mu=0.2"], "mu is given twice"),
+    (["simulate", "--case", "III", "--x0", "1,2"], "the state has 13"),
+    (["simulate", "--case", "III", "--x0", "warp=3"], "unknown state entry 'warp'"),
+    (["simulate", "--case", "III", "--torques", "fast"], "not a torque law"),
+    (["simulate", "--case", "III", "--torques", "ramp(2,1,0,5)"], "t_end (1 s) must be after t_start"),
+    (["simulate", "--case", "III", "--torques", "csv:/nope.csv"], "cannot read the torque table"),
+    (["simulate", "--torque-r", "3"], "give both --torque-r and --torque-l"),
+    (["simulate"], "give --case"),
+    (["simulate", "--case", "III", "--model", "nonexistent"], "no generated model 'nonexistent'"),
+    (["simulate", "--case", "III", "--model", "./nowhere"], "not a generated model folder"),
+    (["simulate", "--case", "III", "--t-end", "-1"], "--t-end must be > 0"),
+    (["derive", "--jobs", "0"], "--jobs must be at least 1"),
+    (["derive", "--model", "/nonexistent.toml", "--out", "/tmp/x", "--check"], "cannot read model file"),
+    (["info", "--model", "nonexistent"], "no generated model"),
+])
+def test_bad_input_is_one_line_and_exit_2(args, words):
+    err = one_line_error(wmrgen(*args))
+    assert words in err, err
+
+
+def test_usage_errors_are_one_line_too():
+    err = one_line_error(wmrgen("simulate", "--case", "IV"))
+    assert "invalid choice" in err
+    err = one_line_error(wmrgen("nonsense"))
+    assert "invalid choice" in err
+
+
+def test_help_lists_only_commands_that_exist():
+    proc = wmrgen("--help")
+    assert proc.returncode == 0
+    for command in ("derive", "simulate", "reproduce", "info"):
+        assert command in proc.stdout
+        assert wmrgen(command, "--help").returncode == 0
+    assert "c (compiled" in wmrgen("simulate", "--help").stdout  # the fast route is offered
+
+
+def test_info_lists_and_describes_models():
+    proc = wmrgen("info")
+    assert proc.returncode == 0 and "paper" in proc.stdout and "unequal_wheels" in proc.stdout
+    proc = wmrgen("info", "--model", "unequal_wheels")
+    assert proc.returncode == 0
+    assert "mu_r" in proc.stdout and "slip_r" in proc.stdout and "thetadot_l" in proc.stdout
+
+
+def test_param_mu_and_per_wheel_header(tmp_path):
+    proc = wmrgen("simulate", "--case", "III", "--param", "mu=0.3", "--t-end", "0.5")
+    assert proc.returncode == 0, proc.stderr
+    assert "mu = 0.3 (given)" in proc.stdout.splitlines()[0]
+    proc = wmrgen("simulate", "--case", "III", "--model", "unequal_wheels", "--param", "mu_r=0.2", "--t-end", "0.5")
+    assert proc.returncode == 0, proc.stderr
+    head = proc.stdout.splitlines()[0]
+    # the model's own left friction is kept and both are named; no "mu = 0.7" from the case
+    assert "mu_r = 0.2 (given)" in head and "mu_l = 0.7 (model unequal_wheels)" in head and "mu = " not in head
+
+
+def test_run_case_keeps_per_wheel_friction():
+    import wmrgen as w
+    r = w.run_case("II", model="unequal_wheels", t_end=0.2)
+    assert r.parameters["mu_r"] == 0.5 and r.parameters["mu_l"] == 0.7
+    r = w.run_case("II", model="unequal_wheels", t_end=0.2, mu=0.25)
+    assert r.parameters["mu_r"] == 0.25 and r.parameters["mu_l"] == 0.25
+    assert w.run_case("II", t_end=0.2).parameters["mu"] == 0.3
+
+
+def test_torque_laws_summary_csv_and_plot(tmp_path):
+    table = tmp_path / "torques.csv"
+    table.write_text("t,T_r,T_l\n0,0,0\n0.5,2,4\n1.0,2,4\n")
+    csv_out, png = tmp_path / "run.csv", tmp_path / "run.png"
+    proc = wmrgen("simulate", "--torques", f"csv:{table}", "--torque-r", "step(0.3,0,3)", "--t-end", "1.2",
+                  "--csv", str(csv_out), "--plot", str(png), "--param", "h=0.25")
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert "right: step at t = 0.3 s from 0 N m to 3 N m; left: torques from torques.csv" in out
+    assert "h = 0.25 (given)" in out
+    assert "final pose at t = 1.2 s: x = " in out and "heading" in out and "path length" in out
+    assert csv_out.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert proc.stderr == ""  # no progress output when not on a terminal
+    import numpy as np
+    data = np.genfromtxt(csv_out, delimiter=",", names=True, dtype=None, encoding=None)
+    k = int(np.argmin(np.abs(data["t"] - 0.75)))
+    assert data["T_r"][k] == pytest.approx(3.0) and data["T_l"][k] == pytest.approx(4.0)
+
+
+def test_progress_goes_to_stderr_only_when_asked_off_a_terminal():
+    proc = wmrgen("simulate", "--case", "I", "--t-end", "2", "--progress")
+    assert proc.returncode == 0
+    assert "t = " in proc.stderr and "done" in proc.stderr
+    assert "t = " not in proc.stdout.split("\n")[0]
+
+
+def test_an_internal_error_is_one_line_with_status_70(tmp_path):
+    """A bug must not show a traceback either (WMRGEN_DEBUG=1 does)."""
+    code = ("import sys, wmrgen.cli.info as i\n"
+            "def boom(args): raise ZeroDivisionError('boom')\n"
+            "i.run = boom\nimport wmrgen.cli as c\nc.info.run = boom\n"
+            "sys.argv = ['wmrgen', 'info']\n"
+            "p = c.build_parser(); a = p.parse_args(['info']); a.func = boom\n"
+            "import argparse\norig = argparse.ArgumentParser.parse_args\n"
+            "argparse.ArgumentParser.parse_args = lambda self, argv=None: a\n"
+            "sys.exit(c.main(['info']))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    err = one_line_error(proc, 70)
+    assert err.startswith("internal error: ZeroDivisionError: boom")
+
+
+def test_a_run_that_stops_early_exits_3():
+    proc = wmrgen("simulate", "--case", "II", "--mu", "0.1", "--max-switches", "1", "--quiet")
+    assert proc.returncode == 3, proc.stderr
+    assert "status switch_limit" in proc.stdout
+    assert proc.stderr.startswith("warning: more than max_switches = 1") and "Traceback" not in proc.stderr

@@ -1,0 +1,77 @@
+"""`wmrgen derive`: regenerate model folders from model files (needs SymPy)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from ..errors import InputError
+from ..locate import repo_root
+
+
+def add_parser(sub) -> None:
+    d = sub.add_parser("derive", help="derive model files into generated model folders (needs SymPy)",
+                       description="Derive the slip dynamics of model files and write, per model, a folder "
+                       "<out>/<model>/ with the CasADi functions, the C code, the equations and a manifest. "
+                       "Only files the pipeline wrote before (listed in a manifest) are replaced; nothing "
+                       "else is touched.")
+    d.add_argument("--model", action="append", metavar="FILE",
+                   help="model file (repeatable; default in a source checkout: every models/*.toml)")
+    d.add_argument("--out", metavar="DIR", help="output folder, one subfolder per model (default in a source "
+                   "checkout: its generated/; elsewhere required)")
+    d.add_argument("--check", action="store_true",
+                   help="do not write; exit 1 with a diff when the output folder is out of date")
+    d.add_argument("--force", action="store_true",
+                   help="also replace generated files that were edited by hand (never files wmrgen did not write)")
+    d.add_argument("--jobs", type=int, default=2, help="models derived in parallel (default 2)")
+    d.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        from derive.pipeline import check_versions, index_readme, render_all
+        from derive.tree import diff_tree, write_tree
+    except ImportError as exc:  # SymPy is needed here only
+        raise InputError(f"wmrgen derive needs the derivation dependencies ({exc.name} is missing): "
+                         f"pip install 'wmrgen[derive]'") from None
+    if args.jobs < 1:
+        raise InputError(f"--jobs must be at least 1, got {args.jobs}")
+    root = repo_root()
+    if args.out:
+        out = Path(args.out)
+    elif root is not None:
+        out = root / "generated"
+    else:
+        raise InputError("give --out DIR: there is no source checkout here whose generated/ to write into")
+    if args.model:
+        models = [Path(m) for m in args.model]
+    elif root is not None:
+        models = sorted((root / "models").glob("*.toml"))
+    else:
+        raise InputError("give --model FILE: there is no source checkout here whose models/ to derive")
+    if not models:
+        raise InputError(f"no model files given and none found in {root / 'models' if root else '.'}")
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a folder")
+    t0 = time.perf_counter()
+    check_versions()
+    files, _ = render_all(models, jobs=args.jobs, out_root=out)
+    elapsed = time.perf_counter() - t0
+    if args.check:
+        problems = diff_tree(files, out, index_readme)
+        if problems:
+            print(f"{out} is out of date ({len(problems)} files); run `wmrgen derive` to update:", file=sys.stderr)
+            for p in problems:
+                print(p, file=sys.stderr)
+            return 1
+        print(f"{out} is up to date ({len(files)} files, regenerated in {elapsed:.1f} s)")
+        return 0
+    plan = write_tree(files, out, index_readme, force=args.force)
+    for note in plan.notes:
+        print(f"note: {note}", file=sys.stderr)
+    changed = len(plan.write) + len(plan.delete)
+    print(f"wrote {out}: {len(models)} model{'s' if len(models) != 1 else ''}, {len(files)} files, "
+          f"{changed} changed ({len(plan.delete)} removed), {elapsed:.1f} s")
+    return 0

@@ -1,0 +1,46 @@
+"""`wmrgen info`: the generated models, or one model's states, inputs, parameters and modes."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..locate import generated_dir
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("info", help="list the generated models, or describe one (--model)",
+                       description="Without --model: the shipped generated models.  With --model NAME or a "
+                       "model folder: its model file, structure, states, inputs, parameters and modes.")
+    p.add_argument("--model", metavar="NAME|DIR", help="a shipped model name or a generated model folder")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..model import Model, available_models
+    if not args.model:
+        base = generated_dir()
+        names = available_models()
+        print(f"generated models in {base}:")
+        for name in names:
+            m = Model(name)
+            print(f"  {name:16s} {m.manifest['model'].get('description', '')}")
+        print("`wmrgen info --model NAME` describes one; `wmrgen derive --model FILE --out DIR` derives your own")
+        return 0
+    m = Model(args.model)
+    rec = m.manifest["model"]
+    print(f"model {m.name}: {rec.get('description', '')}")
+    print(f"  folder     {m.folder}")
+    print(f"  model file {m.model_file_path or rec.get('file')} (structure {rec.get('structure_hash')})")
+    print(f"  derived by wmrgen {m.manifest.get('wmrgen')} with SymPy {m.manifest.get('sympy')}, "
+          f"CasADi {m.manifest.get('casadi')}")
+    print(f"  state x ({len(m.state_labels)}): {', '.join(m.state_labels)}")
+    print(f"  input u ({len(m.input_labels)}): {', '.join(m.input_labels)}")
+    print(f"  parameters p ({len(m.info)}):")
+    for i in m.info:
+        print(f"    {i.symbol:10s} = {i.value:<12.6g} {i.unit:8s} {i.meaning}")
+    print(f"  contact modes ({len(m.modes)}):")
+    for mode, spec in m.manifest["modes"].items():
+        print(f"    {mode:8s} {spec.get('doc', '')}")
+    print(f"  {len(m.manifest['functions'])} CasADi functions in {m.folder / 'casadi'}; "
+          f"C code in {m.folder / 'c'}")
+    return 0

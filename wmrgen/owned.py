@@ -1,0 +1,109 @@
+"""Writing files without ever losing a user's: atomic writes, locks, owned-file records.
+
+Used by `wmrgen derive` (derive/tree.py) and `wmrgen reproduce`.  A writer owns only
+the files it recorded (with their SHA-256) in a record file it wrote itself; it
+replaces an owned file only if its bytes on disk are still the recorded ones (not
+edited by hand) and never touches anything else.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+from .errors import OwnershipError
+
+
+def sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+@contextlib.contextmanager
+def locked(folder: Path) -> Iterator[None]:
+    """An exclusive lock on a folder for the duration of a write (a lock file in the
+    system's temporary folder, named by the folder's real path)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: no locking
+        yield
+        return
+    key = hashlib.sha256(str(Path(folder).resolve()).encode()).hexdigest()[:24]
+    lock_dir = Path(tempfile.gettempdir()) / "wmrgen-locks"
+    lock_dir.mkdir(parents=True, exist_ok=True)
+    with open(lock_dir / f"{key}.lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write bytes to a temporary file beside `path`, then rename it over `path`."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".wmrgen-tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def write_owned(folder: Path, files: dict[str, bytes], record: str, writer: str, force: bool = False) -> int:
+    """Write `files` ({path relative to folder: bytes}) into `folder`, owning them through the
+    JSON record file `record` (in the folder): a file is replaced only if it is absent, or was
+    recorded by an earlier run and is unchanged since; recorded files no longer written are
+    removed.  Returns the number of files changed; raises OwnershipError before writing
+    anything if a file is not ours to replace."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rec_path = folder / record
+    with locked(folder):
+        old: dict[str, str] = {}
+        if rec_path.exists():
+            try:
+                data = json.loads(rec_path.read_text(encoding="utf-8"))
+                if data.get("writer") != writer:
+                    raise ValueError
+                old = {str(k): str(v) for k, v in data["files"].items()}
+            except (OSError, ValueError, KeyError, AttributeError):
+                if not force:
+                    raise OwnershipError(f"{rec_path} exists and was not written by {writer}: refusing to "
+                                         f"write into {folder}") from None
+        problems = []
+        for rel, data in files.items():
+            path = folder / rel
+            if path.exists() and path.read_bytes() != data and not force:
+                if rel not in old:
+                    problems.append(f"{path} exists and was not written by {writer}")
+                elif sha256(path.read_bytes()) != old[rel]:
+                    problems.append(f"{path} was edited since {writer} wrote it")
+        if problems:
+            raise OwnershipError(f"refusing to overwrite: {problems[0]}"
+                                 + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else "")
+                                 + "; choose another folder, move the file away, or pass --force")
+        changed = 0
+        for rel, data in sorted(files.items()):
+            path = folder / rel
+            if path.exists() and path.read_bytes() == data:
+                continue
+            write_atomic(path, data)
+            changed += 1
+        for rel in sorted(set(old) - set(files)):
+            path = folder / rel
+            if path.exists() and (force or sha256(path.read_bytes()) == old[rel]):
+                path.unlink()
+                changed += 1
+        record_data = {"writer": writer, "files": {rel: sha256(d) for rel, d in sorted(files.items())}}
+        write_atomic(rec_path, (json.dumps(record_data, indent=1) + "\n").encode())
+    return changed
