@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# The main job: install, regenerate generated/ from the paper's model (checking it
-# against the paper on the way), simulate the paper's cases, write the figures.
+# The main job: set up the machine (scripts/setup.sh), regenerate generated/ from the
+# model files (checking the paper's model against the paper on the way), check that it
+# is up to date, and simulate the paper's cases into docs/reproduction.md with figures.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python3 -m pip install -q -e '.[dev]'
+./scripts/setup.sh
 wmrgen derive
 wmrgen derive --check
 wmrgen reproduce

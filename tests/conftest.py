@@ -3,12 +3,48 @@
 from __future__ import annotations
 
 import functools
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+
+# marker -> (a program it needs on the PATH, how to get it)
+TOOLS = {
+    "compiler": (("gcc", "cc"), "install gcc (apt-get install gcc libc6-dev)"),
+    "arm": (("arm-none-eabi-gcc",), "install the ARM toolchain (apt-get install gcc-arm-none-eabi "
+                                    "libnewlib-arm-none-eabi), as ./scripts/main.sh does"),
+    "qemu": (("qemu-system-arm",), "install QEMU (apt-get install qemu-system-arm), as ./scripts/main.sh does"),
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked compiler/arm/qemu are skipped, with the reason, where the tool is missing.
+    CI (WMRGEN_REQUIRE_ALL=1, set by .ci/run) refuses any skip: see pytest_sessionfinish."""
+    missing = {m: hint for m, (progs, hint) in TOOLS.items() if not any(shutil.which(p) for p in progs)}
+    for item in items:
+        for marker, hint in missing.items():
+            if item.get_closest_marker(marker):
+                item.add_marker(pytest.mark.skip(reason=f"needs {TOOLS[marker][0][0]}: {hint}"))
+
+
+_SKIPPED: list[str] = []
+
+
+def pytest_runtest_logreport(report):
+    if report.skipped:
+        _SKIPPED.append(f"{report.nodeid}: {report.longrepr[-1] if isinstance(report.longrepr, tuple) else ''}")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if os.environ.get("WMRGEN_REQUIRE_ALL") == "1" and _SKIPPED and not hasattr(session.config, "workerinput"):
+        print(f"\nWMRGEN_REQUIRE_ALL=1: {len(_SKIPPED)} tests were skipped, and nothing may be skipped here:")
+        for line in _SKIPPED[:20]:
+            print(f"  {line}")
+        session.exitstatus = 1
 MODELS = ROOT / "models"
 GENERATED = ROOT / "generated"
 

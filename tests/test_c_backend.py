@@ -14,8 +14,7 @@ from wmrgen.hybrid import RECORD_FIELDS, Options, Simulator, _Recorder
 from wmrgen.reproduce import state
 from wmrgen.torques import Constant, Expression, Sinusoid
 
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None,
-                                reason="needs a host C compiler")
+pytestmark = pytest.mark.compiler
 
 RUNS = {
     "I": ("I", {}),

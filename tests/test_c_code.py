@@ -13,6 +13,8 @@ import wmrgen
 from .c_support import HOST_CC, STRICT, CFunctions, manifest, reference, run, shared_library, source
 from .conftest import GENERATED, ROOT
 
+pytestmark = pytest.mark.compiler
+
 MODELS = ["paper", "unequal_wheels"]
 N_POINTS = 1000
 

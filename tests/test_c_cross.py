@@ -1,8 +1,8 @@
 """The generated C cross-compiles for a Cortex-M4F (single-precision FPU) with
 strict warnings, and the float build needs no double-precision arithmetic.
 
-arm-none-eabi-gcc is required: without it these tests fail (CI installs it),
-unless WMRGEN_ALLOW_NO_ARM=1 is set, which turns the failure into a skip."""
+Marked `arm`: skipped with the reason where arm-none-eabi-gcc is missing, and CI
+(WMRGEN_REQUIRE_ALL=1) fails on any skip."""
 
 from __future__ import annotations
 
@@ -28,13 +28,13 @@ DOUBLE_LIBM = {"sin", "cos", "tan", "sincos", "sqrt", "fabs", "fmax", "fmin", "p
 MODELS = wmrgen.available_models()
 
 
+pytestmark = pytest.mark.arm
+
+
 def tool(name: str) -> str:
     path = shutil.which(name)
     if path is None:
-        if os.environ.get("WMRGEN_ALLOW_NO_ARM") == "1":
-            pytest.skip(f"{name} is not on PATH (allowed by WMRGEN_ALLOW_NO_ARM=1)")
-        pytest.fail(f"{name} is not on PATH; install gcc-arm-none-eabi and libnewlib-arm-none-eabi "
-                    f"(or set WMRGEN_ALLOW_NO_ARM=1 to skip the Cortex-M4F tests)")
+        pytest.fail(f"{name} is not on PATH; install gcc-arm-none-eabi and libnewlib-arm-none-eabi")
     return path
 
 
@@ -133,18 +133,6 @@ def test_float_build_links_without_double_arithmetic(tmp_path):
     s = size(elf)
     print(f"\nCortex-M4F {model} float, linked with newlib: text {s['text']} B, data {s['data']} B, "
           f"bss {s['bss']} B")
-
-
-def test_missing_toolchain_fails_unless_allowed(monkeypatch):
-    """Without arm-none-eabi-gcc the tests above fail (CI must not pass by skipping them) ..."""
-    monkeypatch.setattr(shutil, "which", lambda name: None)
-    monkeypatch.delenv("WMRGEN_ALLOW_NO_ARM", raising=False)
-    with pytest.raises(pytest.fail.Exception, match="not on PATH"):
-        tool(ARM_CC)
-    # ... and skip only when explicitly allowed.
-    monkeypatch.setenv("WMRGEN_ALLOW_NO_ARM", "1")
-    with pytest.raises(pytest.skip.Exception, match="not on PATH"):
-        tool(ARM_CC)
 
 
 # --- the simulation step (wmrgen_<model>_step{,_f}.c) --------------------------------------

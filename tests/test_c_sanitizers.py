@@ -18,6 +18,8 @@ import wmrgen
 from .c_support import HOST_CC, STRICT, manifest, source
 from .conftest import GENERATED
 
+pytestmark = [pytest.mark.compiler, pytest.mark.slow]
+
 SANITIZE = ["-fsanitize=address,undefined", "-fsanitize=float-divide-by-zero", "-fno-sanitize-recover=all",
             "-g", "-O1", "-fno-omit-frame-pointer"]
 SAN_ENV = {"ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1:detect_stack_use_after_return=1",

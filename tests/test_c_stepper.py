@@ -25,6 +25,8 @@ from wmrgen.torques import Constant, Sinusoid
 from .c_support import HOST_CC, STRICT, manifest, run
 from .conftest import GENERATED
 
+pytestmark = [pytest.mark.compiler, pytest.mark.slow]
+
 FLOAT_FLAGS = ["-Wdouble-promotion", "-Wfloat-conversion"]
 SANITIZE = ["-fsanitize=address,undefined", "-fsanitize=float-divide-by-zero", "-fno-sanitize-recover=all",
             "-g", "-O1", "-fno-omit-frame-pointer"]

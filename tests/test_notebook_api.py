@@ -79,6 +79,7 @@ def test_ekf_learns_mu_while_sliding_and_not_while_rolling():
     assert ekf.mode != "noslip"
 
 
+@pytest.mark.compiler
 def test_cbuild_calls_the_generated_c(tmp_path, rng):
     m = wmrgen.Model("paper")
     lib = cbuild.load(m, "double", tmp_path)

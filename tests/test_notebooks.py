@@ -13,6 +13,9 @@ nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+# what each notebook needs beyond Python (the embedded one builds C, natively and for a Cortex-M4F)
+NEEDS = {"05_embedded_c": [pytest.mark.compiler, pytest.mark.arm]}
+RUNS = [pytest.param(p, marks=[pytest.mark.slow, *NEEDS.get(p.stem, [])], id=p.stem) for p in NOTEBOOKS]
 CELL_TIMEOUT = 120  # seconds per cell
 
 
@@ -30,7 +33,7 @@ def test_notebook_is_stripped(path):
             assert cell.outputs == [] and cell.execution_count is None, f"{path.name}: cell {k} has outputs"
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+@pytest.mark.parametrize("path", RUNS)
 def test_notebook_runs(path):
     nb = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT, kernel_name="python3",

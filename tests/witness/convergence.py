@@ -26,6 +26,7 @@ below 1 N; wall time of the run.
 
 from __future__ import annotations
 
+import itertools
 import math
 import sys
 import time
@@ -34,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import mujoco_robot as mr  # noqa: E402
+import mujoco_robot as mr
 
 TORQUES = (3.0, 5.0)
 T_END = 10.0
@@ -74,7 +75,7 @@ def table(title, params, taus, contact_of):
               f"| {r['Navg'][0]:.2f}, {r['Navg'][1]:.2f}, {r['Navg'][2]:.2f} | {r['hop']:.3f} | {r['air']:.2f} "
               f"| {(r['W'] - r['dK']) / r['W']:.1e} | {r['wall']:.1f} |", flush=True)
     if len(rows) >= 3:
-        d = [math.hypot(a["x"] - b["x"], a["y"] - b["y"]) for a, b in zip(rows, rows[1:])]
+        d = [math.hypot(a["x"] - b["x"], a["y"] - b["y"]) for a, b in itertools.pairwise(rows)]
         print("\nfinal-position differences between successive stiffnesses [m]: "
               + ", ".join(f"{v:.4f}" for v in d))
     return rows

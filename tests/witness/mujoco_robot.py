@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -82,18 +82,21 @@ PARAM_DOC = {
     "m_p": "platform mass [kg] (34.648)",
     "Delta": "platform mass centre C_p ahead of C along body x [m] (0.020)",
     "I_p": "platform yaw inertia about the vertical through C_p [kg m^2] (5.45611964)",
-    "I_p_roll": "platform inertia about the body x axis through C_p [kg m^2] (None: box, see _default_roll_pitch -> 2.622)",
+    "I_p_roll": "platform inertia about the body x axis through C_p [kg m^2] "
+                "(None: box, see _default_roll_pitch -> 2.622)",
     "I_p_pitch": "platform inertia about the body y axis through C_p [kg m^2] (None: box -> 3.195)",
     "h": "height of the SYSTEM mass centre (platform + wheels, no payload) [m] (0.20); used when h_p is None",
     "h_p": "height of C_p [m] (None: solved from h with the wheel centres at height r -> 0.20934)",
     "castor_offset": "castor contact ahead of the axle along the centreline [m] (0.35; body x = castor_offset - d)",
     "castor_radius": "radius of the castor sphere [m] (0.02; its contact point is what matters)",
-    "c_rr": "castor rolling-resistance coefficient: force c_rr*N_c opposing its horizontal velocity [-] (0.0)",
+    "c_rr": "castor rolling-resistance coefficient: force c_rr*N_c opposing its horizontal velocity "
+            "[-] (0.0)",
     "c_rr_v_eps": "speed below which the rolling-resistance force is scaled down linearly [m/s] (1e-3)",
     "mu": "wheel-ground Coulomb friction coefficient, isotropic [-] (0.7)",
     "g": "gravity [m/s^2] (9.8)",
     "slope": "slope angle alpha [rad] (0.0)",
-    "slope_dir": "azimuth psi of the downhill direction in the world (slope-plane) frame [rad] (0.0: downhill along world +x)",
+    "slope_dir": "azimuth psi of the downhill direction in the world (slope-plane) frame [rad] "
+                 "(0.0: downhill along world +x)",
     "payload": "list of dicts {'mass': kg, 'pos': (x, y, z) body frame, z above ground [m], "
                "'inertia': (Ixx, Iyy, Izz) about its own centre, body axes [kg m^2] (default 0, a point mass)} ([])",
 }
@@ -174,6 +177,7 @@ def build_mjcf(params: dict | None = None, contact: dict | None = None, timestep
     solreffriction = _v(tf, 1.0)
     solimp = _v(c["dmin"], c["dmax"], c["width"], 0.5, 2.0)
     mu = p["mu"]
+    fric = _v(mu, mu, 0, 0, 0)
     payload_xml = []
     for i, pl in enumerate(p["payload"]):
         x, y, z = pl["pos"]
@@ -215,8 +219,10 @@ def build_mjcf(params: dict | None = None, contact: dict | None = None, timestep
     </body>
   </worldbody>
   <contact>
-    <pair geom1="floor" geom2="wheel_r" condim="3" friction="{_v(mu, mu, 0, 0, 0)}" solref="{solref}" solreffriction="{solreffriction}" solimp="{solimp}"/>
-    <pair geom1="floor" geom2="wheel_l" condim="3" friction="{_v(mu, mu, 0, 0, 0)}" solref="{solref}" solreffriction="{solreffriction}" solimp="{solimp}"/>
+    <pair geom1="floor" geom2="wheel_r" condim="3" friction="{fric}" solref="{solref}"
+          solreffriction="{solreffriction}" solimp="{solimp}"/>
+    <pair geom1="floor" geom2="wheel_l" condim="3" friction="{fric}" solref="{solref}"
+          solreffriction="{solreffriction}" solimp="{solimp}"/>
     <pair geom1="floor" geom2="castor" condim="1" friction="0 0 0 0 0" solref="{solref}" solimp="{solimp}"/>
   </contact>
   <sensor>
@@ -250,6 +256,31 @@ OUT_KEYS = ("t", "x", "y", "z", "phi", "roll", "pitch", "v_lon", "v_lat", "phido
              "kinetic_energy", "potential_energy", "work", "T_r", "T_l")
 
 
+OUT_DOC = {
+    "t": "time [s] (0 = end of settling)",
+    "x, y": "position of C in the world (slope-plane) frame [m]",
+    "z": "height of C's frame origin (on the ground at rest, minus the settled penetration) [m]",
+    "phi": "heading of the body x axis from world x, counter-clockwise, unwrapped [rad]",
+    "roll, pitch": "platform roll about body x, pitch about body y (positive = nose down) [rad]",
+    "v_lon, v_lat": "velocity of C along body x, body y [m/s]",
+    "phidot": "platform angular velocity about body z [rad/s]",
+    "theta_r, theta_l, thetadot_r, thetadot_l": "wheel hinge angles [rad] and rates [rad/s], "
+                                                 "positive = rolling forward",
+    "N_r, N_l, N_c": "normal loads of the right-wheel, left-wheel, castor contacts at the sample (mj_contactForce, "
+                     "normal component, summed per geom pair) [N]",
+    "F_lon_r, F_lat_r, F_lon_l, F_lat_l": "tangential ground force on each wheel along body x, y [N]",
+    "*_avg": "the same seven forces averaged over the steps of the preceding output interval (impulse / sample_dt) [N]",
+    "depth_r, depth_l, depth_c": "penetration of each contact [m]",
+    "delta_dot_r, delta_dot_l": "longitudinal slip r*thetadot - (wheel-centre velocity along body x) [m/s] "
+                                "(paper eqs. 19, 20)",
+    "zeta_dot_r, zeta_dot_l": "wheel-centre velocity along body y [m/s] (paper eq. 21)",
+    "vc_lon_*, vc_lat_*": "velocity of the wheel's material point at the contact along body x, y [m/s] "
+                          "(rigid planar rolling: -delta_dot, zeta_dot; includes roll rate and penetration)",
+    "slip_speed_r, slip_speed_l": "horizontal speed of that material point [m/s]",
+    "kinetic_energy, potential_energy": "MuJoCo's energies (potential: gravity, tilted on a slope) [J]",
+    "work": "cumulative motor work sum_i T_i * (change of theta_i) over the steps [J]",
+    "T_r, T_l": "applied torques at the sample [N m]",
+}
 _AVG_KEYS = ("N_r_avg", "N_l_avg", "N_c_avg", "F_lon_r_avg", "F_lat_r_avg", "F_lon_l_avg", "F_lat_l_avg")
 _CONTACT_KEYS = ("N_r", "N_l", "N_c", "F_lon_r", "F_lat_r", "F_lon_l", "F_lat_l", "depth_r", "depth_l", "depth_c")
 
@@ -409,7 +440,7 @@ def settle(robot: _Robot, phi0: float, settle_time: float) -> None:
     for s in "rl":
         m.dof_damping[robot.vadr[s]] = 1e4
     d.ctrl[:] = 0.0
-    n = max(1, int(round(settle_time / m.opt.timestep)))
+    n = max(1, round(settle_time / m.opt.timestep))
     mujoco.mj_step(m, d, n)
     m.dof_damping[:] = damping
     d.qvel[:] = 0.0
@@ -475,8 +506,8 @@ def simulate(params: dict | None, torques, t_end: float, x0: dict | None = None,
     _set_initial(robot, x0)
 
     dt = m.opt.timestep
-    k = max(1, int(round(sample_dt / dt)))
-    n_samples = int(math.floor(t_end / (k * dt) + 1e-9)) + 1
+    k = max(1, round(sample_dt / dt))
+    n_samples = math.floor(t_end / (k * dt) + 1e-9) + 1
     out = {key: np.empty(n_samples) for key in OUT_KEYS}
     work = 0.0
     per_step = average or (not constant) or robot.p["c_rr"] != 0.0

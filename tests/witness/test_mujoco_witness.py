@@ -17,9 +17,9 @@ import math
 import numpy as np
 import pytest
 
-mujoco = pytest.importorskip("mujoco")  # noqa: F841  (pinned: pip install mujoco==4.1.0)
+pytest.importorskip("mujoco")  # pinned: pip install mujoco==4.1.0
 
-from . import mujoco_robot as mr  # noqa: E402
+from . import mujoco_robot as mr
 
 
 def mass_centre(p):
@@ -68,7 +68,7 @@ def test_default_geometry_and_contact_readouts():
     one contact per pair; the per-step readout (contact sensors, world frame)
     equals the mj_contactForce readout (contact frames); a forward torque gives forward traction."""
     p = mr.resolve_params(None)
-    m, xG, yG, h = mass_centre(p)
+    h = mass_centre(p)[3]
     model = mr.build_model(p)
     assert abs(mr.mujoco.mj_getTotalmass(model) - (34.648 + 2 * 1.556)) < 1e-9
     assert abs(h - 0.20) < 1e-12 and abs(p["h_p"] - 0.2093405) < 1e-6
@@ -135,7 +135,7 @@ def test_static_loads_on_slope():
     alpha = math.radians(5.0)
     params = {"slope": alpha, "slope_dir": 0.0}
     p = mr.resolve_params(params)
-    m, xG, yG, h = mass_centre(p)
+    m = mass_centre(p)[0]
     T = -m * p["g"] * math.sin(alpha) * p["r"] / 2
     out = mr.simulate(params, (T, T), 1.0, x0={"phi": 0.0})
     want = static_loads(p)
@@ -227,7 +227,7 @@ def test_gyroscopic_roll_moment_in_steady_turn():
     more than 10 % (it is 16 % off).  The castor's centrifugal increase (6.4 N,
     4.6 % of N_c) must match to 2 % (measured 0.3 %)."""
     p = mr.resolve_params(None)
-    m, xG, yG, h = mass_centre(p)
+    m, xG, _, h = mass_centre(p)
     r, b, d, g, L = p["r"], p["b"], p["d"], p["g"], p["castor_offset"]
     V, W = 1.0, -1.5
     Fx = -m * W ** 2 * (d + xG)
@@ -321,3 +321,21 @@ def test_sliding_wheels_obey_coulomb():
         assert cos.min() > 0.99, (s, cos.min())
     # the left wheel spins up: rolling would keep r*thetadot - v ~ 1e-3
     assert o["delta_dot_l"][-1] > 2.0
+
+
+def test_castor_rolling_resistance():
+    """Optional castor rolling resistance c_rr: coasting straight at 1 m/s
+    with zero torque, the kinetic energy lost equals the work of the force
+    c_rr * N_c opposing the castor's velocity, c_rr * mean(N_c) * distance
+    (N_c varies by 1 %: the braking force pitches the robot forward).
+    Measured agreement 5e-5 relative (the rest is contact dissipation, ~1e-4 J
+    over 2 s at this speed); required 1e-3.  With c_rr = 0 the robot must not
+    lose more than 1e-3 of that (so the force is really applied)."""
+    x0 = {"v_lon": 1.0, "thetadot_r": 1 / 0.096, "thetadot_l": 1 / 0.096}
+    o = mr.simulate({"c_rr": 0.02}, (0.0, 0.0), 2.0, x0=x0)
+    lost = o["kinetic_energy"][0] - o["kinetic_energy"][-1]
+    want = 0.02 * o["N_c"].mean() * o["x"][-1]
+    assert want > 4.0 and abs(lost - want) <= 1e-3 * want, (lost, want)
+    free = mr.simulate(None, (0.0, 0.0), 2.0, x0=x0)
+    assert free["kinetic_energy"][0] - free["kinetic_energy"][-1] < 1e-3 * want
+    assert np.abs(o["phidot"]).max() < 1e-9  # on the centreline: no yaw

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Set up this machine for wmrgen: the system packages the tests need (a C compiler, the
+# ARM cross toolchain with newlib, QEMU for the emulated Cortex-M4F) and the Python
+# packages (editable install with the dev extras).  Safe to run again: it installs only
+# what is missing.  System packages need root (or sudo); without either it says what to
+# install and stops.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# program on the PATH -> Debian package(s) that provide it
+need=()
+command -v gcc >/dev/null 2>&1 || need+=(gcc libc6-dev)
+command -v arm-none-eabi-gcc >/dev/null 2>&1 || need+=(gcc-arm-none-eabi)
+[ -e /usr/lib/arm-none-eabi/newlib/libc.a ] || [ -e /usr/lib/arm-none-eabi/lib/libc.a ] || need+=(libnewlib-arm-none-eabi)
+command -v qemu-system-arm >/dev/null 2>&1 || need+=(qemu-system-arm)
+
+if [ ${#need[@]} -gt 0 ]; then
+    if [ "$(id -u)" -eq 0 ]; then
+        as_root=()
+    elif command -v sudo >/dev/null 2>&1; then
+        as_root=(sudo)
+    else
+        echo "setup: please install these Debian packages (needs root): ${need[*]}" >&2
+        exit 1
+    fi
+    echo "setup: installing ${need[*]}"
+    export DEBIAN_FRONTEND=noninteractive
+    "${as_root[@]}" apt-get update -qq
+    "${as_root[@]}" apt-get install -y -qq --no-install-recommends "${need[@]}" >/dev/null
+fi
+
+python3 -m pip install -q -e '.[dev]'
