@@ -148,6 +148,8 @@ CONTACT_DOC = {
     "dmax": "solimp[1]: impedance at penetration >= width (0.95)",
     "width": "solimp[2]: penetration over which impedance goes from dmin to dmax [m] (0.001)",
     "impratio": "opt.impratio: frictional-to-normal impedance ratio of the elliptic cone (1.0)",
+    "friction_timeconst": "solreffriction[0] of the wheel pairs [s] (None: = timeconst); the sliding lift-off "
+                          "shrinks with timeconst / friction_timeconst, see README.md",
 }
 
 
