@@ -4,7 +4,8 @@ Rules (a user's files are never lost):
 
 * The pipeline owns exactly the files listed in the ``files`` table of a model
   folder's ``manifest.json`` (with their SHA-256), the manifest itself, and the
-  tree's index ``README.md`` when its first line carries ``INDEX_MARK``.  Nothing
+  tree-level files (the index ``README.md``, the model-file reference) when their
+  first line carries ``OWNED_MARK``.  Nothing
   else under the output folder is ever overwritten or deleted: a ``main.c`` a user
   put into ``generated/<model>/c/`` stays, and ``--out .`` leaves the user's own
   ``README.md`` alone (the index is then not written, and the run says so).
@@ -61,13 +62,25 @@ def owned_files(folder: Path) -> dict[str, str | None]:
     return {k: v for k, v in out.items() if ".." not in Path(k).parts and not Path(k).is_absolute()}
 
 
-def index_is_owned(out_root: Path) -> bool:
-    path = out_root / INDEX
+OWNED_MARK = "<!-- written by `wmrgen derive`"
+TopFiles = dict[str, Callable[[Path, dict[str, bytes]], str]]
+
+
+def _top(index) -> TopFiles:
+    """The tree-level files: {name: renderer}; a bare renderer is the index README."""
+    if index is None:
+        return {}
+    return dict(index) if isinstance(index, dict) else {INDEX: index}
+
+
+def index_is_owned(out_root: Path, name: str = INDEX) -> bool:
+    """A tree-level file is ours if it is absent or its first line carries our mark."""
+    path = out_root / name
     if not path.exists():
         return True
     try:
         with path.open(encoding="utf-8") as fh:
-            return fh.readline().rstrip("\n") == INDEX_MARK
+            return fh.readline().startswith(OWNED_MARK)
     except (OSError, UnicodeDecodeError):
         return False
 
@@ -87,12 +100,12 @@ def _model_folders(files: dict[str, bytes]) -> list[str]:
     return sorted({rel.split("/", 1)[0] for rel in files if "/" in rel})
 
 
-def plan(files: dict[str, bytes], out_root: Path, index: Callable[[Path, dict[str, bytes]], str] | None = None,
-         force: bool = False) -> Plan:
+def plan(files: dict[str, bytes], out_root: Path, index=None, force: bool = False) -> Plan:
     """Compare the rendered files of some model folders ({'<model>/<rel>': bytes}) with the
     tree on disk and decide what to write and delete, refusing what is not ours.
 
-    index(out_root, files) renders the index README for the tree as it will be."""
+    index: the tree-level files, {name: render(out_root, files) -> text} (a bare callable: the
+    index README), rendered for the tree as it will be."""
     pl = Plan()
     for model in _model_folders(files):
         folder = out_root / model
@@ -139,16 +152,17 @@ def plan(files: dict[str, bytes], out_root: Path, index: Callable[[Path, dict[st
                                   f"(remove it yourself, or pass --force)")
                 continue
             pl.delete.append(f"{model}/{rel}")
-    if index is not None:
-        if index_is_owned(out_root) or force:
-            text = index(out_root, files).encode()
-            path = out_root / INDEX
+    for name, render in _top(index).items():
+        if index_is_owned(out_root, name) or force:
+            text = render(out_root, files).encode()
+            path = out_root / name
             if path.exists() and path.read_bytes() == text:
                 pl.unchanged += 1
             else:
-                pl.write[INDEX] = text
+                pl.write[name] = text
         else:
-            pl.notes.append(f"{out_root / INDEX} is not wmrgen's index: left as it is (no index written)")
+            pl.notes.append(f"{out_root / name} is not wmrgen's {'index' if name == INDEX else 'file'}: left as it is "
+                            f"(not written)")
     return pl
 
 
@@ -166,8 +180,7 @@ def apply(pl: Plan, out_root: Path) -> int:
     return len(pl.write) + len(pl.delete)
 
 
-def write_tree(files: dict[str, bytes], out_root: Path, index: Callable[[Path, dict[str, bytes]], str] | None = None,
-               force: bool = False) -> Plan:
+def write_tree(files: dict[str, bytes], out_root: Path, index=None, force: bool = False) -> Plan:
     """Plan and apply under the output folder's lock; returns the plan that was applied."""
     out_root = Path(out_root)
     out_root.mkdir(parents=True, exist_ok=True)
@@ -177,15 +190,15 @@ def write_tree(files: dict[str, bytes], out_root: Path, index: Callable[[Path, d
     return pl
 
 
-def diff_tree(files: dict[str, bytes], out_root: Path,
-              index: Callable[[Path, dict[str, bytes]], str] | None = None) -> list[str]:
+def diff_tree(files: dict[str, bytes], out_root: Path, index=None) -> list[str]:
     """Human-readable differences between the rendered files and the tree (for --check):
     missing and out-of-date files, and owned files that would no longer be generated.
     Files the pipeline does not own are not looked at."""
     out_root = Path(out_root)
     want = dict(files)
-    if index is not None and index_is_owned(out_root):
-        want[INDEX] = index(out_root, files).encode()
+    for name, render in _top(index).items():
+        if index_is_owned(out_root, name):
+            want[name] = render(out_root, files).encode()
     problems = []
     for rel in sorted(want):
         path = out_root / rel

@@ -49,10 +49,14 @@ MODELS = ROOT / "models"
 GENERATED = ROOT / "generated"
 
 
+# every shipped model file: the tests that hold for any structure run on each
+STRUCTURES = sorted(p.stem for p in MODELS.glob("*.toml"))
+
+
 @functools.lru_cache(maxsize=None)
 def derivation(name: str):
-    from wmrgen.model_file import load_model
     from derive.pipeline import derive_model
+    from wmrgen.model_file import load_model
     return derive_model(load_model(MODELS / f"{name}.toml"))
 
 
@@ -72,11 +76,13 @@ def rng():
 
 
 def random_parameters(spec, rng, spread=0.3):
-    """Defaults perturbed by +-spread (relative), keeping signs; mu in [0.1, 1.2]."""
+    """Defaults perturbed by +-spread (relative), keeping signs; friction coefficients in
+    [0.1, 1.2]."""
+    friction = {w.friction.mu.parameter for w in spec.wheels}
     out = {}
     for p in spec.parameters:
         v = p.value * (1 + spread * rng.uniform(-1, 1))
-        if p.symbol.startswith("mu"):
+        if p.symbol in friction:
             v = rng.uniform(0.1, 1.2)
         out[p.symbol] = v
     return out

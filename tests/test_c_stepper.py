@@ -294,7 +294,7 @@ def test_stepper_files_are_generated(model):
     assert files <= set(man["c_files"])
     for f in files:
         head = (GENERATED / model / f).read_text()[:600]
-        assert "DO NOT MODIFY" in head and "derive/templates/" in head, f
+        assert "DO NOT MODIFY" in head and "derive/backends/c/templates/" in head, f
     for sfx in ("", "_f"):
         text = (c_dir(model) / f"{p}_step{sfx}.c").read_text()
         # no static state: file-scope statics are read-only tables or functions

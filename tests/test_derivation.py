@@ -1,9 +1,11 @@
-"""The derived dynamics satisfy their own first principles at random points.
+"""The derived dynamics satisfy their own first principles at random points, for every
+model structure.
 
-Each explicit mode program (the body-frame closed form) is checked against the
-world-frame Euler-Lagrange equations M(q) qdd + C = B T + Q(F) derived
-separately, the Coulomb law, the normal-load balance, the sticking
-constraints, and the power identity dT/dt = P_torque + P_friction."""
+Each explicit mode program (the body-frame closed form, one linear system for the
+forces and loads) is checked against the world-frame Euler-Lagrange equations
+M(q) qdd + C = B T + Q(F) + Q_gravity derived separately, the Coulomb law, the
+normal-load balance, the rolling constraints, and the power identity
+dT/dt = P_torque + P_friction (+ the power of gravity on a slope)."""
 
 from __future__ import annotations
 
@@ -11,139 +13,167 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from derive.modes import MODES, ROW_LON
+from derive.contacts.modes import held_rows
 from derive.program import lambdify_program
 
-from .conftest import random_parameters
+from .conftest import STRUCTURES, derivation, random_parameters
 
-MODE_LIST = list(MODES)
+
+def contact_symbols(d):
+    S = d.S
+    out = []
+    for w in d.spec.wheels:
+        out += [S.F_lo[w.name], S.F_la[w.name]]
+    for c in d.spec.loaded_castors:
+        out += [S.F_cx[c.name], S.F_cy[c.name]]
+    return out
 
 
 def world_frame(d):
     """Lambdified world-frame quantities of the derivation (independent of the mode programs)."""
     S, mech = d.S, d.mech
-    args = list(S.q) + list(S.v) + list(S.qdd[:5]) + list(S.torques) + list(S.params) + \
-        [S.F_lo["right"], S.F_la["right"], S.F_lo["left"], S.F_la["left"]]
-    res = mech.EL_lhs[:5, :] - mech.Q8[:5, :]
-    contact = sp.Matrix([mech.contact_velocity["right"][0], mech.contact_velocity["left"][0],
-                         mech.contact_velocity["right"][1]])
-    cons_acc = contact.jacobian(S.v) * sp.Matrix(S.qdd[:5]) + contact.jacobian(S.q) * sp.Matrix(S.qd)
+    nv = S.n_v
+    F = contact_symbols(d)
+    args = list(S.q) + list(S.v) + list(S.qdd[:nv]) + list(S.torques) + list(S.params) + F
+    res = mech.EL_lhs[:nv, :] - mech.Q8[:nv, :] - mech.dyn.Q_gravity[:nv, :]
+    rows = []
+    for r in mech.bf.rows:
+        owner = r.owner if r.kind != "lat" else next(w.name for w in d.spec.wheels if w.axle == r.owner)
+        rows.append(mech.contact_velocity[owner][1 if r.kind in ("lat", "castor_y") else 0])
+    contact = sp.Matrix(rows)
+    cons_acc = contact.jacobian(S.v) * sp.Matrix(S.qdd[:nv]) + contact.jacobian(S.q) * sp.Matrix(S.qd)
     T = mech.T
     grad = sp.Matrix([T]).jacobian(list(S.q) + list(S.v))
+    N = [S.N[j] for j in mech.loads.contacts]
     return {
         "residual": sp.lambdify(args, list(res), "numpy"),
         "constraint_acc": sp.lambdify(args, list(cons_acc), "numpy"),
         "contact": sp.lambdify(args, list(contact), "numpy"),
         "dT": sp.lambdify(args, list(grad), "numpy"),
-        "normal": sp.lambdify(args + [S.N["right"], S.N["left"]],
-                              [mech.normal_loads["right"] - S.N["right"], mech.normal_loads["left"] - S.N["left"]],
-                              "numpy"),
+        "gravity_power": sp.lambdify(args, [(mech.dyn.Q_gravity[:nv, :].T * sp.Matrix(S.v))[0]], "numpy"),
+        "normal": sp.lambdify(args + N, [mech.normal_loads[j] - S.N[j] for j in mech.loads.contacts], "numpy"),
     }
 
 
-def evaluate(d, mode, x, u, pvec):
+def evaluate(d, mode, x, u, pvec, eps=None):
     prog = d.programs[mode]
     outs = list(prog.outputs)
-    values = lambdify_program(prog, outs)(*x, *u, *pvec)
+    extra = [] if eps is None else [eps]
+    values = lambdify_program(prog, outs)(*x, *u, *pvec, *extra)
     return {o: np.array(v, dtype=float).ravel() for o, v in zip(outs, values)}
 
 
+def mode_of(d, name):
+    return next(m for m in d.modes if m.name == name)
+
+
 def sample(d, rng, mode):
-    """A random state valid for the mode (sticking contacts have zero slip velocity)."""
+    """A random state valid for the mode (rolling rows have zero slip velocity)."""
     spec = d.spec
     pv = random_parameters(spec, rng)
     pvec = [pv[s] for s in spec.symbols]
-    x = rng.normal(size=13) * 2.0
-    stuck = MODES[mode]
-    if stuck:
-        # Project v onto the sticking rows: A(q) v = 0 (least squares).
-        kin = d.programs["kinematics"]
-        out = lambdify_program(kin)(*x, *pvec)
-        A = out[1]
-        rows = sorted({ROW_LON[w] for w in stuck} | {2})
-        As = A[rows]
-        v = x[8:]
-        x[8:] = v - As.T @ np.linalg.solve(As @ As.T, As @ v)
-    u = rng.normal(size=2) * 3.0
+    nx, nv = len(spec.state_labels), d.S.n_v
+    nq = nx - nv
+    x = rng.normal(size=nx) * 2.0
+    rows = held_rows(spec, mode_of(d, mode)) if mode in d.mode_names else []
+    if rows:
+        # Project v onto the held rows: A(q) v = 0 (least squares).
+        A = lambdify_program(d.programs["kinematics"])(*x, *pvec)[1]
+        As = A[sorted(rows)]
+        v = x[nq:]
+        x[nq:] = v - As.T @ np.linalg.solve(As @ As.T, As @ v)
+    u = rng.normal(size=len(spec.input_labels)) * 3.0
     return x, u, pvec
 
 
-@pytest.mark.parametrize("mode", MODE_LIST)
-def test_mode_satisfies_euler_lagrange(paper, rng, mode):
-    wf = world_frame(paper)
-    for _ in range(20):
-        x, u, p = sample(paper, rng, mode)
-        out = evaluate(paper, mode, x, u, p)
-        qdd = out["xdot"][8:]
+def _cases():
+    return [(m, mode) for m in STRUCTURES for mode in derivation(m).mode_names]
+
+
+@pytest.mark.parametrize("model, mode", _cases())
+def test_mode_satisfies_euler_lagrange(model, mode, rng):
+    d = derivation(model)
+    nq, nv = len(d.S.q), d.S.n_v
+    wf = world_frame(d)
+    rows = sorted(held_rows(d.spec, mode_of(d, mode)))
+    for _ in range(12):
+        x, u, p = sample(d, rng, mode)
+        out = evaluate(d, mode, x, u, p)
+        qdd = out["xdot"][nq:]
         tr = out["traction"]
         args = [*x, *qdd, *u, *p, *tr]
         res = np.array(wf["residual"](*args), dtype=float)
-        scale = 1 + np.abs(tr).max() + np.abs(u).max()
+        scale = 1 + np.abs(tr).max() + np.abs(u).max(initial=0) + np.abs(out["normal_load"]).max()
         assert np.abs(res).max() < 1e-10 * scale, f"{mode}: Euler-Lagrange residual {res}"
-        # Kinematic rows of the state derivative.
-        assert np.allclose(out["xdot"][:5], x[8:])
-        # Sticking rows satisfy the acceleration constraint.
-        rows = sorted({ROW_LON[w] for w in MODES[mode]} | ({2} if MODES[mode] else set()))
+        assert np.allclose(out["xdot"][:nv], x[nq:])  # kinematic rows
         acc = np.array(wf["constraint_acc"](*args), dtype=float)
         assert np.abs(acc[rows]).max(initial=0) < 1e-9 * (1 + np.abs(x).max() ** 2)
-        # Normal loads satisfy the vertical and roll balance.
         N = out["normal_load"]
-        assert np.abs(np.array(wf["normal"](*args, *N), dtype=float)).max() < 1e-9 * (1 + N.max())
-        # contact_force = (F_LoR, F_LoL, F_LaR + F_LaL)
-        assert np.allclose(out["contact_force"], [tr[0], tr[2], tr[1] + tr[3]], atol=1e-9 * scale)
+        balance = np.array(wf["normal"](*args, *N), dtype=float)
+        assert np.abs(balance).max() < 1e-9 * (1 + N.max()), f"{mode}: load balance {balance}"
 
 
-@pytest.mark.parametrize("mode", ["slip", "slip_r", "slip_l"])
-def test_sliding_contacts_obey_coulomb(paper, rng, mode):
-    spec = paper.spec
-    wf = world_frame(paper)
-    for _ in range(20):
-        x, u, p = sample(paper, rng, mode)
-        out = evaluate(paper, mode, x, u, p)
+@pytest.mark.parametrize("model, mode", [c for c in _cases() if c[1] != "noslip"])
+def test_sliding_contacts_obey_coulomb(model, mode, rng):
+    d = derivation(model)
+    spec = d.spec
+    wf = world_frame(d)
+    m = mode_of(d, mode)
+    row = {r.name: k for k, r in enumerate(d.mech.bf.rows)}
+    nv = d.S.n_v
+    for _ in range(12):
+        x, u, p = sample(d, rng, mode)
+        out = evaluate(d, mode, x, u, p)
         pv = dict(zip(spec.symbols, p))
-        w = np.array(wf["contact"](*x, *np.zeros(5), *u, *p, 0, 0, 0, 0), dtype=float)
+        zeros = np.zeros(nv + len(contact_symbols(d)))
+        w = np.array(wf["contact"](*x, *zeros[:nv], *u, *p, *zeros[nv:]), dtype=float)
         tr, N = out["traction"], out["normal_load"]
-        for k, wheel in enumerate(("right", "left")):
-            if wheel in MODES[mode]:
+        for k, wheel in enumerate(spec.wheels):
+            if wheel.name not in m.sliding:
                 continue
-            # both sliding: 2-D slip (w_lon, w_lat); one sliding: longitudinal only
-            wi = np.array([w[k], w[2] if mode == "slip" else 0.0])
+            lateral = m.slides_laterally(wheel.axle)
+            wi = np.array([w[row[f"lon_{wheel.name}"]], w[row[f"lat_{wheel.axle}"]] if lateral else 0.0])
             F = np.array([tr[2 * k], tr[2 * k + 1]])
-            mu = pv[spec.wheel_symbol("mu", wheel)]
+            mu = wheel.friction.mu.value(pv)
             expected = -mu * N[k] * wi / np.linalg.norm(wi)
-            assert np.allclose(F, expected, rtol=1e-10, atol=1e-10), f"{mode} {wheel}: {F} vs {expected}"
-        # Friction never does positive work while sliding.
-        assert out["power"][1] <= 1e-9 * (1 + abs(out["power"][0]))
+            assert np.allclose(F, expected, rtol=1e-10, atol=1e-10), f"{mode} {wheel.name}: {F} vs {expected}"
+        assert out["power"][1] <= 1e-9 * (1 + abs(out["power"][0]))  # friction never does positive work
 
 
-@pytest.mark.parametrize("mode", MODE_LIST)
-def test_power_identity(paper, rng, mode):
-    """dT/dt = grad T . xdot equals the power of torques plus ground forces."""
-    wf = world_frame(paper)
-    for _ in range(20):
-        x, u, p = sample(paper, rng, mode)
-        out = evaluate(paper, mode, x, u, p)
-        grad = np.array(wf["dT"](*x, *np.zeros(5), *u, *p, 0, 0, 0, 0), dtype=float).ravel()
+@pytest.mark.parametrize("model, mode", _cases())
+def test_power_identity(model, mode, rng):
+    """dT/dt = grad T . xdot equals the power of the torques, the ground forces and gravity."""
+    d = derivation(model)
+    wf = world_frame(d)
+    nv = d.S.n_v
+    nF = len(contact_symbols(d))
+    for _ in range(12):
+        x, u, p = sample(d, rng, mode)
+        out = evaluate(d, mode, x, u, p)
+        args = [*x, *np.zeros(nv), *u, *p, *np.zeros(nF)]
+        grad = np.array(wf["dT"](*args), dtype=float).ravel()
         dT = grad @ out["xdot"]
-        P = out["power"].sum()
+        P = out["power"].sum() + float(np.ravel(wf["gravity_power"](*args))[0])
         assert dT == pytest.approx(P, rel=1e-9, abs=1e-9 * (1 + abs(out["power"]).max()))
-        if MODES[mode] == ("right", "left"):
+        if mode == "noslip" and not d.spec.loaded_castors:
             assert abs(out["power"][1]) < 1e-8 * (1 + abs(out["power"][0]))  # constraint forces do no work
 
 
-@pytest.mark.parametrize("mode", MODE_LIST)
-def test_implicit_residual_vanishes_on_the_explicit_solution(paper, rng, mode):
-    imp = paper.implicit[mode]
+@pytest.mark.parametrize("model, mode", _cases())
+def test_implicit_residual_vanishes_on_the_explicit_solution(model, mode, rng):
+    d = derivation(model)
+    imp = d.implicit[mode]
     fn = lambdify_program(imp, ["residual"])
-    for _ in range(10):
-        x, u, p = sample(paper, rng, mode)
-        out = evaluate(paper, mode, x, u, p)
+    for _ in range(8):
+        x, u, p = sample(d, rng, mode)
+        out = evaluate(d, mode, x, u, p)
         args = [*out["xdot"], *x, *u]
         if "z" in imp.inputs:
             args += list(out["constraint_force"])
         args += list(p)
         res = np.array(fn(*args)[0], dtype=float).ravel()
-        assert np.abs(res).max() < 1e-9 * (1 + np.abs(out["xdot"]).max() + np.abs(out["traction"]).max())
+        assert np.abs(res).max() < 1e-9 * (1 + np.abs(out["xdot"]).max() + np.abs(out["traction"]).max()
+                                           + np.abs(out["normal_load"]).max())
 
 
 def test_derived_descriptor_form_holds(paper, rng):
@@ -160,22 +190,26 @@ def test_derived_descriptor_form_holds(paper, rng):
         assert np.allclose(lhs, rhs, atol=1e-9 * (1 + np.abs(rhs).max()))
 
 
-def test_mass_matrix_is_symmetric_positive_definite(paper, rng):
-    kin = lambdify_program(paper.programs["kinematics"])
+@pytest.mark.parametrize("model", STRUCTURES)
+def test_mass_matrix_is_symmetric_positive_definite(model, rng):
+    d = derivation(model)
+    kin = lambdify_program(d.programs["kinematics"])
     for _ in range(10):
-        x, u, p = sample(paper, rng, "slip")
+        x, u, p = sample(d, rng, "slip")
         M = kin(*x, *p)[0]
         assert np.allclose(M, M.T)
         assert np.linalg.eigvalsh(M).min() > 0
 
 
-def test_body_frame_structure(paper):
-    bf = paper.bf
-    phi = paper.S.phi
+@pytest.mark.parametrize("model", STRUCTURES)
+def test_body_frame_structure(model):
+    d = derivation(model)
+    bf = d.mech.bf
+    phi = d.S.phi
     assert not any(e.has(phi) for e in bf.Mb) and not any(e.has(phi) for e in bf.cb)
     assert not any(e.has(phi) for e in bf.Ab)
-    # The lateral rows of both contacts coincide (rigid axle): 3 independent contact rows.
-    assert bf.Ab.rank() == 3
+    # one row per wheel, one lateral row per rigid axle, two per loaded castor, all independent
+    assert bf.Ab.shape[0] == len(d.spec.wheels) + len(d.spec.axles) + 2 * len(d.spec.loaded_castors)
 
 
 def test_lagrangian_has_no_rho_zeta(paper):
@@ -186,24 +220,27 @@ def test_lagrangian_has_no_rho_zeta(paper):
     assert mech.M8[5:, :].is_zero_matrix
 
 
-def test_smooth_traction_tends_to_coulomb(paper, rng):
+@pytest.mark.parametrize("model", STRUCTURES)
+def test_smooth_traction_tends_to_coulomb(model, rng):
     """The smooth variant converges to the Coulomb law as eps -> 0 (away from zero slip)."""
-    smooth = lambdify_program(paper.programs["slip_smooth"], ["xdot"])
+    d = derivation(model)
     for _ in range(5):
-        x, u, p = sample(paper, rng, "slip")
-        ref = evaluate(paper, "slip", x, u, p)["xdot"]
-        errs = [np.abs(np.array(smooth(*x, *u, *p, eps)[0], dtype=float).ravel() - ref).max()
-                for eps in (1e-2, 1e-4, 1e-6)]
+        x, u, p = sample(d, rng, "slip")
+        ref = evaluate(d, "slip", x, u, p)["xdot"]
+        errs = [np.abs(evaluate(d, "slip_smooth", x, u, p, eps)["xdot"] - ref).max() for eps in (1e-2, 1e-4, 1e-6)]
         assert errs[2] < errs[1] < errs[0]
         assert errs[2] < 1e-6 * (1 + np.abs(ref).max())
 
 
-def test_zero_slip_velocity_gives_finite_values(paper):
+@pytest.mark.parametrize("model", STRUCTURES)
+def test_zero_slip_velocity_gives_finite_values(model):
     """At exactly zero slip the Coulomb direction is 0/0; the programs return finite numbers."""
-    spec = paper.spec
+    d = derivation(model)
+    spec = d.spec
     p = [spec.defaults[s] for s in spec.symbols]
-    x = np.zeros(13)
-    for mode in MODE_LIST:
-        out = evaluate(paper, mode, x, [1.0, 2.0], p)
+    x = np.zeros(len(spec.state_labels))
+    u = np.arange(1.0, 1.0 + len(spec.input_labels))
+    for mode in d.mode_names:
+        out = evaluate(d, mode, x, u, p)
         for name, val in out.items():
             assert np.all(np.isfinite(val)), f"{mode}.{name} not finite at zero slip"

@@ -13,8 +13,7 @@ import functools
 import numpy as np
 import pytest
 
-from derive.independent_route import build, free_solution, noslip_solution
-from derive.program import lambdify_program
+from derive.check.independent_route import build, free_solution, noslip_solution
 
 from .conftest import random_parameters
 from .test_derivation import evaluate, sample

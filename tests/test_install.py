@@ -68,7 +68,7 @@ def test_a_users_model_is_derived_and_simulated_outside_the_repository(venv):
               env=env).stdout
     assert "on model my_robot" in out and "status completed" in out
     # editing a number in the model file is noticed (and the new value used) without regenerating
-    (work / "my_robot.toml").write_text(text.replace("right = 0.5, left = 0.7", "right = 0.4, left = 0.7"))
+    (work / "my_robot.toml").write_text(text.replace("mu_r  = { value = 0.5,", "mu_r  = { value = 0.4,"))
     proc = run([wm, "simulate", "--model", "out/my_robot", "--torques", "3,5", "--t-end", "1"], cwd=work, env=env)
     assert "warning: " in proc.stderr and "mu_r 0.5 -> 0.4" in proc.stderr
     assert "mu_r = 0.4 (model my_robot)" in proc.stdout

@@ -33,7 +33,7 @@ def test_an_unchanged_model_file_is_silent(layout):
 
 def test_an_edited_number_warns_and_becomes_the_default(layout):
     path = layout / "models" / "paper.toml"
-    path.write_text(path.read_text().replace("friction     = { value = 0.7,", "friction     = { value = 0.45,"))
+    path.write_text(path.read_text().replace("mu    = { value = 0.7,", "mu    = { value = 0.45,"))
     with pytest.warns(StaleModelWarning, match=r"mu 0.7 -> 0.45.*run `wmrgen derive`"):
         m = wmrgen.Model(layout / "generated" / "paper")
     assert m.parameter_dict()["mu"] == 0.45
@@ -41,7 +41,9 @@ def test_an_edited_number_warns_and_becomes_the_default(layout):
 
 def test_an_edited_structure_is_refused(layout):
     path = layout / "models" / "paper.toml"
-    path.write_text(path.read_text().replace("friction     = { value = 0.7,", "friction     = { right = 0.7, left = 0.7,"))
+    text = path.read_text()
+    k = text.rindex('friction = "mu"')  # the left wheel gets a friction coefficient of its own
+    path.write_text(text[:k] + "friction = 0.7" + text[k + len('friction = "mu"'):])
     with pytest.raises(GeneratedMismatch, match="changed its structure"):
         wmrgen.Model(layout / "generated" / "paper")
 

@@ -7,17 +7,19 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from derive.modes import MODES
 from derive.program import Sign, lambdify_program, plain
 
 from .test_derivation import evaluate, sample
 
 
+# the variant's per-wheel parameters and the paper's shared ones
+EQUAL = {"r_r": "r", "r_l": "r", "mu_r": "mu", "mu_l": "mu"}
+MODES = ("slip", "noslip", "slip_r", "slip_l")
+
+
 def _maps(paper, variant):
     to_paper = {s.name: s for s in paper.S.params}
-    equal = {k: to_paper[v.name] for k, v in variant.S.equal_wheel_substitution().items()}
-    same = {s: to_paper[s.name] for s in variant.S.params if s.name in to_paper}
-    return {**equal, **same}
+    return {s: to_paper[EQUAL.get(s.name, s.name)] for s in variant.S.params}
 
 
 _SGN = sp.Function("sgn")
@@ -38,7 +40,7 @@ def test_mechanics_reduce_symbolically(paper, variant):
     assert all(_zero(a) for a in (vm.M8.xreplace(sub) - pm.M8))
     assert all(_zero(a) for a in (vm.C8.xreplace(sub) - pm.C8))
     assert all(_zero(a) for a in (vm.F8.xreplace(sub) - pm.F8))
-    for w in ("right", "left"):
+    for w in ("r", "l"):
         assert _zero(vm.normal_loads[w].xreplace(sub) - pm.normal_loads[w])
     for k in ("delta_r", "delta_l", "zeta"):
         assert _zero(vm.slip[k].xreplace(sub) - pm.slip[k])
@@ -59,7 +61,7 @@ def test_all_outputs_reduce_numerically(paper, variant, rng, mode):
     for _ in range(5):
         x, u, p = sample(paper, rng, mode)
         pv = dict(zip(paper.spec.symbols, p))
-        vp = [pv[s] if s in pv else pv[s[:-2]] for s in vspec.symbols]
+        vp = [pv[EQUAL.get(s, s)] for s in vspec.symbols]
         a = evaluate(paper, mode, x, u, p)
         b = evaluate(variant, mode, x, u, vp)
         for name in a:

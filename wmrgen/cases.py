@@ -57,7 +57,7 @@ def get_case(name: str) -> Case:
 
 def friction_parameters(model: Model) -> list[str]:
     """The model's friction coefficients (one shared ``mu``, or one per wheel)."""
-    return [i.symbol for i in model.info if i.field.endswith("friction") or i.symbol == "mu"]
+    return [i.symbol for i in model.info if any(u.endswith(".friction") for u in i.used_in)]
 
 
 def scenario_parameters(model: Model, case: Case | None, mu: float | None = None,

@@ -193,7 +193,9 @@ class SlipEKF:
         self.R = np.diag(np.broadcast_to(np.asarray(self.r, dtype=float), (len(MEASUREMENT_LABELS),)))
         scalar(self.slip_penalty, "slip_penalty")
         scalar(self.v_seed, "v_seed", minimum=0, exclusive=True)
-        self._sticking = {k: tuple(v["sticking"]) for k, v in m.manifest["modes"].items()}
+        # (this filter is written for the paper's two wheels r and l)
+        side = {"r": "right", "l": "left"}
+        self._sticking = {k: tuple(side[w] for w in v["rolling"]) for k, v in m.manifest["modes"].items()}
         reset = m.function("velocity_reset")
         xs, sel, tgt, ps = (ca.SX.sym(n, reset.size1_in(i)) for i, n in enumerate(reset.name_in()))
         x_new = reset(xs, sel, tgt, ps)[0]

@@ -45,7 +45,7 @@ from .torques import TorqueLaw, as_torque_law
 from .validate import scalar, vector
 
 ROW_NAMES = ("right longitudinal", "left longitudinal", "lateral")
-WHEEL_ROW = {"right": 0, "left": 1}
+WHEEL_ROW = {"r": 0, "l": 1}
 LATERAL = 2
 
 
@@ -99,16 +99,14 @@ class ModeInfo:
 def mode_infos(model: Model) -> dict[str, ModeInfo]:
     infos = {}
     for name, spec in model.manifest["modes"].items():
-        sticking = tuple(spec["sticking"])
-        rows = tuple(sorted({WHEEL_ROW[w] for w in sticking} | ({LATERAL} if sticking else set())))
+        rows = tuple(sorted(spec["held_rows"]))
         labels = tuple(model.labels(f"{name}_outputs", "guard"))
         # The paper's whole-vehicle test (margin_vehicle) is reported, not used to switch:
         # the per-wheel margins are necessary and sufficient for a stick mode to hold.
         exits = tuple(k for k, l in enumerate(labels) if (l.startswith("margin_") and l != "margin_vehicle")
                       or l.startswith("speed_"))
-        tips = tuple(k for k, l in enumerate(labels) if l in ("N_r", "N_l"))
-        sliding = tuple(w for w in ("right", "left") if w not in sticking)
-        infos[name] = ModeInfo(name, rows, sliding, not sticking, labels, exits, tips)
+        tips = tuple(k for k, l in enumerate(labels) if l.startswith("N_"))
+        infos[name] = ModeInfo(name, rows, tuple(spec["sliding"]), bool(spec["lateral_slides"]), labels, exits, tips)
     return infos
 
 
@@ -250,7 +248,7 @@ class Simulator:
                 parent = "noslip"
             x_held = self.reset(x13, [1.0 if k in held else 0.0 for k in range(3)], np.zeros(3), p)
             tr = self._outputs(parent, law, t, np.r_[x_held, xs[13:]], p)["traction"]
-            force = {"right": (tr[0], tr[1]), "left": (tr[2], tr[3])}
+            force = {"r": (tr[0], tr[1]), "l": (tr[2], tr[3])}
             lat_total = tr[1] + tr[3]
             for w in new:
                 flo, fla = force[w]

@@ -35,6 +35,7 @@ class ParameterInfo:
     meaning: str
     field: str
     wheel: str | None
+    used_in: tuple[str, ...] = ()
 
 
 class Model:
@@ -60,7 +61,8 @@ class Model:
             self.manifest = json.loads(manifest_path.read_text())
             owner = self.manifest["model"]["name"]
             self.info = [ParameterInfo(p["symbol"], float(p["value"]), p["unit"], p["rule"], p["source"],
-                                       p["meaning"], p["field"], p["wheel"]) for p in self.manifest["parameters"]]
+                                       p["meaning"], p["field"], p["wheel"], tuple(p.get("used_in", ())))
+                         for p in self.manifest["parameters"]]
             self.state_labels = tuple(self.manifest["state"])
             self.input_labels = tuple(self.manifest["input"])
             self.modes = tuple(self.manifest["modes"])
@@ -134,7 +136,7 @@ class Model:
                           f"the defaults (run `wmrgen derive` to update the manifest and the C defaults)",
                           StaleModelWarning, stacklevel=3)
             self.info = [ParameterInfo(i.symbol, float(new[i.symbol]), i.unit, i.rule, i.source, i.meaning,
-                                       i.field, i.wheel) for i in self.info]
+                                       i.field, i.wheel, i.used_in) for i in self.info]
 
     def function(self, name: str) -> ca.Function:
         """A generated CasADi function, verified against the manifest."""
@@ -221,14 +223,15 @@ class Model:
                 raise InputError(f"parameter {info.symbol} ({info.meaning}) must be > 0, got {val!r}")
             if info.rule == "nonnegative" and val < 0:
                 raise InputError(f"parameter {info.symbol} ({info.meaning}) must be >= 0, got {val!r}")
-        d = dict(zip(self.parameter_names, p))
-        if "mu" in d:
-            lever, formula = d["mu"] * d["h"] / d["b"], "mu h / b"
-        else:
-            lever, formula = (d["mu_r"] + d["mu_l"]) * d["h"] / (2 * d["b"]), "(mu_r + mu_l) h / (2 b)"
-        if lever >= 1:
-            raise InputError(f"{formula} = {lever:.3g} >= 1: the slip-mode load transfer (eq. 26) can become "
-                             f"singular; with this friction and mass-centre height the robot tips before it slides")
+        if "parameter_check" in self.manifest["functions"]:
+            f = self.function("parameter_check")
+            margins = np.array(f(p)).ravel()
+            labels = self.labels("parameter_check", "margin")
+            for label, value in zip(labels, margins):
+                if not value > 0:
+                    raise InputError(f"the parameters fail the model's condition {label!r} (margin {value:.3g} <= 0): "
+                                     f"the slip-mode load transfer (eq. 26) can become singular; with this friction "
+                                     f"and mass-centre height the robot tips before it slides")
         return p
 
     def parameter_dict(self, p=None) -> dict[str, float]:

@@ -1,71 +1,238 @@
-"""Load and validate a robot model file (TOML) into typed objects.
+"""The model file: a robot's structure and its default numbers (TOML), read and checked.
 
-This module does not need SymPy: it only reads the file, checks every field
-before any derivation starts, and says which symbols the derivation will use.
+Pure Python (no SymPy): the derivation (``derive/``) builds its symbols from what this
+module returns, the runtime uses it to notice an edited model file, and
+``reference_markdown()`` writes the model-file reference from the same schema, so
+the documentation cannot drift from the parser.
 
-A model file has the sections [model], [platform], [wheels], [geometry] and
-[environment].  Each physical entry is a number, or an inline table
-``{ value = ..., source = "..." }``.  In [wheels] an entry may instead be
-``{ right = ..., left = ..., source = "..." }``: that property then differs per
-wheel, which changes the structure of the model (one parameter per wheel).
+A model file says *structure* -- bodies, axles, wheels, castors, the ground, which of
+the paper's simplifications apply -- and *numbers*.  Every number stays a symbol of
+the parameter vector p: the table ``[parameters]`` names them (in the order of p), a
+structure field refers to one by name or by a small expression (``"-d"``,
+``"0.5 * b"``), and a plain number in a structure field becomes a parameter of its
+own, named ``<object>_<field>`` (e.g. ``front_x``); a number written as a string
+(``"0"``) is a constant of the structure instead.  Changing a number never needs a
+regeneration; changing the structure does.
+
+Every error names the file, the table and the field, before any derivation starts.
 """
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import json
 import math
+import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from wmrgen.errors import ModelFileError
+from .errors import ModelFileError
 
-WHEELS = ("right", "left")
-WHEEL_SUFFIX = {"right": "r", "left": "l"}
+# ---------------------------------------------------------------------------------------
+# Expressions: a number, a parameter name, or arithmetic on them
+# ---------------------------------------------------------------------------------------
+Tree = tuple  # ("num", v) | ("par", name) | ("neg", t) | (op, a, b) for op in + - * / ** | ("sqrt", t)
+_BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**"}
+_FUNCS = ("sqrt",)
 
 
 @dataclass(frozen=True)
-class FieldSpec:
-    """What one physical entry of the model file means."""
+class Quantity:
+    """A structure field's value: an expression in the parameters (as written, and parsed)."""
 
-    section: str
-    key: str
-    symbol: str  # base symbol name in the parameter vector
-    unit: str
-    rule: str  # "positive", "nonnegative" or "finite"
-    meaning: str
+    text: str
+    tree: Tree
+
+    def names(self) -> set[str]:
+        return _names(self.tree)
+
+    def value(self, params: dict[str, float]) -> float:
+        return _evaluate(self.tree, params)
 
     @property
-    def path(self) -> str:
-        return f"{self.section}.{self.key}"
+    def parameter(self) -> str | None:
+        """The parameter's name if the quantity is exactly one parameter."""
+        return self.tree[1] if self.tree[0] == "par" else None
 
 
-# The schema.  Order here is the order of the parameter vector p.
-SCHEMA: tuple[FieldSpec, ...] = (
-    FieldSpec("platform", "mass", "m_p", "kg", "positive", "platform mass without wheels"),
-    FieldSpec("platform", "yaw_inertia", "I_p", "kg m^2", "positive",
-              "platform yaw inertia about the vertical axis through its own mass centre C_p"),
-    FieldSpec("platform", "com_offset", "Delta", "m", "finite",
-              "offset of the platform mass centre C_p ahead of the reference point C"),
-    FieldSpec("wheels", "mass", "m_w", "kg", "positive", "mass of a wheel with motor and gearbox rotor"),
-    FieldSpec("wheels", "spin_inertia", "I_w", "kg m^2", "positive",
-              "equivalent wheel inertia about the axle"),
-    FieldSpec("wheels", "yaw_inertia", "I_m", "kg m^2", "positive",
-              "wheel inertia about a vertical diameter"),
-    FieldSpec("wheels", "radius", "r", "m", "positive", "wheel radius"),
-    FieldSpec("wheels", "friction", "mu", "1", "nonnegative",
-              "Coulomb friction coefficient at the contact (static = dynamic, as in the paper)"),
-    FieldSpec("geometry", "half_track", "b", "m", "positive",
-              "half the distance between the wheel contact points"),
-    FieldSpec("geometry", "axle_offset", "d", "m", "finite",
-              "distance of the reference point C ahead of the axle midpoint O_1"),
-    FieldSpec("geometry", "com_height", "h", "m", "nonnegative", "height of the system mass centre"),
-    FieldSpec("environment", "gravity", "g", "m/s^2", "positive", "gravitational acceleration"),
+def _names(t: Tree) -> set[str]:
+    if t[0] == "par":
+        return {t[1]}
+    if t[0] == "num":
+        return set()
+    return set().union(*(_names(a) for a in t[1:] if isinstance(a, tuple)))
+
+
+def _evaluate(t: Tree, p: dict[str, float]) -> float:
+    kind = t[0]
+    if kind == "num":
+        return float(t[1])
+    if kind == "par":
+        return float(p[t[1]])
+    if kind == "neg":
+        return -_evaluate(t[1], p)
+    if kind == "sqrt":
+        return math.sqrt(_evaluate(t[1], p))
+    a, b = _evaluate(t[1], p), _evaluate(t[2], p)
+    return {"+": a + b, "-": a - b, "*": a * b, "/": a / b if b != 0 else math.inf, "**": a ** b}[kind]
+
+
+def parse_expression(text: str, where: str, path: Path) -> Tree:
+    """A tree for an expression in parameter names, numbers, + - * / **, sqrt() and parentheses."""
+    try:
+        node = ast.parse(text.strip(), mode="eval").body
+    except SyntaxError:
+        raise ModelFileError(path, where, f"{text!r} is not an expression (parameter names, numbers, "
+                                          f"+ - * / ** and sqrt())") from None
+
+    def walk(n: ast.AST) -> Tree:
+        if isinstance(n, ast.Constant) and isinstance(n.value, (int, float)) and not isinstance(n.value, bool):
+            return ("num", float(n.value))
+        if isinstance(n, ast.Name):
+            return ("par", n.id)
+        if isinstance(n, ast.UnaryOp) and isinstance(n.op, (ast.USub, ast.UAdd)):
+            inner = walk(n.operand)
+            return ("neg", inner) if isinstance(n.op, ast.USub) else inner
+        if isinstance(n, ast.BinOp) and type(n.op) in _BINOPS:
+            return (_BINOPS[type(n.op)], walk(n.left), walk(n.right))
+        if (isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id in _FUNCS and len(n.args) == 1
+                and not n.keywords):
+            return (n.func.id, walk(n.args[0]))
+        raise ModelFileError(path, where, f"{text!r}: {ast.unparse(n)!r} is not allowed in an expression "
+                                          f"(parameter names, numbers, + - * / ** and sqrt())")
+    return walk(node)
+
+
+# ---------------------------------------------------------------------------------------
+# The schema: every table and field, as data (the parser and the reference both read it)
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FieldSpec:
+    key: str
+    kind: str  # "quantity", "vector2", "vector3", "name", "text", "bool", "choice", "friction", "drive", "list"
+    unit: str = ""
+    rule: str = "finite"  # for quantities: "positive", "nonnegative", "finite"
+    default: Any = None  # REQUIRED, or the value when absent (None: absent means "none")
+    meaning: str = ""
+    choices: tuple = ()
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    name: str
+    array: bool  # [[name]] (a list of objects) or [name]
+    fields: tuple[FieldSpec, ...]
+    meaning: str
+    required: bool = True
+
+    def field(self, key: str) -> FieldSpec:
+        return next(f for f in self.fields if f.key == key)
+
+
+class _Required:
+    def __repr__(self) -> str:
+        return "required"
+
+
+REQUIRED: Any = _Required()  # a field's default when it must be given
+SCHEMA: tuple[TableSpec, ...] = (
+    TableSpec("model", False, (
+        FieldSpec("name", "name", default=REQUIRED, meaning="the model's name: a lower-case identifier; it names the generated "
+                                          "folder and the C prefix wmrgen_<name>"),
+        FieldSpec("description", "text", default=REQUIRED, meaning="one line shown in listings and generated headers"),
+        FieldSpec("check_against_paper", "bool", default=False,
+                  meaning="compare the derivation entry by entry with the paper's printed equations (needs the "
+                          "paper's structure and parameter names)"),
+    ), "what the model is called"),
+    TableSpec("parameters", False, (), "the named parameters, in the order of the parameter vector p: "
+              "`name = number` or `name = { value = ..., unit = \"...\", meaning = \"...\", source = \"...\", "
+              "rule = \"positive\" | \"nonnegative\" | \"finite\" }`.  The rule defaults to the strictest rule of "
+              "the fields that use the parameter by name.", required=False),
+    TableSpec("assumptions", False, (
+        FieldSpec("castors_unloaded", "bool", default=False,
+                  meaning="the paper's eq. (26): castors carry no load (and so no rolling resistance); they take "
+                          "no part in the model"),
+        FieldSpec("pitch_ignored", "bool", default=False,
+                  meaning="the paper: no pitch-moment balance; the normal loads follow from the vertical force and "
+                          "the roll moment only"),
+        FieldSpec("lumped_height", "quantity", "m", "nonnegative", default=False,
+                  meaning="the paper: the inertial (d'Alembert) forces of the whole robot act at this height (the "
+                          "mass-centre height h); otherwise every body's force acts at its own height"),
+        FieldSpec("no_wheel_gyroscopics", "bool", default=False,
+                  meaning="the paper: leave the gyroscopic moment of the spinning wheels, -I_w thetadot phidot per "
+                          "wheel, out of the roll balance"),
+        FieldSpec("indeterminate_loads", "choice", default="", choices=("", "equal_stiffness"),
+                  meaning="how to share the loads when more contacts carry load than there are balance equations: "
+                          "equal_stiffness (a rigid body on equal springs: the least-squares loads)"),
+    ), "which simplifications apply; absent keys mean the full physics", required=False),
+    TableSpec("ground", False, (
+        FieldSpec("gravity", "quantity", "m/s^2", "positive", REQUIRED, "gravitational acceleration"),
+        FieldSpec("slope", "quantity", "rad", "finite", default=None,
+                  meaning="inclination of the ground plane; given (even 0), the model is on an inclined plane"),
+        FieldSpec("slope_direction", "quantity", "rad", "finite", default=None,
+                  meaning="direction of steepest descent in the plane, from the plane's x axis (with slope only; "
+                          "default 0)"),
+    ), "the ground the robot moves on: level unless a slope is given"),
+    TableSpec("platform", False, (
+        FieldSpec("mass", "quantity", "kg", "positive", REQUIRED, "mass of the platform (without the wheels)"),
+        FieldSpec("com", "vector3", "m", "finite", REQUIRED,
+                  "its mass centre [x, y, z] in the body frame: x forward of the reference point C, y to the left, "
+                  "z above the ground (z may be left out with lumped_height)"),
+        FieldSpec("yaw_inertia", "quantity", "kg m^2", "positive", REQUIRED,
+                  "inertia about the vertical axis through its own mass centre"),
+    ), "the main body; its frame (x forward, y left, z up, origin C on the ground) is the body frame"),
+    TableSpec("payloads", True, (
+        FieldSpec("name", "name", default=REQUIRED, meaning="an identifier"),
+        FieldSpec("mass", "quantity", "kg", "positive", REQUIRED, "mass of the payload"),
+        FieldSpec("com", "vector3", "m", "finite", REQUIRED, "its mass centre [x, y, z] in the body frame"),
+        FieldSpec("yaw_inertia", "quantity", "kg m^2", "nonnegative", 0.0,
+                  "inertia about the vertical axis through its mass centre"),
+    ), "rigid bodies fixed to the platform", required=False),
+    TableSpec("axles", True, (
+        FieldSpec("name", "name", default=REQUIRED, meaning="an identifier; with more than one axle the lateral slip states are "
+                                          "zeta_<name>"),
+        FieldSpec("x", "quantity", "m", "finite", REQUIRED, "position along the body x axis"),
+    ), "rigid axles: the wheels on one axle share one lateral slip velocity (the paper's zeta)"),
+    TableSpec("wheels", True, (
+        FieldSpec("name", "name", default=REQUIRED, meaning="an identifier: names the states theta_<name>, rho_<name>, "
+                                          "thetadot_<name> and the input T_<name>"),
+        FieldSpec("axle", "name", default=REQUIRED, meaning="the axle the wheel turns on"),
+        FieldSpec("y", "quantity", "m", "finite", REQUIRED, "position of its contact point along the body y axis"),
+        FieldSpec("radius", "quantity", "m", "positive", REQUIRED, "wheel radius (the centre is this high)"),
+        FieldSpec("mass", "quantity", "kg", "positive", REQUIRED, "mass of the wheel with its motor and gearbox "
+                                                                    "rotor"),
+        FieldSpec("spin_inertia", "quantity", "kg m^2", "positive", REQUIRED, "inertia about the axle"),
+        FieldSpec("yaw_inertia", "quantity", "kg m^2", "positive", REQUIRED, "inertia about a vertical diameter"),
+        FieldSpec("drive", "choice", default="torque", choices=("torque", "passive"),
+                  meaning="torque: a motor torque T_<name> acts between the wheel and the platform (an input); "
+                          "passive: it turns freely"),
+        FieldSpec("friction", "friction", "1", "nonnegative", REQUIRED,
+                  "the wheel-ground friction law: a Coulomb coefficient (a number or a parameter), or "
+                  "{ law = \"coulomb\", mu = ... }"),
+    ), "the wheels: each rolls or slides on the ground (Coulomb friction), driven or passive"),
+    TableSpec("castors", True, (
+        FieldSpec("name", "name", default=REQUIRED, meaning="an identifier"),
+        FieldSpec("x", "quantity", "m", "finite", REQUIRED, "contact point along the body x axis"),
+        FieldSpec("y", "quantity", "m", "finite", 0.0, "contact point along the body y axis"),
+        FieldSpec("rolling_resistance", "quantity", "1", "nonnegative", 0.0,
+                  "rolling-resistance coefficient: a force c N opposing the castor's velocity (the swivel is "
+                  "frictionless and the castor massless)"),
+    ), "passive castors: they carry load (unless castors_unloaded) and roll with a rolling resistance",
+        required=False),
 )
+TABLES = {t.name: t for t in SCHEMA}
+PARAMETER_KEYS = ("value", "unit", "meaning", "source", "rule")
+RULES = ("positive", "nonnegative", "finite")
+FRICTION_LAWS = ("coulomb",)
+NAME = re.compile(r"[a-z][a-z0-9_]*\Z")
+_STRICT = {"finite": 0, "nonnegative": 1, "positive": 2}
 
-SECTIONS = ("model", "platform", "wheels", "geometry", "environment")
-MODEL_KEYS = {"name": str, "description": str}
+# ---------------------------------------------------------------------------------------
+# What a model file gives
+# ---------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -73,25 +240,82 @@ class Parameter:
     """One entry of the parameter vector p."""
 
     symbol: str
-    field: str
-    wheel: str | None
     value: float
     unit: str
+    rule: str
     source: str
     meaning: str
-    rule: str = "finite"
+    field: str  # where it is declared (parameters.<name>) or the structure field that created it
+    used_in: tuple[str, ...] = ()  # structure fields that refer to it by name
+
+    @property
+    def wheel(self) -> str | None:  # kept for the manifest's readers
+        return None
 
     def as_dict(self) -> dict:
-        return {
-            "symbol": self.symbol,
-            "field": self.field,
-            "wheel": self.wheel,
-            "value": self.value,
-            "unit": self.unit,
-            "rule": self.rule,
-            "source": self.source,
-            "meaning": self.meaning,
-        }
+        return {"symbol": self.symbol, "field": self.field, "wheel": None, "value": self.value, "unit": self.unit,
+                "rule": self.rule, "source": self.source, "meaning": self.meaning, "used_in": list(self.used_in)}
+
+
+@dataclass(frozen=True)
+class Body:
+    name: str
+    mass: Quantity
+    com: tuple[Quantity, Quantity, Quantity | None]
+    yaw_inertia: Quantity
+
+
+@dataclass(frozen=True)
+class Axle:
+    name: str
+    x: Quantity
+
+
+@dataclass(frozen=True)
+class Friction:
+    law: str
+    mu: Quantity
+
+
+@dataclass(frozen=True)
+class Wheel:
+    name: str
+    axle: str
+    y: Quantity
+    radius: Quantity
+    mass: Quantity
+    spin_inertia: Quantity
+    yaw_inertia: Quantity
+    drive: str
+    friction: Friction
+
+    @property
+    def driven(self) -> bool:
+        return self.drive != "passive"
+
+
+@dataclass(frozen=True)
+class Castor:
+    name: str
+    x: Quantity
+    y: Quantity
+    rolling_resistance: Quantity
+
+
+@dataclass(frozen=True)
+class Ground:
+    gravity: Quantity
+    slope: Quantity | None
+    slope_direction: Quantity | None
+
+
+@dataclass(frozen=True)
+class Assumptions:
+    castors_unloaded: bool = False
+    pitch_ignored: bool = False
+    lumped_height: Quantity | None = None
+    no_wheel_gyroscopics: bool = False
+    indeterminate_loads: str = ""
 
 
 @dataclass(frozen=True)
@@ -101,13 +325,22 @@ class ModelSpec:
     path: str
     name: str
     description: str
-    per_wheel: tuple[str, ...]  # base symbols that differ per wheel, in schema order
+    check_against_paper: bool
     parameters: tuple[Parameter, ...]
+    platform: Body
+    payloads: tuple[Body, ...]
+    axles: tuple[Axle, ...]
+    wheels: tuple[Wheel, ...]
+    castors: tuple[Castor, ...]
+    ground: Ground
+    assumptions: Assumptions
+    text_sha256: str = ""
 
+    # --- names ---------------------------------------------------------------------
     @property
     def source_name(self) -> str:
-        """The model file as written into generated files: relative to the
-        repository when inside it, else its bare name (never an absolute path)."""
+        """The model file as written into generated files: relative to the repository when
+        inside it, else its bare name (never an absolute path)."""
         path = Path(self.path).resolve()
         root = Path(__file__).resolve().parent.parent
         try:
@@ -123,114 +356,426 @@ class ModelSpec:
     def defaults(self) -> dict[str, float]:
         return {p.symbol: p.value for p in self.parameters}
 
-    def wheel_symbol(self, base: str, wheel: str) -> str:
-        """The parameter-vector name of wheel property ``base`` for ``wheel``."""
-        if base in self.per_wheel:
-            return f"{base}_{WHEEL_SUFFIX[wheel]}"
-        return base
+    @property
+    def bodies(self) -> tuple[Body, ...]:
+        return (self.platform, *self.payloads)
 
+    @property
+    def driven(self) -> tuple[Wheel, ...]:
+        return tuple(w for w in self.wheels if w.driven)
+
+    @property
+    def loaded_castors(self) -> tuple[Castor, ...]:
+        return () if self.assumptions.castors_unloaded else self.castors
+
+    def lateral_label(self, axle: str) -> str:
+        """The lateral slip coordinate of an axle: the paper's zeta with one axle."""
+        return "zeta" if len(self.axles) == 1 else f"zeta_{axle}"
+
+    @property
+    def coordinates(self) -> tuple[str, ...]:
+        return ("x_c", "y_c", "phi", *(f"theta_{w.name}" for w in self.wheels),
+                *(f"rho_{w.name}" for w in self.wheels), *(self.lateral_label(a.name) for a in self.axles))
+
+    @property
+    def velocities(self) -> tuple[str, ...]:
+        return ("xdot_c", "ydot_c", "phidot", *(f"thetadot_{w.name}" for w in self.wheels))
+
+    @property
+    def state_labels(self) -> tuple[str, ...]:
+        return self.coordinates + self.velocities
+
+    @property
+    def input_labels(self) -> tuple[str, ...]:
+        return tuple(f"T_{w.name}" for w in self.driven)
+
+    # --- structure ---------------------------------------------------------------------
     def structure(self) -> dict:
-        """Everything that decides the form of the derived equations (no values)."""
-        return {"name": self.name, "per_wheel": list(self.per_wheel), "parameters": list(self.symbols)}
+        """Everything that decides the form of the derived equations (no numbers)."""
+        def q(v: Quantity | None) -> str | None:
+            return None if v is None else v.text
+
+        def body(b: Body) -> dict:
+            return {"name": b.name, "mass": q(b.mass), "com": [q(c) for c in b.com], "yaw_inertia": q(b.yaw_inertia)}
+        a = self.assumptions
+        return {
+            "name": self.name, "check_against_paper": self.check_against_paper,
+            "parameters": list(self.symbols), "platform": body(self.platform),
+            "payloads": [body(b) for b in self.payloads],
+            "axles": [{"name": x.name, "x": q(x.x)} for x in self.axles],
+            "wheels": [{"name": w.name, "axle": w.axle, "y": q(w.y), "radius": q(w.radius), "mass": q(w.mass),
+                        "spin_inertia": q(w.spin_inertia), "yaw_inertia": q(w.yaw_inertia), "drive": w.drive,
+                        "friction": {"law": w.friction.law, "mu": q(w.friction.mu)}} for w in self.wheels],
+            "castors": [{"name": c.name, "x": q(c.x), "y": q(c.y), "rolling_resistance": q(c.rolling_resistance)}
+                        for c in self.loaded_castors],
+            "ground": {"gravity": q(self.ground.gravity), "slope": q(self.ground.slope),
+                       "slope_direction": q(self.ground.slope_direction)},
+            "assumptions": {"castors_unloaded": a.castors_unloaded, "pitch_ignored": a.pitch_ignored,
+                            "lumped_height": q(a.lumped_height), "no_wheel_gyroscopics": a.no_wheel_gyroscopics,
+                            "indeterminate_loads": a.indeterminate_loads},
+        }
 
     def structure_hash(self) -> str:
         text = json.dumps(self.structure(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _number(path: Path, field: str, value, rule: str) -> float:
+# ---------------------------------------------------------------------------------------
+# Reading
+# ---------------------------------------------------------------------------------------
+def _number(path: Path, where: str, value: Any, rule: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ModelFileError(path, field, f"must be a number, got {type(value).__name__} {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ModelFileError(path, field, f"must be finite, got {value!r}")
-    if rule == "positive" and value <= 0.0:
-        raise ModelFileError(path, field, f"must be > 0 (non-physical value {value!r})")
-    if rule == "nonnegative" and value < 0.0:
-        raise ModelFileError(path, field, f"must be >= 0 (non-physical value {value!r})")
-    return value
+        raise ModelFileError(path, where, f"must be a number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    _check_rule(path, where, v, rule)
+    return v
 
 
-def _entry(path: Path, spec: FieldSpec, raw) -> tuple[dict[str | None, float], str]:
-    """Return ({wheel or None: value}, source) for one model-file entry."""
-    field = spec.path
-    if not isinstance(raw, dict):
-        return {None: _number(path, field, raw, spec.rule)}, ""
-    allowed = {"value", "source"} | ({"right", "left"} if spec.section == "wheels" else set())
-    unknown = sorted(set(raw) - allowed)
-    if unknown:
-        raise ModelFileError(path, field, f"unknown key {unknown[0]!r} (expected one of {sorted(allowed)})")
-    source = raw.get("source", "")
-    if not isinstance(source, str):
-        raise ModelFileError(path, f"{field}.source", f"must be a string, got {type(source).__name__}")
-    has_value = "value" in raw
-    wheel_keys = [w for w in WHEELS if w in raw]
-    if has_value and wheel_keys:
-        raise ModelFileError(path, field, "give either 'value' or 'right'/'left', not both")
-    if has_value:
-        return {None: _number(path, f"{field}.value", raw["value"], spec.rule)}, source
-    if len(wheel_keys) == 2:
-        return {w: _number(path, f"{field}.{w}", raw[w], spec.rule) for w in WHEELS}, source
-    if len(wheel_keys) == 1:
-        missing = [w for w in WHEELS if w not in raw][0]
-        raise ModelFileError(path, field, f"missing field '{missing}' (per-wheel entries need right and left)")
-    raise ModelFileError(path, field, "missing field 'value'")
+def _check_rule(path: Path, where: str, v: float, rule: str, what: str = "") -> None:
+    if not math.isfinite(v):
+        raise ModelFileError(path, where, f"must be finite, got {v!r}{what}")
+    if rule == "positive" and v <= 0.0:
+        raise ModelFileError(path, where, f"must be > 0 (non-physical value {v!r}{what})")
+    if rule == "nonnegative" and v < 0.0:
+        raise ModelFileError(path, where, f"must be >= 0 (non-physical value {v!r}{what})")
+
+
+class _Reader:
+    """Builds a ModelSpec from TOML data, collecting the parameters as it goes."""
+
+    def __init__(self, path: Path, data: dict):
+        self.path, self.data = path, data
+        self.declared: dict[str, dict] = {}  # name -> {value, unit, meaning, source, rule, where}
+        self.auto: list[Parameter] = []
+        self.uses: dict[str, list[tuple[str, str, str]]] = {}  # name -> [(where, rule, unit)]
+        self.expression_names: set[str] = set()  # every parameter some quantity refers to
+
+    def fail(self, where: str, message: str) -> ModelFileError:
+        return ModelFileError(self.path, where, message)
+
+    # ---- parameters -------------------------------------------------------------------
+    def read_parameters(self) -> None:
+        table = self.data.get("parameters", {})
+        if not isinstance(table, dict):
+            raise self.fail("[parameters]", "must be a table")
+        for name, entry in table.items():
+            where = f"parameters.{name}"
+            if not name.isidentifier() or not name.isascii():
+                raise self.fail(where, f"{name!r} is not a parameter name (letters, digits and _)")
+            if isinstance(entry, dict):
+                unknown = sorted(set(entry) - set(PARAMETER_KEYS))
+                if unknown:
+                    raise self.fail(where, f"unknown key {unknown[0]!r} (expected one of {list(PARAMETER_KEYS)})")
+                if "value" not in entry:
+                    raise self.fail(where, "missing field 'value'")
+                for key in ("unit", "meaning", "source", "rule"):
+                    if key in entry and not isinstance(entry[key], str):
+                        raise self.fail(f"{where}.{key}", f"must be a string, got {type(entry[key]).__name__}")
+                rule = entry.get("rule", "")
+                if rule and rule not in RULES:
+                    raise self.fail(f"{where}.rule", f"must be one of {list(RULES)}, got {rule!r}")
+                value = _number(self.path, f"{where}.value", entry["value"], "finite")
+                self.declared[name] = {"value": value, "unit": entry.get("unit", ""), "rule": rule,
+                                       "meaning": entry.get("meaning", ""), "source": entry.get("source", ""),
+                                       "where": f"{where}.value"}
+            else:
+                value = _number(self.path, where, entry, "finite")
+                self.declared[name] = {"value": value, "unit": "", "rule": "", "meaning": "", "source": "",
+                                       "where": where}
+
+    def quantity(self, raw: Any, where: str, owner: str, key: str, spec: FieldSpec) -> Quantity:
+        """A structure field's value: a number (a parameter of its own), a parameter name or
+        an expression."""
+        if isinstance(raw, bool) or not isinstance(raw, (int, float, str)):
+            raise self.fail(where, f"must be a number, a parameter name or an expression, got "
+                                   f"{type(raw).__name__} {raw!r}")
+        if isinstance(raw, str):
+            tree = parse_expression(raw, where, self.path)
+            for name in sorted(_names(tree)):
+                if name not in self.declared:
+                    known = ", ".join(self.declared) or "none"
+                    raise self.fail(where, f"unknown parameter {name!r} (declared in [parameters]: {known})")
+            self.expression_names |= _names(tree)
+            if tree[0] == "par":
+                self.uses.setdefault(tree[1], []).append((where, spec.rule, spec.unit))
+            return Quantity(raw.strip(), tree)
+        value = _number(self.path, where, raw, spec.rule)
+        symbol = f"{owner}_{key}" if owner else key
+        if symbol in self.declared or any(p.symbol == symbol for p in self.auto):
+            raise self.fail(where, f"the number here would become the parameter {symbol!r}, which exists already; "
+                                   f"declare it in [parameters] and refer to it by name")
+        self.auto.append(Parameter(symbol, value, spec.unit, spec.rule, "model file", spec.meaning, where))
+        return Quantity(symbol, ("par", symbol))
+
+    def parameters(self) -> tuple[Parameter, ...]:
+        out = []
+        for name, d in self.declared.items():
+            uses = self.uses.get(name, [])
+            rule = d["rule"] or max((u[1] for u in uses), key=lambda r: _STRICT[r], default="finite")
+            _check_rule(self.path, d["where"], d["value"], rule,
+                        f"; {name} is used as {uses[0][0]}" if uses and not d["rule"] else "")
+            unit = d["unit"] or next((u[2] for u in uses), "")
+            meaning = d["meaning"] or (f"{uses[0][0]}" if uses else "")
+            out.append(Parameter(name, d["value"], unit, rule, d["source"], meaning, f"parameters.{name}",
+                                 tuple(u[0] for u in uses)))
+        unused = [p.symbol for p in out if not p.used_in and not self._used_in_expression(p.symbol)]
+        if unused:
+            raise self.fail(f"parameters.{unused[0]}", "declared but used by no structure field (remove it, "
+                                                        "or refer to it)")
+        return tuple(out) + tuple(self.auto)
+
+    def _used_in_expression(self, name: str) -> bool:
+        return name in self.expression_names
+
+    # ---- tables -------------------------------------------------------------------------
+    def table(self, spec: TableSpec, raw: Any, where: str, owner: str) -> dict[str, Any]:
+        if not isinstance(raw, dict):
+            raise self.fail(where, "must be a table")
+        known = {f.key for f in spec.fields}
+        for key in raw:
+            if key not in known:
+                raise self.fail(f"{where}.{key}", f"unknown field (expected one of {sorted(known)})")
+        out: dict[str, Any] = {}
+        for f in spec.fields:
+            fw = f"{where}.{f.key}"
+            if f.key not in raw:
+                if f.default is REQUIRED and f.kind not in ("bool",):
+                    raise self.fail(fw, "missing field")
+                out[f.key] = self.default(f, fw, owner)
+                continue
+            out[f.key] = self.value(f, raw[f.key], fw, owner)
+        return out
+
+    def default(self, f: FieldSpec, where: str, owner: str):
+        if f.kind in ("bool",):
+            return bool(f.default)
+        if f.kind in ("choice", "text"):
+            return f.default
+        if f.kind == "quantity":
+            if f.default is None or f.default is False:
+                return None
+            return self.quantity(float(f.default), where, owner, where.rsplit(".", 1)[-1], f)
+        return f.default
+
+    def value(self, f: FieldSpec, raw: Any, where: str, owner: str):
+        key = where.rsplit(".", 1)[-1]
+        if f.kind == "name":
+            if not isinstance(raw, str) or not NAME.match(raw):
+                raise self.fail(where, f"must be a lower-case identifier (letters, digits, _), got {raw!r}")
+            return raw
+        if f.kind == "text":
+            if not isinstance(raw, str):
+                raise self.fail(where, f"must be a string, got {type(raw).__name__}")
+            return raw
+        if f.kind == "bool":
+            if not isinstance(raw, bool):
+                raise self.fail(where, f"must be true or false, got {raw!r}")
+            return raw
+        if f.kind == "choice":
+            if raw not in f.choices or not isinstance(raw, str):
+                raise self.fail(where, f"must be one of {[c for c in f.choices if c]}, got {raw!r}")
+            return raw
+        if f.kind == "quantity":
+            if raw is False:
+                return None
+            return self.quantity(raw, where, owner, key, f)
+        if f.kind == "vector3":
+            if not isinstance(raw, list) or len(raw) not in (2, 3):
+                raise self.fail(where, f"must be [x, y, z] (or [x, y] with lumped_height), got {raw!r}")
+            comps = [self.quantity(v, f"{where}[{i}]", owner, f"{key}_{'xyz'[i]}", f) for i, v in enumerate(raw)]
+            return (comps[0], comps[1], comps[2] if len(comps) == 3 else None)
+        if f.kind == "friction":
+            if isinstance(raw, dict):
+                unknown = sorted(set(raw) - {"law", "mu"})
+                if unknown:
+                    raise self.fail(f"{where}.{unknown[0]}", "unknown field (expected law, mu)")
+                law = raw.get("law", "coulomb")
+                if law not in FRICTION_LAWS:
+                    raise self.fail(f"{where}.law", f"must be one of {list(FRICTION_LAWS)}, got {law!r}")
+                if "mu" not in raw:
+                    raise self.fail(f"{where}.mu", "missing field")
+                return Friction(law, self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f))
+            return Friction("coulomb", self.quantity(raw, where, owner, "mu", f))
+        raise AssertionError(f.kind)  # pragma: no cover
 
 
 def load_model(path: str | Path) -> ModelSpec:
-    """Read and validate a model file.  Raises ModelFileError naming file and field."""
+    """Read and validate a model file.  Raises ModelFileError naming file, table and field."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw_bytes = path.read_bytes()
+        text = raw_bytes.decode("utf-8")
     except OSError as exc:
         raise ModelFileError(path, "", f"cannot read model file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise ModelFileError(path, "", "not a text (UTF-8) file") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ModelFileError(path, "", f"not valid TOML: {exc}") from None
+    spec = _build(path, data)
+    object.__setattr__(spec, "text_sha256", hashlib.sha256(raw_bytes).hexdigest())
+    from .model_checks import check_physics
+    check_physics(spec)
+    return spec
 
-    unknown = sorted(set(data) - set(SECTIONS))
-    if unknown:
-        raise ModelFileError(path, f"[{unknown[0]}]", f"unknown section (expected {list(SECTIONS)})")
-    for section in SECTIONS:
-        if section not in data:
-            raise ModelFileError(path, f"[{section}]", "missing section")
-        if not isinstance(data[section], dict):
-            raise ModelFileError(path, f"[{section}]", "must be a table")
 
-    model = data["model"]
-    for key in sorted(set(model) - set(MODEL_KEYS)):
-        raise ModelFileError(path, f"model.{key}", f"unknown field (expected {sorted(MODEL_KEYS)})")
-    for key, typ in MODEL_KEYS.items():
-        if key not in model:
-            raise ModelFileError(path, f"model.{key}", "missing field")
-        if not isinstance(model[key], typ):
-            raise ModelFileError(path, f"model.{key}", f"must be a string, got {type(model[key]).__name__}")
-    name = model["name"]
-    if not name.isidentifier() or not name.isascii() or name != name.lower():
-        raise ModelFileError(path, "model.name",
-                             f"must be a lower-case identifier (it names generated files), got {name!r}")
+def _build(path: Path, data: dict) -> ModelSpec:
+    for key in data:
+        if key not in TABLES:
+            raise ModelFileError(path, f"[{key}]", f"unknown table (expected {list(TABLES)})")
+    for t in SCHEMA:
+        if t.required and t.name not in data:
+            raise ModelFileError(path, f"[{'[' + t.name + ']' if t.array else t.name}]", "missing table")
+        if t.name in data and t.name != "parameters":
+            is_array = isinstance(data[t.name], list)
+            if t.array != is_array:
+                form = f"[[{t.name}]] entries (a list)" if t.array else f"one [{t.name}] table"
+                raise ModelFileError(path, f"[{t.name}]", f"must be {form}")
+    r = _Reader(path, data)
+    r.read_parameters()
 
-    known = {(s.section, s.key) for s in SCHEMA}
-    for section in SECTIONS[1:]:
-        for key in data[section]:
-            if (section, key) not in known:
-                expected = sorted(s.key for s in SCHEMA if s.section == section)
-                raise ModelFileError(path, f"{section}.{key}", f"unknown field (expected one of {expected})")
+    model = r.table(TABLES["model"], data["model"], "model", "")
+    assumptions = r.table(TABLES["assumptions"], data.get("assumptions", {}), "assumptions", "")
+    ground = r.table(TABLES["ground"], data["ground"], "ground", "")
+    if ground["slope"] is None and ground["slope_direction"] is not None:
+        raise ModelFileError(path, "ground.slope_direction", "given without ground.slope")
+    if ground["slope"] is not None and ground["slope_direction"] is None:
+        ground["slope_direction"] = r.quantity(0.0, "ground.slope_direction", "", "slope_direction",
+                                               TABLES["ground"].field("slope_direction"))
+    platform = r.table(TABLES["platform"], data["platform"], "platform", "platform")
 
-    parameters: list[Parameter] = []
-    per_wheel: list[str] = []
-    for spec in SCHEMA:
-        if spec.key not in data[spec.section]:
-            raise ModelFileError(path, spec.path, "missing field")
-        values, source = _entry(path, spec, data[spec.section][spec.key])
-        if None in values:
-            parameters.append(Parameter(spec.symbol, spec.path, None, values[None], spec.unit, source, spec.meaning,
-                                        spec.rule))
-        else:
-            per_wheel.append(spec.symbol)
-            for wheel in WHEELS:
-                parameters.append(Parameter(f"{spec.symbol}_{WHEEL_SUFFIX[wheel]}", spec.path, wheel,
-                                            values[wheel], spec.unit, source, f"{spec.meaning} ({wheel} wheel)",
-                                            spec.rule))
-    return ModelSpec(str(path), name, model["description"], tuple(per_wheel), tuple(parameters))
+    def objects(name: str) -> list[dict]:
+        spec = TABLES[name]
+        out, seen = [], set()
+        entries = data.get(name, [])
+        if spec.required and not entries:
+            raise ModelFileError(path, f"[[{name}]]", "needs at least one entry")
+        for k, raw in enumerate(entries):
+            nm = raw.get("name") if isinstance(raw, dict) else None
+            where = f"{name}[{nm}]" if isinstance(nm, str) else f"{name}[{k}]"
+            if not isinstance(raw, dict) or "name" not in raw:
+                raise ModelFileError(path, where, "missing field 'name'")
+            obj = r.table(spec, raw, where, str(raw["name"]))
+            if obj["name"] in seen:
+                raise ModelFileError(path, f"{where}.name", f"two {name} are named {obj['name']!r}")
+            seen.add(obj["name"])
+            obj["_where"] = where
+            out.append(obj)
+        return out
+
+    payloads = objects("payloads")
+    axles = objects("axles")
+    wheels = objects("wheels")
+    castors = objects("castors") if not assumptions["castors_unloaded"] else []
+    unloaded = data.get("castors", []) if assumptions["castors_unloaded"] else []
+    for k, raw in enumerate(unloaded):  # castors that take no part: checked for form, create no parameters
+        where = f"castors[{raw.get('name', k) if isinstance(raw, dict) else k}]"
+        if not isinstance(raw, dict):
+            raise ModelFileError(path, where, "must be a table")
+        for key in raw:
+            if key not in {f.key for f in TABLES["castors"].fields}:
+                raise ModelFileError(path, f"{where}.{key}", "unknown field")
+
+    names: dict[str, str] = {}
+    for kind, objs in (("payload", payloads), ("axle", axles), ("wheel", wheels), ("castor", castors)):
+        for o in objs:
+            if o["name"] in names and kind != "axle" and names[o["name"]] != "axle":
+                raise ModelFileError(path, f"{o['_where']}.name", f"{o['name']!r} names a {names[o['name']]} "
+                                                                  f"already")
+            names.setdefault(o["name"], kind)
+    axle_names = [a["name"] for a in axles]
+    for w in wheels:
+        if w["axle"] not in axle_names:
+            raise ModelFileError(path, f"{w['_where']}.axle", f"unknown axle {w['axle']!r} (axles: "
+                                                              f"{', '.join(axle_names)})")
+    for a in axles:
+        if not any(w["axle"] == a["name"] for w in wheels):
+            raise ModelFileError(path, f"{a['_where']}", "no wheel turns on this axle")
+
+    lumped = assumptions["lumped_height"]
+    for b, where in [(platform, "platform")] + [(p, p["_where"]) for p in payloads]:
+        if b["com"][2] is None and lumped is None:
+            raise ModelFileError(path, f"{where}.com", "needs [x, y, z]: the height z of the mass centre "
+                                                       "(or set assumptions.lumped_height)")
+    params = r.parameters()
+
+    def body(d: dict, name: str) -> Body:
+        return Body(name, d["mass"], d["com"], d["yaw_inertia"])
+
+    return ModelSpec(
+        path=str(path), name=_model_name(path, model["name"]), description=model["description"],
+        check_against_paper=model["check_against_paper"], parameters=params,
+        platform=body(platform, "platform"), payloads=tuple(body(p, p["name"]) for p in payloads),
+        axles=tuple(Axle(a["name"], a["x"]) for a in axles),
+        wheels=tuple(Wheel(w["name"], w["axle"], w["y"], w["radius"], w["mass"], w["spin_inertia"],
+                           w["yaw_inertia"], w["drive"], w["friction"]) for w in wheels),
+        castors=tuple(Castor(c["name"], c["x"], c["y"], c["rolling_resistance"]) for c in castors),
+        ground=Ground(ground["gravity"], ground["slope"], ground["slope_direction"]),
+        assumptions=Assumptions(assumptions["castors_unloaded"], assumptions["pitch_ignored"], lumped,
+                                assumptions["no_wheel_gyroscopics"], assumptions["indeterminate_loads"]),
+    )
+
+
+def _model_name(path: Path, name: str | None) -> str:
+    if not isinstance(name, str) or not NAME.match(name):
+        raise ModelFileError(path, "model.name", f"must be a lower-case identifier (it names generated files), "
+                                                 f"got {name!r}")
+    return name
+
+
+# ---------------------------------------------------------------------------------------
+# The reference, written from the schema
+# ---------------------------------------------------------------------------------------
+_KIND_TEXT = {
+    "quantity": "number, parameter name or expression",
+    "vector3": "[x, y, z] of numbers, names or expressions",
+    "name": "identifier",
+    "text": "string",
+    "bool": "true / false",
+    "choice": "one of",
+    "friction": "number, parameter name or expression; or { law = \"coulomb\", mu = ... }",
+}
+
+
+def reference_markdown() -> str:
+    """The model-file reference: every table and field, its type, unit, default and
+    allowed values (written from SCHEMA, the parser's own table)."""
+    lines = ["# The model file", "",
+             "Written by `wmrgen derive` from the schema in `wmrgen/model_file.py` (do not edit: it is the parser's "
+             "own table).", "",
+             "A model file (TOML) says a robot's structure and its default numbers.  Every number stays a symbol "
+             "of the parameter vector p: name it in `[parameters]` and refer to it by name or in an expression "
+             "(`\"-d\"`, `\"0.5 * b\"`, `\"sqrt(b**2 + d**2)\"`), or write a number in a structure field, which "
+             "then becomes a parameter of its own, named `<object>_<field>` (a number in quotes, `\"0\"`, is a "
+             "constant of the structure instead).  Changing a number needs no "
+             "regeneration (parameters are run-time inputs); changing the structure does (`wmrgen derive`).", "",
+             "The body frame: origin C on the ground, x forward, y to the left, z up.  Units are SI.  Examples: "
+             "`models/*.toml`.", ""]
+    for t in SCHEMA:
+        head = f"[[{t.name}]]" if t.array else f"[{t.name}]"
+        lines += [f"## `{head}`" + ("" if t.required else " (optional)"), "", t.meaning[0].upper() + t.meaning[1:]
+                  + ".", ""]
+        if not t.fields:
+            continue
+        lines += ["| field | type | unit | default | meaning |", "|---|---|---|---|---|"]
+        for f in t.fields:
+            kind = _KIND_TEXT[f.kind] + (": " + ", ".join(f"`{c}`" for c in f.choices if c) if f.choices else "")
+            if f.kind in ("quantity", "vector3", "friction") and f.rule != "finite":
+                kind += f" ({'> 0' if f.rule == 'positive' else '>= 0'})"
+            if f.default is REQUIRED and f.kind not in ("bool",):
+                default = "required"
+            elif f.default is False or f.default == "":
+                default = "off" if f.kind != "choice" else "none"
+            else:
+                default = f"`{str(f.default).lower() if isinstance(f.default, bool) else f.default}`"
+            lines.append(f"| `{f.key}` | {kind} | {f.unit} | {default} | {f.meaning} |")
+        lines.append("")
+    lines += ["## Checks before any derivation", "",
+              "Besides the types, units and ranges above, a model file is refused (with the file, the table and the "
+              "field) when: a name is used twice, a wheel refers to an unknown axle or an axle has no wheel, two "
+              "axles stand at the same x, two contact points coincide, no wheel is driven, a declared parameter is "
+              "used nowhere, the normal loads cannot be found (fewer independent balance equations than unknowns "
+              "without `indeterminate_loads`, or contacts that cannot carry the moments), or the robot tips over "
+              "standing at rest (on a slope: at any heading).", ""]
+    return "\n".join(lines)

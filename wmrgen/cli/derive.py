@@ -31,7 +31,7 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        from derive.pipeline import check_versions, index_readme, render_all
+        from derive.pipeline import REFERENCE, check_versions, index_readme, reference_file, render_all
         from derive.tree import diff_tree, write_tree
     except ImportError as exc:  # SymPy is needed here only
         raise InputError(f"wmrgen derive needs the derivation dependencies ({exc.name} is missing): "
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     files, _ = render_all(models, jobs=args.jobs, out_root=out)
     elapsed = time.perf_counter() - t0
     if args.check:
-        problems = diff_tree(files, out, index_readme)
+        problems = diff_tree(files, out, {"README.md": index_readme, REFERENCE: reference_file})
         if problems:
             print(f"{out} is out of date ({len(problems)} files); run `wmrgen derive` to update:", file=sys.stderr)
             for p in problems:
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
             return 1
         print(f"{out} is up to date ({len(files)} files, regenerated in {elapsed:.1f} s)")
         return 0
-    plan = write_tree(files, out, index_readme, force=args.force)
+    plan = write_tree(files, out, {"README.md": index_readme, REFERENCE: reference_file}, force=args.force)
     for note in plan.notes:
         print(f"note: {note}", file=sys.stderr)
     changed = len(plan.write) + len(plan.delete)

@@ -13,10 +13,9 @@ from dataclasses import asdict, dataclass, field
 
 import sympy as sp
 
-from .mechanics import Mechanics, simplify_trig
-from .modes import BodyFrame
+from ..mechanics import BodyFrame, Mechanics, simplify_trig
 from .paper import Paper
-from .program import plain
+from ..program import plain
 
 
 @dataclass
@@ -145,9 +144,9 @@ def run_check(mech: Mechanics, bf: BodyFrame, paper: Paper, slip_program, defaul
     traction = [prog_value(e) for e in slip_program.outputs["traction"]]
     slipv = [prog_value(e) for e in slip_program.outputs["slip_velocity"]]
     loads = [prog_value(e) for e in slip_program.outputs["normal_load"]]
-    forces = {S.F_lo["right"]: traction[0], S.F_la["right"]: traction[1],
-              S.F_lo["left"]: traction[2], S.F_la["left"]: traction[3],
-              S.N["right"]: loads[0], S.N["left"]: loads[1],
+    forces = {S.F_lo["r"]: traction[0], S.F_la["r"]: traction[1],
+              S.F_lo["l"]: traction[2], S.F_la["l"]: traction[3],
+              S.N["r"]: loads[0], S.N["l"]: loads[1],
               paper.delta_d["r"]: slipv[0], paper.delta_d["l"]: slipv[1], paper.delta_d["zeta"]: slipv[2]}
     ref_all = {**ref_full, **forces, **lumped_num}
     result.reference_state = {
@@ -234,18 +233,18 @@ def run_check(mech: Mechanics, bf: BodyFrame, paper: Paper, slip_program, defaul
     dr, dl, zd = paper.delta_d["r"], paper.delta_d["l"], paper.delta_d["zeta"]
     mu = S.p("mu")
     s_r, s_l = sp.sqrt(dr ** 2 + zd ** 2), sp.sqrt(dl ** 2 + zd ** 2)
-    N_r, N_l = S.N["right"], S.N["left"]
+    N_r, N_l = S.N["r"], S.N["l"]
     # Derived Coulomb law: F = -mu N w/|w| with contact velocity w = (-delta_dot, zeta_dot).
     coul = {"LoR": mu * N_r * dr / s_r, "LaR": -mu * N_r * zd / s_r,
             "LoL": mu * N_l * dl / s_l, "LaL": -mu * N_l * zd / s_l}
     for key in ("LoR", "LaR", "LoL", "LaL"):
         compare(f"eq25.{key}", "(25)", f"Coulomb traction F_{key}", pe[f"25.{key}"], coul[key],
                 effect=(lambda key=key: _effect_25(key, num, paper, S, ref_all)) if key.startswith("La") else None)
-    lat = S.F_la["right"] + S.F_la["left"]
+    lat = S.F_la["r"] + S.F_la["l"]
     compare("eq26.sum", "(26)", "vertical force balance N_l + N_r = m g",
             pe["26.sum"], (N_l + N_r - mech.total_mass * S.p("g")))
     compare("eq26.diff", "(26)", "roll-moment balance (load transfer N_l - N_r)",
-            pe["26.diff"], (N_l - N_r) - (mech.normal_loads["left"] - mech.normal_loads["right"]),
+            pe["26.diff"], (N_l - N_r) - (mech.normal_loads["l"] - mech.normal_loads["r"]),
             effect=lambda: _effect_26(num, mech, S, ref_all, lat))
     k_r, k_l = mu / s_r, mu / s_l
     m_g = mech.total_mass * S.p("g")
@@ -253,14 +252,14 @@ def run_check(mech: Mechanics, bf: BodyFrame, paper: Paper, slip_program, defaul
     lat_derived = -zd * m_g / 2 * (k_r + k_l) / (1 + zd * h / (2 * b) * (k_r - k_l))
     compare("eq27", "(27)", "total lateral traction F_LaR + F_LaL (closed form)", pe["27"], lat_derived)
     compare("eq28", "(28)", "right longitudinal traction with the load transfer",
-            pe["28"], mu * dr / s_r * mech.normal_loads["right"])
+            pe["28"], mu * dr / s_r * mech.normal_loads["r"])
     compare("eq29", "(29)", "left longitudinal traction with the load transfer",
-            pe["29"], mu * dl / s_l * mech.normal_loads["left"])
+            pe["29"], mu * dl / s_l * mech.normal_loads["l"])
 
     # (31)-(33): rolling constraints = contact velocities are zero.
-    compare("eq31", "(31)", "rolling constraint, right wheel", pe["31"], mech.contact_velocity["right"][0])
-    compare("eq32", "(32)", "rolling constraint, left wheel", pe["32"], mech.contact_velocity["left"][0])
-    compare("eq33", "(33)", "no lateral slip", pe["33"], mech.contact_velocity["right"][1])
+    compare("eq31", "(31)", "rolling constraint, right wheel", pe["31"], mech.contact_velocity["r"][0])
+    compare("eq32", "(32)", "rolling constraint, left wheel", pe["32"], mech.contact_velocity["l"][0])
+    compare("eq33", "(33)", "no lateral slip", pe["33"], mech.contact_velocity["r"][1])
 
     # No-slip system matrices (KKT form with multipliers as the last unknowns).
     Mns, Cns, Bns = noslip_descriptor(mech)
@@ -310,8 +309,8 @@ def noslip_descriptor(mech: Mechanics):
     """Derived no-slip KKT system in the paper's layout: unknowns (qdd_1..5, lambda),
     M = [[M5, -A^T], [A, 0]], C = [C5; Adot qd], B = [B5; 0], F = 0."""
     S = mech.S
-    w = sp.Matrix([mech.contact_velocity["right"][0], mech.contact_velocity["left"][0],
-                   mech.contact_velocity["right"][1]])
+    w = sp.Matrix([mech.contact_velocity["r"][0], mech.contact_velocity["l"][0],
+                   mech.contact_velocity["r"][1]])
     A = w.jacobian(S.v)
     Adot_v = (w.jacobian(S.q) * sp.Matrix(S.qd)).applyfunc(simplify_trig)
     M = sp.zeros(8, 8)
@@ -340,7 +339,7 @@ def _effect_C3(num, paper, mech, ref):
 
 def _effect_F3(num, paper, mech, ref):
     S = mech.S
-    lat = S.F_la["right"] + S.F_la["left"]
+    lat = S.F_la["r"] + S.F_la["l"]
     return (f"yaw moment of the lateral traction: paper +d F_La = {num(S.p('d') * lat):.4g} N m, derived "
             f"-d F_La = {num(-S.p('d') * lat):.4g} N m (F_La = {num(lat):.4g} N at the reference state)")
 
@@ -354,8 +353,8 @@ def _effect_25(key, num, paper, S, ref):
 
 
 def _effect_26(num, mech, S, ref, lat):
-    Nr = num(mech.normal_loads["right"])
-    Nl = num(mech.normal_loads["left"])
+    Nr = num(mech.normal_loads["r"])
+    Nl = num(mech.normal_loads["l"])
     F = num(lat)
     h_b = num(S.p("h") / S.p("b"))
     return (f"with F_La = {F:.4g} N: derived N_r = {Nr:.4g} N, N_l = {Nl:.4g} N; the paper's sign gives "

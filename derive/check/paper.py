@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
-from .symbols import Symbols
+from ..model.symbols import Symbols
 
 
 @dataclass
@@ -45,9 +45,9 @@ def transcribe(S: Symbols) -> Paper:
     lumped = {m: m_p + 2 * m_w, I: I_p + m_p * Delta ** 2 + 2 * m_w * (b ** 2 + d ** 2) + 2 * I_m,
               K: 2 * m_w * d - m_p * Delta}
     xp_d, yp_d = sp.symbols("xdot_p ydot_p", real=True)
-    F_LoR, F_LoL = S.F_lo["right"], S.F_lo["left"]
-    F_LaR, F_LaL = S.F_la["right"], S.F_la["left"]
-    N_r, N_l = S.N["right"], S.N["left"]
+    F_LoR, F_LoL = S.F_lo["r"], S.F_lo["l"]
+    F_LaR, F_LaL = S.F_la["r"], S.F_la["l"]
+    N_r, N_l = S.N["r"], S.N["l"]
     T_r, T_l = S.torques
     dr, dl, zd = sp.symbols("deltadot_r deltadot_l zetadot", real=True)
     root_r, root_l = sp.sqrt(dr ** 2 + zd ** 2), sp.sqrt(dl ** 2 + zd ** 2)

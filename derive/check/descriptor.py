@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import sympy as sp
 
-from .check import descriptor_matrices, noslip_descriptor
-from .mechanics import Mechanics
+from .compare import descriptor_matrices, noslip_descriptor
+from ..mechanics import Mechanics
 from .paper import Paper
-from .program import Program, SafeSqrt
+from ..program import Program, SafeSqrt
 
 
 def _rates(mech: Mechanics) -> dict:
@@ -33,8 +33,8 @@ def derived_descriptor_program(mech: Mechanics, slip_prog: Program, mode: str) -
         M, C = descriptor_matrices(mech)
         B, F = mech.B8, mech.F8
         tr = _with_traction(prog, slip_prog)
-        F = F.xreplace({S.F_lo["right"]: tr[0], S.F_la["right"]: tr[1], S.F_lo["left"]: tr[2],
-                        S.F_la["left"]: tr[3]})
+        F = F.xreplace({S.F_lo["r"]: tr[0], S.F_la["r"]: tr[1], S.F_lo["l"]: tr[2],
+                        S.F_la["l"]: tr[3]})
     else:
         M, C, B = noslip_descriptor(mech)
         F = sp.zeros(8, 1)
@@ -57,11 +57,11 @@ def paper_descriptor_program(mech: Mechanics, paper: Paper, mode: str) -> Progra
         safe = {sp.sqrt(dr ** 2 + zd ** 2): SafeSqrt(dr ** 2 + zd ** 2),
                 sp.sqrt(dl ** 2 + zd ** 2): SafeSqrt(dl ** 2 + zd ** 2)}
         lat = prog.let("F_La", pe["27"].xreplace(L).subs(safe).xreplace(slips).xreplace(rates))
-        lat_sym = S.F_la["right"] + S.F_la["left"]
+        lat_sym = S.F_la["r"] + S.F_la["l"]
         F_LoR = pe["28"].xreplace(L).subs(safe).subs(lat_sym, lat).xreplace(slips).xreplace(rates)
         F_LoL = pe["29"].xreplace(L).subs(safe).subs(lat_sym, lat).xreplace(slips).xreplace(rates)
-        F = F.xreplace({S.F_la["left"]: 0}).xreplace({S.F_la["right"]: lat, S.F_lo["right"]: prog.let("F_LoR", F_LoR),
-                                                       S.F_lo["left"]: prog.let("F_LoL", F_LoL)})
+        F = F.xreplace({S.F_la["l"]: 0}).xreplace({S.F_la["r"]: lat, S.F_lo["r"]: prog.let("F_LoR", F_LoR),
+                                                       S.F_lo["l"]: prog.let("F_LoL", F_LoL)})
     else:
         M, C, B, F = pe["ns.M"], pe["ns.C"], pe["ns.B"], pe["ns.F"]
     _outputs(prog, M.xreplace(L).xreplace(rates), C.xreplace(L).xreplace(rates), B, F.xreplace(rates))

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import sympy as sp
 
-from .mechanics import Mechanics
-from wmrgen.model_file import WHEELS
-from .modes import BodyFrame
-from .program import Program
+from ..model.symbols import latex_name
+
+from ..mechanics import BodyFrame, Mechanics
+from ..program import Program
 
 
 def _program_names(prog: Program) -> dict:
@@ -31,11 +31,12 @@ class Renderer:
         names = dict(self.names)
         if extra:
             names.update(extra)
-        return sp.latex(expr, symbol_names=names, mat_delim="[", mat_str="bmatrix")
+        return sp.latex(expr, symbol_names=names, mat_delim="", mat_str="bmatrix")
 
 
 def render_equations(mech: Mechanics, bf: BodyFrame, programs: dict[str, Program], op_counts: dict) -> str:
     S = mech.S
+    nv = S.n_v
     R = Renderer(mech)
     spec = S.spec
     out = [f"# Derived equations: `{spec.name}`", "",
@@ -47,63 +48,75 @@ def render_equations(mech: Mechanics, bf: BodyFrame, programs: dict[str, Program
     out += ["## Parameters", "", "| symbol | value | unit | meaning | source |", "|---|---|---|---|---|"]
     for p in spec.parameters:
         out.append(f"| ${R.tex(S.p(p.symbol))}$ | {p.value:g} | {p.unit} | {p.meaning} | {p.source or '-'} |")
+    q_tex = ", ".join(R.tex(s) for s in S.q)
+    v_tex = ", ".join(R.tex(s) for s in S.v)
+    extra = ", ".join(R.tex(s) for s in S.q[S.n_v:])
     out += ["", "## Coordinates", "",
-            "$q = (x_c, y_c, \\varphi, \\theta_r, \\theta_l, \\rho_r, \\rho_l, \\zeta)$; the state is "
-            "$x = (q, \\dot x_c, \\dot y_c, \\dot\\varphi, \\dot\\theta_r, \\dot\\theta_l)$: the rates of "
-            "$\\rho_r, \\rho_l, \\zeta$ follow from their definitions below.", ""]
+            f"$q = ({q_tex})$; the state is $x = (q, {v_tex})$: the rates of ${extra}$ follow from their "
+            "definitions below.", ""]
 
     out += ["## Kinematics", ""]
     for body in mech.bodies:
         out.append(f"- mass centre of the {body.name.replace('_', ' ')}: $p = {R.tex(body.position.T)}^T$")
     out.append("")
-    for w in WHEELS:
-        out.append(f"- velocity of the {w} contact point (material point of the wheel), body frame: "
-                   f"${R.tex(mech.contact_velocity[w].T)}^T$")
+    for w, v in mech.contact_velocity.items():
+        out.append(f"- velocity of the contact point of {w} (material point of the wheel; a castor's point), "
+                   f"body frame: ${R.tex(v.T)}^T$")
     out += ["", "Definitions of the extra coordinates (paper eqs. 2-4, derived as wheel-centre velocities):", ""]
     for k, v in mech.rho_rates.items():
-        sym = {"rho_r": r"\dot\rho_r", "rho_l": r"\dot\rho_l", "zeta": r"\dot\zeta"}[k]
-        out.append(f"$${sym} = {R.tex(v)}$$")
+        out.append(f"$$\\dot{{{latex_name(k)}}} = {R.tex(v)}$$")
     out += ["", "Slip velocities (paper eqs. 19-21): "
             "$\\dot\\delta_i = -(\\text{contact longitudinal velocity}) = r_i\\dot\\theta_i - \\dot\\rho_i$:", ""]
     for k, v in mech.slip.items():
-        sym = {"delta_r": r"\dot\delta_r", "delta_l": r"\dot\delta_l", "zeta": r"\dot\zeta"}[k]
+        sym = r"\dot\delta_{%s}" % k[6:] if k.startswith("delta_") else r"\dot{%s}" % latex_name(k)
         out.append(f"$${sym} = {R.tex(v)}$$")
 
     out += ["", "## Kinetic energy", ""]
     for key, val in mech.kinetic.items():
         out.append(f"- {key.replace('_', ' ')}: ${R.tex(val)}$")
-    out += ["", f"Potential energy ${R.tex(mech.V)}$ is constant (planar motion), so the Lagrangian is", "",
-            f"$$L = T = {R.tex(mech.T)}$$", ""]
+    if S.spec.ground.slope is None:
+        out += ["", f"Potential energy ${R.tex(mech.dyn.V)}$ is constant (planar motion), so the Lagrangian is", "",
+                f"$$L = T = {R.tex(mech.T)}$$", ""]
+    else:
+        out += ["", f"$$T = {R.tex(mech.T)}$$", "", f"Potential energy on the inclined plane: $V = {R.tex(mech.dyn.V)}$; "
+                f"its generalized force $-\\partial V/\\partial q$ is ${R.tex(mech.dyn.Q_gravity[:S.n_v, :].T)}^T$.", ""]
 
     out += ["## Euler-Lagrange equations", "",
             "$\\frac{d}{dt}\\frac{\\partial L}{\\partial \\dot q} - \\frac{\\partial L}{\\partial q} = Q$, "
-            "written as $M(q)\\ddot q + C(q,\\dot q) = B\\,T + F$ over the five coordinates that carry energy:", "",
-            f"$$M = {R.tex(mech.M8[:5, :5])}$$", "",
-            f"$$C = {R.tex(mech.C8[:5, :])}, \\quad B = {R.tex(mech.B8[:5, :])}$$", "",
+            "written as $M(q)\\ddot q + C(q,\\dot q) = B\\,T + F$ over the coordinates that carry energy:", "",
+            f"$$M = {R.tex(mech.M8[:nv, :nv])}$$", "",
+            f"$$C = {R.tex(mech.C8[:nv, :])}, \\quad B = {R.tex(mech.B8[:nv, :])}$$", "",
             "Generalized forces of the ground forces by virtual power, "
             "$F_j = \\sum_i \\mathbf{F}_i\\cdot\\partial \\mathbf{v}_{c,i}/\\partial\\dot q_j$:", "",
-            f"$$F = {R.tex(mech.F8[:5, :])}$$", ""]
+            f"$$F = {R.tex(mech.F8[:nv, :])}$$", ""]
 
-    out += ["## Normal loads", "",
-            "Vertical force balance and roll-moment balance about the mass centre (height $h$); the castor "
-            "carries no load and the gyroscopic moment of the wheels is neglected, as in the paper:", ""]
-    for w in WHEELS:
-        out.append(f"$$N_{{{w[0]}}} = {R.tex(mech.normal_loads[w])}$$")
+    a = S.spec.assumptions
+    said = [f"balance of {', '.join(mech.loads.rows)}"]
+    if a.lumped_height is not None:
+        said.append("the inertial forces of the whole robot at the height " + a.lumped_height.text)
+    if a.castors_unloaded:
+        said.append("castors unloaded")
+    if a.no_wheel_gyroscopics:
+        said.append("no gyroscopic moment of the wheels")
+    out += ["## Normal loads", "", "From mechanics/loads.py (" + "; ".join(said) + "):", ""]
+    for j, expr in mech.normal_loads.items():
+        out.append(f"$$N_{{{j}}} = {R.tex(expr)}$$")
 
     out += ["", "## Body-frame structure", "",
-            "With $v = T(\\varphi)\\,\\nu$, $\\nu = (v_{lon}, v_{lat}, \\dot\\varphi, \\dot\\theta_r, \\dot\\theta_l)$, "
+            "With $v = T(\\varphi)\\,\\nu$, $\\nu = (v_{lon}, v_{lat}, \\dot\\varphi, \\dot\\theta_i)$, "
             "the equations become $M_b\\dot\\nu + c_b(\\nu) = B\\,T + A_b^T\\Lambda$ with constant "
             "$M_b$ and $A_b$ (checked symbolically by the pipeline):", "",
             f"$$M_b = {R.tex(bf.Mb)}$$", "", f"$$c_b = {R.tex(bf.cb)}$$", "",
-            f"$$A_b = {R.tex(bf.Ab)}, \\quad \\Lambda = (F_{{LoR}}, F_{{LoL}}, F_{{LaR}} + F_{{LaL}})$$", "",
-            "Rows of $A_b\\nu$: right contact longitudinal velocity, left contact longitudinal velocity, "
-            "lateral velocity shared by both contacts (a rigid axle).", ""]
+            f"$$A_b = {R.tex(bf.Ab)}$$", "",
+            "Rows of $A_b\\nu$ (and of $\\Lambda$): " + ", ".join(r.name for r in bf.rows)
+            + " (lon: a wheel's longitudinal contact velocity; lat: an axle's lateral velocity, shared by its "
+            "wheels; x, y: a castor point's velocity).", ""]
 
     out += ["## Explicit dynamics of each mode", "",
             "Each mode is an explicit closed form $\\dot x = f(x, u, p)$, a straight-line program of small "
             "assignments.  Sliding contacts carry Coulomb traction "
             "$\\mathbf{F}_i = -\\mu_i N_i\\,\\mathbf{w}_i/\\lVert\\mathbf{w}_i\\rVert$; sticking contacts carry "
-            "constraint forces, found from an at most 3x3 Schur complement.  Operation counts: SymPy "
+            "constraint forces, found with the normal loads from one small linear system.  Operation counts: SymPy "
             "`count_ops` of the program, and CasADi instructions of the emitted function.", ""]
     for name, prog in programs.items():
         counts = op_counts.get(name, {})

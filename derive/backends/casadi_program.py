@@ -11,7 +11,7 @@ from __future__ import annotations
 import casadi as ca
 import sympy as sp
 
-from .program import IsZero, Program, SafeSqrt, Sign
+from ..program import IsZero, Program, SafeSqrt, Sign
 
 
 class Converter:

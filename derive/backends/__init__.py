@@ -1,0 +1,1 @@
+"""One backend per target: CasADi (casadi.py, from the program IR) and C (c/)."""

@@ -1,0 +1,50 @@
+"""The CasADi backend: catalogue entries -> SX Functions (backends/casadi_program.py turns a
+program into a graph), saved as .casadi files with their signatures."""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+
+from ..catalogue import Entry
+from .casadi_program import program_function
+
+
+@dataclass
+class Built:
+    entry: Entry
+    function: ca.Function
+    labels: dict[str, list[str]]
+
+
+def build(entry: Entry) -> Built:
+    prog = entry.program
+    extra = None
+    if entry.jacobian_of is not None:
+        of = entry.jacobian_of
+
+        def make(name):
+            return lambda out, sx_in: ca.jacobian(out[of], sx_in[name])
+        extra = {f"df_d{k}": make(k) for k in entry.jacobian_inputs}
+    f = program_function(prog, entry.name, list(entry.outputs), extra)
+    labels = {o: prog.output_labels[o] for o in entry.outputs}
+    for o in extra or {}:
+        labels[o] = []
+    return Built(entry, f, labels)
+
+
+def saved_bytes(f: ca.Function) -> bytes:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{f.name()}.casadi"
+        f.save(str(path))
+        return path.read_bytes()
+
+
+def signature(f: ca.Function, labels: dict) -> dict:
+    ins = [{"name": f.name_in(i), "rows": f.size1_in(i), "cols": f.size2_in(i)} for i in range(f.n_in())]
+    outs = [{"name": f.name_out(i), "rows": f.size1_out(i), "cols": f.size2_out(i),
+             "labels": labels.get(f.name_out(i), [])} for i in range(f.n_out())]
+    return {"inputs": ins, "outputs": outs}

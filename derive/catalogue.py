@@ -1,0 +1,75 @@
+"""What is emitted for a model: a declarative list of functions, each from one program.
+
+Each entry names a function, the program and outputs it is built from, extra outputs
+built by CasADi itself (Jacobians by automatic differentiation), its documentation,
+and the targets it goes to.  The backends (backends/casadi.py, backends/c/) render
+the entries; the manifest records them.  Nothing here knows CasADi's or C's syntax.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .derivation import Derivation
+from .program import Program
+
+CASADI, C = "casadi", "c"
+
+
+@dataclass(frozen=True)
+class Entry:
+    name: str
+    program: Program
+    outputs: tuple[str, ...]  # program outputs, in order
+    doc: str
+    targets: frozenset = frozenset({CASADI, C})
+    jacobian_of: str | None = None  # d(output)/d(input) for these inputs, by AD
+    jacobian_inputs: tuple[str, ...] = ()
+    inputs: tuple[str, ...] | None = None  # a subset of the program's inputs (default: all)
+    labels: dict = field(default_factory=dict)
+
+
+def catalogue(d: Derivation) -> list[Entry]:
+    out: list[Entry] = []
+    for m in [*d.mode_names, "slip_smooth"]:
+        prog = d.programs[m]
+        doc = d.programs[m].doc
+        smooth = m == "slip_smooth"
+        jac_inputs = ("x", "u", "p", "eps") if smooth else ("x", "u", "p")
+        out.append(Entry(f"{m}_rhs", prog, ("xdot",), f"explicit ODE xdot = f(x, u, p) of mode {m}: {doc}"))
+        out.append(Entry(f"{m}_jacobian", prog, (), f"Jacobians of {m}_rhs by CasADi automatic differentiation",
+                         jacobian_of="xdot", jacobian_inputs=jac_inputs))
+        out.append(Entry(f"{m}_outputs", prog, tuple(o for o in prog.outputs if o != "xdot"),
+                         f"forces, loads, slip velocities, switching functions and power in mode {m}"))
+        imp = d.implicit[m]
+        z = ", z" if "z" in imp.inputs else ""
+        out.append(Entry(f"{m}_implicit", imp, ("residual",),
+                         f"implicit residual of mode {m}: residual(xdot, x, u{z}, p) = 0"))
+        if smooth:
+            continue
+        casadi_only = frozenset({CASADI})
+        out.append(Entry(f"{m}_traction", prog, ("traction", "contact_force"), f"ground forces in mode {m}",
+                         casadi_only))
+        out.append(Entry(f"{m}_normal_loads", prog, ("normal_load",), f"normal loads in mode {m}", casadi_only))
+        out.append(Entry(f"{m}_switching", prog, ("guard", "friction"), f"switching functions in mode {m}",
+                         casadi_only))
+        out.append(Entry(f"{m}_power", prog, ("power",), f"power of torques and ground forces in mode {m}",
+                         casadi_only))
+        if "constraint_force" in prog.outputs:
+            out.append(Entry(f"{m}_constraint_forces", prog, ("constraint_force",),
+                             f"constraint forces of the rolling contacts in mode {m}", casadi_only))
+    # slip velocities depend on the state only (the same in every mode): inputs (x, p)
+    sv = d.programs["slip"].pruned(["slip_velocity"])
+    sv.inputs = {"x": sv.inputs["x"], "p": sv.inputs["p"]}
+    out.append(Entry("slip_velocities", sv, ("slip_velocity",), "slip velocities (eqs. 19-21) of a state"))
+    out.append(Entry("energy", d.programs["energy"], ("kinetic_energy",), "kinetic energy T(x, p)"))
+    out.append(Entry("kinematics", d.programs["kinematics"], ("mass_matrix", "contact_jacobian"),
+                     "mass matrix M(q) and contact Jacobian A(q) over v"))
+    out.append(Entry("velocity_reset", d.programs["velocity_reset"], ("x_new", "impulse"),
+                     "mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity"))
+    out.append(Entry("parameter_check", d.programs["parameter_check"], ("margin",),
+                     "conditions on the parameters, each > 0 when it holds (contacts/conditions.py)",
+                     frozenset({CASADI})))
+    for key, prog in d.descriptors.items():
+        out.append(Entry(f"{key}_descriptor", prog, tuple(prog.outputs), prog.doc, frozenset({CASADI})))
+    return out

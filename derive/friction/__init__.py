@@ -1,0 +1,1 @@
+"""Friction laws at the wheel-ground contacts, one module per law."""

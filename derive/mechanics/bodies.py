@@ -1,0 +1,124 @@
+"""Kinematics from first principles: where every body and contact point is, as a
+function of the coordinates q, and how fast it moves.
+
+Frames: world W (X, Y in the ground plane, Z up from it); body frame of the platform
+with e_x forward, e_y to the left, e_z up, origin C on the ground.  Each wheel turns
+on its axle (body e_y, theta_dot > 0 rolls forward) and yaws with the platform; its
+material contact point lies a radius below its centre.  A castor is a massless
+point that follows the platform (its swivel is frictionless).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from ..model.symbols import Symbols
+
+
+def rot_z(phi) -> sp.Matrix:
+    c, s = sp.cos(phi), sp.sin(phi)
+    return sp.Matrix([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def simplify_trig(expr):
+    """Targeted simplification for the small trigonometric pieces met here."""
+    return sp.trigsimp(sp.expand(expr))
+
+
+def velocity(pos: sp.Matrix, S: Symbols) -> sp.Matrix:
+    """Time derivative of a position that depends on q only: (dp/dq) qd."""
+    return pos.jacobian(S.q) * sp.Matrix(S.qd)
+
+
+@dataclass
+class Body:
+    """A rigid body: position of its mass centre (world), angular velocity and inertia
+    tensor (body-frame components), and its height above the ground."""
+
+    name: str
+    kind: str  # "platform", "payload", "wheel"
+    mass: sp.Expr
+    position: sp.Matrix
+    omega_body: sp.Matrix
+    inertia_body: sp.Matrix
+    local: sp.Matrix  # mass centre in the body frame (x, y, z)
+
+
+@dataclass
+class Geometry:
+    S: Symbols
+    R: sp.Matrix
+    bodies: list[Body]
+    wheel_centre: dict[str, sp.Matrix]  # world
+    wheel_contact: dict[str, sp.Matrix]  # world, on the ground
+    wheel_omega_world: dict[str, sp.Matrix]
+    castor_point: dict[str, sp.Matrix]  # world
+    wheel_xy: dict[str, tuple[sp.Expr, sp.Expr]]  # contact point in the body frame
+    castor_xy: dict[str, tuple[sp.Expr, sp.Expr]]
+    axle_x: dict[str, sp.Expr]
+
+
+def geometry(S: Symbols) -> Geometry:
+    spec = S.spec
+    x, y, phi = S.q[0], S.q[1], S.q[2]
+    R = rot_z(phi)
+    p_C = sp.Matrix([x, y, 0])
+    phi_d = S.qd[2]
+    lumped = spec.assumptions.lumped_height
+    bodies = []
+    for b in spec.bodies:
+        z = S.expr(lumped) if lumped is not None else S.expr(b.com[2])
+        local = sp.Matrix([S.expr(b.com[0]), S.expr(b.com[1]), z])
+        bodies.append(Body(b.name, "platform" if b is spec.platform else "payload", S.expr(b.mass),
+                           p_C + R * sp.Matrix([local[0], local[1], 0]), sp.Matrix([0, 0, phi_d]),
+                           sp.diag(0, 0, S.expr(b.yaw_inertia)), local))
+    axle_x = {a.name: S.expr(a.x) for a in spec.axles}
+    wheel_centre, wheel_contact, omega_world, wheel_xy = {}, {}, {}, {}
+    for w in spec.wheels:
+        r_w = S.expr(w.radius)
+        xy = (axle_x[w.axle], S.expr(w.y))
+        wheel_xy[w.name] = xy
+        wheel_contact[w.name] = p_C + R * sp.Matrix([xy[0], xy[1], 0])
+        wheel_centre[w.name] = wheel_contact[w.name] + sp.Matrix([0, 0, r_w])
+        _, theta_d = S.theta(w.name)
+        omega_body = sp.Matrix([0, theta_d, phi_d])
+        omega_world[w.name] = R * omega_body
+        I_w, I_m = S.expr(w.spin_inertia), S.expr(w.yaw_inertia)
+        z = S.expr(lumped) if lumped is not None else r_w
+        bodies.append(Body(f"wheel_{w.name}", "wheel", S.expr(w.mass), wheel_centre[w.name], omega_body,
+                           sp.diag(I_m, I_w, I_m), sp.Matrix([xy[0], xy[1], z])))
+    castor_point, castor_xy = {}, {}
+    for c in spec.loaded_castors:
+        xy = (S.expr(c.x), S.expr(c.y))
+        castor_xy[c.name] = xy
+        castor_point[c.name] = p_C + R * sp.Matrix([xy[0], xy[1], 0])
+    return Geometry(S, R, bodies, wheel_centre, wheel_contact, omega_world, castor_point, wheel_xy, castor_xy,
+                    axle_x)
+
+
+def contact_velocities(G: Geometry) -> dict[str, sp.Matrix]:
+    """Body-frame (longitudinal, lateral) velocity of every wheel's material contact
+    point, v_centre + omega x (contact - centre), and of every castor point."""
+    S, R = G.S, G.R
+    e_x, e_y = R[:, 0], R[:, 1]
+    out = {}
+    for name, centre in G.wheel_centre.items():
+        v = velocity(centre, S) + G.wheel_omega_world[name].cross(G.wheel_contact[name] - centre)
+        out[name] = sp.Matrix([simplify_trig((e_x.T * v)[0]), simplify_trig((e_y.T * v)[0])])
+    for name, point in G.castor_point.items():
+        v = velocity(point, S)
+        out[name] = sp.Matrix([simplify_trig((e_x.T * v)[0]), simplify_trig((e_y.T * v)[0])])
+    return out
+
+
+def centre_velocities(G: Geometry) -> dict[str, sp.Matrix]:
+    """Body-frame (longitudinal, lateral) velocity of every wheel centre."""
+    S, R = G.S, G.R
+    e_x, e_y = R[:, 0], R[:, 1]
+    out = {}
+    for name, centre in G.wheel_centre.items():
+        v = velocity(centre, S)
+        out[name] = sp.Matrix([simplify_trig((e_x.T * v)[0]), simplify_trig((e_y.T * v)[0])])
+    return out

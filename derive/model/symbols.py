@@ -1,0 +1,131 @@
+"""The SymPy symbols of a model: coordinates, velocities, inputs, forces, parameters.
+
+Names come from the model file.  With the paper's robot (wheels r and l on one axle)
+they are the paper's: q = (x_c, y_c, phi, theta_r, theta_l, rho_r, rho_l, zeta).  In
+general q = (x_c, y_c, phi, theta_<w>..., rho_<w>..., zeta_<axle>...) and the state
+is x = (q, xdot_c, ydot_c, phidot, thetadot_<w>...): the rates of rho and zeta are
+not independent (eqs. 2-4), so they are computed, not stored, and can never drift
+from their definitions.
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+
+from wmrgen.model_file import ModelSpec, Quantity
+
+# LaTeX names of the paper's symbols (others print as they are written).
+LATEX = {
+    "x_c": r"x_c", "y_c": r"y_c", "phi": r"\varphi", "zeta": r"\zeta",
+    "m_p": "m_p", "I_p": "I_p", "Delta": r"\Delta", "m_w": "m_w", "I_w": "I_w", "I_m": "I_m",
+    "r": "r", "mu": r"\mu", "b": "b", "d": "d", "h": "h", "g": "g",
+}
+_GREEK = {"theta": r"\theta", "rho": r"\rho", "zeta": r"\zeta", "mu": r"\mu", "phi": r"\varphi"}
+
+
+def _param_symbol(name: str, rule: str) -> sp.Symbol:
+    if rule == "positive":
+        return sp.Symbol(name, positive=True)
+    if rule == "nonnegative":
+        return sp.Symbol(name, nonnegative=True)
+    return sp.Symbol(name, real=True)
+
+
+def latex_name(name: str) -> str:
+    if name in LATEX:
+        return LATEX[name]
+    base, _, sub = name.partition("_")
+    if base in _GREEK and sub:
+        return f"{_GREEK[base]}_{{{sub}}}"
+    if base == "T" and sub:
+        return f"T_{{{sub.upper()}}}"
+    return name
+
+
+class Symbols:
+    """Every symbol the derivation uses, for one model structure."""
+
+    def __init__(self, spec: ModelSpec):
+        self.spec = spec
+        self.q = [sp.Symbol(n, real=True) for n in spec.coordinates]
+        self.qd = [sp.Symbol(f"{n}_d", real=True) for n in spec.coordinates]
+        self.qdd = [sp.Symbol(f"{n}_dd", real=True) for n in spec.coordinates]
+        self.coord = dict(zip(spec.coordinates, self.q))
+        self.params = [_param_symbol(p.symbol, p.rule) for p in spec.parameters]
+        self.by_name = {s.name: s for s in self.params}
+        self.torques = [sp.Symbol(n, real=True) for n in spec.input_labels]
+        self.torque = {w.name: sp.Symbol(f"T_{w.name}", real=True) if w.driven else sp.Integer(0)
+                       for w in spec.wheels}
+        # Ground forces on the wheels in the body frame (longitudinal, lateral) and the
+        # normal loads of every load-carrying contact; castor forces along body x, y.
+        self.F_lo = {w.name: sp.Symbol(f"F_Lo{w.name.upper()}", real=True) for w in spec.wheels}
+        self.F_la = {w.name: sp.Symbol(f"F_La{w.name.upper()}", real=True) for w in spec.wheels}
+        self.F_cx = {c.name: sp.Symbol(f"F_x{c.name}", real=True) for c in spec.loaded_castors}
+        self.F_cy = {c.name: sp.Symbol(f"F_y{c.name}", real=True) for c in spec.loaded_castors}
+        self.N = {n: sp.Symbol(f"N_{n}", real=True)
+                  for n in [w.name for w in spec.wheels] + [c.name for c in spec.loaded_castors]}
+
+    # ---- lookups --------------------------------------------------------------------
+    def p(self, name: str) -> sp.Symbol:
+        return self.by_name[name]
+
+    def expr(self, q: Quantity | None, default=0) -> sp.Expr:
+        """A model-file quantity as a SymPy expression in the parameters."""
+        if q is None:
+            return sp.sympify(default)
+        return _tree(q.tree, self.by_name)
+
+    @property
+    def phi(self) -> sp.Symbol:
+        return self.q[2]
+
+    @property
+    def n_wheels(self) -> int:
+        return len(self.spec.wheels)
+
+    @property
+    def v(self) -> list[sp.Symbol]:
+        """Independent generalized velocities (xdot_c, ydot_c, phidot, thetadot_<w>...)."""
+        return self.qd[:3 + self.n_wheels]
+
+    @property
+    def n_v(self) -> int:
+        return 3 + self.n_wheels
+
+    def theta(self, wheel: str) -> tuple[sp.Symbol, sp.Symbol]:
+        """(theta, theta_dot) of a wheel."""
+        k = 3 + [w.name for w in self.spec.wheels].index(wheel)
+        return self.q[k], self.qd[k]
+
+    def latex_names(self) -> dict[sp.Symbol, str]:
+        names = {}
+        for s in self.q:
+            names[s] = latex_name(s.name)
+        for s, c in zip(self.qd, self.q):
+            names[s] = r"\dot{" + latex_name(c.name) + "}"
+        for s, c in zip(self.qdd, self.q):
+            names[s] = r"\ddot{" + latex_name(c.name) + "}"
+        for s in self.params + self.torques:
+            names[s] = latex_name(s.name)
+        for w in self.spec.wheels:
+            side = w.name.upper()
+            names[self.F_lo[w.name]] = rf"F_{{Lo{side}}}"
+            names[self.F_la[w.name]] = rf"F_{{La{side}}}"
+        for n, s in self.N.items():
+            names[s] = rf"N_{{{n}}}"
+        return names
+
+
+def _tree(t: tuple, params: dict[str, sp.Symbol]) -> sp.Expr:
+    kind = t[0]
+    if kind == "num":
+        v = t[1]
+        return sp.Integer(int(v)) if float(v).is_integer() else sp.Float(v)
+    if kind == "par":
+        return params[t[1]]
+    if kind == "neg":
+        return -_tree(t[1], params)
+    if kind == "sqrt":
+        return sp.sqrt(_tree(t[1], params))
+    a, b = _tree(t[1], params), _tree(t[2], params)
+    return {"+": a + b, "-": a - b, "*": a * b, "/": a / b, "**": a ** b}[kind]

@@ -1,0 +1,1 @@
+"""Human-readable reports of a derivation: the equations (equations.py)."""
