@@ -19,7 +19,7 @@ CASADI, C = "casadi", "c"
 @dataclass(frozen=True)
 class Entry:
     name: str
-    program: Program
+    program: Program | None  # None: a function built from other functions (hybrid/functions.py)
     outputs: tuple[str, ...]  # program outputs, in order
     doc: str
     targets: frozenset = frozenset({CASADI, C})
@@ -27,6 +27,7 @@ class Entry:
     jacobian_inputs: tuple[str, ...] = ()
     inputs: tuple[str, ...] | None = None  # a subset of the program's inputs (default: all)
     labels: dict = field(default_factory=dict)
+    function: object = None  # a prebuilt casadi.Function (program None)
 
 
 def catalogue(d: Derivation) -> list[Entry]:
@@ -37,6 +38,10 @@ def catalogue(d: Derivation) -> list[Entry]:
         smooth = m == "slip_smooth"
         jac_inputs = ("x", "u", "p", "eps") if smooth else ("x", "u", "p")
         out.append(Entry(f"{m}_rhs", prog, ("xdot",), f"explicit ODE xdot = f(x, u, p) of mode {m}: {doc}"))
+        if not smooth:
+            out.append(Entry(f"{m}_rhs_power", prog, ("xdot", "power"),
+                             f"xdot of mode {m} with the power of the torques and of the ground forces (the work "
+                             f"integrals of a simulation)"))
         out.append(Entry(f"{m}_jacobian", prog, (), f"Jacobians of {m}_rhs by CasADi automatic differentiation",
                          jacobian_of="xdot", jacobian_inputs=jac_inputs))
         out.append(Entry(f"{m}_outputs", prog, tuple(o for o in prog.outputs if o != "xdot"),
@@ -72,4 +77,37 @@ def catalogue(d: Derivation) -> list[Entry]:
                      frozenset({CASADI})))
     for key, prog in d.descriptors.items():
         out.append(Entry(f"{key}_descriptor", prog, tuple(prog.outputs), prog.doc, frozenset({CASADI})))
+    return out
+
+
+HYBRID_DOC = {
+    "crossing": "dimensionless crossing values of the exit and tip guards of mode {m} (derive/hybrid/spec.py), "
+                "positive while the mode holds",
+}
+
+
+def hybrid_entries(d: Derivation, hs, built: dict) -> list[Entry]:
+    """The hybrid automaton's functions (derive/hybrid/functions.py), built from the
+    functions already built for the other entries."""
+    from .hybrid.functions import crossing_functions, first_crossing_function, select_function
+    cross = crossing_functions(d, hs)
+    out = []
+    for name, f in cross.items():
+        mode, kind = name[:-len("_crossing")], "crossing"
+        labels = {f.name_out(0): [c.label for c in next(m for m in hs.modes if m.name == mode).crossings],
+                  f.name_out(1): [f"F_{k}{w}" for w in hs.wheels for k in ("Lo", "La")]}
+        out.append(Entry(name, None, (f.name_out(0), f.name_out(1)), HYBRID_DOC[kind].format(m=mode), labels=labels,
+                         function=f))
+    first = first_crossing_function(hs)
+    out.append(Entry("first_crossing", None, ("value", "index"),
+                     "the smallest armed crossing value of a mode and its index (ties within tie: the first); "
+                     "index -1: none armed", labels={"value": ["value"], "index": ["index"]}, function=first))
+    fns = {k: b.function for k, b in built.items()}
+    fns.update(cross)
+    sel = select_function(d, hs, fns)
+    out.append(Entry("select", None, ("mode", "x_new", "score"),
+                     "the contact mode to continue in at a switching point and the state after its reset "
+                     "(derive/hybrid/functions.py); mode -1: no mode is consistent",
+                     labels={"mode": ["mode index"], "x_new": list(d.spec.state_labels), "score": ["score"]},
+                     function=sel))
     return out

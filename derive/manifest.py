@@ -26,7 +26,7 @@ def relative_model_path(spec: ModelSpec, out_root: Path | None) -> str:
 
 
 def manifest(d: Derivation, files: dict[str, bytes], functions: dict, op_counts: dict, c_signatures: dict,
-             out_root: Path | None) -> bytes:
+             out_root: Path | None, hybrid=None) -> bytes:
     spec = d.spec
     model_text = Path(spec.path).read_bytes()
     data = {
@@ -40,6 +40,7 @@ def manifest(d: Derivation, files: dict[str, bytes], functions: dict, op_counts:
         "wheels": [w.name for w in spec.wheels], "contact_rows": wheel_rows(spec),
         "modes": {m.name: {"doc": m.doc, "rolling": list(m.rolling), "sliding": list(m.sliding),
                            "held_rows": held_rows(spec, m), "lateral_slides": not m.rolling} for m in d.modes},
+        "hybrid": hybrid.as_dict() if hybrid is not None else None,
         "functions": functions, "op_counts": op_counts,
         "c_files": sorted(k for k in files if k.startswith("c/")),
         "c_prefix": f"wmrgen_{spec.name}", "c_functions": c_signatures,

@@ -19,8 +19,9 @@ from wmrgen.owned import sha256
 
 from .backends import casadi as casadi_backend
 from .backends.c.dynamics import c_files
-from .backends.c.stepper import c_step_files
-from .catalogue import catalogue
+from .backends.c.hybrid import hybrid_files
+from .catalogue import catalogue, hybrid_entries
+from .hybrid.spec import hybrid_spec
 from .derivation import derive_model
 from .manifest import manifest
 from .reports.equations import render_equations
@@ -42,6 +43,9 @@ def render_model(spec: ModelSpec, out_root: Path | None = None) -> tuple[dict[st
     t_derive = time.perf_counter() - t0
     t0 = time.perf_counter()
     built = {e.name: casadi_backend.build(e) for e in catalogue(d)}
+    hs = hybrid_spec(d)
+    for e in hybrid_entries(d, hs, built):
+        built[e.name] = casadi_backend.build(e)
     files: dict[str, bytes] = {}
     functions = {}
     for name, b in built.items():
@@ -58,7 +62,7 @@ def render_model(spec: ModelSpec, out_root: Path | None = None) -> tuple[dict[st
     t_casadi = time.perf_counter() - t0
     t0 = time.perf_counter()
     c_text, c_signatures = c_files(d, built)
-    c_text.update(c_step_files(d, built, c_signatures))
+    c_text.update(hybrid_files(d, hs, built, c_signatures))
     for rel, text in c_text.items():
         files[rel] = text.encode()
     t_c = time.perf_counter() - t0
@@ -69,7 +73,7 @@ def render_model(spec: ModelSpec, out_root: Path | None = None) -> tuple[dict[st
         from .check.compare import render_markdown
         files["paper_check.md"] = render_markdown(d.check).encode()
         files["paper_check.json"] = d.check.as_json().encode()
-    files["manifest.json"] = manifest(d, files, functions, op_counts, c_signatures, out_root)
+    files["manifest.json"] = manifest(d, files, functions, op_counts, c_signatures, out_root, hs)
     info = {"derive_s": t_derive, "casadi_s": t_casadi, "c_s": t_c, **d.timings}
     return files, info
 

@@ -76,6 +76,7 @@ class Program:
     outputs: dict[str, sp.Matrix] = field(default_factory=dict)
     output_labels: dict[str, list[str]] = field(default_factory=dict)
     output_docs: dict[str, str] = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)  # structured facts about the outputs (e.g. guard roles)
     _names: dict[str, int] = field(default_factory=dict, repr=False)
 
     def let(self, name: str, expr, real=True) -> sp.Symbol:
@@ -135,7 +136,7 @@ class Program:
             if sym in needed:
                 kept.append((sym, expr))
                 needed |= expr.free_symbols
-        out = Program(self.name, self.doc, self.inputs, list(reversed(kept)))
+        out = Program(self.name, self.doc, self.inputs, list(reversed(kept)), meta=dict(self.meta))
         for n in names:
             out.outputs[n] = self.outputs[n]
             out.output_labels[n] = self.output_labels[n]

@@ -22,7 +22,8 @@ TARGET = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 FLAGS = ["-std=c99", *TARGET, "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 # Double-precision run-time helpers of the ARM EABI and double-precision libm.
 # __aeabi_dadd, __aeabi_dcmplt, __aeabi_d2f, __aeabi_f2d, __aeabi_i2d, ...; GCC's generic __adddf3 etc.
-DOUBLE_HELPER = re.compile(r"^__aeabi_(d\w+|\w+2d)$|^__\w*df\d?$|^__\w*(sfdf|dfsf|dfsi|sidf|dfdi|didf)\d?$")
+# libgcc's double-precision soft-float helpers (newlib's float error helpers __math_*f are not)
+DOUBLE_HELPER = re.compile(r"^__aeabi_(d\w+|\w+2d)$|^__(?!math_)\w*df\d?$|^__\w*(sfdf|dfsf|dfsi|sidf|dfdi|didf)\d?$")
 DOUBLE_LIBM = {"sin", "cos", "tan", "sincos", "sqrt", "fabs", "fmax", "fmin", "pow", "exp", "log", "atan2",
                "atan", "asin", "acos", "floor", "ceil", "fmod", "hypot", "tanh", "sinh", "cosh", "copysign"}
 MODELS = wmrgen.available_models()
@@ -135,87 +136,89 @@ def test_float_build_links_without_double_arithmetic(tmp_path):
           f"bss {s['bss']} B")
 
 
-# --- the simulation step (wmrgen_<model>_step{,_f}.c) --------------------------------------
+# --- the hybrid core (wmrgen_<model>_hybrid{,_f}.c): the embedded stepper ----------------
 
-STEP_API = ("default_parameters", "sim_init", "sim_init_law", "sim_step", "sim_step_law", "mode_name",
-            "status_name", "guard_label")
+CORE_API = ("config_default", "init", "step", "mode_name", "status_name", "crossing_label", "crossing_role",
+            "n_crossings")
+RUN_API = ("config_adaptive", "run", "run_batch", "record_fields")  # the double build's adaptive run
 
 
-def step_source(model: str, precision: str):
+def core_source(model: str, precision: str):
     suffix = "_f" if precision == "float" else ""
-    return GENERATED / model / "c" / f"{manifest(model)['c_prefix']}_step{suffix}.c"
+    return GENERATED / model / "c" / f"{manifest(model)['c_prefix']}_hybrid{suffix}.c"
 
 
-def compile_step(model: str, precision: str, out_dir, extra=()) -> object:
-    obj = out_dir / f"{model}_step_{precision}.o"
+def compile_core(model: str, precision: str, out_dir, extra=()) -> object:
+    obj = out_dir / f"{model}_hybrid_{precision}.o"
     flags = ["-Wdouble-promotion", "-Wfloat-conversion"] if precision == "float" else []
-    run([tool(ARM_CC), *FLAGS, *flags, *extra, "-I", GENERATED / model / "c", "-c", step_source(model, precision),
+    run([tool(ARM_CC), *FLAGS, *flags, *extra, "-I", GENERATED / model / "c", "-c", core_source(model, precision),
          "-o", obj])
     return obj
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
 @pytest.mark.parametrize("model", MODELS)
-def test_stepper_cross_compiles_for_cortex_m4f(model, precision, tmp_path):
-    obj = compile_step(model, precision, tmp_path, ["-fstack-usage"])
+def test_core_cross_compiles_for_cortex_m4f(model, precision, tmp_path):
+    obj = compile_core(model, precision, tmp_path, ["-fstack-usage"])
     suffix = "_f" if precision == "float" else ""
     prefix = manifest(model)["c_prefix"]
     defined = symbols(obj, "--defined-only", "-g")
-    assert defined == {f"{prefix}_{name}{suffix}" for name in STEP_API}, defined
+    api = CORE_API + (RUN_API if precision == "double" else ())
+    assert defined == {f"{prefix}_{name}{suffix}" for name in api}, defined
     s = size(obj)
     assert s["data"] == 0 and s["bss"] == 0, s  # no static state
-    # the dynamics it calls are the generated ones (and libm)
     undefined = symbols(obj, "-u")
     dyn = c_symbols(model, precision)
     assert {u for u in undefined if u.startswith(prefix)} <= dyn, undefined - dyn
     frames = {}
-    for line in (tmp_path / f"{model}_step_{precision}.su").read_text().splitlines():
+    for line in (tmp_path / f"{model}_hybrid_{precision}.su").read_text().splitlines():
         where, nbytes, _kind = line.rsplit("\t", 2)
         frames[where.rsplit(":", 1)[-1]] = int(nbytes)
-    print(f"\nCortex-M4F {model} stepper {precision}: text {s['text']} B, data {s['data']} B, bss {s['bss']} B; "
+    print(f"\nCortex-M4F {model} core {precision}: text {s['text']} B, data {s['data']} B, bss {s['bss']} B; "
           f"largest stack frame {max(frames.values())} B ({max(frames, key=frames.get)})")
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_float_stepper_uses_single_precision_only(model, tmp_path):
-    undefined = symbols(compile_step(model, "float", tmp_path), "-u")
+def test_float_core_uses_single_precision_only(model, tmp_path):
+    undefined = symbols(compile_core(model, "float", tmp_path), "-u")
     helpers = {s for s in undefined if DOUBLE_HELPER.match(s)}
-    assert not helpers, f"float stepper calls double-precision helpers: {sorted(helpers)}"
+    assert not helpers, f"float core calls double-precision helpers: {sorted(helpers)}"
     assert not undefined & DOUBLE_LIBM, sorted(undefined & DOUBLE_LIBM)
 
 
 def test_float_stepper_links_without_double_arithmetic(tmp_path):
     """A firmware that simulates Case III with the float stepper, linked with newlib:
-    no double-precision code, and its size (stepper + the dynamics it needs)."""
+    no double-precision code, and its size (core + the dynamics it needs)."""
     model = "paper"
     prefix = manifest(model)["c_prefix"]
     up = prefix.upper()
     main = "\n".join([
-        f'#include "{prefix}_step_f.h"',
+        f'#include "{prefix}_hybrid_f.h"',
         "volatile float sink;",
         "int main(void)",
         "{",
-        f"    {prefix}_sim_f sim;",
-        f"    float p[{up}_NP], x0[{up}_NX] = {{0}};",
+        f"    {prefix}_config_f cfg;",
+        f"    {prefix}_state_f st;",
+        f"    float x0[{up}_NX] = {{0}};",
         "    const float u[2] = {3.0F, 5.0F};",
         "    int k, status;",
-        f"    {prefix}_default_parameters_f(p);",
-        f"    status = {prefix}_sim_init_f(&sim, x0, u, p);",
-        f"    for (k = 0; k < 1000 && status <= {up}_SIM_SWITCHED; ++k) {{",
-        f"        status = {prefix}_sim_step_f(&sim, u, p, 1e-3F);",
+        f"    {prefix}_config_default_f(&cfg);",
+        f"    status = {prefix}_init_f(&cfg, &st, x0, u);",
+        f"    for (k = 0; k < 1000 && (status & {up}_STATUS_MASK) <= {up}_SWITCHED; ++k) {{",
+        f"        status = {prefix}_step_f(&cfg, &st, u, 1e-3F);",
         "    }",
-        "    sink = sim.x[0];",
+        "    sink = st.x[0];",
         "    return status;",
         "}", ""])
     (tmp_path / "main.c").write_text(main)
     elf = tmp_path / "firmware.elf"
     run([tool(ARM_CC), *FLAGS, "-Wdouble-promotion", "-Wfloat-conversion", "-ffunction-sections", "-fdata-sections",
-         "-I", GENERATED / model / "c", tmp_path / "main.c", step_source(model, "float"), source(model, "float"),
+         "-I", GENERATED / model / "c", tmp_path / "main.c", core_source(model, "float"), source(model, "float"),
          "--specs=nosys.specs", "-Wl,--gc-sections", "-lm", "-o", elf])
     linked = symbols(elf, "--defined-only")
     helpers = {s for s in linked if DOUBLE_HELPER.match(s)} | (linked & DOUBLE_LIBM)
     assert not helpers, f"the linked float stepper contains double-precision code: {sorted(helpers)}"
-    assert f"{prefix}_sim_step_f" in linked
+    assert f"{prefix}_step_f" in linked
     s = size(elf)
-    print(f"\nCortex-M4F {model} float stepper firmware (stepper + dynamics, gc-sections, newlib): "
+    print(f"\nCortex-M4F {model} float stepper firmware (core + dynamics, gc-sections, newlib): "
           f"text {s['text']} B, data {s['data']} B, bss {s['bss']} B")

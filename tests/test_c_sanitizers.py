@@ -258,3 +258,79 @@ def test_harness_catches_a_nonfinite_output(objects, tmp_path):
     proc = build_and_run("paper", "double", text, objects("paper", "double"), tmp_path)
     assert proc.returncode == 1 and "NONFINITE probe.o[0] at point 0" in proc.stdout, proc.stdout[-2000:]
     assert proc.stdout.splitlines()[-1] == f"calls {calls} failures 2"
+
+
+# --- the hybrid core: the fixed-step stepper (the example) and the adaptive run -----------
+
+RUN_DRIVER = r"""#include <stdio.h>
+#include <stdlib.h>
+#include "@P@_hybrid.h"
+/* Case II at mu 0.1 (stick-slip cycles) with @P@_run, the record in heap blocks of exactly
+ * their capacity; then the same as a batch of two. */
+int main(void)
+{
+    @P@_config cfg;
+    @P@_state st;
+    @P@_law law;
+    @P@_run_options o = {1e-8, 1e-12, 0.01, 10000000L};
+    @P@_record rec;
+    @P@_summary sum, sums[2];
+    @P@_config cfgs[2];
+    @P@_law laws[2];
+    double x0[@PU@_NX] = {0}, x0s[2 * @PU@_NX] = {0}, u0[@PU@_NU] = {0}, kt[1] = {0.0}, kv[1] = {0.0};
+    const long cap = 1100, swcap = 50;
+    int i, rc;
+    @P@_config_adaptive(&cfg);
+    cfg.p[@PU@_P_MU] = 0.1;
+    for (i = 0; i < @PU@_NU; ++i) {
+        law.n_knots[i] = 1; law.knot_t[i] = kt; law.knot_v[i] = kv;
+        law.amp[i] = 4.0; law.omega[i] = 1.0; law.phase[i] = 0.0;
+    }
+    rec.capacity = cap; rec.sw_capacity = swcap;
+    rec.t = malloc(cap * sizeof(double)); rec.x = malloc(cap * @PU@_NX * sizeof(double));
+    rec.work = malloc(cap * 2 * sizeof(double)); rec.mode = malloc(cap * sizeof(int));
+    rec.sw_t = malloc(swcap * sizeof(double)); rec.sw_energy = malloc(swcap * sizeof(double));
+    rec.sw_from = malloc(swcap * sizeof(int)); rec.sw_to = malloc(swcap * sizeof(int));
+    rec.sw_crossing = malloc(swcap * sizeof(int));
+    if (@P@_init(&cfg, &st, x0, u0) != @PU@_OK) return 3;
+    rc = @P@_run(&cfg, &st, &law, 10.0, &o, &rec, &sum);
+    printf("run %d samples %ld switches %ld x %.6f\n", rc, rec.n, rec.n_switches, sum.x[0]);
+    cfgs[0] = cfg; cfgs[1] = cfg; cfgs[1].p[@PU@_P_MU] = 0.2;
+    laws[0] = law; laws[1] = law;
+    rc = @P@_run_batch(2, cfgs, x0s, laws, 10.0, &o, sums);
+    printf("batch %d switches %ld %ld\n", rc, sums[0].n_switches, sums[1].n_switches);
+    free(rec.t); free(rec.x); free(rec.work); free(rec.mode); free(rec.sw_t); free(rec.sw_energy);
+    free(rec.sw_from); free(rec.sw_to); free(rec.sw_crossing);
+    return sums[0].n_switches == sum.n_switches ? 0 : 4;
+}
+"""
+
+
+@pytest.mark.parametrize("model_name", wmrgen.available_models())
+def test_hybrid_core_is_clean_under_sanitizers(sanitizers, model_name, tmp_path):
+    m = manifest(model_name)
+    prefix = m["c_prefix"]
+    c_dir = GENERATED / model_name / "c"
+    runs = []
+    for precision, define in (("double", []), ("float", ["-DWMRGEN_EXAMPLE_FLOAT"])):
+        sfx = "_f" if precision == "float" else ""
+        exe = tmp_path / f"example{sfx}"
+        build = subprocess.run([HOST_CC, *STRICT, *SANITIZE, *define, "-I", str(c_dir), str(c_dir / f"example_{model_name}.c"),
+                                str(c_dir / f"{prefix}_hybrid{sfx}.c"), str(source(model_name, precision)), "-o", str(exe),
+                                "-lm"], capture_output=True, text=True)
+        assert build.returncode == 0 and build.stderr == "", build.stderr[-3000:]
+        runs.append(subprocess.run([str(exe)], capture_output=True, text=True, timeout=600,
+                                   env={**os.environ, **SAN_ENV}))
+    if "mu" in [q["symbol"] for q in m["parameters"]]:
+        driver = tmp_path / "run_driver.c"
+        driver.write_text(RUN_DRIVER.replace("@P@", prefix).replace("@PU@", prefix.upper()))
+        exe = tmp_path / "run_driver"
+        build = subprocess.run([HOST_CC, *STRICT, *SANITIZE, "-I", str(c_dir), str(driver),
+                                str(c_dir / f"{prefix}_hybrid.c"), str(source(model_name, "double")), "-o", str(exe),
+                                "-lm"], capture_output=True, text=True)
+        assert build.returncode == 0 and build.stderr == "", build.stderr[-3000:]
+        runs.append(subprocess.run([str(exe)], capture_output=True, text=True, timeout=600,
+                                   env={**os.environ, **SAN_ENV}))
+        assert "switches 6" in runs[-1].stdout or model_name != "paper", runs[-1].stdout
+    for proc in runs:
+        assert proc.returncode == 0 and proc.stderr == "", (proc.stdout[-2000:], proc.stderr[-3000:])

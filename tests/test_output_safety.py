@@ -196,3 +196,18 @@ def test_cli_writes_a_users_model_outside_the_repository(tmp_path):
     assert m.name == "my_robot" and m.model_file_path is not None
     assert m.model_file_path.resolve() == model.resolve()
     assert ROOT not in (out / "my_robot").resolve().parents
+
+
+def test_written_files_get_ordinary_permissions(tmp_path):
+    """Atomic writes go through a 0600 temporary file; the result has the permissions a
+    plain open() gives (0666 less the umask), so other users can read generated code."""
+    import os
+    import stat
+
+    from wmrgen.owned import write_atomic
+    old = os.umask(0o022)
+    try:
+        write_atomic(tmp_path / "a.txt", b"x")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o644

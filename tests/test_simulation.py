@@ -117,21 +117,24 @@ def test_switches_and_modes(runs):
 
 
 def test_event_location_is_sharp(sim):
-    """Each located switch lies within 1e-9 s after its guard's zero: integrating
-    the old mode to 2e-9 s before the switch leaves every guard positive."""
+    """Each located switch lies within 1e-9 s after its crossing's zero: the same run
+    stopped 2e-9 s before a switch has not made it yet, and at the switch the crossing
+    that ended the mode is at (or just past) zero."""
     law = Sinusoid(4.0)
     p = sim.model.parameters(mu=0.1)
     r = sim.run(torques=law, t_end=4.0, p=p)
     assert len(r.switches) >= 2
-    for s in r.switches:
-        k = np.nonzero(r.t == s.time)[0][0]  # pre-switch sample
-        j = k - 1
-        while r.t[j] == r.t[k]:
-            j -= 1
-        xs_a = np.r_[r.x[j], r.work[j]]
-        v_before = sim._phi(s.from_mode, law, r.t[j], xs_a, s.time - 2e-9, p)[0]
-        v_at = sim._phi(s.from_mode, law, r.t[j], xs_a, s.time, p)[0]
-        assert v_before > 0 >= v_at, (str(s), v_before, v_at)
+    hy = sim.hybrid
+    h = sim.spec.h()
+    for n, s in enumerate(r.switches):
+        before = sim.run(torques=law, t_end=s.time - 2e-9, p=p)
+        assert len(before.switches) == n and before.mode[-1] == s.from_mode, str(s)
+        k = np.nonzero(r.t == s.time)[0][0]  # the pre-switch sample
+        labels = [c.label for c in sim.spec.mode(s.from_mode).crossings]
+        c, _ = hy.crossings(s.from_mode, r.x[k], law(s.time, r.x[k]), p, h)
+        assert c[labels.index(s.reason)] <= 1e-6, (str(s), c)
+        c_before, _ = hy.crossings(s.from_mode, before.x[-1], law(before.t[-1], before.x[-1]), p, h)
+        assert c_before[labels.index(s.reason)] > 0, (str(s), c_before)
 
 
 def test_switching_times_agree_between_integration_routes():
@@ -217,11 +220,13 @@ def test_results_csv(runs, tmp_path):
     with path.open() as fh:
         rows = list(csv.reader(fh))
     header = rows[0]
-    for col in ("t", "x", "y", "phi", "mode"):
+    for col in ("t", *r.state_labels, "mode", "N_r", "N_l", "W_torque"):
         assert col in header
+    assert len(set(header)) == len(header)
     assert len(rows) == len(r.t) + 1
     k = len(rows) // 2
-    assert float(rows[k + 1][header.index("x")]) == r.x[k, 0]
+    assert float(rows[k + 1][header.index("x_c")]) == r.x[k, 0]
+    assert float(rows[k + 1][header.index("N_r")]) == r.normal_load[k, 0]
     assert rows[k + 1][header.index("mode")] == r.mode[k]
 
 
@@ -297,8 +302,8 @@ def test_tipping_stops_the_run_with_a_message(monkeypatch):
         sim.model.check_parameters(p)
     monkeypatch.setattr(sim.model, "check_parameters", lambda q: np.asarray(q, float))
     from wmrgen.hybrid import TippingWarning
-    with pytest.warns(TippingWarning, match="normal load reached zero"):
+    with pytest.warns(TippingWarning, match="normal load N_r of contact r reached zero"):
         r = sim.run(torques=(-8.0, 8.0), t_end=5.0, p=p)
-    assert r.status == "tipped" and "right wheel" in r.message
+    assert r.status == "tipped" and "tips" in r.message
     assert 0.5 < r.t[-1] < 5.0
     assert abs(r.normal_load[-1, 0]) < 1e-6 and np.all(r.normal_load[:-1, 0] > 0)

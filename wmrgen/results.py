@@ -1,60 +1,92 @@
-"""The record of a hybrid simulation: samples, modes, forces and switches."""
+"""The record of a hybrid simulation: samples, modes, forces and switches.
+
+Results hold the samples' times, states and modes, the work integrals and the
+switches.  The forces, loads, slip velocities, friction use and powers of the samples
+are computed when first asked for (``res.data[...]``, ``res.normal_load``, ...), from
+the states by the generated functions, so a run costs only its integration.
+Column labels come from the model's manifest (any wheel list).
+"""
 
 from __future__ import annotations
 
 import csv
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-
-STATE_COLUMNS = ("x", "y", "phi", "theta_r", "theta_l", "rho_r", "rho_l", "zeta",
-                 "xdot", "ydot", "phidot", "thetadot_r", "thetadot_l")
-
-# Per-sample quantities kept besides the state (name -> column labels).
-SAMPLE_FIELDS = {
-    "u": ("T_r", "T_l"),
-    "slip_velocity": ("delta_r_dot", "delta_l_dot", "zeta_dot"),
-    "normal_load": ("N_r", "N_l"),
-    "traction": ("F_LoR", "F_LaR", "F_LoL", "F_LaL"),
-    "contact_force": ("F_LoR_total", "F_LoL_total", "F_La_total"),
-    "friction": ("demand_r", "limit_r", "demand_l", "limit_l", "demand_vehicle", "limit_vehicle"),
-    "power": ("P_torque", "P_friction"),
-    "work": ("W_torque", "W_friction"),
-    "kinetic_energy": ("kinetic_energy",),
-}
-
 
 @dataclass(frozen=True)
 class Switch:
     time: float
     from_mode: str
     to_mode: str
-    reason: str
-    energy_jump: float  # kinetic energy change of the velocity reset [J] (<= 0 for a projection)
+    reason: str  # the label of the crossing that ended from_mode
+    energy_jump: float  # kinetic energy change of the velocity reset [J] (<= 0)
 
-    def __str__(self):
+    def __str__(self) -> str:
         return f"t = {self.time:.9f} s: {self.from_mode} -> {self.to_mode} ({self.reason})"
+
+
+class Fields(dict):
+    """The per-sample fields, computed on first access by a callable (name -> array)."""
+
+    def __init__(self, compute: Callable[[], dict[str, np.ndarray]], names: tuple[str, ...]):
+        super().__init__()
+        self._compute = compute
+        self._names = names
+
+    def _fill(self) -> None:
+        if self._compute is not None:
+            values = self._compute()
+            self._compute = None
+            super().update(values)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        self._fill()
+        return super().__getitem__(key)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._names
+
+    def __iter__(self):
+        self._fill()
+        return super().__iter__()
+
+    def items(self):  # type: ignore[override]
+        self._fill()
+        return super().items()
+
+    def keys(self):  # type: ignore[override]
+        return list(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
 
 
 @dataclass
 class Results:
-    """Samples of a run.  Arrays have one row per sample; a switch appears as two
-    samples at the same time (just before and just after the velocity reset)."""
+    """Samples of a run.  Arrays have one row per sample; a switch appears as two samples
+    at the same time (just before and just after the velocity reset)."""
 
     t: np.ndarray
     x: np.ndarray
     mode: np.ndarray  # mode name per sample
-    data: dict  # SAMPLE_FIELDS name -> (N, k) array
+    data: Any  # field name -> (N, k) array (a Fields, computed on first access)
     switches: list = field(default_factory=list)
-    status: str = "completed"  # completed | tipped | switch_limit
+    status: str = "completed"  # completed | tipped | switch_limit | no_mode
     message: str = ""
     parameters: dict = field(default_factory=dict)
     description: str = ""
+    labels: dict = field(default_factory=dict)  # field name -> column labels
+    state_labels: tuple = ()
+    route: str = ""
+    stats: dict = field(default_factory=dict)
 
-    def __getattr__(self, name):
-        data = self.__dict__.get("data", {})
-        if name in data:
+    def __getattr__(self, name: str):
+        data = self.__dict__.get("data")
+        if data is not None and name in data:
             return data[name]
         raise AttributeError(name)
 
@@ -64,19 +96,19 @@ class Results:
 
     @property
     def constraint_forces(self) -> np.ndarray:
-        """Ground forces (F_LoR, F_LoL, F_La) in every mode: constraint forces where a
-        contact rolls, Coulomb traction where it slides."""
+        """The row forces (a wheel's F_Lo, an axle's lateral force, ...) in every mode:
+        constraint forces where a contact rolls, Coulomb traction where it slides."""
         return self.data["contact_force"]
 
     @property
     def friction_demand(self) -> np.ndarray:
-        f = self.data["friction"]
-        return f[:, [0, 2, 4]]
+        """Per wheel, then the whole vehicle: |F|."""
+        return self.data["friction"][:, 0::2]
 
     @property
     def friction_limit(self) -> np.ndarray:
-        f = self.data["friction"]
-        return f[:, [1, 3, 5]]
+        """Per wheel, then the whole vehicle: mu N."""
+        return self.data["friction"][:, 1::2]
 
     def slipped(self) -> bool:
         return bool(np.any(self.mode != "noslip"))
@@ -88,9 +120,12 @@ class Results:
         return out
 
     def columns(self) -> list[str]:
-        cols = ["t", *STATE_COLUMNS, "mode"]
-        for name, labels in SAMPLE_FIELDS.items():
-            cols += list(labels)
+        """The CSV header: t, the state, the mode, then every field's labels (a label that
+        an earlier field already used gets the field's name appended, e.g. F_LoR_contact_force)."""
+        cols = ["t", *self.state_labels, "mode"]
+        for name in self.data.keys():
+            for label in self.labels[name]:
+                cols.append(label if label not in cols else f"{label}_{name}")
         return cols
 
     def to_csv(self, path: str | Path) -> Path:
@@ -98,21 +133,24 @@ class Results:
         with path.open("w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(self.columns())
+            arrays = [self.data[name] for name in self.data.keys()]
             for k in range(len(self.t)):
                 row = [repr(float(self.t[k])), *(repr(float(v)) for v in self.x[k]), self.mode[k]]
-                for name in SAMPLE_FIELDS:
-                    row += [repr(float(v)) for v in self.data[name][k]]
+                for a in arrays:
+                    row += [repr(float(v)) for v in np.atleast_1d(a[k])]
                 w.writerow(row)
         return path
 
     def final_pose(self) -> dict[str, float]:
         """Where the run ended: position of C [m], heading [rad], speed along the heading
         [m/s], yaw rate [rad/s], and the path length travelled by C [m]."""
+        labels = list(self.state_labels)
         x = self.x[-1]
-        v = float(np.cos(x[2]) * x[8] + np.sin(x[2]) * x[9])
-        steps = np.hypot(np.diff(self.x[:, 0]), np.diff(self.x[:, 1]))
-        return {"t": float(self.t[-1]), "x": float(x[0]), "y": float(x[1]), "phi": float(x[2]), "speed": v,
-                "phidot": float(x[10]), "distance": float(steps.sum())}
+        i = {n: labels.index(n) for n in ("x_c", "y_c", "phi", "xdot_c", "ydot_c", "phidot")}
+        v = float(np.cos(x[i["phi"]]) * x[i["xdot_c"]] + np.sin(x[i["phi"]]) * x[i["ydot_c"]])
+        steps = np.hypot(np.diff(self.x[:, i["x_c"]]), np.diff(self.x[:, i["y_c"]]))
+        return {"t": float(self.t[-1]), "x": float(x[i["x_c"]]), "y": float(x[i["y_c"]]), "phi": float(x[i["phi"]]),
+                "speed": v, "phidot": float(x[i["phidot"]]), "distance": float(steps.sum())}
 
     def summary(self) -> str:
         lines = [self.description] if self.description else []
@@ -123,9 +161,9 @@ class Results:
                      f"{np.degrees(f['phi']):.4g} deg; speed {f['speed']:.4g} m/s, yaw rate {f['phidot']:.4g} rad/s; "
                      f"path length {f['distance']:.4g} m")
         lines.append("time in mode: " + ", ".join(f"{m} {v:.4g} s" for m, v in self.time_in_mode().items()))
-        dem, lim = self.friction_demand, self.friction_limit
+        dem, lim = self.friction_demand[:, :-1], self.friction_limit[:, :-1]
         with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.nanmax(np.where(lim[:, :2] > 0, dem[:, :2] / lim[:, :2], np.nan), axis=1)
+            ratio = np.nanmax(np.where(lim > 0, dem / lim, np.nan), axis=1)
         if np.all(np.isnan(ratio)):
             lines.append("peak per-wheel friction demand / limit: no friction available (mu N = 0)")
         else:

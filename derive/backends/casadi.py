@@ -21,6 +21,8 @@ class Built:
 
 
 def build(entry: Entry) -> Built:
+    if entry.function is not None:
+        return Built(entry, entry.function, dict(entry.labels))
     prog = entry.program
     extra = None
     if entry.jacobian_of is not None:

@@ -117,6 +117,20 @@ class Converter:
                 v = self(value)
                 out = v if (out is None or cond is sp.true) else ca.if_else(self(cond), v, out)
             return out
+        if isinstance(e, sp.And):
+            args = [self(a) for a in e.args]
+            out = args[0]
+            for a in args[1:]:
+                out = ca.logic_and(out, a)
+            return out
+        if isinstance(e, sp.Or):
+            args = [self(a) for a in e.args]
+            out = args[0]
+            for a in args[1:]:
+                out = ca.logic_or(out, a)
+            return out
+        if isinstance(e, sp.Not):
+            return ca.logic_not(self(e.args[0]))
         if isinstance(e, sp.StrictGreaterThan):
             return self(e.lhs) > self(e.rhs)
         if isinstance(e, sp.GreaterThan):

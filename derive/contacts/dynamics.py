@@ -296,12 +296,16 @@ def mode_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> Prog
     prog.output("friction", fric + [demand_veh, limit_veh], fric_labels + ["demand_vehicle", "limit_vehicle"],
                 "friction demand |F| against its limit mu N, per wheel and whole vehicle")
 
-    guards, glabels = guard_values(mech, mode, traction, F_lo, F_la, limit, demand, caps, Lam, row_index, N,
-                                   limit_veh, demand_veh, cm)
-    prog.output("guard", guards, glabels,
+    guards = guard_values(mech, mode, F_lo, limit, demand, caps, Lam, row_index, N, limit_veh, demand_veh, cm)
+    prog.output("guard", [g.value for g in guards], [g.label for g in guards],
                 "switching functions, positive while the mode is valid: friction margins [N], "
-                "slip speeds [m/s] (compared with the stick threshold by the runtime), normal loads [N]")
-
+                "slip speeds [m/s] (compared with the stick threshold), normal loads [N]")
+    weight = prog.const("weight", mech.total_mass * -sp.expand(mech.geometry_gravity_normal()))
+    prog.output("guard_scale", [g.scale if g.scale is not None else weight for g in guards],
+                [g.label for g in guards],
+                "the force each guard is measured against [N]: the friction limit of a margin, the robot's weight "
+                "for a normal load (a slip speed's scale is a threshold of the hybrid spec; 1 here)")
+    prog.meta["guards"] = [{"label": g.label, "role": g.role, "contact": g.contact} for g in guards]
     # Power: torques T_i thetadot_i; ground forces Lambda . w (<= 0 when sliding).
     p_torque = sum((S.torque[wh.name] * S.theta(wh.name)[1] for wh in spec.wheels), sp.Integer(0))
     p_friction = sum((Lam[k] * cm.w[k] for k in range(len(bf.rows))), sp.Integer(0))
@@ -310,36 +314,41 @@ def mode_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> Prog
     return prog
 
 
-def guard_values(mech, mode, traction, F_lo, F_la, limit, demand, caps, Lam, row_index, N, limit_veh, demand_veh,
-                 cm):
+@dataclass
+class Guard:
+    label: str
+    value: sp.Expr
+    role: str  # "stick_margin" (a rolling contact's friction margin), "slip_speed", "load", "report"
+    contact: str  # the wheel, axle or load-carrying contact it belongs to
+    scale: sp.Expr | None  # the force it is measured against (None: the weight; 1 for speeds)
+
+
+def guard_values(mech, mode, F_lo, limit, demand, caps, Lam, row_index, N, limit_veh, demand_veh, cm) -> list[Guard]:
     """The switching functions of a mode, in the order: per axle the friction margins of
     its rolling wheels (one rolling wheel: mu N - |F|; several: mu N - |F_Lo| each and the
-    axle's lateral capacity left), the whole-vehicle margin (reported, when every wheel
-    rolls), the slip speed of every sliding wheel, every normal load."""
+    axle's lateral capacity left), the whole-vehicle margin (reported only, when every
+    wheel rolls: the paper's test), the slip speed of every sliding wheel, every normal
+    load.  Each with its role; no role is ever decoded from a label."""
     spec = mech.S.spec
-    guards, labels = [], []
+    guards: list[Guard] = []
     for a in spec.axles:
         rolling = [wh.name for wh in spec.wheels if wh.axle == a.name and wh.name in mode.rolling]
         if len(rolling) == 1:
-            guards.append(limit[rolling[0]] - demand[rolling[0]])
-            labels.append(f"margin_{rolling[0]}")
+            n = rolling[0]
+            guards.append(Guard(f"margin_{n}", limit[n] - demand[n], "stick_margin", n, limit[n]))
         elif len(rolling) >= 2:
             for n in rolling:
-                guards.append(limit[n] - sp.Abs(F_lo[n]))
-                labels.append(f"margin_lon_{n}")
-            guards.append(caps[a.name] - sp.Abs(Lam[row_index[f"lat_{a.name}"]]))
-            labels.append("margin_lateral" if len(spec.axles) == 1 else f"margin_lateral_{a.name}")
+                guards.append(Guard(f"margin_lon_{n}", limit[n] - sp.Abs(F_lo[n]), "stick_margin", n, limit[n]))
+            label = "margin_lateral" if len(spec.axles) == 1 else f"margin_lateral_{a.name}"
+            guards.append(Guard(label, caps[a.name] - sp.Abs(Lam[row_index[f"lat_{a.name}"]]), "stick_margin",
+                                a.name, sum(limit[n] for n in rolling)))
     if not mode.sliding:
-        guards.append(limit_veh - demand_veh)
-        labels.append("margin_vehicle")
+        guards.append(Guard("margin_vehicle", limit_veh - demand_veh, "report", "", limit_veh))
     for name in mode.sliding:
-        sl = cm.sliding[name]
-        guards.append(sl.speed)
-        labels.append(f"speed_{name}")
+        guards.append(Guard(f"speed_{name}", cm.sliding[name].speed, "slip_speed", name, sp.Integer(1)))
     for j in mech.loads.contacts:
-        guards.append(N[j])
-        labels.append(f"N_{j}")
-    return guards, labels
+        guards.append(Guard(f"N_{j}", N[j], "load", j, None))
+    return guards
 
 
 def implicit_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> Program:

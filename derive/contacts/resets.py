@@ -71,7 +71,24 @@ def velocity_reset_program(mech: Mechanics) -> Program:
     rhs = sp.Matrix([prog.let(f"r{k}", sel[k] * (wt[k] - w[k])) for k in range(nr)])
     lam = solve_small(prog, "lam", K, rhs)
     dnu = W * lam
-    nu_new = [prog.let(f"nu_new{k}", nu[k] + dnu[k]) for k in range(len(nu))]
+    nu_proj = [prog.let(f"nu_proj{k}", nu[k] + dnu[k]) for k in range(len(nu))]
+    # A non-zero target (a seed slip) can add kinetic energy (1/2 t^T G^-1 t beyond the
+    # projection): scale the velocities by sqrt(T_before / T_after) <= 1 then, so that no
+    # reset adds energy (held rows stay at zero slip, a seed keeps its direction).  Only a
+    # robot with less kinetic energy than the seed needs (T_before < T_after / 2: at rest,
+    # up to rounding) is not scaled -- the seed would vanish with it -- and gains at most
+    # the seed's energy, 1/2 t^T G^-1 t (~1e-9 J for the adaptive thresholds).
+    Mb = bf.Mb.applyfunc(lambda e: prog.const("Mb", e))
+    nu_m = sp.Matrix(nu)
+    nu_p = sp.Matrix(nu_proj)
+    t_before = prog.let("T_before", (nu_m.T * Mb * nu_m)[0])
+    t_after = prog.let("T_after", (nu_p.T * Mb * nu_p)[0])
+    grows = sp.And(t_after > t_before, 2 * t_before >= t_after)
+    # (the denominator is T_after itself where the scaling applies, > T_before > 0; an
+    # arithmetic blend like T_after + 1 - grows would round T_after ~ 1e-20 J away)
+    t_den = prog.let("T_den", sp.Piecewise((t_after, grows), (1, True)))
+    kappa = prog.let("kappa", sp.Piecewise((sp.sqrt(t_before / t_den), grows), (1, True)))
+    nu_new = [prog.let(f"nu_new{k}", kappa * nu_proj[k]) for k in range(len(nu))]
     v_new = [cphi * nu_new[0] - sphi * nu_new[1], sphi * nu_new[0] + cphi * nu_new[1], *nu_new[2:]]
     prog.output("x_new", list(S.q) + v_new, [f"{n}+" for n in S.spec.state_labels],
                 "state after the reset (configuration unchanged)")

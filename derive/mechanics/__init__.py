@@ -108,6 +108,12 @@ class Mechanics:
             out[self.S.spec.lateral_label(a.name)] = self.bf.contact_velocity[first][1]
         return out
 
+    def geometry_gravity_normal(self) -> sp.Expr:
+        """The normal component of gravity on the ground plane (-g cos(slope)): the weight
+        per unit mass pressing the robot onto the ground is its negative."""
+        from .lagrangian import gravity_vector
+        return gravity_vector(self.geometry)[2]
+
     @property
     def platform_velocity_sq(self) -> sp.Expr:
         """xdot_p^2 + ydot_p^2 of the platform's mass centre (eq. 6)."""

@@ -17,6 +17,7 @@ from ...derivation import Derivation
 from ..casadi import Built
 from ..casadi_program import program_function
 from . import emit as emit_c
+from .emit_mx import translate_mx
 
 from ...versions import PINNED
 
@@ -92,7 +93,10 @@ def c_files(d: Derivation, fns: dict[str, Built]) -> tuple[dict[str, str], dict]
     for prec in (emit_c.DOUBLE, emit_c.FLOAT):
         cfns, nc_defines = [], []
         for e in plan:
-            fn = emit_c.translate(e.function, e.name, e.doc, prec)
+            if e.function.is_a("MXFunction"):
+                fn = translate_mx(e.function, e.name, e.doc, prec, prefix, {c.name: c for c in cfns})
+            else:
+                fn = emit_c.translate(e.function, e.name, e.doc, prec)
             cfns.append(fn)
             sig = signatures.setdefault(e.name, {})
             if len({v[0] for v in e.reference.values()}) == 1:

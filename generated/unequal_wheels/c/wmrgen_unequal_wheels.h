@@ -36,6 +36,11 @@ extern "C" {
  * Work arrays: none; 164 double temporaries on the stack, 137 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_rhs(const double x[13], const double u[2], const double p[14], double xdot[13]);
 
+/* xdot of mode slip with the power of the torques and of the ground forces (the work integrals of a simulation)
+ * inputs: x[13], u[2], p[14]; outputs: xdot[13], power[2] (matrices dense, row-major).
+ * Work arrays: none; 172 double temporaries on the stack, 145 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_rhs_power(const double x[13], const double u[2], const double p[14], double xdot[13], double power[2]);
+
 /* Jacobians of slip_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
  * Work arrays: none; 622 double temporaries on the stack, 597 operations.  Returns 0. */
@@ -62,9 +67,9 @@ int wmrgen_unequal_wheels_slip_jac_p_prepare(const double p[14], double c[WMRGEN
 int wmrgen_unequal_wheels_slip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_UNEQUAL_WHEELS_SLIP_JAC_P_NC], double df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip
- * inputs: x[13], u[2], p[14]; outputs: slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
- * Work arrays: none; 123 double temporaries on the stack, 101 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_outputs(const double x[13], const double u[2], const double p[14], double slip_velocity[3], double normal_load[2], double traction[4], double contact_force[3], double friction[6], double guard[4], double power[2]);
+ * inputs: x[13], u[2], p[14]; outputs: slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], guard_scale[4], power[2] (matrices dense, row-major).
+ * Work arrays: none; 126 double temporaries on the stack, 104 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_outputs(const double x[13], const double u[2], const double p[14], double slip_velocity[3], double normal_load[2], double traction[4], double contact_force[3], double friction[6], double guard[4], double guard_scale[4], double power[2]);
 
 /* implicit residual of mode slip: residual(xdot, x, u, p) = 0
  * inputs: xdot[13], x[13], u[2], p[14]; outputs: residual[13] (matrices dense, row-major).
@@ -90,6 +95,11 @@ int wmrgen_unequal_wheels_noslip_rhs_cf_prepare(const double p[14], double c[WMR
  * inputs: x[13], u[2], c[24]; outputs: xdot[13], constraint_force[3] (matrices dense, row-major).
  * Work arrays: none; 119 double temporaries on the stack, 87 operations.  Returns 0. */
 int wmrgen_unequal_wheels_noslip_rhs_cf_eval(const double x[13], const double u[2], const double c[WMRGEN_UNEQUAL_WHEELS_NOSLIP_RHS_CF_NC], double xdot[13], double constraint_force[3]);
+
+/* xdot of mode noslip with the power of the torques and of the ground forces (the work integrals of a simulation)
+ * inputs: x[13], u[2], p[14]; outputs: xdot[13], power[2] (matrices dense, row-major).
+ * Work arrays: none; 185 double temporaries on the stack, 166 operations.  Returns 0. */
+int wmrgen_unequal_wheels_noslip_rhs_power(const double x[13], const double u[2], const double p[14], double xdot[13], double power[2]);
 
 /* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
@@ -117,9 +127,9 @@ int wmrgen_unequal_wheels_noslip_jac_p_prepare(const double p[14], double c[WMRG
 int wmrgen_unequal_wheels_noslip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_UNEQUAL_WHEELS_NOSLIP_JAC_P_NC], double df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode noslip
- * inputs: x[13], u[2], p[14]; outputs: constraint_force[3], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[6], power[2] (matrices dense, row-major).
- * Work arrays: none; 213 double temporaries on the stack, 187 operations.  Returns 0. */
-int wmrgen_unequal_wheels_noslip_outputs(const double x[13], const double u[2], const double p[14], double constraint_force[3], double slip_velocity[3], double normal_load[2], double traction[4], double contact_force[3], double friction[6], double guard[6], double power[2]);
+ * inputs: x[13], u[2], p[14]; outputs: constraint_force[3], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[6], guard_scale[6], power[2] (matrices dense, row-major).
+ * Work arrays: none; 214 double temporaries on the stack, 188 operations.  Returns 0. */
+int wmrgen_unequal_wheels_noslip_outputs(const double x[13], const double u[2], const double p[14], double constraint_force[3], double slip_velocity[3], double normal_load[2], double traction[4], double contact_force[3], double friction[6], double guard[6], double guard_scale[6], double power[2]);
 
 /* implicit residual of mode noslip: residual(xdot, x, u, z, p) = 0
  * inputs: xdot[13], x[13], u[2], z[3], p[14]; outputs: residual[16] (matrices dense, row-major).
@@ -145,6 +155,11 @@ int wmrgen_unequal_wheels_slip_r_rhs_cf_prepare(const double p[14], double c[WMR
  * inputs: x[13], u[2], c[24]; outputs: xdot[13], constraint_force[2] (matrices dense, row-major).
  * Work arrays: none; 132 double temporaries on the stack, 99 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_r_rhs_cf_eval(const double x[13], const double u[2], const double c[WMRGEN_UNEQUAL_WHEELS_SLIP_R_RHS_CF_NC], double xdot[13], double constraint_force[2]);
+
+/* xdot of mode slip_r with the power of the torques and of the ground forces (the work integrals of a simulation)
+ * inputs: x[13], u[2], p[14]; outputs: xdot[13], power[2] (matrices dense, row-major).
+ * Work arrays: none; 188 double temporaries on the stack, 165 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_r_rhs_power(const double x[13], const double u[2], const double p[14], double xdot[13], double power[2]);
 
 /* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
@@ -172,9 +187,9 @@ int wmrgen_unequal_wheels_slip_r_jac_p_prepare(const double p[14], double c[WMRG
 int wmrgen_unequal_wheels_slip_r_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_UNEQUAL_WHEELS_SLIP_R_JAC_P_NC], double df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_r
- * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
- * Work arrays: none; 184 double temporaries on the stack, 158 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_r_outputs(const double x[13], const double u[2], const double p[14], double constraint_force[2], double slip_velocity[3], double normal_load[2], double traction[4], double contact_force[3], double friction[6], double guard[4], double power[2]);
+ * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], guard_scale[4], power[2] (matrices dense, row-major).
+ * Work arrays: none; 186 double temporaries on the stack, 159 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_r_outputs(const double x[13], const double u[2], const double p[14], double constraint_force[2], double slip_velocity[3], double normal_load[2], double traction[4], double contact_force[3], double friction[6], double guard[4], double guard_scale[4], double power[2]);
 
 /* implicit residual of mode slip_r: residual(xdot, x, u, z, p) = 0
  * inputs: xdot[13], x[13], u[2], z[2], p[14]; outputs: residual[15] (matrices dense, row-major).
@@ -200,6 +215,11 @@ int wmrgen_unequal_wheels_slip_l_rhs_cf_prepare(const double p[14], double c[WMR
  * inputs: x[13], u[2], c[24]; outputs: xdot[13], constraint_force[2] (matrices dense, row-major).
  * Work arrays: none; 132 double temporaries on the stack, 99 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_l_rhs_cf_eval(const double x[13], const double u[2], const double c[WMRGEN_UNEQUAL_WHEELS_SLIP_L_RHS_CF_NC], double xdot[13], double constraint_force[2]);
+
+/* xdot of mode slip_l with the power of the torques and of the ground forces (the work integrals of a simulation)
+ * inputs: x[13], u[2], p[14]; outputs: xdot[13], power[2] (matrices dense, row-major).
+ * Work arrays: none; 189 double temporaries on the stack, 165 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_l_rhs_power(const double x[13], const double u[2], const double p[14], double xdot[13], double power[2]);
 
 /* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
@@ -227,9 +247,9 @@ int wmrgen_unequal_wheels_slip_l_jac_p_prepare(const double p[14], double c[WMRG
 int wmrgen_unequal_wheels_slip_l_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_UNEQUAL_WHEELS_SLIP_L_JAC_P_NC], double df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_l
- * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
- * Work arrays: none; 184 double temporaries on the stack, 158 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_l_outputs(const double x[13], const double u[2], const double p[14], double constraint_force[2], double slip_velocity[3], double normal_load[2], double traction[4], double contact_force[3], double friction[6], double guard[4], double power[2]);
+ * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], guard_scale[4], power[2] (matrices dense, row-major).
+ * Work arrays: none; 186 double temporaries on the stack, 159 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_l_outputs(const double x[13], const double u[2], const double p[14], double constraint_force[2], double slip_velocity[3], double normal_load[2], double traction[4], double contact_force[3], double friction[6], double guard[4], double guard_scale[4], double power[2]);
 
 /* implicit residual of mode slip_l: residual(xdot, x, u, z, p) = 0
  * inputs: xdot[13], x[13], u[2], z[2], p[14]; outputs: residual[15] (matrices dense, row-major).
@@ -272,9 +292,9 @@ int wmrgen_unequal_wheels_slip_smooth_jac_p_eval(const double x[13], const doubl
 int wmrgen_unequal_wheels_slip_smooth_jac_eps(const double x[13], const double u[2], const double p[14], const double eps[1], double df_deps[13]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_smooth
- * inputs: x[13], u[2], p[14], eps[1]; outputs: slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
- * Work arrays: none; 124 double temporaries on the stack, 102 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_smooth_outputs(const double x[13], const double u[2], const double p[14], const double eps[1], double slip_velocity[3], double normal_load[2], double traction[4], double contact_force[3], double friction[6], double guard[4], double power[2]);
+ * inputs: x[13], u[2], p[14], eps[1]; outputs: slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], guard_scale[4], power[2] (matrices dense, row-major).
+ * Work arrays: none; 127 double temporaries on the stack, 105 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_smooth_outputs(const double x[13], const double u[2], const double p[14], const double eps[1], double slip_velocity[3], double normal_load[2], double traction[4], double contact_force[3], double friction[6], double guard[4], double guard_scale[4], double power[2]);
 
 /* implicit residual of mode slip_smooth: residual(xdot, x, u, p) = 0
  * inputs: xdot[13], x[13], u[2], p[14], eps[1]; outputs: residual[13] (matrices dense, row-major).
@@ -298,8 +318,38 @@ int wmrgen_unequal_wheels_kinematics(const double x[13], const double p[14], dou
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[14]; outputs: x_new[13], impulse[3] (matrices dense, row-major).
- * Work arrays: none; 194 double temporaries on the stack, 163 operations.  Returns 0. */
+ * Work arrays: none; 247 double temporaries on the stack, 216 operations.  Returns 0. */
 int wmrgen_unequal_wheels_velocity_reset(const double x[13], const double select[3], const double slip_target[3], const double p[14], double x_new[13], double impulse[3]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[13], u[2], p[14], h[6]; outputs: crossing[4], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 104 double temporaries on the stack, 82 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_crossing(const double x[13], const double u[2], const double p[14], const double h[6], double crossing[4], double wheel_force[4]);
+
+/* dimensionless crossing values of the exit and tip guards of mode noslip (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[13], u[2], p[14], h[6]; outputs: crossing[5], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 192 double temporaries on the stack, 167 operations.  Returns 0. */
+int wmrgen_unequal_wheels_noslip_crossing(const double x[13], const double u[2], const double p[14], const double h[6], double crossing[5], double wheel_force[4]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip_r (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[13], u[2], p[14], h[6]; outputs: crossing[4], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 172 double temporaries on the stack, 145 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_r_crossing(const double x[13], const double u[2], const double p[14], const double h[6], double crossing[4], double wheel_force[4]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip_l (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[13], u[2], p[14], h[6]; outputs: crossing[4], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 172 double temporaries on the stack, 145 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_l_crossing(const double x[13], const double u[2], const double p[14], const double h[6], double crossing[4], double wheel_force[4]);
+
+/* the smallest armed crossing value of a mode and its index (ties within tie: the first); index -1: none armed
+ * inputs: c[5], armed[5], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
+ * Work arrays: none; 76 double temporaries on the stack, 58 operations.  Returns 0. */
+int wmrgen_unequal_wheels_first_crossing(const double c[5], const double armed[5], const double h[6], double value[1], double index[1]);
+
+/* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent
+ * inputs: x[13], u[2], p[14], h[6], f_prev[4], prev_mode[1]; outputs: mode[1], x_new[13], score[1] (matrices dense, row-major).
+ * Work arrays: none; 482 double temporaries on the stack, 353 operations.  Returns 0. */
+int wmrgen_unequal_wheels_select(const double x[13], const double u[2], const double p[14], const double h[6], const double f_prev[4], const double prev_mode[1], double mode[1], double x_new[13], double score[1]);
 
 #ifdef __cplusplus
 }

@@ -36,6 +36,11 @@ extern "C" {
  * Work arrays: none; 164 float temporaries on the stack, 137 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_rhs_f(const float x[13], const float u[2], const float p[14], float xdot[13]);
 
+/* xdot of mode slip with the power of the torques and of the ground forces (the work integrals of a simulation)
+ * inputs: x[13], u[2], p[14]; outputs: xdot[13], power[2] (matrices dense, row-major).
+ * Work arrays: none; 172 float temporaries on the stack, 145 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_rhs_power_f(const float x[13], const float u[2], const float p[14], float xdot[13], float power[2]);
+
 /* Jacobians of slip_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
  * Work arrays: none; 622 float temporaries on the stack, 597 operations.  Returns 0. */
@@ -62,9 +67,9 @@ int wmrgen_unequal_wheels_slip_jac_p_prepare_f(const float p[14], float c[WMRGEN
 int wmrgen_unequal_wheels_slip_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_JAC_P_NC], float df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip
- * inputs: x[13], u[2], p[14]; outputs: slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
- * Work arrays: none; 123 float temporaries on the stack, 101 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_outputs_f(const float x[13], const float u[2], const float p[14], float slip_velocity[3], float normal_load[2], float traction[4], float contact_force[3], float friction[6], float guard[4], float power[2]);
+ * inputs: x[13], u[2], p[14]; outputs: slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], guard_scale[4], power[2] (matrices dense, row-major).
+ * Work arrays: none; 126 float temporaries on the stack, 104 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_outputs_f(const float x[13], const float u[2], const float p[14], float slip_velocity[3], float normal_load[2], float traction[4], float contact_force[3], float friction[6], float guard[4], float guard_scale[4], float power[2]);
 
 /* implicit residual of mode slip: residual(xdot, x, u, p) = 0
  * inputs: xdot[13], x[13], u[2], p[14]; outputs: residual[13] (matrices dense, row-major).
@@ -90,6 +95,11 @@ int wmrgen_unequal_wheels_noslip_rhs_cf_prepare_f(const float p[14], float c[WMR
  * inputs: x[13], u[2], c[24]; outputs: xdot[13], constraint_force[3] (matrices dense, row-major).
  * Work arrays: none; 119 float temporaries on the stack, 87 operations.  Returns 0. */
 int wmrgen_unequal_wheels_noslip_rhs_cf_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_NOSLIP_RHS_CF_NC], float xdot[13], float constraint_force[3]);
+
+/* xdot of mode noslip with the power of the torques and of the ground forces (the work integrals of a simulation)
+ * inputs: x[13], u[2], p[14]; outputs: xdot[13], power[2] (matrices dense, row-major).
+ * Work arrays: none; 185 float temporaries on the stack, 166 operations.  Returns 0. */
+int wmrgen_unequal_wheels_noslip_rhs_power_f(const float x[13], const float u[2], const float p[14], float xdot[13], float power[2]);
 
 /* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
@@ -117,9 +127,9 @@ int wmrgen_unequal_wheels_noslip_jac_p_prepare_f(const float p[14], float c[WMRG
 int wmrgen_unequal_wheels_noslip_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_NOSLIP_JAC_P_NC], float df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode noslip
- * inputs: x[13], u[2], p[14]; outputs: constraint_force[3], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[6], power[2] (matrices dense, row-major).
- * Work arrays: none; 213 float temporaries on the stack, 187 operations.  Returns 0. */
-int wmrgen_unequal_wheels_noslip_outputs_f(const float x[13], const float u[2], const float p[14], float constraint_force[3], float slip_velocity[3], float normal_load[2], float traction[4], float contact_force[3], float friction[6], float guard[6], float power[2]);
+ * inputs: x[13], u[2], p[14]; outputs: constraint_force[3], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[6], guard_scale[6], power[2] (matrices dense, row-major).
+ * Work arrays: none; 214 float temporaries on the stack, 188 operations.  Returns 0. */
+int wmrgen_unequal_wheels_noslip_outputs_f(const float x[13], const float u[2], const float p[14], float constraint_force[3], float slip_velocity[3], float normal_load[2], float traction[4], float contact_force[3], float friction[6], float guard[6], float guard_scale[6], float power[2]);
 
 /* implicit residual of mode noslip: residual(xdot, x, u, z, p) = 0
  * inputs: xdot[13], x[13], u[2], z[3], p[14]; outputs: residual[16] (matrices dense, row-major).
@@ -145,6 +155,11 @@ int wmrgen_unequal_wheels_slip_r_rhs_cf_prepare_f(const float p[14], float c[WMR
  * inputs: x[13], u[2], c[24]; outputs: xdot[13], constraint_force[2] (matrices dense, row-major).
  * Work arrays: none; 132 float temporaries on the stack, 99 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_r_rhs_cf_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_R_RHS_CF_NC], float xdot[13], float constraint_force[2]);
+
+/* xdot of mode slip_r with the power of the torques and of the ground forces (the work integrals of a simulation)
+ * inputs: x[13], u[2], p[14]; outputs: xdot[13], power[2] (matrices dense, row-major).
+ * Work arrays: none; 188 float temporaries on the stack, 165 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_r_rhs_power_f(const float x[13], const float u[2], const float p[14], float xdot[13], float power[2]);
 
 /* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
@@ -172,9 +187,9 @@ int wmrgen_unequal_wheels_slip_r_jac_p_prepare_f(const float p[14], float c[WMRG
 int wmrgen_unequal_wheels_slip_r_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_R_JAC_P_NC], float df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_r
- * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
- * Work arrays: none; 184 float temporaries on the stack, 158 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_r_outputs_f(const float x[13], const float u[2], const float p[14], float constraint_force[2], float slip_velocity[3], float normal_load[2], float traction[4], float contact_force[3], float friction[6], float guard[4], float power[2]);
+ * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], guard_scale[4], power[2] (matrices dense, row-major).
+ * Work arrays: none; 186 float temporaries on the stack, 159 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_r_outputs_f(const float x[13], const float u[2], const float p[14], float constraint_force[2], float slip_velocity[3], float normal_load[2], float traction[4], float contact_force[3], float friction[6], float guard[4], float guard_scale[4], float power[2]);
 
 /* implicit residual of mode slip_r: residual(xdot, x, u, z, p) = 0
  * inputs: xdot[13], x[13], u[2], z[2], p[14]; outputs: residual[15] (matrices dense, row-major).
@@ -200,6 +215,11 @@ int wmrgen_unequal_wheels_slip_l_rhs_cf_prepare_f(const float p[14], float c[WMR
  * inputs: x[13], u[2], c[24]; outputs: xdot[13], constraint_force[2] (matrices dense, row-major).
  * Work arrays: none; 132 float temporaries on the stack, 99 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_l_rhs_cf_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_L_RHS_CF_NC], float xdot[13], float constraint_force[2]);
+
+/* xdot of mode slip_l with the power of the torques and of the ground forces (the work integrals of a simulation)
+ * inputs: x[13], u[2], p[14]; outputs: xdot[13], power[2] (matrices dense, row-major).
+ * Work arrays: none; 189 float temporaries on the stack, 165 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_l_rhs_power_f(const float x[13], const float u[2], const float p[14], float xdot[13], float power[2]);
 
 /* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dx
  * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
@@ -227,9 +247,9 @@ int wmrgen_unequal_wheels_slip_l_jac_p_prepare_f(const float p[14], float c[WMRG
 int wmrgen_unequal_wheels_slip_l_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_L_JAC_P_NC], float df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_l
- * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
- * Work arrays: none; 184 float temporaries on the stack, 158 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_l_outputs_f(const float x[13], const float u[2], const float p[14], float constraint_force[2], float slip_velocity[3], float normal_load[2], float traction[4], float contact_force[3], float friction[6], float guard[4], float power[2]);
+ * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], guard_scale[4], power[2] (matrices dense, row-major).
+ * Work arrays: none; 186 float temporaries on the stack, 159 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_l_outputs_f(const float x[13], const float u[2], const float p[14], float constraint_force[2], float slip_velocity[3], float normal_load[2], float traction[4], float contact_force[3], float friction[6], float guard[4], float guard_scale[4], float power[2]);
 
 /* implicit residual of mode slip_l: residual(xdot, x, u, z, p) = 0
  * inputs: xdot[13], x[13], u[2], z[2], p[14]; outputs: residual[15] (matrices dense, row-major).
@@ -272,9 +292,9 @@ int wmrgen_unequal_wheels_slip_smooth_jac_p_eval_f(const float x[13], const floa
 int wmrgen_unequal_wheels_slip_smooth_jac_eps_f(const float x[13], const float u[2], const float p[14], const float eps[1], float df_deps[13]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_smooth
- * inputs: x[13], u[2], p[14], eps[1]; outputs: slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], power[2] (matrices dense, row-major).
- * Work arrays: none; 124 float temporaries on the stack, 102 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_smooth_outputs_f(const float x[13], const float u[2], const float p[14], const float eps[1], float slip_velocity[3], float normal_load[2], float traction[4], float contact_force[3], float friction[6], float guard[4], float power[2]);
+ * inputs: x[13], u[2], p[14], eps[1]; outputs: slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], guard_scale[4], power[2] (matrices dense, row-major).
+ * Work arrays: none; 127 float temporaries on the stack, 105 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_smooth_outputs_f(const float x[13], const float u[2], const float p[14], const float eps[1], float slip_velocity[3], float normal_load[2], float traction[4], float contact_force[3], float friction[6], float guard[4], float guard_scale[4], float power[2]);
 
 /* implicit residual of mode slip_smooth: residual(xdot, x, u, p) = 0
  * inputs: xdot[13], x[13], u[2], p[14], eps[1]; outputs: residual[13] (matrices dense, row-major).
@@ -298,8 +318,38 @@ int wmrgen_unequal_wheels_kinematics_f(const float x[13], const float p[14], flo
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[14]; outputs: x_new[13], impulse[3] (matrices dense, row-major).
- * Work arrays: none; 194 float temporaries on the stack, 163 operations.  Returns 0. */
+ * Work arrays: none; 247 float temporaries on the stack, 216 operations.  Returns 0. */
 int wmrgen_unequal_wheels_velocity_reset_f(const float x[13], const float select[3], const float slip_target[3], const float p[14], float x_new[13], float impulse[3]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[13], u[2], p[14], h[6]; outputs: crossing[4], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 104 float temporaries on the stack, 82 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_crossing_f(const float x[13], const float u[2], const float p[14], const float h[6], float crossing[4], float wheel_force[4]);
+
+/* dimensionless crossing values of the exit and tip guards of mode noslip (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[13], u[2], p[14], h[6]; outputs: crossing[5], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 192 float temporaries on the stack, 167 operations.  Returns 0. */
+int wmrgen_unequal_wheels_noslip_crossing_f(const float x[13], const float u[2], const float p[14], const float h[6], float crossing[5], float wheel_force[4]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip_r (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[13], u[2], p[14], h[6]; outputs: crossing[4], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 172 float temporaries on the stack, 145 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_r_crossing_f(const float x[13], const float u[2], const float p[14], const float h[6], float crossing[4], float wheel_force[4]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip_l (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[13], u[2], p[14], h[6]; outputs: crossing[4], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 172 float temporaries on the stack, 145 operations.  Returns 0. */
+int wmrgen_unequal_wheels_slip_l_crossing_f(const float x[13], const float u[2], const float p[14], const float h[6], float crossing[4], float wheel_force[4]);
+
+/* the smallest armed crossing value of a mode and its index (ties within tie: the first); index -1: none armed
+ * inputs: c[5], armed[5], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
+ * Work arrays: none; 76 float temporaries on the stack, 58 operations.  Returns 0. */
+int wmrgen_unequal_wheels_first_crossing_f(const float c[5], const float armed[5], const float h[6], float value[1], float index[1]);
+
+/* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent
+ * inputs: x[13], u[2], p[14], h[6], f_prev[4], prev_mode[1]; outputs: mode[1], x_new[13], score[1] (matrices dense, row-major).
+ * Work arrays: none; 482 float temporaries on the stack, 353 operations.  Returns 0. */
+int wmrgen_unequal_wheels_select_f(const float x[13], const float u[2], const float p[14], const float h[6], const float f_prev[4], const float prev_mode[1], float mode[1], float x_new[13], float score[1]);
 
 #ifdef __cplusplus
 }

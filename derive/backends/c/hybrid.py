@@ -1,0 +1,285 @@
+"""The C backend's hybrid core: wmrgen_<model>_hybrid{,_f}.{c,h} from templates/hybrid.*.in
+(and, in double precision, templates/run.c.in), with the tables of the hybrid spec and
+a dispatch over the modes' generated functions; and the example program.
+
+The tables are data from derive/hybrid/spec.py (modes, held rows, sliding wheels,
+crossing roles, thresholds); the templates are the one core: nothing here or there
+holds a switching rule of its own.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from ...derivation import Derivation
+from ...hybrid.spec import RECORD_FIELDS, ROLE_CODE, THRESHOLDS, HybridSpec
+from ..casadi import Built
+from . import emit as emit_c
+from .dynamics import preamble
+
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+MAX_SUBSTEPS = 64  # the embedded step's work bound (sub-steps per step); see hybrid.h.in
+MAX_SWITCHES_STEP = 8
+EVENT_TOL = {"double": 1e-9, "float": 1e-6}
+
+
+def fill(template: str, values: dict[str, str], prec: emit_c.Precision) -> str:
+    """@NAME@ -> values[NAME]; @L:1e-6@ -> a literal of the precision; @M:fabs@ -> its math function."""
+    text = re.sub(r"@L:([^@]+)@", lambda m: prec.lit(float(m.group(1))), template)
+    text = re.sub(r"@M:([a-z0-9]+)@", lambda m: prec.fn(m.group(1)), text)
+
+    def name(m):
+        if m.group(1) not in values:
+            raise KeyError(f"template placeholder @{m.group(1)}@ has no value")
+        return values[m.group(1)]
+    text = re.sub(r"@([A-Z_]+)@", name, text)
+    assert "@" not in text.replace("@{", ""), "unfilled template placeholder"
+    return text
+
+
+def _table(decl: str, rows: list[list[str]]) -> str:
+    return decl + " = {\n" + ",\n".join("    {" + ", ".join(r) + "}" for r in rows) + "\n};"
+
+
+def _tables(d: Derivation, hs: HybridSpec, prec: emit_c.Precision) -> str:
+    spec = d.spec
+    R = prec.ctype
+    nm, nr, nw = len(hs.modes), len(hs.rows), len(hs.wheels)
+    maxc = max(len(m.crossings) for m in hs.modes)
+    wheel_index = {w: k for k, w in enumerate(hs.wheels)}
+    row = {r: k for k, r in enumerate(hs.rows)}
+
+    def pad(v: list[str], n: int, fill: str) -> list[str]:
+        return list(v) + [fill] * (n - len(v))
+    maxs = max(1, max(len(m.sliding) for m in hs.modes))
+    noslip = next(m.index for m in hs.modes if not m.sliding)
+    lines = [
+        "/* Per mode (the manifest's order): the wheel rows it holds (the velocity_reset selection). */",
+        "static const int N_HELD[NM] = {" + ", ".join(str(len(m.held)) for m in hs.modes) + "};",
+        _table(f"static const {R} HELD[NM][NR]", [[prec.lit(1.0 if k in m.held else 0.0) for k in range(nr)]
+                                                  for m in hs.modes]),
+        "/* Its crossing values: count, role (1 stick margin, 2 slip speed, 3 load), the wheel of a",
+        " * wheel's margin (-1 otherwise), labels. */",
+        "static const int N_CROSS[NM] = {" + ", ".join(str(len(m.crossings)) for m in hs.modes) + "};",
+        _table("static const signed char ROLE[NM][MAXC]",
+               [pad([str(ROLE_CODE[c.role]) for c in m.crossings], maxc, "0") for m in hs.modes]),
+        _table("static const char *const CROSS_LABELS[NM][MAXC]",
+               [pad([f'"{c.label}"' for c in m.crossings], maxc, '""') for m in hs.modes]),
+        "/* Its sliding wheels: their longitudinal row, their axle's lateral row when they slide in",
+        " * two dimensions (-1: longitudinally only), the wheel. */",
+        "static const int N_SLIDING[NM] = {" + ", ".join(str(len(m.sliding)) for m in hs.modes) + "};",
+        _table(f"static const int SLIDE_LON[NM][{maxs}]",
+               [pad([str(row[f"lon_{w}"]) for w, _, _ in m.sliding], maxs, "-1") for m in hs.modes]),
+        _table(f"static const int SLIDE_LAT[NM][{maxs}]",
+               [pad([str(row[f"lat_{a}"] if lat else -1) for _, a, lat in m.sliding], maxs, "-1")
+                for m in hs.modes]),
+        "static const char *const MODE_NAMES[NM] = {" + ", ".join(f'"{m.name}"' for m in hs.modes) + "};",
+        f"#define MODE_ALL_ROLL {noslip} /* the mode in which every wheel rolls */",
+        f"/* Parameter values of {spec.source_name}; the spec's thresholds for fixed-step integration (the",
+        " * defaults of _config_default) and for adaptive integration (_config_adaptive, double only). */",
+        f"static const {R} P_DEFAULT[NP] = {{" + ", ".join(prec.lit(q.value) for q in spec.parameters) + "};",
+        f"static const {R} H_DEFAULT[NH] = {{" + ", ".join(prec.lit(t[2]) for t in THRESHOLDS) + "};",
+        f"#define EPS_REAL {'DBL_EPSILON' if prec.name == 'double' else 'FLT_EPSILON'}",
+        "#include <float.h>",
+    ]
+    if prec.name == "double":  # the tables only the adaptive run uses
+        lines += [
+            f"static const {R} H_ADAPTIVE[NH] = {{" + ", ".join(prec.lit(t[1]) for t in THRESHOLDS) + "};",
+            "/* For the adaptive run: the wheel of a wheel's friction-margin crossing (-1 otherwise), and",
+            " * each sliding wheel. */",
+            _table("static const signed char CROSS_WHEEL[NM][MAXC]",
+                   [pad([str(wheel_index.get(c.contact, -1) if c.role == "stick_margin" else -1)
+                         for c in m.crossings], maxc, "-1") for m in hs.modes]),
+            _table(f"static const int SLIDE_WHEEL[NM][{maxs}]",
+                   [pad([str(wheel_index[w]) for w, _, _ in m.sliding], maxs, "-1") for m in hs.modes]),
+        ]
+    del nw
+    return "\n".join(lines)
+
+
+
+
+def record_layout(c_signatures: dict, hs: HybridSpec) -> list[tuple[str, int]]:
+    sizes = None
+    for m in hs.modes:
+        outs = {n: r * c for n, r, c in c_signatures[f"{m.name}_outputs"]["outputs"]}
+        here = [(f, outs[f]) for f in RECORD_FIELDS]
+        assert sizes is None or here == sizes, "the recorded fields have the same size in every mode"
+        sizes = here
+    return sizes
+
+
+def _record_dispatch(prefix: str, hs: HybridSpec, c_signatures: dict) -> str:
+    """mode_record(mode, x, u, p, row): the recorded fields of a sample (double build)."""
+    layout = dict(record_layout(c_signatures, hs))
+    out = ["static void mode_record(int mode, const double x[NX], const double u[NU], const double p[NP], double *row)",
+           "{", "    switch (mode) {"]
+    for m in hs.modes:
+        sig = c_signatures[f"{m.name}_outputs"]["outputs"]
+        decl, args = [], []
+        offset = 0
+        offsets = {}
+        for f in RECORD_FIELDS:
+            offsets[f] = offset
+            offset += layout[f]
+        for name, r, c in sig:
+            if name in offsets:
+                args.append(f"row + {offsets[name]}")
+            else:
+                decl.append(f"double s_{name}[{r * c}];")
+                args.append(f"s_{name}")
+        out += [f"    case {m.index}: {{", "        " + " ".join(decl),
+                f"        (void){prefix}_{m.name}_outputs(x, u, p, {', '.join(args)});", "        break;", "    }"]
+    out += ["    default:", "        break;", "    }", "}"]
+    return "\n".join(out)
+
+
+def _power_dispatch(prefix: str, hs: HybridSpec) -> str:
+    """mode_rhs_power(mode, x, u, p, xdot, power): the run's right-hand side with the work rates."""
+    out = ["static void mode_rhs_power(int mode, const double x[NX], const double u[NU], const double p[NP], "
+           "double xdot[NX],", "                           double power[2])", "{", "    switch (mode) {"]
+    for m in hs.modes:
+        out += [f"    case {m.index}:", f"        (void){prefix}_{m.name}_rhs_power(x, u, p, xdot, power);",
+                "        break;"]
+    out += ["    default:", "        break;", "    }", "}"]
+    return "\n".join(out)
+
+
+def _dispatch(prefix: str, hs: HybridSpec, prec: emit_c.Precision) -> str:
+    P, S, R = prefix, prec.suffix, prec.ctype
+    rhs = [f"static void mode_rhs(int mode, const {R} x[NX], const {R} u[NU], const {R} p[NP], {R} xdot[NX])",
+           "{", "    switch (mode) {"]
+    cross = [f"static void mode_crossing(int mode, const {R} x[NX], const {R} u[NU], const {R} p[NP], "
+             f"const {R} h[NH],", f"                          {R} c[MAXC], {R} force[2 * NW])", "{",
+             "    switch (mode) {"]
+    for m in hs.modes:
+        rhs += [f"    case {m.index}:", f"        (void){P}_{m.name}_rhs{S}(x, u, p, xdot);", "        break;"]
+        cross += [f"    case {m.index}:", f"        (void){P}_{m.name}_crossing{S}(x, u, p, h, c, force);",
+                  "        break;"]
+    rhs += ["    default:", "        break;", "    }", "}"]
+    cross += ["    default:", "        break;", "    }", "}"]
+    return "\n".join(rhs + [""] + cross)
+
+
+RUN_DECLS = """
+/* ---- Adaptive simulation (double precision only): @P@_run, @P@_run_batch ---------------- */
+
+/* The defaults for adaptive integration: as @P@_config_default, with the spec's thresholds for
+ * adaptive integration (finer than the fixed-step ones). */
+void @P@_config_adaptive(@P@_config *cfg);
+
+/* A torque law: per input, a piecewise-linear function of t (n_knots knots (knot_t, knot_v),
+ * knot_t non-decreasing, a repeated time a jump; held outside) plus amp sin(omega t + phase). */
+typedef struct {
+    int n_knots[@PU@_NU];
+    const double *knot_t[@PU@_NU];
+    const double *knot_v[@PU@_NU];
+    double amp[@PU@_NU], omega[@PU@_NU], phase[@PU@_NU];
+} @P@_law;
+
+typedef struct {
+    double rtol, atol;     /* the error test of DOP853 */
+    double dt_output;      /* the output grid [s]; the crossings are also watched on it */
+    long max_steps;        /* steps (accepted and rejected) per run, at most */
+} @P@_run_options;
+
+/* The samples of a run (on the grid, and two at every switch: before and after the reset). */
+typedef struct {
+    long capacity, n;      /* room for, and number of, samples */
+    double *t, *x, *work;  /* t[capacity], x[capacity * NX], work[capacity * 2]: the work of the torques
+                            * and of the ground forces so far */
+    int *mode;
+    long sw_capacity, n_switches;
+    double *sw_t, *sw_energy; /* switch times, the kinetic energy change of each reset */
+    int *sw_from, *sw_to, *sw_crossing;
+} @P@_record;
+
+/* What a run did, without its samples (for batches). */
+typedef struct {
+    int status, mode;      /* the run's status (as _step's) and the final mode */
+    double t_end, x[@PU@_NX];
+    double time_in_mode[@PU@_N_MODES];
+    long n_switches;
+    double first_slip;     /* the first time a wheel slid (-1: never) */
+    double switch_t[16];   /* the first 16 switch times */
+    double peak_use[@PU@_NW]; /* the largest friction use |F| / (mu N) of each wheel (1: it slid) */
+    double work_torque, work_friction; /* work of the wheel torques and of the ground forces [J] */
+    double ke_start, ke_end, reset_energy; /* kinetic energy; its change at the resets (<= 0) */
+    long steps, rejected, rhs_evaluations;
+} @P@_summary;
+
+/* Simulate from st (set by _init) to t_end with the torque law; samples into rec (NULL: none),
+ * the summary into sum.  Returns the status (OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT,
+ * BAD_INPUT: bad options, a failed integration, or rec full). */
+int @P@_run(const @P@_config *cfg, @P@_state *st, const @P@_law *law, double t_end,
+            const @P@_run_options *o, @P@_record *rec, @P@_summary *sum);
+
+/* n runs from rest-or-x0 (x0s: n * NX), one config and law each; summaries only.  Returns the
+ * number of runs whose initial mode could not be chosen (their status says why). */
+int @P@_run_batch(int n, const @P@_config *cfgs, const double *x0s, const @P@_law *laws, double t_end,
+                  const @P@_run_options *o, @P@_summary *sums);
+
+/* The recorded fields of n samples (mode, x, u at each), row k at rows + k * (@PU@_NU + @NF@ + 1):
+ * [u, slip_velocity, normal_load, traction, contact_force, friction, power, kinetic energy]. */
+#define @PU@_NF @NF@
+void @P@_record_fields(long n, const int *modes, const double *x, const double *u, const double *p, double *rows);
+"""
+
+
+def hybrid_files(d: Derivation, hs: HybridSpec, built: dict[str, Built], c_signatures: dict) -> dict[str, str]:
+    spec = d.spec
+    prefix = f"wmrgen_{spec.name}"
+    U = prefix.upper()
+    symbols = [q.symbol for q in spec.parameters]
+    macro = {s: f"{U}_P_{re.sub(r'[^A-Za-z0-9]', '_', s).upper()}" for s in symbols}
+    if len(set(macro.values())) != len(macro):
+        raise ValueError(f"parameter names collide as C macros: {symbols}")
+    param_macros = "\n".join(f"#define {macro[q.symbol]} {k} /* {q.symbol} [{q.unit}] */"
+                             for k, q in enumerate(spec.parameters))
+    h_macros = "\n".join(f"#define {U}_H_{t[0].upper()} {k} /* {t[0]} [{t[3]}]: {t[4]} */"
+                         for k, t in enumerate(THRESHOLDS))
+    mode_enum = "\n".join(f"    {U}_MODE_{m.name.upper()} = {m.index}{',' if k + 1 < len(hs.modes) else ''} "
+                          f"/* {d.modes[m.index].doc} */" for k, m in enumerate(hs.modes))
+    select_calls = 3 + 2 * len(hs.modes)
+    out = {}
+    for prec in (emit_c.DOUBLE, emit_c.FLOAT):
+        base = f"{prefix}_hybrid{prec.suffix}"
+        pre = preamble(spec, f"The hybrid core (contact-mode switching) of the {spec.description}.", prec.name,
+                       "derive/backends/c/templates/hybrid.{c,h}.in" + (", run.c.in" if prec.name == "double" else ""))
+        run = ""
+        if prec.name == "double":
+            layout = record_layout(c_signatures, hs)
+            run = fill((TEMPLATES / "run.c.in").read_text(),
+                       {"P": prefix, "PU": U, "RECORD_DISPATCH": _record_dispatch(prefix, hs, c_signatures),
+                        "POWER_DISPATCH": _power_dispatch(prefix, hs),
+                        "NF": str(sum(n for _, n in layout))}, prec)
+        values = {
+            "PREAMBLE": pre.rstrip("\n"), "GUARD": f"{base.upper()}_H", "DYN_HEADER": f"{prefix}{prec.suffix}.h",
+            "HYBRID_HEADER": f"{base}.h", "P": prefix, "PU": U, "S": prec.suffix, "R": prec.ctype,
+            "MODE_ENUM": mode_enum, "N_MODES": str(len(hs.modes)), "NH": str(len(THRESHOLDS)),
+            "NW": str(len(hs.wheels)), "MAXC": str(max(len(m.crossings) for m in hs.modes)),
+            "NR": str(len(hs.rows)), "ZERO_NR": ", ".join([prec.lit(0.0)] * len(hs.rows)),
+            "H_MACROS": h_macros, "PARAM_MACROS": param_macros, "MODEL_FILE": spec.source_name,
+            "PRECISION": prec.name, "EVENT_TOL": f"{EVENT_TOL[prec.name]:g}",
+            "EVENT_TOL_LIT": prec.lit(EVENT_TOL[prec.name]), "MAX_SUBSTEPS": str(MAX_SUBSTEPS),
+            "MAX_SWITCHES_STEP": str(MAX_SWITCHES_STEP), "SELECT_CALLS": str(select_calls),
+            "STATE_DOC": ", ".join(f"{i}: {n}" for i, n in enumerate(spec.state_labels)),
+            "INPUT_DOC": ", ".join(f"{i}: {n}" for i, n in enumerate(spec.input_labels)),
+            "TABLES": _tables(d, hs, prec), "DISPATCH": _dispatch(prefix, hs, prec),
+            "RUN": run, "RUN_DECLS": fill(RUN_DECLS, {"P": prefix, "PU": U, "NF": str(sum(
+                n for _, n in record_layout(c_signatures, hs)))}, prec) if prec.name == "double" else "",
+        }
+        out[f"c/{base}.h"] = fill((TEMPLATES / "hybrid.h.in").read_text(), values, prec)
+        out[f"c/{base}.c"] = fill((TEMPLATES / "hybrid.c.in").read_text(), values, prec)
+    friction = sorted({w.friction.mu.parameter for w in spec.wheels if w.friction.mu.parameter})
+    pre = preamble(spec, f"Example program for {prefix}_hybrid.h (the paper's Case III).",
+                   "double, or float with -DWMRGEN_EXAMPLE_FLOAT", "derive/backends/c/templates/example.c.in")
+    torques = ", ".join(["3", "5"] + ["0"] * (len(spec.input_labels) - 2)) if len(spec.input_labels) >= 2 else "4"
+    values = {"PREAMBLE": pre.rstrip("\n"), "P": prefix, "PU": U, "MODEL": spec.name,
+              "EXAMPLE_C": f"example_{spec.name}.c", "HYB_C": f"{prefix}_hybrid.c", "DYN_C": f"{prefix}.c",
+              "HYB_F_C": f"{prefix}_hybrid_f.c", "DYN_F_C": f"{prefix}_f.c", "HYB_H": f"{prefix}_hybrid.h",
+              "HYB_F_H": f"{prefix}_hybrid_f.h", "TORQUES": torques,
+              "SET_FRICTION": "\n".join(f"    cfg.p[{macro[s]}] = (real)0.7; /* {s} */" for s in friction)}
+    out[f"c/example_{spec.name}.c"] = fill((TEMPLATES / "example.c.in").read_text(), values, emit_c.DOUBLE)
+    return out

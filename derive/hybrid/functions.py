@@ -1,0 +1,177 @@
+"""The hybrid automaton's functions, generated once and called by every route.
+
+* ``<mode>_crossing(x, u, p, h)``: the dimensionless crossing values of the mode's exit
+  and tip guards (spec.py), positive while the mode holds, and the ground force of every
+  wheel (F_Lo, F_La per wheel: what select needs to seed a wheel that starts to slide);
+* ``select(x, u, p, h, f_prev, prev_mode)``: the mode to continue in at a switching
+  point and the state after the reset, by the rules below.
+
+The selection (the paper's Sec. III made per wheel, with the conditions the paper leaves
+out):
+1. a candidate mode must find the rows it holds (nearly) at rest: |slip| <= hold v_seed;
+2. a wheel that starts to slide -- it rolled in the previous mode (prev_mode; at the
+   start every wheel counts as rolling) and its slip speed is below seed_below v_seed --
+   gets a seed slip v_seed along the ground force that held it just before the switch
+   (f_prev; at the start, the force rolling would need), so the Coulomb direction is
+   defined.  A wheel that slid before is never re-seeded: if it cannot roll when its slip
+   vanishes, select returns the same mode, and the slip passes through zero (the route
+   continues without a switch);
+3. the velocities are reset in the mass metric (velocity_reset: held rows projected to
+   zero slip, seeded rows set; the kinetic energy never grows);
+4. at the reset state every crossing value must be at least tie (friction margins: the
+   stick test -- the rolling forces inside the friction limits; loads positive; the slip
+   speeds of seeded wheels): a guard within tie of zero would end the mode at once, so
+   two wheels reaching their limits together (a straight-line onset) both slide.  The
+   slip speed of a wheel that slid before is exempt: it is passing through zero;
+5. among the candidates that pass, the one holding the most rows; among equals the one
+   with the largest smallest crossing value (dimensionless, so margins and speeds are
+   never compared in their units).  None passing: mode -1 (no consistent mode).
+
+select is a CasADi MX function that calls the other generated functions; the C backend
+emits it as straight-line C calling the generated C of the same functions.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ..backends.casadi_program import program_function
+from ..derivation import Derivation
+from .spec import H_NAMES, HybridSpec, h_index
+
+
+def crossing_functions(d: Derivation, hs: HybridSpec) -> dict[str, ca.Function]:
+    nx, nu, npar = len(d.spec.state_labels), len(d.spec.input_labels), len(d.spec.parameters)
+    nh = len(H_NAMES)
+    out = {}
+    for m in hs.modes:
+        gfun = program_function(d.programs[m.name], f"{m.name}_guards", ["guard", "guard_scale", "traction"])
+        x, u, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", npar), ca.SX.sym("h", nh)
+        g, s, traction = gfun(x, u, p)
+        weight = next(s[c.guard] for c in m.crossings if c.role == "load")
+        vals = []
+        for c in m.crossings:
+            if c.role == "stick_margin":
+                vals.append(g[c.guard] / (s[c.guard] + h[h_index("floor")] * weight))
+            elif c.role == "slip_speed":
+                vals.append((g[c.guard] - h[h_index("v_stick")]) / h[h_index("v_seed")])
+            else:
+                vals.append(g[c.guard] / s[c.guard])
+        c_expr = ca.vertcat(*vals)
+        force = traction[:2 * len(spec_wheels(d))]
+        out[f"{m.name}_crossing"] = ca.Function(f"{m.name}_crossing", [x, u, p, h], [c_expr, force],
+                                                ["x", "u", "p", "h"], ["crossing", "wheel_force"], {"cse": True})
+    return out
+
+
+def first_crossing_function(hs: HybridSpec) -> ca.Function:
+    """first_crossing(c, armed, h) -> (value, index): the smallest armed crossing value of
+    a mode (c padded to the longest mode's count) and which one it is; among values
+    within tie of the smallest, the first in the mode's order (so that two wheels
+    reaching their limits together are reported the same way on every route and in
+    either precision).  index -1 (and value 1e30): none armed."""
+    n = max(len(m.crossings) for m in hs.modes)
+    c, armed, h = ca.SX.sym("c", n), ca.SX.sym("armed", n), ca.SX.sym("h", len(H_NAMES))
+    big = ca.SX(1e30)
+    vals = [ca.if_else(armed[k] > 0.5, c[k], big) for k in range(n)]
+    best = vals[0]
+    for v in vals[1:]:
+        best = ca.fmin(best, v)
+    index = ca.SX(-1)
+    for k in reversed(range(n)):
+        index = ca.if_else(ca.logic_and(armed[k] > 0.5, c[k] <= best + h[h_index("tie")]), k, index)
+    return ca.Function("first_crossing", [c, armed, h], [best, index], ["c", "armed", "h"], ["value", "index"],
+                       {"cse": True})
+
+
+def spec_wheels(d: Derivation):
+    return d.spec.wheels
+
+
+def select_function(d: Derivation, hs: HybridSpec, fns: dict[str, ca.Function]) -> ca.Function:
+    """The mode selection as an MX function over the generated functions (see the module doc)."""
+    spec = d.spec
+    nx, nu, npar = len(spec.state_labels), len(spec.input_labels), len(spec.parameters)
+    nh, nw, nr = len(H_NAMES), len(hs.wheels), len(hs.rows)
+    x, u = ca.MX.sym("x", nx), ca.MX.sym("u", nu)
+    p, h = ca.MX.sym("p", npar), ca.MX.sym("h", nh)
+    f_prev, prev = ca.MX.sym("f_prev", 2 * nw), ca.MX.sym("prev_mode", 1)
+    v_seed, hold, seed_below, tie = (h[h_index(n)] for n in ("v_seed", "hold", "seed_below", "tie"))
+    s = fns["slip_velocities"](x, p)
+    reset = fns["velocity_reset"]
+    # The forces the wheels had before the switch; at the start, those rolling would need.
+    x_all = reset(x, ca.DM.ones(nr), ca.DM.zeros(nr), p)[0]
+    start_forces = fns["noslip_crossing"](x_all, u, p, h)[1]
+    started = prev >= 0
+    F = ca.if_else(started, f_prev, start_forces)
+    # whether each wheel rolled in the previous mode (at the start: all count as rolling)
+    rolled = {}
+    for w in hs.wheels:
+        flag = ca.logic_not(started)
+        for j, pm in enumerate(hs.modes):
+            if w not in [sw for sw, _, _ in pm.sliding]:
+                flag = ca.logic_or(flag, prev == j)
+        rolled[w] = flag
+    row = {name: k for k, name in enumerate(hs.rows)}
+    wheel_index = {w: k for k, w in enumerate(hs.wheels)}
+    axle_wheels: dict[str, list[str]] = {}
+    for w in spec.wheels:
+        axle_wheels.setdefault(w.axle, []).append(w.name)
+
+    candidates = []
+    for m in hs.modes:
+        ok = ca.MX(1)
+        for k in m.held:  # 1: the held rows at rest
+            ok = ca.logic_and(ok, ca.fabs(s[k]) <= hold * v_seed)
+        sel = [ca.MX(1.0) if k in m.held else ca.MX(0.0) for k in range(nr)]
+        tgt = [ca.MX(0.0) for _ in range(nr)]
+        for w, a, lateral in m.sliding:  # 2: the seeds
+            kl, ka, kw = row[f"lon_{w}"], row[f"lat_{a}"], wheel_index[w]
+            F_lo = F[2 * kw]
+            if lateral:
+                new = ca.logic_and(rolled[w], ca.sqrt(s[kl] ** 2 + s[ka] ** 2) < seed_below * v_seed)
+                F_lat = sum(F[2 * wheel_index[o] + 1] for o in axle_wheels[a])
+                F_lon_axle = sum(F[2 * wheel_index[o]] for o in axle_wheels[a])
+                n = ca.sqrt(F_lo ** 2 + F_lat ** 2)
+                n_axle = ca.sqrt(F_lon_axle ** 2 + F_lat ** 2)
+                # slip (delta_dot, zeta_dot) along (F_Lo, -F_La): F_Lo = +mu N delta_dot/|w|, F_La = -mu N zeta_dot/|w|
+                tgt[kl] = ca.if_else(new, v_seed * F_lo / ca.if_else(n > 0, n, 1.0), tgt[kl])
+                sel[kl] = ca.if_else(new, 1.0, sel[kl])
+                tgt[ka] = ca.if_else(new, -v_seed * F_lat / ca.if_else(n_axle > 0, n_axle, 1.0), tgt[ka])
+                sel[ka] = ca.if_else(new, 1.0, sel[ka])
+            else:
+                new = ca.logic_and(rolled[w], ca.fabs(s[kl]) < seed_below * v_seed)
+                tgt[kl] = ca.if_else(new, ca.if_else(F_lo >= 0, v_seed, -v_seed), tgt[kl])
+                sel[kl] = ca.if_else(new, 1.0, sel[kl])
+        sel_v, tgt_v = ca.vertcat(*sel), ca.vertcat(*tgt)
+        c = fns[f"{m.name}_crossing"](reset(x, sel_v, tgt_v, p)[0], u, p, h)[0]  # 3: the reset state
+        score = ca.MX(1e30)
+        for k, cr in enumerate(m.crossings):  # 4: every crossing value clear of zero
+            if cr.role == "slip_speed":
+                # a wheel that slid before keeps sliding through zero slip (not re-seeded):
+                # its slip-speed crossing is below zero here and re-arms once it is > 0
+                clear = ca.logic_or(c[k] >= tie, ca.logic_not(rolled[cr.contact]))
+                ok = ca.logic_and(ok, clear)
+                score = ca.fmin(score, ca.if_else(rolled[cr.contact], c[k], 1e30))
+            else:
+                ok = ca.logic_and(ok, c[k] >= tie)
+                if cr.role != "load":
+                    score = ca.fmin(score, c[k])
+        candidates.append((m, sel_v, tgt_v, ok, score))
+
+    # 5: the most rows held, then the largest score (the order is by rows held)
+    found, best_rank, best_score = ca.MX(0), ca.MX(-1), ca.MX(-1e30)
+    mode, sel_best, tgt_best = ca.MX(-1), ca.MX(ca.DM.zeros(nr)), ca.MX(ca.DM.zeros(nr))
+    for k in hs.order:
+        m, sel_v, tgt_v, ok, score = candidates[k]
+        take = ca.logic_and(ok, ca.logic_or(ca.logic_not(found),
+                                            ca.logic_and(best_rank == m.rank, score > best_score)))
+        mode = ca.if_else(take, float(m.index), mode)
+        sel_best = ca.if_else(take, sel_v, sel_best)
+        tgt_best = ca.if_else(take, tgt_v, tgt_best)
+        best_score = ca.if_else(take, score, best_score)
+        best_rank = ca.if_else(take, float(m.rank), best_rank)
+        found = ca.logic_or(found, take)
+    x_new = reset(x, sel_best, tgt_best, p)[0]
+    return ca.Function("select", [x, u, p, h, f_prev, prev], [mode, x_new, best_score],
+                       ["x", "u", "p", "h", "f_prev", "prev_mode"], ["mode", "x_new", "score"])

@@ -1,0 +1,354 @@
+"""One hybrid automaton on every route (issue 9).
+
+The corpus below runs on the compiled core (adaptive DOP853), on CVODES, on scipy's
+DOP853 and on the fixed-step stepper of the core in double and in float.  All routes
+call the same generated crossing and select functions, so they must give the same mode
+sequence with the same crossing labels; switch times agree to each route's accuracy
+(the adaptive routes to their tolerances, the 1 ms fixed-step stepper to a few steps).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from wmrgen.errors import FallbackWarning, InputError, SwitchLimitWarning, TippingWarning
+from wmrgen.sim import Options, Simulator
+from wmrgen.sim.core import APPROXIMATE, STATUS_MASK, load_stepper
+from wmrgen.torques import Constant, Expression, Sinusoid, Step
+
+pytestmark = pytest.mark.compiler
+
+ADAPTIVE = ("c", "cvodes", "scipy")
+STEP = 1e-3
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    torques: object
+    t_end: float
+    params: dict = field(default_factory=dict)
+    x0: tuple | None = None
+    model: str = "paper"
+    unchecked: bool = False  # parameters beyond the model's own checks (to drive a robot into tipping)
+    step_tol: float = 0.01  # switch-time agreement of the fixed-step stepper [s]
+
+
+def _grazing_amplitude() -> float:
+    """The torque amplitude at which Case II's friction demand just touches its limit."""
+    sim = Simulator("paper")
+    r = sim.run(torques=Sinusoid(1.0), t_end=2 * math.pi, mu=0.3, )
+    dem, lim = r.friction_demand[:, :2], r.friction_limit[:, :2]
+    return 1.0 / float(np.max(dem / lim))
+
+
+A_GRAZE = _grazing_amplitude()
+
+CORPUS = [
+    Scenario("case_I", Sinusoid(4.0), 10.0, {"mu": 0.7}),
+    Scenario("case_II", Sinusoid(4.0), 10.0, {"mu": 0.3}),
+    Scenario("case_III", Constant(3.0, 5.0), 10.0, {"mu": 0.7}),
+    Scenario("stick_slip_cycles", Sinusoid(4.0), 10.0, {"mu": 0.1}),
+    Scenario("equal_torques_onset", Constant(6.0, 6.0), 3.0, {"mu": 0.1}),
+    Scenario("grazing_below", Sinusoid(0.99 * A_GRAZE), 7.0, {"mu": 0.3}),
+    Scenario("grazing_above", Sinusoid(1.02 * A_GRAZE), 7.0, {"mu": 0.3}),
+    Scenario("turn_slip", Constant(3.0, 5.0), 5.0, {"mu": 0.2}),
+    Scenario("one_wheel_spinning", Constant(0.0, 9.0), 3.0, {"mu": 0.3}),
+    Scenario("spinning_start", Constant(3.0, 5.0), 3.0, {"mu": 0.7},
+             x0=(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 15.0, 15.0)),
+    Scenario("torque_steps", Step(1.0, (0.0, 0.0), (8.0, -8.0)), 3.0, {"mu": 0.3}),
+    Scenario("tipping", Constant(-8.0, 8.0), 5.0, {"mu": 1.0, "h": 0.35}, unchecked=True),
+    Scenario("unequal_wheels", Constant(3.0, 5.0), 5.0, {"mu": 0.25}, model="unequal_wheels"),
+]
+IDS = [s.name for s in CORPUS]
+
+_SIMS: dict = {}
+_RUNS: dict = {}
+
+
+def simulator(model: str, route: str) -> Simulator:
+    key = (model, route)
+    if key not in _SIMS:
+        _SIMS[key] = Simulator(model, Options(integrator=route))
+    return _SIMS[key]
+
+
+def params(sim: Simulator, sc: Scenario) -> np.ndarray:
+    if not sc.unchecked:
+        return sim.model.parameters(**sc.params)
+    p = sim.model.parameters()
+    for k, v in sc.params.items():
+        p[sim.model.parameter_names.index(k)] = v
+    return p
+
+
+def adaptive_run(sc: Scenario, route: str):
+    key = (sc.name, route)
+    if key not in _RUNS:
+        sim = simulator(sc.model, route)
+        p = params(sim, sc)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            if sc.unchecked:
+                check, sim.model.check_parameters = sim.model.check_parameters, lambda q: np.asarray(q, float)
+                try:
+                    r = sim.run(x0=sc.x0, torques=sc.torques, t_end=sc.t_end, p=p)
+                finally:
+                    sim.model.check_parameters = check
+            else:
+                r = sim.run(x0=sc.x0, torques=sc.torques, t_end=sc.t_end, p=p)
+        _RUNS[key] = (r, [w.category for w in caught])
+    return _RUNS[key][0]
+
+
+@dataclass
+class StepRun:
+    switches: list  # (t, from, to, reason)
+    status: str
+    t: float
+    x: np.ndarray
+    approximate: int
+
+
+def stepper_run(sc: Scenario, precision: str) -> StepRun:
+    key = (sc.name, precision)
+    if key in _RUNS:
+        return _RUNS[key]
+    sim = simulator(sc.model, "c")
+    stp = load_stepper(sim.model, precision)
+    spec = sim.spec
+    p = params(sim, sc)
+    cfg = stp.config(p)
+    law = sc.torques
+    x0 = np.zeros(len(sim.model.state_labels)) if sc.x0 is None else np.asarray(sc.x0, float)
+    rc, st = stp.init(cfg, x0, law(0.0, x0))
+    assert rc == 0
+    sw, status, approx = [], "completed", 0
+    n = int(round(sc.t_end / STEP))
+    for k in range(n):
+        u = law((k + 0.5) * STEP, x0)  # the torque at the step's midpoint, held over the step
+        rc = stp.step(cfg, st, u, STEP)
+        approx += bool(rc & APPROXIMATE)
+        for q in range(min(st.step_switches, 16)):
+            e = st.switch_log[q]
+            sw.append((float(e.t), spec.names[e.from_], spec.names[e.to], spec.modes[e.from_].crossings[e.crossing].label))
+        code = rc & STATUS_MASK
+        if code == 2:
+            status = "tipped"
+            break
+        assert code in (0, 1), (sc.name, precision, rc, float(st.t))
+    out = StepRun(sw, status, float(st.t), np.array(st.x[:], float), approx)
+    _RUNS[key] = out
+    return out
+
+
+def sequence(switches) -> list[tuple[str, str, str]]:
+    return [(s.from_mode, s.to_mode, s.reason) if hasattr(s, "from_mode") else tuple(s[1:]) for s in switches]
+
+
+def times(switches) -> np.ndarray:
+    return np.array([s.time if hasattr(s, "time") else s[0] for s in switches])
+
+
+# ---- the corpus ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("route", ["cvodes", "scipy"])
+@pytest.mark.parametrize("sc", CORPUS, ids=IDS)
+def test_adaptive_routes_agree(sc, route):
+    ref, other = adaptive_run(sc, "c"), adaptive_run(sc, route)
+    assert sequence(other.switches) == sequence(ref.switches)
+    assert other.status == ref.status
+    if ref.switches:
+        assert np.max(np.abs(times(other.switches) - times(ref.switches))) < 1e-5
+    assert other.t[-1] == pytest.approx(ref.t[-1], abs=1e-5)
+    assert np.allclose(other.x[-1, :3], ref.x[-1, :3], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("sc", CORPUS, ids=IDS)
+def test_fixed_step_stepper_agrees(sc, precision):
+    ref, s = adaptive_run(sc, "c"), stepper_run(sc, precision)
+    assert sequence(s.switches) == sequence(ref.switches), (s.switches, ref.switches)
+    assert s.status == ref.status
+    if ref.switches:
+        assert np.max(np.abs(times(s.switches) - times(ref.switches))) < sc.step_tol
+    tol = 2e-3 if precision == "double" else 5e-3
+    if ref.status == "completed":
+        assert np.allclose(s.x[:3], ref.x[-1, :3], rtol=tol, atol=tol)
+
+
+def test_the_corpus_covers_every_mode_and_kind_of_switch():
+    seen_modes, reasons, statuses = set(), set(), set()
+    for sc in CORPUS:
+        r = adaptive_run(sc, "c")
+        seen_modes |= set(r.mode)
+        statuses.add(r.status)
+        for s in r.switches:
+            reasons.add(next(c.role for c in simulator(sc.model, "c").spec.mode(s.from_mode).crossings
+                             if c.label == s.reason))
+    assert seen_modes == {"noslip", "slip", "slip_r", "slip_l"}
+    assert reasons == {"stick_margin", "slip_speed"}
+    assert statuses == {"completed", "tipped"}
+
+
+# ---- physics at the switches ---------------------------------------------------------------
+
+@pytest.mark.parametrize("sc", CORPUS, ids=IDS)
+def test_no_reset_adds_energy_and_no_switch_to_itself(sc):
+    for route in ADAPTIVE:
+        r = adaptive_run(sc, route)
+        ke = r.kinetic_energy[:, 0]
+        for s in r.switches:
+            assert s.from_mode != s.to_mode
+            before = float(ke[np.nonzero(r.t == s.time)[0][0]])
+            # a seed from rest (less kinetic energy than the seed needs) may add the seed's
+            # energy, 1/2 t^T G^-1 t ~ 1e-9 J; from motion a reset never adds energy
+            from_rest = before < s.energy_jump <= 1e-8
+            assert s.energy_jump <= 1e-12 * max(1.0, float(ke.max())) or from_rest, (route, str(s), s.energy_jump)
+
+
+@pytest.mark.parametrize("sc", [s for s in CORPUS if not s.unchecked], ids=[s.name for s in CORPUS if not s.unchecked])
+def test_power_balance(sc):
+    """Kinetic energy change = work of the torques + work of the ground forces + the
+    reset jumps, along the whole run (the compiled core's work integrals)."""
+    r = adaptive_run(sc, "c")
+    ke = r.kinetic_energy[:, 0]
+    jumps = sum(s.energy_jump for s in r.switches)
+    scale = max(1.0, float(np.abs(r.work).max()))
+    assert abs(ke[-1] - ke[0] - r.work[-1].sum() - jumps) < 1e-5 * scale
+
+
+def test_symmetric_onset_goes_to_slip_directly():
+    """Equal torques: both wheels reach their limits together and slide together, with no
+    one-wheel mode in between, on every route (a step of equal torques from rest starts
+    sliding at once)."""
+    for name in ("case_II", "equal_torques_onset", "stick_slip_cycles"):
+        sc = next(s for s in CORPUS if s.name == name)
+        for route in ADAPTIVE:
+            r = adaptive_run(sc, route)
+            assert not {"slip_r", "slip_l"} & set(r.mode), (name, route)
+            if r.switches:
+                assert (r.switches[0].from_mode, r.switches[0].to_mode) == ("noslip", "slip"), name
+            else:  # no switch: it rolls throughout (Case II, see docs) or slides from the start
+                assert len(set(r.mode)) == 1, name
+        for precision in ("double", "float"):
+            assert not {"slip_r", "slip_l"} & {m for s in stepper_run(sc, precision).switches for m in s[1:3]}
+
+
+def test_tipping_is_reported_on_every_route():
+    sc = next(s for s in CORPUS if s.name == "tipping")
+    ref = adaptive_run(sc, "c")
+    assert ref.status == "tipped" and "N_r" in ref.message and ref.t[-1] < sc.t_end
+    assert TippingWarning in _RUNS[(sc.name, "c")][1]
+    for route in ("cvodes", "scipy"):
+        assert adaptive_run(sc, route).t[-1] == pytest.approx(ref.t[-1], abs=1e-5)
+    for precision in ("double", "float"):
+        s = stepper_run(sc, precision)
+        assert s.status == "tipped" and abs(s.t - ref.t[-1]) < 0.01
+
+
+# ---- the runtime around the core ------------------------------------------------------------
+
+def test_record_fields_in_c_equal_casadi():
+    """The lazily computed fields of a run: the core's C record_fields and the generated
+    CasADi outputs give the same numbers."""
+    sc = next(s for s in CORPUS if s.name == "stick_slip_cycles")
+    r = adaptive_run(sc, "c")
+    from wmrgen.sim.simulator import _fields_casadi, _torques_at
+    from wmrgen.sim import core
+    sim = simulator("paper", "c")
+    modes = np.array([sim.spec.names.index(m) for m in r.mode])
+    U = _torques_at(sc.torques, r.t, r.x)
+    p = sim.model.parameters(**sc.params)
+    a = core.load(sim.model).fields(modes, r.x, U, p)
+    b = _fields_casadi(sim, modes, r.x, U, p)
+    assert np.allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_batch_equals_single_runs():
+    sim = simulator("paper", "c")
+    rng = np.random.default_rng(0)
+    mus = rng.uniform(0.05, 0.3, 12)
+    P = np.array([sim.model.parameters(mu=m) for m in mus])
+    out = sim.run_batch(P, Sinusoid(4.0), 10.0, threads=2)
+    for k, m in enumerate(mus):
+        r = sim.run(torques=Sinusoid(4.0), t_end=10.0, mu=m)
+        assert out["n_switches"][k] == len(r.switches)
+        assert np.allclose(out["x"][k], r.x[-1], rtol=1e-12, atol=1e-12)
+        first = next((s.time for s in r.switches if s.from_mode == "noslip"), -1.0)
+        assert out["first_slip"][k] == pytest.approx(first, abs=1e-12)
+        assert out["work_torque"][k] == pytest.approx(r.work[-1, 0], rel=1e-12, abs=1e-12)
+        tim = r.time_in_mode()
+        for j, name in enumerate(sim.spec.names):
+            assert out["time_in_mode"][k, j] == pytest.approx(tim.get(name, 0.0), abs=1e-9)
+
+
+def test_forced_initial_mode():
+    sim = simulator("paper", "c")
+    r = sim.run(torques=(0.0, 0.0), t_end=0.5, mode="slip")
+    assert r.mode[0] == "slip"
+    for name in r.data.keys():
+        assert np.all(np.isfinite(r.data[name])), name
+    with pytest.raises(InputError, match="unknown mode"):
+        sim.run(torques=(0.0, 0.0), t_end=0.5, mode="skid")
+
+
+def test_state_feedback_law_falls_back_to_cvodes_with_a_notice():
+    sim = Simulator("paper")  # integrator "auto"
+    law = Expression(lambda t, x: (1.0 - 0.5 * x[8], 1.0 - 0.5 * x[8]), "speed feedback")
+    with pytest.warns(FallbackWarning, match="depends on the state"):
+        r = sim.run(torques=law, t_end=1.0)
+    assert r.route == "cvodes"
+    with pytest.raises(InputError, match="time laws only"):
+        simulator("paper", "c").run(torques=law, t_end=1.0)
+    r2 = simulator("paper", "scipy").run(torques=law, t_end=1.0)
+    assert np.allclose(r2.x[-1], r.x[-1], rtol=1e-6, atol=1e-8)
+
+
+def test_options_are_checked():
+    for bad, match in ((dict(integrator="euler"), "integrator"), (dict(rtol=0.0), "rtol"),
+                       (dict(thresholds={"v_stik": 1e-6}), "unknown threshold"),
+                       (dict(thresholds={"v_stick": -1.0}), "v_stick"), (dict(max_switches=-1), "max_switches")):
+        with pytest.raises(InputError, match=match):
+            Simulator("paper", Options(**bad))
+
+
+def test_thresholds_override_by_name_reaches_the_core():
+    """A coarser stick threshold ends a slip episode earlier: the override is used."""
+    sc = next(s for s in CORPUS if s.name == "stick_slip_cycles")
+    fine = adaptive_run(sc, "c")
+    coarse = Simulator("paper", Options(thresholds={"v_stick": 9e-6})).run(
+        torques=sc.torques, t_end=sc.t_end, mu=0.1)
+    stick = [s.time for s in fine.switches if s.to_mode == "noslip"]
+    stick_coarse = [s.time for s in coarse.switches if s.to_mode == "noslip"]
+    assert stick_coarse[0] < stick[0]
+
+
+def test_switch_cap_message_tells_stick_slip_from_chattering():
+    sim = Simulator("paper", Options(max_switches=2))
+    with pytest.warns(SwitchLimitWarning, match="periodic stick-slip"):
+        r = sim.run(torques=Sinusoid(4.0), t_end=10.0, mu=0.1)
+    assert r.status == "switch_limit" and len(r.switches) == 2 and r.t[-1] < 10.0
+
+
+def test_stepper_statuses():
+    sim = simulator("paper", "c")
+    for precision in ("double", "float"):
+        stp = load_stepper(sim.model, precision)
+        cfg = stp.config(sim.model.parameters())
+        rc, st = stp.init(cfg, np.zeros(13), np.array([3.0, 5.0]))
+        assert rc == 0
+        assert stp.step(cfg, st, np.array([3.0, 5.0]), 0.0) & STATUS_MASK == 4  # h <= 0: BAD_INPUT
+        assert stp.step(cfg, st, np.array([math.nan, 5.0]), 1e-3) & STATUS_MASK == 4
+        rc, st = stp.init(cfg, np.full(13, math.inf), np.array([3.0, 5.0]))
+        assert rc == 4
+        # a work bound of one sub-step marks a step that needed more as approximate
+        cfg1 = stp.config(sim.model.parameters(mu=0.2), max_substeps=1)
+        rc, st = stp.init(cfg1, np.zeros(13), np.array([3.0, 5.0]))
+        flags = [stp.step(cfg1, st, np.array([3.0, 5.0]), 1e-2) for _ in range(300)]
+        assert any(f & APPROXIMATE for f in flags)

@@ -1,0 +1,377 @@
+"""The compiled hybrid core of a model, called through ctypes.
+
+generated/<model>/c/ holds the one C core (wmrgen_<model>_hybrid.c: the crossing watch,
+event location, mode selection through the generated select, resets, and the
+adaptive DOP853 run) and the dynamics (wmrgen_<model>.c).  They are compiled together,
+once, into a shared library in a cache folder ($WMRGEN_CACHE, else
+$XDG_CACHE_HOME/wmrgen, else ~/.cache/wmrgen), named by the SHA-256 of the sources and
+flags; the library is written to a temporary file and renamed, so concurrent builds
+never see half a library.  No glue code is written: the structs below mirror the
+generated header, sized from the manifest.
+
+    core = load(model)                          # builds on first use (needs gcc or cc)
+    out = core.run(p, h, law, x0, t_end, opts)  # one run with its samples
+    sums = core.run_batch(P, X0, laws, t_end, opts, threads=2)   # summaries only, in C
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import tempfile
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..cbuild import compile_program, host_compiler
+from ..errors import CBuildError, InputError, SimulationError
+from ..model import Model
+from .spec import HybridSpec, load_spec
+
+FLAGS = ("-O3",)  # portable; -march=native would be faster but unsafe in a shared cache
+SWITCH_LOG = 16
+STATUS = {0: "OK", 1: "SWITCHED", 2: "TIPPED", 3: "NO_MODE", 4: "BAD_INPUT", 5: "SWITCH_LIMIT"}
+STATUS_MASK, APPROXIMATE = 15, 16
+
+d_p = ctypes.POINTER(ctypes.c_double)
+i_p = ctypes.POINTER(ctypes.c_int)
+
+
+def cache_dir() -> Path:
+    env = os.environ.get("WMRGEN_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME")
+    return (Path(base) if base else Path.home() / ".cache") / "wmrgen"
+
+
+class Structs:
+    """ctypes mirrors of the generated structs for one model's sizes."""
+
+    def __init__(self, nx: int, nu: int, np_: int, nh: int, nm: int, nw: int, maxc: int, real=ctypes.c_double):
+        D, I, L, R = ctypes.c_double, ctypes.c_int, ctypes.c_long, real
+
+        class Config(ctypes.Structure):
+            _fields_ = [("p", R * np_), ("h", R * nh), ("gamma", R), ("event_tol", R), ("max_substeps", I),
+                        ("max_switches_per_step", I), ("max_switches", L)]
+
+        class Switch(ctypes.Structure):
+            _fields_ = [("t", R), ("from_", I), ("to", I), ("crossing", I)]
+
+        class State(ctypes.Structure):
+            _fields_ = [("t", R), ("t_lo", R), ("x", R * nx), ("mode", I), ("armed", ctypes.c_ubyte * maxc),
+                        ("steps", L), ("switches", L), ("rhs_evaluations", L), ("substeps", L),
+                        ("step_switches", I), ("switch_log", Switch * SWITCH_LOG), ("last_crossing", I),
+                        ("work_max", I)]
+
+        class Law(ctypes.Structure):
+            _fields_ = [("n_knots", I * nu), ("knot_t", d_p * nu), ("knot_v", d_p * nu), ("amp", D * nu),
+                        ("omega", D * nu), ("phase", D * nu)]
+
+        class RunOptions(ctypes.Structure):
+            _fields_ = [("rtol", D), ("atol", D), ("dt_output", D), ("max_steps", L)]
+
+        class Record(ctypes.Structure):
+            _fields_ = [("capacity", L), ("n", L), ("t", d_p), ("x", d_p), ("work", d_p), ("mode", i_p),
+                        ("sw_capacity", L), ("n_switches", L), ("sw_t", d_p), ("sw_energy", d_p),
+                        ("sw_from", i_p), ("sw_to", i_p), ("sw_crossing", i_p)]
+
+        class Summary(ctypes.Structure):
+            _fields_ = [("status", I), ("mode", I), ("t_end", D), ("x", D * nx), ("time_in_mode", D * nm),
+                        ("n_switches", L), ("first_slip", D), ("switch_t", D * 16), ("peak_use", D * nw),
+                        ("work_torque", D), ("work_friction", D), ("ke_start", D), ("ke_end", D), ("reset_energy", D), ("steps", L),
+                        ("rejected", L), ("rhs_evaluations", L)]
+
+        self.Config, self.Switch, self.State, self.Law = Config, Switch, State, Law
+        self.RunOptions, self.Record, self.Summary = RunOptions, Record, Summary
+
+
+@dataclass
+class Run:
+    """The samples and switches of one run of the core."""
+
+    status: int
+    t: np.ndarray
+    x: np.ndarray
+    mode: np.ndarray
+    work: np.ndarray
+    switches: list  # (t, from, to, crossing, energy_jump)
+    summary: object
+    state: object
+
+
+def _law_struct(S: Structs, profile, keep: list):
+    law = S.Law()
+    for i, w in enumerate(profile):
+        kt = np.ascontiguousarray(w.times, dtype=float)
+        kv = np.ascontiguousarray(w.values, dtype=float)
+        keep += [kt, kv]
+        law.n_knots[i] = len(kt)
+        law.knot_t[i] = kt.ctypes.data_as(d_p)
+        law.knot_v[i] = kv.ctypes.data_as(d_p)
+        law.amp[i], law.omega[i], law.phase[i] = w.amplitude, w.omega, w.phase
+    return law
+
+
+class Core:
+    """The compiled core of one model."""
+
+    def __init__(self, path: Path, model: Model):
+        self.path, self.model = Path(path), model
+        self.spec: HybridSpec = load_spec(model.manifest, str(model.folder / "manifest.json"))
+        man = model.manifest
+        self.prefix = man["c_prefix"]
+        self.nx, self.nu, self.np = len(man["state"]), len(man["input"]), len(model.parameter_names)
+        self.nm, self.nw = len(self.spec.modes), len(self.spec.wheels)
+        self.nh = len(self.spec.threshold_names)
+        self.maxc = max(len(m.crossings) for m in self.spec.modes)
+        self.S = Structs(self.nx, self.nu, self.np, self.nh, self.nm, self.nw, self.maxc)
+        lib = self.lib = ctypes.CDLL(str(self.path))
+        S, P = self.S, self.prefix
+        self._init = getattr(lib, f"{P}_init")
+        self._init.argtypes = [ctypes.POINTER(S.Config), ctypes.POINTER(S.State), d_p, d_p]
+        self._run = getattr(lib, f"{P}_run")
+        self._run.argtypes = [ctypes.POINTER(S.Config), ctypes.POINTER(S.State), ctypes.POINTER(S.Law),
+                              ctypes.c_double, ctypes.POINTER(S.RunOptions), ctypes.POINTER(S.Record),
+                              ctypes.POINTER(S.Summary)]
+        self._batch = getattr(lib, f"{P}_run_batch")
+        self._batch.argtypes = [ctypes.c_int, ctypes.POINTER(S.Config), d_p, ctypes.POINTER(S.Law), ctypes.c_double,
+                                ctypes.POINTER(S.RunOptions), ctypes.POINTER(S.Summary)]
+        self._fields = getattr(lib, f"{P}_record_fields")
+        self._fields.argtypes = [ctypes.c_long, i_p, d_p, d_p, d_p, d_p]
+        self._default = getattr(lib, f"{P}_config_default")
+        self._default.argtypes = [ctypes.POINTER(S.Config)]
+        for f in (self._init, self._run, self._batch):
+            f.restype = ctypes.c_int
+        self._fields.restype = None
+        self._default.restype = None
+        self.nf = int(sum(n for n in self._record_sizes()))
+
+    def _record_sizes(self):
+        sig = self.model.manifest["c_functions"][f"{self.spec.modes[0].name}_outputs"]["outputs"]
+        sizes = {n: r * c for n, r, c in sig}
+        return [sizes[f] for f in self.spec.record_fields]
+
+    def config(self, p, h, gamma: float, event_tol: float, max_switches: int):
+        cfg = self.S.Config()
+        self._default(ctypes.byref(cfg))
+        cfg.p[:] = [float(v) for v in p]
+        cfg.h[:] = [float(v) for v in h]
+        cfg.gamma, cfg.event_tol, cfg.max_switches = float(gamma), float(event_tol), int(max_switches)
+        return cfg
+
+    def run(self, p, h, profile, x0, t_end: float, rtol: float, atol: float, dt_output: float, event_tol: float,
+            gamma: float, max_switches: int, max_steps: int, forced=None, hybrid=None) -> Run:
+        """One run.  forced: (mode index, state) to start from instead of the core's own
+        selection (hybrid: the CasADi crossing functions, to arm that mode's crossings)."""
+        S = self.S
+        cfg = self.config(p, h, gamma, event_tol, max_switches)
+        st = S.State()
+        keep: list = []
+        law = _law_struct(S, profile, keep)
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        u0 = np.array([w(0.0) for w in profile], dtype=float)
+        rc = self._init(ctypes.byref(cfg), ctypes.byref(st), x0.ctypes.data_as(d_p), u0.ctypes.data_as(d_p))
+        if forced is not None:
+            m, xf = forced
+            st.mode = int(m)
+            st.x[:] = [float(v) for v in xf]
+            c, _ = hybrid.crossings(self.spec.modes[m].name, np.asarray(xf, float), u0, p, h)
+            for k in range(self.maxc):
+                st.armed[k] = 1 if k < len(c) and c[k] > 0 else 0
+            rc = 0
+        if rc == 3:
+            raise SimulationError("no contact mode is consistent with the initial state at t = 0 (the generated "
+                                  "select found none)")
+        if rc != 0:
+            raise InputError("the initial state, torques or parameters are not finite")
+        n_grid = int(np.ceil(t_end / dt_output - 1e-9)) + 1
+        cap = n_grid + 2 * (max_switches if max_switches > 0 else 1000) + 8
+        swcap = max_switches if max_switches > 0 else 1000
+        t = np.empty(cap)
+        x = np.empty((cap, self.nx))
+        work = np.empty((cap, 2))
+        mode = np.empty(cap, dtype=np.intc)
+        sw_t, sw_e = np.empty(swcap), np.empty(swcap)
+        sw_f, sw_to, sw_c = (np.empty(swcap, dtype=np.intc) for _ in range(3))
+        rec = S.Record(cap, 0, t.ctypes.data_as(d_p), x.ctypes.data_as(d_p), work.ctypes.data_as(d_p),
+                       mode.ctypes.data_as(i_p), swcap, 0, sw_t.ctypes.data_as(d_p), sw_e.ctypes.data_as(d_p),
+                       sw_f.ctypes.data_as(i_p), sw_to.ctypes.data_as(i_p), sw_c.ctypes.data_as(i_p))
+        opts = S.RunOptions(float(rtol), float(atol), float(dt_output), int(max_steps))
+        summ = S.Summary()
+        rc = self._run(ctypes.byref(cfg), ctypes.byref(st), ctypes.byref(law), float(t_end), ctypes.byref(opts),
+                       ctypes.byref(rec), ctypes.byref(summ))
+        n, ns = rec.n, rec.n_switches
+        switches = [(float(sw_t[k]), int(sw_f[k]), int(sw_to[k]), int(sw_c[k]), float(sw_e[k])) for k in range(ns)]
+        return Run(rc, t[:n].copy(), x[:n].copy(), mode[:n].copy(), work[:n].copy(), switches, summ, st)
+
+    def fields(self, modes: np.ndarray, x: np.ndarray, u: np.ndarray, p) -> np.ndarray:
+        """The recorded fields of samples: rows [u, slip_velocity, normal_load, traction,
+        contact_force, friction, power, kinetic energy]."""
+        n = len(modes)
+        modes = np.ascontiguousarray(modes, dtype=np.intc)
+        x = np.ascontiguousarray(x, dtype=float)
+        u = np.ascontiguousarray(u, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        rows = np.empty((n, self.nu + self.nf + 1))
+        self._fields(n, modes.ctypes.data_as(i_p), x.ctypes.data_as(d_p), u.ctypes.data_as(d_p),
+                     p.ctypes.data_as(d_p), rows.ctypes.data_as(d_p))
+        return rows
+
+    def run_batch(self, P: np.ndarray, X0: np.ndarray, profiles: list, t_end: float, h, rtol: float, atol: float,
+                  dt_output: float, event_tol: float, gamma: float, max_switches: int, max_steps: int,
+                  threads: int = 1):
+        """Summaries of len(P) runs, computed in C; threads split the runs (ctypes releases
+        the GIL during the call, so the threads run in parallel)."""
+        S = self.S
+        n = len(P)
+        if len(X0) != n or len(profiles) != n:
+            raise InputError(f"batch: {n} parameter rows but {len(X0)} initial states and {len(profiles)} laws")
+        cfgs = (S.Config * n)()
+        for k in range(n):
+            cfgs[k] = self.config(P[k], h, gamma, event_tol, max_switches)
+        keep: list = []
+        laws = (S.Law * n)()
+        for k in range(n):
+            laws[k] = _law_struct(S, profiles[k], keep)
+        X0 = np.ascontiguousarray(X0, dtype=float)
+        sums = (S.Summary * n)()
+        opts = S.RunOptions(float(rtol), float(atol), float(dt_output), int(max_steps))
+        threads = max(1, min(int(threads), n))
+        bounds = np.linspace(0, n, threads + 1).astype(int)
+        size_c, size_l, size_s = ctypes.sizeof(S.Config), ctypes.sizeof(S.Law), ctypes.sizeof(S.Summary)
+
+        def work(a: int, b: int) -> None:
+            if b <= a:
+                return
+            self._batch(b - a, ctypes.cast(ctypes.addressof(cfgs) + a * size_c, ctypes.POINTER(S.Config)),
+                        ctypes.cast(X0.ctypes.data + a * self.nx * 8, d_p),
+                        ctypes.cast(ctypes.addressof(laws) + a * size_l, ctypes.POINTER(S.Law)), float(t_end),
+                        ctypes.byref(opts), ctypes.cast(ctypes.addressof(sums) + a * size_s,
+                                                        ctypes.POINTER(S.Summary)))
+        if threads == 1:
+            work(0, n)
+        else:
+            ts = [threading.Thread(target=work, args=(int(bounds[k]), int(bounds[k + 1]))) for k in range(threads)]
+            for th in ts:
+                th.start()
+            for th in ts:
+                th.join()
+        return sums
+
+
+class Stepper:
+    """The fixed-step stepper of the core (the embedded API: _init, then _step with the
+    torques held over each step), in double or float, called through ctypes."""
+
+    def __init__(self, path: Path, model: Model, precision: str = "double"):
+        self.model, self.precision = model, precision
+        self.spec: HybridSpec = load_spec(model.manifest, str(model.folder / "manifest.json"))
+        man = model.manifest
+        self.real = ctypes.c_float if precision == "float" else ctypes.c_double
+        self.dtype = np.float32 if precision == "float" else np.float64
+        self.nx, self.nu, self.np = len(man["state"]), len(man["input"]), len(model.parameter_names)
+        maxc = max(len(m.crossings) for m in self.spec.modes)
+        self.S = Structs(self.nx, self.nu, self.np, len(self.spec.threshold_names), len(self.spec.modes),
+                         len(self.spec.wheels), maxc, self.real)
+        lib = self.lib = ctypes.CDLL(str(path))
+        sfx = "_f" if precision == "float" else ""
+        P, S, r_p = man["c_prefix"], self.S, ctypes.POINTER(self.real)
+        self._default = getattr(lib, f"{P}_config_default{sfx}")
+        self._default.argtypes, self._default.restype = [ctypes.POINTER(S.Config)], None
+        self._init = getattr(lib, f"{P}_init{sfx}")
+        self._init.argtypes, self._init.restype = [ctypes.POINTER(S.Config), ctypes.POINTER(S.State), r_p, r_p], \
+            ctypes.c_int
+        self._step = getattr(lib, f"{P}_step{sfx}")
+        self._step.argtypes, self._step.restype = [ctypes.POINTER(S.Config), ctypes.POINTER(S.State), r_p,
+                                                   self.real], ctypes.c_int
+        self._r_p = r_p
+
+    def config(self, p, h=None, **fields):
+        cfg = self.S.Config()
+        self._default(ctypes.byref(cfg))
+        cfg.p[:] = [float(v) for v in p]
+        if h is not None:
+            cfg.h[:] = [float(v) for v in h]
+        for k, v in fields.items():
+            setattr(cfg, k, v)
+        return cfg
+
+    def init(self, cfg, x0, u0):
+        st = self.S.State()
+        x0 = np.ascontiguousarray(x0, dtype=self.dtype)
+        u0 = np.ascontiguousarray(u0, dtype=self.dtype)
+        rc = self._init(ctypes.byref(cfg), ctypes.byref(st), x0.ctypes.data_as(self._r_p), u0.ctypes.data_as(self._r_p))
+        return rc, st
+
+    def step(self, cfg, st, u, h: float) -> int:
+        u = np.ascontiguousarray(u, dtype=self.dtype)
+        return int(self._step(ctypes.byref(cfg), ctypes.byref(st), u.ctypes.data_as(self._r_p), float(h)))
+
+
+def sources(model: Model, precision: str = "double") -> list[Path]:
+    prefix = model.manifest["c_prefix"]
+    folder = model.folder / "c"
+    sfx = "_f" if precision == "float" else ""
+    return [folder / f"{prefix}_hybrid{sfx}.c", folder / f"{prefix}{sfx}.c"]
+
+
+def build(model: Model, flags=FLAGS, precision: str = "double") -> Path:
+    """Compile the model's core and dynamics into the cache (once); its path."""
+    srcs = sources(model, precision)
+    headers = [s.with_suffix(".h") for s in srcs]
+    for s in srcs + headers:
+        if not s.exists():
+            raise CBuildError(f"{s} is missing; run `wmrgen derive`")
+    h = hashlib.sha256()
+    for s in srcs + headers:
+        h.update(s.read_bytes())
+    h.update(repr(tuple(flags)).encode())
+    folder = cache_dir()
+    sfx = "_f" if precision == "float" else ""
+    lib = folder / f"libwmcore_{model.manifest['c_prefix']}{sfx}-{h.hexdigest()[:20]}.so"
+    if lib.exists():
+        return lib
+    host_compiler()  # a clear CBuildError without a compiler
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        out = Path(tmp) / lib.name
+        compile_program(srcs, out, flags=flags, shared=True)
+        os.replace(out, lib)
+    return lib
+
+
+_LOADED: dict = {}
+_LOCK = threading.Lock()
+
+
+def load(model: Model) -> Core:
+    """The compiled core of a model (built on first use, loaded once per process)."""
+    with _LOCK:
+        path = build(model)
+        key = str(path)
+        if key not in _LOADED:
+            _LOADED[key] = Core(path, model)
+        return _LOADED[key]
+
+
+def load_stepper(model: Model, precision: str = "double") -> Stepper:
+    """The fixed-step stepper of a model in double or float (built on first use)."""
+    with _LOCK:
+        path = build(model, precision=precision)
+        key = (str(path), precision)
+        if key not in _LOADED:
+            _LOADED[key] = Stepper(path, model, precision)
+        return _LOADED[key]
+
+
+def available() -> bool:
+    """Whether a host C compiler exists (the compiled route's one requirement)."""
+    try:
+        host_compiler()
+        return True
+    except CBuildError:
+        return False

@@ -1,0 +1,123 @@
+"""The CVODES route (no compiler needed; any torque law, also state feedback).
+
+CVODES integrates each mode over a scaled time tau in [0, 1] (t = t0 + tau H, with t0
+and H run-time parameters), so one integrator per mode and output count serves every
+interval.  A chunk of output-grid intervals is one integrator call; the chunks grow
+(x4, to ``CvodesSettings.max_chunk`` intervals) while no event happens, since every
+call restarts CVODES's step-size history.  The work integrals are quadratures outside
+the error test (in rolling modes the ground-force power is rounding noise that would
+otherwise reject steps).  A state inside an interval (to locate a crossing) is a short
+integrator call from the interval's start.  Sliding modes take short chunks: CVODES
+stalls where a slip passes zero (the Coulomb law switches direction there), and a
+failed call is retried on half the interval down to ``event_tol``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import casadi as ca
+import numpy as np
+
+from ..errors import SimulationError
+from ..model import Model
+from ..torques import TorqueLaw
+from .loop import Piece
+from .ode import rhs_expressions
+from .options import Options
+from .spec import HybridSpec
+
+SLIDING_CHUNK = 20  # output intervals per call at most in a mode with a sliding wheel
+
+
+class CvodesRoute:
+    def __init__(self, model: Model, spec: HybridSpec, law: TorqueLaw, options: Options, p):
+        self.model, self.spec, self.law, self.o = model, spec, law, options
+        self.p = np.asarray(p, float)
+        self.nx = len(model.state_labels)
+        self._integrators: dict = {}
+        self.quiet = 0
+        self.calls = 0
+
+    def _integrator(self, mode: int, n_out: int, max_steps: int) -> ca.Function:
+        key = (mode, n_out, max_steps)
+        f = self._integrators.get(key)
+        if f is None:
+            m = self.model
+            npar = len(m.parameter_names)
+            tau, x = ca.SX.sym("tau"), ca.SX.sym("x", self.nx)
+            pp = ca.SX.sym("pp", npar + 2)
+            p, t0, H = pp[:npar], pp[npar], pp[npar + 1]
+            xdot, power = rhs_expressions(m, self.spec.modes[mode], self.law, self.o.gamma, t0 + tau * H, x, p)
+            opts = {"abstol": self.o.atol, "reltol": self.o.rtol, "max_num_steps": max_steps,
+                    "linear_multistep_method": "adams", "nonlinear_solver_iteration": "newton",
+                    "quad_err_con": False, "print_stats": False, "show_eval_warnings": False,
+                    "disable_internal_warnings": True}
+            grid = [k / n_out for k in range(1, n_out + 1)]
+            f = ca.integrator(f"cvodes_{self.spec.modes[mode].name}", "cvodes",
+                              {"x": x, "p": pp, "t": tau, "ode": H * xdot, "quad": H * power}, 0.0, grid, opts)
+            self._integrators[key] = f
+        return f
+
+    def integrate(self, mode: int, t0: float, y0: np.ndarray, H: float, n_out: int, max_steps: int = 3000):
+        """y at t0 + H k / n_out, k = 1..n_out, shape (n_out, nx + 2); None if CVODES fails."""
+        self.calls += 1
+        try:
+            r = self._integrator(mode, n_out, max_steps)(x0=y0[:self.nx], p=np.r_[self.p, t0, H])
+        except RuntimeError:
+            return None
+        Y = np.vstack([np.array(r["xf"]), np.array(r["qf"]) + np.reshape(y0[self.nx:], (2, 1))]).T
+        return Y if np.all(np.isfinite(Y)) else None
+
+    def _call(self, mode: int, t: float, y: np.ndarray, H: float, n: int):
+        """integrate, and on failure retry one interval of half the length, down to event_tol."""
+        Y = self.integrate(mode, t, y, H, n)
+        if Y is not None:
+            return H, Y
+        H0 = H
+        H = H / n
+        while H > self.o.event_tol:
+            H *= 0.5
+            Y = self.integrate(mode, t, y, H, 1, max_steps=400)
+            if Y is not None:
+                return H, Y
+        # a torque law that turns non-finite is the likeliest cause: say so (law() raises)
+        for tq in np.linspace(t, t + H0, 201):
+            self.law(float(tq), y[:self.nx])
+        raise SimulationError(f"CVODES cannot integrate mode {self.spec.modes[mode].name} past t = {t:.9g} s "
+                              f"(no crossing reached zero there)")
+
+    def _piece(self, mode: int, ta: float, ya: np.ndarray, tb: float, yb: np.ndarray) -> Piece:
+        def at(tq: float) -> np.ndarray:
+            if tq >= tb:
+                return yb
+            if tq <= ta:
+                return ya
+            _, r = self._call(mode, ta, ya, tq - ta, 1)
+            return r[0]
+        return Piece(ta, ya, tb, yb, at)
+
+    def pieces(self, mode: int, t: float, y: np.ndarray, t_stop: float) -> Iterator[Piece]:
+        dt, o = self.o.dt_output, self.o
+        quiet = 0  # chunks without an event since this mode was entered
+        while t < t_stop:
+            # first to the next grid time (or t_stop), then whole grid intervals in one call
+            k = np.floor(t / dt + 1e-9) + 1
+            t_grid = k * dt
+            if t_grid - t < 1e-9 * dt:
+                t_grid += dt
+            first = min(t_grid, t_stop)
+            H, Y = self._call(mode, t, y, first - t, 1)
+            yield self._piece(mode, t, y, t + H, Y[0])
+            t, y = t + H, Y[0]
+            n = min(o.cvodes.max_chunk, o.cvodes.chunk * 4 ** min(quiet, 8))
+            if self.spec.modes[mode].sliding:
+                n = min(n, SLIDING_CHUNK)
+            m = min(n, int(np.floor((t_stop - t) / dt + 1e-9)))
+            if m >= 1:
+                H, Y = self._call(mode, t, y, m * dt, m)
+                ends = t + H * np.arange(1, len(Y) + 1) / len(Y) if len(Y) == m else [t + H]
+                for te, ye in zip(ends, Y):
+                    yield self._piece(mode, t, y, float(te), ye)
+                    t, y = float(te), ye
+            quiet += 1

@@ -1,0 +1,100 @@
+"""What the Python routes (CVODES, scipy) share: the generated functions they call and
+the protocol at an event, the same as the C core's (derive/backends/c/templates/hybrid.c.in):
+
+* a crossing value triggers when it goes from > 0 to <= 0; a value that is <= 0 when a
+  mode is entered is armed only once it has been > 0;
+* at a trigger: a load crossing ends the run (the robot tips); otherwise the generated
+  ``select`` chooses the mode and the reset state -- the same mode means no switch, and
+  the crossing is disarmed until it is > 0 again.
+
+No switching rule is here: the rules are in ``select`` and the crossing functions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model import Model
+from .spec import LOAD, SLIP_SPEED, HybridSpec
+
+
+@dataclass
+class Hybrid:
+    """The generated functions of a model the Python routes call, as CasADi functions."""
+
+    model: Model
+    spec: HybridSpec
+
+    def __post_init__(self) -> None:
+        m = self.model
+        self.select = m.function("select")
+        self.crossing = {mode.name: m.function(f"{mode.name}_crossing") for mode in self.spec.modes}
+        self.rhs_power = {mode.name: m.function(f"{mode.name}_rhs_power") for mode in self.spec.modes}
+        self.reset = m.function("velocity_reset")
+        self.slip = m.function("slip_velocities")
+        self.energy = m.function("energy")
+        self.first = m.function("first_crossing")
+        self.maxc = self.first.size1_in(0)
+        nr = len(self.spec.rows)
+        self.held = {mode.name: np.array([1.0 if k in mode.held else 0.0 for k in range(nr)])
+                     for mode in self.spec.modes}
+
+    def crossings(self, mode: str, x, u, p, h) -> tuple[np.ndarray, np.ndarray]:
+        c, f = self.crossing[mode](x, u, p, h)
+        return np.array(c).ravel(), np.array(f).ravel()
+
+    def first_crossing(self, c: np.ndarray, armed: np.ndarray, h) -> tuple[float, int]:
+        """The smallest armed crossing value and its index (-1: none armed), by the
+        generated first_crossing (its tie rule)."""
+        n = len(c)
+        cc = np.full(self.maxc, 1e30)
+        aa = np.zeros(self.maxc)
+        cc[:n], aa[:n] = c, armed
+        v, k = self.first(cc, aa, h)
+        return float(v), int(float(k))
+
+    def choose(self, x, u, p, h, f_prev, prev: int) -> tuple[int, np.ndarray]:
+        mode, x_new, _ = self.select(x, u, p, h, f_prev, float(prev))
+        return int(float(mode)), np.array(x_new).ravel()
+
+    def slips(self, x, p) -> np.ndarray:
+        return np.array(self.slip(x, p)).ravel()
+
+    def kinetic(self, x, p) -> float:
+        return float(self.energy(x, p))
+
+
+def passage_value(spec: HybridSpec, mode: str, s0: np.ndarray, s1: np.ndarray, h: list[float]) -> float:
+    """The C core's passage(): the closest approach to zero of the chord between two slip
+    vectors of each sliding wheel, as a crossing value; +inf if none comes near."""
+    rows = {r: k for k, r in enumerate(spec.rows)}
+    m = spec.mode(mode)
+    v_stick, v_seed = h[spec.threshold_names.index("v_stick")], h[spec.threshold_names.index("v_seed")]
+    best = np.inf
+    for w, lat in zip(m.sliding, m.lateral):
+        kl = rows[f"lon_{w}"]
+        ka = rows[lat] if lat else None
+        a = np.array([s0[kl], s0[ka] if ka is not None else 0.0])
+        d = np.array([s1[kl], s1[ka] if ka is not None else 0.0]) - a
+        dd = float(d @ d)
+        if not dd > 0:
+            continue
+        tau = -float(a @ d) / dd
+        if not 0 < tau < 1:
+            continue
+        best = min(best, (float(np.hypot(*(a + tau * d))) - v_stick) / v_seed)
+    return best
+
+
+def slip_crossing_index(spec: HybridSpec, mode: str, armed: np.ndarray) -> int:
+    """The first armed slip-speed crossing of a mode (for a slip passing zero), -1 if none."""
+    for k, cr in enumerate(spec.mode(mode).crossings):
+        if cr.role == SLIP_SPEED and armed[k]:
+            return k
+    return -1
+
+
+def is_load(spec: HybridSpec, mode: str, k: int) -> bool:
+    return spec.mode(mode).crossings[k].role == LOAD

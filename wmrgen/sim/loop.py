@@ -1,0 +1,225 @@
+"""The event loop of the Python routes (CVODES, scipy): the C core's protocol, in Python.
+
+A route supplies *pieces* of the trajectory in the current mode (a piece is an
+integrator step or an output-grid interval, with a way to evaluate the state inside
+it); this loop watches the crossings on them, locates the first one that reaches zero,
+and asks the generated ``select`` what happens there (events.py).  The protocol is
+that of derive/backends/c/templates/run.c.in:
+
+* the crossings are checked at each piece's end and at the output-grid samples inside
+  it, with the chord test of a slip passing zero (``passage_value``);
+* a crossing is located by the Illinois method to ``event_tol``;
+* a jump of the torque law ends the integration there and the crossings are checked
+  with the new torques at once.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time as _time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import SimulationError
+from .events import Hybrid, is_load, passage_value, slip_crossing_index
+
+OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT = "ok", "switched", "tipped", "no_mode", "switch_limit"
+
+
+@dataclass
+class Piece:
+    """A stretch [t0, t1] of the trajectory in one mode; at(t) is the state y (x and the
+    two work integrals) at t in [t0, t1]."""
+
+    t0: float
+    y0: np.ndarray
+    t1: float
+    y1: np.ndarray
+    at: Callable[[float], np.ndarray]
+
+
+@dataclass
+class Raw:
+    """What a route returns: samples, switches and how the run ended."""
+
+    t: list = field(default_factory=list)
+    y: list = field(default_factory=list)
+    mode: list = field(default_factory=list)
+    switches: list = field(default_factory=list)  # (t, from, to, crossing index, energy jump)
+    status: str = OK
+    crossing: int = -1  # the crossing of the last event (the tip's load guard)
+    stats: dict = field(default_factory=dict)
+
+
+class Loop:
+    """One run of a Python route.  pieces(mode, t, y, t_stop) yields the pieces of the
+    integration in a mode from (t, y) towards t_stop; u(t, x) is the torque law."""
+
+    def __init__(self, hy: Hybrid, p, h, u: Callable[[float, np.ndarray], np.ndarray],
+                 pieces: Callable[[int, float, np.ndarray, float], Iterator[Piece]], jumps: list[float],
+                 dt_output: float, event_tol: float, max_switches: int, progress: bool = False):
+        self.hy, self.spec = hy, hy.spec
+        self.p, self.h = np.asarray(p, float), list(h)
+        self.u, self.pieces, self.jumps = u, pieces, sorted(jumps)
+        self.dt, self.tol, self.max_switches, self.progress = dt_output, event_tol, max_switches, progress
+        self.nx = len(hy.model.state_labels)
+        self.evaluations = 0
+
+    # ---- the protocol at one point --------------------------------------------------
+    def _watch(self, mode: int, t: float, y: np.ndarray, armed: np.ndarray, s0: np.ndarray | None):
+        """(smallest armed crossing value incl. the slip passage from s0, its index,
+        crossing values, wheel forces)."""
+        name = self.spec.modes[mode].name
+        x = y[:self.nx]
+        c, f = self.hy.crossings(name, x, self.u(t, x), self.p, self.h)
+        self.evaluations += 1
+        v, k = self.hy.first_crossing(c, armed, self.h)
+        if s0 is not None:
+            pv = passage_value(self.spec, name, s0, self.hy.slips(x, self.p), self.h)
+            if pv < v:
+                j = slip_crossing_index(self.spec, name, armed)
+                if j >= 0:
+                    v, k = pv, j
+        return v, k, c, f
+
+    def _locate(self, mode, piece: Piece, armed, s0, lo: float, fa: float, hi: float, fb: float, k: int):
+        """Illinois on [lo, hi] with value(lo) > 0 >= value(hi): the end of the final bracket,
+        the state there and the crossing."""
+        y_ev = piece.at(hi)
+        side = 0
+        for _ in range(200):
+            if hi - lo <= self.tol:
+                break
+            if fa > 0 > fb and math.isfinite(fb):
+                tm = (lo * fb - hi * fa) / (fb - fa)
+                tm = min(max(tm, lo + 0.01 * (hi - lo)), hi - 0.01 * (hi - lo))
+            else:
+                tm = 0.5 * (lo + hi)
+            ym = piece.at(tm)
+            fm, km, _, _ = self._watch(mode, tm, ym, armed, s0)
+            if fm <= 0 and km >= 0:
+                hi, fb, k, y_ev = tm, fm, km, ym
+                if side == -1:
+                    fa *= 0.5
+                side = -1
+            else:
+                lo, fa = tm, fm
+                if side == 1:
+                    fb *= 0.5
+                side = 1
+        return hi, y_ev, k
+
+    def _event(self, st: dict, t: float, y: np.ndarray, k: int, raw: Raw) -> str:
+        """An armed crossing k of st["mode"] reached zero at (t, y): tip, switch or carry on."""
+        mode = st["mode"]
+        name = self.spec.modes[mode].name
+        raw.crossing = k
+        if is_load(self.spec, name, k):
+            return TIPPED
+        x = y[:self.nx]
+        u = self.u(t, x)
+        _, force = self.hy.crossings(name, x, u, self.p, self.h)
+        m_new, x_new = self.hy.choose(x, u, self.p, self.h, force, mode)
+        if not (0 <= m_new < len(self.spec.modes)) or not np.all(np.isfinite(x_new)):
+            return NO_MODE
+        if m_new == mode:
+            st["armed"][k] = False  # the slip passes zero; re-armed once the crossing is > 0 again
+            return OK
+        if self.max_switches > 0 and len(raw.switches) >= self.max_switches:
+            return SWITCH_LIMIT
+        jump = self.hy.kinetic(x_new, self.p) - self.hy.kinetic(x, self.p)
+        raw.switches.append((t, mode, m_new, k, jump))
+        self.enter(st, m_new, t, np.r_[x_new, y[self.nx:]])
+        return SWITCHED
+
+    def enter(self, st: dict, mode: int, t: float, y: np.ndarray) -> None:
+        """Enter a mode at (t, y): its crossings are armed where > 0."""
+        name = self.spec.modes[mode].name
+        c, _ = self.hy.crossings(name, y[:self.nx], self.u(t, y[:self.nx]), self.p, self.h)
+        st.update(mode=mode, y=np.array(y, float), armed=c > 0)
+
+    # ---- the run --------------------------------------------------------------------
+    def run(self, mode: int, y0: np.ndarray, t_end: float) -> Raw:
+        raw = Raw()
+        st: dict = {}
+        self.enter(st, mode, 0.0, y0)
+        t = 0.0
+        raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(st["mode"])
+        k_grid = 1
+        started = last = _time.perf_counter()
+        while t < t_end and raw.status == OK:
+            jump = next((j for j in self.jumps if j > t), math.inf)
+            t_stop = min(t_end, jump)
+            mode = st["mode"]
+            v_start, _, _, _ = self._watch(mode, t, st["y"], st["armed"], None)
+            event = None
+            for piece in self.pieces(mode, t, st["y"], t_stop):
+                s0 = self.hy.slips(piece.y0[:self.nx], self.p)
+                t_check, v_check = piece.t0, v_start
+                while True:
+                    t_grid = k_grid * self.dt
+                    on_grid = t_grid < piece.t1 - 1e-12 * max(1.0, abs(piece.t1))
+                    tp = t_grid if on_grid else piece.t1
+                    yp = piece.at(tp) if on_grid else piece.y1
+                    v, k, c, _ = self._watch(mode, tp, yp, st["armed"], s0)
+                    if v <= 0 and k >= 0:
+                        if not v_check > 0:  # already at zero at the start: the event is there
+                            event = (t_check, piece.at(t_check), k)
+                        else:
+                            event = (*self._locate(mode, piece, st["armed"], s0, t_check, v_check, tp, v, k),)
+                        break
+                    if on_grid:
+                        raw.t.append(tp), raw.y.append(yp.copy()), raw.mode.append(mode)
+                        k_grid += 1
+                        t_check, v_check = tp, v
+                        continue
+                    break
+                if event is not None:
+                    break
+                t, st["y"] = piece.t1, piece.y1.copy()
+                st["armed"] |= c > 0
+                v_start = self.hy.first_crossing(c, st["armed"], self.h)[0]
+                if abs(t - k_grid * self.dt) <= 1e-12 * max(1.0, abs(t)) or t >= t_end:
+                    raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(mode)
+                    if abs(t - k_grid * self.dt) <= 1e-12 * max(1.0, abs(t)):
+                        k_grid += 1
+                if self.progress and _time.perf_counter() - last > 0.5:
+                    last = _time.perf_counter()
+                    print(f"\r  t = {t:8.3f} / {t_end:g} s, mode {self.spec.modes[mode].name:8s}, "
+                          f"{len(raw.switches)} switches", end="", file=sys.stderr, flush=True)
+            if event is not None:
+                t_ev, y_ev, k = event
+                raw.t.append(t_ev), raw.y.append(y_ev.copy()), raw.mode.append(mode)
+                r = self._event(st, t_ev, y_ev, k, raw)
+                t = t_ev
+                if r == SWITCHED:
+                    raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(st["mode"])
+                elif r == OK:
+                    st["y"] = y_ev.copy()
+                else:
+                    st["y"] = y_ev.copy()
+                    raw.status = r
+                continue
+            if t < t_end and t == jump:
+                # a jump of the torques: the crossings with the new torques, at once
+                v, k, _, _ = self._watch(mode, t, st["y"], st["armed"], None)
+                if v <= 0 and k >= 0:
+                    y_before = st["y"].copy()
+                    r = self._event(st, t, y_before, k, raw)
+                    if r == SWITCHED:
+                        raw.t.append(t), raw.y.append(y_before), raw.mode.append(mode)
+                        raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(st["mode"])
+                    elif r != OK:
+                        raw.status = r
+            elif t < t_end and not (t > raw.t[-1] or t == raw.t[-1]):
+                raise SimulationError(f"the integration stopped at t = {t:.9g} s before t_end = {t_end:g} s")
+        if self.progress:
+            print(f"\r  t = {t:8.3f} / {t_end:g} s done in {_time.perf_counter() - started:.2f} s, "
+                  f"{len(raw.switches)} switches" + " " * 10, file=sys.stderr)
+        if raw.t[-1] < t:
+            raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(st["mode"])
+        raw.stats["crossing_evaluations"] = self.evaluations
+        return raw

@@ -1,0 +1,76 @@
+"""Options of a simulation: what every route shares, and each route's own."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..errors import InputError
+from ..validate import scalar
+
+ROUTES = ("auto", "c", "cvodes", "scipy")
+
+
+@dataclass(frozen=True)
+class CvodesSettings:
+    """The CVODES route (a cross-check; no compiler needed)."""
+
+    chunk: int = 100        # output points of the first integrator call after an event
+    max_chunk: int = 1000   # ... growing to this many while nothing happens
+    max_steps: int = 100000  # steps per integrator call (a chunk), at most
+
+
+@dataclass(frozen=True)
+class ScipySettings:
+    """The scipy route (solve_ivp with terminal events; a cross-check)."""
+
+    method: str = "DOP853"
+
+
+@dataclass(frozen=True)
+class Options:
+    """rtol, atol: the integrators' error test; dt_output: the output grid [s] (the
+    crossings are watched on it too); event_tol: a switch is located to this width [s];
+    max_switches: a run stops after this many switches (0: no limit); gamma: the
+    drift-correction rate [1/s]; thresholds: overrides of the hybrid spec's thresholds by
+    name (e.g. {"v_stick": 1e-7}); integrator: the route, "auto" (the compiled core
+    where a C compiler exists and the torque law is a time law, else CVODES, with a
+    one-line notice), "c", "cvodes" or "scipy"; progress: report to stderr."""
+
+    rtol: float = 1e-8
+    atol: float = 1e-12
+    dt_output: float = 0.01
+    event_tol: float = 1e-10
+    max_switches: int = 200
+    gamma: float = 50.0
+    thresholds: dict = field(default_factory=dict)
+    integrator: str = "auto"
+    progress: bool = False
+    cvodes: CvodesSettings = field(default_factory=CvodesSettings)
+    scipy: ScipySettings = field(default_factory=ScipySettings)
+    max_steps: int = 10_000_000  # accepted + rejected steps of the compiled core per run
+
+    def checked(self, threshold_names=()) -> "Options":
+        for name in ("rtol", "atol", "dt_output", "event_tol"):
+            scalar(getattr(self, name), f"option {name}", minimum=0, exclusive=True)
+        scalar(self.gamma, "option gamma", minimum=0)
+        if not (isinstance(self.max_switches, int) and self.max_switches >= 0):
+            raise InputError(f"option max_switches must be a non-negative integer, got {self.max_switches!r}")
+        if self.integrator not in ROUTES:
+            raise InputError(f"option integrator must be one of {', '.join(ROUTES)}, got {self.integrator!r}")
+        if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
+            raise InputError(f"option max_steps must be a positive integer, got {self.max_steps!r}")
+        from .scipy_route import METHODS
+        if self.scipy.method not in METHODS:
+            raise InputError(f"option scipy.method must be one of {', '.join(METHODS)}, got {self.scipy.method!r}")
+        for name in ("chunk", "max_chunk", "max_steps"):
+            v = getattr(self.cvodes, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise InputError(f"option cvodes.{name} must be a positive integer, got {v!r}")
+        if not isinstance(self.thresholds, dict):
+            raise InputError(f"option thresholds must be a dict of name: value, got {type(self.thresholds).__name__}")
+        for k, v in self.thresholds.items():
+            if threshold_names and k not in threshold_names:
+                raise InputError(f"option thresholds: unknown threshold {k!r}; thresholds: "
+                                 f"{', '.join(threshold_names)}")
+            scalar(v, f"threshold {k}", minimum=0, exclusive=True)
+        return self

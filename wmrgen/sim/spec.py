@@ -1,0 +1,80 @@
+"""The hybrid spec of a model, read from its manifest (written by derive/hybrid/spec.py).
+
+Plain data: the modes with the rows they hold and the wheels that slide, each mode's
+crossing values with their roles, the selection order and the thresholds.  The
+routes read roles and thresholds from here and call the generated functions
+(``<mode>_crossing``, ``select``); none decodes a role from a label.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..errors import GeneratedMismatch
+
+STICK_MARGIN, SLIP_SPEED, LOAD = "stick_margin", "slip_speed", "load"
+
+
+@dataclass(frozen=True)
+class Crossing:
+    label: str
+    role: str
+    contact: str
+    guard: int
+
+
+@dataclass(frozen=True)
+class Mode:
+    name: str
+    index: int
+    held: tuple[int, ...]
+    sliding: tuple[str, ...]
+    crossings: tuple[Crossing, ...]
+    lateral: tuple[str | None, ...] = ()  # per sliding wheel: the lateral row it slides along too (or None)
+
+
+@dataclass(frozen=True)
+class HybridSpec:
+    rows: tuple[str, ...]
+    wheels: tuple[str, ...]
+    contacts: tuple[str, ...]
+    modes: tuple[Mode, ...]
+    order: tuple[str, ...]
+    threshold_names: tuple[str, ...]
+    thresholds: dict  # "adaptive" | "fixed_step" -> tuple of values
+    record_fields: tuple[str, ...] = ()  # per-sample fields of a record row, after u
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(m.name for m in self.modes)
+
+    def mode(self, name: str) -> Mode:
+        return self.modes[self.names.index(name)]
+
+    def h(self, kind: str = "adaptive", **overrides: float) -> list[float]:
+        """The threshold vector for adaptive or fixed-step integration, with named
+        overrides (e.g. v_stick=1e-7)."""
+        values = list(self.thresholds[kind])
+        for k, v in overrides.items():
+            values[self.threshold_names.index(k)] = float(v)
+        return values
+
+    @property
+    def all_roll(self) -> str:
+        return next(m.name for m in self.modes if not m.sliding)
+
+
+def load_spec(manifest: dict, where: str = "manifest") -> HybridSpec:
+    try:
+        h = manifest["hybrid"]
+        modes = tuple(Mode(m["name"], k, tuple(m["held_rows"]), tuple(s["wheel"] for s in m["sliding"]),
+                           tuple(Crossing(c["label"], c["role"], c["contact"], int(c["guard"])) for c in m["crossings"]),
+                           tuple(f"lat_{s['axle']}" if s["lateral"] else None for s in m["sliding"]))
+                      for k, m in enumerate(h["modes"]))
+        names = tuple(t["name"] for t in h["thresholds"])
+        thresholds = {k: tuple(float(t[k]) for t in h["thresholds"]) for k in ("adaptive", "fixed_step")}
+        return HybridSpec(tuple(h["rows"]), tuple(h["wheels"]), tuple(h["contacts"]), modes,
+                          tuple(h["selection_order"]), names, thresholds, tuple(h["record_fields"]))
+    except (KeyError, TypeError, ValueError) as e:
+        raise GeneratedMismatch(f"{where} has no valid hybrid spec ({type(e).__name__}: {e}); run `wmrgen derive`") \
+            from None
