@@ -71,6 +71,20 @@ class PiecewiseConstant(TorqueLaw):
             rows.append(ca.pw_const(t, breaks, levels))
         return ca.vertcat(*rows)
 
+    def profile(self):
+        """As a piecewise-linear profile with a jump at every grid time (so the compiled
+        core runs it, ending an integration step at each jump)."""
+        from .torques import WheelProfile
+        out = []
+        for k in range(2):
+            levels = [self.before[k], *self.values[:, k], self.after[k]]
+            times, vals = [], []
+            for j, tj in enumerate(self.times):
+                times += [float(tj), float(tj)]
+                vals += [float(levels[j]), float(levels[j + 1])]
+            out.append(WheelProfile(tuple(times), tuple(vals)))
+        return tuple(out)
+
     def key(self):
         return ("piecewise_constant", tuple(self.times.tolist()), tuple(map(tuple, self.values.tolist())),
                 tuple(self.before.tolist()), tuple(self.after.tolist()))

@@ -59,6 +59,20 @@ class WheelProfile:
     def __call__(self, t: float) -> float:
         return float(_pwl_numeric(self.times, self.values, t) + self.amplitude * math.sin(self.omega * t + self.phase))
 
+    def at(self, t: np.ndarray) -> np.ndarray:
+        """T at many times at once (the same values as calling it at each)."""
+        t = np.asarray(t, dtype=float)
+        kt, kv = np.asarray(self.times, float), np.asarray(self.values, float)
+        k = np.searchsorted(kt, t, side="right") - 1  # the last knot at or before t
+        out = np.where(k < 0, kv[0], kv[-1]).astype(float)
+        inside = (k >= 0) & (k < len(kt) - 1)
+        ki = k[inside]
+        t0, t1 = kt[ki], kt[ki + 1]
+        out[inside] = kv[ki] + (kv[ki + 1] - kv[ki]) * (t[inside] - t0) / (t1 - t0)
+        if self.amplitude != 0.0:
+            out = out + self.amplitude * np.sin(self.omega * t + self.phase)
+        return out
+
 
 def _pwl_numeric(times: Sequence[float], values: Sequence[float], t: float) -> float:
     if t < times[0]:

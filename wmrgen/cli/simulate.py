@@ -11,7 +11,7 @@ import numpy as np
 from ..errors import InputError
 from ..torques import TORQUE_SYNTAX
 
-INTEGRATORS = ("cvodes", "c", "scipy")
+INTEGRATORS = ("auto", "c", "cvodes", "scipy")
 
 
 def _finite(name):
@@ -91,9 +91,9 @@ def add_parser(sub) -> None:
     s.add_argument("--torque-l", metavar="LAW", help="torque law of the left wheel")
     s.add_argument("--x0", metavar="STATE", help="initial state: 'thetadot_r=15,thetadot_l=15' or every entry "
                    "(default: at rest)")
-    s.add_argument("--integrator", default="cvodes", choices=INTEGRATORS,
-                   help="cvodes (default, no compiler needed), c (compiled DOP853 segments, fastest; needs a C "
-                   "compiler), scipy (cross-check)")
+    s.add_argument("--integrator", default="auto", choices=INTEGRATORS,
+                   help="auto (default: the compiled core where a C compiler exists, else cvodes), c (compiled "
+                   "core, DOP853; needs a C compiler), cvodes (no compiler needed), scipy (cross-check)")
     s.add_argument("--max-switches", type=int, default=200, metavar="N",
                    help="stop the run after N contact-mode switches (default 200)")
     s.add_argument("--csv", metavar="FILE", help="write the samples as CSV")

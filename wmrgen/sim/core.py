@@ -31,7 +31,44 @@ from ..errors import CBuildError, InputError, SimulationError
 from ..model import Model
 from .spec import HybridSpec, load_spec
 
-FLAGS = ("-O3",)  # portable; -march=native would be faster but unsafe in a shared cache
+# -fno-math-errno: sqrt and friends inline (the core checks finiteness itself); -march=native
+# (about 2x on this code) where the compiler takes it -- the cache key then holds this CPU's
+# feature flags, so a cache shared between different machines keeps one library per CPU.
+# ISO C (-std=c99) keeps floating-point contraction off, so the arithmetic is the same.
+FLAGS = ("-O3", "-fno-math-errno")
+NATIVE = "-march=native"
+
+
+def cpu_key() -> str:
+    """What -march=native depends on: the machine and its CPU's feature flags."""
+    import platform
+    flags = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features")):
+                flags = line
+                break
+    except OSError:
+        pass
+    return f"{platform.machine()} {platform.processor()} {flags}"
+
+
+_NATIVE_OK: dict = {}
+
+
+def native_flags() -> tuple[str, ...]:
+    """(-march=native,) if the host compiler takes it, else ()."""
+    cc = os.environ.get("CC", "")
+    if cc not in _NATIVE_OK:
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                src = Path(tmp) / "probe.c"
+                src.write_text("int main(void) { return 0; }\n")
+                compile_program([src], Path(tmp) / "probe", flags=(NATIVE,), libs=())
+            _NATIVE_OK[cc] = True
+        except CBuildError:
+            _NATIVE_OK[cc] = False
+    return (NATIVE,) if _NATIVE_OK[cc] else ()
 SWITCH_LOG = 16
 STATUS = {0: "OK", 1: "SWITCHED", 2: "TIPPED", 3: "NO_MODE", 4: "BAD_INPUT", 5: "SWITCH_LIMIT"}
 STATUS_MASK, APPROXIMATE = 15, 16
@@ -319,9 +356,12 @@ def sources(model: Model, precision: str = "double") -> list[Path]:
     return [folder / f"{prefix}_hybrid{sfx}.c", folder / f"{prefix}{sfx}.c"]
 
 
-def build(model: Model, flags=FLAGS, precision: str = "double") -> Path:
+def build(model: Model, flags=None, precision: str = "double") -> Path:
     """Compile the model's core and dynamics into the cache (once); its path."""
     srcs = sources(model, precision)
+    if flags is None:
+        host_compiler()  # a clear CBuildError without a compiler
+        flags = FLAGS + native_flags()
     headers = [s.with_suffix(".h") for s in srcs]
     for s in srcs + headers:
         if not s.exists():
@@ -330,6 +370,8 @@ def build(model: Model, flags=FLAGS, precision: str = "double") -> Path:
     for s in srcs + headers:
         h.update(s.read_bytes())
     h.update(repr(tuple(flags)).encode())
+    if NATIVE in flags:
+        h.update(cpu_key().encode())
     folder = cache_dir()
     sfx = "_f" if precision == "float" else ""
     lib = folder / f"libwmcore_{model.manifest['c_prefix']}{sfx}-{h.hexdigest()[:20]}.so"
@@ -368,10 +410,17 @@ def load_stepper(model: Model, precision: str = "double") -> Stepper:
         return _LOADED[key]
 
 
+_AVAILABLE: dict = {}
+
+
 def available() -> bool:
-    """Whether a host C compiler exists (the compiled route's one requirement)."""
-    try:
-        host_compiler()
-        return True
-    except CBuildError:
-        return False
+    """Whether a host C compiler exists (the compiled route's one requirement); looked up
+    once per process and value of $CC."""
+    key = os.environ.get("CC", "")
+    if key not in _AVAILABLE:
+        try:
+            host_compiler()
+            _AVAILABLE[key] = True
+        except CBuildError:
+            _AVAILABLE[key] = False
+    return _AVAILABLE[key]

@@ -36,8 +36,10 @@ class CvodesRoute:
         self.p = np.asarray(p, float)
         self.nx = len(model.state_labels)
         self._integrators: dict = {}
-        self.quiet = 0
+        self._slips = model.function("slip_velocities")
+        self.v_stick = None  # set by the simulator (the thresholds of the run)
         self.calls = 0
+        self.failures = 0  # integrator calls that failed (and were retried on a shorter interval)
 
     def _integrator(self, mode: int, n_out: int, max_steps: int) -> ca.Function:
         key = (mode, n_out, max_steps)
@@ -46,9 +48,12 @@ class CvodesRoute:
             m = self.model
             npar = len(m.parameter_names)
             tau, x = ca.SX.sym("tau"), ca.SX.sym("x", self.nx)
-            pp = ca.SX.sym("pp", npar + 2)
-            p, t0, H = pp[:npar], pp[npar], pp[npar + 1]
-            xdot, power = rhs_expressions(m, self.spec.modes[mode], self.law, self.o.gamma, t0 + tau * H, x, p)
+            pp = ca.SX.sym("pp", npar + 3)
+            p, t0, H, t_cap = pp[:npar], pp[npar], pp[npar + 1], pp[npar + 2]
+            # the law is read at t <= t_cap (just before the end of the segment): at a jump of the
+            # torques, the end of the step must see the torques before it, not after
+            t = ca.fmin(t0 + tau * H, t_cap)
+            xdot, power = rhs_expressions(m, self.spec.modes[mode], self.law, self.o.gamma, t, x, p)
             opts = {"abstol": self.o.atol, "reltol": self.o.rtol, "max_num_steps": max_steps,
                     "linear_multistep_method": "adams", "nonlinear_solver_iteration": "newton",
                     "quad_err_con": False, "print_stats": False, "show_eval_warnings": False,
@@ -63,11 +68,17 @@ class CvodesRoute:
         """y at t0 + H k / n_out, k = 1..n_out, shape (n_out, nx + 2); None if CVODES fails."""
         self.calls += 1
         try:
-            r = self._integrator(mode, n_out, max_steps)(x0=y0[:self.nx], p=np.r_[self.p, t0, H])
+            t1 = t0 + H
+            r = self._integrator(mode, n_out, max_steps)(x0=y0[:self.nx],
+                                                         p=np.r_[self.p, t0, H, t1 - 1e-12 * max(1.0, abs(t1))])
         except RuntimeError:
+            self.failures += 1
             return None
         Y = np.vstack([np.array(r["xf"]), np.array(r["qf"]) + np.reshape(y0[self.nx:], (2, 1))]).T
-        return Y if np.all(np.isfinite(Y)) else None
+        if not np.all(np.isfinite(Y)):
+            self.failures += 1
+            return None
+        return Y
 
     def _call(self, mode: int, t: float, y: np.ndarray, H: float, n: int):
         """integrate, and on failure retry one interval of half the length, down to event_tol."""
@@ -97,6 +108,30 @@ class CvodesRoute:
             return r[0]
         return Piece(ta, ya, tb, yb, at)
 
+    def _time_to_land(self, mode: int, t: float, y: np.ndarray) -> float:
+        """The time until a decelerating sliding wheel's slip speed is down to v_stick / 2
+        (90 % of the linear prediction from its rate now), inf if none decelerates.  CVODES stalls where
+        a slip passes zero (the Coulomb force switches direction there); a piece that ends
+        there instead lets the slip-speed crossing be seen first."""
+        m = self.spec.modes[mode]
+        if not m.sliding:
+            return np.inf
+        x = y[:self.nx]
+        u = self.law(t, x)
+        xdot = np.array(self.model.function(f"{m.name}_rhs")(x, u, self.p)).ravel()
+        delta = 1e-6
+        s0 = np.array(self._slips(x, self.p)).ravel()
+        s1 = np.array(self._slips(x + delta * xdot, self.p)).ravel()
+        rows = {r: k for k, r in enumerate(self.spec.rows)}
+        best = np.inf
+        for w, lat in zip(m.sliding, m.lateral):
+            idx = [rows[f"lon_{w}"]] + ([rows[lat]] if lat else [])
+            a = float(np.linalg.norm(s0[idx]))
+            rate = float(s0[idx] @ (s1[idx] - s0[idx])) / (delta * a) if a > 0 else 0.0  # d|s|/dt
+            if rate < 0 and a > self.v_stick:
+                best = min(best, 0.9 * (a - 0.5 * self.v_stick) / -rate)  # 0.9: the rate may grow
+        return best
+
     def pieces(self, mode: int, t: float, y: np.ndarray, t_stop: float) -> Iterator[Piece]:
         dt, o = self.o.dt_output, self.o
         quiet = 0  # chunks without an event since this mode was entered
@@ -107,6 +142,13 @@ class CvodesRoute:
             if t_grid - t < 1e-9 * dt:
                 t_grid += dt
             first = min(t_grid, t_stop)
+            land = self._time_to_land(mode, t, y)
+            if land < first - t:  # a slip reaches the stick speed before the next grid time
+                H, Y = self._call(mode, t, y, max(land, o.event_tol), 1)
+                yield self._piece(mode, t, y, t + H, Y[0])
+                t, y = t + H, Y[0]
+                continue
+            t0 = t
             H, Y = self._call(mode, t, y, first - t, 1)
             yield self._piece(mode, t, y, t + H, Y[0])
             t, y = t + H, Y[0]
@@ -114,6 +156,8 @@ class CvodesRoute:
             if self.spec.modes[mode].sliding:
                 n = min(n, SLIDING_CHUNK)
             m = min(n, int(np.floor((t_stop - t) / dt + 1e-9)))
+            if np.isfinite(land):  # approach a stick in halves: the chunk ends before it
+                m = min(m, int(np.floor(0.5 * (land - (first - t0)) / dt)))
             if m >= 1:
                 H, Y = self._call(mode, t, y, m * dt, m)
                 ends = t + H * np.arange(1, len(Y) + 1) / len(Y) if len(Y) == m else [t + H]

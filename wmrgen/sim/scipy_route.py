@@ -32,9 +32,11 @@ class ScipyRoute:
     def pieces(self, mode: int, t: float, y: np.ndarray, t_stop: float) -> Iterator[Piece]:
         f, p = self._f[mode], self.p
 
+        cap = t_stop - 1e-12 * max(1.0, abs(t_stop))  # the torques before a jump at t_stop
+
         def fun(tt: float, yy: np.ndarray) -> np.ndarray:
             self.evaluations += 1
-            return np.array(f(tt, yy, p)).ravel()
+            return np.array(f(min(tt, cap), yy, p)).ravel()
 
         solver = self.solver_class(fun, t, np.array(y, float), t_stop, rtol=self.o.rtol, atol=self.o.atol)
         while solver.status == "running":

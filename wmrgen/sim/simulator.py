@@ -19,6 +19,9 @@ with a one-line FallbackWarning that says why.
 
 from __future__ import annotations
 
+import functools
+import math
+import sys
 import time as _time
 import warnings
 from dataclasses import replace
@@ -49,6 +52,7 @@ class Simulator:
         self.options = (options or Options()).checked(self.spec.threshold_names)
         self.h = self.spec.h("adaptive", **self.options.thresholds)
         self._hybrid: Hybrid | None = None
+        self._core = None
         self._warned: set = set()
 
     @property
@@ -72,7 +76,11 @@ class Simulator:
             p = self.model.parameters(p, **overrides) if overrides else self.model.check_parameters(p)
         labels = self.model.state_labels
         x0 = np.zeros(len(labels)) if x0 is None else vector(x0, "x0", labels).copy()
-        law(0.0, x0)  # fails early on a law that is non-finite at the start
+        prof = law.profile()
+        if prof is None:
+            law(0.0, x0)  # fails early on a law that is non-finite at the start
+        elif not all(math.isfinite(w(0.0)) for w in prof):
+            raise InputError(f"the torque law ({law.description}) is not finite at t = 0")
         return x0, law, t_end, np.asarray(p, float)
 
     def route_for(self, law: TorqueLaw) -> str:
@@ -141,11 +149,21 @@ class Simulator:
             raw = self._run_python(route, x0, law, t_end, p, forced)
             fields = None
         raw.stats["wall_time"] = _time.perf_counter() - started
+        if route == "c" and self.options.progress:  # one call into C: report its end
+            print(f"  t = {raw.t[-1]:8.3f} / {t_end:g} s done in {raw.stats['wall_time']:.3f} s, "
+                  f"{len(raw.switches)} switches", file=sys.stderr)
         return self._results(raw, route, law, p, description or law.description, fields)
+
+    @property
+    def core(self):
+        """The compiled core of the model (built on first use, then kept)."""
+        if self._core is None:
+            self._core = core_module.load(self.model)
+        return self._core
 
     def _run_c(self, x0, law, t_end, p, forced):
         o = self.options
-        core = core_module.load(self.model)
+        core = self.core
         prof = law.profile()
         run = core.run(p, self.h, prof, x0, t_end, o.rtol, o.atol, o.dt_output, o.event_tol, o.gamma,
                        o.max_switches, o.max_steps, forced=forced, hybrid=self.hybrid if forced else None)
@@ -153,7 +171,7 @@ class Simulator:
         if status == "bad":
             raise SimulationError(f"the compiled core stopped at t = {run.t[-1]:.9g} s: more than max_steps = "
                                   f"{o.max_steps} steps, a non-finite state, or the step size underflowed")
-        raw = Raw(list(run.t), list(np.c_[run.x, run.work]), list(run.mode), list(run.switches), status,
+        raw = Raw(run.t, np.hstack([run.x, run.work]), run.mode, run.switches, status,
                   run.state.last_crossing if run.state is not None else -1)
         if run.summary is not None:
             s = run.summary
@@ -167,6 +185,7 @@ class Simulator:
         o, hy = self.options, self.hybrid
         m0, xs = forced if forced is not None else self._start(x0, law, p, None)
         stepper = (CvodesRoute if route == "cvodes" else ScipyRoute)(self.model, self.spec, law, o, p)
+        stepper.v_stick = self.h[self.spec.threshold_names.index("v_stick")]
         prof = law.profile()
         jumps = sorted({j for w in prof for j in w.jumps()}) if prof is not None else []
         ufun = law.function()
@@ -179,6 +198,7 @@ class Simulator:
         raw = loop.run(m0, np.r_[xs, 0.0, 0.0], t_end)
         if route == "cvodes":
             raw.stats["integrator_calls"] = stepper.calls
+            raw.stats["failed_calls"] = stepper.failures
         else:
             raw.stats["rhs_evaluations"] = stepper.evaluations
         return raw
@@ -213,7 +233,7 @@ class Simulator:
             raise SimulationError(f"no contact mode is consistent at t = {t_stop:.9g} s (from "
                                   f"{spec.names[int(modes[-1])]}): the generated select found none")
         X, W = Y[:, :nx], Y[:, nx:]
-        labels = self._labels()
+        labels = self._labels
         field_names = ("u", *spec.record_fields, "kinetic_energy", "work")
 
         def compute() -> dict:
@@ -229,8 +249,10 @@ class Simulator:
 
         stats = {"route": route, "samples": len(t), "switches": len(switches), **raw.stats}
         return Results(t, X.copy(), names, Fields(compute, field_names), switches, status, message,
-                       model.parameter_dict(p), description, labels, tuple(model.state_labels), route, stats)
+                       dict(zip(model.parameter_names, map(float, p))), description, labels,
+                       tuple(model.state_labels), route, stats)
 
+    @functools.cached_property
     def _labels(self) -> dict:
         m = self.model
         first = f"{self.spec.modes[0].name}_outputs"
@@ -270,7 +292,7 @@ class Simulator:
         X0 = np.zeros((n, len(labels))) if x0 is None else np.atleast_2d(vector(x0, "x0", labels, allow_batch=True))
         if len(X0) == 1 and n > 1:
             X0 = np.repeat(X0, n, axis=0)
-        core = core_module.load(self.model)
+        core = self.core
         threads = threads or min(2, n)
         sums = core.run_batch(P, X0, profiles, t_end, self.h, o.rtol, o.atol, o.dt_output, o.event_tol, o.gamma,
                               o.max_switches, o.max_steps, threads=threads)
@@ -320,7 +342,7 @@ def _switch_pattern(switches: list) -> str:
 def _torques_at(law: TorqueLaw, t: np.ndarray, X: np.ndarray) -> np.ndarray:
     prof = law.profile()
     if prof is not None:
-        return np.array([[w(float(tk)) for w in prof] for tk in t]).reshape(len(t), len(prof))
+        return np.stack([w.at(t) for w in prof], axis=1)
     f = law.function().map(len(t))
     return np.array(f(t.reshape(1, -1), X.T)).T
 

@@ -687,6 +687,7 @@ typedef struct {
     const wmrgen_unequal_wheels_law *law;
     int mode;
     long nfev;
+    double t_cap; /* the law is read at t <= t_cap: a step ending at a jump sees the torques before it */
 } run_ctx;
 
 static void mode_rhs_power(int mode, const double x[NX], const double u[NU], const double p[NP], double xdot[NX],
@@ -713,9 +714,31 @@ static void mode_rhs_power(int mode, const double x[NX], const double u[NU], con
 static void run_rhs(run_ctx *c, double t, const double y[NY], double dy[NY])
 {
     double u[NU];
-    law_eval(c->law, t, u);
+    law_eval(c->law, t < c->t_cap ? t : c->t_cap, u);
     mode_rhs_power(c->mode, y, u, c->cfg->p, dy, dy + NX);
     c->nfev++;
+}
+
+/* out = base + h sum_j coef[j] K[j] over the first n stages (zero coefficients skipped;
+ * the inner loop runs over the state, contiguous, so the compiler vectorizes it) */
+static void combine(double out[NY], const double base[NY], double h, const double *coef, double K[][NY], int n)
+{
+    double acc[NY];
+    int i, j;
+    for (i = 0; i < NY; ++i) {
+        acc[i] = 0.0;
+    }
+    for (j = 0; j < n; ++j) {
+        const double a = coef[j];
+        if (a != 0.0) {
+            for (i = 0; i < NY; ++i) {
+                acc[i] += a * K[j][i];
+            }
+        }
+    }
+    for (i = 0; i < NY; ++i) {
+        out[i] = base[i] + h * acc[i];
+    }
 }
 
 static double rms(const double *v, const double *scale)
@@ -742,15 +765,7 @@ static void dense_prepare(run_ctx *c, dense_t *s, const double y_new[NY])
     int st, j, i;
     const double h = s->h;
     for (st = STAGES + 1; st < STAGES_EXT; ++st) {
-        for (i = 0; i < NY; ++i) {
-            double acc = 0.0;
-            for (j = 0; j < st; ++j) {
-                if (DP_A[st][j] != 0.0) {
-                    acc += DP_A[st][j] * s->K[j][i];
-                }
-            }
-            ytmp[i] = s->y_old[i] + h * acc;
-        }
+        combine(ytmp, s->y_old, h, DP_A[st], s->K, st);
         run_rhs(c, s->t_old + DP_C[st] * h, ytmp, s->K[st]);
     }
     for (i = 0; i < NY; ++i) {
@@ -760,15 +775,8 @@ static void dense_prepare(run_ctx *c, dense_t *s, const double y_new[NY])
         s->F[2][i] = 2.0 * dy - h * (s->K[STAGES][i] + s->K[0][i]);
     }
     for (j = 0; j < 4; ++j) {
-        for (i = 0; i < NY; ++i) {
-            double acc = 0.0;
-            for (st = 0; st < STAGES_EXT; ++st) {
-                if (DP_D[j][st] != 0.0) {
-                    acc += DP_D[j][st] * s->K[st][i];
-                }
-            }
-            s->F[3 + j][i] = h * acc;
-        }
+        static const double zero[NY] = {0.0};
+        combine(s->F[3 + j], zero, h, DP_D[j], s->K, STAGES_EXT);
     }
     s->ready = 1;
 }
@@ -919,7 +927,7 @@ int wmrgen_unequal_wheels_run(const wmrgen_unequal_wheels_config *cfg, wmrgen_un
     double y[NY], y_new[NY], ytmp[NY], err5[NY], err3[NY], scale[NY], s0[NR], s1[NR];
     double t = st->t, h_abs, t_next_sample, ke0, ke1, c_start_min;
     long n_acc = 0, n_rej = 0, full = 0, k_sample = 1;
-    int rc = WMRGEN_UNEQUAL_WHEELS_OK, i, j, stg;
+    int rc = WMRGEN_UNEQUAL_WHEELS_OK, i, stg;
     double u0[NU];
     memset(sum, 0, sizeof *sum);
     sum->first_slip = st->mode == MODE_ALL_ROLL ? -1.0 : st->t;
@@ -931,6 +939,7 @@ int wmrgen_unequal_wheels_run(const wmrgen_unequal_wheels_config *cfg, wmrgen_un
     c.law = law;
     c.mode = st->mode;
     c.nfev = 0;
+    c.t_cap = INFINITY;
     for (i = 0; i < NX; ++i) {
         y[i] = st->x[i];
     }
@@ -958,6 +967,8 @@ int wmrgen_unequal_wheels_run(const wmrgen_unequal_wheels_config *cfg, wmrgen_un
     while (t < t_end && rc == WMRGEN_UNEQUAL_WHEELS_OK) {
         const double jump = law_next_jump(law, t);
         const double t_stop = fmin(t_end, jump);
+        const double cap = isfinite(jump) ? jump - 1e-12 * fmax(1.0, fabs(jump)) : INFINITY;
+        c.t_cap = cap;
         double h, t_new, err_norm, cmin_new, c_new[MAXC], force_new[2 * NW], u_new[NU];
         int accepted = 0, rejected = 0, which_new, event_here = 0, which_ev = -1;
         double t_ev = 0.0, y_ev[NY];
@@ -978,35 +989,17 @@ int wmrgen_unequal_wheels_run(const wmrgen_unequal_wheels_config *cfg, wmrgen_un
             }
             h = t_new - t;
             for (stg = 1; stg < STAGES; ++stg) {
-                for (i = 0; i < NY; ++i) {
-                    double acc = 0.0;
-                    for (j = 0; j < stg; ++j) {
-                        if (DP_A[stg][j] != 0.0) {
-                            acc += DP_A[stg][j] * s.K[j][i];
-                        }
-                    }
-                    ytmp[i] = y[i] + h * acc;
-                }
+                combine(ytmp, y, h, DP_A[stg], s.K, stg);
                 run_rhs(&c, t + DP_C[stg] * h, ytmp, s.K[stg]);
             }
-            for (i = 0; i < NY; ++i) {
-                double acc = 0.0;
-                for (j = 0; j < STAGES; ++j) {
-                    if (DP_B[j] != 0.0) {
-                        acc += DP_B[j] * s.K[j][i];
-                    }
-                }
-                y_new[i] = y[i] + h * acc;
-            }
+            combine(y_new, y, h, DP_B, s.K, STAGES);
             run_rhs(&c, t + h, y_new, s.K[STAGES]);
+            {
+                static const double zero[NY] = {0.0};
+                combine(err5, zero, 1.0, DP_E5, s.K, STAGES + 1);
+                combine(err3, zero, 1.0, DP_E3, s.K, STAGES + 1);
+            }
             for (i = 0; i < NY; ++i) {
-                double a5 = 0.0, a3 = 0.0;
-                for (j = 0; j <= STAGES; ++j) {
-                    a5 += DP_E5[j] * s.K[j][i];
-                    a3 += DP_E3[j] * s.K[j][i];
-                }
-                err5[i] = a5;
-                err3[i] = a3;
                 scale[i] = o->atol + fmax(fabs(y[i]), fabs(y_new[i])) * o->rtol;
             }
             e5 = rms(err5, scale);
@@ -1065,6 +1058,11 @@ int wmrgen_unequal_wheels_run(const wmrgen_unequal_wheels_config *cfg, wmrgen_un
             }
             scan = cmin_new < NEAR || c_start_min < NEAR;
             while (t_next_sample < t_new) {
+                if (!scan && rec == NULL) { /* nothing to record or watch at this sample */
+                    k_sample += 1;
+                    t_next_sample = st->t + (double)k_sample * o->dt_output;
+                    continue;
+                }
                 if (!s.ready) {
                     dense_prepare(&c, &s, y_new);
                 }
@@ -1208,6 +1206,7 @@ int wmrgen_unequal_wheels_run(const wmrgen_unequal_wheels_config *cfg, wmrgen_un
                     break;
                 }
             }
+            c.t_cap = INFINITY; /* from here on, the torques after the jump */
             run_rhs(&c, t, y, s.K[0]);
             h_abs = initial_step(&c, t, y, s.K[0], t_end, o->rtol, o->atol);
         } else {
