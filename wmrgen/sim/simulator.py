@@ -269,8 +269,9 @@ class Simulator:
         parameter rows (or a list of override dicts), torques one time law or a list of N,
         x0 one state or an (N, n_x) array.  Returns arrays: status, mode, n_switches,
         first_slip (-1: never), t_end, x (final states), time_in_mode, peak_use (per
-        wheel: the largest friction demand / limit), work_torque, work_ground, ke_start,
-        ke_end, reset_energy, steps."""
+        wheel: the largest friction demand / limit) and peak_use_t (when), switch_t and
+        switch_to (the first 16 switches: times, modes entered), work_torque, work_ground,
+        ke_start, ke_end, reset_energy, steps."""
         o = self.options
         t_end = scalar(t_end, "t_end", minimum=0, exclusive=True)
         if isinstance(P, (list, tuple)) and P and isinstance(P[0], dict):
@@ -307,6 +308,9 @@ class Simulator:
             "x": np.array([list(s.x) for s in sums]),
             "time_in_mode": np.array([list(s.time_in_mode)[:nm] for s in sums]),
             "peak_use": np.array([list(s.peak_use)[:nw] for s in sums]),
+            "peak_use_t": np.array([list(s.peak_use_t)[:nw] for s in sums]),
+            "switch_t": [list(s.switch_t)[:min(16, s.n_switches)] for s in sums],
+            "switch_to": [[self.spec.names[m] for m in list(s.switch_to)[:min(16, s.n_switches)]] for s in sums],
             "work_torque": np.array([s.work_torque for s in sums]),
             "work_ground": np.array([s.work_friction for s in sums]),
             "ke_start": np.array([s.ke_start for s in sums]),

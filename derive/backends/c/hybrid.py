@@ -203,7 +203,9 @@ typedef struct {
     long n_switches;
     double first_slip;     /* the first time a wheel slid (-1: never) */
     double switch_t[16];   /* the first 16 switch times */
+    int switch_to[16];     /* ... and the mode each entered */
     double peak_use[@PU@_NW]; /* the largest friction use |F| / (mu N) of each wheel (1: it slid) */
+    double peak_use_t[@PU@_NW]; /* ... and when (at an accepted step's end; the first time it slid) */
     double work_torque, work_friction; /* work of the wheel torques and of the ground forces [J] */
     double ke_start, ke_end, reset_energy; /* kinetic energy; its change at the resets (<= 0) */
     long steps, rejected, rhs_evaluations;

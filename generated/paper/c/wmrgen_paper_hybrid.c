@@ -904,7 +904,7 @@ static void record_sample(wmrgen_paper_record *rec, double t, const double y[NY]
     rec->n += 1;
 }
 
-static void summary_step(wmrgen_paper_summary *sum, int mode, const double *c, double dt)
+static void summary_step(wmrgen_paper_summary *sum, int mode, const double *c, double t0, double dt)
 {
     int k;
     sum->time_in_mode[mode] += dt;
@@ -912,10 +912,15 @@ static void summary_step(wmrgen_paper_summary *sum, int mode, const double *c, d
         const int w = CROSS_WHEEL[mode][k];
         if (w >= 0 && ROLE[mode][k] == WMRGEN_PAPER_ROLE_STICK_MARGIN && 1.0 - c[k] > sum->peak_use[w]) {
             sum->peak_use[w] = 1.0 - c[k];
+            sum->peak_use_t[w] = t0 + dt;
         }
     }
     for (k = 0; k < N_SLIDING[mode]; ++k) {
-        sum->peak_use[SLIDE_WHEEL[mode][k]] = 1.0; /* a sliding wheel uses all its friction */
+        const int w = SLIDE_WHEEL[mode][k];
+        if (sum->peak_use[w] < 1.0) { /* a sliding wheel uses all its friction */
+            sum->peak_use[w] = 1.0;
+            sum->peak_use_t[w] = t0;
+        }
     }
 }
 
@@ -1097,7 +1102,7 @@ int wmrgen_paper_run(const wmrgen_paper_config *cfg, wmrgen_paper_state *st, con
         if (event_here) {
             double u_ev[NU], x_ev[NX], ke_a, ke_b, cb[MAXC], fb[2 * NW];
             int r, from = c.mode, wtmp;
-            summary_step(sum, c.mode, NULL, t_ev - t);
+            summary_step(sum, c.mode, NULL, t, t_ev - t);
             record_sample(rec, t_ev, y_ev, c.mode, &full);
             law_eval(law, t_ev, u_ev);
             for (i = 0; i < NX; ++i) {
@@ -1111,6 +1116,7 @@ int wmrgen_paper_run(const wmrgen_paper_config *cfg, wmrgen_paper_state *st, con
                 sum->reset_energy += ke_b - ke_a;
                 if (sum->n_switches < 16) {
                     sum->switch_t[sum->n_switches] = t_ev;
+                    sum->switch_to[sum->n_switches] = st->mode;
                 }
                 if (sum->first_slip < 0.0 && from == MODE_ALL_ROLL) {
                     sum->first_slip = t_ev;
@@ -1149,7 +1155,7 @@ int wmrgen_paper_run(const wmrgen_paper_config *cfg, wmrgen_paper_state *st, con
             h_abs = initial_step(&c, t, y, s.K[0], t_end, o->rtol, o->atol);
             continue;
         }
-        summary_step(sum, c.mode, c_new, t_new - t);
+        summary_step(sum, c.mode, c_new, t, t_new - t);
         t = t_new;
         memcpy(y, y_new, sizeof y);
         drift(cfg, c.mode, y, h);
@@ -1182,6 +1188,7 @@ int wmrgen_paper_run(const wmrgen_paper_config *cfg, wmrgen_paper_state *st, con
                     sum->reset_energy += ke_b - ke_a;
                     if (sum->n_switches < 16) {
                         sum->switch_t[sum->n_switches] = t;
+                        sum->switch_to[sum->n_switches] = st->mode;
                     }
                     if (sum->first_slip < 0.0 && from == MODE_ALL_ROLL) {
                         sum->first_slip = t;
