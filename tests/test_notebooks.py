@@ -19,10 +19,12 @@ RUNS = [pytest.param(p, marks=[pytest.mark.slow, *NEEDS.get(p.stem, [])], id=p.s
 CELL_TIMEOUT = 120  # seconds per cell
 
 
-def test_there_are_five_notebooks():
-    assert [p.name for p in NOTEBOOKS] == ["01_derivation.ipynb", "02_paper_cases.ipynb",
-                                           "03_optimal_control.ipynb", "04_slip_estimation.ipynb",
-                                           "05_embedded_c.ipynb"]
+def test_the_notebooks_are_the_documented_ones():
+    """Every notebook is listed in the README (and every listed one exists)."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    for p in NOTEBOOKS:
+        assert f"notebooks/{p.name}" in readme, f"{p.name} is not in the README"
+    assert [p.name[:3] for p in NOTEBOOKS] == [f"{k:02d}_" for k in range(1, len(NOTEBOOKS) + 1)]
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])

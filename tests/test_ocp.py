@@ -13,7 +13,10 @@ from wmrgen.ocp import export_model
 
 VARIANTS = [("noslip", "coulomb"), ("slip", "coulomb"), ("slip", "smooth"), ("slip_r", "coulomb"),
             ("slip_l", "coulomb")]
-N_Z = {"noslip": 3, "slip": 0, "slip_r": 2, "slip_l": 2}
+
+
+def held_rows(m, mode):
+    return len(m.manifest["modes"][mode]["held_rows"])
 
 
 @pytest.mark.parametrize("model_name", ["paper", "unequal_wheels"])
@@ -21,14 +24,14 @@ N_Z = {"noslip": 3, "slip": 0, "slip_r": 2, "slip_l": 2}
 def test_export_fields_are_consistent(model_name, mode, traction):
     m = wmrgen.Model(model_name)
     om = export_model(m, mode=mode, traction=traction, eps=0.02)
-    nx, nu, npar, nz = len(m.state_labels), len(m.input_labels), len(m.parameter_names), N_Z[mode]
+    nx, nu, npar, nz = len(m.state_labels), len(m.input_labels), len(m.parameter_names), held_rows(m, mode)
     npar += traction == "smooth"
     assert om.mode == mode and om.traction == traction and om.model is m
     assert om.name == f"wmrgen_{model_name}_{mode if traction == 'coulomb' else 'slip_smooth'}"
     shapes = {"x": (nx, 1), "u": (nu, 1), "p": (npar, 1), "xdot": (nx, 1), "z": (nz, 1),
-              "f_expl_expr": (nx, 1), "f_impl_expr": (nx + nz, 1)}
-    for field, shape in shapes.items():
-        assert getattr(om, field).shape == shape, (field, getattr(om, field).shape, shape)
+              "f_expl_expr": (nx, 1), "f_impl_expr": (nx + nz, 1), "dae_residual_expr": (nx + nz, 1)}
+    for name, shape in shapes.items():
+        assert getattr(om, name).shape == shape, (name, getattr(om, name).shape, shape)
     for sym in (om.x, om.u, om.p, om.xdot):
         assert sym.is_valid_input()
     assert om.x_labels == list(m.state_labels) and om.u_labels == list(m.input_labels)
@@ -39,12 +42,12 @@ def test_export_fields_are_consistent(model_name, mode, traction):
     if traction == "smooth":
         assert om.p_default[-1] == 0.02
     # f_expl depends on (x, u, p) only; f_impl on (xdot, x, u, z, p) only (else Function() raises).
-    f = om.f_expl()
-    res = ca.Function("res", [om.xdot, om.x, om.u, om.z, om.p], [om.f_impl_expr])
-    jac = ca.Function("residual_jacobian", [om.xdot, om.x, om.u, om.z, om.p],
-                      [ca.jacobian(om.f_impl_expr, ca.vertcat(om.xdot, om.z))])
+    f, f_impl = om.f_expl(), om.f_impl()
+    dae = ca.Function("dae", [om.xdot, om.x, om.u, om.z, om.p], [om.dae_residual_expr])
+    jac = ca.Function("dae_jacobian", [om.xdot, om.x, om.u, om.z, om.p],
+                      [ca.jacobian(om.dae_residual_expr, ca.vertcat(om.xdot, om.z))])
     outputs = om.outputs()
-    assert "constraint_force" in outputs.name_out() or nz == 0
+    assert ("constraint_force" in outputs.name_out()) == (nz > 0)
 
     rng = np.random.default_rng(2)
     worst = 0.0
@@ -58,18 +61,23 @@ def test_export_fields_are_consistent(model_name, mode, traction):
             ref = m.function("slip_smooth_rhs").call({"x": x, "u": u, "p": p[:-1], "eps": p[-1]})["xdot"]
             np.testing.assert_allclose(xdot, np.array(ref).ravel(), rtol=1e-13, atol=1e-13)
         z = (np.array(outputs.call({"x": x, "u": u, "p": p})["constraint_force"]).ravel() if nz else np.zeros(0))
-        r = np.array(res(xdot, x, u, z, p)).ravel()
-        # rows are velocities, and forces ~ mass * acceleration or ~ constraint force
+        # acados' form: f_impl(xdot = f_expl, z = constraint forces) = 0 exactly, and not otherwise
+        size = 1 + np.abs(xdot).max() + np.abs(z).max(initial=0)
+        assert np.abs(np.array(f_impl(xdot, x, u, z, p))).max() <= 1e-12 * size
+        assert np.abs(np.array(f_impl(xdot + 1e-3, x, u, z, p))).max() > 1e-4
+        if nz:
+            assert np.abs(np.array(f_impl(xdot, x, u, z + 1.0, p))).max() > 0.5
+        # the derivation's descriptor form holds at the same (xdot, z)
+        r = np.array(dae(xdot, x, u, z, p)).ravel()
         scale = 1 + 50 * np.abs(xdot).max() + np.abs(z).max(initial=0)
         worst = max(worst, np.abs(r).max() / scale)
-        # not trivially zero: a wrong xdot (or wrong z) leaves a residual
-        assert np.abs(np.array(res(xdot + 1e-3, x, u, z, p))).max() > 1e-6
+        assert np.abs(np.array(dae(xdot + 1e-3, x, u, z, p))).max() > 1e-6
         if nz:
-            assert np.abs(np.array(res(xdot, x, u, z + 1.0, p))).max() > 1e-6
-        # index 1: the residual determines (xdot, z) uniquely
+            assert np.abs(np.array(dae(xdot, x, u, z + 1.0, p))).max() > 1e-6
+        # index 1: the descriptor residual determines (xdot, z) uniquely
         J = np.array(jac(xdot, x, u, z, p))
         assert np.linalg.matrix_rank(J) == nx + nz
-    print(f"{om.name}: max scaled |f_impl(f_expl)| = {worst:.1e}")
+    print(f"{om.name}: max scaled |dae_residual(f_expl)| = {worst:.1e}")
     assert worst < 1e-12
 
 
@@ -83,6 +91,9 @@ def test_export_rejects_bad_arguments():
     for eps in (0.0, -0.01, np.nan, np.inf, "small"):
         with pytest.raises(InputError, match="eps"):
             export_model("paper", mode="slip", traction="smooth", eps=eps)
+    for delta in (0.0, -1.0, np.nan, "x"):
+        with pytest.raises(InputError, match="cone_delta"):
+            export_model("paper", mode="noslip", cone_delta=delta)
 
 
 # --- optimal control ---------------------------------------------------------------------
@@ -102,8 +113,9 @@ def rest_to_rest(om, target: dict, end_rest: list[int], n=20, horizon=2.0, subst
     """Minimum-effort rest-to-rest move by multiple shooting with RK4; target: state index -> value."""
     f = om.f_expl()
     p = om.p_default
+    nx, nu = om.x.numel(), om.u.numel()
     opti = ca.Opti()
-    X, U = opti.variable(13, n + 1), opti.variable(2, n)
+    X, U = opti.variable(nx, n + 1), opti.variable(nu, n)
     dt = horizon / n
     opti.subject_to(X[:, 0] == 0)
     for k in range(n):
@@ -119,10 +131,10 @@ def rest_to_rest(om, target: dict, end_rest: list[int], n=20, horizon=2.0, subst
     sol = opti.solve()  # raises if IPOPT does not succeed
     stats = sol.stats()
     assert stats["success"] and stats["return_status"] == "Solve_Succeeded", stats["return_status"]
-    Xv, Uv = np.array(sol.value(X)), np.array(sol.value(U)).reshape(2, n)
+    Xv, Uv = np.array(sol.value(X)), np.array(sol.value(U)).reshape(nu, n)
     assert np.abs(Uv).max() <= torque + 1e-6
     # The controls, replayed with a 20x finer integrator, reach the same end state.
-    x = np.zeros(13)
+    x = np.zeros(nx)
     for k in range(n):
         x = np.array(rk4(f, x, Uv[:, k], p, dt, 20 * substeps)).ravel()
     return Xv, Uv, x

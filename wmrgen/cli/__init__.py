@@ -18,9 +18,9 @@ import warnings
 from collections.abc import Sequence
 
 from ..errors import CBuildError, VersionMismatch, WmrgenError, WmrgenWarning
-from . import derive, info, reproduce, simulate
+from . import derive, info, reproduce, simulate, sweep
 
-COMMANDS = (derive, simulate, reproduce, info)
+COMMANDS = (derive, simulate, reproduce, sweep, info)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -32,10 +32,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .errors import InputError
-from .model import Model
-from .results import Results
-from .validate import scalar, vector
+from ..errors import InputError
+from ..model import Model
+from ..validate import scalar, vector
 
 MEASUREMENT_LABELS = ("thetadot_r", "thetadot_l", "phidot", "a_lon", "a_lat")
 
@@ -89,7 +88,7 @@ class Sampled:
     xdot: np.ndarray
 
 
-def resample(model: Model, res: Results, times, p) -> Sampled:
+def resample(model: Model, res, times, p) -> Sampled:
     """Samples of a hybrid run at the given times (e.g. a sensor's clock)."""
     times = np.asarray(times, dtype=float).ravel()
     if times.size == 0 or times.min() < res.t[0] - 1e-12 or times.max() > res.t[-1] + 1e-12:

@@ -1,0 +1,218 @@
+"""Nothing lost: workers killed mid-chunk (local processes and a Dask LocalCluster), a run
+that kills every worker it lands on, and a sweep interrupted (Ctrl-C) or killed and run
+again.  Every run must be in the summary exactly once, with the results an undisturbed
+sweep gives, and a resumed sweep must not redo the chunks it had finished.
+
+The chunk functions below wrap the real one; the workers import them from this module."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pyarrow")
+import pyarrow.parquet as pq
+
+from wmrgen.sweep import Sweep, Uniform, read, run
+from wmrgen.sweep.worker import simulate_chunk
+
+from .conftest import ROOT
+
+N_RUNS = 24
+
+
+def crash_once(inp):
+    """Kill the worker the first time it is handed run $WMRGEN_TEST_CRASH_RUN."""
+    target = int(os.environ["WMRGEN_TEST_CRASH_RUN"])
+    if target in inp.run:
+        marker = Path(os.environ["WMRGEN_TEST_MARKERS"]) / f"crashed-{target}"
+        try:
+            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            return simulate_chunk(inp)
+        os.close(fd)
+        os._exit(3)
+    return simulate_chunk(inp)
+
+
+def poison(inp):
+    """Kill every worker that is handed run $WMRGEN_TEST_CRASH_RUN (counting the deaths)."""
+    target = int(os.environ["WMRGEN_TEST_CRASH_RUN"])
+    if target in inp.run:
+        with open(Path(os.environ["WMRGEN_TEST_MARKERS"]) / "deaths", "a") as fh:
+            fh.write(f"{os.getpid()} {len(inp)}\n")
+        os._exit(3)
+    return simulate_chunk(inp)
+
+
+def slow(inp):
+    """The real chunk function, slowed down so that a test can act during the sweep."""
+    time.sleep(float(os.environ.get("WMRGEN_TEST_DELAY", "0.3")))
+    return simulate_chunk(inp)
+
+
+def design() -> Sweep:
+    return Sweep("paper", torque={"law": "sinusoid", "amplitude": 4.0}, t_end=10.0,
+                 random={"mu": Uniform(0.05, 0.3)}, samples=N_RUNS, seed=11)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    return run(design(), tmp_path_factory.mktemp("ref") / "ref", engine="inline", chunk_size=6,
+               progress=False).summary()
+
+
+def exactly_once(table):
+    runs = table.column("run").to_numpy()
+    assert np.array_equal(runs, np.arange(N_RUNS)), runs
+
+
+def test_local_worker_killed_mid_chunk_loses_nothing(tmp_path, monkeypatch, reference):
+    monkeypatch.setenv("WMRGEN_TEST_MARKERS", str(tmp_path))
+    monkeypatch.setenv("WMRGEN_TEST_CRASH_RUN", "13")
+    res = run(design(), tmp_path / "out", workers=2, chunk_size=4, chunk_function=crash_once, progress=False)
+    assert (tmp_path / "crashed-13").exists()  # the worker did die holding run 13
+    t = res.summary()
+    exactly_once(t)
+    assert t.equals(reference)
+
+
+def test_a_run_that_kills_its_worker_is_isolated_and_recorded(tmp_path, monkeypatch, reference):
+    monkeypatch.setenv("WMRGEN_TEST_MARKERS", str(tmp_path))
+    monkeypatch.setenv("WMRGEN_TEST_CRASH_RUN", "9")
+    res = run(design(), tmp_path / "out", workers=2, chunk_size=4, chunk_function=poison, progress=False)
+    t = res.summary()
+    exactly_once(t)
+    status = t.column("status").to_pylist()
+    assert status[9] == "crashed" and status.count("completed") == N_RUNS - 1
+    assert "worker process died running this run, alone" in t.column("message")[9].as_py()
+    # chunk 8..11 died with another chunk in flight, then alone, then was halved until run 9 was
+    # alone, which was tried twice
+    deaths = [int(line.split()[1]) for line in (tmp_path / "deaths").read_text().splitlines()]
+    assert deaths == [4, 4, 2, 1, 1]
+    keep = [k for k in range(N_RUNS) if k != 9]
+    for name in ("slip_onset", "final_x", "work_friction", "mu"):
+        assert t.column(name).take(keep).equals(reference.column(name).take(keep))
+
+
+def _live_workers(client):
+    return client.run(os.getpid)
+
+
+def test_dask_worker_killed_during_the_sweep_loses_nothing(tmp_path, monkeypatch, reference):
+    distributed = pytest.importorskip("distributed")
+    monkeypatch.setenv("WMRGEN_TEST_DELAY", "0.3")
+    out = tmp_path / "out"
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                  silence_logs=50) as cluster, distributed.Client(cluster) as client:
+        before = _live_workers(client)
+        box: dict = {}
+        worker = threading.Thread(target=lambda: box.update(res=run(design(), out, client=client, chunk_size=2,
+                                                                     chunk_function=slow, progress=False)))
+        worker.start()
+        deadline = time.monotonic() + 60
+        while len(list((out / "parts").glob("summary-*.parquet"))) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        done_at_kill = len(list((out / "parts").glob("summary-*.parquet")))
+        victim = sorted(before.values())[0]
+        os.kill(victim, signal.SIGKILL)
+        worker.join(timeout=120)
+        assert not worker.is_alive()
+        after = _live_workers(client)
+    assert done_at_kill < N_RUNS // 2  # the worker died while chunks were still to do
+    assert victim not in after.values()  # it is gone (the nanny started a new one)
+    t = box["res"].summary()
+    exactly_once(t)
+    assert t.equals(reference)
+
+
+@pytest.mark.slow
+def test_dask_isolates_a_run_that_kills_its_workers(tmp_path, monkeypatch, reference):
+    distributed = pytest.importorskip("distributed")
+    import dask
+    monkeypatch.setenv("WMRGEN_TEST_MARKERS", str(tmp_path))
+    monkeypatch.setenv("WMRGEN_TEST_CRASH_RUN", "5")
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                     silence_logs=50) as cluster, distributed.Client(cluster) as client:
+        res = run(design(), tmp_path / "out", client=client, chunk_size=2, chunk_function=poison, progress=False)
+    t = res.summary()
+    exactly_once(t)
+    status = t.column("status").to_pylist()
+    assert status[5] == "crashed" and status.count("completed") == N_RUNS - 1
+
+
+CLI = ("import sys, wmrgen.cli as c\nfrom wmrgen.cli import sweep\n"
+       "c.COMMANDS = c.COMMANDS if sweep in c.COMMANDS else (*c.COMMANDS, sweep)\nsys.exit(c.main(sys.argv[1:]))\n")
+
+
+def _start(args, env=None):
+    return subprocess.Popen([sys.executable, "-c", CLI, "sweep", *args], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _parts(out: Path) -> list[Path]:
+    return sorted((out / "parts").glob("summary-*.parquet")) if (out / "parts").exists() else []
+
+
+def _wait_for_parts(out: Path, proc, at_least: int, timeout: float = 90.0) -> None:
+    deadline = time.monotonic() + timeout
+    while len(_parts(out)) < at_least:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the sweep made no progress"
+        time.sleep(0.02)
+
+
+def _children(pid: int) -> list[int]:
+    import psutil
+    return [c.pid for c in psutil.Process(pid).children(recursive=True)]
+
+
+def test_interrupted_and_killed_sweeps_resume_without_redoing_chunks(tmp_path):
+    import psutil
+    spec = tmp_path / "s.toml"
+    n, size = 200, 5
+    spec.write_text(f"t_end = 10.0\nseed = 2\nsamples = {n}\n[torque]\nlaw = 'sinusoid'\n"
+                    f"[random]\nmu = {{uniform = [0.05, 0.3]}}\n")
+    out = tmp_path / "out"
+    args = [str(spec), "--out", str(out), "--workers", "2", "--chunk-size", str(size)]
+    # 1. Ctrl-C: a clean stop, the finished chunks kept, exit 130
+    proc = _start(args)
+    _wait_for_parts(out, proc, 2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted:" in err and "run the same command again to resume" in err and "Traceback" not in err
+    kept = {p.name: p.stat().st_mtime_ns for p in _parts(out)}
+    assert kept
+    partial = read(out)  # an interrupted sweep is readable as it is
+    assert not partial.complete and partial.summary().num_rows == len(kept) * size
+    # 2. killed outright (SIGKILL): its worker processes go too
+    proc = _start(args)
+    _wait_for_parts(out, proc, len(kept) + 2)
+    workers = _children(proc.pid)
+    proc.kill()
+    proc.communicate(timeout=30)
+    deadline = time.monotonic() + 15
+    while any(psutil.pid_exists(w) and psutil.Process(w).status() != psutil.STATUS_ZOMBIE for w in workers):
+        assert time.monotonic() < deadline, "the workers of a killed sweep kept running"
+        time.sleep(0.1)
+    saved = {p.name: p.stat().st_mtime_ns for p in _parts(out)}
+    assert {k: saved[k] for k in kept} == kept  # the first run's chunks were not redone
+    # 3. run again: only the missing chunks run, and every run is there once
+    proc = _start(args)
+    stdout, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert f"{n - len(saved) * size} runs now" in stdout, stdout
+    t = pq.read_table(out / "summary.parquet")
+    assert np.array_equal(t.column("run").to_numpy(), np.arange(n))
+    assert set(t.column("status").to_pylist()) == {"completed"}
+    assert not (out / "parts").exists()
