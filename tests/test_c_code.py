@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import wmrgen
+from wmrgen.sim.spec import load_spec
 from .c_support import HOST_CC, STRICT, CFunctions, manifest, reference, run, shared_library, source
 from .conftest import GENERATED, ROOT
 
@@ -65,6 +66,26 @@ def test_float_build_uses_single_precision_math_only(model, tmp_path):
     assert " sin(" not in body and " sqrt(" not in body and " cos(" not in body
 
 
+def hybrid_inputs(model, sig: dict, rng, at_rest: bool = False) -> dict:
+    """The hybrid functions' extra inputs, sized from the manifest signature: the threshold
+    vector h (the spec's adaptive values), guard values c with their armed flags, the
+    previous wheel forces f_prev and the previous mode's index."""
+    sizes = dict(sig["inputs"])
+    spec = load_spec(model.manifest)
+    out = {}
+    if "h" in sizes:
+        out["h"] = np.array(spec.h("adaptive"))
+    if "c" in sizes and "prepare" not in sig:  # a staged function's c is its prepared constants
+        out["c"] = np.zeros(sizes["c"]) if at_rest else rng.normal(size=sizes["c"])
+    if "armed" in sizes:
+        out["armed"] = np.ones(sizes["armed"]) if at_rest else rng.integers(0, 2, size=sizes["armed"]).astype(float)
+    if "f_prev" in sizes:
+        out["f_prev"] = np.zeros(sizes["f_prev"]) if at_rest else rng.normal(size=sizes["f_prev"]) * 20
+    if "prev_mode" in sizes:
+        out["prev_mode"] = np.array([0.0 if at_rest else float(rng.integers(0, len(spec.modes)))])
+    return out
+
+
 def _compare(libs, model_name, precision, rng, tol):
     """Every C function against its CasADi reference (the manifest's "reference" map:
     the saved CasADi function and output each C output reproduces) at N_POINTS random
@@ -84,7 +105,8 @@ def _compare(libs, model_name, precision, rng, tol):
             if not sig["reference"]:
                 continue  # a _prepare stage, checked through its _eval
             args = {"x": x, "u": u, "p": p, "eps": eps, "xdot": xdot,
-                    "select": rng.integers(0, 2, size=3).astype(float), "slip_target": rng.normal(size=3)}
+                    "select": rng.integers(0, 2, size=3).astype(float), "slip_target": rng.normal(size=3),
+                    **hybrid_inputs(model, sig, rng)}
             zsize = dict(sig["inputs"]).get("z")
             for file, _ in sig["reference"].values():
                 f = model.function(file)
@@ -105,8 +127,12 @@ def _compare(libs, model_name, precision, rng, tol):
     worst = {}
     for key in errors:
         e, s = np.array(errors[key]), np.array(sizes[key])
-        worst[key] = float(np.max(e / np.maximum(s, np.median(s))))
-    bad = {k: v for k, v in worst.items() if not v <= tol}
+        worst[key] = float(np.max(e / np.maximum(np.maximum(s, np.median(s)), 1e-300)))
+    # a crossing value is a difference (mu N - |F|, a slip speed) divided by a scale that is
+    # small at some random points (mu N): in float it keeps the absolute error of its terms,
+    # amplified by that division, so float crossings get 100 times the tolerance (1e-3; the
+    # float stepper's tie threshold is 1e-4 of the same dimensionless value, at the scale 1)
+    bad = {k: v for k, v in worst.items() if not v <= (100 * tol if k[1] == "crossing" and precision == "float" else tol)}
     assert not bad, f"{precision} C differs from CasADi beyond {tol}: {bad}"
     checked = {name for name, _ in errors}
     assert checked == {n for n, s in c.meta.items() if s["reference"]}, "a C function was not compared"
@@ -130,8 +156,10 @@ def test_c_is_finite_at_zero_slip(libs):
     x = np.zeros(13)
     for cname, sig in c.meta.items():
         args = {"x": x, "u": [1.0, -2.0], "p": p, "eps": 0.01, "xdot": np.zeros(13), "z": np.zeros(3),
-                "select": np.ones(3), "slip_target": np.zeros(3)}
-        out = c(cname, **{k: (args[k][:size] if k == "z" else args[k]) for k, size in sig["inputs"] if k != "c"},
+                "select": np.ones(3), "slip_target": np.zeros(3),
+                **hybrid_inputs(wmrgen.Model("paper"), sig, np.random.default_rng(0), at_rest=True)}
+        out = c(cname, **{k: (args[k][:size] if k == "z" else args[k]) for k, size in sig["inputs"]
+                   if not (k == "c" and "prepare" in sig)},
                 **({"p": p} if "prepare" in sig else {}))
         for name, val in out.items():
             assert np.all(np.isfinite(val)), f"{cname}.{name} is not finite at zero slip"

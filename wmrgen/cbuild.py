@@ -59,22 +59,23 @@ def c_folder(model) -> Path:
 
 
 def step_available(model, precision: str = "double") -> bool:
-    """True if generated/<model>/c holds the fixed-step simulation (<prefix>_step.c)."""
+    """True if generated/<model>/c holds the hybrid core (<prefix>_hybrid.c: the adaptive
+    run, the batch and the fixed-step stepper)."""
     m = _model(model)
-    return (c_folder(m) / f"{m.manifest['c_prefix']}_step{_suffix(precision)}.c").exists()
+    return (c_folder(m) / f"{m.manifest['c_prefix']}_hybrid{_suffix(precision)}.c").exists()
 
 
 def sources(model, precision: str = "double", step: bool = False) -> list[Path]:
     """The generated C sources of a model: the dynamics, and with step=True also the
-    fixed-step hybrid simulation (an error if it has not been generated)."""
+    hybrid core with its fixed-step stepper (an error if it has not been generated)."""
     m = _model(model)
     sfx, prefix, folder = _suffix(precision), m.manifest["c_prefix"], c_folder(m)
     out = [folder / f"{prefix}{sfx}.c"]
     if step:
         if not step_available(m, precision):
-            raise CBuildError(f"{folder} has no {prefix}_step{sfx}.c (the fixed-step simulation); "
+            raise CBuildError(f"{folder} has no {prefix}_hybrid{sfx}.c (the hybrid core); "
                               f"regenerate with `wmrgen derive`")
-        out.append(folder / f"{prefix}_step{sfx}.c")
+        out.append(folder / f"{prefix}_hybrid{sfx}.c")
     for path in out:
         if not path.exists():
             raise CBuildError(f"{path} is missing; run `wmrgen derive`")
