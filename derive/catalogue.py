@@ -68,6 +68,8 @@ def catalogue(d: Derivation) -> list[Entry]:
     sv.inputs = {"x": sv.inputs["x"], "p": sv.inputs["p"]}
     out.append(Entry("slip_velocities", sv, ("slip_velocity",), "slip velocities (eqs. 19-21) of a state"))
     out.append(Entry("energy", d.programs["energy"], ("kinetic_energy",), "kinetic energy T(x, p)"))
+    out.append(Entry("potential_energy", d.programs["potential_energy"], ("potential_energy",),
+                     "potential energy of gravity V(x, p) (constant on level ground)"))
     out.append(Entry("kinematics", d.programs["kinematics"], ("mass_matrix", "contact_jacobian"),
                      "mass matrix M(q) and contact Jacobian A(q) over v"))
     out.append(Entry("velocity_reset", d.programs["velocity_reset"], ("x_new", "impulse"),

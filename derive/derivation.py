@@ -13,7 +13,7 @@ from wmrgen.model_file import ModelSpec
 from .contacts.conditions import parameter_check_program
 from .contacts.dynamics import implicit_program, mode_program
 from .contacts.modes import Mode, contact_modes
-from .contacts.resets import energy_program, kinematics_program, velocity_reset_program
+from .contacts.resets import energy_program, kinematics_program, potential_energy_program, velocity_reset_program
 from .mechanics import Mechanics, derive_mechanics
 from .model.symbols import Symbols
 from .program import Program
@@ -70,6 +70,7 @@ def derive_model(spec: ModelSpec, with_check: bool = True) -> Derivation:
     slide = next(m for m in modes if not m.rolling)
     programs["slip_smooth"] = mode_program(mech, slide, traction="smooth")
     programs["energy"] = energy_program(mech)
+    programs["potential_energy"] = potential_energy_program(mech)
     programs["kinematics"] = kinematics_program(mech)
     programs["velocity_reset"] = velocity_reset_program(mech)
     programs["parameter_check"] = parameter_check_program(mech)

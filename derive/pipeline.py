@@ -91,8 +91,8 @@ no double arithmetic anywhere, for an FPU like the Cortex-M4F's).
 | file | what |
 |---|---|
 | `wmrgen_<model>.{{c,h}}`, `wmrgen_<model>_f.{{c,h}}` | the dynamics: per mode `_rhs`, `_rhs_cf` (xdot and the constraint forces in one pass), `_outputs`, `_implicit`, the Jacobian blocks `_jac_x`, `_jac_u`, `_jac_p`; `slip_velocities`, `energy`, `kinematics`, `velocity_reset` |
-| `wmrgen_<model>_step.{{c,h}}`, `wmrgen_<model>_step_f.{{c,h}}` | a fixed-step hybrid simulation: RK4 in the current contact mode, mode switching by the rules of `wmrgen/hybrid.py` |
-| `example_<model>.c` | example program: the paper's Case III for 10 s |
+| `wmrgen_<model>_hybrid.{{c,h}}`, `wmrgen_<model>_hybrid_f.{{c,h}}` | the hybrid core: contact-mode switching by the generated spec (crossing values, `select`, resets), a fixed-step stepper with a bounded work per step (`_config_default`, `_init`, `_step`), and in double the adaptive run and the batch the Python simulator uses |
+| `example_<model>.c` | example program: the paper's Case III for 10 s on the fixed-step stepper |
 
 Signatures, sizes and operation counts of the dynamics functions are in the headers and in
 `manifest.json` (`c_functions`).  Arrays are dense, matrices row-major; all functions return 0.
@@ -106,43 +106,16 @@ depend on the parameters only (`c`, of length `{U}_<NAME>_NC`), once per paramet
 
 ```bash
 cd generated/{model}/c
-gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 example_{model}.c {P}_step.c {P}.c -lm -o example
-./example    # t, x, y, phi and the mode every 0.5 s, and every mode switch
+gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 example_{model}.c {P}_hybrid.c {P}.c -lm -o example
+./example    # t, x, y, phi and the mode every 0.5 s, every mode switch, the work per step
 # single precision:
-gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 -DWMRGEN_EXAMPLE_FLOAT example_{model}.c {P}_step_f.c {P}_f.c -lm
+gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 -DWMRGEN_EXAMPLE_FLOAT example_{model}.c {P}_hybrid_f.c {P}_f.c -lm
 ```
 
-### The simulation step
-
-```c
-#include "{P}_step.h"
-
-{P}_sim sim;
-double p[{U}_NP], x0[{U}_NX] = {{0}}, u[2] = {{3.0, 5.0}};
-{P}_default_parameters(p);           /* the model file's values; indices {U}_P_<NAME> */
-if ({P}_sim_init(&sim, x0, u, p) != {U}_SIM_OK) {{ /* no consistent mode / bad input */ }}
-for (k = 0; k < 10000; ++k) {{
-    int status = {P}_sim_step(&sim, u, p, 1e-3);   /* u held over the step */
-    if (status == {U}_SIM_SWITCHED) {{ /* sim.switch_log[0 .. sim.step_switches - 1] */ }}
-    else if (status != {U}_SIM_OK) {{ break; /* TIPPED, NO_MODE, BAD_INPUT, SWITCH_LIMIT */ }}
-}}
-/* sim.t, sim.x[13], sim.mode ({U}_MODE_NOSLIP, _SLIP_R, _SLIP_L, _SLIP), sim.steps, sim.switches */
-```
-
-- `{P}_sim_step_law` / `{P}_sim_init_law` take a torque law `void law(t, x, context, u)`, evaluated
-  at every RK4 stage, instead of constant torques.
-- Within a step: RK4 on the mode's right-hand side plus the runtime's drift correction
-  gamma (P(x) - x) (P: the velocity reset onto the mode's rolling constraints, gamma = 50/s).
-  The mode's exit guards (friction margins below 0, slip speeds below `v_stick`) and the normal
-  loads (below 0: the robot tips) are checked at the end; a crossing is located by bisection to
-  `event_tol` (1e-9 s), the next mode is chosen as `wmrgen.hybrid.Simulator.select_mode` does, and
-  the rest of the step is integrated in it.  While a wheel slides in two dimensions with a very
-  small slip the step is split into sub-steps (see the header).
-- Options (`gamma`, `v_stick`, `v_seed`, `event_tol`, `max_bisections`, `max_switches_per_step`) are
-  fields of the struct, set by `_sim_init` (gamma, v_stick, v_seed: the Python runtime's defaults).
-- Status codes: `OK`, `SWITCHED` (step done, with switches), `TIPPED`, `NO_MODE`, `BAD_INPUT`
-  (non-finite x, u, p or torques, h <= 0), `SWITCH_LIMIT`; from `TIPPED` on, the step stopped early
-  and `sim` holds the state where it stopped.
+The stepper's API, its status codes, thresholds and the worst-case work of one step are documented
+at the top of `{P}_hybrid.h` (generated with the model, so it names the model's own modes, states
+and parameters).  `embedded/` in the repository builds the float core for a Cortex-M4F and runs it
+on QEMU.
 """.splitlines()
 
 

@@ -220,6 +220,9 @@ SCHEMA: tuple[TableSpec, ...] = (
         FieldSpec("rolling_resistance", "quantity", "1", "nonnegative", 0.0,
                   "rolling-resistance coefficient: a force c N opposing the castor's velocity (the swivel is "
                   "frictionless and the castor massless)"),
+        FieldSpec("resistance_speed", "quantity", "m/s", "positive", 0.001,
+                  "below about this speed the rolling resistance fades out: F = -c N v / sqrt(|v|^2 + v_r^2) "
+                  "(a regularized law: the castor has no stick phase, and a robot at rest stays well defined)"),
     ), "passive castors: they carry load (unless castors_unloaded) and roll with a rolling resistance",
         required=False),
 )
@@ -300,6 +303,7 @@ class Castor:
     x: Quantity
     y: Quantity
     rolling_resistance: Quantity
+    resistance_speed: Quantity
 
 
 @dataclass(frozen=True)
@@ -406,7 +410,8 @@ class ModelSpec:
             "wheels": [{"name": w.name, "axle": w.axle, "y": q(w.y), "radius": q(w.radius), "mass": q(w.mass),
                         "spin_inertia": q(w.spin_inertia), "yaw_inertia": q(w.yaw_inertia), "drive": w.drive,
                         "friction": {"law": w.friction.law, "mu": q(w.friction.mu)}} for w in self.wheels],
-            "castors": [{"name": c.name, "x": q(c.x), "y": q(c.y), "rolling_resistance": q(c.rolling_resistance)}
+            "castors": [{"name": c.name, "x": q(c.x), "y": q(c.y), "rolling_resistance": q(c.rolling_resistance),
+                         "resistance_speed": q(c.resistance_speed)}
                         for c in self.loaded_castors],
             "ground": {"gravity": q(self.ground.gravity), "slope": q(self.ground.slope),
                        "slope_direction": q(self.ground.slope_direction)},
@@ -554,7 +559,9 @@ class _Reader:
         if f.kind == "quantity":
             if f.default is None or f.default is False:
                 return None
-            return self.quantity(float(f.default), where, owner, where.rsplit(".", 1)[-1], f)
+            # a default is a constant of the structure (a quoted number), not a parameter: the
+            # file gave no number to tune
+            return self.quantity(repr(float(f.default)), where, owner, where.rsplit(".", 1)[-1], f)
         return f.default
 
     def value(self, f: FieldSpec, raw: Any, where: str, owner: str):
@@ -710,7 +717,8 @@ def _build(path: Path, data: dict) -> ModelSpec:
         axles=tuple(Axle(a["name"], a["x"]) for a in axles),
         wheels=tuple(Wheel(w["name"], w["axle"], w["y"], w["radius"], w["mass"], w["spin_inertia"],
                            w["yaw_inertia"], w["drive"], w["friction"]) for w in wheels),
-        castors=tuple(Castor(c["name"], c["x"], c["y"], c["rolling_resistance"]) for c in castors),
+        castors=tuple(Castor(c["name"], c["x"], c["y"], c["rolling_resistance"], c["resistance_speed"])
+                      for c in castors),
         ground=Ground(ground["gravity"], ground["slope"], ground["slope_direction"]),
         assumptions=Assumptions(assumptions["castors_unloaded"], assumptions["pitch_ignored"], lumped,
                                 assumptions["no_wheel_gyroscopics"], assumptions["indeterminate_loads"]),

@@ -48,7 +48,9 @@ def parameter_check_program(mech: Mechanics) -> Program:
         for j in loads.contacts:
             coupling = sum(sp.Abs(W[i, kk]) * sum(sp.Abs(R[kk, r]) for r in rows_of[j]) for kk in range(W.shape[1]))
             total += mu[j] * coupling
-        sums.append(sp.simplify(total))
+        # (simplified only when small: the paper's is mu h / b; a payload's is long, and sympy's
+        # simplify of a sum of |.| terms takes minutes for no gain -- it is evaluated numerically)
+        sums.append(sp.simplify(total) if sp.count_ops(total) < 200 else total)
     bound = sums[0] if len(sums) == 1 else sp.Max(*sums)
     prog.output("margin", [1 - bound], ["load_transfer"],
                 "1 - (the largest load transfer of a sliding mode per unit load): > 0, the normal loads of every "

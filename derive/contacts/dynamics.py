@@ -121,8 +121,9 @@ def contact_model(prog: Program, mech: Mechanics, mode: Mode, traction: str) -> 
     castors = {}
     for c in spec.loaded_castors:
         crr = S.expr(c.rolling_resistance)
+        # a regularized law (model file: resistance_speed): a castor at rest has no direction
         castors[c.name] = sliding_contact(prog, c.name, crr, w[row_index[f"x_{c.name}"]], w[row_index[f"y_{c.name}"]],
-                                          "coulomb")
+                                          "smooth", eps=S.expr(c.resistance_speed))
     held = sorted([row_index[f"lon_{n}"] for n in mode.rolling] + [row_index[f"lat_{a}"] for a in mode.held_axles])
     contacts = mech.loads.contacts
     D = sp.zeros(len(bf.rows), len(contacts))

@@ -17,6 +17,16 @@ def energy_program(mech: Mechanics) -> Program:
     return prog
 
 
+def potential_energy_program(mech: Mechanics) -> Program:
+    """V(q): gravity's potential energy (constant on level ground, where the robot stays at
+    one height); kinetic + potential energy changes by the work of the torques and the
+    ground forces only."""
+    S = mech.S
+    prog = Program("potential_energy", "potential energy of gravity", {"x": list(S.q) + list(S.v), "p": list(S.params)})
+    prog.output("potential_energy", [mech.V], ["V"], "potential energy [J] (its changes matter, not its zero)")
+    return prog
+
+
 def _wheel_row_count(mech: Mechanics) -> int:
     return len(wheel_rows(mech.S.spec))
 

@@ -29,14 +29,16 @@ class Sliding:
 
 
 def sliding_contact(prog: Program, tag: str, mu: sp.Expr, w_lon: sp.Expr, w_lat: sp.Expr | None,
-                    traction: str = "coulomb") -> Sliding:
+                    traction: str = "coulomb", eps: sp.Expr | None = None) -> Sliding:
     """The Coulomb law of one sliding contact as program steps.  w_lat None: the contact
-    slides longitudinally only.  traction: "coulomb" or "smooth" (eps: prog.inputs["eps"])."""
+    slides longitudinally only.  traction: "coulomb" or "smooth" (eps: the given
+    regularization speed, else prog.inputs["eps"])."""
     sq = w_lon ** 2 + (w_lat ** 2 if w_lat is not None else 0)
     if traction == "coulomb":
         speed = norm = prog.let(f"s_{tag}", SafeSqrt(sq))
     else:
-        norm = prog.let(f"s_{tag}", sp.sqrt(sq + prog.inputs["eps"][0] ** 2))
+        e = eps if eps is not None else prog.inputs["eps"][0]
+        norm = prog.let(f"s_{tag}", sp.sqrt(sq + e ** 2))
         speed = sp.sqrt(sq)
     if w_lat is not None or traction != "coulomb":
         k = prog.let(f"k_{tag}", mu / norm)

@@ -22,9 +22,39 @@ def rot_z(phi) -> sp.Matrix:
     return sp.Matrix([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
+BIG = 60  # operations above which trigsimp gives way to the polynomial reduction below
+
+
+def trig_reduce(expr):
+    """cos^2 + sin^2 = 1 applied exactly and fast: every angle's cos and sin become symbols
+    c, s, the numerator and denominator are reduced modulo c^2 + s^2 - 1 (a Groebner
+    basis: what is left has degree <= 1 in c), and c, s go back.  Canonical, and
+    milliseconds where trigsimp takes seconds on the big expressions of a payload or a
+    slope."""
+    trig = sorted(expr.atoms(sp.cos, sp.sin), key=sp.default_sort_key)
+    angles = sorted({t.args[0] for t in trig}, key=sp.default_sort_key)
+    if not angles:
+        return sp.expand(expr)
+    cs = [(sp.Dummy(f"c{k}"), sp.Dummy(f"s{k}")) for k in range(len(angles))]
+    fwd = {}
+    for (c, s_), a in zip(cs, angles):
+        fwd[sp.cos(a)], fwd[sp.sin(a)] = c, s_
+    num, den = sp.fraction(sp.together(expr.subs(fwd)))
+    basis = [c ** 2 + s_ ** 2 - 1 for c, s_ in cs]
+    gens = [v for pair in cs for v in pair]
+    num = sp.reduced(sp.expand(num), basis, *gens)[1]
+    den = sp.reduced(sp.expand(den), basis, *gens)[1]
+    back = {v: k for k, v in fwd.items()}
+    return sp.expand(num.subs(back)) / sp.expand(den.subs(back)) if den != 1 else sp.expand(num.subs(back))
+
+
 def simplify_trig(expr):
-    """Targeted simplification for the small trigonometric pieces met here."""
-    return sp.trigsimp(sp.expand(expr))
+    """Targeted simplification for the trigonometric pieces met here (trigsimp on small
+    ones, which keeps the paper's model in its familiar form; trig_reduce on big ones)."""
+    e = sp.expand(expr)
+    if sp.count_ops(e) > BIG:
+        return trig_reduce(e)
+    return sp.trigsimp(e)
 
 
 def velocity(pos: sp.Matrix, S: Symbols) -> sp.Matrix:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .bodies import Geometry, velocity
+from .bodies import BIG, Geometry, trig_reduce, velocity
 from .lagrangian import gravity_vector
 
 
@@ -103,7 +103,8 @@ def normal_loads(G: Geometry) -> Loads:
              "pitch": [-position[j][0] for j in contacts]}
     row_b = {"vertical": -M * g_body[2], "roll": required[0], "pitch": required[1]}
     A = sp.Matrix([row_A[r] for r in rows])
-    b = sp.Matrix([sp.expand(row_b[r]) for r in rows]).applyfunc(lambda e: sp.expand(sp.trigsimp(sp.cancel(e))))
+    b = sp.Matrix([sp.expand(row_b[r]) for r in rows]).applyfunc(
+        lambda e: sp.expand(sp.trigsimp(sp.cancel(e))) if sp.count_ops(e) <= BIG else trig_reduce(sp.cancel(e)))
     if A.shape[1] == A.shape[0]:
         W = A.inv()
     else:

@@ -22285,6 +22285,23 @@ int wmrgen_paper_energy(const double x[13], const double p[12], double kinetic_e
     return 0;
 }
 
+/* potential_energy: 5 operations, 9 temporaries */
+int wmrgen_paper_potential_energy(const double x[13], const double p[12], double potential_energy[1])
+{
+    (void)x;
+    const double t0 = p[10];
+    const double t1 = p[11];
+    const double t2 = t0 * t1;
+    const double t3 = p[0];
+    const double t4 = t2 * t3;
+    const double t5 = p[3];
+    const double t6 = t2 * t5;
+    const double t7 = t6 + t6;
+    const double t8 = t4 + t7;
+    potential_energy[0] = t8;
+    return 0;
+}
+
 /* kinematics: 29 operations, 41 temporaries */
 int wmrgen_paper_kinematics(const double x[13], const double p[12], double mass_matrix[25], double contact_jacobian[15])
 {

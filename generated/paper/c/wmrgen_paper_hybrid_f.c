@@ -379,10 +379,16 @@ int wmrgen_paper_step_f(const wmrgen_paper_config_f *cfg, wmrgen_paper_state_f *
     while (tau < h) {
         const int mode = st->mode;
         const real rest = h - tau;
-        real x1[NX], c[MAXC], force[2 * NW], s0[NR], s1[NR], hs = sub < rest ? sub : rest, where, value, lo, hi;
+        /* the last sub-step the work bound allows: it takes the whole rest of the step */
+        const int final = work >= cfg->max_substeps - 1;
+        real x1[NX], c[MAXC], force[2 * NW], s0[NR], s1[NR], hs = (sub < rest && !final) ? sub : rest, where, value,
+            lo, hi;
         int which, r;
         (void)wmrgen_paper_slip_velocities_f(st->x, cfg->p, s0);
-        hs = stick_ahead(cfg, st, mode, u, s0, hs);
+        if (!final && N_SLIDING[mode] > 0) {
+            hs = stick_ahead(cfg, st, mode, u, s0, hs);
+            st->rhs_evaluations += 1;
+        }
         /* a sub-step: the rest of the step, halved while a 2-D slip is too small for it */
         for (;;) {
             if (!rk4(cfg, st, mode, st->x, u, hs, x1)) {
@@ -393,7 +399,7 @@ int wmrgen_paper_step_f(const wmrgen_paper_config_f *cfg, wmrgen_paper_state_f *
             if (!too_coarse(mode, s0, s1)) {
                 break;
             }
-            if (work >= cfg->max_substeps) {
+            if (final || work >= cfg->max_substeps - 1) {
                 approx = 1; /* the work bound: accept the sub-step as it is */
                 break;
             }
@@ -427,7 +433,7 @@ int wmrgen_paper_step_f(const wmrgen_paper_config_f *cfg, wmrgen_paper_state_f *
          * from its start, within the work bound; keep the state just past the crossing. */
         lo = 0.0F;
         hi = hs;
-        while (hi - lo > cfg->event_tol && work < cfg->max_substeps) {
+        while (hi - lo > cfg->event_tol && work < cfg->max_substeps - 1) {
             const real mid = 0.5F * (lo + hi);
             real xm[NX], cm[MAXC], fm[2 * NW], sm[NR], vm, wm;
             int km;

@@ -311,6 +311,11 @@ int wmrgen_unequal_wheels_slip_velocities(const double x[13], const double p[14]
  * Work arrays: none; 76 double temporaries on the stack, 60 operations.  Returns 0. */
 int wmrgen_unequal_wheels_energy(const double x[13], const double p[14], double kinetic_energy[1]);
 
+/* potential energy of gravity V(x, p) (constant on level ground)
+ * inputs: x[13], p[14]; outputs: potential_energy[1] (matrices dense, row-major).
+ * Work arrays: none; 9 double temporaries on the stack, 5 operations.  Returns 0. */
+int wmrgen_unequal_wheels_potential_energy(const double x[13], const double p[14], double potential_energy[1]);
+
 /* mass matrix M(q) and contact Jacobian A(q) over v
  * inputs: x[13], p[14]; outputs: mass_matrix[5x5], contact_jacobian[3x5] (matrices dense, row-major).
  * Work arrays: none; 43 double temporaries on the stack, 30 operations.  Returns 0. */

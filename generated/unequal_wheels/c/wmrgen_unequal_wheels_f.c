@@ -23033,6 +23033,23 @@ int wmrgen_unequal_wheels_energy_f(const float x[13], const float p[14], float k
     return 0;
 }
 
+/* potential_energy: 5 operations, 9 temporaries */
+int wmrgen_unequal_wheels_potential_energy_f(const float x[13], const float p[14], float potential_energy[1])
+{
+    (void)x;
+    const float t0 = p[12];
+    const float t1 = p[13];
+    const float t2 = t0 * t1;
+    const float t3 = p[0];
+    const float t4 = t2 * t3;
+    const float t5 = p[3];
+    const float t6 = t2 * t5;
+    const float t7 = t6 + t6;
+    const float t8 = t4 + t7;
+    potential_energy[0] = t8;
+    return 0;
+}
+
 /* kinematics: 30 operations, 43 temporaries */
 int wmrgen_unequal_wheels_kinematics_f(const float x[13], const float p[14], float mass_matrix[25], float contact_jacobian[15])
 {

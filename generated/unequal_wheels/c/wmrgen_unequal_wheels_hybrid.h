@@ -47,11 +47,12 @@
  * every other mode names the wheels that slide (wmrgen_unequal_wheels_mode_name).
  *
  * Bounded step (wmrgen_unequal_wheels_step): one step does at most cfg.max_substeps RK4 sub-steps
- * (4 right-hand sides and one crossing evaluation each: whole steps, halvings where a
- * two-dimensional slip is too small for the step, bisection trials locating a
- * crossing) and at most cfg.max_switches_per_step mode selections.  Worst case per step:
- *   max_substeps * (4 rhs + 2 crossing + 1 reset + 1 slip velocities)
- *   + max_switches_per_step * (select: 11 function calls)
+ * (whole steps, halvings where a two-dimensional slip is too small for the step,
+ * bisection trials locating a crossing, sub-steps shortened to land on a stick speed;
+ * the last one the bound allows takes the rest of the step) and at most
+ * cfg.max_switches_per_step mode selections.  Worst case per step, in calls:
+ *   max_substeps * (5 rhs + 1 crossing + 1 first_crossing + 1 velocity_reset + 3 slip_velocities)
+ *   + max_switches_per_step * (select: 11 function calls, + 2 crossing)
  * (defaults: 64 sub-steps, 8 switches).  When a step would need
  * more, it finishes with what it has: a crossing not yet located to event_tol is
  * switched at the end of the last sub-step tried, a step that is still too coarse for
