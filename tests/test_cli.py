@@ -3,6 +3,7 @@ traceback; outputs checked before a run; the torque laws, the summary and the fi
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -45,6 +46,7 @@ def one_line_error(proc, code=2) -> str:
     (["derive", "--jobs", "0"], "--jobs must be at least 1"),
     (["derive", "--model", "/nonexistent.toml", "--out", "/tmp/x", "--check"], "cannot read model file"),
     (["info", "--model", "nonexistent"], "no generated model"),
+    (["build", "--model", "nonexistent"], "no generated model"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, words):
     err = one_line_error(wmrgen(*args))
@@ -141,3 +143,15 @@ def test_a_run_that_stops_early_exits_3():
     assert proc.returncode == 3, proc.stderr
     assert "status switch_limit" in proc.stdout
     assert proc.stderr.startswith("warning: more than max_switches = 1") and "Traceback" not in proc.stderr
+
+
+def test_build_compiles_a_core_into_the_cache(tmp_path):
+    """`wmrgen build` (run by scripts/setup.sh) compiles a model's core into the cache
+    folder it is given; a second call finds it there."""
+    env = {**os.environ, "WMRGEN_CACHE": str(tmp_path)}
+    proc = wmrgen("build", "--model", "paper", env=env)
+    assert proc.returncode == 0, proc.stderr
+    libs = list(tmp_path.rglob("libwmcore_wmrgen_paper-*.so"))
+    assert len(libs) == 1 and str(libs[0]) in proc.stdout
+    again = wmrgen("build", "--model", "paper", env=env)
+    assert again.returncode == 0 and list(tmp_path.rglob("*.so")) == libs

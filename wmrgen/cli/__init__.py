@@ -18,9 +18,9 @@ import warnings
 from collections.abc import Sequence
 
 from ..errors import CBuildError, VersionMismatch, WmrgenError, WmrgenWarning
-from . import derive, info, reproduce, simulate, sweep
+from . import build, derive, info, reproduce, simulate, sweep
 
-COMMANDS = (derive, simulate, reproduce, sweep, info)
+COMMANDS = (derive, simulate, reproduce, sweep, build, info)
 
 
 class _Parser(argparse.ArgumentParser):
