@@ -21,10 +21,11 @@ pq = pytest.importorskip("pyarrow.parquet")
 
 import wmrgen  # noqa: E402
 from wmrgen.errors import InputError, OwnershipError, SimulationError  # noqa: E402
-from wmrgen.sweep import ChunkInput, Sweep, Uniform, run, slip_map  # noqa: E402
+from wmrgen.sweep import STATUS, ChunkInput, Sweep, Uniform, run, slip_map  # noqa: E402
 from wmrgen.sweep.chunk import ContractError, empty_output  # noqa: E402
 from wmrgen.sweep.design import LAW_FIELDS, Normal  # noqa: E402
-from wmrgen.sweep.worker import null_chunk  # noqa: E402
+from wmrgen.sweep.runner import default_chunk_function  # noqa: E402
+from wmrgen.sweep.worker import batch_chunk, null_chunk, simulate_chunk  # noqa: E402
 
 SLIP_GRID = {"torque.amplitude": [2.0, 4.0, 6.0], "mu": list(np.linspace(0.04, 0.3, 14))}
 
@@ -37,7 +38,8 @@ def case_ii(**kw):
 
 @pytest.fixture(scope="module")
 def grid_result(tmp_path_factory):
-    """A Case II slip map (3 amplitudes x 14 mu values), run in this process."""
+    """A Case II slip map (3 amplitudes x 14 mu values), run in this process on the default
+    chunk function (batch_chunk: runs 0 and 20, with trajectories, through Simulator.run)."""
     out = tmp_path_factory.mktemp("sweep") / "grid"
     sw = case_ii(grid=SLIP_GRID, trajectories=[0, 20])
     res = run(sw, out, engine="inline", chunk_size=5, progress=False)
@@ -180,19 +182,25 @@ def test_every_run_once_and_the_slip_boundary_is_the_critical_mu(grid_result):
 
 
 def test_stored_rows_are_the_runs_a_simulator_gives(grid_result):
-    """Run k of the file has run k's inputs and results: two runs simulated directly."""
+    """Run k of the file has run k's inputs and results: runs simulated directly (3, rolling,
+    and 15, slipping, on the batch route; 20 with its trajectory on Simulator.run)."""
     sw, res = grid_result
     t = res.summary().to_pandas().set_index("run")
     sim = wmrgen.Simulator("paper", wmrgen.Options(**sw.options))
-    for k in (3, 20):
+    for k in (3, 15, 20):
         row = t.loc[k]
         direct = sim.run(torques=wmrgen.Sinusoid(row["torque_amplitude"], 1.0), t_end=10.0, mu=row["mu"])
+        assert row["slipped"] == direct.slipped() and row["status"] == direct.status
         assert row["n_switches"] == len(direct.switches)
         assert np.allclose(row["switch_times"], [s.time for s in direct.switches], rtol=0, atol=1e-12)
         assert list(row["switch_modes"]) == [s.to_mode for s in direct.switches]
         pose = direct.final_pose()
-        assert row["final_x"] == pytest.approx(pose["x"], abs=1e-12) and row["distance"] == pytest.approx(
-            pose["distance"], abs=1e-12)
+        assert row["final_x"] == pytest.approx(pose["x"], abs=1e-12)
+        assert row["final_speed"] == pytest.approx(pose["speed"], abs=1e-12)
+        if k == 20:  # Simulator.run's row: the path length of its samples
+            assert row["distance"] == pytest.approx(pose["distance"], abs=1e-12)
+        else:  # a batch row keeps no samples, hence no path length
+            assert np.isnan(row["distance"])
         tim = direct.time_in_mode()
         assert row["time_noslip"] == pytest.approx(tim.get("noslip", 0.0), abs=1e-12)
         assert row["work_friction"] == pytest.approx(direct.data["work"][-1, 1], abs=1e-12)
@@ -246,7 +254,8 @@ def test_slip_map_draws_the_sweep_and_the_critical_curve(grid_result, tmp_path):
 # ---- outcomes that are not "completed" ------------------------------------------------------
 def test_a_failing_run_is_recorded_with_its_message(tmp_path, monkeypatch):
     """simulate_chunk keeps a run that raises (status failed, the exception in one line) and
-    runs the rest of its chunk; a run at its switch cap keeps its status and message."""
+    runs the rest of its chunk; a run at its switch cap keeps its status and message.  (The
+    batch route's failures: test_batch_chunk_records_failures_tipping_and_switch_caps.)"""
     real = wmrgen.Simulator.run
 
     def flaky(self, x0=None, torques=None, t_end=10.0, p=None, **kw):
@@ -256,11 +265,131 @@ def test_a_failing_run_is_recorded_with_its_message(tmp_path, monkeypatch):
 
     monkeypatch.setattr(wmrgen.Simulator, "run", flaky)
     sw = case_ii(grid={"mu": [0.125, 0.1, 0.3]}, options={"max_switches": 1})
-    t = run(sw, tmp_path / "f", engine="inline", chunk_size=3, progress=False).summary().to_pandas()
+    t = run(sw, tmp_path / "f", engine="inline", chunk_size=3, chunk_function=simulate_chunk,
+            progress=False).summary().to_pandas()
     assert t["status"].tolist() == ["switch_limit", "failed", "completed"]
     assert t["message"][1] == "SimulationError: no consistent contact mode at t = 1 s (injected)"
     assert "max_switches = 1" in t["message"][0] and t["message"][2] == ""
     assert t.loc[1, ["t_final", "final_x", "kinetic_energy"]].isna().all() and t["n_switches"][1] == 0
+
+
+# ---- the batch chunk function against Simulator.run, run by run -----------------------------
+def chunk_input(sw: Sweep, trajectory=(), lo: int = 0, hi: int | None = None) -> ChunkInput:
+    s = sw.scenarios(lo, hi)
+    return ChunkInput(model=sw.model_ref, structure_hash=sw.structure_hash, version=wmrgen.__version__,
+                      options=dict(sw.options), modes=tuple(sw.model.modes), run=s["run"], p=s["p"], x0=s["x0"],
+                      torque_law=sw.law, torque=s["torque"], t_end=s["t_end"],
+                      trajectory=np.isin(s["run"], list(trajectory)))
+
+
+# slipping and rolling runs of every law: straight (Case II) and turning, several end times,
+# a torque jump, runs past the batch summary's 16 switches and at their switch cap
+MIXED = [
+    (dict(grid={"torque.amplitude": [2.0, 4.0, 6.0], "mu": list(np.linspace(0.05, 0.3, 6))}), (4, 11)),
+    (dict(torque={"law": "sinusoid", "amplitude_r": 4.0, "amplitude_l": 1.0, "omega": 1.0},
+          grid={"torque.amplitude_l": [-2.0, 1.0], "mu": [0.05, 0.2, 0.6], "t_end": [4.0, 7.0]}), (5,)),
+    (dict(torque={"law": "constant", "T_r": 1.0, "T_l": 0.5}, t_end=5.0,
+          grid={"torque.T_r": [0.5, 3.0], "mu": [0.05, 0.1, 0.5]}), ()),
+    (dict(torque={"law": "step", "time": 1.0, "before": 0.5, "after": -2.5}, t_end=4.0,
+          grid={"torque.after_r": [-2.5, 1.0], "mu": [0.05, 0.5]}), ()),
+    (dict(torque={"law": "ramp", "t_start": 0.5, "t_end": 3.0, "start": 0.0, "end": 3.0}, t_end=4.0,
+          grid={"mu": [0.05, 0.15, 0.4]}), ()),
+    (dict(torque={"law": "sinusoid", "amplitude": 4.0, "omega": 3.0}, t_end=20.0, grid={"mu": [0.1, 0.12, 0.15]},
+          options={"max_switches": 30}), (1,)),
+]
+CRITICAL_MU_RTOL = 1e-12  # the README's tolerance for batch_chunk's critical_mu against simulate_chunk's
+
+
+@pytest.mark.compiler
+@pytest.mark.parametrize("case", range(len(MIXED)))
+def test_batch_chunk_agrees_with_simulate_chunk(case):
+    kw, traj = MIXED[case]
+    sw = case_ii(**kw)
+    inp = chunk_input(sw, trajectory=traj)
+    ref, out = simulate_chunk(inp), batch_chunk(inp)
+    out.check(inp)
+    assert out.status.tolist() == ref.status.tolist() and out.message == ref.message
+    assert np.array_equal(out.n_switches, ref.n_switches) and np.array_equal(out.switch_offsets, ref.switch_offsets)
+    assert np.array_equal(out.switch_modes, ref.switch_modes)
+    assert np.allclose(out.switch_times, ref.switch_times, rtol=0, atol=1e-9)
+    assert np.allclose(out.final_pose[:, :5], ref.final_pose[:, :5], rtol=0, atol=1e-9)
+    assert np.allclose(out.time_in_mode, ref.time_in_mode, rtol=0, atol=1e-9)
+    for name in ("t_final", "slip_onset", "kinetic_energy", "work_torque", "work_friction", "energy_resets",
+                 "energy_error"):
+        assert np.allclose(getattr(out, name), getattr(ref, name), rtol=0, atol=1e-9, equal_nan=True), name
+    rolled, asked = np.isnan(ref.slip_onset), inp.trajectory
+    assert np.array_equal(np.isnan(out.slip_onset), rolled)
+    assert np.array_equal(np.isnan(out.critical_mu), np.isnan(ref.critical_mu))
+    assert np.allclose(out.critical_mu, ref.critical_mu, rtol=CRITICAL_MU_RTOL, atol=0, equal_nan=True)
+    # friction use: a rolled run's from its samples, as simulate_chunk; a slipped run's is 1 (a
+    # sliding wheel uses all its friction), reached when it first slid
+    assert np.allclose(out.peak_friction_use[rolled], ref.peak_friction_use[rolled], rtol=1e-12, atol=0)
+    assert np.array_equal(out.peak_friction_use_t[rolled], ref.peak_friction_use_t[rolled])
+    slid = ~rolled & ~asked
+    assert np.all(out.peak_friction_use[slid] == 1.0) and np.all(ref.peak_friction_use[slid] > 1 - 1e-9)
+    assert np.array_equal(out.peak_friction_use_t[slid], out.slip_onset[slid])
+    # the path length needs samples: only the rows that went through Simulator.run have it
+    assert np.isnan(out.final_pose[~asked, 5]).all()
+    assert np.array_equal(out.final_pose[asked], ref.final_pose[asked])
+    if len(traj):
+        assert out.trajectories.keys() == ref.trajectories.keys()
+        assert all(np.array_equal(out.trajectories[k], ref.trajectories[k]) for k in ref.trajectories)
+    else:
+        assert out.trajectories is None and ref.trajectories is None
+    # what the case is there for
+    if case in (0, 1):
+        assert rolled.any() and (~rolled).any()
+    if case == len(MIXED) - 1:
+        assert ref.n_switches.max() > 16 and "switch_limit" in {STATUS[s] for s in ref.status}
+
+
+@pytest.mark.compiler
+def test_batch_chunk_records_failures_tipping_and_switch_caps(monkeypatch):
+    """no_mode / bad batch runs are failed with Simulator.run's words (the time being where the
+    core stopped, not its last sample); tipped runs name the load; switch caps keep their
+    status and message; an empty chunk is an empty output."""
+    sw = case_ii(grid={"mu": [0.1, 0.125, 0.3]}, options={"max_steps": 60, "max_switches": 1})
+    inp = chunk_input(sw)
+    ref, out = simulate_chunk(inp), batch_chunk(inp)
+    out.check(inp)
+    assert [STATUS[s] for s in out.status] == [STATUS[s] for s in ref.status] == ["failed", "failed", "completed"]
+    for text in out.message[:2]:
+        assert text.startswith("SimulationError: the compiled core stopped at t = ") and "max_steps = 60" in text
+    assert np.isnan(out.t_final[:2]).all() and np.isnan(out.final_pose[:2]).all() and out.n_switches[:2].tolist() == [0, 0]
+    capped = batch_chunk(chunk_input(case_ii(grid={"mu": [0.125, 0.3]}, options={"max_switches": 1})))
+    assert [STATUS[s] for s in capped.status] == ["switch_limit", "completed"]
+    assert "more than max_switches = 1" in capped.message[0] and capped.n_switches.tolist() == [1, 0]
+    # tipping: a fast turn in place with a high mass centre, past the model's own parameter check
+    # (the chunk contract's parameters are validated by the sweep: here they are given directly)
+    m = sw.model
+    P = np.tile(m.parameters(), (3, 1))
+    P[:, m.parameter_names.index("mu")], P[:, m.parameter_names.index("h")] = [1.0, 1.0, 0.3], [0.35, 0.3, 0.35]
+    tip = ChunkInput("paper", sw.structure_hash, wmrgen.__version__, {"integrator": "c"}, tuple(m.modes),
+                     np.arange(3, dtype=np.int64), P, np.zeros((3, len(m.state_labels))), "constant",
+                     np.tile([-8.0, 8.0], (3, 1)), np.full(3, 5.0), np.zeros(3, bool))
+    out = batch_chunk(tip)
+    monkeypatch.setattr(wmrgen.Model, "check_parameters", lambda self, q: np.asarray(q, float))
+    ref = simulate_chunk(tip)
+    assert [STATUS[s] for s in out.status] == [STATUS[s] for s in ref.status] == ["tipped", "tipped", "completed"]
+    assert out.message == ref.message and "normal load N_r of contact r reached zero" in out.message[0]
+    assert np.allclose(out.t_final, ref.t_final, rtol=0, atol=1e-9)
+    empty = chunk_input(sw, lo=0, hi=0)
+    batch_chunk(empty).check(empty)
+
+
+@pytest.mark.compiler
+def test_the_default_chunk_function_is_the_batch_route(tmp_path):
+    """With a C compiler every sweep on the compiled core runs on batch_chunk (the tests above
+    and the engine and fault tests run on it); a sweep on another integrator keeps
+    simulate_chunk, and batch_chunk handed one runs it there too."""
+    assert default_chunk_function(case_ii(grid={"mu": [0.1]}).options) is batch_chunk
+    assert default_chunk_function({"integrator": "auto"}) is batch_chunk
+    assert default_chunk_function({"integrator": "cvodes"}) is simulate_chunk
+    sw = case_ii(grid={"mu": [0.1, 0.3]}, t_end=2.0, options={"integrator": "scipy"})
+    inp = chunk_input(sw)
+    out, ref = batch_chunk(inp), simulate_chunk(inp)
+    assert np.array_equal(out.final_pose, ref.final_pose) and not np.isnan(out.final_pose[:, 5]).any()
+    assert batch_chunk.simulated_seconds_per_second > simulate_chunk.simulated_seconds_per_second
 
 
 def test_a_chunk_function_that_breaks_the_contract_stops_the_sweep(tmp_path):

@@ -3,7 +3,8 @@ that kills every worker it lands on, and a sweep interrupted (Ctrl-C) or killed 
 again.  Every run must be in the summary exactly once, with the results an undisturbed
 sweep gives, and a resumed sweep must not redo the chunks it had finished.
 
-The chunk functions below wrap the real one; the workers import them from this module."""
+The chunk functions below wrap the real one (the default: batch_chunk where a C compiler
+exists, as for every sweep); the workers import them from this module."""
 
 from __future__ import annotations
 
@@ -22,11 +23,16 @@ pytest.importorskip("pyarrow")
 import pyarrow.parquet as pq
 
 from wmrgen.sweep import Sweep, Uniform, read, run
-from wmrgen.sweep.worker import simulate_chunk
+from wmrgen.sweep.runner import default_chunk_function
 
 from .conftest import ROOT
 
 N_RUNS = 24
+
+
+def real_chunk(inp):
+    """The chunk function a sweep runs on when none is given."""
+    return default_chunk_function(inp.options)(inp)
 
 
 def crash_once(inp):
@@ -37,10 +43,10 @@ def crash_once(inp):
         try:
             fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
         except FileExistsError:
-            return simulate_chunk(inp)
+            return real_chunk(inp)
         os.close(fd)
         os._exit(3)
-    return simulate_chunk(inp)
+    return real_chunk(inp)
 
 
 def poison(inp):
@@ -50,13 +56,20 @@ def poison(inp):
         with open(Path(os.environ["WMRGEN_TEST_MARKERS"]) / "deaths", "a") as fh:
             fh.write(f"{os.getpid()} {len(inp)}\n")
         os._exit(3)
-    return simulate_chunk(inp)
+    return real_chunk(inp)
 
 
 def slow(inp):
     """The real chunk function, slowed down so that a test can act during the sweep."""
     time.sleep(float(os.environ.get("WMRGEN_TEST_DELAY", "0.3")))
-    return simulate_chunk(inp)
+    return real_chunk(inp)
+
+
+def fail_late(inp):
+    """The real chunk function, but a chunk with a run from 12 on stops the sweep."""
+    if inp.run.max() >= 12:
+        raise RuntimeError("injected: this sweep stops here")
+    return real_chunk(inp)
 
 
 def design() -> Sweep:
@@ -101,6 +114,20 @@ def test_a_run_that_kills_its_worker_is_isolated_and_recorded(tmp_path, monkeypa
     keep = [k for k in range(N_RUNS) if k != 9]
     for name in ("slip_onset", "final_x", "work_friction", "mu"):
         assert t.column(name).take(keep).equals(reference.column(name).take(keep))
+
+
+def test_a_resumed_sweep_removes_the_temporaries_of_a_killed_writer(tmp_path, reference):
+    """A client killed while it wrote a part leaves that write's temporary file in parts/; the
+    sweep that resumes the folder removes it (and so the folder, at the end)."""
+    from wmrgen.sweep import SweepError
+    out = tmp_path / "out"
+    with pytest.raises(SweepError, match="injected"):
+        run(design(), out, engine="inline", chunk_size=6, chunk_function=fail_late, progress=False)
+    assert sorted(p.name for p in (out / "parts").iterdir()) == ["summary-000000.parquet", "summary-000001.parquet"]
+    (out / "parts" / ".summary-000002.parquet.k1ll3d.wmrgen-tmp").write_bytes(b"half a parquet file")
+    res = run(design(), out, engine="inline", progress=False)
+    assert res.ran == N_RUNS - 12 and not (out / "parts").exists()
+    assert res.summary().equals(reference)
 
 
 def _live_workers(client):

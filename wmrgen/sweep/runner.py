@@ -63,6 +63,15 @@ def chunk_size_for(sweep: Sweep, slots: int, chunk_function) -> int:
     return int(max(1, min(size, balance, MAX_CHUNK)))
 
 
+def default_chunk_function(options: dict | None = None):
+    """The chunk function a sweep with these options runs on by default: batch_chunk (the
+    compiled core's batch route) where a C compiler exists and the integrator is the
+    compiled core ("c" or "auto"), else simulate_chunk (wmrgen.Simulator, run by run)."""
+    from ..sim import core
+    from .worker import batch_chunk, batch_route, simulate_chunk
+    return batch_chunk if core.available() and batch_route(dict(options or {})) else simulate_chunk
+
+
 def run(sweep, out, *, client=None, dask: str | None = None, workers: int | None = None,
         chunk_size: int | None = None, progress: bool | None = None, chunk_function=None,
         engine: str | None = None, dask_timeout: float = 10.0, log=None) -> SweepResult:
@@ -76,13 +85,13 @@ def run(sweep, out, *, client=None, dask: str | None = None, workers: int | None
     workers         local worker processes (default: every core)
     chunk_size      runs per chunk (default: chunk_size_for; a resumed sweep keeps its own)
     progress        a progress line on stderr (default: only when stderr is a terminal)
-    chunk_function  f(ChunkInput) -> ChunkOutput (default wmrgen.sweep.worker.simulate_chunk);
-                    must be importable by the workers
+    chunk_function  f(ChunkInput) -> ChunkOutput, importable by the workers (default:
+                    default_chunk_function(sweep.options): wmrgen.sweep.worker.batch_chunk where
+                    a C compiler exists, else wmrgen.sweep.worker.simulate_chunk)
     engine          'inline' runs the chunks in this process (no workers)
     log             called with the start line (default: printed on stderr when progress is on)
 
     Everything is checked before the first run: the sweep, the folder, the scheduler."""
-    from .worker import simulate_chunk
     started = time.perf_counter()
     if isinstance(sweep, (str, Path)):
         sweep = Sweep.from_toml(sweep)
@@ -107,7 +116,7 @@ def run(sweep, out, *, client=None, dask: str | None = None, workers: int | None
     if ident is not None and requested is not None and requested != int(ident["chunk_size"]):
         raise InputError(f"--out {folder} was started with chunk size {ident['chunk_size']}: resume with the "
                          f"same one (or leave it out)")
-    fn = chunk_function or simulate_chunk
+    fn = chunk_function or default_chunk_function(sweep.options)
     if ident is not None and ident.get("complete") and (folder / "summary.parquet").exists():
         return SweepResult(folder, elapsed=time.perf_counter() - started, ran=0)
 

@@ -131,6 +131,11 @@ class Store:
         self.n_chunks = -(-self.n_runs // self.chunk_size)
         self.version = wmrgen.__version__
         self.parts.mkdir(exist_ok=True)
+        # a writer killed mid-write (SIGKILL: no cleanup) leaves its temporary file in parts/;
+        # under the folder's lock no one else is writing, so any there is stale
+        for stale in self.parts.glob(".*.wmrgen-tmp"):
+            with contextlib.suppress(OSError):
+                stale.unlink()
         if ident is None:
             self._write_identity(complete=False)
         self.metadata = {b"wmrgen.version": self.version.encode(), b"wmrgen.model": sweep.model.name.encode(),

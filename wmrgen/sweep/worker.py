@@ -1,13 +1,19 @@
-"""The default chunk function: one reused ``wmrgen.Simulator`` per worker process.
+"""The chunk functions: the compiled core's batch route, and one Simulator run by run.
+
+``batch_chunk(ChunkInput) -> ChunkOutput`` (the default where a C compiler exists) hands the
+chunk's runs to the compiled core's batch route: summaries computed in C, no Python per
+step or sample; what a summary does not hold comes from a recorded run of the same core,
+for the runs that need it (see batch_chunk and README.md, "The batch chunk function").
 
 ``simulate_chunk(ChunkInput) -> ChunkOutput`` runs the chunk's scenarios one by one with
 the public simulator (``Options(integrator="c")`` unless the sweep says otherwise) and
-summarizes each ``Results``.  The Simulator (model, compiled segment library, CasADi
-functions) is built on a worker's first chunk and kept for the next ones: per thread,
-keyed by the model, its structure hash and the options.
+summarizes each ``Results``; batch_chunk uses it for the runs that ask for trajectories.
+The Simulator (model, compiled core, CasADi functions) is built on a worker's first chunk
+and kept for the next ones: per thread, keyed by the model, its structure hash and the
+options.
 
-A run that raises is recorded (status "failed", the exception in one line), never
-dropped; the warnings of runs that stop early (tipping, switch cap) become their status.
+A run that raises or fails is recorded (status "failed", the reason in one line), never
+dropped; runs that stop early (tipping, switch cap) keep their status and message.
 """
 
 from __future__ import annotations
@@ -23,8 +29,11 @@ from .chunk import COMPLETED, FAILED, FINAL_POSE, SWITCH_LIMIT, TIPPED, ChunkInp
 from .design import law_from_row
 
 # simulated seconds per second of one worker on one core: the runner sizes chunks with it
-# (benchmarks/bench_sweep.py: 5.3-5.8 ms of CPU per 10 s Case II run on a 2.6 GHz Xeon core)
+# (benchmarks/bench_sweep.py, 10 s Case II runs, mu ~ U(0.05, 0.3), on the shared 2-vCPU Xeon:
+# simulate_chunk's loop 0.5-0.7 ms of CPU per run (its Simulator.run alone: about 0.5 ms),
+# batch_chunk 0.29-0.32 ms)
 SIMULATED_SECONDS_PER_SECOND = 2000.0
+BATCH_SIMULATED_SECONDS_PER_SECOND = 30000.0
 
 _local = threading.local()
 LOADS = {"count": 0, "pid": os.getpid()}  # simulators built in this process (the tests read it)
@@ -121,18 +130,7 @@ def summarize(res, modes: list[str]) -> dict:
         tim[index[str(name)]] = v
     sliding = np.nonzero(mode != "noslip")[0]
     onset = float(t[sliding[0]]) if len(sliding) else math.nan
-    f = np.asarray(res.data["friction"])
-    dem, lim = f[:, 0:-2:2], f[:, 1:-2:2]  # per wheel (the last pair is the whole vehicle)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(lim > 0, dem / lim, np.nan)
-    per_sample = np.full(len(t), np.nan)
-    ok = ~np.all(np.isnan(ratio), axis=1)
-    per_sample[ok] = np.nanmax(ratio[ok], axis=1)
-    if ok.any():
-        k = int(np.nanargmax(per_sample))
-        peak, peak_t = float(per_sample[k]), float(t[k])
-    else:
-        peak, peak_t = math.nan, math.nan
+    peak, peak_t = peak_use(t, np.asarray(res.data["friction"]))
     pose = res.final_pose()
     ke = np.asarray(res.data["kinetic_energy"]).reshape(len(t), -1)[:, 0]
     work = np.asarray(res.data["work"])
@@ -150,6 +148,32 @@ def summarize(res, modes: list[str]) -> dict:
     }
 
 
+def peak_use(t: np.ndarray, friction: np.ndarray) -> tuple[float, float]:
+    """Max over samples and wheels of friction demand / limit, and the first sample time
+    it is reached (friction: the record's rows demand_1, limit_1, ..., demand_vehicle,
+    limit_vehicle; the last pair, the whole vehicle, is left out); NaN where no wheel has a
+    positive limit."""
+    f = np.asarray(friction)
+    wheels = (f.shape[1] - 2) // 2
+    if wheels > 0 and len(t) and np.all(f[:, 1:-2:2] > 0):  # the common case, without NaN bookkeeping
+        per_sample = f[:, 0] / f[:, 1]
+        for j in range(1, wheels):
+            np.maximum(per_sample, f[:, 2 * j] / f[:, 2 * j + 1], out=per_sample)
+        if not np.isnan(per_sample).any():
+            k = int(per_sample.argmax())
+            return float(per_sample[k]), float(t[k])
+    dem, lim = f[:, 0:-2:2], f[:, 1:-2:2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(lim > 0, dem / lim, np.nan)
+    per_sample = np.full(len(t), np.nan)
+    ok = ~np.all(np.isnan(ratio), axis=1)
+    per_sample[ok] = np.nanmax(ratio[ok], axis=1)
+    if ok.any():
+        k = int(np.nanargmax(per_sample))
+        return float(per_sample[k]), float(t[k])
+    return math.nan, math.nan
+
+
 def critical_mu(res) -> float:
     """For a run that rolled throughout: the smallest friction coefficient mu, common to all
     wheels, at which the same motion still rolls at every sample (NaN where the record has
@@ -164,11 +188,31 @@ def critical_mu(res) -> float:
         cf, N = np.asarray(res.data["contact_force"]), np.asarray(res.data["normal_load"])
     except (KeyError, TypeError):
         return math.nan
-    if cf.ndim != 2 or cf.shape[1] != 3 or N.shape != (len(cf), 2) or np.any(N <= 0):
-        return math.nan
-    Flo, Fla = np.abs(cf[:, :2]), np.abs(cf[:, 2])
-    lo = np.max(Flo / N, axis=1)
-    hi = np.maximum(lo, np.min(np.sqrt(Flo ** 2 + Fla[:, None] ** 2) / N, axis=1))
+    return float(critical_mu_of([cf], [N])[0])
+
+
+def critical_mu_of(forces: list, loads: list) -> np.ndarray:
+    """critical_mu of several runs at once from their samples: forces[j] (m_j, 3) rows
+    F_Lo_r, F_Lo_l, F_La and loads[j] (m_j, 2) rows N_r, N_l (NaN for a run whose arrays
+    are not of that form or have a load <= 0).  One bisection for all runs; a sample whose
+    bracket lies below another sample's lower end cannot hold its run's maximum and is left
+    out, which changes nothing but the work (each sample is bisected on its own, to 1e-14)."""
+    out = np.full(len(forces), np.nan)
+    Flo, Fla, N, lo, hi, owner = [], [], [], [], [], []
+    for j, (cf, n) in enumerate(zip(forces, loads)):
+        cf, n = np.asarray(cf, float), np.asarray(n, float)
+        if cf.ndim != 2 or cf.shape[1] != 3 or n.shape != (len(cf), 2) or not len(cf) or np.any(n <= 0):
+            continue
+        flo, fla = np.abs(cf[:, :2]), np.abs(cf[:, 2])
+        a = np.max(flo / n, axis=1)
+        b = np.maximum(a, np.min(np.sqrt(flo ** 2 + fla[:, None] ** 2) / n, axis=1))
+        keep = b >= a.max()
+        Flo.append(flo[keep]), Fla.append(fla[keep]), N.append(n[keep])
+        lo.append(a[keep]), hi.append(b[keep]), owner.append(np.full(int(keep.sum()), j))
+    if not owner:
+        return out
+    Flo, Fla, N = np.concatenate(Flo), np.concatenate(Fla), np.concatenate(N)
+    lo, hi, owner = np.concatenate(lo), np.concatenate(hi), np.concatenate(owner)
 
     def passes(mu):
         lim = mu[:, None] * N
@@ -182,7 +226,11 @@ def critical_mu(res) -> float:
         lo = np.where(ok, lo, mid)
         if np.all(hi - lo <= 1e-14 * np.maximum(hi, 1e-300)):
             break
-    return float(hi.max())
+    best = np.full(len(forces), -np.inf)
+    np.maximum.at(best, owner, hi)
+    done = np.isfinite(best)
+    out[done] = best[done]
+    return out
 
 
 def trajectory_columns(res, run: int, modes: list[str], state_labels) -> dict[str, np.ndarray]:
@@ -205,6 +253,265 @@ def trajectory_columns(res, run: int, modes: list[str], state_labels) -> dict[st
     return cols
 
 
+# --------------------------------------------------------------------------------------
+# The batch chunk function: the compiled core's batch route, no Python per simulated step
+# --------------------------------------------------------------------------------------
+SWITCH_LOG = 16  # switches a batch summary keeps (times and modes entered)
+# status of the core (masked) -> ChunkOutput status; anything else is a failed run
+_CORE_STATUS = {0: COMPLETED, 1: COMPLETED, 2: TIPPED, 5: SWITCH_LIMIT}
+_NO_MODE, _BAD = 3, 4
+
+
+def batch_route(options: dict) -> bool:
+    """Whether runs with these wmrgen.Options keywords go through the compiled core:
+    integrator "c" (a missing compiler is then an error, as for simulate_chunk's runs), or
+    "auto" where a C compiler exists; "cvodes" and "scipy" keep their own routes."""
+    from ..sim import core
+    route = options.get("integrator", "auto")
+    return route == "c" or (route == "auto" and core.available())
+
+
+def batch_chunk(inp: ChunkInput) -> ChunkOutput:
+    """The chunk contract (wmrgen.sweep.chunk) on the compiled core's batch route.
+
+    The runs without a trajectory request go through the core's run_batch (summaries
+    computed in C, one call per distinct t_end); a run with trajectory=True goes through
+    simulate_chunk (Simulator.run), as does the whole chunk when the sweep's integrator is
+    not the compiled core.  Most fields are the batch summary's own numbers, which are
+    those of Simulator.run (the same integration: no record changes no step).  What a
+    summary does not hold comes from a second run of the same core with its record, for
+    the runs that need it only:
+
+    * runs that rolled throughout: critical_mu and peak_friction_use(_t) from the samples,
+      exactly as simulate_chunk computes them (rolling motion does not depend on mu, so
+      runs that differ only in their friction coefficients, and whose batch runs ended in
+      the bitwise same state, share one recorded run; their friction use is evaluated
+      with each run's own parameters);
+    * runs with more than 16 switches: all the switches (the summary keeps 16);
+    * tipped runs: which normal load reached zero (for the message).
+
+    A second run that disagrees with the batch (status, switch count, end time) sends its
+    runs to simulate_chunk.  final_pose's path length (distance) is NaN for the batch's
+    rows: it is a sum over samples, which the batch does not keep."""
+    if not batch_route(inp.options):
+        return simulate_chunk(inp)
+    from ..sim import core as core_module
+    sim = simulator_for(inp)
+    info = _batch_info(sim)
+    core, o = sim.core, sim.options
+    n, M = len(inp), len(inp.modes)
+    out = empty_output(inp, COMPLETED, [""] * n)
+    if n == 0:
+        return out
+    P, X0 = np.ascontiguousarray(inp.p, float), np.ascontiguousarray(inp.x0, float)
+    t_end = np.asarray(inp.t_end, float)
+    slow = np.asarray(inp.trajectory, bool).copy()  # rows for simulate_chunk
+    fast = np.nonzero(~slow)[0]
+    profiles: list = [None] * n
+    known: dict = {}
+    for i in fast:
+        key = inp.torque[i].tobytes()
+        if key not in known:
+            known[key] = law_from_row(inp.torque_law, inp.torque[i]).profile()
+        profiles[i] = known[key]
+    summ = np.zeros(n, dtype=info["dtype"])
+    for te in np.unique(t_end[fast]):
+        idx = fast[t_end[fast] == te]
+        sums = core.run_batch(P[idx], X0[idx], [profiles[i] for i in idx], float(te), sim.h, o.rtol, o.atol,
+                              o.dt_output, o.event_tol, o.gamma, o.max_switches, o.max_steps, threads=1)
+        summ[idx] = np.ctypeslib.as_array(sums)
+    code = summ["status"] & core_module.STATUS_MASK
+    status = np.full(n, FAILED, np.int8)
+    for c, v in _CORE_STATUS.items():
+        status[code == c] = v
+    status[slow] = COMPLETED  # simulate_chunk's, below
+    out.status[:] = status
+    ok = ~slow & (status != FAILED)
+    r = np.nonzero(ok)[0]
+    s = summ[r]
+    out.t_final[r] = s["t_end"]
+    out.time_in_mode[r] = s["time_in_mode"][:, :M]
+    out.n_switches[r] = s["n_switches"].astype(np.int32)
+    out.slip_onset[r] = np.where(s["first_slip"] < 0, np.nan, s["first_slip"])
+    use, use_t = s["peak_use"], s["peak_use_t"]
+    if use.shape[1]:
+        peak = use.max(axis=1)
+        out.peak_friction_use[r] = peak
+        out.peak_friction_use_t[r] = np.where(use == peak[:, None], use_t, np.inf).min(axis=1)  # the earliest
+    X = s["x"]
+    ix, iy, iphi, ivx, ivy, iw = info["pose"]
+    out.final_pose[r, 0], out.final_pose[r, 1], out.final_pose[r, 2] = X[:, ix], X[:, iy], X[:, iphi]
+    out.final_pose[r, 3] = np.cos(X[:, iphi]) * X[:, ivx] + np.sin(X[:, iphi]) * X[:, ivy]
+    out.final_pose[r, 4] = X[:, iw]
+    out.final_pose[r, 5] = np.nan  # a path length needs the samples
+    out.kinetic_energy[r] = s["ke_end"]
+    out.work_torque[r] = s["work_torque"]
+    out.work_friction[r] = s["work_friction"]
+    out.energy_resets[r] = s["reset_energy"]
+    out.energy_error[r] = s["ke_end"] - s["ke_start"] - s["work_torque"] - s["work_friction"] - s["reset_energy"]
+    for i in np.nonzero(~slow & (status == FAILED))[0]:
+        out.message[i] = _failure(sim, summ[i], int(code[i]))
+
+    # the runs that need a recorded run of the core
+    switches: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # row -> all its switches
+    rolled = ok & (summ["first_slip"] < 0)
+    need = ok & (rolled | (summ["n_switches"] > SWITCH_LOG) | (status == TIPPED))
+    groups: dict = {}
+    for i in np.nonzero(need)[0]:
+        if rolled[i]:
+            p = P[i].copy()
+            p[info["friction"]] = 0.0
+            key = (p.tobytes(), X0[i].tobytes(), inp.torque[i].tobytes(), t_end[i].tobytes(),
+                   summ["x"][i].tobytes(), int(summ["steps"][i]), int(status[i]))
+        else:
+            key = int(i)
+        groups.setdefault(key, []).append(int(i))
+    critical: list = []  # (rows, contact forces, loads) of each rolled group
+    for rows in groups.values():
+        k = rows[0]
+        rec = core.run(P[k], sim.h, profiles[k], X0[k], float(t_end[k]), o.rtol, o.atol, o.dt_output, o.event_tol,
+                       o.gamma, o.max_switches, o.max_steps)
+        if (_CORE_STATUS.get(rec.status & core_module.STATUS_MASK, FAILED) != status[k]
+                or len(rec.switches) != summ["n_switches"][k] or not len(rec.t) or rec.t[-1] != summ["t_end"][k]):
+            slow[rows] = True
+            continue
+        if summ["n_switches"][k] > SWITCH_LOG:
+            switches[k] = (np.array([w[0] for w in rec.switches], np.float64),
+                           np.array([w[2] for w in rec.switches], np.int8))
+        if status[k] == TIPPED:
+            m = sim.spec.modes[int(rec.mode[-1])]
+            c = rec.state.last_crossing if rec.state is not None else -1
+            where = (f"the normal load {m.crossings[c].label} of contact {m.crossings[c].contact}"
+                     if 0 <= c < len(m.crossings) else "a normal load")
+            for i in rows:
+                out.message[i] = (f"{where} reached zero at t = {float(rec.t[-1]):.9g} s: the robot tips and the "
+                                  f"planar model is no longer valid; results up to there are returned")
+        if rolled[k]:
+            # the same samples for every run of the group, the friction use with each run's own
+            # parameters (the split of the lateral force between the wheels depends on mu);
+            # critical_mu once per distinct set of ground forces and loads (which rolling leaves
+            # independent of mu: in practice once per group)
+            U = np.stack([w.at(rec.t) for w in profiles[k]], axis=1)
+            shared: list = []
+            for i in rows:
+                fields = core.fields(rec.mode, rec.x, U, P[i])
+                out.peak_friction_use[i], out.peak_friction_use_t[i] = peak_use(rec.t, fields[:, info["fric"]])
+                cf, load = fields[:, info["cf"]], fields[:, info["N"]]
+                if shared and bool((shared[1] == cf).all()) and bool((shared[2] == load).all()):
+                    shared[0].append(i)
+                else:
+                    shared = [[i], cf, load]
+                    critical.append(shared)
+    if critical:
+        values = critical_mu_of([c[1] for c in critical], [c[2] for c in critical])
+        for (rows, _, _), v in zip(critical, values):
+            out.critical_mu[rows] = v
+    for i in np.nonzero(~slow & (status == SWITCH_LIMIT))[0]:
+        out.message[i] = _switch_limit_message(sim, summ[i], switches.get(int(i)))
+
+    # the switches of the batch's rows, then the rows simulate_chunk runs
+    sub = None
+    if slow.any():
+        idx = np.nonzero(slow)[0]
+        sub = simulate_chunk(_rows(inp, idx))
+        for name in ChunkOutput.SCALARS + ("time_in_mode", "final_pose", "status", "n_switches"):
+            getattr(out, name)[idx] = getattr(sub, name)
+        for j, i in enumerate(idx):
+            out.message[i] = sub.message[j]
+            a, b = sub.switch_offsets[j], sub.switch_offsets[j + 1]
+            switches[int(i)] = (sub.switch_times[a:b], sub.switch_modes[a:b])
+        out.trajectories = sub.trajectories
+    out.n_switches[~slow & (status == FAILED)] = 0
+    out.switch_offsets = np.concatenate([[0], np.cumsum(out.n_switches, dtype=np.int64)]).astype(np.int64)
+    total = int(out.switch_offsets[-1])
+    out.switch_times = np.zeros(total, np.float64)
+    out.switch_modes = np.zeros(total, np.int8)
+    plain = np.nonzero(ok & ~slow & (out.n_switches <= SWITCH_LOG))[0]
+    plain = plain[[int(i) not in switches for i in plain]] if switches else plain
+    if len(plain):
+        j = np.arange(SWITCH_LOG)
+        mask = j[None, :] < out.n_switches[plain][:, None]
+        pos = (out.switch_offsets[plain][:, None] + j[None, :])[mask]
+        out.switch_times[pos] = summ["switch_t"][plain][mask]
+        out.switch_modes[pos] = summ["switch_to"][plain][mask].astype(np.int8)
+    for i, (times, modes) in switches.items():
+        a, b = out.switch_offsets[i], out.switch_offsets[i + 1]
+        out.switch_times[a:b], out.switch_modes[a:b] = times, modes
+    return out
+
+
+def _rows(inp: ChunkInput, idx: np.ndarray) -> ChunkInput:
+    """Some rows of a chunk as a chunk of their own."""
+    return ChunkInput(inp.model, inp.structure_hash, inp.version, inp.options, inp.modes, inp.run[idx], inp.p[idx],
+                      inp.x0[idx], inp.torque_law, inp.torque[idx], inp.t_end[idx], inp.trajectory[idx])
+
+
+_INFO: dict = {}
+
+
+def _batch_info(sim) -> dict:
+    """What batch_chunk needs of a Simulator, computed once: the summary's numpy dtype, the
+    columns of the core's record fields, the friction coefficients' parameter columns, the
+    state columns of the final pose."""
+    info = _INFO.get(id(sim))
+    if info is not None and info["sim"] is sim:
+        return info
+    m, spec = sim.model, sim.spec
+    cols, c = {}, len(m.input_labels)
+    for name in spec.record_fields:
+        k = len(m.labels(f"{spec.modes[0].name}_outputs", name))
+        cols[name] = slice(c, c + k)
+        c += k
+    # parameters used as wheel friction coefficients and nowhere else
+    friction = [m.parameter_names.index(e["symbol"]) for e in m.manifest.get("parameters", [])
+                if e.get("symbol") in m.parameter_names and e.get("used_in")
+                and all(str(u).endswith(".friction") for u in e["used_in"])]
+    labels = list(m.state_labels)
+    info = {"sim": sim, "dtype": np.dtype(sim.core.S.Summary), "fric": cols["friction"], "cf": cols["contact_force"],
+            "N": cols["normal_load"], "friction": np.array(friction, dtype=np.int64),
+            "pose": [labels.index(k) for k in ("x_c", "y_c", "phi", "xdot_c", "ydot_c", "phidot")]}
+    _INFO[id(sim)] = info
+    return info
+
+
+def _failure(sim, s, code: int) -> str:
+    """The message of a batch run that failed: Simulator.run's words for the same stop."""
+    t = float(s["t_end"])
+    started = int(s["steps"]) > 0 or int(s["rhs_evaluations"]) > 0
+    if code == _NO_MODE:
+        if not started:
+            return ("SimulationError: no contact mode is consistent with the initial state at t = 0 (the generated "
+                    "select found none)")
+        mode = sim.spec.names[int(s["mode"])] if 0 <= int(s["mode"]) < len(sim.spec.names) else "?"
+        return (f"SimulationError: no contact mode is consistent at t = {t:.9g} s (from {mode}): the generated "
+                f"select found none")
+    if code == _BAD and not started:
+        return "InputError: the initial state, torques or parameters are not finite"
+    if code == _BAD:
+        return (f"SimulationError: the compiled core stopped at t = {t:.9g} s: more than max_steps = "
+                f"{sim.options.max_steps} steps, a non-finite state, or the step size underflowed")
+    return f"SimulationError: the compiled core returned status {code} at t = {t:.9g} s"
+
+
+def _switch_limit_message(sim, s, log) -> str:
+    """Simulator.run's message for a run stopped at max_switches (log: all its switches, as
+    (times, modes entered), when the summary's 16 are not all of them)."""
+    from types import SimpleNamespace
+
+    from ..sim.simulator import _switch_pattern
+    names = sim.spec.names
+    if log is None:
+        k = int(s["n_switches"])
+        times, to = s["switch_t"][:k], s["switch_to"][:k]
+    else:
+        times, to = log
+    # _switch_pattern reads the last switches' times and the last one's modes
+    sw = [SimpleNamespace(time=float(t), from_mode=names[int(to[j - 1])] if j else "?", to_mode=names[int(to[j])])
+          for j, t in enumerate(times)]
+    return (f"more than max_switches = {sim.options.max_switches} switches by t = {float(s['t_end']):.9g} s"
+            f"{_switch_pattern(sw)}; run stopped, results up to there are returned")
+
+
 def null_chunk(inp: ChunkInput) -> ChunkOutput:
     """A chunk function that simulates nothing (every run 'completed' at t = 0, no
     switches): the benchmark measures the engines' own cost per chunk with it."""
@@ -214,4 +521,5 @@ def null_chunk(inp: ChunkInput) -> ChunkOutput:
 
 
 simulate_chunk.simulated_seconds_per_second = SIMULATED_SECONDS_PER_SECOND  # type: ignore[attr-defined]
+batch_chunk.simulated_seconds_per_second = BATCH_SIMULATED_SECONDS_PER_SECOND  # type: ignore[attr-defined]
 null_chunk.simulated_seconds_per_second = 1e9  # type: ignore[attr-defined]
