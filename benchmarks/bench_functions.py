@@ -78,12 +78,12 @@ sys.path.insert(0, str(ROOT))  # run from a source checkout without installing
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 import sympy as sp  # noqa: E402
+from machine import machine_info as base_machine_info  # noqa: E402
 
 import wmrgen  # noqa: E402
-from wmrgen.model_file import load_model  # noqa: E402
 from derive.pipeline import derive_model  # noqa: E402
 from derive.program import Program, lambdify_program  # noqa: E402
-from machine import machine_info as base_machine_info  # noqa: E402
+from wmrgen.model_file import load_model  # noqa: E402
 
 # The issue's targets for the generated C [ns per call].
 TARGET_RHS = 40.0
@@ -168,7 +168,8 @@ def build_rows(manifest: dict) -> list[Row]:
     for mode in ("slip", "noslip"):
         rows.append(Row(f"{mode} jac_x + jac_u + jac_p", [part(f"{mode}_jac_{k}", mode) for k in "xup"],
                         fused=(f"{mode}_jacobian", ["df_dx", "df_du", "df_dp"])))
-        rows.append(Row(f"{mode} jac_x + jac_u + jac_p_eval", [part(f"{mode}_jac_{k}", mode) for k in ("x", "u", "p_eval")]))
+        rows.append(Row(f"{mode} jac_x + jac_u + jac_p_eval",
+                        [part(f"{mode}_jac_{k}", mode) for k in ("x", "u", "p_eval")]))
     return rows
 
 
@@ -228,7 +229,7 @@ def jacobian_program(prog: Program, wrt=("x", "u", "p")) -> Program:
     rows = [d(e) for e in xdot]
     for k in wrt:
         cols = prog.inputs[k]
-        J = sp.Matrix(len(rows), len(cols), lambda i, j: rows[i].get(cols[j], sp.Integer(0)))
+        J = sp.Matrix(len(rows), len(cols), lambda i, j, cols=cols: rows[i].get(cols[j], sp.Integer(0)))
         out.output(f"df_d{k}", J)
     return out
 
@@ -453,13 +454,13 @@ def harness_source(prefix: str, header: str, entries: list[tuple[str, list[str]]
         sig = cf[c_name]
         check.append("    {")
         bufs = []
-        for o, (oname, rows, cols) in enumerate(sig["outputs"]):
+        for o, (_, rows, cols) in enumerate(sig["outputs"]):
             check.append(f"        real b{o}[{rows * cols}];")
             bufs.append(f"b{o}")
         check.append(f"        for (int i = 0; i < {N_CHECK}; i++) {{")
         check.append(f"            {_c_call(prefix, c_name, sig, bufs)}")
         check.append(f'            printf("{c_name} %d", i);')
-        for o, (oname, rows, cols) in enumerate(sig["outputs"]):
+        for o, (_, rows, cols) in enumerate(sig["outputs"]):
             check.append(f"            for (int j = 0; j < {rows * cols}; j++) printf(\" \" FMT, (double)b{o}[j]);")
         check.append('            printf("\\n");')
         check.append("        }")
@@ -659,7 +660,7 @@ def report(rows: list[Row], cols: list[str], base: str, manifest: dict) -> str:
             met = "yes" if c <= r.target else "**NO**"
             if "C -O3 native" in r.timings:
                 met += f" (-O3 native: {'yes' if r.timings['C -O3 native'] <= r.target else 'no'})"
-        ratio = lambda col: f"{r.timings[col] / c:,.0f}x" if col in r.timings else "-"  # noqa: E731
+        ratio = lambda col, r=r, c=c: f"{r.timings[col] / c:,.0f}x" if col in r.timings else "-"  # noqa: E731
         cells = [r.label, calls, str(ops)] + [fmt_ns(r.timings.get(col)) for col in cols] + \
                 [ratio("(a) lambdify numpy"), ratio("(b) CasADi"), target, met]
         lines.append("| " + " | ".join(cells) + " |")
@@ -670,7 +671,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", default="paper", help="generated model (a folder of generated/); default paper")
     ap.add_argument("--quick", action="store_true", help="short run: less time per measurement, fewer repeats")
-    ap.add_argument("--repeats", type=int, help="repeats per measurement and round (best is reported); default 4, quick 3")
+    ap.add_argument("--repeats", type=int,
+                    help="repeats per measurement and round (best is reported); default 4, quick 3")
     ap.add_argument("--rounds", type=int, help="rounds over all measurements (best is reported); default 3, quick 1")
     ap.add_argument("--seconds", type=float, help="seconds per repeat of one measurement; default 0.1, quick 0.02")
     ap.add_argument("--no-extra", action="store_true",

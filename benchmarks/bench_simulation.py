@@ -44,11 +44,11 @@ sys.path.insert(0, str(ROOT))  # run from a source checkout without installing
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import numpy as np  # noqa: E402
+from machine import machine_info  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 from derive.pipeline import derive_model  # noqa: E402
 from derive.program import lambdify_program  # noqa: E402
-from machine import machine_info  # noqa: E402
 from wmrgen.model_file import load_model  # noqa: E402
 from wmrgen.sim import Options, Simulator  # noqa: E402
 from wmrgen.torques import Constant, Sinusoid  # noqa: E402
@@ -107,7 +107,8 @@ class HandWritten:
 
         events = []
         for k in self.margin_index:
-            ev = (lambda t, x, k=k: guards(t, x)[k])
+            def ev(t, x, k=k):
+                return guards(t, x)[k]
             ev.terminal, ev.direction = True, -1
             events.append(ev)
         grid = np.arange(0.0, t_end + 0.5 * DT_OUTPUT, DT_OUTPUT) if grid is None else grid

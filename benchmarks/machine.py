@@ -21,7 +21,7 @@ def cpu_model() -> str:
 def machine_info() -> dict[str, str]:
     """Date, CPU, OS and load average (each script adds its own software versions)."""
     return {
-        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "cpu": f"{cpu_model()} ({os.cpu_count()} logical CPUs)",
         "os": platform.platform(),
         "load": "load average %.2f %.2f %.2f" % os.getloadavg(),

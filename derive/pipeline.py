@@ -21,8 +21,8 @@ from .backends import casadi as casadi_backend
 from .backends.c.dynamics import c_files
 from .backends.c.hybrid import hybrid_files
 from .catalogue import catalogue, hybrid_entries
-from .hybrid.spec import hybrid_spec
 from .derivation import derive_model
+from .hybrid.spec import hybrid_spec
 from .manifest import manifest
 from .reports.equations import render_equations
 from .tree import INDEX_MARK, read_manifest

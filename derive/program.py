@@ -125,7 +125,7 @@ class Program:
         self.output_labels[name] = list(labels)
         self.output_docs[name] = doc
 
-    def pruned(self, names=None) -> "Program":
+    def pruned(self, names=None) -> Program:
         """A copy keeping only the outputs ``names`` and the steps they need."""
         names = list(self.outputs) if names is None else list(names)
         needed = set()

@@ -53,7 +53,7 @@ GENERATED = ROOT / "generated"
 STRUCTURES = sorted(p.stem for p in MODELS.glob("*.toml"))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def derivation(name: str):
     from derive.pipeline import derive_model
     from wmrgen.model_file import load_model

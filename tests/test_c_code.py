@@ -3,16 +3,14 @@ sanitizers, and a real single-precision build for a Cortex-M4F."""
 
 from __future__ import annotations
 
-import shutil
-import subprocess
-
 import numpy as np
 import pytest
 
 import wmrgen
 from wmrgen.sim.spec import load_spec
+
 from .c_support import HOST_CC, STRICT, CFunctions, manifest, reference, run, shared_library, source
-from .conftest import GENERATED, ROOT
+from .conftest import GENERATED
 
 pytestmark = pytest.mark.compiler
 
@@ -132,7 +130,8 @@ def _compare(libs, model_name, precision, rng, tol):
     # small at some random points (mu N): in float it keeps the absolute error of its terms,
     # amplified by that division, so float crossings get 100 times the tolerance (1e-3; the
     # float stepper's tie threshold is 1e-4 of the same dimensionless value, at the scale 1)
-    bad = {k: v for k, v in worst.items() if not v <= (100 * tol if k[1] == "crossing" and precision == "float" else tol)}
+    limit = {k: 100 * tol if k[1] == "crossing" and precision == "float" else tol for k in worst}
+    bad = {k: v for k, v in worst.items() if not v <= limit[k]}
     assert not bad, f"{precision} C differs from CasADi beyond {tol}: {bad}"
     checked = {name for name, _ in errors}
     assert checked == {n for n, s in c.meta.items() if s["reference"]}, "a C function was not compared"

@@ -6,7 +6,6 @@ Marked `arm`: skipped with the reason where arm-none-eabi-gcc is missing, and CI
 
 from __future__ import annotations
 
-import os
 import re
 import shutil
 import subprocess
@@ -14,6 +13,7 @@ import subprocess
 import pytest
 
 import wmrgen
+
 from .c_support import manifest, source
 from .conftest import GENERATED
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import wmrgen
+
 from .c_support import HOST_CC, STRICT, manifest, source
 from .conftest import GENERATED
 
@@ -166,7 +167,8 @@ def driver_source(model_name: str, precision: str, points: dict[str, np.ndarray]
                 (parg, psize), = prep["inputs"]
                 decl += [f"            real *in_c = arg_out({size});",
                          f"            {{ real *pp = arg_in(pt_{parg}[k], {psize});",
-                         f"              if ({man['c_prefix']}_{sig['prepare']}{suffix}(pp, in_c) != 0) {{ ++failures; }}",
+                         f"              if ({man['c_prefix']}_{sig['prepare']}{suffix}(pp, in_c) != 0) "
+                         "{ ++failures; }",
                          "              free(pp); }",
                          f'            check("{sig["prepare"]}", "c", in_c, {size}, k);']
                 continue
@@ -315,9 +317,9 @@ def test_hybrid_core_is_clean_under_sanitizers(sanitizers, model_name, tmp_path)
     for precision, define in (("double", []), ("float", ["-DWMRGEN_EXAMPLE_FLOAT"])):
         sfx = "_f" if precision == "float" else ""
         exe = tmp_path / f"example{sfx}"
-        build = subprocess.run([HOST_CC, *STRICT, *SANITIZE, *define, "-I", str(c_dir), str(c_dir / f"example_{model_name}.c"),
-                                str(c_dir / f"{prefix}_hybrid{sfx}.c"), str(source(model_name, precision)), "-o", str(exe),
-                                "-lm"], capture_output=True, text=True)
+        srcs = [c_dir / f"example_{model_name}.c", c_dir / f"{prefix}_hybrid{sfx}.c", source(model_name, precision)]
+        build = subprocess.run([HOST_CC, *STRICT, *SANITIZE, *define, "-I", str(c_dir), *map(str, srcs),
+                                "-o", str(exe), "-lm"], capture_output=True, text=True)
         assert build.returncode == 0 and build.stderr == "", build.stderr[-3000:]
         runs.append(subprocess.run([str(exe)], capture_output=True, text=True, timeout=600,
                                    env={**os.environ, **SAN_ENV}))

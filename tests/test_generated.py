@@ -17,7 +17,7 @@ import pytest
 from .conftest import GENERATED, ROOT
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def rendered():
     from derive.pipeline import default_models, render_all
     files, _ = render_all(default_models(ROOT), jobs=2)
@@ -57,7 +57,8 @@ def test_check_flags_changed_missing_and_stale_files(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--check", "--out", str(out)],
                           capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert proc.returncode == 1
-    assert "out of date: paper/equations.md" in proc.stderr and "out of date: paper/manifest.json" in proc.stderr and "-edited by hand" in proc.stderr
+    assert "out of date: paper/equations.md" in proc.stderr and "out of date: paper/manifest.json" in proc.stderr
+    assert "-edited by hand" in proc.stderr
     assert "missing: paper/casadi/slip_rhs.casadi" in proc.stderr
     assert "stale (no longer generated): paper/casadi/old_function.casadi" in proc.stderr
     # and writing repairs it (--force: equations.md was edited by hand)
@@ -73,6 +74,7 @@ def test_check_flags_changed_missing_and_stale_files(tmp_path):
 def test_versions_are_pinned():
     import casadi
     import sympy
+
     from derive.pipeline import PINNED
     assert sympy.__version__ == PINNED["sympy"] and casadi.__version__ == PINNED["casadi"]
     text = (ROOT / "pyproject.toml").read_text()

@@ -129,14 +129,15 @@ def stepper_run(sc: Scenario, precision: str) -> StepRun:
     rc, st = stp.init(cfg, x0, law(0.0, x0))
     assert rc == 0
     sw, status, approx = [], "completed", 0
-    n = int(round(sc.t_end / STEP))
+    n = round(sc.t_end / STEP)
     for k in range(n):
         u = law((k + 0.5) * STEP, x0)  # the torque at the step's midpoint, held over the step
         rc = stp.step(cfg, st, u, STEP)
         approx += bool(rc & APPROXIMATE)
         for q in range(min(st.step_switches, 16)):
             e = st.switch_log[q]
-            sw.append((float(e.t), spec.names[e.from_], spec.names[e.to], spec.modes[e.from_].crossings[e.crossing].label))
+            label = spec.modes[e.from_].crossings[e.crossing].label
+            sw.append((float(e.t), spec.names[e.from_], spec.names[e.to], label))
         code = rc & STATUS_MASK
         if code == 2:
             status = "tipped"
@@ -259,8 +260,8 @@ def test_record_fields_in_c_equal_casadi():
     CasADi outputs give the same numbers."""
     sc = next(s for s in CORPUS if s.name == "stick_slip_cycles")
     r = adaptive_run(sc, "c")
-    from wmrgen.sim.simulator import _fields_casadi, _torques_at
     from wmrgen.sim import core
+    from wmrgen.sim.simulator import _fields_casadi, _torques_at
     sim = simulator("paper", "c")
     modes = np.array([sim.spec.names.index(m) for m in r.mode])
     U = _torques_at(sc.torques, r.t, r.x)

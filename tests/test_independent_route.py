@@ -15,13 +15,12 @@ import pytest
 
 from derive.check.independent_route import build, free_solution, noslip_solution
 
-from .conftest import random_parameters
 from .test_derivation import evaluate, sample
 
 MODELS = ["paper", "unequal_wheels", "castor", "payload", "slope", "combined"]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def independent(name):
     from .conftest import derivation
     return build(derivation(name).spec)
@@ -72,7 +71,7 @@ def test_castor_rolling_resistance_opposes_its_velocity(model, rng):
         v_lon, v_lat = np.cos(phi) * xd + np.sin(phi) * yd, -np.sin(phi) * xd + np.cos(phi) * yd
         by_name = {str(k): v for k, v in pv.items()}
 
-        def value(q):
+        def value(q, by_name=by_name):
             e = d.mech.S.expr(q)
             return float(e.subs({sym: by_name[sym.name] for sym in e.free_symbols}))
         cx, cy = value(c.x), value(c.y)

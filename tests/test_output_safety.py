@@ -23,7 +23,7 @@ from wmrgen.owned import locked, sha256
 from .conftest import GENERATED, MODELS, ROOT
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def rendered(*names: str) -> dict[str, bytes]:
     from derive.pipeline import render_all
     files, _ = render_all([MODELS / f"{n}.toml" for n in names])

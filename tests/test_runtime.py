@@ -176,9 +176,9 @@ def test_jacobians_equal_finite_differences(model, mode):
         if not smooth_here(model, mode, x, p):
             continue
         A, B, P = model.linearize(mode, x, u, p)
-        fd = {"x": central_difference(lambda z: model.rhs(mode, z, u, p), x),
-              "u": central_difference(lambda z: model.rhs(mode, x, z, p), np.asarray(u, float)),
-              "p": central_difference(lambda z: model.rhs(mode, x, u, z), p)}
+        fd = {"x": central_difference(lambda z, u=u, p=p: model.rhs(mode, z, u, p), x),
+              "u": central_difference(lambda z, x=x, p=p: model.rhs(mode, x, z, p), np.asarray(u, float)),
+              "p": central_difference(lambda z, x=x, u=u: model.rhs(mode, x, u, z), p)}
         for key, J in zip("xup", (A, B, P)):
             assert J.shape == fd[key].shape
             err = np.abs(J - fd[key]).max() / max(1.0, np.abs(J).max())

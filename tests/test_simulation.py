@@ -265,7 +265,7 @@ def test_bad_simulation_arguments(sim, kw, match):
 
 def test_torque_law_returning_nan_mid_run(sim):
     law = Expression(lambda t, x: (ca.if_else(t > 0.3, ca.sqrt(-1.0 - t), 1.0), 1.0), "bad law")
-    with pytest.raises(InputError, match="bad law.*non-finite"):
+    with pytest.raises(InputError, match=r"bad law.*non-finite"):
         sim.run(torques=law, t_end=1.0)
 
 

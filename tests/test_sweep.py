@@ -355,7 +355,8 @@ def test_batch_chunk_records_failures_tipping_and_switch_caps(monkeypatch):
     assert [STATUS[s] for s in out.status] == [STATUS[s] for s in ref.status] == ["failed", "failed", "completed"]
     for text in out.message[:2]:
         assert text.startswith("SimulationError: the compiled core stopped at t = ") and "max_steps = 60" in text
-    assert np.isnan(out.t_final[:2]).all() and np.isnan(out.final_pose[:2]).all() and out.n_switches[:2].tolist() == [0, 0]
+    assert np.isnan(out.t_final[:2]).all() and np.isnan(out.final_pose[:2]).all()
+    assert out.n_switches[:2].tolist() == [0, 0]
     capped = batch_chunk(chunk_input(case_ii(grid={"mu": [0.125, 0.3]}, options={"max_switches": 1})))
     assert [STATUS[s] for s in capped.status] == ["switch_limit", "completed"]
     assert "more than max_switches = 1" in capped.message[0] and capped.n_switches.tolist() == [1, 0]

@@ -11,7 +11,6 @@ from derive.program import Sign, lambdify_program, plain
 
 from .test_derivation import evaluate, sample
 
-
 # the variant's per-wheel parameters and the paper's shared ones
 EQUAL = {"r_r": "r", "r_l": "r", "mu_r": "mu", "mu_l": "mu"}
 MODES = ("slip", "noslip", "slip_r", "slip_l")

@@ -50,9 +50,21 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from .cases import CASES, run_case
     from .cbuild import CLibrary
-    from .errors import (CBuildError, FallbackWarning, GeneratedMismatch, InputError, ModelFileError,
-                         OwnershipError, SimulationError, StaleModelWarning, SwitchLimitWarning, TippingWarning,
-                         VersionMismatch, WmrgenError, WmrgenWarning)
+    from .errors import (
+        CBuildError,
+        FallbackWarning,
+        GeneratedMismatch,
+        InputError,
+        ModelFileError,
+        OwnershipError,
+        SimulationError,
+        StaleModelWarning,
+        SwitchLimitWarning,
+        TippingWarning,
+        VersionMismatch,
+        WmrgenError,
+        WmrgenWarning,
+    )
     from .estimation import MEASUREMENT_LABELS, SlipEKF, friction_lower_bound, measurement
     from .hybrid import Options, Simulator, simulate
     from .model import MODES, Model, available_models

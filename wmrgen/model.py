@@ -130,6 +130,7 @@ class Model:
         changed = [(i.symbol, i.value, new[i.symbol]) for i in self.info if new.get(i.symbol) != i.value]
         if changed:
             import warnings
+
             from .errors import StaleModelWarning
             text = ", ".join(f"{s} {a:g} -> {b:g}" for s, a, b in changed)
             warnings.warn(f"{path} changed since {self.folder} was derived: {text}; using the file's values as "

@@ -10,6 +10,7 @@ with (a rigid body at rest: the balance of vertical force, roll and pitch moment
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import TYPE_CHECKING
 
@@ -81,7 +82,7 @@ def check_physics(spec: ModelSpec) -> None:
     path, p = spec.path, spec.defaults
     # ---- geometry ------------------------------------------------------------------
     xs = sorted((a.x.value(p), a.name) for a in spec.axles)
-    for (x0, a0), (x1, a1) in zip(xs, xs[1:]):
+    for (x0, a0), (x1, a1) in itertools.pairwise(xs):
         if abs(x1 - x0) < 1e-9:
             raise ModelFileError(path, f"axles[{a1}].x", f"at the same x ({x1:g} m) as axle {a0!r}: put their wheels "
                                                           f"on one axle")

@@ -25,7 +25,7 @@ import json
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -140,8 +140,9 @@ class _Required:
 REQUIRED: Any = _Required()  # a field's default when it must be given
 SCHEMA: tuple[TableSpec, ...] = (
     TableSpec("model", False, (
-        FieldSpec("name", "name", default=REQUIRED, meaning="the model's name: a lower-case identifier; it names the generated "
-                                          "folder and the C prefix wmrgen_<name>"),
+        FieldSpec("name", "name", default=REQUIRED,
+                  meaning="the model's name: a lower-case identifier; it names the generated folder and the C "
+                          "prefix wmrgen_<name>"),
         FieldSpec("description", "text", default=REQUIRED, meaning="one line shown in listings and generated headers"),
         FieldSpec("check_against_paper", "bool", default=False,
                   meaning="compare the derivation entry by entry with the paper's printed equations (needs the "
@@ -192,8 +193,8 @@ SCHEMA: tuple[TableSpec, ...] = (
                   "inertia about the vertical axis through its mass centre"),
     ), "rigid bodies fixed to the platform", required=False),
     TableSpec("axles", True, (
-        FieldSpec("name", "name", default=REQUIRED, meaning="an identifier; with more than one axle the lateral slip states are "
-                                          "zeta_<name>"),
+        FieldSpec("name", "name", default=REQUIRED,
+                  meaning="an identifier; with more than one axle the lateral slip states are zeta_<name>"),
         FieldSpec("x", "quantity", "m", "finite", REQUIRED, "position along the body x axis"),
     ), "rigid axles: the wheels on one axle share one lateral slip velocity (the paper's zeta)"),
     TableSpec("wheels", True, (

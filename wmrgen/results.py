@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+
 @dataclass(frozen=True)
 class Switch:
     time: float

@@ -14,8 +14,8 @@ from dataclasses import asdict, dataclass, field
 import sympy as sp
 
 from ..mechanics import BodyFrame, Mechanics, simplify_trig
-from .paper import Paper
 from ..program import plain
+from .paper import Paper
 
 
 @dataclass
@@ -171,8 +171,8 @@ def run_check(mech: Mechanics, bf: BodyFrame, paper: Paper, slip_program, defaul
             if effect is not None:
                 entry.effect = effect()
             else:
-                entry.effect = (f"at the reference state: paper {num(paper_expr):.6g}, derived {num(derived_expr):.6g}, "
-                                f"difference {num(diff):.6g}")
+                entry.effect = (f"at the reference state: paper {num(paper_expr):.6g}, "
+                                f"derived {num(derived_expr):.6g}, difference {num(diff):.6g}")
         result.entries.append(entry)
         return entry
 
@@ -196,7 +196,8 @@ def run_check(mech: Mechanics, bf: BodyFrame, paper: Paper, slip_program, defaul
     # (10)-(14): Euler-Lagrange equations as lhs - rhs.
     residual = (mech.EL_lhs - mech.Q8).applyfunc(sp.expand)
     for k, tag in enumerate(["10", "11", "12", "13", "14"]):
-        ent = compare(f"eq{tag}", f"({tag})", f"equation of motion for {['x_c', 'y_c', 'phi', 'theta_r', 'theta_l'][k]}",
+        coordinate = ["x_c", "y_c", "phi", "theta_r", "theta_l"][k]
+        ent = compare(f"eq{tag}", f"({tag})", f"equation of motion for {coordinate}",
                       pe[tag], residual[k],
                       effect=(lambda: _effect_eq12(num, paper, mech, ref_all)) if tag == "12" else None)
         del ent
@@ -385,9 +386,11 @@ def data_findings(S, defaults, lumped_num, mech) -> list[Finding]:
         "data.C_is_COM", "C as the centre of mass", abs(K) < 1e-9,
         f"The nomenclature calls C the mass centre of the whole system, which requires its first mass moment "
         f"about C to vanish: m_p Delta = 2 m_w d, i.e. K = 2 m_w d - m_p Delta = 0.  The stated data give "
-        f"m_p Delta = {v['m_p']*v['Delta']:.4g} kg m and 2 m_w d = {2*v['m_w']*v['d']:.4g} kg m, so K = {K:.4g} kg m and "
+        f"m_p Delta = {v['m_p']*v['Delta']:.4g} kg m and 2 m_w d = {2*v['m_w']*v['d']:.4g} kg m, "
+        f"so K = {K:.4g} kg m and "
         f"the mass centre lies {x_G*1000:.3g} mm ahead of C.  For C to be the mass centre Delta would have to be "
-        f"{2*v['m_w']*v['d']/v['m_p']:.5g} m (or d = {v['m_p']*v['Delta']/(2*v['m_w']):.4g} m).  The derivation treats C as "
+        f"{2*v['m_w']*v['d']/v['m_p']:.5g} m (or d = {v['m_p']*v['Delta']/(2*v['m_w']):.4g} m).  "
+        f"The derivation treats C as "
         f"a reference point on the axis and keeps K, as eq. (9) does."))
     Ip = v["I_p"]
     out.append(Finding(
@@ -427,7 +430,7 @@ def render_markdown(result: CheckResult) -> str:
     lines += ["## Disagreements", ""]
     for e in bad:
         lines += [f"### {e.equation} `{e.id}`: {e.what}", "",
-                  f"- paper: ${e.paper}$" if e.difference != "criterion" else f"- paper: ${e.paper}$",
+                  f"- paper: ${e.paper}$",
                   f"- derived: ${e.derived}$",
                   *( [f"- paper minus derived: ${e.difference}$"] if e.difference not in ("", "criterion") else []),
                   f"- why the derivation is right: {e.argument}",

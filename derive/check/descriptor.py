@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import sympy as sp
 
-from .compare import descriptor_matrices, noslip_descriptor
 from ..mechanics import Mechanics
-from .paper import Paper
 from ..program import Program, SafeSqrt
+from .compare import descriptor_matrices, noslip_descriptor
+from .paper import Paper
 
 
 def _rates(mech: Mechanics) -> dict:

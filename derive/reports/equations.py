@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import sympy as sp
 
-from ..model.symbols import latex_name
-
 from ..mechanics import BodyFrame, Mechanics
+from ..model.symbols import latex_name
 from ..program import Program
 
 
@@ -78,8 +77,10 @@ def render_equations(mech: Mechanics, bf: BodyFrame, programs: dict[str, Program
         out += ["", f"Potential energy ${R.tex(mech.dyn.V)}$ is constant (planar motion), so the Lagrangian is", "",
                 f"$$L = T = {R.tex(mech.T)}$$", ""]
     else:
-        out += ["", f"$$T = {R.tex(mech.T)}$$", "", f"Potential energy on the inclined plane: $V = {R.tex(mech.dyn.V)}$; "
-                f"its generalized force $-\\partial V/\\partial q$ is ${R.tex(mech.dyn.Q_gravity[:S.n_v, :].T)}^T$.", ""]
+        out += ["", f"$$T = {R.tex(mech.T)}$$", "",
+                f"Potential energy on the inclined plane: $V = {R.tex(mech.dyn.V)}$; "
+                f"its generalized force $-\\partial V/\\partial q$ is "
+                f"${R.tex(mech.dyn.Q_gravity[:S.n_v, :].T)}^T$.", ""]
 
     out += ["## Euler-Lagrange equations", "",
             "$\\frac{d}{dt}\\frac{\\partial L}{\\partial \\dot q} - \\frac{\\partial L}{\\partial q} = Q$, "

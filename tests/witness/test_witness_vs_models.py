@@ -24,10 +24,10 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-import wmrgen  # noqa: E402
-from wmrgen.torques import Constant  # noqa: E402
+import wmrgen
+from wmrgen.torques import Constant
 
-from . import mujoco_robot as mr  # noqa: E402
+from . import mujoco_robot as mr
 
 TORQUES, T_END, TIMECONSTS = (3.0, 5.0), 5.0, (0.02, 0.005, 0.002)
 SLOPE = 0.0872664626  # models/slope.toml: alpha

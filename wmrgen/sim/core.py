@@ -120,8 +120,8 @@ class Structs:
             _fields_ = [("status", I), ("mode", I), ("t_end", D), ("x", D * nx), ("time_in_mode", D * nm),
                         ("n_switches", L), ("first_slip", D), ("switch_t", D * 16), ("switch_to", I * 16),
                         ("peak_use", D * nw), ("peak_use_t", D * nw),
-                        ("work_torque", D), ("work_friction", D), ("ke_start", D), ("ke_end", D), ("reset_energy", D), ("steps", L),
-                        ("rejected", L), ("rhs_evaluations", L)]
+                        ("work_torque", D), ("work_friction", D), ("ke_start", D), ("ke_end", D), ("reset_energy", D),
+                        ("steps", L), ("rejected", L), ("rhs_evaluations", L)]
 
         self.Config, self.Switch, self.State, self.Law = Config, Switch, State, Law
         self.RunOptions, self.Record, self.Summary = RunOptions, Record, Summary

@@ -49,7 +49,7 @@ class Options:
     scipy: ScipySettings = field(default_factory=ScipySettings)
     max_steps: int = 10_000_000  # accepted + rejected steps of the compiled core per run
 
-    def checked(self, threshold_names=()) -> "Options":
+    def checked(self, threshold_names=()) -> Options:
         for name in ("rtol", "atol", "dt_output", "event_tol"):
             scalar(getattr(self, name), f"option {name}", minimum=0, exclusive=True)
         scalar(self.gamma, "option gamma", minimum=0)

@@ -320,7 +320,7 @@ class Simulator:
         }
         return out
 
-    def with_options(self, **changes) -> "Simulator":
+    def with_options(self, **changes) -> Simulator:
         """A simulator of the same model with some options changed."""
         return Simulator(self.model, replace(self.options, **changes))
 

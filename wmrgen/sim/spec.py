@@ -68,7 +68,8 @@ def load_spec(manifest: dict, where: str = "manifest") -> HybridSpec:
     try:
         h = manifest["hybrid"]
         modes = tuple(Mode(m["name"], k, tuple(m["held_rows"]), tuple(s["wheel"] for s in m["sliding"]),
-                           tuple(Crossing(c["label"], c["role"], c["contact"], int(c["guard"])) for c in m["crossings"]),
+                           tuple(Crossing(c["label"], c["role"], c["contact"], int(c["guard"]))
+                                 for c in m["crossings"]),
                            tuple(f"lat_{s['axle']}" if s["lateral"] else None for s in m["sliding"]))
                       for k, m in enumerate(h["modes"]))
         names = tuple(t["name"] for t in h["thresholds"])

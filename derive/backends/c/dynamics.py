@@ -12,14 +12,13 @@ import casadi as ca
 from wmrgen import __version__ as WMRGEN_VERSION
 from wmrgen.model_file import ModelSpec
 
-from ...catalogue import C, Entry
+from ...catalogue import C
 from ...derivation import Derivation
+from ...versions import PINNED
 from ..casadi import Built
 from ..casadi_program import program_function
 from . import emit as emit_c
 from .emit_mx import translate_mx
-
-from ...versions import PINNED
 
 
 def preamble(spec: ModelSpec, what: str, precision: str, by: str = "derive/backends/c/emit.py") -> str:
@@ -61,8 +60,8 @@ def _c_plan(d: Derivation, fns: dict[str, Built]) -> list[_CEntry]:
                 block = f.name_out(i)[4:]
                 part = ca.Function(f"{name[:-9]}_jac_{block}", sx_in, [res[i]],
                                    [f.name_in(k) for k in range(f.n_in())], [f.name_out(i)], {"cse": True})
-                plan.append(_CEntry(part.name(), part, f"{g.entry.doc}: {f.name_out(i)}", {f.name_out(i): [name, f.name_out(i)]},
-                                    staged=block in C_STAGED_BLOCKS))
+                plan.append(_CEntry(part.name(), part, f"{g.entry.doc}: {f.name_out(i)}",
+                                    {f.name_out(i): [name, f.name_out(i)]}, staged=block in C_STAGED_BLOCKS))
             continue
         plan.append(_CEntry(name, f, g.entry.doc, {f.name_out(i): [name, f.name_out(i)] for i in range(f.n_out())}))
         mode = name[:-4] if name.endswith("_rhs") else None
@@ -121,7 +120,8 @@ def c_files(d: Derivation, fns: dict[str, Built]) -> tuple[dict[str, str], dict]
         base = f"{prefix}{prec.suffix}"
         pre = preamble(spec, f"Dynamics of the {spec.description}.", prec.name)
         guard = f"{base.upper()}_H"
-        sizes = [f"#define {prefix.upper()}_NX {len(spec.state_labels)}", f"#define {prefix.upper()}_NU {len(spec.input_labels)}",
+        sizes = [f"#define {prefix.upper()}_NX {len(spec.state_labels)}",
+                 f"#define {prefix.upper()}_NU {len(spec.input_labels)}",
                  f"#define {prefix.upper()}_NP {len(spec.parameters)}"]
         defines = [f"#ifndef {prefix.upper()}_NX", *sizes, *nc_defines, "#endif"]
         doc = ["State x (index: name): " + ", ".join(f"{i}: {n}" for i, n in enumerate(spec.state_labels)) + ".",

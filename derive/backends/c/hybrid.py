@@ -45,7 +45,7 @@ def _table(decl: str, rows: list[list[str]]) -> str:
 def _tables(d: Derivation, hs: HybridSpec, prec: emit_c.Precision) -> str:
     spec = d.spec
     R = prec.ctype
-    nm, nr, nw = len(hs.modes), len(hs.rows), len(hs.wheels)
+    nr, nw = len(hs.rows), len(hs.wheels)
     maxc = max(len(m.crossings) for m in hs.modes)
     wheel_index = {w: k for k, w in enumerate(hs.wheels)}
     row = {r: k for k, r in enumerate(hs.rows)}
