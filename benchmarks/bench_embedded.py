@@ -132,7 +132,7 @@ def part_calls(bounds, runs) -> str:
             calls = next(fw.fields(l) for l in text.splitlines() if l.startswith("calls "))
             rows.append([b, c.end["work_max"], calls["rhs"], c.end["rhs_max"], calls["crossing"],
                          calls["first_crossing"], calls["velocity_reset"], calls["slip_velocities"], calls["select"],
-                         4 * b])
+                         5 * b])
     # price: the dearest one-sub-step step, the dearest extra sub-step of the steps that
     # needed more (their cost above a one-sub-step step, per extra sub-step; it includes
     # their one mode selection: conservative), and a mode selection (init: select + enter)
@@ -148,17 +148,18 @@ def part_calls(bounds, runs) -> str:
     return "\n".join([
         "### Calls into the dynamics per step (Case II, mu = 0.1; COUNT_CALLS=1 firmware, per-step maxima)", "",
         table(["max_substeps", "most sub-steps", "rhs calls", "rhs counted by the core (st.rhs_evaluations)",
-               "crossing", "first_crossing", "velocity_reset", "slip_velocities", "select", "header: 4 rhs x bound"],
+               "crossing", "first_crossing", "velocity_reset", "slip_velocities", "select",
+               "header's worst case: 5 rhs x bound"],
               rows), "",
-        "The core's counter misses the right-hand side that `stick_ahead` evaluates once per outer "
-        "iteration (the difference of the two rhs columns).", "",
+        "The core counts every right-hand side it evaluates (the two rhs columns agree), and no step "
+        "exceeds the header's worst case.", "",
         "Priced worst case (an estimate, not a measurement): the dearest one-sub-step step "
         f"({worst_one:,.0f} instructions) + (bound - 1) x the dearest extra sub-step measured "
         f"({per_sub:,.0f}) + 8 mode selections (`max_switches_per_step`; one costs about "
         f"{per_select:,.0f}, the price of init).  The last column divides by 168,000 "
         "(a 168 MHz Cortex-M4F's cycles per 1 ms, at one instruction per cycle; a real part needs "
-        "more cycles than instructions).  Not a bound: a step can do more sub-steps than "
-        "max_substeps (the corpus table below).", "",
+        "more cycles than instructions).  The bound itself is hard: no step does more than "
+        "max_substeps sub-steps (the corpus table below; tests/test_embedded.py checks it).", "",
         table(["max_substeps", "instructions", "ms at 168 M instructions/s"], priced)])
 
 
