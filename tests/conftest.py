@@ -51,6 +51,16 @@ GENERATED = ROOT / "generated"
 
 # every shipped model file: the tests that hold for any structure run on each
 STRUCTURES = sorted(p.stem for p in MODELS.glob("*.toml"))
+# The C tests that compile a model's whole dynamics file for themselves (C = CasADi at 1000
+# points, strict builds, Cortex-M4F objects) run on the paper's two models and on `castor`,
+# the smallest structural model (three contacts, full load balance, gyroscopics, castor
+# resistance): the emitter writes the same kinds of code for every model, and compiling a
+# 2-4 MB structural dynamics file takes up to a minute.  The sanitizers instrument the
+# dynamics of the paper's two models (SANITIZED_MODELS) and the hybrid core of all three.
+# The other structural models' C runs through the compiled core in tests/test_structures.py
+# and tests/witness/ against hand physics.
+C_HEAVY_MODELS = ["paper", "unequal_wheels", "castor"]
+SANITIZED_MODELS = ["paper", "unequal_wheels"]
 
 
 @functools.cache

@@ -10,11 +10,11 @@ import wmrgen
 from wmrgen.sim.spec import load_spec
 
 from .c_support import HOST_CC, STRICT, CFunctions, manifest, reference, run, shared_library, source
-from .conftest import GENERATED
+from .conftest import C_HEAVY_MODELS, GENERATED
 
 pytestmark = pytest.mark.compiler
 
-MODELS = ["paper", "unequal_wheels"]
+MODELS = C_HEAVY_MODELS
 N_POINTS = 1000
 
 

@@ -12,10 +12,8 @@ import subprocess
 
 import pytest
 
-import wmrgen
-
 from .c_support import manifest, source
-from .conftest import GENERATED
+from .conftest import C_HEAVY_MODELS, GENERATED
 
 ARM_CC = "arm-none-eabi-gcc"
 TARGET = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
@@ -26,7 +24,10 @@ FLAGS = ["-std=c99", *TARGET, "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 DOUBLE_HELPER = re.compile(r"^__aeabi_(d\w+|\w+2d)$|^__(?!math_)\w*df\d?$|^__\w*(sfdf|dfsf|dfsi|sidf|dfdi|didf)\d?$")
 DOUBLE_LIBM = {"sin", "cos", "tan", "sincos", "sqrt", "fabs", "fmax", "fmin", "pow", "exp", "log", "atan2",
                "atan", "asin", "acos", "floor", "ceil", "fmod", "hypot", "tanh", "sinh", "cosh", "copysign"}
-MODELS = wmrgen.available_models()
+MODELS = C_HEAVY_MODELS
+# every (model, precision) cross-compiled; a structural model in float only (what a
+# Cortex-M4F runs; its double object costs another minute of compiling and tests nothing new)
+CROSS = [(m, p) for m in MODELS for p in ("double", "float") if p == "float" or m in ("paper", "unequal_wheels")]
 
 
 pytestmark = pytest.mark.arm
@@ -70,8 +71,7 @@ def c_symbols(model: str, precision: str) -> set[str]:
     return {f"{man['c_prefix']}_{name}{suffix}" for name in man["c_functions"]}
 
 
-@pytest.mark.parametrize("precision", ["double", "float"])
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model, precision", CROSS)
 def test_cross_compiles_for_cortex_m4f(model, precision, tmp_path):
     obj = compile_object(model, precision, tmp_path)
     defined = symbols(obj, "--defined-only", "-g")
@@ -83,7 +83,7 @@ def test_cross_compiles_for_cortex_m4f(model, precision, tmp_path):
           f"({len(defined)} functions)")
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", ["paper", "unequal_wheels"])
 def test_float_object_uses_single_precision_only(model, tmp_path):
     obj = compile_object(model, "float", tmp_path)
     undefined = symbols(obj, "-u")

@@ -17,7 +17,7 @@ import pytest
 import wmrgen
 
 from .c_support import HOST_CC, STRICT, manifest, source
-from .conftest import GENERATED
+from .conftest import C_HEAVY_MODELS, GENERATED, SANITIZED_MODELS
 
 pytestmark = [pytest.mark.compiler, pytest.mark.slow]
 
@@ -224,7 +224,7 @@ def build_and_run(model_name, precision, text, obj, tmp_path):
 
 
 @pytest.mark.parametrize("precision", PRECISIONS)
-@pytest.mark.parametrize("model_name", wmrgen.available_models())
+@pytest.mark.parametrize("model_name", SANITIZED_MODELS)
 def test_c_is_clean_under_sanitizers(objects, model_name, precision, tmp_path):
     model = wmrgen.Model(model_name)
     points = sample_points(model, np.random.default_rng(99))
@@ -308,16 +308,30 @@ int main(void)
 """
 
 
-@pytest.mark.parametrize("model_name", wmrgen.available_models())
-def test_hybrid_core_is_clean_under_sanitizers(sanitizers, model_name, tmp_path):
+@pytest.mark.parametrize("model_name", C_HEAVY_MODELS)
+def test_hybrid_core_is_clean_under_sanitizers(objects, model_name, tmp_path):
+    """The core (and the example and batch drivers) instrumented; the dynamics object is the
+    sanitized one for SANITIZED_MODELS and a plain -O1 build for the others (their emitted
+    code is of the same kinds; instrumenting a 2 MB file costs minutes)."""
     m = manifest(model_name)
     prefix = m["c_prefix"]
     c_dir = GENERATED / model_name / "c"
+
+    def dynamics(precision):
+        if model_name in SANITIZED_MODELS:
+            return objects(model_name, precision)
+        obj = tmp_path / f"dynamics_{precision}.o"
+        if not obj.exists():
+            build = subprocess.run([HOST_CC, *STRICT, "-O1", "-c", str(source(model_name, precision)), "-o", str(obj)],
+                                   capture_output=True, text=True)
+            assert build.returncode == 0 and build.stderr == "", build.stderr[-3000:]
+        return obj
+
     runs = []
     for precision, define in (("double", []), ("float", ["-DWMRGEN_EXAMPLE_FLOAT"])):
         sfx = "_f" if precision == "float" else ""
         exe = tmp_path / f"example{sfx}"
-        srcs = [c_dir / f"example_{model_name}.c", c_dir / f"{prefix}_hybrid{sfx}.c", source(model_name, precision)]
+        srcs = [c_dir / f"example_{model_name}.c", c_dir / f"{prefix}_hybrid{sfx}.c", dynamics(precision)]
         build = subprocess.run([HOST_CC, *STRICT, *SANITIZE, *define, "-I", str(c_dir), *map(str, srcs),
                                 "-o", str(exe), "-lm"], capture_output=True, text=True)
         assert build.returncode == 0 and build.stderr == "", build.stderr[-3000:]
@@ -328,7 +342,7 @@ def test_hybrid_core_is_clean_under_sanitizers(sanitizers, model_name, tmp_path)
         driver.write_text(RUN_DRIVER.replace("@P@", prefix).replace("@PU@", prefix.upper()))
         exe = tmp_path / "run_driver"
         build = subprocess.run([HOST_CC, *STRICT, *SANITIZE, "-I", str(c_dir), str(driver),
-                                str(c_dir / f"{prefix}_hybrid.c"), str(source(model_name, "double")), "-o", str(exe),
+                                str(c_dir / f"{prefix}_hybrid.c"), str(dynamics("double")), "-o", str(exe),
                                 "-lm"], capture_output=True, text=True)
         assert build.returncode == 0 and build.stderr == "", build.stderr[-3000:]
         runs.append(subprocess.run([str(exe)], capture_output=True, text=True, timeout=600,

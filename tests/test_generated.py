@@ -46,15 +46,19 @@ def test_every_file_has_a_do_not_modify_preamble():
 
 
 def test_check_flags_changed_missing_and_stale_files(tmp_path):
+    """On one model (the flags do not depend on which): --check names every changed,
+    missing and stale file, --force repairs them."""
     out = tmp_path / "generated"
-    shutil.copytree(GENERATED, out)
+    out.mkdir()
+    shutil.copytree(GENERATED / "paper", out / "paper")
     (out / "paper" / "equations.md").write_text("edited by hand\n")
     (out / "paper" / "casadi" / "slip_rhs.casadi").unlink()
     (out / "paper" / "casadi" / "old_function.casadi").write_text("stale")
     man = json.loads((out / "paper" / "manifest.json").read_text())  # as if an older derivation wrote it
     man["files"]["casadi/old_function.casadi"] = hashlib.sha256(b"stale").hexdigest()
     (out / "paper" / "manifest.json").write_text(json.dumps(man))
-    proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--check", "--out", str(out)],
+    model = ["--model", str(ROOT / "models" / "paper.toml"), "--out", str(out)]
+    proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--check", *model],
                           capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert proc.returncode == 1
     assert "out of date: paper/equations.md" in proc.stderr and "out of date: paper/manifest.json" in proc.stderr
@@ -62,13 +66,15 @@ def test_check_flags_changed_missing_and_stale_files(tmp_path):
     assert "missing: paper/casadi/slip_rhs.casadi" in proc.stderr
     assert "stale (no longer generated): paper/casadi/old_function.casadi" in proc.stderr
     # and writing repairs it (--force: equations.md was edited by hand)
-    proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--force", "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--force", *model],
                           capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
-    from derive.pipeline import default_models, render_all
-    from derive.tree import diff_tree
-    files, _ = render_all(default_models(ROOT), jobs=2, out_root=out)  # the manifest refers to the model file
-    assert diff_tree(files, out, _index) == []
+    proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--check", *model],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert not (out / "paper" / "casadi" / "old_function.casadi").exists()
+    assert (out / "paper" / "casadi" / "slip_rhs.casadi").read_bytes() == \
+        (GENERATED / "paper" / "casadi" / "slip_rhs.casadi").read_bytes()
 
 
 def test_versions_are_pinned():
@@ -81,19 +87,24 @@ def test_versions_are_pinned():
     assert f'sympy=={PINNED["sympy"]}' in text and f'casadi=={PINNED["casadi"]}' in text
 
 
+HASH_SEED_MODELS = ("paper", "combined")  # the paper's path and every structural option
+
+
 @pytest.mark.parametrize("seed", ["4242"])
 def test_output_does_not_depend_on_hash_seed(seed, tmp_path):
     """Two fresh interpreters with different hash seeds write identical files."""
-    code = ("import hashlib, sys; from pathlib import Path; from derive.pipeline import render_all, default_models;"
-            "f,_=render_all(default_models(Path(sys.argv[1])), jobs=2); h=hashlib.sha256();"
-            "[h.update(k.encode()+f[k]) for k in sorted(f)]; print(h.hexdigest())")
+    code = ("import hashlib, sys; from pathlib import Path; from derive.pipeline import render_all;"
+            "root=Path(sys.argv[1]); f,_=render_all([root/'models'/f'{m}.toml' for m in sys.argv[2:]], jobs=2);"
+            "h=hashlib.sha256(); [h.update(k.encode()+f[k]) for k in sorted(f)]; print(h.hexdigest())")
     import hashlib
-    files = rendered()
+    files = {k: v for k, v in rendered().items() if k.split("/", 1)[0] in HASH_SEED_MODELS}
+    assert files
     h = hashlib.sha256()
     for k in sorted(files):
         h.update(k.encode() + files[k])
     env = {**__import__("os").environ, "PYTHONHASHSEED": seed}
-    proc = subprocess.run([sys.executable, "-c", code, str(ROOT)], capture_output=True, text=True, env=env,
+    proc = subprocess.run([sys.executable, "-c", code, str(ROOT), *HASH_SEED_MODELS], capture_output=True, text=True,
+                          env=env,
                           timeout=300, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == h.hexdigest()

@@ -110,8 +110,11 @@ def test_variant_has_per_wheel_parameters():
 def test_numbers_are_parameters_and_quoted_numbers_constants(tmp_path):
     spec = load_model(write(tmp_path, FULL))
     names = spec.symbols
-    assert "platform_mass" in names and "front_x" in names and "r_radius" in names and "front_y" in names
+    assert "platform_mass" in names and "front_x" in names and "r_radius" in names
     assert "platform_com_x" in names
+    # a field the file leaves out takes its default as a constant of the structure, not a
+    # parameter: the castor's y and rolling resistance were not given, so there is nothing to tune
+    assert "front_y" not in names and "front_rolling_resistance" not in names
     quoted = FULL.replace("com = [0.1, 0.0, 0.2]", 'com = [0.1, "0", 0.2]')
     assert "platform_com_y" not in load_model(write(tmp_path, quoted)).symbols
 
