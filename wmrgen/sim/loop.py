@@ -157,7 +157,8 @@ class Loop:
             v_start, _, _, _ = self._watch(mode, t, st["y"], st["armed"], None)
             event = None
             for piece in self.pieces(mode, t, st["y"], t_stop):
-                s0 = self.hy.slips(piece.y0[:self.nx], self.p)
+                # the slip passage is watched only where a wheel slides
+                s0 = self.hy.slips(piece.y0[:self.nx], self.p) if self.spec.modes[mode].sliding else None
                 t_check, v_check = piece.t0, v_start
                 while True:
                     t_grid = k_grid * self.dt
