@@ -77,6 +77,7 @@ class Model:
         self.name = owner
         self.parameter_names = tuple(p.symbol for p in self.info)
         self._functions: dict[str, ca.Function] = {}
+        self._passed_checks: set[bytes] = set()  # parameter vectors that passed check_parameters
         self.model_file_path: Path | None = None
         if model_file is not None:
             self.check_model_file(model_file)
@@ -224,6 +225,9 @@ class Model:
                 raise InputError(f"parameter {info.symbol} ({info.meaning}) must be > 0, got {val!r}")
             if info.rule == "nonnegative" and val < 0:
                 raise InputError(f"parameter {info.symbol} ({info.meaning}) must be >= 0, got {val!r}")
+        key = p.tobytes()
+        if key in self._passed_checks:  # the same vector passed before (the common case: one p, many runs)
+            return p
         if "parameter_check" in self.manifest["functions"]:
             f = self.function("parameter_check")
             margins = np.array(f(p)).ravel()
@@ -233,6 +237,9 @@ class Model:
                     raise InputError(f"the parameters fail the model's condition {label!r} (margin {value:.3g} <= 0): "
                                      f"the slip-mode load transfer (eq. 26) can become singular; with this friction "
                                      f"and mass-centre height the robot tips before it slides")
+        if len(self._passed_checks) >= 256:
+            self._passed_checks.clear()
+        self._passed_checks.add(key)
         return p
 
     def parameter_dict(self, p=None) -> dict[str, float]:
