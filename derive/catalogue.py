@@ -77,6 +77,10 @@ def catalogue(d: Derivation) -> list[Entry]:
     out.append(Entry("parameter_check", d.programs["parameter_check"], ("margin",),
                      "conditions on the parameters, each > 0 when it holds (contacts/conditions.py)",
                      frozenset({CASADI})))
+    if "friction_order" in d.programs["parameter_check"].outputs:
+        out.append(Entry("friction_order", d.programs["parameter_check"], ("friction_order",),
+                         "mu_s - mu_k per wheel with two Coulomb coefficients, each >= 0 when it holds "
+                         "(contacts/conditions.py)", frozenset({CASADI})))
     for key, prog in d.descriptors.items():
         out.append(Entry(f"{key}_descriptor", prog, tuple(prog.outputs), prog.doc, frozenset({CASADI})))
     return out

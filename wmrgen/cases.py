@@ -56,8 +56,9 @@ def get_case(name: str) -> Case:
 
 
 def friction_parameters(model: Model) -> list[str]:
-    """The model's friction coefficients (one shared ``mu``, or one per wheel)."""
-    return [i.symbol for i in model.info if any(u.endswith(".friction") for u in i.used_in)]
+    """The model's friction coefficients (one shared ``mu``, one per wheel, or static and kinetic ones)."""
+    return [i.symbol for i in model.info
+            if any(u.endswith((".friction", ".friction.mu", ".friction.mu_s", ".friction.mu_k")) for u in i.used_in)]
 
 
 def scenario_parameters(model: Model, case: Case | None, mu: float | None = None,

@@ -233,6 +233,12 @@ class Model:
                     raise InputError(f"the parameters fail the model's condition {label!r} (margin {value:.3g} <= 0): "
                                      f"the slip-mode load transfer (eq. 26) can become singular; with this friction "
                                      f"and mass-centre height the robot tips before it slides")
+        if "friction_order" in self.manifest["functions"]:  # a model with static and kinetic coefficients
+            order = np.array(self.function("friction_order")(p)).ravel()
+            for label, value in zip(self.labels("friction_order", "friction_order"), order):
+                if not value >= 0:
+                    raise InputError(f"the parameters fail the model's condition {label!r} (mu_s - mu_k = "
+                                     f"{value:.3g} < 0): the kinetic friction coefficient exceeds the static one")
         return p
 
     def parameter_dict(self, p=None) -> dict[str, float]:

@@ -1,7 +1,8 @@
 """Physical checks of a model file at its default numbers, before any derivation.
 
 A model file that parses can still describe a robot the planar model cannot hold:
-two axles at one x, coincident contact points, no driven wheel, normal loads that
+two axles at one x, coincident contact points, a kinetic friction coefficient above the
+static one, no driven wheel, normal loads that
 the balance equations cannot determine, or a robot that tips over standing still
 (on a slope, at some heading).  Each is refused with the file, the table and the
 field.  ``static_loads`` is also the closed form the tests compare the derivation
@@ -92,6 +93,11 @@ def check_physics(spec: ModelSpec) -> None:
             if math.hypot(x1 - x0, y1 - y0) < 1e-6:
                 raise ModelFileError(path, f"{kind1}s[{n1}]", f"its contact point coincides with that of {kind0} "
                                                               f"{n0!r} (a wheel inside another)")
+    for w in spec.wheels:  # Coulomb: the kinetic coefficient cannot exceed the static one
+        if w.friction.mu_k is not None and w.friction.mu_k.value(p) > w.friction.mu.value(p):
+            raise ModelFileError(path, f"wheels[{w.name}].friction.mu_k",
+                                 f"the kinetic coefficient ({w.friction.mu_k.value(p):g}) exceeds the static one "
+                                 f"mu_s ({w.friction.mu.value(p):g}): need mu_k <= mu_s")
     if not spec.driven:
         raise ModelFileError(path, "[[wheels]]", "no wheel is driven (drive = \"torque\"): nothing moves the robot")
     # ---- the load balance ----------------------------------------------------------

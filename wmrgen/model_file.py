@@ -211,8 +211,11 @@ SCHEMA: tuple[TableSpec, ...] = (
                   meaning="torque: a motor torque T_<name> acts between the wheel and the platform (an input); "
                           "passive: it turns freely"),
         FieldSpec("friction", "friction", "1", "nonnegative", REQUIRED,
-                  "the wheel-ground friction law: a Coulomb coefficient (a number or a parameter), or "
-                  "{ law = \"coulomb\", mu = ... }"),
+                  "the wheel-ground friction law: a Coulomb coefficient mu (a number or a parameter; static = "
+                  "kinetic), or { law = \"coulomb\", mu = ... }, or { law = \"coulomb\", mu_s = ..., mu_k = ... } "
+                  "with a static coefficient mu_s (a rolling contact starts to slide when its friction demand "
+                  "exceeds mu_s N; a sliding wheel sticks again only if rolling needs at most mu_s N) and a kinetic "
+                  "one mu_k <= mu_s (a sliding contact feels mu_k N; default mu_s)"),
     ), "the wheels: each rolls or slides on the ground (Coulomb friction), driven or passive"),
     TableSpec("castors", True, (
         FieldSpec("name", "name", default=REQUIRED, meaning="an identifier"),
@@ -277,8 +280,16 @@ class Axle:
 
 @dataclass(frozen=True)
 class Friction:
+    """A wheel's Coulomb law: mu the static coefficient (the limit of a rolling contact),
+    mu_k the kinetic one (what a sliding contact feels); None: mu_k = mu (the paper)."""
+
     law: str
     mu: Quantity
+    mu_k: Quantity | None = None
+
+    @property
+    def kinetic(self) -> Quantity:
+        return self.mu if self.mu_k is None else self.mu_k
 
 
 @dataclass(frozen=True)
@@ -410,7 +421,7 @@ class ModelSpec:
             "axles": [{"name": x.name, "x": q(x.x)} for x in self.axles],
             "wheels": [{"name": w.name, "axle": w.axle, "y": q(w.y), "radius": q(w.radius), "mass": q(w.mass),
                         "spin_inertia": q(w.spin_inertia), "yaw_inertia": q(w.yaw_inertia), "drive": w.drive,
-                        "friction": {"law": w.friction.law, "mu": q(w.friction.mu)}} for w in self.wheels],
+                        "friction": _friction_structure(w.friction)} for w in self.wheels],
             "castors": [{"name": c.name, "x": q(c.x), "y": q(c.y), "rolling_resistance": q(c.rolling_resistance),
                          "resistance_speed": q(c.resistance_speed)}
                         for c in self.loaded_castors],
@@ -424,6 +435,13 @@ class ModelSpec:
     def structure_hash(self) -> str:
         text = json.dumps(self.structure(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _friction_structure(f: Friction) -> dict:
+    out = {"law": f.law, "mu": f.mu.text}
+    if f.mu_k is not None:  # (absent for mu_s = mu_k: the paper's models keep their structure hash)
+        out["mu_k"] = f.mu_k.text
+    return out
 
 
 # ---------------------------------------------------------------------------------------
@@ -594,15 +612,22 @@ class _Reader:
             return (comps[0], comps[1], comps[2] if len(comps) == 3 else None)
         if f.kind == "friction":
             if isinstance(raw, dict):
-                unknown = sorted(set(raw) - {"law", "mu"})
+                unknown = sorted(set(raw) - {"law", "mu", "mu_s", "mu_k"})
                 if unknown:
-                    raise self.fail(f"{where}.{unknown[0]}", "unknown field (expected law, mu)")
+                    raise self.fail(f"{where}.{unknown[0]}", "unknown field (expected law, mu or mu_s and mu_k)")
                 law = raw.get("law", "coulomb")
                 if law not in FRICTION_LAWS:
                     raise self.fail(f"{where}.law", f"must be one of {list(FRICTION_LAWS)}, got {law!r}")
-                if "mu" not in raw:
-                    raise self.fail(f"{where}.mu", "missing field")
-                return Friction(law, self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f))
+                if "mu" in raw and ("mu_s" in raw or "mu_k" in raw):
+                    key = "mu_s" if "mu_s" in raw else "mu_k"
+                    raise self.fail(f"{where}.{key}", "give either mu (static = kinetic) or mu_s and mu_k, not both")
+                if "mu" in raw:
+                    return Friction(law, self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f))
+                if "mu_s" not in raw:
+                    raise self.fail(f"{where}.mu_s" if "mu_k" in raw else f"{where}.mu", "missing field")
+                mu_s = self.quantity(raw["mu_s"], f"{where}.mu_s", owner, "mu_s", f)
+                mu_k = self.quantity(raw["mu_k"], f"{where}.mu_k", owner, "mu_k", f) if "mu_k" in raw else None
+                return Friction(law, mu_s, mu_k)
             return Friction("coulomb", self.quantity(raw, where, owner, "mu", f))
         raise AssertionError(f.kind)  # pragma: no cover
 
@@ -743,7 +768,8 @@ _KIND_TEXT = {
     "text": "string",
     "bool": "true / false",
     "choice": "one of",
-    "friction": "number, parameter name or expression; or { law = \"coulomb\", mu = ... }",
+    "friction": "number, parameter name or expression; or { law = \"coulomb\", mu = ... }; or "
+                "{ law = \"coulomb\", mu_s = ..., mu_k = ... }",
 }
 
 

@@ -40,7 +40,7 @@ def parameter_check_program(mech: Mechanics) -> Program:
                     rows_of.setdefault(w.name, []).append(k)
         else:
             rows_of.setdefault(r.owner, []).append(k)
-    mu = {w.name: S.expr(w.friction.mu) for w in spec.wheels}
+    mu = {w.name: S.expr(w.friction.kinetic) for w in spec.wheels}  # sliding contacts: the kinetic coefficient
     mu.update({c.name: S.expr(c.rolling_resistance) for c in spec.loaded_castors})
     sums = []
     for i in range(W.shape[0]):
@@ -55,4 +55,9 @@ def parameter_check_program(mech: Mechanics) -> Program:
     prog.output("margin", [1 - bound], ["load_transfer"],
                 "1 - (the largest load transfer of a sliding mode per unit load): > 0, the normal loads of every "
                 "sliding mode are unique (otherwise the robot can tip before it slides)")
+    order = [w for w in spec.wheels if w.friction.mu_k is not None]
+    if order:  # (only with mu_s and mu_k in the file: the paper's models keep their outputs)
+        prog.output("friction_order", [S.expr(w.friction.mu) - S.expr(w.friction.mu_k) for w in order],
+                    [f"mu_k_below_mu_s_{w.name}" for w in order],
+                    "mu_s - mu_k per wheel: >= 0, the kinetic friction coefficient is at most the static one")
     return prog

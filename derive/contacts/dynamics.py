@@ -112,7 +112,8 @@ def contact_model(prog: Program, mech: Mechanics, mode: Mode, traction: str) -> 
     w = [prog.let(f"w{k}", (bf.Ab[k, :] * nu)[0]) for k in range(len(bf.rows))]
     row_index = {r.name: k for k, r in enumerate(bf.rows)}
     axle_of = {wh.name: wh.axle for wh in spec.wheels}
-    mu = {wh.name: S.expr(wh.friction.mu) for wh in spec.wheels}
+    # a sliding contact feels the kinetic coefficient (mu_k; = mu when the file gives one mu)
+    mu = {wh.name: S.expr(wh.friction.kinetic) for wh in spec.wheels}
 
     sliding = {}
     for name in mode.sliding:
@@ -246,6 +247,7 @@ def mode_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> Prog
     N = dict(zip(contacts, Nvec))
     row_index = {r: k for k, r in enumerate(row_names)}
     F_lo, F_la = {}, {}
+    # the limit a rolling contact's demand is held against: the static coefficient (mu_s)
     limit = {wh.name: prog.let(f"limit_{wh.name}", S.expr(wh.friction.mu) * N[wh.name]) for wh in spec.wheels}
     caps = {}
     for wh in spec.wheels:
