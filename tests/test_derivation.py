@@ -34,8 +34,9 @@ def world_frame(d):
     S, mech = d.S, d.mech
     nv = S.n_v
     F = contact_symbols(d)
-    args = list(S.q) + list(S.v) + list(S.qdd[:nv]) + list(S.torques) + list(S.params) + F
-    res = mech.EL_lhs[:nv, :] - mech.Q8[:nv, :] - mech.dyn.Q_gravity[:nv, :]
+    args = list(S.q) + list(S.v) + list(S.qdd[:nv]) + list(S.inputs) + list(S.params) + F
+    # (the inputs are the wheel torques, or a motor's voltage: its torque law replaces T)
+    res = mech.EL_lhs[:nv, :] - mech.Q8[:nv, :].xreplace(S.drive_torque) - mech.dyn.Q_gravity[:nv, :]
     rows = []
     for r in mech.bf.rows:
         owner = r.owner if r.kind != "lat" else next(w.name for w in d.spec.wheels if w.axle == r.owner)
@@ -134,7 +135,7 @@ def test_sliding_contacts_obey_coulomb(model, mode, rng):
             lateral = m.slides_laterally(wheel.axle)
             wi = np.array([w[row[f"lon_{wheel.name}"]], w[row[f"lat_{wheel.axle}"]] if lateral else 0.0])
             F = np.array([tr[2 * k], tr[2 * k + 1]])
-            mu = wheel.friction.mu.value(pv)
+            mu = wheel.friction.kinetic.value(pv)  # a sliding contact: the kinetic coefficient
             expected = -mu * N[k] * wi / np.linalg.norm(wi)
             assert np.allclose(F, expected, rtol=1e-10, atol=1e-10), f"{mode} {wheel.name}: {F} vs {expected}"
         assert out["power"][1] <= 1e-9 * (1 + abs(out["power"][0]))  # friction never does positive work

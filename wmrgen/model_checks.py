@@ -2,7 +2,7 @@
 
 A model file that parses can still describe a robot the planar model cannot hold:
 two axles at one x, coincident contact points, a kinetic friction coefficient above the
-static one, no driven wheel, normal loads that
+static one, a gearbox efficiency above 1, no driven wheel, normal loads that
 the balance equations cannot determine, or a robot that tips over standing still
 (on a slope, at some heading).  Each is refused with the file, the table and the
 field.  ``static_loads`` is also the closed form the tests compare the derivation
@@ -98,6 +98,10 @@ def check_physics(spec: ModelSpec) -> None:
             raise ModelFileError(path, f"wheels[{w.name}].friction.mu_k",
                                  f"the kinetic coefficient ({w.friction.mu_k.value(p):g}) exceeds the static one "
                                  f"mu_s ({w.friction.mu.value(p):g}): need mu_k <= mu_s")
+    for m in spec.motors:  # a gearbox passes at most the motor's torque times the ratio
+        if m.efficiency.value(p) > 1.0:
+            raise ModelFileError(path, f"motors[{m.name}].efficiency",
+                                 f"must be <= 1 (a gearbox cannot add torque), got {m.efficiency.value(p):g}")
     if not spec.driven:
         raise ModelFileError(path, "[[wheels]]", "no wheel is driven (drive = \"torque\"): nothing moves the robot")
     # ---- the load balance ----------------------------------------------------------

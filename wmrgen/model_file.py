@@ -229,6 +229,30 @@ SCHEMA: tuple[TableSpec, ...] = (
                   "(a regularized law: the castor has no stick phase, and a robot at rest stays well defined)"),
     ), "passive castors: they carry load (unless castors_unloaded) and roll with a rolling resistance",
         required=False),
+    TableSpec("motors", True, (
+        FieldSpec("name", "name", default=REQUIRED, meaning="an identifier"),
+        FieldSpec("wheel", "name", default=REQUIRED,
+                  meaning="the driven wheel it turns (drive = \"torque\"); the wheel's input T_<wheel> becomes the "
+                          "motor voltage V_<wheel>"),
+        FieldSpec("torque_constant", "quantity", "N m/A", "positive", REQUIRED, "k_t: motor torque per ampere"),
+        FieldSpec("back_emf_constant", "quantity", "V s/rad", "positive", REQUIRED,
+                  "k_e: back-EMF per rotor speed (equal to k_t in SI units for an ideal machine)"),
+        FieldSpec("resistance", "quantity", "Ohm", "positive", REQUIRED, "R: winding resistance"),
+        FieldSpec("inductance", "quantity", "H", "nonnegative", 0.0,
+                  "L: winding inductance; only 0 so far (the quasi-static current i = (V - k_e n thetadot) / R; "
+                  "a current state for L > 0 is not implemented and is refused)"),
+        FieldSpec("gear_ratio", "quantity", "1", "positive", REQUIRED,
+                  "n: rotor speed / wheel speed (relative to the platform)"),
+        FieldSpec("efficiency", "quantity", "1", "positive", 1.0,
+                  "eta (0 < eta <= 1): the gearbox passes eta n k_t i to the wheel, a constant factor in every "
+                  "quadrant (so when the wheel drives the motor, the model's gearbox loss (1 - eta) n k_t i "
+                  "thetadot is negative: the factor is a driving-mode efficiency, not a loss model for "
+                  "regeneration)"),
+        FieldSpec("rotor_inertia", "quantity", "kg m^2", "nonnegative", 0.0,
+                  "J_r: rotor inertia about its axis (parallel to the axle, turning with the wheel at n thetadot): "
+                  "n^2 J_r adds to the wheel's spin inertia, n J_r thetadot to its angular momentum"),
+    ), "DC motors with a gearbox, one per driven wheel: voltage V in, torque eta n k_t (V - k_e n thetadot) / R "
+       "on the wheel (and its reaction on the platform)", required=False),
 )
 TABLES = {t.name: t for t in SCHEMA}
 PARAMETER_KEYS = ("value", "unit", "meaning", "source", "rule")
@@ -310,6 +334,20 @@ class Wheel:
 
 
 @dataclass(frozen=True)
+class Motor:
+    """A DC motor with a gearbox on a driven wheel (quasi-static current)."""
+
+    name: str
+    wheel: str
+    torque_constant: Quantity
+    back_emf_constant: Quantity
+    resistance: Quantity
+    gear_ratio: Quantity
+    efficiency: Quantity
+    rotor_inertia: Quantity
+
+
+@dataclass(frozen=True)
 class Castor:
     name: str
     x: Quantity
@@ -350,6 +388,7 @@ class ModelSpec:
     castors: tuple[Castor, ...]
     ground: Ground
     assumptions: Assumptions
+    motors: tuple[Motor, ...] = ()
     text_sha256: str = ""
 
     # --- names ---------------------------------------------------------------------
@@ -401,9 +440,22 @@ class ModelSpec:
     def state_labels(self) -> tuple[str, ...]:
         return self.coordinates + self.velocities
 
+    def motor(self, wheel: str) -> Motor | None:
+        return next((m for m in self.motors if m.wheel == wheel), None)
+
     @property
     def input_labels(self) -> tuple[str, ...]:
-        return tuple(f"T_{w.name}" for w in self.driven)
+        """One input per driven wheel: its torque T_<w> [N m], or its motor's voltage V_<w> [V]."""
+        return tuple(f"{'V' if self.motor(w.name) else 'T'}_{w.name}" for w in self.driven)
+
+    @property
+    def input_kind(self) -> str:
+        """What the inputs are, with their unit (for generated documentation)."""
+        if not self.motors:
+            return "wheel torques [N m]"
+        if len(self.motors) == len(self.driven):
+            return "motor voltages [V]"
+        return "motor voltages V_ [V] and wheel torques T_ [N m]"
 
     # --- structure ---------------------------------------------------------------------
     def structure(self) -> dict:
@@ -414,7 +466,7 @@ class ModelSpec:
         def body(b: Body) -> dict:
             return {"name": b.name, "mass": q(b.mass), "com": [q(c) for c in b.com], "yaw_inertia": q(b.yaw_inertia)}
         a = self.assumptions
-        return {
+        out = {
             "name": self.name, "check_against_paper": self.check_against_paper,
             "parameters": list(self.symbols), "platform": body(self.platform),
             "payloads": [body(b) for b in self.payloads],
@@ -431,6 +483,12 @@ class ModelSpec:
                             "lumped_height": q(a.lumped_height), "no_wheel_gyroscopics": a.no_wheel_gyroscopics,
                             "indeterminate_loads": a.indeterminate_loads},
         }
+        if self.motors:  # (absent without motors: the other models keep their structure hash)
+            out["motors"] = [{"name": m.name, "wheel": m.wheel, "torque_constant": q(m.torque_constant),
+                              "back_emf_constant": q(m.back_emf_constant), "resistance": q(m.resistance),
+                              "gear_ratio": q(m.gear_ratio), "efficiency": q(m.efficiency),
+                              "rotor_inertia": q(m.rotor_inertia)} for m in self.motors]
+        return out
 
     def structure_hash(self) -> str:
         text = json.dumps(self.structure(), sort_keys=True)
@@ -697,10 +755,34 @@ def _build(path: Path, data: dict) -> ModelSpec:
             out.append(obj)
         return out
 
+    for k, raw in enumerate(data.get("motors", []) if isinstance(data.get("motors"), list) else []):
+        # the inductance: only 0 (a quasi-static current), taken out before it could become a parameter
+        if isinstance(raw, dict) and "inductance" in raw:
+            nm = raw.get("name", k)
+            ind = raw.pop("inductance")
+            if isinstance(ind, bool) or ind not in (0, 0.0, "0", "0.0"):
+                raise ModelFileError(path, f"motors[{nm}].inductance",
+                                     f"only 0 is supported (the quasi-static current i = (V - k_e n thetadot) / R), "
+                                     f"got {ind!r}: a current state for L > 0 is not implemented")
     payloads = objects("payloads")
     axles = objects("axles")
     wheels = objects("wheels")
     castors = objects("castors") if not assumptions["castors_unloaded"] else []
+    motors = objects("motors")
+    by_wheel = {w["name"]: w for w in wheels}
+    driven_by: dict[str, str] = {}
+    for mo in motors:
+        w = by_wheel.get(mo["wheel"])
+        if w is None:
+            raise ModelFileError(path, f"{mo['_where']}.wheel", f"unknown wheel {mo['wheel']!r} (wheels: "
+                                                                f"{', '.join(by_wheel)})")
+        if w["drive"] == "passive":
+            raise ModelFileError(path, f"{mo['_where']}.wheel", f"wheel {mo['wheel']!r} is passive "
+                                                                f"(drive = \"passive\"): a motor needs a driven wheel")
+        if mo["wheel"] in driven_by:
+            raise ModelFileError(path, f"{mo['_where']}.wheel", f"wheel {mo['wheel']!r} has a motor already "
+                                                                f"({driven_by[mo['wheel']]!r})")
+        driven_by[mo["wheel"]] = mo["name"]
     unloaded = data.get("castors", []) if assumptions["castors_unloaded"] else []
     for k, raw in enumerate(unloaded):  # castors that take no part: checked for form, create no parameters
         where = f"castors[{raw.get('name', k) if isinstance(raw, dict) else k}]"
@@ -711,7 +793,8 @@ def _build(path: Path, data: dict) -> ModelSpec:
                 raise ModelFileError(path, f"{where}.{key}", "unknown field")
 
     names: dict[str, str] = {}
-    for kind, objs in (("payload", payloads), ("axle", axles), ("wheel", wheels), ("castor", castors)):
+    for kind, objs in (("payload", payloads), ("axle", axles), ("wheel", wheels), ("castor", castors),
+                       ("motor", motors)):
         for o in objs:
             if o["name"] in names and kind != "axle" and names[o["name"]] != "axle":
                 raise ModelFileError(path, f"{o['_where']}.name", f"{o['name']!r} names a {names[o['name']]} "
@@ -748,6 +831,9 @@ def _build(path: Path, data: dict) -> ModelSpec:
         ground=Ground(ground["gravity"], ground["slope"], ground["slope_direction"]),
         assumptions=Assumptions(assumptions["castors_unloaded"], assumptions["pitch_ignored"], lumped,
                                 assumptions["no_wheel_gyroscopics"], assumptions["indeterminate_loads"]),
+        motors=tuple(Motor(mo["name"], mo["wheel"], mo["torque_constant"], mo["back_emf_constant"],
+                           mo["resistance"], mo["gear_ratio"], mo["efficiency"], mo["rotor_inertia"])
+                     for mo in motors),
     )
 
 

@@ -37,7 +37,7 @@ TRACTIONS = ("coulomb", "smooth")
 
 def mode_inputs(mech: Mechanics, traction: str) -> dict:
     S = mech.S
-    inputs = {"x": list(S.q) + list(S.v), "u": list(S.torques), "p": list(S.params)}
+    inputs = {"x": list(S.q) + list(S.v), "u": list(S.inputs), "p": list(S.params)}
     if traction == "smooth":
         inputs["eps"] = [sp.Symbol("eps", positive=True)]
     return inputs
@@ -152,7 +152,9 @@ def _body_terms(prog: Program, mech: Mechanics, cm: ContactModel, Minv: sp.Matri
           for k, e in enumerate(bf.cb)]
     trig = {sp.cos(S.phi): cm.cphi, sp.sin(S.phi): cm.sphi}
     gb = [sp.expand(sp.expand_trig(e)).xreplace(trig) for e in bf.gb]
-    f = bf.Bb * sp.Matrix(S.torques) - sp.Matrix(cb) + sp.Matrix(gb) if S.torques else -sp.Matrix(cb) + sp.Matrix(gb)
+    # the wheel torques: the inputs, or a motor's torque in its voltage and the wheel speed
+    torques = sp.Matrix([S.drive_torque[t] for t in S.torques])
+    f = bf.Bb * torques - sp.Matrix(cb) + sp.Matrix(gb) if S.torques else -sp.Matrix(cb) + sp.Matrix(gb)
     f = f.applyfunc(_let(prog, "f"))
     b0 = bf.b0.xreplace(cm.nu_val).applyfunc(lambda e: sp.expand(sp.expand_trig(e)).xreplace(trig))
     R = bf.R_lam.applyfunc(lambda e: prog.const("R", e))
@@ -311,6 +313,7 @@ def mode_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> Prog
     prog.meta["guards"] = [{"label": g.label, "role": g.role, "contact": g.contact} for g in guards]
     # Power: torques T_i thetadot_i; ground forces Lambda . w (<= 0 when sliding).
     p_torque = sum((S.torque[wh.name] * S.theta(wh.name)[1] for wh in spec.wheels), sp.Integer(0))
+    p_torque = p_torque.xreplace(S.drive_torque)  # (a motor's: its torque at the wheel)
     p_friction = sum((Lam[k] * cm.w[k] for k in range(len(bf.rows))), sp.Integer(0))
     prog.output("power", [p_torque, p_friction], ["P_torque", "P_friction"],
                 "power of the motor torques and of the ground forces [W]")
@@ -412,7 +415,8 @@ def implicit_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> 
             forces[S.F_cy[r.owner]] = Lam[k]
     qdd_sub = dict(zip(S.qdd[:nv], xdot[nq:nq + nv]))
     D = mech.dyn
-    dyn = (D.EL_lhs[:nv, :].xreplace(qdd_sub) - D.Q[:nv, :].xreplace(forces) - D.Q_gravity[:nv, :])
+    dyn = (D.EL_lhs[:nv, :].xreplace(qdd_sub) - D.Q[:nv, :].xreplace(forces).xreplace(S.drive_torque)
+           - D.Q_gravity[:nv, :])
     kin = [xdot[k] - S.v[k] for k in range(nv)]
     rate_keys = [f"rho_{w.name}" for w in spec.wheels] + [spec.lateral_label(a.name) for a in spec.axles]
     kin += [xdot[nv + k] - mech.rho_rates[key] for k, key in enumerate(rate_keys)]

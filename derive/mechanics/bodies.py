@@ -68,7 +68,7 @@ class Body:
     tensor (body-frame components), and its height above the ground."""
 
     name: str
-    kind: str  # "platform", "payload", "wheel"
+    kind: str  # "platform", "payload", "wheel", "rotor" (a motor's, massless: its mass is the wheel's)
     mass: sp.Expr
     position: sp.Matrix
     omega_body: sp.Matrix
@@ -119,6 +119,16 @@ def geometry(S: Symbols) -> Geometry:
         z = S.expr(lumped) if lumped is not None else r_w
         bodies.append(Body(f"wheel_{w.name}", "wheel", S.expr(w.mass), wheel_centre[w.name], omega_body,
                            sp.diag(I_m, I_w, I_m), sp.Matrix([xy[0], xy[1], z])))
+        motor = spec.motor(w.name)
+        if motor is not None:
+            # The motor's rotor: an axis parallel to the axle, turning at n thetadot relative to the
+            # platform (in the wheel's sense: a coaxial, e.g. planetary, gearmotor).  Its mass and
+            # its inertia about the other axes are part of the wheel's (mass, yaw_inertia); its
+            # kinetic energy (1/2) J_r (n thetadot)^2 is the reflected inertia n^2 J_r on the wheel
+            # spin, its angular momentum J_r n thetadot enters the pitch and roll balances.
+            n, J_r = S.expr(motor.gear_ratio), S.expr(motor.rotor_inertia)
+            bodies.append(Body(f"rotor_{w.name}", "rotor", sp.Integer(0), wheel_centre[w.name],
+                               sp.Matrix([0, n * theta_d, phi_d]), sp.diag(0, J_r, 0), sp.Matrix([xy[0], xy[1], z])))
     castor_point, castor_xy = {}, {}
     for c in spec.loaded_castors:
         xy = (S.expr(c.x), S.expr(c.y))

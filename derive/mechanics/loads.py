@@ -90,7 +90,7 @@ def normal_loads(G: Geometry) -> Loads:
         omega_dot = b.omega_body.jacobian(S.qd) * sp.Matrix(S.qdd)
         H = b.inertia_body * b.omega_body
         gyro = frame.cross(H)
-        if b.kind == "wheel" and spec.assumptions.no_wheel_gyroscopics:
+        if b.kind in ("wheel", "rotor") and spec.assumptions.no_wheel_gyroscopics:
             gyro = sp.zeros(3, 1)
         H_dot += b.inertia_body * omega_dot + gyro
     gravity_moment = sum((b.local.cross(b.mass * g_body) for b in G.bodies), sp.zeros(3, 1))

@@ -53,9 +53,14 @@ class Symbols:
         self.coord = dict(zip(spec.coordinates, self.q))
         self.params = [_param_symbol(p.symbol, p.rule) for p in spec.parameters]
         self.by_name = {s.name: s for s in self.params}
-        self.torques = [sp.Symbol(n, real=True) for n in spec.input_labels]
+        # The mechanics sees the wheel torques T_<w> of the driven wheels; the inputs are those
+        # torques or, for a wheel with a motor, its voltage V_<w> (drive_torque: T in the inputs).
+        self.torques = [sp.Symbol(f"T_{w.name}", real=True) for w in spec.driven]
+        self.inputs = [sp.Symbol(n, real=True) for n in spec.input_labels]
         self.torque = {w.name: sp.Symbol(f"T_{w.name}", real=True) if w.driven else sp.Integer(0)
                        for w in spec.wheels}
+        self.drive_torque = {t: self.motor_torque(w.name, u) if spec.motor(w.name) else t
+                             for t, u, w in zip(self.torques, self.inputs, spec.driven)}
         # Ground forces on the wheels in the body frame (longitudinal, lateral) and the
         # normal loads of every load-carrying contact; castor forces along body x, y.
         self.F_lo = {w.name: sp.Symbol(f"F_Lo{w.name.upper()}", real=True) for w in spec.wheels}
@@ -64,6 +69,15 @@ class Symbols:
         self.F_cy = {c.name: sp.Symbol(f"F_y{c.name}", real=True) for c in spec.loaded_castors}
         self.N = {n: sp.Symbol(f"N_{n}", real=True)
                   for n in [w.name for w in spec.wheels] + [c.name for c in spec.loaded_castors]}
+
+    def motor_torque(self, wheel: str, V: sp.Symbol) -> sp.Expr:
+        """The torque of a wheel's DC motor through its gearbox, with the quasi-static current
+        (inductance 0): i = (V - k_e n thetadot) / R, T = eta n k_t i.  thetadot is the wheel's
+        spin relative to the platform (the rotor turns at n thetadot in its stator)."""
+        m = self.spec.motor(wheel)
+        k_t, k_e, R, n, eta = (self.expr(q) for q in (m.torque_constant, m.back_emf_constant, m.resistance,
+                                                      m.gear_ratio, m.efficiency))
+        return eta * n * k_t * (V - k_e * n * self.theta(wheel)[1]) / R
 
     # ---- lookups --------------------------------------------------------------------
     def p(self, name: str) -> sp.Symbol:
@@ -105,7 +119,7 @@ class Symbols:
             names[s] = r"\dot{" + latex_name(c.name) + "}"
         for s, c in zip(self.qdd, self.q):
             names[s] = r"\ddot{" + latex_name(c.name) + "}"
-        for s in self.params + self.torques:
+        for s in self.params + self.torques + self.inputs:
             names[s] = latex_name(s.name)
         for w in self.spec.wheels:
             side = w.name.upper()

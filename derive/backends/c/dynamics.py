@@ -125,7 +125,8 @@ def c_files(d: Derivation, fns: dict[str, Built]) -> tuple[dict[str, str], dict]
                  f"#define {prefix.upper()}_NP {len(spec.parameters)}"]
         defines = [f"#ifndef {prefix.upper()}_NX", *sizes, *nc_defines, "#endif"]
         doc = ["State x (index: name): " + ", ".join(f"{i}: {n}" for i, n in enumerate(spec.state_labels)) + ".",
-               "Input u: " + ", ".join(f"{i}: {n}" for i, n in enumerate(spec.input_labels)) + " (wheel torques, N m).",
+               "Input u: " + ", ".join(f"{i}: {n}" for i, n in enumerate(spec.input_labels))
+               + (" (wheel torques, N m)." if not spec.motors else f" ({spec.input_kind})."),
                "Parameters p: " + ", ".join(f"{i}: {q.symbol} [{q.unit}]" for i, q in enumerate(spec.parameters)) + ".",
                "Modes: " + "; ".join(f"{m.name}: {m.doc}" for m in d.modes) + "."]
         if nc_defines:

@@ -268,6 +268,7 @@ def hybrid_files(d: Derivation, hs: HybridSpec, built: dict[str, Built], c_signa
             "MAX_SWITCHES_STEP": str(MAX_SWITCHES_STEP), "SELECT_CALLS": str(select_calls),
             "STATE_DOC": ", ".join(f"{i}: {n}" for i, n in enumerate(spec.state_labels)),
             "INPUT_DOC": ", ".join(f"{i}: {n}" for i, n in enumerate(spec.input_labels)),
+            "INPUT_KIND": spec.input_kind,
             "TABLES": _tables(d, hs, prec), "DISPATCH": _dispatch(prefix, hs, prec),
             "RUN": run, "RUN_DECLS": fill(RUN_DECLS, {"P": prefix, "PU": U, "NF": str(sum(
                 n for _, n in record_layout(c_signatures, hs)))}, prec) if prec.name == "double" else "",
@@ -278,10 +279,13 @@ def hybrid_files(d: Derivation, hs: HybridSpec, built: dict[str, Built], c_signa
     pre = preamble(spec, f"Example program for {prefix}_hybrid.h (the paper's Case III).",
                    "double, or float with -DWMRGEN_EXAMPLE_FLOAT", "derive/backends/c/templates/example.c.in")
     torques = ", ".join(["3", "5"] + ["0"] * (len(spec.input_labels) - 2)) if len(spec.input_labels) >= 2 else "4"
+    if spec.motors and len(spec.motors) == len(spec.input_labels):  # voltages: the right motor slower
+        torques = ", ".join(["12", "20"] + ["0"] * (len(spec.input_labels) - 2)) if len(spec.input_labels) >= 2 \
+            else "12"
     values = {"PREAMBLE": pre.rstrip("\n"), "P": prefix, "PU": U, "MODEL": spec.name,
               "EXAMPLE_C": f"example_{spec.name}.c", "HYB_C": f"{prefix}_hybrid.c", "DYN_C": f"{prefix}.c",
               "HYB_F_C": f"{prefix}_hybrid_f.c", "DYN_F_C": f"{prefix}_f.c", "HYB_H": f"{prefix}_hybrid.h",
-              "HYB_F_H": f"{prefix}_hybrid_f.h", "TORQUES": torques,
+              "HYB_F_H": f"{prefix}_hybrid_f.h", "TORQUES": torques, "INPUT_KIND": spec.input_kind,
               "SET_FRICTION": "\n".join(f"    cfg.p[{macro[s]}] = (real)0.7; /* {s} */" for s in friction)}
     out[f"c/example_{spec.name}.c"] = fill((TEMPLATES / "example.c.in").read_text(), values, emit_c.DOUBLE)
     return out

@@ -1,0 +1,229 @@
+"""The DC-motor drive (models/dc_motor.toml) against motor and straight-line mechanics
+worked out by hand in this file.
+
+Nothing here is taken from derive/: the numbers are read from the TOML file with
+tomllib.  Per motor (quasi-static current, inductance 0), with thetadot the wheel's
+spin relative to the platform and the rotor at n thetadot:
+
+    i = (V - k_e n thetadot) / R,   T_wheel = eta n k_t i
+    electrical power in   V i = R i^2 (copper) + k_e n thetadot i (to the rotor)
+    with k_t = k_e the rotor's mechanical power k_t i n thetadot is split into the
+    gearbox loss (1 - eta) n k_t i thetadot and the wheel's T_wheel thetadot.
+
+Straight line, equal voltages, rolling (thetadot = v / r): the wheel spin inertia is
+I_w + n^2 J_r (the reflected rotor), so the kinetic energy is
+    (1/2) M v^2 + 2 (1/2) (I_w + n^2 J_r) (v / r)^2,
+the forward balance M a = 2 F - c_rr N_c s(v) with the wheel's spin balance
+(I_w + n^2 J_r) thetaddot = T_wheel - r F; at a steady speed F = c_rr N_c / 2 with the
+castor's static load N_c = W (x_G + d) / (L + d).
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import tomllib
+
+import numpy as np
+import pytest
+
+import wmrgen
+from wmrgen.errors import ModelFileError
+from wmrgen.model_file import load_model
+from wmrgen.torques import Constant, TimeSeries
+
+from .conftest import ROOT
+
+MODEL = "dc_motor"
+TEXT = (ROOT / "models" / f"{MODEL}.toml").read_text(encoding="utf-8")
+
+
+def hand(**over) -> dict:
+    f = tomllib.loads(TEXT)
+    v = {k: float(e["value"]) for k, e in f["parameters"].items()}
+    v.update(over)
+    r, d, L = v["r"], v["d"], v["x_c0"]
+    bodies = [(v["m_p"], v["Delta"], v["h_p"]), (v["m_w"], -d, r), (v["m_w"], -d, r)]
+    M = sum(b[0] for b in bodies)
+    xG = sum(b[0] * b[1] for b in bodies) / M
+    mo = f["motors"][0]
+    motor = {k: v[mo[k]] for k in ("torque_constant", "back_emf_constant", "resistance", "gear_ratio",
+                                   "efficiency", "rotor_inertia")}
+    return dict(v=v, M=M, W=M * v["g"], xG=xG, r=r, d=d, L=L, I_w=v["I_w"], c=v["c_rr"],
+                kt=motor["torque_constant"], ke=motor["back_emf_constant"], R=motor["resistance"],
+                n=motor["gear_ratio"], eta=motor["efficiency"], J_r=motor["rotor_inertia"])
+
+
+def current(h, V, thetadot):
+    return (V - h["ke"] * h["n"] * thetadot) / h["R"]
+
+
+@pytest.fixture(scope="module")
+def model():
+    return wmrgen.Model(MODEL)
+
+
+def test_inputs_are_voltages(model):
+    assert model.input_labels == ("V_r", "V_l")
+    from wmrgen.ocp import export_model
+    ocp = export_model(MODEL, "noslip")
+    assert ocp.u_labels == ["V_r", "V_l"]
+    # the exported dynamics take voltages: at rest, 1 V on both wheels gives the stall acceleration
+    h = hand()
+    x0 = np.zeros(len(model.state_labels))
+    xd = np.ravel(np.array(ocp.f_expl()(x0, [1.0, 1.0], ocp.p_default)))
+    J = h["I_w"] + h["n"] ** 2 * h["J_r"]
+    a = 2 * h["eta"] * h["n"] * h["kt"] / h["R"] / h["r"] / (h["M"] + 2 * J / h["r"] ** 2)
+    assert xd[list(model.state_labels).index("xdot_c")] == pytest.approx(a, rel=1e-12)
+    header = (ROOT / "generated" / MODEL / "c" / f"wmrgen_{MODEL}.h").read_text()
+    assert "V_r" in header and "motor voltages [V]" in header and "wheel torques" not in header
+
+
+def test_stall_torque_at_the_wheel(model):
+    """At rest (thetadot = 0) the wheel torque is the stall torque eta n k_t V / R: the
+    rolling robot accelerates with a = 2 T / (r (M + 2 (I_w + n^2 J_r) / r^2)) (the castor's
+    resistance is zero at rest, s(0) = 0)."""
+    h = hand()
+    p = model.parameters()
+    V = 3.0
+    T_stall = h["eta"] * h["n"] * h["kt"] * V / h["R"]
+    x = np.zeros(len(model.state_labels))
+    xd = model.rhs("noslip", x, [V, V], p)
+    labels = list(model.state_labels)
+    J = h["I_w"] + h["n"] ** 2 * h["J_r"]
+    a = 2 * T_stall / h["r"] / (h["M"] + 2 * J / h["r"] ** 2)
+    assert xd[labels.index("xdot_c")] == pytest.approx(a, rel=1e-12)
+    assert xd[labels.index("thetadot_r")] == pytest.approx(a / h["r"], rel=1e-12)
+    # without the reflected rotor inertia the acceleration would be 4 % higher: it is seen
+    assert abs(2 * T_stall / h["r"] / (h["M"] + 2 * h["I_w"] / h["r"] ** 2) / a - 1) > 0.01
+    # a sliding wheel at rest spinning at w: (I_w + n^2 J_r) thetaddot = eta n k_t (V - k_e n w) / R - r F
+    w = 5.0
+    x[labels.index("thetadot_r")] = x[labels.index("thetadot_l")] = w
+    out = model.outputs("slip", x, [V, V], p)
+    xd = model.rhs("slip", x, [V, V], p)
+    F = np.ravel(out["traction"])[0]
+    T = h["eta"] * h["n"] * h["kt"] * current(h, V, w)
+    assert xd[labels.index("thetadot_r")] == pytest.approx((T - h["r"] * F) / J, rel=1e-12)
+
+
+def test_steady_speed_with_and_without_rolling_resistance():
+    """Constant equal voltages: the robot settles where the wheel torque balances the
+    castor's rolling resistance, T = r c_rr N_c / 2, i.e.
+        thetadot = (V - R r c_rr N_c / (2 eta n k_t)) / (k_e n);
+    with c_rr = 0 (no load) thetadot = V / (k_e n)."""
+    h = hand()
+    sim = wmrgen.Simulator(MODEL)
+    V = 6.0
+    Nc = h["W"] * (h["xG"] + h["d"]) / (h["L"] + h["d"])
+    for c in (h["c"], 0.0):
+        res = sim.run(torques=Constant(V, V), t_end=10.0, c_rr=c)
+        assert set(res.mode) == {"noslip"}
+        w_hand = (V - h["R"] * h["r"] * c * Nc / (2 * h["eta"] * h["n"] * h["kt"])) / (h["ke"] * h["n"])
+        labels = list(sim.model.state_labels)
+        w = res.x[-1, labels.index("thetadot_r")]
+        assert w == pytest.approx(w_hand, rel=1e-7), (c, w, w_hand)
+        assert res.x[-1, labels.index("xdot_c")] == pytest.approx(h["r"] * w_hand, rel=1e-7)
+    assert w_hand == pytest.approx(V / (h["ke"] * h["n"]), rel=1e-12)  # the last run: no load
+
+
+def test_power_balance_along_a_run():
+    """Electrical power in = copper loss + gearbox loss + the wheels' mechanical power,
+    and that = d(KE)/dt + the power of the ground (friction, castor) + the energy the
+    resets remove.  A run that slides (lower friction), turns (unequal voltages) and
+    regenerates (the voltages ramp down below the back-EMF, then short the motors)."""
+    h = hand()
+    sim = wmrgen.Simulator(MODEL, wmrgen.Options(dt_output=1e-3))
+    m = sim.model
+    V0 = 12.0
+    law = TimeSeries([0, 0.05, 3, 3.5, 6], [[0, 0], [V0, 0.8 * V0], [V0, 0.8 * V0], [0, 0], [0, 0]])
+    res = sim.run(torques=law, t_end=6.0, mu=0.4)
+    assert res.status == "completed" and res.slipped
+    labels = list(m.state_labels)
+    th = res.x[:, [labels.index("thetadot_r"), labels.index("thetadot_l")]]
+    V = np.asarray(res.data["u"])
+    i = current(h, V, th)
+    P_el = (V * i).sum(axis=1)
+    P_cu = (h["R"] * i ** 2).sum(axis=1)
+    P_gear = ((1 - h["eta"]) * h["n"] * h["kt"] * i * th).sum(axis=1)
+    P_wheel = (h["eta"] * h["n"] * h["kt"] * i * th).sum(axis=1)
+    assert np.allclose(P_el, P_cu + P_gear + P_wheel, rtol=1e-12, atol=1e-9)  # (k_t = k_e)
+    t = res.t
+
+    def integral(y):
+        return np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t))])
+    E_el, E_cu, E_gear = integral(P_el), integral(P_cu), integral(P_gear)
+    W = np.asarray(res.data["work"])  # the core's work integrals: wheel torques, ground
+    p = m.parameters(mu=0.4)
+    KE = np.array([float(m.function("energy")(x, p)) for x in res.x])
+    jumps = np.zeros(len(t))
+    for s in res.switches:
+        jumps[t > s.time] += s.energy_jump
+    # the wheels' torque work from the hand's motor law equals the generated one
+    assert np.abs(E_el - E_cu - E_gear - W[:, 0]).max() < 1e-4 * np.abs(E_el).max()
+    balance = E_el - (E_cu + E_gear + (KE - KE[0]) - W[:, 1] - jumps)
+    scale = np.abs(E_el).max()
+    assert np.abs(balance).max() < 1e-4 * scale, (np.abs(balance).max(), scale)
+    # the regenerating quadrant is visited: the motor takes power back from the wheels
+    assert (P_wheel < -1.0).any() and (P_gear < 0).any()
+    assert np.all(np.diff(W[:, 1]) <= 1e-9 * scale)  # the ground never does positive work
+    # straight-line check of the kinetic energy with the reflected rotor inertia (at rest: 0)
+    x = np.zeros(len(labels))
+    v = 1.3
+    x[labels.index("xdot_c")], x[labels.index("thetadot_r")], x[labels.index("thetadot_l")] = v, v / h["r"], v / h["r"]
+    KE_hand = 0.5 * h["M"] * v ** 2 + (h["I_w"] + h["n"] ** 2 * h["J_r"]) * (v / h["r"]) ** 2
+    assert float(m.function("energy")(x, p)) == pytest.approx(KE_hand, rel=1e-12)
+
+
+# ---- bad input ------------------------------------------------------------------------
+def _write(tmp_path, text):
+    path = tmp_path / "robot.toml"
+    path.write_text(text)
+    return path
+
+
+def _passive_left(text):
+    i = text.index('name = "l"')
+    return text[:i] + 'name = "l"\ndrive = "passive"' + text[i + len('name = "l"'):]
+
+
+@pytest.mark.parametrize("edit, field, words", [
+    (_passive_left, "motors[motor_l].wheel", "passive"),
+    (lambda t: t.replace('{ value = 0.5, unit = "Ohm"', '{ value = -0.5, unit = "Ohm"'), "parameters.R_a.value",
+     "> 0"),
+    (lambda t: t.replace('{ value = 0.9, unit = "1"', '{ value = 1.2, unit = "1"'), "motors[motor_r].efficiency",
+     "<= 1"),
+    (lambda t: t.replace('resistance = "R_a"', 'resistance = -0.5', 1), "motors[motor_r].resistance", "> 0"),
+    (lambda t: t.replace('wheel = "l"', 'wheel = "r"'), "motors[motor_l].wheel", "has a motor already"),
+    (lambda t: t.replace('wheel = "l"', 'wheel = "front"'), "motors[motor_l].wheel", "unknown wheel"),
+    (lambda t: t.replace('rotor_inertia = "J_r"\n', 'rotor_inertia = "J_r"\ninductance = 0.001\n', 1),
+     "motors[motor_r].inductance", "not implemented"),
+])
+def test_bad_motors(tmp_path, edit, field, words):
+    text = edit(TEXT)
+    assert text != TEXT
+    path = _write(tmp_path, text)
+    with pytest.raises(ModelFileError) as info:
+        load_model(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: {field}: "), msg
+    assert words in msg and "\n" not in msg
+
+
+def test_zero_inductance_is_accepted(tmp_path):
+    text = TEXT.replace('rotor_inertia = "J_r"\n', 'rotor_inertia = "J_r"\ninductance = 0\n', 1)
+    spec = load_model(_write(tmp_path, text))
+    assert spec.input_labels == ("V_r", "V_l")
+    assert spec.structure_hash() == load_model(ROOT / "models" / f"{MODEL}.toml").structure_hash()
+
+
+def test_cli_refuses_a_motor_on_a_passive_wheel(tmp_path):
+    path = _write(tmp_path, _passive_left(TEXT))
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--model", str(path), "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "motors[motor_l].wheel" in lines[0] and "Traceback" not in proc.stderr
+    assert not out.exists()
+
