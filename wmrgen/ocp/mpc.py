@@ -174,7 +174,8 @@ class Floor:
 def friction_symbols(m: Model) -> list[str]:
     """The parameter names of the wheels' friction coefficients (from the manifest's structure)."""
     spec = m.manifest.get("model", {}).get("structure", {})
-    names = [w.get("friction", {}).get("mu") for w in spec.get("wheels", []) if isinstance(w, dict)]
+    names = [f.get(k) for w in spec.get("wheels", []) if isinstance(w, dict)
+             for f in [w.get("friction", {})] for k in ("mu", "mu_k") if k in f]  # (mu: static; mu_k: kinetic)
     names = [n for n in dict.fromkeys(names) if n in m.parameter_names]
     if not names:
         names = [n for n in m.parameter_names if n == "mu" or n.startswith("mu_")]
