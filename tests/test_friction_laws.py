@@ -35,7 +35,7 @@ import pytest
 import wmrgen
 from wmrgen.errors import InputError, ModelFileError
 from wmrgen.model_file import load_model
-from wmrgen.torques import Ramp, TimeSeries
+from wmrgen.torques import Ramp, Sinusoid, TimeSeries
 
 from .conftest import ROOT
 
@@ -266,3 +266,78 @@ def test_runtime_parameters_keep_kinetic_below_static():
         model.parameters(mu_k=0.3)
     with pytest.raises(InputError, match="mu_k"):
         wmrgen.Simulator(MODEL).run(torques=(1.0, 1.0), t_end=0.1, mu_s=0.1)
+
+
+# ---- the regularized (smooth) law: models/smooth.toml ---------------------------------
+SMOOTH = (ROOT / "models" / "smooth.toml").read_text(encoding="utf-8")
+
+
+def _on_grid(res, dt=0.01):
+    """States and slip velocities at the output grid t = k dt (the event samples left out)."""
+    k = np.round(res.t / dt)
+    keep = np.abs(res.t - k * dt) < 1e-12
+    _, idx = np.unique(k[keep], return_index=True)
+    return res.x[keep][idx], np.asarray(res.slip_velocities)[keep][idx]
+
+
+def test_smooth_law_is_one_mode_with_its_traction():
+    """One mode, no switches; the traction of a slipping wheel is -mu N w / sqrt(w^2 + eps^2)
+    (straight line, both wheels spinning ahead at the same slip w)."""
+    model = wmrgen.Model("smooth")
+    assert model.modes == ("slip",)
+    f = tomllib.loads(SMOOTH)
+    mu, eps = (float(f["parameters"][k]["value"]) for k in ("mu", "eps_v"))
+    p = model.parameters()
+    labels = list(model.state_labels)
+    x = np.zeros(len(labels))
+    v, r = 1.0, float(f["parameters"]["r"]["value"])
+    for w in (0.003, 0.01, 0.2):
+        x[labels.index("xdot_c")] = v
+        x[labels.index("thetadot_r")] = x[labels.index("thetadot_l")] = (v + w) / r
+        out = model.outputs("slip", x, [2.0, 2.0], p)
+        N, F = np.ravel(out["normal_load"]), np.ravel(out["traction"])
+        assert F[0] == pytest.approx(mu * N[0] * w / math.sqrt(w ** 2 + eps ** 2), rel=1e-12)
+    res = wmrgen.run_case("II", model="smooth")
+    assert set(res.mode) == {"slip"} and not res.switches
+
+
+def test_smooth_law_tends_to_the_hybrid_model():
+    """Case II's torques at mu = 0.28 (the castor model slides from 4.40 s to 5.34 s): the
+    smooth model's trajectory and slip velocities approach the hybrid castor model's as
+    eps -> 0, about in proportion to eps."""
+    law = Sinusoid(4.0, 1.0)
+    ref = wmrgen.Simulator("castor").run(torques=law, t_end=7.0, mu=0.28)
+    assert [(s.from_mode, s.to_mode) for s in ref.switches] == [("noslip", "slip"), ("slip", "noslip")]
+    X0, S0 = _on_grid(ref)
+    sim = wmrgen.Simulator("smooth")
+    errs, slip_errs = [], []
+    for eps in (1e-2, 1e-3, 1e-4):
+        X, S = _on_grid(sim.run(torques=law, t_end=7.0, mu=0.28, eps_v=eps))
+        assert X.shape == X0.shape
+        errs.append(np.abs(X - X0).max())
+        slip_errs.append(np.abs(S - S0).max())
+    assert errs[0] > 3 * errs[1] > 9 * errs[2], errs
+    assert slip_errs[0] > 3 * slip_errs[1] > 9 * slip_errs[2], slip_errs
+    assert slip_errs[2] < 0.02 * np.abs(S0).max() and errs[2] < 0.02  # [m/s], [m, rad, rad/s]
+
+
+@pytest.mark.parametrize("edit, field, words", [
+    (('eps_v = { value = 0.01,', 'eps_v = { value = 0.0,'), "parameters.eps_v.value", "> 0"),
+    (('eps_v = { value = 0.01,', 'eps_v = { value = -0.01,'), "parameters.eps_v.value", "> 0"),
+    (('mu = "mu", eps = "eps_v" }', 'mu = "mu", eps = -0.01 }'), "wheels[r].friction.eps", "> 0"),
+    (('mu = "mu", eps = "eps_v" }', 'mu = "mu" }'), "wheels[r].friction.eps", "missing"),
+    (('{ law = "smooth", mu = "mu", eps = "eps_v" }', '{ law = "smooth", mu_s = "mu", eps = "eps_v" }'),
+     "wheels[r].friction.mu_s", "one coefficient"),
+    (('{ law = "smooth", mu = "mu", eps = "eps_v" }', '"mu"'), "wheels[l].friction.law", "every wheel"),
+    (('{ law = "smooth", mu = "mu", eps = "eps_v" }', '{ law = "magic", mu = "mu" }'), "wheels[r].friction.law",
+     "must be one of"),
+])
+def test_bad_smooth_friction(tmp_path, edit, field, words):
+    text = SMOOTH.replace(*edit, 1)
+    assert text != SMOOTH
+    path = _write(tmp_path, text)
+    with pytest.raises(ModelFileError) as info:
+        load_model(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: {field}: "), msg
+    assert words in msg and "\n" not in msg

@@ -215,7 +215,9 @@ SCHEMA: tuple[TableSpec, ...] = (
                   "kinetic), or { law = \"coulomb\", mu = ... }, or { law = \"coulomb\", mu_s = ..., mu_k = ... } "
                   "with a static coefficient mu_s (a rolling contact starts to slide when its friction demand "
                   "exceeds mu_s N; a sliding wheel sticks again only if rolling needs at most mu_s N) and a kinetic "
-                  "one mu_k <= mu_s (a sliding contact feels mu_k N; default mu_s)"),
+                  "one mu_k <= mu_s (a sliding contact feels mu_k N; default mu_s); or { law = \"smooth\", "
+                  "mu = ..., eps = ... }: regularized Coulomb F = -mu N w / sqrt(|w|^2 + eps^2) with eps > 0 a "
+                  "speed [m/s] -- no stick phase, a single-mode model for optimal control (every wheel or none)"),
     ), "the wheels: each rolls or slides on the ground (Coulomb friction), driven or passive"),
     TableSpec("castors", True, (
         FieldSpec("name", "name", default=REQUIRED, meaning="an identifier"),
@@ -257,7 +259,7 @@ SCHEMA: tuple[TableSpec, ...] = (
 TABLES = {t.name: t for t in SCHEMA}
 PARAMETER_KEYS = ("value", "unit", "meaning", "source", "rule")
 RULES = ("positive", "nonnegative", "finite")
-FRICTION_LAWS = ("coulomb",)
+FRICTION_LAWS = ("coulomb", "smooth")
 NAME = re.compile(r"[a-z][a-z0-9_]*\Z")
 _STRICT = {"finite": 0, "nonnegative": 1, "positive": 2}
 
@@ -310,6 +312,11 @@ class Friction:
     law: str
     mu: Quantity
     mu_k: Quantity | None = None
+    eps: Quantity | None = None  # law "smooth": the regularization speed
+
+    @property
+    def smooth(self) -> bool:
+        return self.law == "smooth"
 
     @property
     def kinetic(self) -> Quantity:
@@ -440,6 +447,11 @@ class ModelSpec:
     def state_labels(self) -> tuple[str, ...]:
         return self.coordinates + self.velocities
 
+    @property
+    def smooth(self) -> bool:
+        """Every wheel has the smooth (regularized) law: a single contact mode, slip."""
+        return all(w.friction.smooth for w in self.wheels)
+
     def motor(self, wheel: str) -> Motor | None:
         return next((m for m in self.motors if m.wheel == wheel), None)
 
@@ -499,6 +511,8 @@ def _friction_structure(f: Friction) -> dict:
     out = {"law": f.law, "mu": f.mu.text}
     if f.mu_k is not None:  # (absent for mu_s = mu_k: the paper's models keep their structure hash)
         out["mu_k"] = f.mu_k.text
+    if f.eps is not None:
+        out["eps"] = f.eps.text
     return out
 
 
@@ -670,12 +684,27 @@ class _Reader:
             return (comps[0], comps[1], comps[2] if len(comps) == 3 else None)
         if f.kind == "friction":
             if isinstance(raw, dict):
-                unknown = sorted(set(raw) - {"law", "mu", "mu_s", "mu_k"})
+                unknown = sorted(set(raw) - {"law", "mu", "mu_s", "mu_k", "eps"})
                 if unknown:
-                    raise self.fail(f"{where}.{unknown[0]}", "unknown field (expected law, mu or mu_s and mu_k)")
+                    raise self.fail(f"{where}.{unknown[0]}", "unknown field (expected law, mu or mu_s and mu_k, "
+                                                             "eps)")
                 law = raw.get("law", "coulomb")
                 if law not in FRICTION_LAWS:
                     raise self.fail(f"{where}.law", f"must be one of {list(FRICTION_LAWS)}, got {law!r}")
+                if law == "smooth":
+                    for key in ("mu_s", "mu_k"):
+                        if key in raw:
+                            raise self.fail(f"{where}.{key}", "the smooth law has one coefficient mu (it has no "
+                                                              "stick phase)")
+                    for key in ("mu", "eps"):
+                        if key not in raw:
+                            raise self.fail(f"{where}.{key}", "missing field (law = \"smooth\" needs mu and eps)")
+                    eps_spec = FieldSpec("eps", "quantity", "m/s", "positive", meaning="regularization speed of the "
+                                                                                        "smooth friction law")
+                    return Friction(law, self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f),
+                                    eps=self.quantity(raw["eps"], f"{where}.eps", owner, "eps", eps_spec))
+                if "eps" in raw:
+                    raise self.fail(f"{where}.eps", "only the smooth law (law = \"smooth\") has eps")
                 if "mu" in raw and ("mu_s" in raw or "mu_k" in raw):
                     key = "mu_s" if "mu_s" in raw else "mu_k"
                     raise self.fail(f"{where}.{key}", "give either mu (static = kinetic) or mu_s and mu_k, not both")
@@ -805,6 +834,11 @@ def _build(path: Path, data: dict) -> ModelSpec:
         if w["axle"] not in axle_names:
             raise ModelFileError(path, f"{w['_where']}.axle", f"unknown axle {w['axle']!r} (axles: "
                                                               f"{', '.join(axle_names)})")
+    laws = [w["friction"].smooth for w in wheels]
+    if any(laws) and not all(laws):
+        odd = next(w for w in wheels if w["friction"].smooth != laws[0])
+        raise ModelFileError(path, f"{odd['_where']}.friction.law",
+                             "the smooth law gives a single-mode model: every wheel needs it (or none)")
     for a in axles:
         if not any(w["axle"] == a["name"] for w in wheels):
             raise ModelFileError(path, f"{a['_where']}", "no wheel turns on this axle")
@@ -855,7 +889,7 @@ _KIND_TEXT = {
     "bool": "true / false",
     "choice": "one of",
     "friction": "number, parameter name or expression; or { law = \"coulomb\", mu = ... }; or "
-                "{ law = \"coulomb\", mu_s = ..., mu_k = ... }",
+                "{ law = \"coulomb\", mu_s = ..., mu_k = ... }; or { law = \"smooth\", mu = ..., eps = ... }",
 }
 
 

@@ -118,7 +118,12 @@ def contact_model(prog: Program, mech: Mechanics, mode: Mode, traction: str) -> 
     sliding = {}
     for name in mode.sliding:
         lat = w[row_index[f"lat_{axle_of[name]}"]] if mode.slides_laterally(axle_of[name]) else None
-        sliding[name] = sliding_contact(prog, name, mu[name], w[row_index[f"lon_{name}"]], lat, traction)
+        fr = next(wh.friction for wh in spec.wheels if wh.name == name)
+        if fr.smooth and traction == "coulomb":  # the model file's regularized law, eps a parameter
+            sliding[name] = sliding_contact(prog, name, mu[name], w[row_index[f"lon_{name}"]], lat, "smooth",
+                                            eps=S.expr(fr.eps))
+        else:
+            sliding[name] = sliding_contact(prog, name, mu[name], w[row_index[f"lon_{name}"]], lat, traction)
     castors = {}
     for c in spec.loaded_castors:
         crr = S.expr(c.rolling_resistance)
@@ -350,7 +355,10 @@ def guard_values(mech, mode, F_lo, limit, demand, caps, Lam, row_index, N, limit
                                 a.name, sum(limit[n] for n in rolling)))
     if not mode.sliding:
         guards.append(Guard("margin_vehicle", limit_veh - demand_veh, "report", "", limit_veh))
+    smooth = {wh.name for wh in spec.wheels if wh.friction.smooth}
     for name in mode.sliding:
+        if name in smooth:  # a regularized contact never sticks: no switching on its slip speed
+            continue
         guards.append(Guard(f"speed_{name}", cm.sliding[name].speed, "slip_speed", name, sp.Integer(1)))
     for j in mech.loads.contacts:
         guards.append(Guard(f"N_{j}", N[j], "load", j, None))

@@ -53,7 +53,7 @@ def _tables(d: Derivation, hs: HybridSpec, prec: emit_c.Precision) -> str:
     def pad(v: list[str], n: int, fill: str) -> list[str]:
         return list(v) + [fill] * (n - len(v))
     maxs = max(1, max(len(m.sliding) for m in hs.modes))
-    noslip = next(m.index for m in hs.modes if not m.sliding)
+    noslip = next((m.index for m in hs.modes if not m.sliding), -1)  # -1: none (the smooth law)
     lines = [
         "/* Per mode (the manifest's order): the wheel rows it holds (the velocity_reset selection). */",
         "static const int N_HELD[NM] = {" + ", ".join(str(len(m.held)) for m in hs.modes) + "};",
