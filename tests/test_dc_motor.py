@@ -20,7 +20,6 @@ castor's static load N_c = W (x_G + d) / (L + d).
 
 from __future__ import annotations
 
-import math
 import subprocess
 import sys
 import tomllib
