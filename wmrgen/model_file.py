@@ -211,8 +211,13 @@ SCHEMA: tuple[TableSpec, ...] = (
                   meaning="torque: a motor torque T_<name> acts between the wheel and the platform (an input); "
                           "passive: it turns freely"),
         FieldSpec("friction", "friction", "1", "nonnegative", REQUIRED,
-                  "the wheel-ground friction law: a Coulomb coefficient (a number or a parameter), or "
-                  "{ law = \"coulomb\", mu = ... }"),
+                  "the wheel-ground friction law: a Coulomb coefficient mu (a number or a parameter; static = "
+                  "kinetic), or { law = \"coulomb\", mu = ... }, or { law = \"coulomb\", mu_s = ..., mu_k = ... } "
+                  "with a static coefficient mu_s (a rolling contact starts to slide when its friction demand "
+                  "exceeds mu_s N; a sliding wheel sticks again only if rolling needs at most mu_s N) and a kinetic "
+                  "one mu_k <= mu_s (a sliding contact feels mu_k N; default mu_s); or { law = \"smooth\", "
+                  "mu = ..., eps = ... }: regularized Coulomb F = -mu N w / sqrt(|w|^2 + eps^2) with eps > 0 a "
+                  "speed [m/s] -- no stick phase, a single-mode model for optimal control (every wheel or none)"),
     ), "the wheels: each rolls or slides on the ground (Coulomb friction), driven or passive"),
     TableSpec("castors", True, (
         FieldSpec("name", "name", default=REQUIRED, meaning="an identifier"),
@@ -226,11 +231,35 @@ SCHEMA: tuple[TableSpec, ...] = (
                   "(a regularized law: the castor has no stick phase, and a robot at rest stays well defined)"),
     ), "passive castors: they carry load (unless castors_unloaded) and roll with a rolling resistance",
         required=False),
+    TableSpec("motors", True, (
+        FieldSpec("name", "name", default=REQUIRED, meaning="an identifier"),
+        FieldSpec("wheel", "name", default=REQUIRED,
+                  meaning="the driven wheel it turns (drive = \"torque\"); the wheel's input T_<wheel> becomes the "
+                          "motor voltage V_<wheel>"),
+        FieldSpec("torque_constant", "quantity", "N m/A", "positive", REQUIRED, "k_t: motor torque per ampere"),
+        FieldSpec("back_emf_constant", "quantity", "V s/rad", "positive", REQUIRED,
+                  "k_e: back-EMF per rotor speed (equal to k_t in SI units for an ideal machine)"),
+        FieldSpec("resistance", "quantity", "Ohm", "positive", REQUIRED, "R: winding resistance"),
+        FieldSpec("inductance", "quantity", "H", "nonnegative", 0.0,
+                  "L: winding inductance; only 0 so far (the quasi-static current i = (V - k_e n thetadot) / R; "
+                  "a current state for L > 0 is not implemented and is refused)"),
+        FieldSpec("gear_ratio", "quantity", "1", "positive", REQUIRED,
+                  "n: rotor speed / wheel speed (relative to the platform)"),
+        FieldSpec("efficiency", "quantity", "1", "positive", 1.0,
+                  "eta (0 < eta <= 1): the gearbox passes eta n k_t i to the wheel, a constant factor in every "
+                  "quadrant (so when the wheel drives the motor, the model's gearbox loss (1 - eta) n k_t i "
+                  "thetadot is negative: the factor is a driving-mode efficiency, not a loss model for "
+                  "regeneration)"),
+        FieldSpec("rotor_inertia", "quantity", "kg m^2", "nonnegative", 0.0,
+                  "J_r: rotor inertia about its axis (parallel to the axle, turning with the wheel at n thetadot): "
+                  "n^2 J_r adds to the wheel's spin inertia, n J_r thetadot to its angular momentum"),
+    ), "DC motors with a gearbox, one per driven wheel: voltage V in, torque eta n k_t (V - k_e n thetadot) / R "
+       "on the wheel (and its reaction on the platform)", required=False),
 )
 TABLES = {t.name: t for t in SCHEMA}
 PARAMETER_KEYS = ("value", "unit", "meaning", "source", "rule")
 RULES = ("positive", "nonnegative", "finite")
-FRICTION_LAWS = ("coulomb",)
+FRICTION_LAWS = ("coulomb", "smooth")
 NAME = re.compile(r"[a-z][a-z0-9_]*\Z")
 _STRICT = {"finite": 0, "nonnegative": 1, "positive": 2}
 
@@ -277,8 +306,21 @@ class Axle:
 
 @dataclass(frozen=True)
 class Friction:
+    """A wheel's Coulomb law: mu the static coefficient (the limit of a rolling contact),
+    mu_k the kinetic one (what a sliding contact feels); None: mu_k = mu (the paper)."""
+
     law: str
     mu: Quantity
+    mu_k: Quantity | None = None
+    eps: Quantity | None = None  # law "smooth": the regularization speed
+
+    @property
+    def smooth(self) -> bool:
+        return self.law == "smooth"
+
+    @property
+    def kinetic(self) -> Quantity:
+        return self.mu if self.mu_k is None else self.mu_k
 
 
 @dataclass(frozen=True)
@@ -296,6 +338,20 @@ class Wheel:
     @property
     def driven(self) -> bool:
         return self.drive != "passive"
+
+
+@dataclass(frozen=True)
+class Motor:
+    """A DC motor with a gearbox on a driven wheel (quasi-static current)."""
+
+    name: str
+    wheel: str
+    torque_constant: Quantity
+    back_emf_constant: Quantity
+    resistance: Quantity
+    gear_ratio: Quantity
+    efficiency: Quantity
+    rotor_inertia: Quantity
 
 
 @dataclass(frozen=True)
@@ -339,6 +395,7 @@ class ModelSpec:
     castors: tuple[Castor, ...]
     ground: Ground
     assumptions: Assumptions
+    motors: tuple[Motor, ...] = ()
     text_sha256: str = ""
 
     # --- names ---------------------------------------------------------------------
@@ -391,8 +448,26 @@ class ModelSpec:
         return self.coordinates + self.velocities
 
     @property
+    def smooth(self) -> bool:
+        """Every wheel has the smooth (regularized) law: a single contact mode, slip."""
+        return all(w.friction.smooth for w in self.wheels)
+
+    def motor(self, wheel: str) -> Motor | None:
+        return next((m for m in self.motors if m.wheel == wheel), None)
+
+    @property
     def input_labels(self) -> tuple[str, ...]:
-        return tuple(f"T_{w.name}" for w in self.driven)
+        """One input per driven wheel: its torque T_<w> [N m], or its motor's voltage V_<w> [V]."""
+        return tuple(f"{'V' if self.motor(w.name) else 'T'}_{w.name}" for w in self.driven)
+
+    @property
+    def input_kind(self) -> str:
+        """What the inputs are, with their unit (for generated documentation)."""
+        if not self.motors:
+            return "wheel torques [N m]"
+        if len(self.motors) == len(self.driven):
+            return "motor voltages [V]"
+        return "motor voltages V_ [V] and wheel torques T_ [N m]"
 
     # --- structure ---------------------------------------------------------------------
     def structure(self) -> dict:
@@ -403,14 +478,14 @@ class ModelSpec:
         def body(b: Body) -> dict:
             return {"name": b.name, "mass": q(b.mass), "com": [q(c) for c in b.com], "yaw_inertia": q(b.yaw_inertia)}
         a = self.assumptions
-        return {
+        out = {
             "name": self.name, "check_against_paper": self.check_against_paper,
             "parameters": list(self.symbols), "platform": body(self.platform),
             "payloads": [body(b) for b in self.payloads],
             "axles": [{"name": x.name, "x": q(x.x)} for x in self.axles],
             "wheels": [{"name": w.name, "axle": w.axle, "y": q(w.y), "radius": q(w.radius), "mass": q(w.mass),
                         "spin_inertia": q(w.spin_inertia), "yaw_inertia": q(w.yaw_inertia), "drive": w.drive,
-                        "friction": {"law": w.friction.law, "mu": q(w.friction.mu)}} for w in self.wheels],
+                        "friction": _friction_structure(w.friction)} for w in self.wheels],
             "castors": [{"name": c.name, "x": q(c.x), "y": q(c.y), "rolling_resistance": q(c.rolling_resistance),
                          "resistance_speed": q(c.resistance_speed)}
                         for c in self.loaded_castors],
@@ -420,10 +495,25 @@ class ModelSpec:
                             "lumped_height": q(a.lumped_height), "no_wheel_gyroscopics": a.no_wheel_gyroscopics,
                             "indeterminate_loads": a.indeterminate_loads},
         }
+        if self.motors:  # (absent without motors: the other models keep their structure hash)
+            out["motors"] = [{"name": m.name, "wheel": m.wheel, "torque_constant": q(m.torque_constant),
+                              "back_emf_constant": q(m.back_emf_constant), "resistance": q(m.resistance),
+                              "gear_ratio": q(m.gear_ratio), "efficiency": q(m.efficiency),
+                              "rotor_inertia": q(m.rotor_inertia)} for m in self.motors]
+        return out
 
     def structure_hash(self) -> str:
         text = json.dumps(self.structure(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _friction_structure(f: Friction) -> dict:
+    out = {"law": f.law, "mu": f.mu.text}
+    if f.mu_k is not None:  # (absent for mu_s = mu_k: the paper's models keep their structure hash)
+        out["mu_k"] = f.mu_k.text
+    if f.eps is not None:
+        out["eps"] = f.eps.text
+    return out
 
 
 # ---------------------------------------------------------------------------------------
@@ -594,15 +684,37 @@ class _Reader:
             return (comps[0], comps[1], comps[2] if len(comps) == 3 else None)
         if f.kind == "friction":
             if isinstance(raw, dict):
-                unknown = sorted(set(raw) - {"law", "mu"})
+                unknown = sorted(set(raw) - {"law", "mu", "mu_s", "mu_k", "eps"})
                 if unknown:
-                    raise self.fail(f"{where}.{unknown[0]}", "unknown field (expected law, mu)")
+                    raise self.fail(f"{where}.{unknown[0]}", "unknown field (expected law, mu or mu_s and mu_k, "
+                                                             "eps)")
                 law = raw.get("law", "coulomb")
                 if law not in FRICTION_LAWS:
                     raise self.fail(f"{where}.law", f"must be one of {list(FRICTION_LAWS)}, got {law!r}")
-                if "mu" not in raw:
-                    raise self.fail(f"{where}.mu", "missing field")
-                return Friction(law, self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f))
+                if law == "smooth":
+                    for key in ("mu_s", "mu_k"):
+                        if key in raw:
+                            raise self.fail(f"{where}.{key}", "the smooth law has one coefficient mu (it has no "
+                                                              "stick phase)")
+                    for key in ("mu", "eps"):
+                        if key not in raw:
+                            raise self.fail(f"{where}.{key}", "missing field (law = \"smooth\" needs mu and eps)")
+                    eps_spec = FieldSpec("eps", "quantity", "m/s", "positive", meaning="regularization speed of the "
+                                                                                        "smooth friction law")
+                    return Friction(law, self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f),
+                                    eps=self.quantity(raw["eps"], f"{where}.eps", owner, "eps", eps_spec))
+                if "eps" in raw:
+                    raise self.fail(f"{where}.eps", "only the smooth law (law = \"smooth\") has eps")
+                if "mu" in raw and ("mu_s" in raw or "mu_k" in raw):
+                    key = "mu_s" if "mu_s" in raw else "mu_k"
+                    raise self.fail(f"{where}.{key}", "give either mu (static = kinetic) or mu_s and mu_k, not both")
+                if "mu" in raw:
+                    return Friction(law, self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f))
+                if "mu_s" not in raw:
+                    raise self.fail(f"{where}.mu_s" if "mu_k" in raw else f"{where}.mu", "missing field")
+                mu_s = self.quantity(raw["mu_s"], f"{where}.mu_s", owner, "mu_s", f)
+                mu_k = self.quantity(raw["mu_k"], f"{where}.mu_k", owner, "mu_k", f) if "mu_k" in raw else None
+                return Friction(law, mu_s, mu_k)
             return Friction("coulomb", self.quantity(raw, where, owner, "mu", f))
         raise AssertionError(f.kind)  # pragma: no cover
 
@@ -672,10 +784,34 @@ def _build(path: Path, data: dict) -> ModelSpec:
             out.append(obj)
         return out
 
+    for k, raw in enumerate(data.get("motors", []) if isinstance(data.get("motors"), list) else []):
+        # the inductance: only 0 (a quasi-static current), taken out before it could become a parameter
+        if isinstance(raw, dict) and "inductance" in raw:
+            nm = raw.get("name", k)
+            ind = raw.pop("inductance")
+            if isinstance(ind, bool) or ind not in (0, 0.0, "0", "0.0"):
+                raise ModelFileError(path, f"motors[{nm}].inductance",
+                                     f"only 0 is supported (the quasi-static current i = (V - k_e n thetadot) / R), "
+                                     f"got {ind!r}: a current state for L > 0 is not implemented")
     payloads = objects("payloads")
     axles = objects("axles")
     wheels = objects("wheels")
     castors = objects("castors") if not assumptions["castors_unloaded"] else []
+    motors = objects("motors")
+    by_wheel = {w["name"]: w for w in wheels}
+    driven_by: dict[str, str] = {}
+    for mo in motors:
+        w = by_wheel.get(mo["wheel"])
+        if w is None:
+            raise ModelFileError(path, f"{mo['_where']}.wheel", f"unknown wheel {mo['wheel']!r} (wheels: "
+                                                                f"{', '.join(by_wheel)})")
+        if w["drive"] == "passive":
+            raise ModelFileError(path, f"{mo['_where']}.wheel", f"wheel {mo['wheel']!r} is passive "
+                                                                f"(drive = \"passive\"): a motor needs a driven wheel")
+        if mo["wheel"] in driven_by:
+            raise ModelFileError(path, f"{mo['_where']}.wheel", f"wheel {mo['wheel']!r} has a motor already "
+                                                                f"({driven_by[mo['wheel']]!r})")
+        driven_by[mo["wheel"]] = mo["name"]
     unloaded = data.get("castors", []) if assumptions["castors_unloaded"] else []
     for k, raw in enumerate(unloaded):  # castors that take no part: checked for form, create no parameters
         where = f"castors[{raw.get('name', k) if isinstance(raw, dict) else k}]"
@@ -686,7 +822,8 @@ def _build(path: Path, data: dict) -> ModelSpec:
                 raise ModelFileError(path, f"{where}.{key}", "unknown field")
 
     names: dict[str, str] = {}
-    for kind, objs in (("payload", payloads), ("axle", axles), ("wheel", wheels), ("castor", castors)):
+    for kind, objs in (("payload", payloads), ("axle", axles), ("wheel", wheels), ("castor", castors),
+                       ("motor", motors)):
         for o in objs:
             if o["name"] in names and kind != "axle" and names[o["name"]] != "axle":
                 raise ModelFileError(path, f"{o['_where']}.name", f"{o['name']!r} names a {names[o['name']]} "
@@ -697,6 +834,11 @@ def _build(path: Path, data: dict) -> ModelSpec:
         if w["axle"] not in axle_names:
             raise ModelFileError(path, f"{w['_where']}.axle", f"unknown axle {w['axle']!r} (axles: "
                                                               f"{', '.join(axle_names)})")
+    laws = [w["friction"].smooth for w in wheels]
+    if any(laws) and not all(laws):
+        odd = next(w for w in wheels if w["friction"].smooth != laws[0])
+        raise ModelFileError(path, f"{odd['_where']}.friction.law",
+                             "the smooth law gives a single-mode model: every wheel needs it (or none)")
     for a in axles:
         if not any(w["axle"] == a["name"] for w in wheels):
             raise ModelFileError(path, f"{a['_where']}", "no wheel turns on this axle")
@@ -723,6 +865,9 @@ def _build(path: Path, data: dict) -> ModelSpec:
         ground=Ground(ground["gravity"], ground["slope"], ground["slope_direction"]),
         assumptions=Assumptions(assumptions["castors_unloaded"], assumptions["pitch_ignored"], lumped,
                                 assumptions["no_wheel_gyroscopics"], assumptions["indeterminate_loads"]),
+        motors=tuple(Motor(mo["name"], mo["wheel"], mo["torque_constant"], mo["back_emf_constant"],
+                           mo["resistance"], mo["gear_ratio"], mo["efficiency"], mo["rotor_inertia"])
+                     for mo in motors),
     )
 
 
@@ -743,7 +888,8 @@ _KIND_TEXT = {
     "text": "string",
     "bool": "true / false",
     "choice": "one of",
-    "friction": "number, parameter name or expression; or { law = \"coulomb\", mu = ... }",
+    "friction": "number, parameter name or expression; or { law = \"coulomb\", mu = ... }; or "
+                "{ law = \"coulomb\", mu_s = ..., mu_k = ... }; or { law = \"smooth\", mu = ..., eps = ... }",
 }
 
 

@@ -37,7 +37,7 @@ TRACTIONS = ("coulomb", "smooth")
 
 def mode_inputs(mech: Mechanics, traction: str) -> dict:
     S = mech.S
-    inputs = {"x": list(S.q) + list(S.v), "u": list(S.torques), "p": list(S.params)}
+    inputs = {"x": list(S.q) + list(S.v), "u": list(S.inputs), "p": list(S.params)}
     if traction == "smooth":
         inputs["eps"] = [sp.Symbol("eps", positive=True)]
     return inputs
@@ -112,12 +112,18 @@ def contact_model(prog: Program, mech: Mechanics, mode: Mode, traction: str) -> 
     w = [prog.let(f"w{k}", (bf.Ab[k, :] * nu)[0]) for k in range(len(bf.rows))]
     row_index = {r.name: k for k, r in enumerate(bf.rows)}
     axle_of = {wh.name: wh.axle for wh in spec.wheels}
-    mu = {wh.name: S.expr(wh.friction.mu) for wh in spec.wheels}
+    # a sliding contact feels the kinetic coefficient (mu_k; = mu when the file gives one mu)
+    mu = {wh.name: S.expr(wh.friction.kinetic) for wh in spec.wheels}
 
     sliding = {}
     for name in mode.sliding:
         lat = w[row_index[f"lat_{axle_of[name]}"]] if mode.slides_laterally(axle_of[name]) else None
-        sliding[name] = sliding_contact(prog, name, mu[name], w[row_index[f"lon_{name}"]], lat, traction)
+        fr = next(wh.friction for wh in spec.wheels if wh.name == name)
+        if fr.smooth and traction == "coulomb":  # the model file's regularized law, eps a parameter
+            sliding[name] = sliding_contact(prog, name, mu[name], w[row_index[f"lon_{name}"]], lat, "smooth",
+                                            eps=S.expr(fr.eps))
+        else:
+            sliding[name] = sliding_contact(prog, name, mu[name], w[row_index[f"lon_{name}"]], lat, traction)
     castors = {}
     for c in spec.loaded_castors:
         crr = S.expr(c.rolling_resistance)
@@ -151,7 +157,9 @@ def _body_terms(prog: Program, mech: Mechanics, cm: ContactModel, Minv: sp.Matri
           for k, e in enumerate(bf.cb)]
     trig = {sp.cos(S.phi): cm.cphi, sp.sin(S.phi): cm.sphi}
     gb = [sp.expand(sp.expand_trig(e)).xreplace(trig) for e in bf.gb]
-    f = bf.Bb * sp.Matrix(S.torques) - sp.Matrix(cb) + sp.Matrix(gb) if S.torques else -sp.Matrix(cb) + sp.Matrix(gb)
+    # the wheel torques: the inputs, or a motor's torque in its voltage and the wheel speed
+    torques = sp.Matrix([S.drive_torque[t] for t in S.torques])
+    f = bf.Bb * torques - sp.Matrix(cb) + sp.Matrix(gb) if S.torques else -sp.Matrix(cb) + sp.Matrix(gb)
     f = f.applyfunc(_let(prog, "f"))
     b0 = bf.b0.xreplace(cm.nu_val).applyfunc(lambda e: sp.expand(sp.expand_trig(e)).xreplace(trig))
     R = bf.R_lam.applyfunc(lambda e: prog.const("R", e))
@@ -246,6 +254,7 @@ def mode_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> Prog
     N = dict(zip(contacts, Nvec))
     row_index = {r: k for k, r in enumerate(row_names)}
     F_lo, F_la = {}, {}
+    # the limit a rolling contact's demand is held against: the static coefficient (mu_s)
     limit = {wh.name: prog.let(f"limit_{wh.name}", S.expr(wh.friction.mu) * N[wh.name]) for wh in spec.wheels}
     caps = {}
     for wh in spec.wheels:
@@ -309,6 +318,7 @@ def mode_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> Prog
     prog.meta["guards"] = [{"label": g.label, "role": g.role, "contact": g.contact} for g in guards]
     # Power: torques T_i thetadot_i; ground forces Lambda . w (<= 0 when sliding).
     p_torque = sum((S.torque[wh.name] * S.theta(wh.name)[1] for wh in spec.wheels), sp.Integer(0))
+    p_torque = p_torque.xreplace(S.drive_torque)  # (a motor's: its torque at the wheel)
     p_friction = sum((Lam[k] * cm.w[k] for k in range(len(bf.rows))), sp.Integer(0))
     prog.output("power", [p_torque, p_friction], ["P_torque", "P_friction"],
                 "power of the motor torques and of the ground forces [W]")
@@ -345,7 +355,10 @@ def guard_values(mech, mode, F_lo, limit, demand, caps, Lam, row_index, N, limit
                                 a.name, sum(limit[n] for n in rolling)))
     if not mode.sliding:
         guards.append(Guard("margin_vehicle", limit_veh - demand_veh, "report", "", limit_veh))
+    smooth = {wh.name for wh in spec.wheels if wh.friction.smooth}
     for name in mode.sliding:
+        if name in smooth:  # a regularized contact never sticks: no switching on its slip speed
+            continue
         guards.append(Guard(f"speed_{name}", cm.sliding[name].speed, "slip_speed", name, sp.Integer(1)))
     for j in mech.loads.contacts:
         guards.append(Guard(f"N_{j}", N[j], "load", j, None))
@@ -410,7 +423,8 @@ def implicit_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> 
             forces[S.F_cy[r.owner]] = Lam[k]
     qdd_sub = dict(zip(S.qdd[:nv], xdot[nq:nq + nv]))
     D = mech.dyn
-    dyn = (D.EL_lhs[:nv, :].xreplace(qdd_sub) - D.Q[:nv, :].xreplace(forces) - D.Q_gravity[:nv, :])
+    dyn = (D.EL_lhs[:nv, :].xreplace(qdd_sub) - D.Q[:nv, :].xreplace(forces).xreplace(S.drive_torque)
+           - D.Q_gravity[:nv, :])
     kin = [xdot[k] - S.v[k] for k in range(nv)]
     rate_keys = [f"rho_{w.name}" for w in spec.wheels] + [spec.lateral_label(a.name) for a in spec.axles]
     kin += [xdot[nv + k] - mech.rho_rates[key] for k, key in enumerate(rate_keys)]
