@@ -37,6 +37,7 @@ def manifest(d: Derivation, files: dict[str, bytes], functions: dict, op_counts:
                   "structure_hash": spec.structure_hash()},
         "parameters": [p.as_dict() for p in spec.parameters],
         "state": list(spec.state_labels), "input": list(spec.input_labels),
+        "input_units": list(spec.input_units),
         "wheels": [w.name for w in spec.wheels], "contact_rows": wheel_rows(spec),
         "modes": {m.name: {"doc": m.doc, "rolling": list(m.rolling), "sliding": list(m.sliding),
                            "held_rows": held_rows(spec, m), "lateral_slides": not m.rolling} for m in d.modes},

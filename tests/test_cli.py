@@ -155,3 +155,18 @@ def test_build_compiles_a_core_into_the_cache(tmp_path):
     assert len(libs) == 1 and str(libs[0]) in proc.stdout
     again = wmrgen("build", "--model", "paper", env=env)
     assert again.returncode == 0 and list(tmp_path.rglob("*.so")) == libs
+
+
+def test_a_motor_driven_model_names_its_inputs_as_voltages():
+    """The summary of a model whose inputs are motor voltages says V_r, V_l in volts (the
+    manifest's input labels and units), not wheel torques; a torque model keeps T and N m."""
+    proc = wmrgen("simulate", "--model", "dc_motor", "--torques", "2,3", "--t-end", "0.5")
+    assert proc.returncode == 0, proc.stderr
+    head = proc.stdout.splitlines()[0]
+    assert "V_r = 2 V, V_l = 3 V" in head and "N m" not in head and "T_r" not in head, head
+    assert wmrgen_api_units("dc_motor") == ("V", "V") and wmrgen_api_units("paper") == ("N m", "N m")
+
+
+def wmrgen_api_units(name):
+    import wmrgen as api
+    return api.Model(name).input_units

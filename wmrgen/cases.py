@@ -21,7 +21,7 @@ from .errors import InputError
 from .hybrid import Options, Simulator
 from .model import Model
 from .results import Results
-from .torques import Constant, Sinusoid, TorqueLaw, as_torque_law
+from .torques import Constant, Sinusoid, TorqueLaw, as_torque_law, describe
 
 
 @dataclass(frozen=True)
@@ -102,7 +102,8 @@ def run_case(name: str, model: Model | str = "paper", t_end: float | None = None
     sim = simulator or Simulator(model, options)
     law = case.torques if torques is None else as_torque_law(torques)
     params, words = scenario_parameters(sim.model, case, mu, overrides)
+    inputs = describe(law, sim.model.input_labels, sim.model.input_units)
     desc = (f"Case {case.name} ({case.title}) on model {sim.model.name}: " + ", ".join(words)
-            + f"; {law.description}; " + ("given initial state" if x0 is not None else "from rest"))
+            + f"; {inputs}; " + ("given initial state" if x0 is not None else "from rest"))
     return sim.run(x0=None if x0 is None else np.asarray(x0, float), torques=law,
                    t_end=case.t_end if t_end is None else t_end, description=desc, **params)

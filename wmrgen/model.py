@@ -65,6 +65,8 @@ class Model:
                          for p in self.manifest["parameters"]]
             self.state_labels = tuple(self.manifest["state"])
             self.input_labels = tuple(self.manifest["input"])
+            # the unit of each input (a manifest written before units were recorded: torques)
+            self.input_units = tuple(self.manifest.get("input_units", ["N m"] * len(self.input_labels)))
             self.modes = tuple(self.manifest["modes"])
             if not isinstance(self.manifest["functions"], dict):
                 raise TypeError("'functions' is not a table")

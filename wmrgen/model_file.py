@@ -461,6 +461,11 @@ class ModelSpec:
         return tuple(f"{'V' if self.motor(w.name) else 'T'}_{w.name}" for w in self.driven)
 
     @property
+    def input_units(self) -> tuple[str, ...]:
+        """The unit of each input (input_labels' order): V for a motor's voltage, N m for a torque."""
+        return tuple("V" if self.motor(w.name) else "N m" for w in self.driven)
+
+    @property
     def input_kind(self) -> str:
         """What the inputs are, with their unit (for generated documentation)."""
         if not self.motors:

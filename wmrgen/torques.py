@@ -444,3 +444,16 @@ def parse_torque(text: str, option: str = "--torques") -> TorqueLaw:
         t0, t1, start, end = _numbers(args, what, (4,))
         return Ramp(t0, t1, start, end)
     raise InputError(f"{what}: not a torque law; give {TORQUE_SYNTAX}")
+
+def describe(law: TorqueLaw, labels=("T_r", "T_l"), units=("N m", "N m")) -> str:
+    """The law's one-line description in the model's own input names and unit: the laws
+    describe themselves as wheel torques T_r, T_l [N m]; a model driven by motors takes
+    voltages V_<wheel> [V] (the manifest's input labels and units)."""
+    text = law.description
+    labels, units = tuple(labels), tuple(units)
+    if len(labels) == 2:
+        text = re.sub(r"\bT_r\b", "\x00", text)
+        text = re.sub(r"\bT_l\b", labels[1], text).replace("\x00", labels[0])
+    if units and len(set(units)) == 1 and units[0] != "N m":
+        text = re.sub(r"\bN m\b", units[0], text)
+    return text

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 
 from ..errors import InputError
-from ..torques import TORQUE_SYNTAX
+from ..torques import TORQUE_SYNTAX, describe
 
 INTEGRATORS = ("auto", "c", "cvodes", "scipy")
 
@@ -142,7 +142,8 @@ def run(args: argparse.Namespace) -> int:
     sim.model.parameters(**params)  # refuse bad values before the run
     t_end = args.t_end if args.t_end is not None else (case.t_end if case else 10.0)
     what = f"Case {case.name} ({case.title})" if case else "run"
-    desc = (f"{what} on model {sim.model.name}: " + ", ".join(words) + f"; {law.description}; "
+    inputs = describe(law, sim.model.input_labels, sim.model.input_units)
+    desc = (f"{what} on model {sim.model.name}: " + ", ".join(words) + f"; {inputs}; "
             + ("given initial state" if x0 is not None else "from rest") + f"; {t_end:g} s")
     res = sim.run(x0=x0, torques=law, t_end=t_end, description=desc, **params)
     print(res.summary())
