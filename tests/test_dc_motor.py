@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import tomllib
 
 import numpy as np
 import pytest
@@ -33,24 +32,18 @@ from wmrgen.model_file import load_model
 from wmrgen.torques import Constant, TimeSeries
 
 from .conftest import ROOT
+from .hand_robot import castor_robot
 
 MODEL = "dc_motor"
 TEXT = (ROOT / "models" / f"{MODEL}.toml").read_text(encoding="utf-8")
 
 
 def hand(**over) -> dict:
-    f = tomllib.loads(TEXT)
-    v = {k: float(e["value"]) for k, e in f["parameters"].items()}
-    v.update(over)
-    r, d, L = v["r"], v["d"], v["x_c0"]
-    bodies = [(v["m_p"], v["Delta"], v["h_p"]), (v["m_w"], -d, r), (v["m_w"], -d, r)]
-    M = sum(b[0] for b in bodies)
-    xG = sum(b[0] * b[1] for b in bodies) / M
-    mo = f["motors"][0]
+    h = castor_robot(TEXT, **over)
+    v, mo = h["v"], h["f"]["motors"][0]
     motor = {k: v[mo[k]] for k in ("torque_constant", "back_emf_constant", "resistance", "gear_ratio",
                                    "efficiency", "rotor_inertia")}
-    return dict(v=v, M=M, W=M * v["g"], xG=xG, r=r, d=d, L=L, I_w=v["I_w"], c=v["c_rr"],
-                kt=motor["torque_constant"], ke=motor["back_emf_constant"], R=motor["resistance"],
+    return dict(h, kt=motor["torque_constant"], ke=motor["back_emf_constant"], R=motor["resistance"],
                 n=motor["gear_ratio"], eta=motor["efficiency"], J_r=motor["rotor_inertia"])
 
 

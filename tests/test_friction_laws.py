@@ -38,21 +38,14 @@ from wmrgen.model_file import load_model
 from wmrgen.torques import Ramp, Sinusoid, TimeSeries
 
 from .conftest import ROOT
+from .hand_robot import castor_robot
 
 MODEL = "coulomb_static"
 TEXT = (ROOT / "models" / f"{MODEL}.toml").read_text(encoding="utf-8")
 
 
 def hand(**over) -> dict:
-    f = tomllib.loads(TEXT)
-    v = {k: float(e["value"]) for k, e in f["parameters"].items()}
-    v.update(over)
-    r, d, L = v["r"], v["d"], v["x_c0"]
-    bodies = [(v["m_p"], v["Delta"], v["h_p"]), (v["m_w"], -d, r), (v["m_w"], -d, r)]
-    M = sum(b[0] for b in bodies)
-    xG = sum(b[0] * b[1] for b in bodies) / M
-    return dict(v=v, M=M, W=M * v["g"], xG=xG, mz=sum(b[0] * b[2] for b in bodies), r=r, d=d, L=L,
-                I_w=v["I_w"], c=v["c_rr"], eps=float(f["castors"][0].get("resistance_speed", 0.001)))
+    return castor_robot(TEXT, **over)
 
 
 def rolling(h: dict, T: float, s: float = 1.0) -> tuple[float, float, float]:
@@ -225,6 +218,15 @@ def _write(tmp_path, text):
     return path
 
 
+def _refused_in_one_line(tmp_path, text: str, field: str, words: str) -> None:
+    path = _write(tmp_path, text)
+    with pytest.raises(ModelFileError) as info:
+        load_model(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: {field}: "), msg
+    assert words in msg and "\n" not in msg
+
+
 @pytest.mark.parametrize("edit, field, words", [
     (("{ value = 0.22,", "{ value = 0.30,"), "wheels[r].friction.mu_k", "exceeds the static one"),
     (("{ value = 0.22,", "{ value = -0.1,"), "parameters.mu_k.value", ">= 0"),
@@ -239,12 +241,7 @@ def _write(tmp_path, text):
 def test_bad_friction_coefficients(tmp_path, edit, field, words):
     text = TEXT.replace(*edit, 1)
     assert text != TEXT
-    path = _write(tmp_path, text)
-    with pytest.raises(ModelFileError) as info:
-        load_model(path)
-    msg = str(info.value)
-    assert msg.startswith(f"{path}: {field}: "), msg
-    assert words in msg and "\n" not in msg
+    _refused_in_one_line(tmp_path, text, field, words)
 
 
 def test_cli_refuses_kinetic_above_static(tmp_path):
@@ -335,9 +332,4 @@ def test_smooth_law_tends_to_the_hybrid_model():
 def test_bad_smooth_friction(tmp_path, edit, field, words):
     text = SMOOTH.replace(*edit, 1)
     assert text != SMOOTH
-    path = _write(tmp_path, text)
-    with pytest.raises(ModelFileError) as info:
-        load_model(path)
-    msg = str(info.value)
-    assert msg.startswith(f"{path}: {field}: "), msg
-    assert words in msg and "\n" not in msg
+    _refused_in_one_line(tmp_path, text, field, words)

@@ -28,7 +28,7 @@ def _pyplot():
     return plt
 
 
-def check_figure_path(path: str | Path) -> Path:
+def check_figure_path(path: str | Path, option: str = "--plot") -> Path:
     """Refuse, before any work, a figure path matplotlib cannot write: a missing folder,
     a folder in its place, or a file type it does not know."""
     plt = _pyplot()
@@ -37,9 +37,9 @@ def check_figure_path(path: str | Path) -> Path:
     plt.close("all")
     ext = path.suffix.lower().lstrip(".")
     if ext not in kinds:
-        raise InputError(f"--plot {path}: matplotlib cannot write .{ext or '(no extension)'} files; use one of "
+        raise InputError(f"{option} {path}: matplotlib cannot write .{ext or '(no extension)'} files; use one of "
                          f"{', '.join('.' + k for k in sorted(kinds))}")
-    return check_output_path(path, "--plot")
+    return check_output_path(path, option)
 
 
 def check_output_path(path: str | Path, option: str) -> Path:

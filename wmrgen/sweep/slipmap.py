@@ -161,23 +161,8 @@ def _pyplot():
 
 def check_figure(path, option: str = "--slip-map") -> Path:
     """Refuse, before any work, a figure path matplotlib cannot write (type, folder)."""
-    import os
-    plt = _pyplot()
-    path = Path(path)
-    kinds = plt.figure().canvas.get_supported_filetypes()
-    plt.close("all")
-    ext = path.suffix.lower().lstrip(".")
-    if ext not in kinds:
-        raise InputError(f"{option} {path}: matplotlib cannot write .{ext or '(no extension)'} files; use one of "
-                         f"{', '.join('.' + k for k in sorted(kinds))}")
-    if path.is_dir():
-        raise InputError(f"{option} {path}: is a folder, not a file")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise InputError(f"{option} {path}: the folder {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise InputError(f"{option} {path}: the folder {parent} is not writable")
-    return path
+    from ..plotting import check_figure_path
+    return check_figure_path(path, option)
 
 
 def _edges(v: np.ndarray) -> np.ndarray:
