@@ -112,7 +112,7 @@ def parse_expression(text: str, where: str, path: Path) -> Tree:
 @dataclass(frozen=True)
 class FieldSpec:
     key: str
-    kind: str  # "quantity", "vector2", "vector3", "name", "text", "bool", "choice", "friction", "drive", "list"
+    kind: str  # "quantity", "vector2", "vector3", "name", "names", "text", "bool", "choice", "friction"
     unit: str = ""
     rule: str = "finite"  # for quantities: "positive", "nonnegative", "finite"
     default: Any = None  # REQUIRED, or the value when absent (None: absent means "none")
@@ -255,6 +255,16 @@ SCHEMA: tuple[TableSpec, ...] = (
                   "n^2 J_r adds to the wheel's spin inertia, n J_r thetadot to its angular momentum"),
     ), "DC motors with a gearbox, one per driven wheel: voltage V in, torque eta n k_t (V - k_e n thetadot) / R "
        "on the wheel (and its reaction on the platform)", required=False),
+    TableSpec("drives", True, (
+        FieldSpec("name", "name", default=REQUIRED,
+                  meaning="an identifier; the drive's input is T_<name> (or V_<name> when its wheels have motors)"),
+        FieldSpec("wheels", "names", default=REQUIRED,
+                  meaning="the driven wheels that share the input (e.g. one side of a skid-steer robot): a torque "
+                          "T_<name> is the side's total, shared equally (T / n on each of its n wheels); with a "
+                          "motor on every wheel of the drive, one voltage V_<name> feeds them all (motors in "
+                          "parallel); the wheels keep their own spin (no chain couples them)"),
+    ), "shared drives: wheels that take one input between them (without this table every driven wheel has its "
+       "own input)", required=False),
 )
 TABLES = {t.name: t for t in SCHEMA}
 PARAMETER_KEYS = ("value", "unit", "meaning", "source", "rule")
@@ -355,6 +365,15 @@ class Motor:
 
 
 @dataclass(frozen=True)
+class Drive:
+    """Driven wheels sharing one input (a skid-steer side): a torque split equally, or one
+    voltage feeding every wheel's motor."""
+
+    name: str
+    wheels: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class Castor:
     name: str
     x: Quantity
@@ -396,6 +415,7 @@ class ModelSpec:
     ground: Ground
     assumptions: Assumptions
     motors: tuple[Motor, ...] = ()
+    drives: tuple[Drive, ...] = ()
     text_sha256: str = ""
 
     # --- names ---------------------------------------------------------------------
@@ -455,15 +475,34 @@ class ModelSpec:
     def motor(self, wheel: str) -> Motor | None:
         return next((m for m in self.motors if m.wheel == wheel), None)
 
+    def drive_of(self, wheel: str) -> Drive | None:
+        return next((d for d in self.drives if wheel in d.wheels), None)
+
+    @property
+    def inputs(self) -> tuple[tuple[str, str, tuple[str, ...]], ...]:
+        """(label, unit, wheels) of every input, in the order of the driven wheels: one per
+        driven wheel -- its torque T_<w> [N m] or its motor's voltage V_<w> [V] -- except that
+        the wheels of a [[drives]] entry share one, T_<drive> or V_<drive>, at the place of
+        its first wheel."""
+        out, seen = [], set()
+        for w in self.driven:
+            d = self.drive_of(w.name)
+            name, wheels = (d.name, d.wheels) if d is not None else (w.name, (w.name,))
+            if name in seen:
+                continue
+            seen.add(name)
+            volts = self.motor(w.name) is not None
+            out.append((f"{'V' if volts else 'T'}_{name}", "V" if volts else "N m", wheels))
+        return tuple(out)
+
     @property
     def input_labels(self) -> tuple[str, ...]:
-        """One input per driven wheel: its torque T_<w> [N m], or its motor's voltage V_<w> [V]."""
-        return tuple(f"{'V' if self.motor(w.name) else 'T'}_{w.name}" for w in self.driven)
+        return tuple(label for label, _, _ in self.inputs)
 
     @property
     def input_units(self) -> tuple[str, ...]:
         """The unit of each input (input_labels' order): V for a motor's voltage, N m for a torque."""
-        return tuple("V" if self.motor(w.name) else "N m" for w in self.driven)
+        return tuple(unit for _, unit, _ in self.inputs)
 
     @property
     def input_kind(self) -> str:
@@ -505,6 +544,8 @@ class ModelSpec:
                               "back_emf_constant": q(m.back_emf_constant), "resistance": q(m.resistance),
                               "gear_ratio": q(m.gear_ratio), "efficiency": q(m.efficiency),
                               "rotor_inertia": q(m.rotor_inertia)} for m in self.motors]
+        if self.drives:  # (absent without shared drives: the other models keep their structure hash)
+            out["drives"] = [{"name": d.name, "wheels": list(d.wheels)} for d in self.drives]
         return out
 
     def structure_hash(self) -> str:
@@ -666,6 +707,17 @@ class _Reader:
             if not isinstance(raw, str) or not NAME.match(raw):
                 raise self.fail(where, f"must be a lower-case identifier (letters, digits, _), got {raw!r}")
             return raw
+        if f.kind == "names":
+            if not isinstance(raw, list) or not raw:
+                raise self.fail(where, f"must be a non-empty list of names, got {raw!r}")
+            for k, item in enumerate(raw):
+                if not isinstance(item, str) or not NAME.match(item):
+                    raise self.fail(f"{where}[{k}]", f"must be a lower-case identifier (letters, digits, _), "
+                                                     f"got {item!r}")
+            if len(set(raw)) != len(raw):
+                dup = next(x for x in raw if raw.count(x) > 1)
+                raise self.fail(where, f"names {dup!r} twice")
+            return tuple(raw)
         if f.kind == "text":
             if not isinstance(raw, str):
                 raise self.fail(where, f"must be a string, got {type(raw).__name__}")
@@ -817,6 +869,29 @@ def _build(path: Path, data: dict) -> ModelSpec:
             raise ModelFileError(path, f"{mo['_where']}.wheel", f"wheel {mo['wheel']!r} has a motor already "
                                                                 f"({driven_by[mo['wheel']]!r})")
         driven_by[mo["wheel"]] = mo["name"]
+    drives = objects("drives")
+    in_drive: dict[str, str] = {}
+    for dr in drives:
+        where = f"{dr['_where']}.wheels"
+        for k, wn in enumerate(dr["wheels"]):
+            if wn not in by_wheel:
+                raise ModelFileError(path, f"{where}[{k}]", f"unknown wheel {wn!r} (wheels: {', '.join(by_wheel)})")
+            if wn in in_drive:
+                raise ModelFileError(path, f"{where}[{k}]", f"wheel {wn!r} is in drive {in_drive[wn]!r} already")
+            in_drive[wn] = dr["name"]
+        passive = [wn for wn in dr["wheels"] if by_wheel[wn]["drive"] == "passive"]
+        if len(passive) == len(dr["wheels"]):
+            raise ModelFileError(path, where, f"no driven wheel on this drive ({', '.join(passive)} "
+                                              f"{'is' if len(passive) == 1 else 'are'} passive): a shared drive needs "
+                                              f"driven wheels (drive = \"torque\")")
+        if passive:
+            raise ModelFileError(path, where, f"wheel {passive[0]!r} is passive (drive = \"passive\"): every wheel "
+                                              f"of a shared drive takes its input")
+        with_motor = [wn for wn in dr["wheels"] if wn in driven_by]
+        if with_motor and len(with_motor) != len(dr["wheels"]):
+            bare = next(wn for wn in dr["wheels"] if wn not in driven_by)
+            raise ModelFileError(path, where, f"wheel {with_motor[0]!r} has a motor and {bare!r} has none: a drive "
+                                              f"shares one voltage among motors or one torque among wheels")
     unloaded = data.get("castors", []) if assumptions["castors_unloaded"] else []
     for k, raw in enumerate(unloaded):  # castors that take no part: checked for form, create no parameters
         where = f"castors[{raw.get('name', k) if isinstance(raw, dict) else k}]"
@@ -828,7 +903,7 @@ def _build(path: Path, data: dict) -> ModelSpec:
 
     names: dict[str, str] = {}
     for kind, objs in (("payload", payloads), ("axle", axles), ("wheel", wheels), ("castor", castors),
-                       ("motor", motors)):
+                       ("motor", motors), ("drive", drives)):
         for o in objs:
             if o["name"] in names and kind != "axle" and names[o["name"]] != "axle":
                 raise ModelFileError(path, f"{o['_where']}.name", f"{o['name']!r} names a {names[o['name']]} "
@@ -873,6 +948,7 @@ def _build(path: Path, data: dict) -> ModelSpec:
         motors=tuple(Motor(mo["name"], mo["wheel"], mo["torque_constant"], mo["back_emf_constant"],
                            mo["resistance"], mo["gear_ratio"], mo["efficiency"], mo["rotor_inertia"])
                      for mo in motors),
+        drives=tuple(Drive(dr["name"], dr["wheels"]) for dr in drives),
     )
 
 
@@ -890,6 +966,7 @@ _KIND_TEXT = {
     "quantity": "number, parameter name or expression",
     "vector3": "[x, y, z] of numbers, names or expressions",
     "name": "identifier",
+    "names": "list of identifiers",
     "text": "string",
     "bool": "true / false",
     "choice": "one of",

@@ -59,8 +59,14 @@ class Symbols:
         self.inputs = [sp.Symbol(n, real=True) for n in spec.input_labels]
         self.torque = {w.name: sp.Symbol(f"T_{w.name}", real=True) if w.driven else sp.Integer(0)
                        for w in spec.wheels}
-        self.drive_torque = {t: self.motor_torque(w.name, u) if spec.motor(w.name) else t
-                             for t, u, w in zip(self.torques, self.inputs, spec.driven)}
+        # A shared drive (spec.drives): one input for several wheels -- its torque split
+        # equally, or its voltage on every wheel's motor.
+        input_of = {wn: (u, len(wheels)) for u, (_, _, wheels) in zip(self.inputs, spec.inputs) for wn in wheels}
+        self.drive_torque = {}
+        for t, w in zip(self.torques, spec.driven):
+            u, shared = input_of[w.name]
+            self.drive_torque[t] = self.motor_torque(w.name, u) if spec.motor(w.name) else \
+                (u if shared == 1 else u / shared)
         # Ground forces on the wheels in the body frame (longitudinal, lateral) and the
         # normal loads of every load-carrying contact; castor forces along body x, y.
         self.F_lo = {w.name: sp.Symbol(f"F_Lo{w.name.upper()}", real=True) for w in spec.wheels}
