@@ -8,7 +8,11 @@
 
 The selection (the paper's Sec. III made per wheel, with the conditions the paper leaves
 out):
-1. a candidate mode must find the rows it holds (nearly) at rest: |slip| <= hold v_seed;
+1. a candidate mode must find the rows it holds (nearly) at rest: |slip| <= hold v_seed for
+   a row held in the previous mode (or at the start), |slip| <= hold v_stick for a row
+   that was free -- a sliding contact rolls again only once its own slip has vanished,
+   not because another contact switched while its seed slip was still small (without
+   this, four wheels breaking away together chatter between front and rear);
 2. a wheel that starts to slide -- it rolled in the previous mode (prev_mode; at the
    start every wheel counts as rolling) and its slip speed is below seed_below v_seed --
    gets a seed slip v_seed along the ground force that held it just before the switch
@@ -120,11 +124,22 @@ def select_function(d: Derivation, hs: HybridSpec, fns: dict[str, ca.Function]) 
     for w in spec.wheels:
         axle_wheels.setdefault(w.axle, []).append(w.name)
 
+    # whether each row was held in the previous mode (at the start: all count as held)
+    held_before = []
+    for k in range(nr):
+        flag = ca.logic_not(started)
+        for j, pm in enumerate(hs.modes):
+            if k in pm.held:
+                flag = ca.logic_or(flag, prev == j)
+        held_before.append(flag)
+    v_stick = h[h_index("v_stick")]
+
     candidates = []
     for m in hs.modes:
         ok = ca.MX(1)
         for k in m.held:  # 1: the held rows at rest
-            ok = ca.logic_and(ok, ca.fabs(s[k]) <= hold * v_seed)
+            bound = ca.if_else(held_before[k], hold * v_seed, hold * v_stick)
+            ok = ca.logic_and(ok, ca.fabs(s[k]) <= bound)
         sel = [ca.MX(1.0) if k in m.held else ca.MX(0.0) for k in range(nr)]
         tgt = [ca.MX(0.0) for _ in range(nr)]
         for w, a, lateral in m.sliding:  # 2: the seeds

@@ -38,7 +38,9 @@ ROLE_CODE = {"stick_margin": 1, "slip_speed": 2, "load": 3}
 THRESHOLDS = (
     ("v_stick", 1e-6, 1e-4, "m/s", "slip speed below which a sliding wheel is tested for rolling"),
     ("v_seed", 1e-5, 1e-3, "m/s", "seed slip of a wheel that starts to slide: the Coulomb direction there"),
-    ("hold", 3.0, 3.0, "1", "a row a mode holds may slip by at most hold * v_seed when it is entered"),
+    ("hold", 3.0, 3.0, "1", "a row a mode holds may slip by at most hold * v_seed when it is entered (hold * "
+                            "v_stick if the row was free in the previous mode: a sliding contact rolls again only "
+                            "when its own slip has vanished)"),
     ("seed_below", 2.0, 2.0, "1", "a wheel that slides in the new mode is seeded if its slip speed is below "
                                   "seed_below * v_seed"),
     ("tie", 1e-6, 1e-4, "1", "a mode is entered only with every crossing value at least tie: a guard nearer "
