@@ -55,6 +55,15 @@ def check_output_path(path: str | Path, option: str) -> Path:
     return path
 
 
+def _slip_tex(label: str) -> str:
+    """delta_r_dot -> $\\dot\\delta_{r}$, zeta_front_dot -> $\\dot\\zeta_{front}$, zeta_dot -> $\\dot\\zeta$."""
+    base = label[:-len("_dot")] if label.endswith("_dot") else label
+    name, _, sub = base.partition("_")
+    if name not in ("delta", "zeta"):
+        return label
+    return rf"$\dot\{name}_{{{sub}}}$" if sub else rf"$\dot\{name}$"
+
+
 def _modes(res: Results) -> list[str]:
     known = [m for m in MODE_COLORS if m in set(res.mode)]
     return known + sorted(set(res.mode) - set(known))
@@ -85,46 +94,54 @@ def plot_results(res: Results, path: str | Path | None = None, title: str | None
     a.plot(t, np.degrees(x[:, 2]), color="k")
     a.set(xlabel="t [s]", ylabel="heading phi [deg]", title="heading")
 
+    # every column by its label (any wheel list: the model's manifest names them)
+    col = {name: k for k, name in enumerate(res.state_labels)}
+    wheels = [n[len("thetadot_"):] for n in res.state_labels if n.startswith("thetadot_")]
+    labels = res.labels
+
     a = ax[0, 2]
     c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
-    a.plot(t, c * x[:, 8] + s * x[:, 9], label="v_lon [m/s]")
-    a.plot(t, -s * x[:, 8] + c * x[:, 9], label="v_lat [m/s]")
-    a.plot(t, x[:, 10], label="phidot [rad/s]")
+    xd, yd = x[:, col["xdot_c"]], x[:, col["ydot_c"]]
+    a.plot(t, c * xd + s * yd, label="v_lon [m/s]")
+    a.plot(t, -s * xd + c * yd, label="v_lat [m/s]")
+    a.plot(t, x[:, col["phidot"]], label="phidot [rad/s]")
     a.set(xlabel="t [s]", title="body speeds")
     a.legend(loc="best", fontsize=7)
 
     a = ax[1, 0]
-    a.plot(t, x[:, 11], label="thetadot_r")
-    a.plot(t, x[:, 12], label="thetadot_l")
+    for w in wheels:
+        a.plot(t, x[:, col[f"thetadot_{w}"]], label=f"thetadot_{w}")
     a.set(xlabel="t [s]", ylabel="[rad/s]", title="wheel rates")
     a.legend(loc="best", fontsize=7)
 
     a = ax[1, 1]
     u = res.data["u"]
-    a.plot(t, u[:, 0], label="T_r")
-    a.plot(t, u[:, 1], label="T_l")
-    a.set(xlabel="t [s]", ylabel="[N m]", title="wheel torques")
+    inputs = list(labels.get("u", ()))
+    for j in range(u.shape[1]):
+        a.plot(t, u[:, j], label=inputs[j] if j < len(inputs) else f"u[{j}]")
+    volts = bool(inputs) and all(n.startswith("V_") for n in inputs)
+    a.set(xlabel="t [s]", ylabel="[V]" if volts else "[N m]", title="motor voltages" if volts else "wheel torques")
     a.legend(loc="best", fontsize=7)
 
     a = ax[1, 2]
     dem, lim = res.friction_demand, res.friction_limit
     with np.errstate(divide="ignore", invalid="ignore"):
-        for j, lab in enumerate(("right", "left")):
-            a.plot(t, np.where(lim[:, j] > 0, dem[:, j] / lim[:, j], np.nan), label=lab)
+        for j, w in enumerate(wheels):
+            a.plot(t, np.where(lim[:, j] > 0, dem[:, j] / lim[:, j], np.nan), label=w)
     a.axhline(1.0, color="k", lw=0.8, ls="--")
     a.set(xlabel="t [s]", ylabel="|F| / (mu N)", title="friction used per wheel (1: the limit)")
     a.legend(loc="best", fontsize=7)
 
     a = ax[2, 0]
-    for j, lab in enumerate((r"$\dot\delta_r$", r"$\dot\delta_l$", r"$\dot\zeta$")):
-        a.plot(t, res.slip_velocities[:, j], label=lab)
+    for j, lab in enumerate(labels["slip_velocity"]):
+        a.plot(t, res.slip_velocities[:, j], label=_slip_tex(lab))
     a.set(xlabel="t [s]", ylabel="[m/s]", title="slip velocities (eqs. 19-21)")
     a.legend(loc="best", fontsize=7)
 
     a = ax[2, 1]
     N = res.data["normal_load"]
-    a.plot(t, N[:, 0], label="N_r")
-    a.plot(t, N[:, 1], label="N_l")
+    for j, lab in enumerate(labels["normal_load"]):
+        a.plot(t, N[:, j], label=lab)
     a.set(xlabel="t [s]", ylabel="[N]", title="normal loads")
     a.legend(loc="best", fontsize=7)
 

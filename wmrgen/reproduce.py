@@ -10,7 +10,7 @@ import numpy as np
 from .cases import CASES, run_case
 from .hybrid import Simulator
 from .results import Results
-from .torques import Sinusoid
+from .torques import Sinusoid, Step
 
 SPIN_X0 = {"thetadot_r": 15.0, "thetadot_l": 15.0}  # wheels spinning, body at rest
 
@@ -57,15 +57,15 @@ def friction_threshold(res: Results) -> float:
 
 
 def peak_ratio(res: Results) -> tuple[float, float]:
-    dem, lim = res.friction_demand[:, :2], res.friction_limit[:, :2]
+    dem, lim = res.friction_demand[:, :-1], res.friction_limit[:, :-1]  # per wheel (the last: the vehicle)
     r = np.max(dem / lim, axis=1)
     return float(r.max()), float(res.t[r.argmax()])
 
 
 def vehicle_ratio(res: Results) -> float:
-    """Peak of the paper's whole-vehicle friction test |sum of ground forces| / mu (N_r + N_l)."""
+    """Peak of the paper's whole-vehicle friction test |sum of ground forces| / (sum of mu N)."""
     f = res.data["friction"]
-    return float(np.max(f[:, 4] / f[:, 5]))
+    return float(np.max(f[:, -2] / f[:, -1]))
 
 
 def straight_line_closed_form(t, p: dict, amplitude=4.0):
@@ -185,6 +185,22 @@ def write_report(out_dir: str | Path, figures: bool = True, progress=print, forc
     show(r3, "case_III", "Case III: mu = 0.7, T_R = 3, T_L = 5 N m (model: no slip)")
     show(r3a, "case_III_initial_spin", "Case III variant: wheels spinning at 15 rad/s initially")
     show(r3b, "case_III_low_mu", f"Case III variant: mu = {0.9 * mu3:.4f}")
+    # ---- beyond the paper: a four-wheel skid-steer robot (models/skid_steer.toml) -----
+    progress("skid-steer")
+    skid = Simulator("skid_steer")
+    lines += ["## Beyond the paper: a four-wheel skid-steer turn", "",
+              "Model `skid_steer` (`models/skid_steer.toml`): two axles, two wheels each, one shared torque per "
+              "side (split equally between its two wheels), normal loads shared by equal suspension stiffness. "
+              "With both axles' lateral slip held the platform cannot yaw, so unequal side torques drive it "
+              "straight until the friction demand reaches mu N; every turn is a skid.  Both runs: 1 s straight at "
+              "T = 8 N m per side, then a turning step.", ""]
+    for name, after, what in (("skid_steer_turn", (20.0, -16.0), "a gentle turn: the front axle skids "
+                               "sideways, the rear axle rolls and holds"),
+                              ("skid_steer_spin", (19.5, -17.5), "above the steady-spin torque: all four "
+                               "wheels skid and the robot spins up")):
+        res = skid.run(torques=Step(1.0, (8.0, 8.0), after), t_end=6.0)
+        lines += [f"*T_right = {after[0]:g}, T_left = {after[1]:g} N m from 1 s: {what}.*", "", *_describe(res), ""]
+        show(res, name, f"skid_steer: 8 N m per side, then T_right = {after[0]:g}, T_left = {after[1]:g} N m")
     files["reproduction.md"] = ("\n".join(lines) + "\n").encode()
     from .owned import write_owned
     write_owned(out_dir, files, REPORT_RECORD, "wmrgen reproduce", force=force)
