@@ -19,7 +19,7 @@ import pytest
 from wmrgen.errors import FallbackWarning, InputError, SwitchLimitWarning, TippingWarning
 from wmrgen.sim import Options, Simulator
 from wmrgen.sim.core import APPROXIMATE, STATUS_MASK, load_stepper
-from wmrgen.torques import Constant, Expression, Sinusoid, Step
+from wmrgen.torques import Constant, Expression, Ramp, Sinusoid, Step
 
 pytestmark = pytest.mark.compiler
 
@@ -37,6 +37,7 @@ class Scenario:
     model: str = "paper"
     unchecked: bool = False  # parameters beyond the model's own checks (to drive a robot into tipping)
     step_tol: float = 0.01  # switch-time agreement of the fixed-step stepper [s]
+    state_tol: float = 0.0  # final-pose agreement of the stepper [m, rad] (0: the default per precision)
 
 
 def _grazing_amplitude() -> float:
@@ -64,6 +65,15 @@ CORPUS = [
     Scenario("torque_steps", Step(1.0, (0.0, 0.0), (8.0, -8.0)), 3.0, {"mu": 0.3}),
     Scenario("tipping", Constant(-8.0, 8.0), 5.0, {"mu": 1.0, "h": 0.35}, unchecked=True),
     Scenario("unequal_wheels", Constant(3.0, 5.0), 5.0, {"mu": 0.25}, model="unequal_wheels"),
+    # four wheels, two axles, one torque per side: a turn that skids the front axle, and
+    # four wheels breaking away together on the spot (tests/test_skid_steer.py: by hand)
+    # (the front axle skids at a few cm/s for 2 s: the Coulomb direction w/|w| turns on a time
+    # scale of |w| / (mu g), so the 1 ms stepper's pose drifts by up to 1 cm from the adaptive one)
+    Scenario("skid_steer_turn", Step(1.0, (8.0, 8.0), (20.0, -16.0)), 3.0, model="skid_steer", state_tol=0.02),
+    # (likewise the first tenths of a second of the spin, whose slip speeds start from the seed: the
+    # stepper's yaw after 0.67 s of spinning is within 2 % of the adaptive one)
+    Scenario("skid_steer_breakaway", Ramp(0.0, 2.5, (0.0, 0.0), (25.0, -25.0)), 2.5, model="skid_steer",
+             state_tol=0.02),
 ]
 IDS = [s.name for s in CORPUS]
 
@@ -178,7 +188,7 @@ def test_fixed_step_stepper_agrees(sc, precision):
     assert s.status == ref.status
     if ref.switches:
         assert np.max(np.abs(times(s.switches) - times(ref.switches))) < sc.step_tol
-    tol = 2e-3 if precision == "double" else 5e-3
+    tol = sc.state_tol or (2e-3 if precision == "double" else 5e-3)
     if ref.status == "completed":
         assert np.allclose(s.x[:3], ref.x[-1, :3], rtol=tol, atol=tol)
 
@@ -192,7 +202,7 @@ def test_the_corpus_covers_every_mode_and_kind_of_switch():
         for s in r.switches:
             reasons.add(next(c.role for c in simulator(sc.model, "c").spec.mode(s.from_mode).crossings
                              if c.label == s.reason))
-    assert seen_modes == {"noslip", "slip", "slip_r", "slip_l"}
+    assert seen_modes == {"noslip", "slip", "slip_r", "slip_l", "slip_fr_fl"}  # (the last: the skid-steer's)
     assert reasons == {"stick_margin", "slip_speed"}
     assert statuses == {"completed", "tipped"}
 

@@ -119,18 +119,23 @@ class TorqueLaw:
         not of that form (then only the CasADi routes can evaluate it)."""
         return None
 
-    def function(self) -> ca.Function:
-        """u(t, x) as a CasADi Function (built once)."""
-        if getattr(self, "_function", None) is None:
-            t, x = ca.SX.sym("t"), ca.SX.sym("x", 13)
+    def function(self, nx: int = 13) -> ca.Function:
+        """u(t, x) as a CasADi Function for states of nx entries (the paper model's 13 by
+        default; built once per size)."""
+        cache = getattr(self, "_functions", None)
+        if cache is None:
+            cache = {}
             # (object.__setattr__: the dataclass laws are frozen; this is only a cache)
-            object.__setattr__(self, "_function",
-                               ca.Function("torque", [t, x], [self.expression(t, x)], ["t", "x"], ["u"]))
-        return self._function
+            object.__setattr__(self, "_functions", cache)
+        if nx not in cache:
+            t, x = ca.SX.sym("t"), ca.SX.sym("x", nx)
+            cache[nx] = ca.Function("torque", [t, x], [self.expression(t, x)], ["t", "x"], ["u"])
+        return cache[nx]
 
     def __call__(self, t: float, x) -> np.ndarray:
         """Numeric torques at time t and state x; raises on non-finite values."""
-        u = np.array(self.function()(t, np.asarray(x, dtype=float))).ravel()
+        x = np.asarray(x, dtype=float)
+        u = np.array(self.function(x.size)(t, x)).ravel()
         if not np.all(np.isfinite(u)):
             raise InputError(f"the torque law ({self.description}) returned non-finite torques {u.tolist()} "
                              f"at t = {t:.9g} s")

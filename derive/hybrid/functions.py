@@ -29,7 +29,10 @@ out):
    slip speed of a wheel that slid before is exempt: it is passing through zero;
 5. among the candidates that pass, the one holding the most rows; among equals the one
    with the largest smallest crossing value (dimensionless, so margins and speeds are
-   never compared in their units).  None passing: mode -1 (no consistent mode).
+   never compared in their units), values within tie counting as equal (the earlier mode
+   in the order wins: mirror-image modes of a symmetric robot, e.g. a skid-steer's front
+   or rear axle sliding first, are chosen alike on every route).  None passing: mode -1
+   (no consistent mode).
 
 select is a CasADi MX function that calls the other generated functions; the C backend
 emits it as straight-line C calling the generated C of the same functions.
@@ -183,8 +186,10 @@ def select_function(d: Derivation, hs: HybridSpec, fns: dict[str, ca.Function]) 
     mode, sel_best, tgt_best = ca.MX(-1), ca.MX(ca.DM.zeros(nr)), ca.MX(ca.DM.zeros(nr))
     for k in hs.order:
         m, sel_v, tgt_v, ok, score = candidates[k]
+        # (a score within tie of the best is a tie, kept by the earlier mode: a symmetric
+        # robot's mirror-image modes are then chosen alike on every route and in either precision)
         take = ca.logic_and(ok, ca.logic_or(ca.logic_not(found),
-                                            ca.logic_and(best_rank == m.rank, score > best_score)))
+                                            ca.logic_and(best_rank == m.rank, score > best_score + tie)))
         mode = ca.if_else(take, float(m.index), mode)
         sel_best = ca.if_else(take, sel_v, sel_best)
         tgt_best = ca.if_else(take, tgt_v, tgt_best)

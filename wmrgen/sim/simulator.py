@@ -188,7 +188,7 @@ class Simulator:
         stepper.v_stick = self.h[self.spec.threshold_names.index("v_stick")]
         prof = law.profile()
         jumps = sorted({j for w in prof for j in w.jumps()}) if prof is not None else []
-        ufun = law.function()
+        ufun = law.function(len(self.model.state_labels))
 
         def u(t: float, x: np.ndarray) -> np.ndarray:
             return np.array(ufun(t, x)).ravel()
@@ -347,7 +347,7 @@ def _torques_at(law: TorqueLaw, t: np.ndarray, X: np.ndarray) -> np.ndarray:
     prof = law.profile()
     if prof is not None:
         return np.stack([w.at(t) for w in prof], axis=1)
-    f = law.function().map(len(t))
+    f = law.function(X.shape[1]).map(len(t))
     return np.array(f(t.reshape(1, -1), X.T)).T
 
 

@@ -1157,7 +1157,7 @@ int wmrgen_skid_steer_first_crossing(const double c[10], const double armed[10],
 
 /* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent
  * inputs: x[20], u[2], p[11], h[6], f_prev[8], prev_mode[1]; outputs: mode[1], x_new[20], score[1] (matrices dense, row-major).
- * Work arrays: none; 3679 double temporaries on the stack, 2959 operations.  Returns 0. */
+ * Work arrays: none; 3694 double temporaries on the stack, 2974 operations.  Returns 0. */
 int wmrgen_skid_steer_select(const double x[20], const double u[2], const double p[11], const double h[6], const double f_prev[8], const double prev_mode[1], double mode[1], double x_new[20], double score[1]);
 
 #ifdef __cplusplus

@@ -1157,7 +1157,7 @@ int wmrgen_skid_steer_first_crossing_f(const float c[10], const float armed[10],
 
 /* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent
  * inputs: x[20], u[2], p[11], h[6], f_prev[8], prev_mode[1]; outputs: mode[1], x_new[20], score[1] (matrices dense, row-major).
- * Work arrays: none; 3679 float temporaries on the stack, 2959 operations.  Returns 0. */
+ * Work arrays: none; 3694 float temporaries on the stack, 2974 operations.  Returns 0. */
 int wmrgen_skid_steer_select_f(const float x[20], const float u[2], const float p[11], const float h[6], const float f_prev[8], const float prev_mode[1], float mode[1], float x_new[20], float score[1]);
 
 #ifdef __cplusplus
