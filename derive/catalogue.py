@@ -81,6 +81,10 @@ def catalogue(d: Derivation) -> list[Entry]:
         out.append(Entry("friction_order", d.programs["parameter_check"], ("friction_order",),
                          "mu_s - mu_k per wheel with two Coulomb coefficients, each >= 0 when it holds "
                          "(contacts/conditions.py)", frozenset({CASADI})))
+    if "magic_shape" in d.programs["parameter_check"].outputs:
+        out.append(Entry("magic_shape", d.programs["parameter_check"], ("magic_shape",),
+                         "the magic-formula law's shape conditions per wheel: C - 1, 2 - C, 1 - E, B, B_lat, v_low "
+                         "(1 - E >= 0, the others > 0 when they hold; contacts/conditions.py)", frozenset({CASADI})))
     for key, prog in d.descriptors.items():
         out.append(Entry(f"{key}_descriptor", prog, tuple(prog.outputs), prog.doc, frozenset({CASADI})))
     return out

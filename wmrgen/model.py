@@ -245,6 +245,14 @@ class Model:
                 if not value >= 0:
                     raise InputError(f"the parameters fail the model's condition {label!r} (mu_s - mu_k = "
                                      f"{value:.3g} < 0): the kinetic friction coefficient exceeds the static one")
+        if "magic_shape" in self.manifest["functions"]:  # a magic-formula tyre law (derive/friction/magic.py)
+            shape = np.array(self.function("magic_shape")(p)).ravel()
+            for label, value in zip(self.labels("magic_shape", "magic_shape"), shape):
+                holds = value >= 0 if label.startswith("E_at_most_1") else value > 0
+                if not holds:
+                    raise InputError(f"the parameters fail the model's condition {label!r} (value {value:.3g}): "
+                                     f"the magic-formula tyre law needs 1 < C < 2 (a peak, no force reversal), "
+                                     f"E <= 1, B > 0, B_lat > 0 and v_low > 0")
         if len(self._passed_checks) >= 256:
             self._passed_checks.clear()
         self._passed_checks.add(key)

@@ -2,7 +2,8 @@
 
 A model file that parses can still describe a robot the planar model cannot hold:
 two axles at one x, coincident contact points, a kinetic friction coefficient above the
-static one, a gearbox efficiency above 1, no driven wheel, normal loads that
+static one, a magic-formula tyre without a peak or whose force reverses (C outside (1, 2),
+E > 1, B, B_lat or v_low not positive), a gearbox efficiency above 1, no driven wheel, normal loads that
 the balance equations cannot determine, or a robot that tips over standing still
 (on a slope, at some heading).  Each is refused with the file, the table and the
 field.  ``static_loads`` is also the closed form the tests compare the derivation
@@ -21,6 +22,29 @@ from .errors import ModelFileError
 
 if TYPE_CHECKING:  # pragma: no cover
     from .model_file import ModelSpec
+
+
+def magic_shape_faults(friction, p: dict[str, float]) -> list[tuple[str, str, str]]:
+    """The violated conditions of a magic-formula law at parameters p, as (field, value, need).
+
+    |F| = mu N sin(C atan(phi(lam))), phi = lam - E (lam - atan lam): with E <= 1 phi is
+    increasing and >= 0, so C atan(phi) runs over [0, C pi/2); it passes pi/2 (a peak
+    mu N) only if C > 1, and stays below pi (no reversal of the force, F . w <= 0) only
+    if C < 2."""
+    out = []
+    val = {key: friction.shape(key).value(p) for key in ("B", "B_lat", "C", "E", "v_low")}
+    for key in ("B", "B_lat", "v_low"):
+        if not val[key] > 0:
+            out.append((key, f"{key} = {val[key]:g}", f"{key} > 0"))
+    if not 1.0 < val["C"] < 2.0:
+        why = "no peak" if val["C"] <= 1.0 else "the force reverses at large slip"
+        out.append(("C", f"C = {val['C']:g} ({why})", "1 < C < 2"))
+    if not val["E"] <= 1.0:
+        out.append(("E", f"E = {val['E']:g} (phi turns back and the force reverses at large slip)", "E <= 1"))
+    mu = friction.mu.value(p)
+    if not mu >= 0:
+        out.append(("mu", f"mu = {mu:g}", "mu >= 0"))
+    return out
 
 
 def contacts(spec: ModelSpec, p: dict[str, float]) -> list[tuple[str, str, float, float]]:
@@ -98,6 +122,10 @@ def check_physics(spec: ModelSpec) -> None:
             raise ModelFileError(path, f"wheels[{w.name}].friction.mu_k",
                                  f"the kinetic coefficient ({w.friction.mu_k.value(p):g}) exceeds the static one "
                                  f"mu_s ({w.friction.mu.value(p):g}): need mu_k <= mu_s")
+    for w in spec.wheels:  # the magic formula (derive/friction/magic.py): a peak, and no force reversal
+        if w.friction.law == "magic":
+            for key, bad, need in magic_shape_faults(w.friction, p):
+                raise ModelFileError(path, f"wheels[{w.name}].friction.{key}", f"{bad}: need {need}")
     for m in spec.motors:  # a gearbox passes at most the motor's torque times the ratio
         if m.efficiency.value(p) > 1.0:
             raise ModelFileError(path, f"motors[{m.name}].efficiency",

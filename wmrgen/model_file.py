@@ -217,7 +217,14 @@ SCHEMA: tuple[TableSpec, ...] = (
                   "exceeds mu_s N; a sliding wheel sticks again only if rolling needs at most mu_s N) and a kinetic "
                   "one mu_k <= mu_s (a sliding contact feels mu_k N; default mu_s); or { law = \"smooth\", "
                   "mu = ..., eps = ... }: regularized Coulomb F = -mu N w / sqrt(|w|^2 + eps^2) with eps > 0 a "
-                  "speed [m/s] -- no stick phase, a single-mode model for optimal control (every wheel or none)"),
+                  "speed [m/s] -- no stick phase, a single-mode model for optimal control (every wheel or none); "
+                  "or { law = \"magic\", mu = ..., B = ..., C = ..., E = ..., v_low = ... } with an optional "
+                  "B_lat (default B): a Pacejka-style magic-formula tyre, combined slip s = (B kappa, B_lat tan "
+                  "alpha), lam = |s|, |F| = mu N sin(C atan(lam - E (lam - atan lam))) along s (peak mu N); the "
+                  "practical slips kappa = -w_lon / V_ref, tan alpha = -w_lat / V_ref with the reference speed "
+                  "V_ref = sqrt(V_x^2 + v_low^2) (V_x the wheel centre's forward speed; below about v_low [m/s] "
+                  "the law is a linear damper, so the robot at rest is well defined); needs B > 0, B_lat > 0, "
+                  "1 < C < 2, E <= 1, v_low > 0 -- like the smooth law a single-mode model (every wheel or none)"),
     ), "the wheels: each rolls or slides on the ground (Coulomb friction), driven or passive"),
     TableSpec("castors", True, (
         FieldSpec("name", "name", default=REQUIRED, meaning="an identifier"),
@@ -259,7 +266,20 @@ SCHEMA: tuple[TableSpec, ...] = (
 TABLES = {t.name: t for t in SCHEMA}
 PARAMETER_KEYS = ("value", "unit", "meaning", "source", "rule")
 RULES = ("positive", "nonnegative", "finite")
-FRICTION_LAWS = ("coulomb", "smooth")
+FRICTION_LAWS = ("coulomb", "smooth", "magic")
+SINGLE_MODE_LAWS = ("smooth", "magic")  # no stick phase: every wheel always slides, one contact mode
+# the magic law's shape fields (law = "magic"; derive/friction/magic.py); their strict bounds
+# (1 < C < 2, E <= 1) are checked in model_checks.py and at run time (magic_shape)
+MAGIC_FIELDS = {
+    "B": FieldSpec("B", "quantity", "1", "positive", meaning="stiffness factor of the magic-formula law "
+                                                             "(longitudinal)"),
+    "B_lat": FieldSpec("B_lat", "quantity", "1", "positive", meaning="lateral stiffness factor of the "
+                                                                     "magic-formula law"),
+    "C": FieldSpec("C", "quantity", "1", "positive", meaning="shape factor of the magic-formula law (1 < C < 2)"),
+    "E": FieldSpec("E", "quantity", "1", "finite", meaning="curvature factor of the magic-formula law (E <= 1)"),
+    "v_low": FieldSpec("v_low", "quantity", "m/s", "positive", meaning="low-speed reference speed of the "
+                                                                       "magic-formula law"),
+}
 NAME = re.compile(r"[a-z][a-z0-9_]*\Z")
 _STRICT = {"finite": 0, "nonnegative": 1, "positive": 2}
 
@@ -313,10 +333,20 @@ class Friction:
     mu: Quantity
     mu_k: Quantity | None = None
     eps: Quantity | None = None  # law "smooth": the regularization speed
+    magic: tuple[tuple[str, Quantity], ...] = ()  # law "magic": (B, B_lat, C, E, v_low) by name
+
+    def shape(self, key: str) -> Quantity:
+        """A magic-law field (B, B_lat, C, E, v_low; derive/friction/magic.py)."""
+        return dict(self.magic)[key]
 
     @property
     def smooth(self) -> bool:
         return self.law == "smooth"
+
+    @property
+    def single_mode(self) -> bool:
+        """A law without a stick phase (smooth, magic): the wheel always slides, no slip-speed guard."""
+        return self.law in SINGLE_MODE_LAWS
 
     @property
     def kinetic(self) -> Quantity:
@@ -451,6 +481,11 @@ class ModelSpec:
     def smooth(self) -> bool:
         """Every wheel has the smooth (regularized) law: a single contact mode, slip."""
         return all(w.friction.smooth for w in self.wheels)
+
+    @property
+    def single_mode(self) -> bool:
+        """Every wheel has a law without a stick phase (smooth or magic): one contact mode, slip."""
+        return all(w.friction.single_mode for w in self.wheels)
 
     def motor(self, wheel: str) -> Motor | None:
         return next((m for m in self.motors if m.wheel == wheel), None)
@@ -689,13 +724,17 @@ class _Reader:
             return (comps[0], comps[1], comps[2] if len(comps) == 3 else None)
         if f.kind == "friction":
             if isinstance(raw, dict):
-                unknown = sorted(set(raw) - {"law", "mu", "mu_s", "mu_k", "eps"})
-                if unknown:
-                    raise self.fail(f"{where}.{unknown[0]}", "unknown field (expected law, mu or mu_s and mu_k, "
-                                                             "eps)")
                 law = raw.get("law", "coulomb")
                 if law not in FRICTION_LAWS:
                     raise self.fail(f"{where}.law", f"must be one of {list(FRICTION_LAWS)}, got {law!r}")
+                if law == "magic":
+                    return self.magic_friction(raw, where, owner, f)
+                unknown = sorted(set(raw) - {"law", "mu", "mu_s", "mu_k", "eps"})
+                if unknown:
+                    key = unknown[0]
+                    hint = " (B, B_lat, C, E and v_low belong to the magic law)" if key in MAGIC_FIELDS else ""
+                    raise self.fail(f"{where}.{key}", f"unknown field (expected law, mu or mu_s and mu_k, "
+                                                      f"eps){hint}")
                 if law == "smooth":
                     for key in ("mu_s", "mu_k"):
                         if key in raw:
@@ -722,6 +761,26 @@ class _Reader:
                 return Friction(law, mu_s, mu_k)
             return Friction("coulomb", self.quantity(raw, where, owner, "mu", f))
         raise AssertionError(f.kind)  # pragma: no cover
+
+    def magic_friction(self, raw: dict, where: str, owner: str, f: FieldSpec) -> Friction:
+        """{ law = "magic", mu, B, C, E, v_low[, B_lat] }: the magic-formula tyre law."""
+        for key in ("mu_s", "mu_k", "eps"):
+            if key in raw:
+                raise self.fail(f"{where}.{key}", "the magic law has one coefficient mu (its peak mu N) and no "
+                                                  "eps (its low-speed reference is v_low)")
+        unknown = sorted(set(raw) - {"law", "mu", *MAGIC_FIELDS})
+        if unknown:
+            raise self.fail(f"{where}.{unknown[0]}", "unknown field (law = \"magic\" takes mu, B, B_lat, C, E, "
+                                                     "v_low)")
+        for key in ("mu", "B", "C", "E", "v_low"):
+            if key not in raw:
+                raise self.fail(f"{where}.{key}", "missing field (law = \"magic\" needs mu, B, C, E and v_low; "
+                                                  "B_lat is optional)")
+        mu = self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f)
+        shape = {key: self.quantity(raw[key], f"{where}.{key}", owner, key, spec)
+                 for key, spec in MAGIC_FIELDS.items() if key in raw}
+        shape.setdefault("B_lat", shape["B"])
+        return Friction("magic", mu, magic=tuple((key, shape[key]) for key in MAGIC_FIELDS))
 
 
 def load_model(path: str | Path) -> ModelSpec:
@@ -839,11 +898,14 @@ def _build(path: Path, data: dict) -> ModelSpec:
         if w["axle"] not in axle_names:
             raise ModelFileError(path, f"{w['_where']}.axle", f"unknown axle {w['axle']!r} (axles: "
                                                               f"{', '.join(axle_names)})")
-    laws = [w["friction"].smooth for w in wheels]
-    if any(laws) and not all(laws):
-        odd = next(w for w in wheels if w["friction"].smooth != laws[0])
+    laws = [w["friction"].law for w in wheels]
+    single = [w["friction"].single_mode for w in wheels]
+    if any(single) and len(set(laws)) > 1:
+        odd = next(w for w in wheels if w["friction"].law != laws[0])
+        first = next(law for law in laws if law in SINGLE_MODE_LAWS)
         raise ModelFileError(path, f"{odd['_where']}.friction.law",
-                             "the smooth law gives a single-mode model: every wheel needs it (or none)")
+                             f"the {first} law gives a single-mode model: every wheel needs it (or none; the laws "
+                             f"cannot be mixed across wheels), got {laws[0]!r} and {odd['friction'].law!r}")
     for a in axles:
         if not any(w["axle"] == a["name"] for w in wheels):
             raise ModelFileError(path, f"{a['_where']}", "no wheel turns on this axle")
@@ -894,7 +956,8 @@ _KIND_TEXT = {
     "bool": "true / false",
     "choice": "one of",
     "friction": "number, parameter name or expression; or { law = \"coulomb\", mu = ... }; or "
-                "{ law = \"coulomb\", mu_s = ..., mu_k = ... }; or { law = \"smooth\", mu = ..., eps = ... }",
+                "{ law = \"coulomb\", mu_s = ..., mu_k = ... }; or { law = \"smooth\", mu = ..., eps = ... }; or "
+                "{ law = \"magic\", mu = ..., B = ..., C = ..., E = ..., v_low = ... } (optional B_lat)",
 }
 
 
