@@ -95,6 +95,8 @@ class Converter:
             return ca.sin(self(e.args[0]))
         if isinstance(e, sp.cos):
             return ca.cos(self(e.args[0]))
+        if isinstance(e, sp.atan):
+            return ca.atan(self(e.args[0]))
         if isinstance(e, sp.Abs):
             return ca.fabs(self(e.args[0]))
         if isinstance(e, (sp.sign, Sign)):

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..friction.coulomb import Sliding, sliding_contact
+from ..friction.magic import magic_contact
 from ..mechanics import Mechanics
 from ..program import IsZero, Program, solve_small
 from .modes import Mode
@@ -122,6 +123,11 @@ def contact_model(prog: Program, mech: Mechanics, mode: Mode, traction: str) -> 
         if fr.smooth and traction == "coulomb":  # the model file's regularized law, eps a parameter
             sliding[name] = sliding_contact(prog, name, mu[name], w[row_index[f"lon_{name}"]], lat, "smooth",
                                             eps=S.expr(fr.eps))
+        elif fr.law == "magic" and traction == "coulomb":  # the model file's magic-formula tyre (friction/magic.py)
+            wheel = next(wh for wh in spec.wheels if wh.name == name)
+            shape = {key: S.expr(q) for key, q in fr.magic}
+            sliding[name] = magic_contact(prog, name, mu[name], shape, S.expr(wheel.radius) * S.theta(name)[1],
+                                          w[row_index[f"lon_{name}"]], lat)
         else:
             sliding[name] = sliding_contact(prog, name, mu[name], w[row_index[f"lon_{name}"]], lat, traction)
     castors = {}
@@ -355,9 +361,9 @@ def guard_values(mech, mode, F_lo, limit, demand, caps, Lam, row_index, N, limit
                                 a.name, sum(limit[n] for n in rolling)))
     if not mode.sliding:
         guards.append(Guard("margin_vehicle", limit_veh - demand_veh, "report", "", limit_veh))
-    smooth = {wh.name for wh in spec.wheels if wh.friction.smooth}
+    smooth = {wh.name for wh in spec.wheels if wh.friction.single_mode}
     for name in mode.sliding:
-        if name in smooth:  # a regularized contact never sticks: no switching on its slip speed
+        if name in smooth:  # a regularized (or magic-formula) contact never sticks: no switching on its slip speed
             continue
         guards.append(Guard(f"speed_{name}", cm.sliding[name].speed, "slip_speed", name, sp.Integer(1)))
     for j in mech.loads.contacts:

@@ -64,11 +64,15 @@ def mode_name(spec: ModelSpec, sliding: tuple[str, ...]) -> str:
 def contact_modes(spec: ModelSpec) -> list[Mode]:
     """Every mode, in the order: slip, noslip, then the mixed modes by the number of
     sliding wheels and the wheel order (the paper's robot: slip, noslip, slip_r, slip_l).
-    With the smooth law at every wheel: slip only."""
+    With the smooth (or magic) law at every wheel: slip only."""
     names = [w.name for w in spec.wheels]
     if spec.smooth:  # the regularized law never sticks: one mode, every wheel sliding
         return [Mode("slip", (), tuple(names), (), "every wheel slides with the regularized Coulomb law "
                                                   "-mu N w / sqrt(|w|^2 + eps^2) (a single-mode model)")]
+    if spec.single_mode:  # the magic-formula law has no stick phase either (friction/magic.py)
+        return [Mode("slip", (), tuple(names), (), "every wheel slips with the magic-formula tyre law "
+                                                  "mu N sin(C atan(lam - E (lam - atan lam))) (a single-mode "
+                                                  "model)")]
     subsets = [tuple(names)] + [()] + [c for k in range(1, len(names)) for c in combinations(names, k)]
     out = []
     for sliding in subsets:

@@ -101,9 +101,9 @@ def select_function(d: Derivation, hs: HybridSpec, fns: dict[str, ca.Function]) 
     reset = fns["velocity_reset"]
     # The forces the wheels had before the switch; at the start, those rolling would need.
     x_all = reset(x, ca.DM.ones(nr), ca.DM.zeros(nr), p)[0]
-    # (a model without a rolling mode -- the smooth law -- seeds nothing: no forces needed)
+    # (a model without a rolling mode -- the smooth or magic law -- seeds nothing: no forces needed)
     start_forces = fns["noslip_crossing"](x_all, u, p, h)[1] if "noslip_crossing" in fns else ca.MX(2 * nw, 1)
-    smooth = {w.name for w in spec.wheels if w.friction.smooth}
+    smooth = {w.name for w in spec.wheels if w.friction.single_mode}
     started = prev >= 0
     F = ca.if_else(started, f_prev, start_forces)
     # whether each wheel rolled in the previous mode (at the start: all count as rolling)
@@ -128,7 +128,7 @@ def select_function(d: Derivation, hs: HybridSpec, fns: dict[str, ca.Function]) 
         sel = [ca.MX(1.0) if k in m.held else ca.MX(0.0) for k in range(nr)]
         tgt = [ca.MX(0.0) for _ in range(nr)]
         for w, a, lateral in m.sliding:  # 2: the seeds
-            if w in smooth:  # a regularized contact needs no direction at zero slip
+            if w in smooth:  # a regularized (or magic-formula) contact needs no direction at zero slip
                 continue
             kl, ka, kw = row[f"lon_{w}"], row[f"lat_{a}"], wheel_index[w]
             F_lo = F[2 * kw]

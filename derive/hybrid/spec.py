@@ -110,7 +110,7 @@ class HybridSpec:
 def hybrid_spec(d: Derivation) -> HybridSpec:
     spec = d.spec
     axle_of = {w.name: w.axle for w in spec.wheels}
-    smooth = {w.name for w in spec.wheels if w.friction.smooth}
+    smooth = {w.name for w in spec.wheels if w.friction.single_mode}
     modes = []
     for k, m in enumerate(d.modes):
         guards = d.programs[m.name].meta["guards"]
@@ -118,7 +118,7 @@ def hybrid_spec(d: Derivation) -> HybridSpec:
         cross = [Crossing(g["label"], g["role"], g["contact"], i) for i, g in enumerate(guards)
                  if g["role"] in ("stick_margin", "slip_speed")]
         cross += [Crossing(g["label"], g["role"], g["contact"], i) for i, g in enumerate(guards) if g["role"] == "load"]
-        # (a wheel with the smooth law is not a Coulomb sliding contact: no seed, no stick test)
+        # (a wheel with the smooth or magic law is not a Coulomb sliding contact: no seed, no stick test)
         sliding = tuple((w, axle_of[w], m.slides_laterally(axle_of[w])) for w in m.sliding if w not in smooth)
         modes.append(HybridMode(m.name, k, tuple(sorted(held_rows(spec, m))), sliding, tuple(cross)))
     order = tuple(sorted(range(len(modes)), key=lambda k: -modes[k].rank))
