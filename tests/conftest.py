@@ -87,13 +87,16 @@ def rng():
 
 def random_parameters(spec, rng, spread=0.3):
     """Defaults perturbed by +-spread (relative), keeping signs; friction coefficients in
-    [0.1, 1.2]."""
+    [0.1, 1.2]; a magic-formula shape factor C in [1.1, 1.9] (the law needs 1 < C < 2)."""
     friction = {w.friction.mu.parameter for w in spec.wheels}
+    shape_c = {w.friction.shape("C").parameter for w in spec.wheels if w.friction.law == "magic"}
     out = {}
     for p in spec.parameters:
         v = p.value * (1 + spread * rng.uniform(-1, 1))
         if p.symbol in friction:
             v = rng.uniform(0.1, 1.2)
+        if p.symbol in shape_c:
+            v = rng.uniform(1.1, 1.9)
         out[p.symbol] = v
     return out
 

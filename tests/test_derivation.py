@@ -64,6 +64,20 @@ def evaluate(d, mode, x, u, pvec, eps=None):
     return {o: np.array(v, dtype=float).ravel() for o, v in zip(outs, values)}
 
 
+def magic_force(peak, shape, roll, w_lon, w_lat):
+    """The magic-formula ground force (F_lon, F_lat) of a contact with velocity (w_lon, w_lat)
+    and rolling speed roll = r thetadot (models/magic.toml): s = (B kappa, B_lat tan alpha),
+    kappa = -w_lon / V_ref, tan alpha = -w_lat / V_ref, V_ref = sqrt((w_lon + roll)^2 + v_low^2),
+    |F| = peak sin(C atan(lam - E (lam - atan lam))) along s, lam = |s|."""
+    v_ref = np.hypot(w_lon + roll, shape["v_low"])
+    s = np.array([-shape["B"] * w_lon, -shape["B_lat"] * w_lat]) / v_ref
+    lam = np.linalg.norm(s)
+    if lam == 0:
+        return np.zeros(2)
+    C, E = shape["C"], shape["E"]
+    return peak * np.sin(C * np.arctan(lam - E * (lam - np.arctan(lam)))) * s / lam
+
+
 def mode_of(d, name):
     return next(m for m in d.modes if m.name == name)
 
@@ -140,6 +154,10 @@ def test_sliding_contacts_obey_coulomb(model, mode, rng):
             if wheel.friction.smooth:  # the model file's regularized law
                 norm = np.sqrt(norm ** 2 + wheel.friction.eps.value(pv) ** 2)
             expected = -mu * N[k] * wi / norm
+            if wheel.friction.law == "magic":  # the magic formula, written out in magic_force
+                shape = {key: wheel.friction.shape(key).value(pv) for key in ("B", "B_lat", "C", "E", "v_low")}
+                roll = wheel.radius.value(pv) * x[spec.state_labels.index(f"thetadot_{wheel.name}")]
+                expected = magic_force(mu * N[k], shape, roll, *wi)
             assert np.allclose(F, expected, rtol=1e-10, atol=1e-10), f"{mode} {wheel.name}: {F} vs {expected}"
         assert out["power"][1] <= 1e-9 * (1 + abs(out["power"][0]))  # friction never does positive work
 
@@ -228,6 +246,25 @@ def test_lagrangian_has_no_rho_zeta(paper):
 def test_smooth_traction_tends_to_coulomb(model, rng):
     """The smooth variant converges to the Coulomb law as eps -> 0 (away from zero slip)."""
     d = derivation(model)
+    if d.spec.single_mode and not d.spec.smooth:
+        # the magic law's model: slip is the magic formula, slip_smooth the regularized Coulomb
+        # variant; its traction tends to the Coulomb law -mu N w / |w| as eps -> 0
+        for _ in range(5):
+            x, u, p = sample(d, rng, "slip")
+            pv = dict(zip(d.spec.symbols, p))
+            errs = []
+            for eps in (1e-2, 1e-4, 1e-6):
+                out = evaluate(d, "slip_smooth", x, u, p, eps)
+                sv, N, tr = out["slip_velocity"], out["normal_load"], out["traction"]
+                err = 0.0
+                for k, wheel in enumerate(d.spec.wheels):
+                    w = np.array([-sv[k], sv[len(d.spec.wheels)]])  # (w_lon, w_lat): one axle
+                    coulomb = -wheel.friction.mu.value(pv) * N[k] * w / np.linalg.norm(w)
+                    err = max(err, np.abs(tr[2 * k:2 * k + 2] - coulomb).max())
+                errs.append(err)
+            assert errs[2] < errs[1] < errs[0]
+            assert errs[2] < 1e-6 * (1 + np.abs(tr).max())
+        return
     if d.spec.smooth:
         # the model file's law is the smooth one already: slip_smooth at eps = its eps is slip
         for _ in range(5):

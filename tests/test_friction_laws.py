@@ -326,7 +326,7 @@ def test_smooth_law_tends_to_the_hybrid_model():
     (('{ law = "smooth", mu = "mu", eps = "eps_v" }', '{ law = "smooth", mu_s = "mu", eps = "eps_v" }'),
      "wheels[r].friction.mu_s", "one coefficient"),
     (('{ law = "smooth", mu = "mu", eps = "eps_v" }', '"mu"'), "wheels[l].friction.law", "every wheel"),
-    (('{ law = "smooth", mu = "mu", eps = "eps_v" }', '{ law = "magic", mu = "mu" }'), "wheels[r].friction.law",
+    (('{ law = "smooth", mu = "mu", eps = "eps_v" }', '{ law = "viscous", mu = "mu" }'), "wheels[r].friction.law",
      "must be one of"),
 ])
 def test_bad_smooth_friction(tmp_path, edit, field, words):
