@@ -107,6 +107,44 @@ def test_taylor_form_of_g():
     assert sp.simplify(g_series(lam ** 2, c, e) - series) == 0
 
 
+def test_law_module_in_one_dimension_and_in_each_backend(tmp_path):
+    """derive/friction/magic.py on its own: a contact sliding longitudinally only (w_lat None)
+    feels the 1-D magic formula; the same steps evaluate alike in numpy (lambdify) and CasADi,
+    at zero slip (the Taylor branch) and beyond; and B_lat defaults to B in the model file."""
+    import casadi as ca
+
+    from derive.backends.casadi_program import program_function
+    from derive.friction.magic import magic_contact
+    from derive.program import Program, lambdify_program
+    from wmrgen.model_file import load_model
+
+    names = ("mu", "B", "C", "E", "v_low", "roll", "w_lon", "w_lat")
+    syms = sp.symbols(names, real=True)
+    val = dict(zip(names, syms))
+    prog = Program("law", "", {"a": list(syms)})
+    shape = {"B": val["B"], "B_lat": 0.5 * val["B"], "C": val["C"], "E": val["E"], "v_low": val["v_low"]}
+    one = magic_contact(prog, "one", val["mu"], shape, val["roll"], val["w_lon"], None)
+    two = magic_contact(prog, "two", val["mu"], shape, val["roll"], val["w_lon"], val["w_lat"])
+    assert one.dir_lat == 0
+    prog.output("dirs", [one.dir_lon, two.dir_lon, two.dir_lat])
+    numpy_fn = lambdify_program(prog, ["dirs"])
+    casadi_fn = program_function(prog, "law", ["dirs"])
+    for w_lon, w_lat, roll in [(0.0, 0.0, 0.0), (-1e-9, 0.0, 1.0), (-0.02, 0.01, 1.0), (-0.5, -0.3, 0.2),
+                               (3.0, 1.0, -2.0)]:
+        args = [MU, B, C, E, V_LOW, roll, w_lon, w_lat]
+        got = np.ravel(numpy_fn(*args)[0])
+        got_ca = np.ravel(np.array(casadi_fn(ca.DM(args))))
+        assert np.all(np.isfinite(got)) and got == pytest.approx(got_ca, rel=1e-13, abs=1e-15)
+        f1 = hand_force(1.0, w_lon, 0.0, roll, B_lat=0.5 * B)  # F = -N dir, here N = 1
+        f2 = hand_force(1.0, w_lon, w_lat, roll, B_lat=0.5 * B)
+        assert -got == pytest.approx([f1[0], *f2], rel=1e-12, abs=1e-15)
+    # without B_lat in the file the lateral factor is B
+    text = TEXT.replace('B = "B_t", B_lat = "B_lat", ', 'B = "B_t", ')
+    text = "\n".join(line for line in text.splitlines() if not line.startswith("B_lat "))
+    spec = load_model(_write(tmp_path, text))
+    assert all(w.friction.shape("B_lat") == w.friction.shape("B") for w in spec.wheels)
+
+
 # ---- 2. the peak ------------------------------------------------------------------------------
 @pytest.mark.parametrize("E_t", [None, 0.0])
 def test_peak_of_the_longitudinal_force(model, E_t):
