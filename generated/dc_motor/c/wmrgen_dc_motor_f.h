@@ -353,7 +353,7 @@ int wmrgen_dc_motor_first_crossing_f(const float c[6], const float armed[6], con
 
 /* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent
  * inputs: x[13], u[2], p[20], h[6], f_prev[4], prev_mode[1]; outputs: mode[1], x_new[13], score[1] (matrices dense, row-major).
- * Work arrays: none; 547 float temporaries on the stack, 413 operations.  Returns 0. */
+ * Work arrays: none; 550 float temporaries on the stack, 416 operations.  Returns 0. */
 int wmrgen_dc_motor_select_f(const float x[13], const float u[2], const float p[20], const float h[6], const float f_prev[4], const float prev_mode[1], float mode[1], float x_new[13], float score[1]);
 
 #ifdef __cplusplus

@@ -81,7 +81,7 @@ typedef enum {
 /* Indices of the thresholds in cfg.h (values: wmrgen_magic_config_default). */
 #define WMRGEN_MAGIC_H_V_STICK 0 /* v_stick [m/s]: slip speed below which a sliding wheel is tested for rolling */
 #define WMRGEN_MAGIC_H_V_SEED 1 /* v_seed [m/s]: seed slip of a wheel that starts to slide: the Coulomb direction there */
-#define WMRGEN_MAGIC_H_HOLD 2 /* hold [1]: a row a mode holds may slip by at most hold * v_seed when it is entered */
+#define WMRGEN_MAGIC_H_HOLD 2 /* hold [1]: a row a mode holds may slip by at most hold * v_seed when it is entered (hold * v_stick if the row was free in the previous mode: a sliding contact rolls again only when its own slip has vanished) */
 #define WMRGEN_MAGIC_H_SEED_BELOW 3 /* seed_below [1]: a wheel that slides in the new mode is seeded if its slip speed is below seed_below * v_seed */
 #define WMRGEN_MAGIC_H_TIE 4 /* tie [1]: a mode is entered only with every crossing value at least tie: a guard nearer zero would end it at once (two wheels at their limits together both slide) */
 #define WMRGEN_MAGIC_H_FLOOR 5 /* floor [1]: friction limits are measured against mu N + floor M g (zero friction stays finite) */
