@@ -72,6 +72,8 @@ CORPUS = [
     Scenario("skid_steer_turn", Step(1.0, (8.0, 8.0), (20.0, -16.0)), 3.0, model="skid_steer", state_tol=0.02),
     # (likewise the first tenths of a second of the spin, whose slip speeds start from the seed: the
     # stepper's yaw after 0.67 s of spinning is within 2 % of the adaptive one)
+    # the magic-formula tyres: one mode, no switches; the stepper in float follows the smooth law
+    Scenario("magic_case_III", Constant(3.0, 5.0), 5.0, model="magic"),
     Scenario("skid_steer_breakaway", Ramp(0.0, 2.5, (0.0, 0.0), (25.0, -25.0)), 2.5, model="skid_steer",
              state_tol=0.02),
 ]

@@ -19,8 +19,15 @@ def held_rows(m, mode):
     return len(m.manifest["modes"][mode]["held_rows"])
 
 
-@pytest.mark.parametrize("model_name", ["paper", "unequal_wheels"])
-@pytest.mark.parametrize("mode, traction", VARIANTS)
+# every variant of the paper's two models; the main modes of the friction-law, drive and
+# layout models (static/kinetic Coulomb, regularized, magic formula, DC motors, skid-steer)
+EXPORTS = [(m, mode, traction) for m in ("paper", "unequal_wheels") for mode, traction in VARIANTS] + [
+    ("coulomb_static", "slip", "coulomb"), ("coulomb_static", "noslip", "coulomb"), ("smooth", "slip", "coulomb"),
+    ("magic", "slip", "coulomb"), ("dc_motor", "noslip", "coulomb"), ("dc_motor", "slip", "coulomb"),
+    ("skid_steer", "noslip", "coulomb"), ("skid_steer", "slip", "coulomb"), ("skid_steer", "slip_fr_fl", "coulomb")]
+
+
+@pytest.mark.parametrize("model_name, mode, traction", EXPORTS)
 def test_export_fields_are_consistent(model_name, mode, traction):
     m = wmrgen.Model(model_name)
     om = export_model(m, mode=mode, traction=traction, eps=0.02)

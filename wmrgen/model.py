@@ -21,7 +21,7 @@ from .errors import GeneratedMismatch, InputError
 from .locate import generated_dir, models_dir
 from .validate import finite_outputs, scalar, vector
 
-MODES = ("slip", "noslip", "slip_r", "slip_l")
+MODES = ("slip", "noslip", "slip_r", "slip_l")  # the paper model's modes (a model lists its own: Model.modes)
 TRACTIONS = ("coulomb", "smooth")
 
 

@@ -594,6 +594,8 @@ def _friction_structure(f: Friction) -> dict:
         out["mu_k"] = f.mu_k.text
     if f.eps is not None:
         out["eps"] = f.eps.text
+    for key, q in f.magic:  # the magic formula's factors (B, B_lat, C, E, v_low) are structure too
+        out[key] = q.text
     return out
 
 

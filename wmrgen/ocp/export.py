@@ -56,7 +56,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
-from ..model import MODES, TRACTIONS, Model
+from ..model import TRACTIONS, Model
 from ..validate import scalar
 
 # AcadosModel attributes this export fills (acados_template/acados_model.py)
@@ -243,7 +243,7 @@ def export_model(model: str | Model = "paper", mode: str = "noslip", traction: s
     z - Lambda(x, u, p)] (index 1).  The derivation's own descriptor form, in which z
     enter the Euler-Lagrange rows, is ``dae_residual_expr`` (same z)."""
     m = model if isinstance(model, Model) else Model(model)
-    if mode not in MODES or mode not in m.modes:
+    if mode not in m.modes:  # (the model's own modes: any wheel list)
         raise InputError(f"unknown mode {mode!r}; modes: {', '.join(m.modes)}")
     if traction not in TRACTIONS:
         raise InputError(f"unknown traction {traction!r}; choose from {', '.join(TRACTIONS)}")
