@@ -188,8 +188,8 @@ def _passive_left(text):
     (lambda t: t.replace('resistance = "R_a"', 'resistance = -0.5', 1), "motors[motor_r].resistance", "> 0"),
     (lambda t: t.replace('wheel = "l"', 'wheel = "r"'), "motors[motor_l].wheel", "has a motor already"),
     (lambda t: t.replace('wheel = "l"', 'wheel = "front"'), "motors[motor_l].wheel", "unknown wheel"),
-    (lambda t: t.replace('rotor_inertia = "J_r"\n', 'rotor_inertia = "J_r"\ninductance = 0.001\n', 1),
-     "motors[motor_r].inductance", "not implemented"),
+    (lambda t: t.replace('rotor_inertia = "J_r"\n', 'rotor_inertia = "J_r"\ninductance = -0.001\n', 1),
+     "motors[motor_r].inductance", "> 0"),
 ])
 def test_bad_motors(tmp_path, edit, field, words):
     text = edit(TEXT)
@@ -219,3 +219,107 @@ def test_cli_refuses_a_motor_on_a_passive_wheel(tmp_path):
     assert len(lines) == 1 and "motors[motor_l].wheel" in lines[0] and "Traceback" not in proc.stderr
     assert not out.exists()
 
+
+
+# ---- the winding inductance: the current as a state ----------------------------------
+# The model file with L = 2 mH on both motors (L / R = 4 ms), derived here into a folder of
+# the test's own: L di/dt = V - R i - k_e n thetadot, T_wheel = eta n k_t i.
+L_H = 0.002
+
+
+def inductive_text(L: float = L_H) -> str:
+    t = TEXT.replace('name = "dc_motor"', 'name = "dc_motor_l"', 1)
+    t = t.replace("J_r   = {", f'L_a   = {{ value = {L!r}, unit = "H", meaning = "winding inductance", '
+                              f'source = "NOT IN PAPER: chosen" }}\nJ_r   = {{', 1)
+    return t.replace('rotor_inertia = "J_r"\n', 'rotor_inertia = "J_r"\ninductance = "L_a"\n')
+
+
+@pytest.fixture(scope="module")
+def inductive(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("inductive")
+    path = folder / "dc_motor_l.toml"
+    path.write_text(inductive_text())
+    proc = subprocess.run([sys.executable, "-m", "wmrgen.cli", "derive", "--model", str(path), "--out",
+                           str(folder / "out")], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return wmrgen.Simulator(str(folder / "out" / "dc_motor_l"), wmrgen.Options(dt_output=1e-3))
+
+
+def test_inductance_makes_the_current_a_state(inductive):
+    m = inductive.model
+    assert m.state_labels[-2:] == ("i_motor_r", "i_motor_l") and m.input_labels == ("V_r", "V_l")
+    assert "L_a" in m.parameter_names
+
+
+def test_inductive_straight_line_closed_form(inductive):
+    """No castor resistance (c_rr = 0), equal voltages V from rest: the robot rolls straight
+    and (v, i) obey the linear system
+        M_e dv/dt = 2 eta n k_t i / r,   M_e = M + 2 (I_w + n^2 J_r) / r^2,
+        L di/dt = V - R i - k_e n v / r,
+    solved here by the matrix exponential."""
+    from scipy.linalg import expm
+    h = hand()
+    V = 3.0
+    tight = wmrgen.Simulator(inductive.model, wmrgen.Options(dt_output=1e-3, rtol=1e-11, atol=1e-12))
+    res = tight.run(torques=Constant(V, V), t_end=0.2, c_rr=0.0)
+    assert set(res.mode) == {"noslip"}
+    labels = list(inductive.model.state_labels)
+    Me = h["M"] + 2 * (h["I_w"] + h["n"] ** 2 * h["J_r"]) / h["r"] ** 2
+    A = np.array([[0.0, 2 * h["eta"] * h["n"] * h["kt"] / (h["r"] * Me), 0.0],
+                  [-h["ke"] * h["n"] / (h["r"] * L_H), -h["R"] / L_H, V / L_H],
+                  [0.0, 0.0, 0.0]])  # (v, i, 1): the constant input as a third state
+    for k in range(0, len(res.t), 20):
+        v, i, _ = expm(A * res.t[k]) @ np.array([0.0, 0.0, 1.0])
+        assert res.x[k, labels.index("xdot_c")] == pytest.approx(v, rel=1e-7, abs=1e-10)
+        assert res.x[k, labels.index("i_motor_r")] == pytest.approx(i, rel=1e-7, abs=1e-10)
+        assert res.x[k, labels.index("i_motor_l")] == pytest.approx(i, rel=1e-7, abs=1e-10)
+    # the current does not jump to V / R: after 1 ms it is V / R (1 - exp(-t R / L)), the RL
+    # circuit's rise (the back-EMF is still negligible), 22 % of V / R
+    k = int(np.searchsorted(res.t, 1e-3))
+    rise = V / h["R"] * (1 - np.exp(-res.t[k] * h["R"] / L_H))
+    assert res.x[k, labels.index("i_motor_r")] == pytest.approx(rise, rel=0.01)
+
+
+def test_inductive_power_balance(inductive):
+    """V i = R i^2 + d(L i^2 / 2)/dt + k_e n thetadot i: over a run that slides, turns and
+    regenerates, electrical energy in = copper + magnetic + gearbox + the wheels' work,
+    and the wheels' work = d(KE) - the ground's work - the resets' energy."""
+    h = hand()
+    m = inductive.model
+    law = TimeSeries([0, 0.05, 3, 3.5, 6], [[0, 0], [12.0, 9.6], [12.0, 9.6], [0, 0], [0, 0]])
+    res = inductive.run(torques=law, t_end=6.0, mu=0.4)
+    assert res.status == "completed" and res.slipped
+    labels = list(m.state_labels)
+    th = res.x[:, [labels.index("thetadot_r"), labels.index("thetadot_l")]]
+    i = res.x[:, [labels.index("i_motor_r"), labels.index("i_motor_l")]]
+    V = np.asarray(res.data["u"])
+    t = res.t
+
+    def integral(y):
+        return np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t))])
+    E_el = integral((V * i).sum(axis=1))
+    E_cu = integral((h["R"] * i ** 2).sum(axis=1))
+    E_gear = integral(((1 - h["eta"]) * h["n"] * h["kt"] * i * th).sum(axis=1))
+    E_mag = 0.5 * L_H * (i ** 2).sum(axis=1)
+    W = np.asarray(res.data["work"])
+    p = m.parameters(mu=0.4)
+    KE = np.array([float(m.function("energy")(x, p)) for x in res.x])
+    jumps = np.zeros(len(t))
+    for s in res.switches:
+        jumps[t > s.time] += s.energy_jump
+    scale = np.abs(E_el).max()
+    assert np.abs(E_el - E_cu - E_mag - E_gear - W[:, 0]).max() < 1e-4 * scale
+    balance = E_el - (E_cu + E_mag + E_gear + (KE - KE[0]) - W[:, 1] - jumps)
+    assert np.abs(balance).max() < 1e-4 * scale, (np.abs(balance).max(), scale)
+    assert np.abs(i[np.searchsorted(t, 0.5)]).max() > 1.0  # (the motors carry current)
+
+
+def test_small_inductance_tends_to_the_quasi_static_motor(inductive):
+    """As L -> 0 the inductive model approaches models/dc_motor.toml (i = (V - k_e n thetadot) / R):
+    the pose error after a voltage step falls about in proportion to L."""
+    ref = wmrgen.Simulator(MODEL).run(torques=Constant(6.0, 4.0), t_end=2.0)
+    errs = []
+    for L in (2e-3, 2e-4, 2e-5):
+        res = inductive.run(torques=Constant(6.0, 4.0), t_end=2.0, L_a=L)
+        errs.append(np.abs(res.x[-1, :3] - ref.x[-1, :3]).max())
+    assert errs[0] > 5 * errs[1] > 25 * errs[2], errs

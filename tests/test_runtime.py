@@ -74,18 +74,19 @@ BLOCKED_IMPORT = textwrap.dedent("""
     for name in wmrgen.available_models():
         m = wmrgen.Model(name)
         p = m.parameters()
+        nx, nu = len(m.state_labels), len(m.input_labels)
         for mode in m.modes:
-            for x in (rng.normal(size=13), np.zeros(13)):
-                u = rng.normal(size=2)
+            for x in (rng.normal(size=nx), np.zeros(nx)):
+                u = rng.normal(size=nu)
                 xdot = m.rhs(mode, x, u, p)
                 out = m.outputs(mode, x, u, p)
                 A, B, P = m.linearize(mode, x, u, p)
-                assert xdot.shape == (13,) and np.all(np.isfinite(xdot)), (name, mode)
-                assert A.shape == (13, 13) and B.shape == (13, 2) and P.shape == (13, len(p)), (name, mode)
+                assert xdot.shape == (nx,) and np.all(np.isfinite(xdot)), (name, mode)
+                assert A.shape == (nx, nx) and B.shape == (nx, nu) and P.shape == (nx, len(p)), (name, mode)
                 assert all(np.all(np.isfinite(v)) for v in (A, B, P, *out.values())), (name, mode)
-        m.energy(np.ones(13)); m.kinematics(np.ones(13)); m.slip_velocities(np.ones((3, 13)))
+        m.energy(np.ones(nx)); m.kinematics(np.ones(nx)); m.slip_velocities(np.ones((3, nx)))
         om = wmrgen.ocp.export_model(m, mode="slip", traction="smooth")
-        assert om.f_expl_expr.shape == (13, 1)
+        assert om.f_expl_expr.shape == (nx, 1)
     bad = sorted(k for k in sys.modules if k.split(".")[0] in ("sympy", "derive", "mpmath"))
     assert not bad, bad
     print("ok", len(wmrgen.available_models()))

@@ -247,9 +247,9 @@ SCHEMA: tuple[TableSpec, ...] = (
         FieldSpec("back_emf_constant", "quantity", "V s/rad", "positive", REQUIRED,
                   "k_e: back-EMF per rotor speed (equal to k_t in SI units for an ideal machine)"),
         FieldSpec("resistance", "quantity", "Ohm", "positive", REQUIRED, "R: winding resistance"),
-        FieldSpec("inductance", "quantity", "H", "nonnegative", 0.0,
-                  "L: winding inductance; only 0 so far (the quasi-static current i = (V - k_e n thetadot) / R; "
-                  "a current state for L > 0 is not implemented and is refused)"),
+        FieldSpec("inductance", "quantity", "H", "positive", None,
+                  "L: winding inductance; absent (or 0): the quasi-static current i = (V - k_e n thetadot) / R; "
+                  "given (> 0): the current i_<motor> is a state, L di/dt = V - R i - k_e n thetadot"),
         FieldSpec("gear_ratio", "quantity", "1", "positive", REQUIRED,
                   "n: rotor speed / wheel speed (relative to the platform)"),
         FieldSpec("efficiency", "quantity", "1", "positive", 1.0,
@@ -392,6 +392,7 @@ class Motor:
     gear_ratio: Quantity
     efficiency: Quantity
     rotor_inertia: Quantity
+    inductance: Quantity | None = None  # None: the quasi-static current; else the current is a state
 
 
 @dataclass(frozen=True)
@@ -494,8 +495,19 @@ class ModelSpec:
         return ("xdot_c", "ydot_c", "phidot", *(f"thetadot_{w.name}" for w in self.wheels))
 
     @property
+    def inductive_motors(self) -> tuple[Motor, ...]:
+        """The motors whose current is a state (an inductance given)."""
+        return tuple(m for m in self.motors if m.inductance is not None)
+
+    @property
+    def currents(self) -> tuple[str, ...]:
+        return tuple(f"i_{m.name}" for m in self.inductive_motors)
+
+    @property
     def state_labels(self) -> tuple[str, ...]:
-        return self.coordinates + self.velocities
+        """x = (q, v, i): the coordinates, the velocities, then the currents of the motors with
+        an inductance."""
+        return self.coordinates + self.velocities + self.currents
 
     @property
     def smooth(self) -> bool:
@@ -578,7 +590,10 @@ class ModelSpec:
             out["motors"] = [{"name": m.name, "wheel": m.wheel, "torque_constant": q(m.torque_constant),
                               "back_emf_constant": q(m.back_emf_constant), "resistance": q(m.resistance),
                               "gear_ratio": q(m.gear_ratio), "efficiency": q(m.efficiency),
-                              "rotor_inertia": q(m.rotor_inertia)} for m in self.motors]
+                              "rotor_inertia": q(m.rotor_inertia),
+                              # (absent for the quasi-static current: dc_motor keeps its structure hash)
+                              **({"inductance": q(m.inductance)} if m.inductance is not None else {})}
+                             for m in self.motors]
         if self.drives:  # (absent without shared drives: the other models keep their structure hash)
             out["drives"] = [{"name": d.name, "wheels": list(d.wheels)} for d in self.drives]
         return out
@@ -902,15 +917,13 @@ def _build(path: Path, data: dict) -> ModelSpec:
             out.append(obj)
         return out
 
-    for k, raw in enumerate(data.get("motors", []) if isinstance(data.get("motors"), list) else []):
-        # the inductance: only 0 (a quasi-static current), taken out before it could become a parameter
+    for raw in data.get("motors", []) if isinstance(data.get("motors"), list) else []:
+        # an inductance of exactly 0 is the quasi-static current (no state): taken out before it
+        # could become a parameter; any other value makes the current a state (L > 0)
         if isinstance(raw, dict) and "inductance" in raw:
-            nm = raw.get("name", k)
-            ind = raw.pop("inductance")
-            if isinstance(ind, bool) or ind not in (0, 0.0, "0", "0.0"):
-                raise ModelFileError(path, f"motors[{nm}].inductance",
-                                     f"only 0 is supported (the quasi-static current i = (V - k_e n thetadot) / R), "
-                                     f"got {ind!r}: a current state for L > 0 is not implemented")
+            ind = raw["inductance"]
+            if not isinstance(ind, bool) and ind in (0, 0.0, "0", "0.0"):
+                raw.pop("inductance")
     payloads = objects("payloads")
     axles = objects("axles")
     wheels = objects("wheels")
@@ -1010,7 +1023,8 @@ def _build(path: Path, data: dict) -> ModelSpec:
         assumptions=Assumptions(assumptions["castors_unloaded"], assumptions["pitch_ignored"], lumped,
                                 assumptions["no_wheel_gyroscopics"], assumptions["indeterminate_loads"]),
         motors=tuple(Motor(mo["name"], mo["wheel"], mo["torque_constant"], mo["back_emf_constant"],
-                           mo["resistance"], mo["gear_ratio"], mo["efficiency"], mo["rotor_inertia"])
+                           mo["resistance"], mo["gear_ratio"], mo["efficiency"], mo["rotor_inertia"],
+                           mo["inductance"])
                      for mo in motors),
         drives=tuple(Drive(dr["name"], dr["wheels"]) for dr in drives),
     )

@@ -27,7 +27,7 @@ def _with_traction(prog: Program, slip_prog: Program) -> dict:
 def derived_descriptor_program(mech: Mechanics, slip_prog: Program, mode: str) -> Program:
     S = mech.S
     prog = Program(f"{mode}_descriptor", f"derived {mode} descriptor matrices (paper's layout)",
-                   {"x": list(S.q) + list(S.v), "p": list(S.params)})
+                   {"x": S.x, "p": list(S.params)})
     rates = _rates(mech)
     if mode == "slip":
         M, C = descriptor_matrices(mech)
@@ -48,7 +48,7 @@ def paper_descriptor_program(mech: Mechanics, paper: Paper, mode: str) -> Progra
     S = mech.S
     pe, L = paper.eq, paper.lumped
     prog = Program(f"paper_{mode}_descriptor", f"the paper's printed {mode} matrices, verbatim",
-                   {"x": list(S.q) + list(S.v), "p": list(S.params)})
+                   {"x": S.x, "p": list(S.params)})
     rates = _rates(mech)
     if mode == "slip":
         M, C, B, F = pe["18.M"], pe["18.C"], pe["18.B"], pe["18.F"]

@@ -38,7 +38,7 @@ TRACTIONS = ("coulomb", "smooth")
 
 def mode_inputs(mech: Mechanics, traction: str) -> dict:
     S = mech.S
-    inputs = {"x": list(S.q) + list(S.v), "u": list(S.inputs), "p": list(S.params)}
+    inputs = {"x": S.x, "u": list(S.inputs), "p": list(S.params)}
     if traction == "smooth":
         inputs["eps"] = [sp.Symbol("eps", positive=True)]
     return inputs
@@ -251,7 +251,8 @@ def mode_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> Prog
     v_dot = v_dot.xreplace({sp.cos(phi): cm.cphi, sp.sin(phi): cm.sphi})
     rate_keys = [f"rho_{w.name}" for w in spec.wheels] + [spec.lateral_label(a.name) for a in spec.axles]
     rates = [prog.let(k, bf.rates_nu[k].xreplace(cm.nu_val)) for k in rate_keys]
-    xdot = list(S.v) + rates + list(v_dot)
+    # the currents of motors with an inductance: L di/dt = V - R i - k_e n thetadot
+    xdot = list(S.v) + rates + list(v_dot) + [S.current_rate[i] for i in S.currents]
     prog.output("xdot", xdot, labels=[f"d({n})/dt" for n in spec.state_labels], doc="state derivative")
 
     # --- loads, ground forces, friction use, switching functions ---------------------------
@@ -382,10 +383,10 @@ def implicit_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> 
     from the balance with the accelerations vdot of xdot."""
     S, bf = mech.S, mech.bf
     spec = S.spec
-    nq, nv = len(S.q), S.n_v
+    nq, nv, ni = len(S.q), S.n_v, len(S.currents)
     name = (mode.name if traction == "coulomb" else f"{mode.name}_{traction}") + "_implicit"
     inputs = mode_inputs(mech, traction)
-    xdot = [sp.Symbol(f"xdot_{k}", real=True) for k in range(nq + nv)]
+    xdot = [sp.Symbol(f"xdot_{k}", real=True) for k in range(nq + nv + ni)]
     prog0 = Program(name, "", inputs)
     cm0 = contact_model(prog0, mech, mode, traction)  # (only to know the held rows)
     z = [sp.Symbol(f"z_{k}", real=True) for k in range(len(cm0.held))]
@@ -443,9 +444,11 @@ def implicit_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> 
     A = contact.jacobian(S.v)
     Adot_v = contact.jacobian(S.q) * sp.Matrix(S.qd)
     cons = [sp.expand((A[k, :] * accel)[0] + Adot_v[k]) for k in cm.held]
-    residual = kin + list(dyn) + cons
+    electric = [xdot[nq + nv + k] - S.current_rate[i] for k, i in enumerate(S.currents)]
+    residual = kin + list(dyn) + cons + electric
     labels = [f"kinematics {n}" for n in spec.coordinates]
     labels += [f"Euler-Lagrange {n}" for n in spec.coordinates[:nv]]
     labels += [f"constraint {bf.rows[k].name}" for k in cm.held]
+    labels += [f"winding {n}" for n in spec.currents]
     prog.output("residual", residual, labels, "implicit residual, zero on solutions")
     return prog

@@ -12,7 +12,7 @@ from .modes import wheel_rows
 
 def energy_program(mech: Mechanics) -> Program:
     S = mech.S
-    prog = Program("energy", "kinetic energy of the whole robot", {"x": list(S.q) + list(S.v), "p": list(S.params)})
+    prog = Program("energy", "kinetic energy of the whole robot", {"x": S.x, "p": list(S.params)})
     prog.output("kinetic_energy", [mech.T], ["T"], "kinetic energy [J]")
     return prog
 
@@ -22,7 +22,7 @@ def potential_energy_program(mech: Mechanics) -> Program:
     one height); kinetic + potential energy changes by the work of the torques and the
     ground forces only."""
     S = mech.S
-    prog = Program("potential_energy", "potential energy of gravity", {"x": list(S.q) + list(S.v), "p": list(S.params)})
+    prog = Program("potential_energy", "potential energy of gravity", {"x": S.x, "p": list(S.params)})
     prog.output("potential_energy", [mech.V], ["V"], "potential energy [J] (its changes matter, not its zero)")
     return prog
 
@@ -37,7 +37,7 @@ def kinematics_program(mech: Mechanics) -> Program:
     S, bf = mech.S, mech.bf
     nv, nr = S.n_v, _wheel_row_count(mech)
     prog = Program("kinematics", "mass matrix M(q) and contact Jacobian A(q) over v",
-                   {"x": list(S.q) + list(S.v), "p": list(S.params)})
+                   {"x": S.x, "p": list(S.params)})
     A = (bf.Ab[:nr, :] * bf.T.T).applyfunc(simplify_trig)
     prog.output("mass_matrix", mech.M8[:nv, :nv], [f"M[{i},{j}]" for i in range(nv) for j in range(nv)],
                 f"M(q) over v, {nv}x{nv}")
@@ -66,7 +66,7 @@ def velocity_reset_program(mech: Mechanics) -> Program:
     st = [sp.Symbol(f"slip_target_{k}", real=True) for k in range(nr)]
     wt = [-st[k] if kinds[k] == "lon" else st[k] for k in range(nr)]
     prog = Program("velocity_reset", "mass-metric velocity reset of selected contact rows",
-                   {"x": list(S.q) + list(S.v), "select": sel, "slip_target": st, "p": list(S.params)})
+                   {"x": S.x, "select": sel, "slip_target": st, "p": list(S.params)})
     cphi, sphi = prog.let("cphi", sp.cos(S.phi)), prog.let("sphi", sp.sin(S.phi))
     v = S.v
     nu = [prog.let("v_lon", cphi * v[0] + sphi * v[1]), prog.let("v_lat", -sphi * v[0] + cphi * v[1]), *v[2:]]
@@ -100,7 +100,8 @@ def velocity_reset_program(mech: Mechanics) -> Program:
     kappa = prog.let("kappa", sp.Piecewise((sp.sqrt(t_before / t_den), grows), (1, True)))
     nu_new = [prog.let(f"nu_new{k}", kappa * nu_proj[k]) for k in range(len(nu))]
     v_new = [cphi * nu_new[0] - sphi * nu_new[1], sphi * nu_new[0] + cphi * nu_new[1], *nu_new[2:]]
-    prog.output("x_new", list(S.q) + v_new, [f"{n}+" for n in S.spec.state_labels],
+    # (the configuration and an inductor's current are continuous through the reset)
+    prog.output("x_new", list(S.q) + v_new + list(S.currents), [f"{n}+" for n in S.spec.state_labels],
                 "state after the reset (configuration unchanged)")
     prog.output("impulse", list(lam), wheel_rows(S.spec), "contact impulses of the selected rows [N s]")
     return prog

@@ -67,6 +67,13 @@ class Symbols:
             u, shared = input_of[w.name]
             self.drive_torque[t] = self.motor_torque(w.name, u) if spec.motor(w.name) else \
                 (u if shared == 1 else u / shared)
+        # The currents of motors with an inductance are states: L di/dt = V - R i - k_e n thetadot.
+        self.currents = [sp.Symbol(n, real=True) for n in spec.currents]
+        self.current_rate = {}
+        for i, m in zip(self.currents, spec.inductive_motors):
+            V = input_of[m.wheel][0]
+            k_e, R, n, L = (self.expr(q) for q in (m.back_emf_constant, m.resistance, m.gear_ratio, m.inductance))
+            self.current_rate[i] = (V - R * i - k_e * n * self.theta(m.wheel)[1]) / L
         # Ground forces on the wheels in the body frame (longitudinal, lateral) and the
         # normal loads of every load-carrying contact; castor forces along body x, y.
         self.F_lo = {w.name: sp.Symbol(f"F_Lo{w.name.upper()}", real=True) for w in spec.wheels}
@@ -77,13 +84,21 @@ class Symbols:
                   for n in [w.name for w in spec.wheels] + [c.name for c in spec.loaded_castors]}
 
     def motor_torque(self, wheel: str, V: sp.Symbol) -> sp.Expr:
-        """The torque of a wheel's DC motor through its gearbox, with the quasi-static current
-        (inductance 0): i = (V - k_e n thetadot) / R, T = eta n k_t i.  thetadot is the wheel's
-        spin relative to the platform (the rotor turns at n thetadot in its stator)."""
+        """The torque of a wheel's DC motor through its gearbox, T = eta n k_t i: with an
+        inductance the current i is the state i_<motor>; without, it is quasi-static,
+        i = (V - k_e n thetadot) / R.  thetadot is the wheel's spin relative to the platform
+        (the rotor turns at n thetadot in its stator)."""
         m = self.spec.motor(wheel)
         k_t, k_e, R, n, eta = (self.expr(q) for q in (m.torque_constant, m.back_emf_constant, m.resistance,
                                                       m.gear_ratio, m.efficiency))
+        if m.inductance is not None:
+            return eta * n * k_t * sp.Symbol(f"i_{m.name}", real=True)
         return eta * n * k_t * (V - k_e * n * self.theta(wheel)[1]) / R
+
+    @property
+    def x(self) -> list[sp.Symbol]:
+        """The state (q, v, i): coordinates, velocities, motor currents (spec.state_labels)."""
+        return list(self.q) + list(self.v) + list(self.currents)
 
     # ---- lookups --------------------------------------------------------------------
     def p(self, name: str) -> sp.Symbol:
