@@ -323,3 +323,29 @@ def test_small_inductance_tends_to_the_quasi_static_motor(inductive):
         res = inductive.run(torques=Constant(6.0, 4.0), t_end=2.0, L_a=L)
         errs.append(np.abs(res.x[-1, :3] - ref.x[-1, :3]).max())
     assert errs[0] > 5 * errs[1] > 25 * errs[2], errs
+
+
+def test_inductive_export_forms_agree(inductive):
+    """The OCP export of the inductive model: the explicit form satisfies the derivation's
+    own descriptor residual (its winding rows di/dt - (V - R i - k_e n thetadot) / L included),
+    and a wrong current derivative does not."""
+    import casadi as ca
+
+    from wmrgen.ocp import export_model
+    m = inductive.model
+    rng = np.random.default_rng(3)
+    for mode in ("noslip", "slip"):
+        om = export_model(m, mode=mode)
+        f = om.f_expl()
+        dae = ca.Function("dae", [om.xdot, om.x, om.u, om.z, om.p], [om.dae_residual_expr])
+        outs = om.outputs()
+        for _ in range(5):
+            x, u = rng.normal(size=len(m.state_labels)), rng.normal(size=2) * 5
+            xdot = np.array(f(x, u, om.p_default)).ravel()
+            z = (np.array(outs.call({"x": x, "u": u, "p": om.p_default})["constraint_force"]).ravel()
+                 if om.z.shape[0] else np.zeros(0))
+            r = np.array(dae(xdot, x, u, z, om.p_default)).ravel()
+            assert np.abs(r).max() < 1e-9 * (1 + np.abs(xdot).max() + np.abs(z).max(initial=0)), (mode, r)
+            bad = xdot.copy()
+            bad[-1] += 1.0  # di_l/dt off by 1 A/s: the winding row di/dt - (V - R i - k_e n thetadot) / L sees it
+            assert np.abs(np.array(dae(bad, x, u, z, om.p_default)).ravel()[-1]) == pytest.approx(1.0, rel=1e-9)
