@@ -72,6 +72,12 @@ CORPUS = [
     Scenario("skid_steer_turn", Step(1.0, (8.0, 8.0), (20.0, -16.0)), 3.0, model="skid_steer", state_tol=0.02),
     # (likewise the first tenths of a second of the spin, whose slip speeds start from the seed: the
     # stepper's yaw after 0.67 s of spinning is within 2 % of the adaptive one)
+    # the friction laws and drives of issue 11 on every route and in both precisions: static and
+    # kinetic Coulomb (Case II slides from 4.40 s and sticks again), the regularized law (one mode),
+    # DC motors (voltage inputs: the left wheel faster)
+    Scenario("coulomb_static_case_II", Sinusoid(4.0), 8.0, model="coulomb_static"),
+    Scenario("smooth_case_III", Constant(3.0, 5.0), 5.0, model="smooth"),
+    Scenario("dc_motor_voltages", Constant(3.0, 4.5), 3.0, model="dc_motor"),
     # the magic-formula tyres: one mode, no switches; the stepper in float follows the smooth law
     Scenario("magic_case_III", Constant(3.0, 5.0), 5.0, model="magic"),
     Scenario("skid_steer_breakaway", Ramp(0.0, 2.5, (0.0, 0.0), (25.0, -25.0)), 2.5, model="skid_steer",

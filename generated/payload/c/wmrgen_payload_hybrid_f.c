@@ -350,6 +350,19 @@ static real stick_ahead(const wmrgen_payload_config_f *cfg, const wmrgen_payload
             if (g < f) {
                 f = g;
             }
+        } else if (ka >= 0 && a > v_stick) {
+            /* 2-D: the predicted slip s0 + g (sp - s0) can pass near zero and come out beyond
+             * v_stick (a slip whose lateral part is zero, reversing): the first g at which its
+             * speed is v_stick, where the closest approach lies inside the sub-step */
+            const real dl = sp[kl] - s0[kl], da = sp[ka] - s0[ka];
+            const real dd = dl * dl + da * da, sd = s0[kl] * dl + s0[ka] * da;
+            const real disc = sd * sd - dd * (a * a - v_stick * v_stick);
+            if (dd > 0.0F && sd < 0.0F && -sd < dd && disc > 0.0F) {
+                const real g = (-sd - sqrtf(disc)) / dd;
+                if (g >= 0.0F && g < f) {
+                    f = g;
+                }
+            }
         }
     }
     if (f < 1.0F) {
