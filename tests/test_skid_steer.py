@@ -231,3 +231,43 @@ def test_cli_refuses_a_side_without_a_driven_wheel(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "drives[right].wheels" in lines[0] and str(path) in lines[0]
     assert "Traceback" not in proc.stderr and not out.exists()
+
+
+# ---- a side driven by one voltage (a motor on each wheel, wired in parallel) ----------
+MOTOR_PARAMS = '''k_t   = { value = 0.05, unit = "N m/A", meaning = "torque constant", source = "chosen" }
+k_e   = { value = 0.05, unit = "V s/rad", meaning = "back-EMF constant", source = "chosen" }
+R_a   = { value = 0.5, unit = "Ohm", meaning = "winding resistance", source = "chosen" }
+n_g   = { value = 20.0, unit = "1", meaning = "gear ratio", source = "chosen" }
+'''
+
+
+def with_motors(wheels=("fr", "fl", "rr", "rl")) -> str:
+    text = TEXT.replace("[assumptions]", MOTOR_PARAMS + "\n[assumptions]", 1)
+    for w in wheels:
+        text += (f'\n[[motors]]\nname = "motor_{w}"\nwheel = "{w}"\ntorque_constant = "k_t"\n'
+                 f'back_emf_constant = "k_e"\nresistance = "R_a"\ngear_ratio = "n_g"\n')
+    return text
+
+
+def test_a_side_shares_one_voltage(tmp_path):
+    """With a motor on every wheel the sides' inputs are voltages V_right, V_left, and each
+    wheel's torque is its own motor's, eta n k_t (V_side - k_e n thetadot_wheel) / R (the
+    motors in parallel on one voltage; each sees its own wheel's back-EMF)."""
+    import sympy as sp
+
+    from derive.model.symbols import Symbols
+    path = tmp_path / "robot.toml"
+    path.write_text(with_motors())
+    spec = load_model(path)
+    assert spec.input_labels == ("V_right", "V_left") and spec.input_units == ("V", "V")
+    S = Symbols(spec)
+    k_t, k_e, R_a, n = (S.p(k) for k in ("k_t", "k_e", "R_a", "n_g"))
+    for w, side in (("fr", "V_right"), ("rr", "V_right"), ("fl", "V_left"), ("rl", "V_left")):
+        T = S.drive_torque[sp.Symbol(f"T_{w}", real=True)]
+        V, thd = sp.Symbol(side, real=True), S.theta(w)[1]
+        assert sp.simplify(T - n * k_t * (V - k_e * n * thd) / R_a) == 0, (w, T)
+
+
+def test_a_drive_mixing_motors_and_torques_is_refused(tmp_path):
+    _refused_in_one_line(tmp_path, with_motors(("fr", "fl", "rl")), "drives[right].wheels",
+                         "'fr' has a motor and 'rr' has none")
