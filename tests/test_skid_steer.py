@@ -45,11 +45,11 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.errors import ModelFileError
 from wmrgen.model_file import load_model
 from wmrgen.torques import Ramp
 
 from .conftest import ROOT
+from .test_friction_laws import _refused_in_one_line
 
 MODEL = "skid_steer"
 TEXT = (ROOT / "models" / f"{MODEL}.toml").read_text(encoding="utf-8")
@@ -186,16 +186,6 @@ def test_cli_runs_the_skid_steer(tmp_path):
 
 
 # ---- bad input: shared drives -------------------------------------------------------
-def _refused_in_one_line(tmp_path, text: str, field: str, words: str) -> None:
-    path = tmp_path / "robot.toml"
-    path.write_text(text)
-    with pytest.raises(ModelFileError) as info:
-        load_model(path)
-    msg = str(info.value)
-    assert msg.startswith(f"{path}: {field}: "), msg
-    assert words in msg and "\n" not in msg
-
-
 PASSIVE_REAR = TEXT.replace('name = "rr"\naxle = "rear"\ny = "-b"\nradius = "r"\nmass = "m_w"\nspin_inertia = "I_w"\n'
                             'yaw_inertia = "I_m"\nfriction = "mu"',
                             'name = "rr"\naxle = "rear"\ny = "-b"\nradius = "r"\nmass = "m_w"\nspin_inertia = "I_w"\n'
