@@ -45,6 +45,7 @@ import numpy as np
 import pytest
 
 import wmrgen
+from wmrgen.errors import FallbackWarning
 from wmrgen.model_file import load_model
 from wmrgen.torques import Ramp
 
@@ -261,3 +262,17 @@ def test_a_side_shares_one_voltage(tmp_path):
 def test_a_drive_mixing_motors_and_torques_is_refused(tmp_path):
     _refused_in_one_line(tmp_path, with_motors(("fr", "fl", "rl")), "drives[right].wheels",
                          "'fr' has a motor and 'rr' has none")
+
+
+def test_state_feedback_law_on_the_skid_steer(sim):
+    """A user torque law reading the skid-steer's rear wheel rates (states 18, 19: beyond the
+    paper model's 13) is traced on this model's state: equal feedback on both sides keeps it
+    straight, and the speed settles where the torque vanishes, thetadot = 20 rad/s."""
+    from wmrgen.torques import Expression
+    labels = sim.model.state_labels
+    kr, kl = labels.index("thetadot_rr"), labels.index("thetadot_rl")
+    law = Expression(lambda t, x: (10 - 0.5 * x[kr], 10 - 0.5 * x[kl]), "speed feedback")
+    with pytest.warns(FallbackWarning):  # (state feedback runs on CVODES)
+        res = sim.run(torques=law, t_end=30.0)
+    assert set(res.mode) == {"noslip"} and np.abs(res.x[:, 2]).max() < 1e-12
+    assert res.x[-1, kr] == pytest.approx(20.0, rel=1e-4)

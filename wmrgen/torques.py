@@ -106,6 +106,9 @@ def _pair(value, name: str) -> tuple[float, float]:
     return (v, v)
 
 
+TRACE_STATES = 64  # the state size a user law is first traced on (every shipped model's state is shorter)
+
+
 class TorqueLaw:
     """Base class: subclasses define expression(t, x) -> SX of shape (2, 1)."""
 
@@ -364,7 +367,9 @@ class Expression(TorqueLaw):
     def __init__(self, fn: Callable, description: str | None = None):
         self.fn = fn
         self.description = description or getattr(fn, "__name__", "user torque law")
-        self.function()  # trace now, so a bad law fails here and not mid-run
+        # trace now, so a bad law fails here and not mid-run; on a state longer than any model's
+        # (a run traces it again on its model's own state size)
+        self.function(TRACE_STATES)
 
     def expression(self, t, x):
         try:
