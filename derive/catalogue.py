@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from wmrgen.model_file import PARAMETER_CONDITIONS
+
 from .derivation import Derivation
 from .program import Program
 
@@ -77,14 +79,12 @@ def catalogue(d: Derivation) -> list[Entry]:
     out.append(Entry("parameter_check", d.programs["parameter_check"], ("margin",),
                      "conditions on the parameters, each > 0 when it holds (contacts/conditions.py)",
                      frozenset({CASADI})))
-    if "friction_order" in d.programs["parameter_check"].outputs:
-        out.append(Entry("friction_order", d.programs["parameter_check"], ("friction_order",),
-                         "mu_s - mu_k per wheel with two Coulomb coefficients, each >= 0 when it holds "
-                         "(contacts/conditions.py)", frozenset({CASADI})))
-    if "magic_shape" in d.programs["parameter_check"].outputs:
-        out.append(Entry("magic_shape", d.programs["parameter_check"], ("magic_shape",),
-                         "the magic-formula law's shape conditions per wheel: C - 1, 2 - C, 1 - E, B, B_lat, v_low "
-                         "(1 - E >= 0, the others > 0 when they hold; contacts/conditions.py)", frozenset({CASADI})))
+    for name, (strict, _) in PARAMETER_CONDITIONS.items():  # the other conditions a model has
+        if name != "margin" and name in d.programs["parameter_check"].outputs:
+            out.append(Entry(name, d.programs["parameter_check"], (name,),
+                             d.programs["parameter_check"].output_docs[name]
+                             + (" (each > 0 when it holds" if strict else " (each >= 0 when it holds")
+                             + "; contacts/conditions.py)", frozenset({CASADI})))
     for key, prog in d.descriptors.items():
         out.append(Entry(f"{key}_descriptor", prog, tuple(prog.outputs), prog.doc, frozenset({CASADI})))
     return out

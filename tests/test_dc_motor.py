@@ -130,7 +130,7 @@ def test_power_balance_along_a_run():
     V0 = 12.0
     law = TimeSeries([0, 0.05, 3, 3.5, 6], [[0, 0], [V0, 0.8 * V0], [V0, 0.8 * V0], [0, 0], [0, 0]])
     res = sim.run(torques=law, t_end=6.0, mu=0.4)
-    assert res.status == "completed" and res.slipped
+    assert res.status == "completed" and res.slipped()
     labels = list(m.state_labels)
     th = res.x[:, [labels.index("thetadot_r"), labels.index("thetadot_l")]]
     V = np.asarray(res.data["u"])
@@ -288,7 +288,7 @@ def test_inductive_power_balance(inductive):
     m = inductive.model
     law = TimeSeries([0, 0.05, 3, 3.5, 6], [[0, 0], [12.0, 9.6], [12.0, 9.6], [0, 0], [0, 0]])
     res = inductive.run(torques=law, t_end=6.0, mu=0.4)
-    assert res.status == "completed" and res.slipped
+    assert res.status == "completed" and res.slipped()
     labels = list(m.state_labels)
     th = res.x[:, [labels.index("thetadot_r"), labels.index("thetadot_l")]]
     i = res.x[:, [labels.index("i_motor_r"), labels.index("i_motor_l")]]
@@ -349,3 +349,34 @@ def test_inductive_export_forms_agree(inductive):
             bad = xdot.copy()
             bad[-1] += 1.0  # di_l/dt off by 1 A/s: the winding row di/dt - (V - R i - k_e n thetadot) / L sees it
             assert np.abs(np.array(dae(bad, x, u, z, om.p_default)).ravel()[-1]) == pytest.approx(1.0, rel=1e-9)
+
+
+@pytest.mark.parametrize("edit, field, words", [
+    # an inductance that is 0 by an expression or by a declared rule: the current would divide by 0
+    (lambda t: t.replace('inductance = "L_a"', 'inductance = "L_a * 0"', 1), "motors[motor_r].inductance", "> 0"),
+    (lambda t: t.replace(f'L_a   = {{ value = {L_H!r}, unit = "H"', 'L_a   = { value = 0.0, rule = "nonnegative", '
+                         'unit = "H"', 1), "motors[motor_r].inductance", "> 0"),
+    # a parameter named like a state
+    (lambda t: t.replace("L_a", "i_motor_r"), "parameters.i_motor_r", "taken by a state or an input"),
+])
+def test_bad_inductance(tmp_path, edit, field, words):
+    text = edit(inductive_text())
+    assert text != inductive_text()
+    path = _write(tmp_path, text)
+    with pytest.raises(ModelFileError) as info:
+        load_model(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: {field}: "), msg
+    assert words in msg and "\n" not in msg
+
+
+def test_runtime_inductance_must_stay_positive(inductive):
+    """L = 0 at run time is refused in one line: by the parameter's rule, and by the generated
+    condition winding_inductance (which also holds for an inductance written as an expression)."""
+    from wmrgen.errors import InputError
+    with pytest.raises(InputError, match=r"L_a .* must be > 0"):
+        inductive.run(torques=Constant(1.0, 1.0), t_end=0.1, L_a=0.0)
+    m = inductive.model
+    values = np.array(m.function("winding_inductance")(m.parameters())).ravel()
+    assert np.allclose(values, L_H) and m.labels("winding_inductance", "winding_inductance") == [
+        "inductance_positive_motor_r", "inductance_positive_motor_l"]

@@ -326,11 +326,12 @@ LAW = 'friction = { law = "magic", mu = "mu", B = "B_t", B_lat = "B_lat", C = "C
 
 
 @pytest.mark.parametrize("edit, field, words", [
-    (("C_t   = { value = 1.6,", "C_t   = { value = 1.0,"), "wheels[r].friction.C", "1 < C < 2"),
-    (("C_t   = { value = 1.6,", "C_t   = { value = 2.0,"), "wheels[r].friction.C", "1 < C < 2"),
+    (("C_t   = { value = 1.6,", "C_t   = { value = 1.0,"), "wheels[r].friction.C", "(no peak): need C > 1"),
+    (("C_t   = { value = 1.6,", "C_t   = { value = 2.0,"), "wheels[r].friction.C", "slip): need C < 2"),
     (("C_t   = { value = 1.6,", "C_t   = { value = -1.6,"), "parameters.C_t.value", "> 0"),
     (('C = "C_t"', "C = 2.5"), "wheels[r].friction.C", "reverses"),
-    (("E_t   = { value = 0.3,", "E_t   = { value = 1.2,"), "wheels[r].friction.E", "E <= 1"),
+    (("E_t   = { value = 0.3,", "E_t   = { value = 1.2,"), "wheels[r].friction.E", "E < 1"),
+    (("E_t   = { value = 0.3,", "E_t   = { value = 1.0,"), "wheels[r].friction.E", "misses its peak"),
     (("B_t   = { value = 15.0,", "B_t   = { value = 0.0,"), "parameters.B_t.value", "> 0"),
     (('B = "B_t"', 'B = "-B_t"'), "wheels[r].friction.B", "B > 0"),
     (("B_lat = { value = 10.0,", "B_lat = { value = -1.0,"), "parameters.B_lat.value", "> 0"),
@@ -371,11 +372,23 @@ def test_cli_refuses_a_bad_shape(tmp_path):
 
 def test_runtime_parameters_keep_the_shape(model):
     """The generated condition (magic_shape) refuses a shape given at run time."""
-    assert model.parameters(E_t=1.0, C_t=1.99) is not None  # E = 1 is allowed
-    for over, label in [({"C_t": 2.5}, "C_below_2_r"), ({"C_t": 1.0}, "C_above_1_r"), ({"E_t": 1.2}, "E_at_most_1_r")]:
+    assert model.parameters(E_t=0.99, C_t=1.99) is not None
+    for over, label in [({"C_t": 2.5}, "C_below_2_r"), ({"C_t": 1.0}, "C_above_1_r"), ({"E_t": 1.2}, "E_below_1_r"),
+                        ({"E_t": 1.0}, "E_below_1_r")]:
         with pytest.raises(InputError, match=label):
             model.parameters(**over)
     with pytest.raises(InputError, match="C_below_2"):
         wmrgen.Simulator(MODEL).run(torques=(1.0, 1.0), t_end=0.1, C_t=2.5)
     with pytest.raises(InputError, match="v_low"):
         model.parameters(v_low=0.0)
+
+
+def test_export_refuses_to_replace_the_tyre_law():
+    """export_model's traction='smooth' is regularized Coulomb: on the magic model it would
+    silently swap the tyre law, so it is refused in one line; the model's own law exports."""
+    from wmrgen.ocp import export_model
+    with pytest.raises(InputError, match="magic-formula tyres") as info:
+        export_model(MODEL, mode="slip", traction="smooth")
+    assert "\n" not in str(info.value)
+    om = export_model(MODEL, mode="slip")
+    assert om.f_expl_expr.shape == (len(wmrgen.Model(MODEL).state_labels), 1)

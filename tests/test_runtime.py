@@ -85,7 +85,9 @@ BLOCKED_IMPORT = textwrap.dedent("""
                 assert A.shape == (nx, nx) and B.shape == (nx, nu) and P.shape == (nx, len(p)), (name, mode)
                 assert all(np.all(np.isfinite(v)) for v in (A, B, P, *out.values())), (name, mode)
         m.energy(np.ones(nx)); m.kinematics(np.ones(nx)); m.slip_velocities(np.ones((3, nx)))
-        om = wmrgen.ocp.export_model(m, mode="slip", traction="smooth")
+        magic = any(isinstance(w["friction"], dict) and w["friction"].get("law") == "magic"
+                    for w in m.manifest["model"]["structure"]["wheels"])
+        om = wmrgen.ocp.export_model(m, mode="slip", traction="coulomb" if magic else "smooth")
         assert om.f_expl_expr.shape == (nx, 1)
     bad = sorted(k for k in sys.modules if k.split(".")[0] in ("sympy", "derive", "mpmath"))
     assert not bad, bad

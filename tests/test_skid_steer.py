@@ -45,7 +45,7 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.errors import FallbackWarning
+from wmrgen.errors import FallbackWarning, InputError
 from wmrgen.model_file import load_model
 from wmrgen.torques import Ramp
 
@@ -157,7 +157,8 @@ def test_steady_spin_is_exact_at_the_hand_torque(sim):
     assert set(res.mode) == {"slip"} and not res.switches
     # every velocity constant: to 1e-6 relative over 1 s (the yaw rate is a neutral direction
     # -- Coulomb friction does not depend on the speed -- so the integrator's errors drift it)
-    assert np.allclose(res.x[:, 7 + 8:], x0[7 + 8:], rtol=1e-6, atol=1e-9)
+    v0 = sim.model.state_labels.index("xdot_c")  # the velocities: xdot_c, ydot_c, phidot, thetadot_*
+    assert np.allclose(res.x[:, v0:], x0[v0:], rtol=1e-6, atol=1e-9)
     assert np.abs(res.x[:, :2]).max() < 1e-9
     for w in ("fr", "fl", "rr", "rl"):
         assert np.allclose(column(res, "normal_load", f"N_{w}"), W / 4, rtol=1e-9)
@@ -276,3 +277,13 @@ def test_state_feedback_law_on_the_skid_steer(sim):
         res = sim.run(torques=law, t_end=30.0)
     assert set(res.mode) == {"noslip"} and np.abs(res.x[:, 2]).max() < 1e-12
     assert res.x[-1, kr] == pytest.approx(20.0, rel=1e-4)
+
+
+def test_a_model_whose_inputs_are_not_a_pair_is_refused():
+    """The torque laws give (right, left) pairs: a model with another number of inputs (four
+    wheels without [[drives]]) is refused in one line instead of running two wheels unpowered."""
+    model = wmrgen.Model(MODEL)
+    model.input_labels = ("T_fr", "T_fl", "T_rr", "T_rl")  # (as a file without [[drives]] would give)
+    with pytest.raises(InputError, match="has 4 inputs") as info:
+        wmrgen.Simulator(model)
+    assert "[[drives]]" in str(info.value) and "\n" not in str(info.value)

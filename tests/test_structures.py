@@ -245,4 +245,4 @@ def test_energy_balance_along_a_trajectory(name):
     scale = np.abs(W).max() + np.abs(E - E[0]).max()
     assert np.abs(balance).max() <= 1e-6 * scale, (name, np.abs(balance).max(), scale)
     assert np.all(np.diff(W[:, 1]) <= 1e-9 * scale), "the ground did positive work"
-    assert res.slipped, f"{name}: the run should slide at mu = 0.12"
+    assert res.slipped(), f"{name}: the run should slide at mu = 0.12"

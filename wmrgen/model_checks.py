@@ -25,22 +25,14 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 def magic_shape_faults(friction, p: dict[str, float]) -> list[tuple[str, str, str]]:
-    """The violated conditions of a magic-formula law at parameters p, as (field, value, need).
-
-    |F| = mu N sin(C atan(phi(lam))), phi = lam - E (lam - atan lam): with E <= 1 phi is
-    increasing and >= 0, so C atan(phi) runs over [0, C pi/2); it passes pi/2 (a peak
-    mu N) only if C > 1, and stays below pi (no reversal of the force, F . w <= 0) only
-    if C < 2."""
+    """The violated conditions of a magic-formula law at parameters p, as (field, value, need):
+    model_file.MAGIC_CONDITIONS (a peak mu N, no force reversal, a reference speed) and mu >= 0."""
+    from .model_file import MAGIC_CONDITIONS, condition_margin, condition_text
     out = []
-    val = {key: friction.shape(key).value(p) for key in ("B", "B_lat", "C", "E", "v_low")}
-    for key in ("B", "B_lat", "v_low"):
-        if not val[key] > 0:
-            out.append((key, f"{key} = {val[key]:g}", f"{key} > 0"))
-    if not 1.0 < val["C"] < 2.0:
-        why = "no peak" if val["C"] <= 1.0 else "the force reverses at large slip"
-        out.append(("C", f"C = {val['C']:g} ({why})", "1 < C < 2"))
-    if not val["E"] <= 1.0:
-        out.append(("E", f"E = {val['E']:g} (phi turns back and the force reverses at large slip)", "E <= 1"))
+    for _, key, lower, upper, why in MAGIC_CONDITIONS:
+        value = friction.shape(key).value(p)
+        if not condition_margin(value, lower, upper) > 0:
+            out.append((key, f"{key} = {value:g} ({why})", condition_text(key, lower, upper)))
     mu = friction.mu.value(p)
     if not mu >= 0:
         out.append(("mu", f"mu = {mu:g}", "mu >= 0"))
@@ -126,6 +118,11 @@ def check_physics(spec: ModelSpec) -> None:
         if w.friction.law == "magic":
             for key, bad, need in magic_shape_faults(w.friction, p):
                 raise ModelFileError(path, f"wheels[{w.name}].friction.{key}", f"{bad}: need {need}")
+    for m in spec.inductive_motors:  # a current state: L di/dt = V - R i - k_e n thetadot needs L > 0
+        if not m.inductance.value(p) > 0:
+            raise ModelFileError(path, f"motors[{m.name}].inductance",
+                                 f"must be > 0 for the current to be a state, got {m.inductance.value(p):g} "
+                                 f"(leave it out, or write 0, for the quasi-static current)")
     for m in spec.motors:  # a gearbox passes at most the motor's torque times the ratio
         if m.efficiency.value(p) > 1.0:
             raise ModelFileError(path, f"motors[{m.name}].efficiency",

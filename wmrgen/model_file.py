@@ -224,7 +224,7 @@ SCHEMA: tuple[TableSpec, ...] = (
                   "practical slips kappa = -w_lon / V_ref, tan alpha = -w_lat / V_ref with the reference speed "
                   "V_ref = sqrt(V_x^2 + v_low^2) (V_x the wheel centre's forward speed; below about v_low [m/s] "
                   "the law is a linear damper, so the robot at rest is well defined); needs B > 0, B_lat > 0, "
-                  "1 < C < 2, E <= 1, v_low > 0 -- like the smooth law a single-mode model (every wheel or none)"),
+                  "1 < C < 2, E < 1, v_low > 0 -- like the smooth law a single-mode model (every wheel or none)"),
     ), "the wheels: each rolls or slides on the ground (Coulomb friction), driven or passive"),
     TableSpec("castors", True, (
         FieldSpec("name", "name", default=REQUIRED, meaning="an identifier"),
@@ -278,18 +278,56 @@ PARAMETER_KEYS = ("value", "unit", "meaning", "source", "rule")
 RULES = ("positive", "nonnegative", "finite")
 FRICTION_LAWS = ("coulomb", "smooth", "magic")
 SINGLE_MODE_LAWS = ("smooth", "magic")  # no stick phase: every wheel always slides, one contact mode
-# the magic law's shape fields (law = "magic"; derive/friction/magic.py); their strict bounds
-# (1 < C < 2, E <= 1) are checked in model_checks.py and at run time (magic_shape)
+# the magic law's shape fields (law = "magic"; derive/friction/magic.py); their bounds are
+# MAGIC_CONDITIONS, checked at the file's numbers (model_checks.py) and at run time (the
+# generated magic_shape, contacts/conditions.py)
 MAGIC_FIELDS = {
     "B": FieldSpec("B", "quantity", "1", "positive", meaning="stiffness factor of the magic-formula law "
                                                              "(longitudinal)"),
     "B_lat": FieldSpec("B_lat", "quantity", "1", "positive", meaning="lateral stiffness factor of the "
                                                                      "magic-formula law"),
     "C": FieldSpec("C", "quantity", "1", "positive", meaning="shape factor of the magic-formula law (1 < C < 2)"),
-    "E": FieldSpec("E", "quantity", "1", "finite", meaning="curvature factor of the magic-formula law (E <= 1)"),
+    "E": FieldSpec("E", "quantity", "1", "finite", meaning="curvature factor of the magic-formula law (E < 1)"),
     "v_low": FieldSpec("v_low", "quantity", "m/s", "positive", meaning="low-speed reference speed of the "
                                                                        "magic-formula law"),
 }
+# The magic formula's conditions, each strict: (label, field, lower bound, upper bound, why).
+# |F| = mu N sin(C atan(phi(lam))), phi = lam - E (lam - atan lam): for E < 1 phi rises from 0
+# to infinity, so C atan(phi) runs over [0, C pi/2); it reaches pi/2 (the peak mu N) only if
+# C > 1 and stays below pi (no reversal of the force: F . w <= 0) only if C < 2.  (E = 1 caps
+# phi at pi/2 and the peak is missed unless C >= 1.565; E > 1 turns phi back.)
+MAGIC_CONDITIONS = (
+    ("C_above_1", "C", 1.0, None, "no peak"),
+    ("C_below_2", "C", None, 2.0, "the force reverses at large slip"),
+    ("E_below_1", "E", None, 1.0, "the force misses its peak or reverses at large slip"),
+    ("B_positive", "B", 0.0, None, "no slip stiffness"),
+    ("B_lat_positive", "B_lat", 0.0, None, "no lateral slip stiffness"),
+    ("v_low_positive", "v_low", 0.0, None, "the reference speed can vanish at rest"),
+)
+
+
+# The parameter conditions a model can generate (derive/contacts/conditions.py, the functions of
+# the same names) and the runtime checks (Model.check_parameters): name -> (strict, what fails).
+# A strict condition holds where its value is > 0, the others where it is >= 0.
+PARAMETER_CONDITIONS = {
+    "margin": (True, "the slip-mode load transfer (eq. 26) can become singular: with this friction and "
+                     "mass-centre height the robot tips before it slides"),
+    "friction_order": (False, "the kinetic friction coefficient exceeds the static one (need mu_k <= mu_s)"),
+    "magic_shape": (True, "the magic-formula tyre law needs " + ", ".join(
+        f"{k} > {lo:g}" if lo is not None else f"{k} < {hi:g}" for _, k, lo, hi, _ in MAGIC_CONDITIONS)),
+    "winding_inductance": (True, "a motor whose current is a state needs an inductance L > 0"),
+}
+
+
+def condition_margin(value, lower, upper):
+    """A strict condition's margin, > 0 when it holds (value - lower, or upper - value)."""
+    return value - lower if lower is not None else upper - value
+
+
+def condition_text(field: str, lower, upper) -> str:
+    return f"{field} > {lower:g}" if lower is not None else f"{field} < {upper:g}"
+
+
 NAME = re.compile(r"[a-z][a-z0-9_]*\Z")
 _STRICT = {"finite": 0, "nonnegative": 1, "positive": 2}
 
@@ -501,7 +539,7 @@ class ModelSpec:
 
     @property
     def currents(self) -> tuple[str, ...]:
-        return tuple(f"i_{m.name}" for m in self.inductive_motors)
+        return tuple(self.current_label(m) for m in self.inductive_motors)
 
     @property
     def state_labels(self) -> tuple[str, ...]:
@@ -518,6 +556,15 @@ class ModelSpec:
     def single_mode(self) -> bool:
         """Every wheel has a law without a stick phase (smooth or magic): one contact mode, slip."""
         return all(w.friction.single_mode for w in self.wheels)
+
+    @property
+    def single_mode_wheels(self) -> frozenset[str]:
+        """The wheels whose law has no stick phase (smooth, magic): no slip-speed guard, no seed."""
+        return frozenset(w.name for w in self.wheels if w.friction.single_mode)
+
+    def current_label(self, motor: Motor) -> str:
+        """The state of a motor's current (with an inductance): i_<motor>."""
+        return f"i_{motor.name}"
 
     def motor(self, wheel: str) -> Motor | None:
         return next((m for m in self.motors if m.wheel == wheel), None)
@@ -867,6 +914,13 @@ def load_model(path: str | Path) -> ModelSpec:
     except tomllib.TOMLDecodeError as exc:
         raise ModelFileError(path, "", f"not valid TOML: {exc}") from None
     spec = _build(path, data)
+    # the states, the inputs and the wheels' torques are symbols too: a parameter of the same name
+    # would merge with one of them
+    taken = set(spec.state_labels) | set(spec.input_labels) | {f"T_{w.name}" for w in spec.driven}
+    for prm in spec.parameters:
+        if prm.symbol in taken:
+            raise ModelFileError(path, prm.field, f"the name {prm.symbol!r} is taken by a state or an input of this "
+                                                  f"model: rename the parameter")
     object.__setattr__(spec, "text_sha256", hashlib.sha256(raw_bytes).hexdigest())
     from .model_checks import check_physics
     check_physics(spec)

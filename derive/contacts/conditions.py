@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import sympy as sp
 
+from wmrgen.model_file import MAGIC_CONDITIONS, condition_margin, condition_text
+
 from ..mechanics import Mechanics
 from ..program import Program
 
@@ -61,17 +63,18 @@ def parameter_check_program(mech: Mechanics) -> Program:
                     [f"mu_k_below_mu_s_{w.name}" for w in order],
                     "mu_s - mu_k per wheel: >= 0, the kinetic friction coefficient is at most the static one")
     magic = [w for w in spec.wheels if w.friction.law == "magic"]
-    if magic:  # the magic formula's shape (friction/magic.py): a peak, no reversal, a reference speed
+    if magic:  # the magic formula's shape (friction/magic.py): model_file.MAGIC_CONDITIONS, each > 0
         values, labels = [], []
         for w in magic:
-            q = {key: S.expr(w.friction.shape(key)) for key in ("B", "B_lat", "C", "E", "v_low")}
-            values += [q["C"] - 1, 2 - q["C"], 1 - q["E"], q["B"], q["B_lat"], q["v_low"]]
-            labels += [f"{k}_{w.name}" for k in MAGIC_SHAPE_LABELS]
+            for label, key, lower, upper, _ in MAGIC_CONDITIONS:
+                values.append(condition_margin(S.expr(w.friction.shape(key)), lower, upper))
+                labels.append(f"{label}_{w.name}")
         prog.output("magic_shape", values, labels,
-                    "per magic-formula wheel: C - 1, 2 - C, B, B_lat, v_low (each > 0 when it holds) and 1 - E "
-                    "(>= 0): a peak mu N (C > 1), no force reversal (C < 2, E <= 1), a positive reference speed")
+                    "per magic-formula wheel: " + ", ".join(condition_text(k, lo, hi) for _, k, lo, hi, _ in
+                                                            MAGIC_CONDITIONS) + " (each margin > 0 when it holds)")
+    inductive = spec.inductive_motors
+    if inductive:  # a winding with its current as a state: L di/dt = ..., so L > 0
+        prog.output("winding_inductance", [S.expr(m.inductance) for m in inductive],
+                    [f"inductance_positive_{m.name}" for m in inductive],
+                    "the winding inductance L of every motor whose current is a state (> 0 when it holds)")
     return prog
-
-
-# the magic_shape conditions in output order; "E_at_most_1" holds at >= 0, the others at > 0
-MAGIC_SHAPE_LABELS = ("C_above_1", "C_below_2", "E_at_most_1", "B_positive", "B_lat_positive", "v_low_positive")

@@ -33,8 +33,6 @@ from ..mechanics import Mechanics
 from ..program import IsZero, Program, solve_small
 from .modes import Mode
 
-TRACTIONS = ("coulomb", "smooth")
-
 
 def mode_inputs(mech: Mechanics, traction: str) -> dict:
     S = mech.S
@@ -362,7 +360,7 @@ def guard_values(mech, mode, F_lo, limit, demand, caps, Lam, row_index, N, limit
                                 a.name, sum(limit[n] for n in rolling)))
     if not mode.sliding:
         guards.append(Guard("margin_vehicle", limit_veh - demand_veh, "report", "", limit_veh))
-    smooth = {wh.name for wh in spec.wheels if wh.friction.single_mode}
+    smooth = spec.single_mode_wheels
     for name in mode.sliding:
         if name in smooth:  # a regularized (or magic-formula) contact never sticks: no switching on its slip speed
             continue

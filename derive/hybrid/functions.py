@@ -110,7 +110,7 @@ def select_function(d: Derivation, hs: HybridSpec, fns: dict[str, ca.Function]) 
     x_all = reset(x, ca.DM.ones(nr), ca.DM.zeros(nr), p)[0]
     # (a model without a rolling mode -- the smooth or magic law -- seeds nothing: no forces needed)
     start_forces = fns["noslip_crossing"](x_all, u, p, h)[1] if "noslip_crossing" in fns else ca.MX(2 * nw, 1)
-    smooth = {w.name for w in spec.wheels if w.friction.single_mode}
+    smooth = spec.single_mode_wheels
     started = prev >= 0
     F = ca.if_else(started, f_prev, start_forces)
     # whether each wheel rolled in the previous mode (at the start: all count as rolling)

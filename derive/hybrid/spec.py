@@ -112,7 +112,7 @@ class HybridSpec:
 def hybrid_spec(d: Derivation) -> HybridSpec:
     spec = d.spec
     axle_of = {w.name: w.axle for w in spec.wheels}
-    smooth = {w.name for w in spec.wheels if w.friction.single_mode}
+    smooth = spec.single_mode_wheels
     modes = []
     for k, m in enumerate(d.modes):
         guards = d.programs[m.name].meta["guards"]

@@ -92,7 +92,7 @@ class Symbols:
         k_t, k_e, R, n, eta = (self.expr(q) for q in (m.torque_constant, m.back_emf_constant, m.resistance,
                                                       m.gear_ratio, m.efficiency))
         if m.inductance is not None:
-            return eta * n * k_t * sp.Symbol(f"i_{m.name}", real=True)
+            return eta * n * k_t * sp.Symbol(self.spec.current_label(m), real=True)
         return eta * n * k_t * (V - k_e * n * self.theta(wheel)[1]) / R
 
     @property

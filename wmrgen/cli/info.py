@@ -79,5 +79,7 @@ def _structure_lines(structure: dict) -> list[str]:
     for mo in structure.get("motors", []):
         out.append(f"motor {mo['name']} on wheel {mo['wheel']}: k_t = {mo.get('torque_constant')}, "
                    f"k_e = {mo.get('back_emf_constant')}, R = {mo.get('resistance')}, "
-                   f"n = {mo.get('gear_ratio')}, eta = {mo.get('efficiency')}, J_r = {mo.get('rotor_inertia')}")
+                   f"n = {mo.get('gear_ratio')}, eta = {mo.get('efficiency')}, J_r = {mo.get('rotor_inertia')}, "
+                   + (f"L = {mo['inductance']} (current i_{mo['name']} a state)" if mo.get("inductance")
+                      else "quasi-static current"))
     return out

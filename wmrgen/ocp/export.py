@@ -249,6 +249,12 @@ def export_model(model: str | Model = "paper", mode: str = "noslip", traction: s
         raise InputError(f"unknown traction {traction!r}; choose from {', '.join(TRACTIONS)}")
     if traction == "smooth" and mode != "slip":
         raise InputError("the smooth traction law is a variant of the slip mode (mode='slip')")
+    laws = {w.get("friction", {}).get("law", "coulomb") if isinstance(w.get("friction"), dict) else "coulomb"
+            for w in m.manifest["model"].get("structure", {}).get("wheels", [])}
+    if traction == "smooth" and "magic" in laws:  # (slip_smooth regularizes Coulomb: not this model's law)
+        raise InputError(f"model {m.name} has magic-formula tyres, smooth already: export its own law "
+                         f"(mode='slip', traction='coulomb'); traction='smooth' would replace it by regularized "
+                         f"Coulomb friction")
     eps = scalar(eps, "eps (smoothing speed, m/s)", minimum=0.0, exclusive=True)
     cone_delta = scalar(cone_delta, "cone_delta (smoothing force, N)", minimum=0.0, exclusive=True)
     key = mode if traction == "coulomb" else "slip_smooth"

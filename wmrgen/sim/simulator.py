@@ -48,6 +48,11 @@ class Simulator:
 
     def __init__(self, model: Model | str = "paper", options: Options | None = None):
         self.model = model if isinstance(model, Model) else Model(model)
+        inputs = self.model.input_labels
+        if len(inputs) != 2:  # the torque laws (wmrgen.torques) give a (right, left) pair
+            raise InputError(f"model {self.model.name} has {len(inputs)} inputs ({', '.join(inputs)}); the simulator's "
+                             f"torque laws give two, (right, left): let the wheels share them with a [[drives]] table "
+                             f"(see models/skid_steer.toml)")
         self.spec: HybridSpec = load_spec(self.model.manifest, str(self.model.folder / "manifest.json"))
         self.options = (options or Options()).checked(self.spec.threshold_names)
         self.h = self.spec.h("adaptive", **self.options.thresholds)
