@@ -287,3 +287,15 @@ def test_a_model_whose_inputs_are_not_a_pair_is_refused():
     with pytest.raises(InputError, match="has 4 inputs") as info:
         wmrgen.Simulator(model)
     assert "[[drives]]" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_sweep_rolling_start_sets_all_four_wheels(tmp_path):
+    """A sweep's x0.speed on the skid-steer: a straight rolling start with every wheel's rate
+    v / r (four wheels), and the robot keeps rolling at that speed without torque."""
+    from wmrgen.sweep import Sweep, run
+    sw = Sweep(MODEL, torque={"law": "constant", "T": 0.0}, t_end=1.0, grid={"x0.speed": [0.5, 1.0]})
+    res = run(sw, str(tmp_path / "study"), progress=False)
+    df = res.summary().to_pandas()
+    assert list(df["status"]) == ["completed", "completed"] and (df["n_switches"] == 0).all()
+    assert np.allclose(df["final_x"], [0.5, 1.0], rtol=1e-9)  # x_c = v t: no torque, no resistance
+    assert np.allclose(df["final_speed"], [0.5, 1.0], rtol=1e-9) and np.allclose(df["time_noslip"], 1.0)

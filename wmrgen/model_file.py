@@ -271,7 +271,9 @@ SCHEMA: tuple[TableSpec, ...] = (
                           "motor on every wheel of the drive, one voltage V_<name> feeds them all (motors in "
                           "parallel); the wheels keep their own spin (no chain couples them)"),
     ), "shared drives: wheels that take one input between them (without this table every driven wheel has its "
-       "own input)", required=False),
+       "own input).  The inputs follow the driven wheels' order in the file, a shared drive at the place of its "
+       "first wheel; the simulator's torque laws give (right, left) pairs, so list a right-side wheel first (as "
+       "models/skid_steer.toml does)", required=False),
 )
 TABLES = {t.name: t for t in SCHEMA}
 PARAMETER_KEYS = ("value", "unit", "meaning", "source", "rule")

@@ -55,7 +55,12 @@ NOT_OPTIONS = ("progress",)  # Options fields a sweep does not pass on
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice")
 TOP_KEYS = ("model", "t_end", "seed", "samples", "trajectories", "chunk_size", "torque", "parameters", "x0",
             "options", "grid", "random")
-ROLLING_START = ("xdot_c", "ydot_c", "phidot", "thetadot_r", "thetadot_l")
+ROLLING_BODY = ("xdot_c", "ydot_c", "phidot")  # with every wheel's thetadot_<w>: what x0.speed sets
+
+
+def rolling_start(state_labels) -> tuple[str, ...]:
+    """The states x0.speed sets: the body's velocities and every wheel's spin rate."""
+    return ROLLING_BODY + tuple(n for n in state_labels if n.startswith("thetadot_"))
 
 
 # --------------------------------------------------------------------------------------
@@ -380,11 +385,12 @@ class Sweep:
             cols[c] = n
         speed = self.base_speed is not None or "x0.speed" in names
         if speed:
-            clash = sorted({f"x0.{s}" for s in ROLLING_START} & names) + \
-                [f"x0.{s}" for s in ROLLING_START if self.base_x0[self.model.state_labels.index(s)] != 0.0]
+            start = rolling_start(self.model.state_labels)
+            clash = sorted({f"x0.{s}" for s in start} & names) + \
+                [f"x0.{s}" for s in start if self.base_x0[self.model.state_labels.index(s)] != 0.0]
             if clash:
-                raise InputError(f"{where}x0.speed sets a straight rolling start (xdot_c, ydot_c, thetadot_r, "
-                                 f"thetadot_l, phidot = 0); do not give {', '.join(sorted(set(clash)))} as well")
+                raise InputError(f"{where}x0.speed sets a straight rolling start ({', '.join(start)}; phidot = 0); "
+                                 f"do not give {', '.join(sorted(set(clash)))} as well")
             self._radius = self._wheel_radii(where)
         missing = [f for f in LAW_FIELDS[self.law] if f not in self.base_torque
                    and not any(f in self._torque_targets(self.law, n[7:], "")
@@ -393,16 +399,18 @@ class Sweep:
             raise InputError(f"{where}torque: the {self.law} law needs {', '.join(missing)} (a fixed value in "
                              f"[torque] or an axis torque.<field>)")
 
-    def _wheel_radii(self, where) -> tuple[int, int]:
+    def _wheel_radii(self, where) -> dict[str, int]:
+        """wheel -> the index of the parameter that is its radius."""
+        wheels = [n[len("thetadot_"):] for n in self.model.state_labels if n.startswith("thetadot_")]
         idx = {}
         for k, info in enumerate(self.model.info):
             for use in info.used_in:
-                for w in ("r", "l"):
+                for w in wheels:
                     if use == f"wheels[{w}].radius":
                         idx[w] = k
-        if set(idx) != {"r", "l"}:
+        if set(idx) != set(wheels):
             raise InputError(f"{where}x0.speed: model {self.model.name!r} does not name its wheel radii")
-        return idx["r"], idx["l"]
+        return idx
 
     def _trajectories(self, spec, where) -> np.ndarray:
         n = self.n_runs
@@ -515,13 +523,12 @@ class Sweep:
                 for k in self._parameter_targets(name, ""):
                     P[:, k] = v
         if speed is not None:
-            ir, il = self._radius
             phi = X[:, labels.index("phi")]
             X[:, labels.index("xdot_c")] = speed * np.cos(phi)
             X[:, labels.index("ydot_c")] = speed * np.sin(phi)
             X[:, labels.index("phidot")] = 0.0
-            X[:, labels.index("thetadot_r")] = speed / P[:, ir]
-            X[:, labels.index("thetadot_l")] = speed / P[:, il]
+            for w, k in self._radius.items():
+                X[:, labels.index(f"thetadot_{w}")] = speed / P[:, k]
         runs = np.arange(lo, hi, dtype=np.int64)
         return {"run": runs, "p": P, "x0": X, "torque": T, "t_end": t_end,
                 "trajectory": np.isin(runs, self.trajectory_runs)}
