@@ -185,10 +185,15 @@ def test_combined_slip_matches_the_hand_formula(model, rng):
     for _ in range(200):
         x = rng.normal(size=len(labels)) * rng.choice([0.05, 0.5, 3.0])
         out = model.outputs("slip", x, rng.normal(size=2))
-        F, N, sv = (np.ravel(out[k]) for k in ("traction", "normal_load", "slip_velocity"))
-        for k, w in enumerate(("r", "l")):
-            w_lon, w_lat = -sv[k], sv[2]  # delta_dot = -w_lon; zeta_dot = the axle's lateral velocity
+        F, N = (np.ravel(out[k]) for k in ("traction", "normal_load"))
+        # the contact velocities by hand: body-frame velocity of C, then the wheel's contact point
+        # at (-d, -+b) on the ground, minus its rolling speed r thetadot
+        phi, xd, yd, phid = (x[labels.index(n)] for n in ("phi", "xdot_c", "ydot_c", "phidot"))
+        v_lon, v_lat = math.cos(phi) * xd + math.sin(phi) * yd, -math.sin(phi) * xd + math.cos(phi) * yd
+        w_lat = v_lat - H["d"] * phid  # the axle's lateral velocity (x = -d)
+        for k, (w, y_w) in enumerate((("r", -H["v"]["b"]), ("l", H["v"]["b"]))):
             roll = r * x[labels.index(f"thetadot_{w}")]
+            w_lon = v_lon - y_w * phid - roll
             expected = hand_force(N[k], w_lon, w_lat, roll)
             assert F[2 * k:2 * k + 2] == pytest.approx(expected, rel=1e-9, abs=1e-9 * N[k])
             assert math.hypot(*F[2 * k:2 * k + 2]) <= MU * N[k] * (1 + 1e-12)
