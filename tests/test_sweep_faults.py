@@ -206,10 +206,10 @@ def _children(pid: int) -> list[int]:
 def test_interrupted_and_killed_sweeps_resume_without_redoing_chunks(tmp_path):
     import psutil
     spec = tmp_path / "s.toml"
-    # 400 chunks: at the batch route's speed (about 3,000 runs/s) a sweep of a few hundred runs
+    # 1,200 chunks: at the batch route's speed (about 3,000 runs/s) a sweep of a few hundred runs
     # can finish before the signal arrives; the engine's cost per chunk (~13 ms) keeps this one
     # running for seconds
-    n, size = 2000, 5
+    n, size = 6000, 5
     spec.write_text(f"t_end = 10.0\nseed = 2\nsamples = {n}\n[torque]\nlaw = 'sinusoid'\n"
                     f"[random]\nmu = {{uniform = [0.05, 0.3]}}\n")
     out = tmp_path / "out"
