@@ -27,12 +27,12 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.errors import ModelFileError
 from wmrgen.model_file import load_model
 from wmrgen.torques import Constant, TimeSeries
 
 from .conftest import ROOT
 from .hand_robot import castor_robot
+from .test_friction_laws import _refused_in_one_line
 
 MODEL = "dc_motor"
 TEXT = (ROOT / "models" / f"{MODEL}.toml").read_text(encoding="utf-8")
@@ -194,12 +194,7 @@ def _passive_left(text):
 def test_bad_motors(tmp_path, edit, field, words):
     text = edit(TEXT)
     assert text != TEXT
-    path = _write(tmp_path, text)
-    with pytest.raises(ModelFileError) as info:
-        load_model(path)
-    msg = str(info.value)
-    assert msg.startswith(f"{path}: {field}: "), msg
-    assert words in msg and "\n" not in msg
+    _refused_in_one_line(tmp_path, text, field, words)
 
 
 def test_zero_inductance_is_accepted(tmp_path):
@@ -362,12 +357,7 @@ def test_inductive_export_forms_agree(inductive):
 def test_bad_inductance(tmp_path, edit, field, words):
     text = edit(inductive_text())
     assert text != inductive_text()
-    path = _write(tmp_path, text)
-    with pytest.raises(ModelFileError) as info:
-        load_model(path)
-    msg = str(info.value)
-    assert msg.startswith(f"{path}: {field}: "), msg
-    assert words in msg and "\n" not in msg
+    _refused_in_one_line(tmp_path, text, field, words)
 
 
 def test_runtime_inductance_must_stay_positive(inductive):
