@@ -17,6 +17,7 @@ from wmrgen.errors import ModelFileError
 from wmrgen.model_file import ModelSpec, load_model, reference_markdown
 from wmrgen.owned import sha256
 
+from . import render_cache
 from .backends import casadi as casadi_backend
 from .backends.c.dynamics import c_files
 from .backends.c.hybrid import hybrid_files
@@ -127,26 +128,38 @@ def _render_path(args: tuple[str, Path | None]):
     return render_model(load_model(args[0]), args[1])
 
 
-def render_all(model_paths: list[Path], jobs: int = 1, out_root: Path | None = None) -> tuple[dict[str, bytes], dict]:
+def render_all(model_paths: list[Path], jobs: int = 1, out_root: Path | None = None,
+               reuse: bool = False) -> tuple[dict[str, bytes], dict]:
     """Validate every model file first, then derive them all (``jobs`` in parallel;
     the output does not depend on it).  The tree-level files (the index and the
-    model-file reference) are written by the tree writer (index_readme, REFERENCE)."""
+    model-file reference) are written by the tree writer (index_readme, REFERENCE).
+
+    reuse: a model whose folder in out_root holds a verified render of the same inputs
+    (render_cache.py) is taken from there instead of derived again (info[name]["reused"])."""
     specs = [load_model(p) for p in model_paths]
     names = [s.name for s in specs]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
         raise ModelFileError(model_paths[names.index(sorted(dup)[0])], "model.name",
                              f"two model files share the model name {sorted(dup)[0]!r}")
-    if jobs > 1 and len(specs) > 1:
+    known = {s.name: render_cache.reuse(s, out_root) for s in specs} if reuse else {}
+    todo = [s for s in specs if known.get(s.name) is None]
+    if jobs > 1 and len(todo) > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
-        with ProcessPoolExecutor(max_workers=min(jobs, len(specs)),
+        with ProcessPoolExecutor(max_workers=min(jobs, len(todo)),
                                  mp_context=multiprocessing.get_context("fork")) as pool:
-            results = list(pool.map(_render_path, [(s.path, out_root) for s in specs]))
+            results = list(pool.map(_render_path, [(s.path, out_root) for s in todo]))
     else:
-        results = [render_model(spec, out_root) for spec in specs]
+        results = [render_model(spec, out_root) for spec in todo]
+    rendered = dict(zip([s.name for s in todo], results))
     files, info = {}, {}
-    for spec, (f, i) in zip(specs, results):
+    for spec in specs:
+        if spec.name in rendered:
+            f, i = rendered[spec.name]
+            render_cache.remember(spec, out_root, f)
+        else:
+            f, i = known[spec.name], {"reused": True}
         files.update({f"{spec.name}/{k}": v for k, v in f.items()})
         info[spec.name] = i
     return files, info

@@ -26,6 +26,9 @@ def add_parser(sub) -> None:
     d.add_argument("--force", action="store_true",
                    help="also replace generated files that were edited by hand (never files wmrgen did not write)")
     d.add_argument("--jobs", type=int, default=2, help="models derived in parallel (default 2)")
+    d.add_argument("--full", action="store_true",
+                   help="derive every model again, even one whose folder holds a verified render of the same "
+                        "model file, pipeline source and library versions (derive/render_cache.py)")
     d.set_defaults(func=run)
 
 
@@ -57,8 +60,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--out {out}: exists and is not a folder")
     t0 = time.perf_counter()
     check_versions()
-    files, _ = render_all(models, jobs=args.jobs, out_root=out)
+    files, info = render_all(models, jobs=args.jobs, out_root=out, reuse=not args.full)
     elapsed = time.perf_counter() - t0
+    reused = sum(1 for i in info.values() if i.get("reused"))
+    how = (f"{reused} of {len(models)} models matched a verified render of the same sources, the others derived; "
+           f"--full derives all" if reused else "derived")
     if args.check:
         problems = diff_tree(files, out, {"README.md": index_readme, REFERENCE: reference_file})
         if problems:
@@ -66,12 +72,12 @@ def run(args: argparse.Namespace) -> int:
             for p in problems:
                 print(p, file=sys.stderr)
             return 1
-        print(f"{out} is up to date ({len(files)} files, regenerated in {elapsed:.1f} s)")
+        print(f"{out} is up to date ({len(files)} files, {how}, {elapsed:.1f} s)")
         return 0
     plan = write_tree(files, out, {"README.md": index_readme, REFERENCE: reference_file}, force=args.force)
     for note in plan.notes:
         print(f"note: {note}", file=sys.stderr)
     changed = len(plan.write) + len(plan.delete)
     print(f"wrote {out}: {len(models)} model{'s' if len(models) != 1 else ''}, {len(files)} files, "
-          f"{changed} changed ({len(plan.delete)} removed), {elapsed:.1f} s")
+          f"{changed} changed ({len(plan.delete)} removed), {how}, {elapsed:.1f} s")
     return 0
