@@ -18,13 +18,11 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 from wmrgen.model_file import ModelSpec
-from wmrgen.owned import sha256
+from wmrgen.owned import sha256, write_atomic
 
 ROOT = Path(__file__).resolve().parent.parent
 SOURCE_DIRS = ("derive", "wmrgen")
@@ -85,11 +83,9 @@ def remember(spec: ModelSpec, out_root: Path | None, files: dict[str, bytes]) ->
     if out_root is None:
         return
     path = _record_path(render_key(spec, out_root))
+    record = {"model": spec.name, "files": {rel: sha256(data) for rel, data in sorted(files.items())}}
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
-        with os.fdopen(fd, "w") as fh:
-            json.dump({"model": spec.name, "files": {rel: sha256(data) for rel, data in sorted(files.items())}}, fh)
-        os.replace(tmp, path)
+        write_atomic(path, json.dumps(record).encode())
     except OSError:
         pass

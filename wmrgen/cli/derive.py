@@ -63,8 +63,8 @@ def run(args: argparse.Namespace) -> int:
     files, info = render_all(models, jobs=args.jobs, out_root=out, reuse=not args.full)
     elapsed = time.perf_counter() - t0
     reused = sum(1 for i in info.values() if i.get("reused"))
-    how = (f"{reused} of {len(models)} models matched a verified render of the same sources, the others derived; "
-           f"--full derives all" if reused else "derived")
+    how = (f"{reused} of {len(models)} models matched a verified render of the same sources, "
+           f"{len(models) - reused} derived; --full derives all" if reused else "derived")
     if args.check:
         problems = diff_tree(files, out, {"README.md": index_readme, REFERENCE: reference_file})
         if problems:
