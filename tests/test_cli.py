@@ -35,6 +35,8 @@ def one_line_error(proc, code=2) -> str:
     (["simulate", "--case", "III", "--mu", "0.3", "--param", "mu=0.2"], "mu is given twice"),
     (["simulate", "--case", "III", "--x0", "1,2"], "the state has 13"),
     (["simulate", "--case", "III", "--x0", "warp=3"], "unknown state entry 'warp'"),
+    (["simulate", "--case", "III", "--x0", "phi=1", "--x0", "phi=2"], "--x0 is given twice"),
+    (["simulate", "--case", "III", "--x0", "phi=1,x_c=2,phi=3"], "--x0: phi is given twice"),
     (["simulate", "--case", "III", "--torques", "fast"], "not a torque law"),
     (["simulate", "--case", "III", "--torques", "ramp(2,1,0,5)"], "t_end (1 s) must be after t_start"),
     (["simulate", "--case", "III", "--torques", "csv:/nope.csv"], "cannot read the torque table"),

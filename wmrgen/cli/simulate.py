@@ -31,10 +31,14 @@ def parse_x0(text: str, labels) -> np.ndarray:
     x = np.zeros(len(labels))
     parts = [s for s in text.replace(" ", "").split(",") if s]
     if parts and all("=" in s for s in parts):
+        seen: set[str] = set()
         for s in parts:
             k, v = s.split("=", 1)
             if k not in labels:
                 raise InputError(f"--x0: unknown state entry {k!r}; entries: {', '.join(labels)}")
+            if k in seen:
+                raise InputError(f"--x0: {k} is given twice")
+            seen.add(k)
             try:
                 x[labels.index(k)] = float(v)
             except ValueError:
@@ -89,7 +93,7 @@ def add_parser(sub) -> None:
     s.add_argument("--torques", metavar="LAW", help="torque law of both wheels, or 'T_r,T_l'")
     s.add_argument("--torque-r", metavar="LAW", help="torque law of the right wheel")
     s.add_argument("--torque-l", metavar="LAW", help="torque law of the left wheel")
-    s.add_argument("--x0", metavar="STATE", help="initial state: 'thetadot_r=15,thetadot_l=15' or every entry "
+    s.add_argument("--x0", action="append", metavar="STATE", help="initial state: 'thetadot_r=15,thetadot_l=15' or every entry "
                    "(default: at rest)")
     s.add_argument("--integrator", default="auto", choices=INTEGRATORS,
                    help="auto (default: the compiled core where a C compiler exists, else cvodes), c (compiled "
@@ -126,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--t-end must be > 0 s, got {args.t_end:g}")
     if args.mu is not None and args.mu < 0:
         raise InputError(f"--mu must be >= 0, got {args.mu:g}")
+    if args.x0 and len(args.x0) > 1:
+        raise InputError("--x0 is given twice: give every entry in one --x0 'name=value,...'")
     # every output is checked before the run
     if args.csv:
         check_output_path(args.csv, "--csv")
@@ -137,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     if args.max_switches < 0:
         raise InputError(f"--max-switches must be >= 0, got {args.max_switches}")
     sim = Simulator(args.model, Options(integrator=args.integrator, progress=progress, max_switches=args.max_switches))
-    x0 = parse_x0(args.x0, list(sim.model.state_labels)) if args.x0 else None
+    x0 = parse_x0(args.x0[0], list(sim.model.state_labels)) if args.x0 else None
     params, words = scenario_parameters(sim.model, case, args.mu, parse_params(args.param))
     sim.model.parameters(**params)  # refuse bad values before the run
     t_end = args.t_end if args.t_end is not None else (case.t_end if case else 10.0)
