@@ -172,3 +172,18 @@ def test_a_motor_driven_model_names_its_inputs_as_voltages():
 def wmrgen_api_units(name):
     import wmrgen as api
     return api.Model(name).input_units
+
+
+def test_derive_outside_the_checkout_asks_for_out(tmp_path):
+    """Run from a folder outside the source checkout (an editable install: the package still
+    finds its checkout), `wmrgen derive` without --out must not write into the installed source
+    tree: it asks for --out, as a wheel install does, and leaves generated/ untouched."""
+    env = {k: v for k, v in os.environ.items() if k not in ("WMRGEN_ROOT", "WMRGEN_GENERATED")}
+    env["PYTHONPATH"] = str(ROOT)
+    manifest = ROOT / "generated" / "paper" / "manifest.json"
+    before = manifest.stat().st_mtime_ns
+    proc = wmrgen("derive", "--model", str(ROOT / "models" / "paper.toml"), "--jobs", "1", cwd=tmp_path, env=env)
+    err = one_line_error(proc)
+    assert "give --out DIR" in err and str(ROOT) in err, err
+    assert manifest.stat().st_mtime_ns == before
+    assert list(tmp_path.iterdir()) == []

@@ -34,9 +34,12 @@ def test_an_unchanged_model_file_is_silent(layout):
 def test_an_edited_number_warns_and_becomes_the_default(layout):
     path = layout / "models" / "paper.toml"
     path.write_text(path.read_text().replace("mu    = { value = 0.7,", "mu    = { value = 0.45,"))
-    with pytest.warns(StaleModelWarning, match=r"mu 0.7 -> 0.45.*run `wmrgen derive`"):
+    with pytest.warns(StaleModelWarning, match=r"mu 0.7 -> 0.45.*run `wmrgen derive --model ") as record:
         m = wmrgen.Model(layout / "generated" / "paper")
     assert m.parameter_dict()["mu"] == 0.45
+    # the hint is a command that works from anywhere: the model file and the output folder
+    text = str(record[0].message)
+    assert f"`wmrgen derive --model {layout / 'models' / 'paper.toml'} --out {layout / 'generated'}`" in text, text
 
 
 def test_an_edited_structure_is_refused(layout):

@@ -137,8 +137,10 @@ class Model:
 
             from .errors import StaleModelWarning
             text = ", ".join(f"{s} {a:g} -> {b:g}" for s, a, b in changed)
+            path, out = Path(os.path.normpath(path)), Path(os.path.normpath(self.folder.parent))
             warnings.warn(f"{path} changed since {self.folder} was derived: {text}; using the file's values as "
-                          f"the defaults (run `wmrgen derive` to update the manifest and the C defaults)",
+                          f"the defaults (run `wmrgen derive --model {path} --out {out}` to update the manifest and "
+                          f"the C defaults)",
                           StaleModelWarning, stacklevel=3)
             self.info = [ParameterInfo(i.symbol, float(new[i.symbol]), i.unit, i.rule, i.source, i.meaning,
                                        i.field, i.wheel, i.used_in) for i in self.info]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -19,8 +20,8 @@ def add_parser(sub) -> None:
                        "else is touched.")
     d.add_argument("--model", action="append", metavar="FILE",
                    help="model file (repeatable; default in a source checkout: every models/*.toml)")
-    d.add_argument("--out", metavar="DIR", help="output folder, one subfolder per model (default in a source "
-                   "checkout: its generated/; elsewhere required)")
+    d.add_argument("--out", metavar="DIR", help="output folder, one subfolder per model (default when run inside "
+                   "a source checkout: its generated/; elsewhere required)")
     d.add_argument("--check", action="store_true",
                    help="do not write; exit 1 with a diff when the output folder is out of date")
     d.add_argument("--force", action="store_true",
@@ -30,6 +31,20 @@ def add_parser(sub) -> None:
                    help="derive every model again, even one whose folder holds a verified render of the same "
                         "model file, pipeline source and library versions (derive/render_cache.py)")
     d.set_defaults(func=run)
+
+
+def _working_in(root: Path) -> bool:
+    """Whether the user works inside the checkout (the current folder is in it), or named it
+    with $WMRGEN_ROOT: only then is its generated/ the default output.  An editable install
+    run from elsewhere has a checkout too, but writing into it would change the installed
+    package behind the user's back."""
+    if os.environ.get("WMRGEN_ROOT"):
+        return True
+    try:
+        here, top = Path.cwd().resolve(), root.resolve()
+    except OSError:
+        return False
+    return here == top or top in here.parents
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,8 +59,11 @@ def run(args: argparse.Namespace) -> int:
     root = repo_root()
     if args.out:
         out = Path(args.out)
-    elif root is not None:
+    elif root is not None and (args.check or _working_in(root)):
         out = root / "generated"
+    elif root is not None:
+        raise InputError(f"give --out DIR: the current folder is not inside the source checkout {root}, and "
+                         f"wmrgen derive does not write into an installed package's source tree")
     else:
         raise InputError("give --out DIR: there is no source checkout here whose generated/ to write into")
     if args.model:

@@ -93,8 +93,8 @@ def add_parser(sub) -> None:
     s.add_argument("--torques", metavar="LAW", help="torque law of both wheels, or 'T_r,T_l'")
     s.add_argument("--torque-r", metavar="LAW", help="torque law of the right wheel")
     s.add_argument("--torque-l", metavar="LAW", help="torque law of the left wheel")
-    s.add_argument("--x0", action="append", metavar="STATE", help="initial state: 'thetadot_r=15,thetadot_l=15' or every entry "
-                   "(default: at rest)")
+    s.add_argument("--x0", action="append", metavar="STATE", help="initial state: 'thetadot_r=15,thetadot_l=15' "
+                   "or every entry (default: at rest)")
     s.add_argument("--integrator", default="auto", choices=INTEGRATORS,
                    help="auto (default: the compiled core where a C compiler exists, else cvodes), c (compiled "
                    "core, DOP853; needs a C compiler), cvodes (no compiler needed), scipy (cross-check)")
