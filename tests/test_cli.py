@@ -45,6 +45,8 @@ def one_line_error(proc, code=2) -> str:
     (["simulate", "--case", "III", "--model", "nonexistent"], "no generated model 'nonexistent'"),
     (["simulate", "--case", "III", "--model", "./nowhere"], "not a generated model folder"),
     (["simulate", "--case", "III", "--t-end", "-1"], "--t-end must be > 0"),
+    (["simulate", "--case", "III", "--t-end", "1e7"], "1,000,000,001 output samples, more than max_samples"),
+    (["simulate", "--case", "III", "--dt-output", "0"], "--dt-output must be > 0"),
     (["derive", "--jobs", "0"], "--jobs must be at least 1"),
     (["derive", "--model", "/nonexistent.toml", "--out", "/tmp/x", "--check"], "cannot read model file"),
     (["info", "--model", "nonexistent"], "no generated model"),
@@ -187,3 +189,17 @@ def test_derive_outside_the_checkout_asks_for_out(tmp_path):
     assert "give --out DIR" in err and str(ROOT) in err, err
     assert manifest.stat().st_mtime_ns == before
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_too_long_for_memory_is_refused_before_it_starts():
+    """t_end = 1e7 s on the 0.01 s grid would be 1e9 samples (a MemoryError after a long wait):
+    the API refuses it before the run with the numbers and the way out."""
+    import wmrgen as api
+    from wmrgen.errors import InputError
+    sim = api.Simulator("paper")
+    with pytest.raises(InputError, match="max_samples = 1,000,000"):
+        sim.run(torques=(3.0, 5.0), t_end=1e7)
+    short = api.Simulator("paper", api.Options(dt_output=0.5, max_samples=11))
+    assert len(short.run(torques=(3.0, 5.0), t_end=5.0).t) >= 11  # exactly at the bound: runs
+    with pytest.raises(InputError, match="12 output samples"):
+        short.run(torques=(3.0, 5.0), t_end=5.5)

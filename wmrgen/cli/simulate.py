@@ -75,6 +75,7 @@ def parse_params(items) -> dict[str, float]:
 
 
 def add_parser(sub) -> None:
+    from ..sim.options import Options
     s = sub.add_parser("simulate", help="simulate a paper case or your own torques (hybrid slip / no-slip)",
                        description="Simulate one run of the hybrid slip / no-slip model and print a summary "
                        "(final pose, time in each contact mode, friction use, switches).  Output files are "
@@ -87,6 +88,9 @@ def add_parser(sub) -> None:
     s.add_argument("--model", default="paper", metavar="NAME|DIR",
                    help="a shipped model or a folder written by `wmrgen derive --out` (default paper)")
     s.add_argument("--t-end", type=_finite("--t-end"), metavar="SECONDS", help="simulated time (default 10 s)")
+    s.add_argument("--dt-output", type=_finite("--dt-output"), default=0.01, metavar="SECONDS",
+                   help=f"output grid (default 0.01 s); a run keeps at most {Options().max_samples:,} samples "
+                   f"(t_end / dt_output + 1)")
     s.add_argument("--mu", type=_finite("--mu"), help="friction coefficient of every wheel")
     s.add_argument("--param", action="append", metavar="NAME=VALUE", help="override a model parameter "
                    "(repeatable; `wmrgen info --model M` lists them)")
@@ -128,6 +132,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.t_end is not None and args.t_end <= 0:
         raise InputError(f"--t-end must be > 0 s, got {args.t_end:g}")
+    if not args.dt_output > 0:
+        raise InputError(f"--dt-output must be > 0 s, got {args.dt_output:g}")
     if args.mu is not None and args.mu < 0:
         raise InputError(f"--mu must be >= 0, got {args.mu:g}")
     if args.x0 and len(args.x0) > 1:
@@ -142,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
     progress = (not args.quiet) and (args.progress or sys.stderr.isatty())
     if args.max_switches < 0:
         raise InputError(f"--max-switches must be >= 0, got {args.max_switches}")
-    sim = Simulator(args.model, Options(integrator=args.integrator, progress=progress, max_switches=args.max_switches))
+    sim = Simulator(args.model, Options(integrator=args.integrator, progress=progress, max_switches=args.max_switches,
+                                         dt_output=args.dt_output))
     x0 = parse_x0(args.x0[0], list(sim.model.state_labels)) if args.x0 else None
     params, words = scenario_parameters(sim.model, case, args.mu, parse_params(args.param))
     sim.model.parameters(**params)  # refuse bad values before the run

@@ -34,7 +34,10 @@ class Options:
     drift-correction rate [1/s]; thresholds: overrides of the hybrid spec's thresholds by
     name (e.g. {"v_stick": 1e-7}); integrator: the route, "auto" (the compiled core
     where a C compiler exists and the torque law is a time law, else CVODES, with a
-    one-line notice), "c", "cvodes" or "scipy"; progress: report to stderr."""
+    one-line notice), "c", "cvodes" or "scipy"; progress: report to stderr;
+    max_samples: a run whose output grid (t_end / dt_output + 1 samples, all kept in
+    memory with their fields) would be longer is refused before it starts (1,000,000
+    samples: 10,000 s at the default dt_output, about 0.5 GB with the fields)."""
 
     rtol: float = 1e-8
     atol: float = 1e-12
@@ -48,6 +51,7 @@ class Options:
     cvodes: CvodesSettings = field(default_factory=CvodesSettings)
     scipy: ScipySettings = field(default_factory=ScipySettings)
     max_steps: int = 10_000_000  # accepted + rejected steps of the compiled core per run
+    max_samples: int = 1_000_000  # output samples of one run, at most (t_end / dt_output + 1)
 
     def checked(self, threshold_names=()) -> Options:
         for name in ("rtol", "atol", "dt_output", "event_tol"):
@@ -57,8 +61,10 @@ class Options:
             raise InputError(f"option max_switches must be a non-negative integer, got {self.max_switches!r}")
         if self.integrator not in ROUTES:
             raise InputError(f"option integrator must be one of {', '.join(ROUTES)}, got {self.integrator!r}")
-        if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
-            raise InputError(f"option max_steps must be a positive integer, got {self.max_steps!r}")
+        for name in ("max_steps", "max_samples"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise InputError(f"option {name} must be a positive integer, got {v!r}")
         from .scipy_route import METHODS
         if self.scipy.method not in METHODS:
             raise InputError(f"option scipy.method must be one of {', '.join(METHODS)}, got {self.scipy.method!r}")

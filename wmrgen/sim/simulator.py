@@ -74,6 +74,12 @@ class Simulator:
     # ---- inputs -------------------------------------------------------------------
     def _inputs(self, x0, torques, t_end, p, overrides):
         t_end = scalar(t_end, "t_end", minimum=0, exclusive=True)
+        o = self.options
+        samples = math.ceil(t_end / o.dt_output - 1e-9) + 1  # the output grid, kept in memory
+        if samples > o.max_samples:
+            raise InputError(f"t_end = {t_end:g} s at dt_output = {o.dt_output:g} s gives {samples:,} output samples, "
+                             f"more than max_samples = {o.max_samples:,}: shorten t_end, or raise dt_output "
+                             f"(--dt-output), or Options(max_samples=...)")
         law = as_torque_law(torques)
         if p is None:
             p = self.model.parameters(**overrides)
