@@ -203,3 +203,15 @@ def test_a_run_too_long_for_memory_is_refused_before_it_starts():
     assert len(short.run(torques=(3.0, 5.0), t_end=5.0).t) >= 11  # exactly at the bound: runs
     with pytest.raises(InputError, match="12 output samples"):
         short.run(torques=(3.0, 5.0), t_end=5.5)
+
+
+def test_the_api_summary_of_a_motor_model_says_volts():
+    """Simulator.run without a description (the Python API, not the CLI) describes the inputs in
+    the model's own names and units from the manifest: V_r, V_l in V for dc_motor."""
+    import wmrgen as api
+    res = api.Simulator("dc_motor").run(torques=(2.0, 3.0), t_end=0.2)
+    assert res.description == "V_r = 2 V, V_l = 3 V", res.description
+    head = res.summary().splitlines()[0]
+    assert "N m" not in head and "T_r" not in head
+    res = api.Simulator("paper").run(torques=api.Sinusoid(4.0), t_end=0.2)
+    assert "T_r" in res.description and "N m" in res.description, res.description

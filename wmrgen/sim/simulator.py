@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import FallbackWarning, InputError, SimulationError, SwitchLimitWarning, TippingWarning
 from ..model import Model
 from ..results import Fields, Results, Switch
-from ..torques import TorqueLaw, as_torque_law
+from ..torques import TorqueLaw, as_torque_law, describe
 from ..validate import scalar, vector
 from . import core as core_module
 from .events import Hybrid
@@ -91,8 +91,12 @@ class Simulator:
         if prof is None:
             law(0.0, x0)  # fails early on a law that is non-finite at the start
         elif not all(math.isfinite(w(0.0)) for w in prof):
-            raise InputError(f"the torque law ({law.description}) is not finite at t = 0")
+            raise InputError(f"the input law ({self.describe(law)}) is not finite at t = 0")
         return x0, law, t_end, np.asarray(p, float)
+
+    def describe(self, law: TorqueLaw) -> str:
+        """The law in the model's own input names and units (V_r, V_l [V] for motors)."""
+        return describe(law, self.model.input_labels, self.model.input_units)
 
     def route_for(self, law: TorqueLaw) -> str:
         """The route a run with this law takes (resolving "auto")."""
@@ -100,13 +104,13 @@ class Simulator:
         if route == "c":
             if law.profile() is None:
                 raise InputError(f"the c route evaluates time laws only (constant, sinusoid, step, ramp, time "
-                                 f"series); the law {law.description!r} depends on the state: use "
+                                 f"series); the law {self.describe(law)!r} depends on the state: use "
                                  f"integrator='cvodes' or 'scipy'")
             return "c"
         if route != "auto":
             return route
         if law.profile() is None:
-            self._notice("law", f"the torque law {law.description!r} depends on the state, which the compiled "
+            self._notice("law", f"the input law {self.describe(law)!r} depends on the state, which the compiled "
                                 f"core cannot evaluate; running on CVODES (slower)")
             return "cvodes"
         if not core_module.available():
@@ -163,7 +167,8 @@ class Simulator:
         if route == "c" and self.options.progress:  # one call into C: report its end
             print(f"  t = {raw.t[-1]:8.3f} / {t_end:g} s done in {raw.stats['wall_time']:.3f} s, "
                   f"{len(raw.switches)} switches", file=sys.stderr)
-        return self._results(raw, route, law, p, description or law.description, fields)
+        description = description or self.describe(law)
+        return self._results(raw, route, law, p, description, fields)
 
     @property
     def core(self):
