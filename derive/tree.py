@@ -12,7 +12,8 @@ Rules (a user's files are never lost):
 * An owned file whose bytes on disk differ from its recorded SHA-256 was edited by
   hand: it is neither overwritten nor deleted unless ``force`` is given.
 * Every file is written to a temporary file in its own folder and renamed over the
-  old one (atomic on POSIX).  The whole write phase holds an exclusive lock on the
+  old one (atomic on POSIX); temporaries an interrupted run left are removed by the next
+  one (by name).  The index is written last.  The whole write phase holds an exclusive lock on the
   output folder, so two regenerations at once cannot interleave their files.
 * The index lists every model folder present (not only the ones just derived), so
   deriving one model keeps the others listed.
@@ -28,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from wmrgen.errors import OwnershipError
-from wmrgen.owned import locked, sha256, write_atomic
+from wmrgen.owned import locked, remove_stale_temporaries, sha256, write_atomic
 
 MANIFEST = "manifest.json"
 INDEX = "README.md"
@@ -168,24 +169,49 @@ def plan(files: dict[str, bytes], out_root: Path, index=None, force: bool = Fals
 
 def apply(pl: Plan, out_root: Path) -> int:
     """Carry out a plan (which must have no refusals); returns the number of files changed.
-    Model manifests are written last, so a manifest never lists a file not yet written."""
+
+    Order: each model folder's files, then the owned files no longer generated are removed,
+    then the model manifests (a manifest never lists a file not yet written, and an
+    interrupted run still owns what it did not remove), and the tree-level files (the index)
+    last, so that the index never lists a model whose files are not all written."""
     if pl.refused:
         raise OwnershipError(pl.refused[0] + (f" (and {len(pl.refused) - 1} more)" if len(pl.refused) > 1 else ""))
-    order = sorted(pl.write, key=lambda rel: (rel.endswith("/" + MANIFEST), rel))
-    for rel in order:
+    def stage(rel: str) -> int:
+        if "/" not in rel:
+            return 2  # a tree-level file: the index, the model-file reference
+        return 1 if rel.endswith("/" + MANIFEST) else 0
+    order = sorted(pl.write, key=lambda rel: (stage(rel), rel))
+    for rel in [r for r in order if stage(r) == 0]:
         write_atomic(out_root / rel, pl.write[rel])
     for rel in pl.delete:
         with contextlib.suppress(FileNotFoundError):
             (out_root / rel).unlink()
+    for rel in [r for r in order if stage(r) > 0]:
+        write_atomic(out_root / rel, pl.write[rel])
     return len(pl.write) + len(pl.delete)
 
 
+def remove_temporaries(out_root: Path, files: dict[str, bytes]) -> list[Path]:
+    """Remove the temporaries that interrupted writes left (``.<name>.<random>.wmrgen-tmp``,
+    recognised by name): beside the tree-level files, and anywhere in the model folders
+    being written.  Called under the lock, so no live writer's temporary is touched."""
+    removed = remove_stale_temporaries(out_root, recursive=False)
+    for model in _model_folders(files):
+        removed += remove_stale_temporaries(out_root / model, recursive=True)
+    return removed
+
+
 def write_tree(files: dict[str, bytes], out_root: Path, index=None, force: bool = False) -> Plan:
-    """Plan and apply under the output folder's lock; returns the plan that was applied."""
+    """Plan and apply under the output folder's lock; returns the plan that was applied.
+    Temporaries of an earlier, interrupted write are removed first (and said so in the notes)."""
     out_root = Path(out_root)
     out_root.mkdir(parents=True, exist_ok=True)
     with locked(out_root):
+        stale = remove_temporaries(out_root, files)
         pl = plan(files, out_root, index, force)
+        if stale:
+            pl.notes.append(f"removed {len(stale)} temporary file{'s' if len(stale) != 1 else ''} an interrupted "
+                            f"write left in {out_root}")
         apply(pl, out_root)
     return pl
 

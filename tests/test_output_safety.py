@@ -211,3 +211,62 @@ def test_written_files_get_ordinary_permissions(tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o644
+
+
+def test_temporaries_of_an_interrupted_write_are_removed_by_the_next(tmp_path):
+    """A killed write leaves `.README.md.<random>.wmrgen-tmp`; the next write_tree removes such
+    temporaries (recognised by name, beside the index and in the model folders it writes) and
+    says so; a user's file of a similar name stays."""
+    out = _fresh(tmp_path)
+    left = [out / ".README.md.k3x9_a2b.wmrgen-tmp", out / "paper" / "c" / ".wmrgen_paper.c.0a1b2c3d4e5f.wmrgen-tmp"]
+    for p in left:
+        p.write_bytes(b"")
+    mine = [out / ".mine.wmrgen-tmp", out / "paper" / "notes.txt", out / ".README.md.my notes.wmrgen-tmp"]
+    for p in mine:
+        p.write_text("keep\n")
+    plan = write_tree(rendered("paper"), out, index)
+    assert not any(p.exists() for p in left)
+    assert all(p.read_text() == "keep\n" for p in mine)
+    assert any("removed 2 temporary files" in n for n in plan.notes), plan.notes
+
+
+def test_an_interrupt_while_a_temporary_is_created_leaves_none(tmp_path, monkeypatch):
+    """Ctrl-C right after the temporary file is created (before anything is written to it)
+    must not leave a 0-byte temporary behind."""
+    out = _fresh(tmp_path)
+    files = {k: v + b"\n" if k.endswith(".md") else v for k, v in rendered("paper").items()}
+    real = os.open
+
+    def interrupted(path, flags, *args, **kwargs):
+        fd = real(path, flags, *args, **kwargs)
+        if str(path).endswith(".wmrgen-tmp") and Path(path).name.startswith(".equations.md."):
+            os.close(fd)
+            raise KeyboardInterrupt
+        return fd
+
+    monkeypatch.setattr(os, "open", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_tree(files, out, index, force=True)
+    monkeypatch.setattr(os, "open", real)
+    assert not list(out.rglob("*.wmrgen-tmp"))
+
+
+def test_the_index_is_written_after_every_model_file(tmp_path, monkeypatch):
+    """An interrupted run must not leave an index that lists a model whose files are not all
+    written: the tree-level files come last, after each model's files and its manifest."""
+    import derive.tree as tree
+    out = tmp_path / "out"
+    order = []
+    real = tree.write_atomic
+    monkeypatch.setattr(tree, "write_atomic", lambda path, data: (order.append(path.relative_to(out).as_posix()),
+                                                                 real(path, data)))
+    write_tree(rendered("paper"), out, {INDEX: index_readme_of, "model_file.md": index_readme_of})
+    assert "paper/manifest.json" in order and INDEX in order
+    top = [k for k, rel in enumerate(order) if "/" not in rel]
+    assert top == list(range(len(order) - len(top), len(order))), order[:3] + order[-3:]
+    assert order.index("paper/manifest.json") == len(order) - len(top) - 1
+
+
+def index_readme_of(out_root, files):
+    from derive.pipeline import index_readme
+    return index_readme(out_root, files)

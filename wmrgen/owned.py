@@ -12,6 +12,7 @@ import contextlib
 import hashlib
 import json
 import os
+import secrets
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -43,25 +44,71 @@ def locked(folder: Path) -> Iterator[None]:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
+TMP_SUFFIX = ".wmrgen-tmp"
+
+
+def _temporary_name(path: Path) -> Path:
+    return path.parent / f".{path.name}.{secrets.token_hex(6)}{TMP_SUFFIX}"
+
+
 def write_atomic(path: Path, data: bytes) -> None:
     """Write bytes to a temporary file beside `path`, then rename it over `path`.  The file
-    gets the permissions a plain open() would give it (0666 less the umask; mkstemp's
-    temporary is 0600)."""
+    gets the permissions a plain open() would give it (0666 less the umask).
+
+    The temporary's name (``.<name>.<random>.wmrgen-tmp``) is chosen before it is created,
+    so an interruption at any point (Ctrl-C between creating and renaming it) removes it in
+    the ``finally``; one a killed process left behind is removed by the next writer
+    (remove_stale_temporaries)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".wmrgen-tmp", dir=path.parent)
+    tmp = _temporary_name(path)
+    done = False
     try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        except FileExistsError:  # not ours (a name clash): leave it
+            done = True
+            raise
         with os.fdopen(fd, "wb") as fh:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.fchmod(fh.fileno(), 0o666 & ~umask)
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+        done = True
+    finally:
+        if not done:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+
+
+def is_temporary(path: Path) -> bool:
+    """Whether a file name is one of write_atomic's temporaries: ``.<name>.<12 hex>.wmrgen-tmp``
+    (also mkstemp's 8-character form of earlier versions)."""
+    name = path.name
+    if not (name.startswith(".") and name.endswith(TMP_SUFFIX)):
+        return False
+    stem = name[1:-len(TMP_SUFFIX)]
+    base, dot, tag = stem.rpartition(".")
+    return bool(base) and bool(dot) and len(tag) in (8, 12) and all(c.isalnum() or c == "_" for c in tag)
+
+
+def remove_stale_temporaries(folder: Path, recursive: bool = True) -> list[Path]:
+    """Remove the temporaries of interrupted writes under `folder` (call it holding the
+    folder's lock: a live writer's temporary is then not there).  Only files whose name is a
+    write_atomic temporary are touched; returns what was removed."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    found = folder.rglob(f".*{TMP_SUFFIX}") if recursive else folder.glob(f".*{TMP_SUFFIX}")
+    removed = []
+    for path in sorted(found):
+        if is_temporary(path) and path.is_file() and not path.is_symlink():
+            with contextlib.suppress(OSError):
+                path.unlink()
+                removed.append(path)
+    return removed
 
 
 def write_owned(folder: Path, files: dict[str, bytes], record: str, writer: str, force: bool = False) -> int:
@@ -74,6 +121,7 @@ def write_owned(folder: Path, files: dict[str, bytes], record: str, writer: str,
     folder.mkdir(parents=True, exist_ok=True)
     rec_path = folder / record
     with locked(folder):
+        remove_stale_temporaries(folder, recursive=True)
         old: dict[str, str] = {}
         if rec_path.exists():
             try:
