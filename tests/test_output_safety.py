@@ -270,3 +270,37 @@ def test_the_index_is_written_after_every_model_file(tmp_path, monkeypatch):
 def index_readme_of(out_root, files):
     from derive.pipeline import index_readme
     return index_readme(out_root, files)
+
+
+def test_a_read_only_out_is_refused_before_the_derivation(tmp_path, monkeypatch, capsys):
+    """`wmrgen derive --out RO` on a folder that cannot be written ends at once with one line
+    (before, it derived for a minute and then failed writing).  The folder is made read-only;
+    as root (who may write anyway) the file system's refusal is simulated on creating files in it."""
+    import errno
+
+    import derive.pipeline
+    from wmrgen import cli
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    real = os.open
+
+    def refusing(path, flags, *args, **kwargs):
+        if flags & os.O_CREAT and str(path).startswith(str(ro) + "/"):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
+        return real(path, flags, *args, **kwargs)
+
+    def no_derivation(*args, **kwargs):
+        raise AssertionError("the derivation ran although --out cannot be written")
+
+    monkeypatch.setattr(os, "open", refusing)
+    monkeypatch.setattr(derive.pipeline, "render_all", no_derivation)
+    try:
+        for out in (ro, ro / "sub" / "folder"):
+            code = cli.main(["derive", "--model", str(MODELS / "paper.toml"), "--out", str(out), "--jobs", "1"])
+            err = capsys.readouterr().err.strip()
+            assert code == 2 and len(err.splitlines()) == 1, (code, err)
+            assert err.startswith(f"error: --out {out}: cannot write into {ro}"), err
+    finally:
+        ro.chmod(0o755)
+    assert list(ro.iterdir()) == []

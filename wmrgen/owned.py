@@ -83,6 +83,30 @@ def write_atomic(path: Path, data: bytes) -> None:
                 os.unlink(tmp)
 
 
+def check_writable(folder: Path, what: str) -> None:
+    """Refuse, in one line, an output folder that cannot be written: the folder, or the
+    nearest existing folder above it when it does not exist yet.  Tried by creating (and
+    removing) a temporary file there, so a read-only file system or a folder without write
+    permission is found before any work is done."""
+    folder = Path(folder)
+    probe_in = folder
+    while not probe_in.exists():
+        if probe_in.parent == probe_in:
+            break
+        probe_in = probe_in.parent
+    if probe_in.exists() and not probe_in.is_dir():
+        raise OwnershipError(f"{what} {folder}: {probe_in} is not a folder")
+    tmp = _temporary_name(probe_in / "write-probe")
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except OSError as exc:
+        raise OwnershipError(f"{what} {folder}: cannot write into {probe_in} "
+                             f"({exc.strerror or type(exc).__name__})") from None
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(tmp)
+
+
 def is_temporary(path: Path) -> bool:
     """Whether a file name is one of write_atomic's temporaries: ``.<name>.<12 hex>.wmrgen-tmp``
     (also mkstemp's 8-character form of earlier versions)."""

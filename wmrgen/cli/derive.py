@@ -76,6 +76,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"no model files given and none found in {root / 'models' if root else '.'}")
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: exists and is not a folder")
+    if not args.check:  # refuse an output folder that cannot be written before the derivation runs
+        from ..owned import check_writable
+        check_writable(out, "--out" if args.out else "output folder")
     t0 = time.perf_counter()
     check_versions()
     files, info = render_all(models, jobs=args.jobs, out_root=out, reuse=not args.full)
