@@ -10,7 +10,9 @@ seeds, so two runs give byte-identical files.
 from __future__ import annotations
 
 import json
+import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from wmrgen.errors import ModelFileError
@@ -33,15 +35,31 @@ __all__ = ["PINNED", "check_versions", "default_models", "derive_model", "index_
            "render_model"]
 
 
-def render_model(spec: ModelSpec, out_root: Path | None = None) -> tuple[dict[str, bytes], dict]:
+def stderr_progress(line: str) -> None:
+    """Progress of a derivation on stderr (a module-level function: it also works in the
+    worker processes of render_all)."""
+    print(line, file=sys.stderr, flush=True)
+
+
+def render_model(spec: ModelSpec, out_root: Path | None = None,
+                 progress: Callable[[str], None] | None = None) -> tuple[dict[str, bytes], dict]:
     """All files of one model, relative to <out_root>/<model>/, and timing/info.
 
     out_root only decides how the manifest refers to the model file (a path relative to
     the model folder, so that the runtime can find it and notice edits); nothing else
-    depends on where the files go."""
+    depends on where the files go.  progress: called with one line per phase (it only
+    reports; the files do not depend on it)."""
+    started = time.perf_counter()
+
+    def say(text: str) -> None:
+        if progress is not None:
+            progress(f"  {spec.name}: {text} ({time.perf_counter() - started:.1f} s)")
+
+    say("deriving the equations (SymPy)")
     t0 = time.perf_counter()
     d = derive_model(spec)
     t_derive = time.perf_counter() - t0
+    say(f"{len(d.mode_names)} contact modes derived; building the CasADi functions")
     t0 = time.perf_counter()
     built = {e.name: casadi_backend.build(e) for e in catalogue(d)}
     hs = hybrid_spec(d)
@@ -61,12 +79,14 @@ def render_model(spec: ModelSpec, out_root: Path | None = None) -> tuple[dict[st
         if f"{key}_rhs" in built:
             op_counts[key]["casadi_instructions"] = built[f"{key}_rhs"].function.n_instructions()
     t_casadi = time.perf_counter() - t0
+    say(f"{len(built)} CasADi functions built; writing the C code")
     t0 = time.perf_counter()
     c_text, c_signatures = c_files(d, built)
     c_text.update(hybrid_files(d, hs, built, c_signatures))
     for rel, text in c_text.items():
         files[rel] = text.encode()
     t_c = time.perf_counter() - t0
+    say("C code done; writing the reports and the manifest")
     files["equations.md"] = render_equations(d.mech, d.mech.bf,
                                              {k: d.programs[k] for k in (*d.mode_names, "slip_smooth")},
                                              op_counts).encode()
@@ -76,6 +96,7 @@ def render_model(spec: ModelSpec, out_root: Path | None = None) -> tuple[dict[st
         files["paper_check.json"] = d.check.as_json().encode()
     files["manifest.json"] = manifest(d, files, functions, op_counts, c_signatures, out_root, hs)
     info = {"derive_s": t_derive, "casadi_s": t_casadi, "c_s": t_c, **d.timings}
+    say(f"done, {len(files)} files")
     return files, info
 
 
@@ -124,18 +145,19 @@ def default_models(root: Path) -> list[Path]:
     return sorted((root / "models").glob("*.toml"))
 
 
-def _render_path(args: tuple[str, Path | None]):
-    return render_model(load_model(args[0]), args[1])
+def _render_path(args: tuple[str, Path | None, bool]):
+    return render_model(load_model(args[0]), args[1], stderr_progress if args[2] else None)
 
 
 def render_all(model_paths: list[Path], jobs: int = 1, out_root: Path | None = None,
-               reuse: bool = False) -> tuple[dict[str, bytes], dict]:
+               reuse: bool = False, progress: bool = False) -> tuple[dict[str, bytes], dict]:
     """Validate every model file first, then derive them all (``jobs`` in parallel;
     the output does not depend on it).  The tree-level files (the index and the
     model-file reference) are written by the tree writer (index_readme, REFERENCE).
 
     reuse: a model whose folder in out_root holds a verified render of the same inputs
-    (render_cache.py) is taken from there instead of derived again (info[name]["reused"])."""
+    (render_cache.py) is taken from there instead of derived again (info[name]["reused"]).
+    progress: one line per model and phase on stderr (stderr_progress)."""
     specs = [load_model(p) for p in model_paths]
     names = [s.name for s in specs]
     dup = {n for n in names if names.count(n) > 1}
@@ -144,14 +166,19 @@ def render_all(model_paths: list[Path], jobs: int = 1, out_root: Path | None = N
                              f"two model files share the model name {sorted(dup)[0]!r}")
     known = {s.name: render_cache.reuse(s, out_root) for s in specs} if reuse else {}
     todo = [s for s in specs if known.get(s.name) is None]
+    if progress:
+        reused = [s.name for s in specs if known.get(s.name) is not None]
+        stderr_progress(f"deriving {len(todo)} model{'s' if len(todo) != 1 else ''}"
+                        + (f" ({jobs} in parallel)" if jobs > 1 and len(todo) > 1 else "")
+                        + (f"; {len(reused)} reused from a verified render: {', '.join(reused)}" if reused else ""))
     if jobs > 1 and len(todo) > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
         with ProcessPoolExecutor(max_workers=min(jobs, len(todo)),
                                  mp_context=multiprocessing.get_context("fork")) as pool:
-            results = list(pool.map(_render_path, [(s.path, out_root) for s in todo]))
+            results = list(pool.map(_render_path, [(s.path, out_root, progress) for s in todo]))
     else:
-        results = [render_model(spec, out_root) for spec in todo]
+        results = [render_model(spec, out_root, stderr_progress if progress else None) for spec in todo]
     rendered = dict(zip([s.name for s in todo], results))
     files, info = {}, {}
     for spec in specs:

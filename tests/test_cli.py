@@ -215,3 +215,22 @@ def test_the_api_summary_of_a_motor_model_says_volts():
     assert "N m" not in head and "T_r" not in head
     res = api.Simulator("paper").run(torques=api.Sinusoid(4.0), t_end=0.2)
     assert "T_r" in res.description and "N m" in res.description, res.description
+
+
+def test_derive_reports_progress_per_model_and_phase_without_changing_a_byte(tmp_path):
+    """A derive takes a while: with --progress (default on a terminal) it reports each model's
+    phases on stderr; the files are the same bytes as a silent run's (which prints nothing on
+    stderr off a terminal)."""
+    model = str(ROOT / "models" / "paper.toml")
+    loud = wmrgen("derive", "--model", model, "--out", str(tmp_path / "a"), "--jobs", "1", "--progress", "--full")
+    assert loud.returncode == 0, loud.stderr
+    lines = loud.stderr.splitlines()
+    for phase in ("paper: deriving the equations", "paper: 4 contact modes derived", "CasADi functions built",
+                  "paper: C code done", "paper: done", "writing "):
+        assert any(phase in line for line in lines), (phase, lines)
+    assert "deriving" not in loud.stdout
+    quiet = wmrgen("derive", "--model", model, "--out", str(tmp_path / "b"), "--jobs", "1", "--full")
+    assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
+    a = {p.relative_to(tmp_path / "a"): p.read_bytes() for p in (tmp_path / "a").rglob("*") if p.is_file()}
+    b = {p.relative_to(tmp_path / "b"): p.read_bytes() for p in (tmp_path / "b").rglob("*") if p.is_file()}
+    assert len(a) > 20 and a == b

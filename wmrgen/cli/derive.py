@@ -30,6 +30,10 @@ def add_parser(sub) -> None:
     d.add_argument("--full", action="store_true",
                    help="derive every model again, even one whose folder holds a verified render of the same "
                         "model file, pipeline source and library versions (derive/render_cache.py)")
+    d.add_argument("--progress", action="store_true",
+                   help="report each model's phases on stderr even when it is not a terminal")
+    d.add_argument("--quiet", action="store_true", help="no progress report (default on a terminal: one line "
+                   "per model and phase on stderr)")
     d.set_defaults(func=run)
 
 
@@ -81,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
         check_writable(out, "--out" if args.out else "output folder")
     t0 = time.perf_counter()
     check_versions()
-    files, info = render_all(models, jobs=args.jobs, out_root=out, reuse=not args.full)
+    progress = not args.quiet and (args.progress or sys.stderr.isatty())
+    files, info = render_all(models, jobs=args.jobs, out_root=out, reuse=not args.full, progress=progress)
     elapsed = time.perf_counter() - t0
     reused = sum(1 for i in info.values() if i.get("reused"))
     how = (f"{reused} of {len(models)} models matched a verified render of the same sources, "
@@ -95,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
             return 1
         print(f"{out} is up to date ({len(files)} files, {how}, {elapsed:.1f} s)")
         return 0
+    if progress:
+        print(f"writing {out}", file=sys.stderr, flush=True)
     plan = write_tree(files, out, {"README.md": index_readme, REFERENCE: reference_file}, force=args.force)
     for note in plan.notes:
         print(f"note: {note}", file=sys.stderr)
