@@ -234,3 +234,36 @@ def test_derive_reports_progress_per_model_and_phase_without_changing_a_byte(tmp
     a = {p.relative_to(tmp_path / "a"): p.read_bytes() for p in (tmp_path / "a").rglob("*") if p.is_file()}
     b = {p.relative_to(tmp_path / "b"): p.read_bytes() for p in (tmp_path / "b").rglob("*") if p.is_file()}
     assert len(a) > 20 and a == b
+
+
+def test_an_absurd_torque_gets_one_warning_in_the_api_and_the_cli():
+    """--torques 1e8 on the paper model (slips of 1e9 m/s) is far beyond the most friction the
+    ground can give the whole robot (mu_max x weight, from the model's parameters and loads):
+    one ImplausibleInputWarning, in the API and on the command line; ordinary inputs (the
+    paper's cases, a torque that merely spins the wheels) are silent."""
+    import contextlib
+    import warnings
+
+    import wmrgen as api
+    sim = api.Simulator("paper")
+    with pytest.warns(api.ImplausibleInputWarning) as record:
+        sim.run(torques=(1e8, 1e8), t_end=0.05)
+    absurd = [w for w in record if issubclass(w.category, api.ImplausibleInputWarning)]
+    assert len(absurd) == 1 and "T_r reaches 1e+08 N m" in str(absurd[0].message)
+    assert "mu 0.7 x its weight on the ground 370" in str(absurd[0].message)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", api.ImplausibleInputWarning)
+        sim.run(torques=(3.0, 5.0), t_end=0.05)
+        sim.run(torques=(30.0, 30.0), t_end=0.05, mu=0.1)  # spins the wheels: physical, no warning
+        api.Simulator("dc_motor").run(torques=(2.0, 2.0), t_end=0.05)
+    # (the castor-based models tip at the start under such inputs: the warning comes before the run)
+    with pytest.warns(api.ImplausibleInputWarning, match="V_r reaches 1e\\+06 V"), \
+            contextlib.suppress(api.SimulationError):
+        api.Simulator("dc_motor").run(torques=(1e6, 0.0), t_end=0.01)
+    with pytest.warns(api.ImplausibleInputWarning, match="wheel force"), \
+            contextlib.suppress(api.SimulationError):  # one sliding mode only: the torque over the radius
+        api.Simulator("smooth").run(torques=api.Sinusoid(1e8), t_end=0.01)
+    proc = wmrgen("simulate", "--torques", "1e8", "--t-end", "0.05")
+    assert proc.returncode == 0, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if "reaches 1e+08 N m" in ln]
+    assert len(lines) == 1 and lines[0].startswith("warning: "), proc.stderr

@@ -16,7 +16,8 @@ the function), in one line, so the command line can print it as it is.
     |-- SwitchLimitWarning  a run stopped at its switch cap
     |-- TippingWarning      a wheel lost its load: the planar model no longer holds
     |-- StaleModelWarning   a model file's numbers differ from the manifest's defaults
-    `-- FallbackWarning     a faster route was not available; a slower one was used
+    |-- FallbackWarning     a faster route was not available; a slower one was used
+    `-- ImplausibleInputWarning  an input far beyond anything the robot's friction can transmit
 """
 
 from __future__ import annotations
@@ -84,3 +85,9 @@ class StaleModelWarning(WmrgenWarning):
 
 class FallbackWarning(WmrgenWarning):
     """A faster simulation route was not available, so a slower one was used."""
+
+
+class ImplausibleInputWarning(WmrgenWarning):
+    """An input (torque, voltage) whose wheel force is far beyond the most friction the ground
+    can give the whole robot (wmrgen/sim/plausibility.py): the run goes on, but its numbers
+    say nothing physical."""

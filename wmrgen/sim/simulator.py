@@ -28,7 +28,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..errors import FallbackWarning, InputError, SimulationError, SwitchLimitWarning, TippingWarning
+from ..errors import (
+    FallbackWarning,
+    ImplausibleInputWarning,
+    InputError,
+    SimulationError,
+    SwitchLimitWarning,
+    TippingWarning,
+)
 from ..model import Model
 from ..results import Fields, Results, Switch
 from ..torques import TorqueLaw, as_torque_law, describe
@@ -94,6 +101,19 @@ class Simulator:
             raise InputError(f"the input law ({self.describe(law)}) is not finite at t = 0")
         return x0, law, t_end, np.asarray(p, float)
 
+    def _check_plausible(self, law: TorqueLaw, x0, p) -> None:
+        """One ImplausibleInputWarning per run whose inputs are far beyond what the robot's
+        friction can transmit (plausibility.py; the verdict is kept per law and parameters)."""
+        from .plausibility import absurd_input
+        key = (law.key(), p.tobytes(), None if law.profile() is not None else x0.tobytes())
+        cache = self.__dict__.setdefault("_plausible", {})
+        if key not in cache:
+            if len(cache) > 256:
+                cache.clear()
+            cache[key] = absurd_input(self, law, x0, p)
+        if cache[key]:
+            warnings.warn(cache[key], ImplausibleInputWarning, stacklevel=3)
+
     def describe(self, law: TorqueLaw) -> str:
         """The law in the model's own input names and units (V_r, V_l [V] for motors)."""
         return describe(law, self.model.input_labels, self.model.input_units)
@@ -155,6 +175,7 @@ class Simulator:
         name (``mu=0.1``); mode: the initial mode (default: chosen by the generated
         select, as at every switch; a given mode has its rows projected to zero slip)."""
         x0, law, t_end, p = self._inputs(x0, torques, t_end, p, param_overrides)
+        self._check_plausible(law, x0, p)
         route = self.route_for(law)
         started = _time.perf_counter()
         forced = None if mode is None else self._start(x0, law, p, mode)
