@@ -267,3 +267,19 @@ def test_an_absurd_torque_gets_one_warning_in_the_api_and_the_cli():
     assert proc.returncode == 0, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if "reaches 1e+08 N m" in ln]
     assert len(lines) == 1 and lines[0].startswith("warning: "), proc.stderr
+
+
+def test_a_paper_structured_model_with_other_numbers_does_not_claim_the_papers_parameters(tmp_path):
+    """The paper check of a copy of paper.toml with a heavier platform states the numbers it
+    used as the model's own, naming what differs from the paper's printed data; the shipped
+    paper model keeps "the paper's parameters"."""
+    text = (ROOT / "models" / "paper.toml").read_text().replace('name = "paper"', 'name = "heavy"')
+    text = text.replace("m_p   = { value = 34.648,", "m_p   = { value = 40.0,")
+    assert "value = 40.0" in text
+    (tmp_path / "heavy.toml").write_text(text)
+    proc = wmrgen("derive", "--model", str(tmp_path / "heavy.toml"), "--out", str(tmp_path / "out"), "--jobs", "1")
+    assert proc.returncode == 0, proc.stderr
+    report = (tmp_path / "out" / "heavy" / "paper_check.md").read_text()
+    assert "the paper's parameters" not in report
+    assert "the parameters of model `heavy` (not the paper's: m_p 40 (paper 34.648), I " in report
+    assert "at the paper's parameters" in (ROOT / "generated" / "paper" / "paper_check.md").read_text()

@@ -18,6 +18,25 @@ import sympy as sp
 
 from ..model.symbols import Symbols
 
+# The data of Sec. IV as printed (SI units); the lumped I = 5.716 kg m^2 stands for I_p, and
+# mu is that of Cases I and III (0.7) or Case II (0.3).  Only to tell whether a model's
+# numbers are the paper's (the report says so); the model's own numbers are in its file.
+PRINTED_DATA = {"b": 0.207, "r": 0.096, "d": 0.116, "Delta": 0.020, "m_p": 34.648, "m_w": 1.556,
+                "I_m": 0.0354, "I_w": 0.0708, "g": 9.8}
+PRINTED_I = 5.716
+PRINTED_MU = (0.7, 0.3)
+
+
+def differences_from_printed(defaults: dict, lumped_I: float) -> list[str]:
+    """The model's numbers that are not the paper's printed data, as 'name value (paper value)'."""
+    out = [f"{k} {defaults[k]:g} (paper {v:g})" for k, v in PRINTED_DATA.items()
+           if k in defaults and abs(defaults[k] - v) > 1e-9 * abs(v)]
+    if round(lumped_I, 3) != PRINTED_I:
+        out.append(f"I {lumped_I:.4g} (paper {PRINTED_I:g})")
+    if "mu" in defaults and not any(abs(defaults["mu"] - m) <= 1e-12 for m in PRINTED_MU):
+        out.append(f"mu {defaults['mu']:g} (paper {' or '.join(f'{m:g}' for m in PRINTED_MU)})")
+    return out
+
 
 @dataclass
 class Paper:
