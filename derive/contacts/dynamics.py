@@ -77,6 +77,33 @@ def inverse_entries(prog: Program, Mb: sp.Matrix) -> sp.Matrix:
     return inv
 
 
+def wheel_law(prog: Program, mech: Mechanics, name: str, w_lon, w_lat, traction: str,
+              tag: str | None = None) -> Sliding:
+    """The friction law of one sliding wheel (the model file's law; traction "smooth" swaps
+    Coulomb for the regularized law), from its contact velocity: w_lat None when the
+    wheel's axle holds its lateral row (the wheel slides longitudinally only)."""
+    S = mech.S
+    wheel = next(wh for wh in S.spec.wheels if wh.name == name)
+    fr = wheel.friction
+    mu = S.expr(fr.kinetic)  # a sliding contact feels the kinetic coefficient (mu_k; = mu with one mu)
+    tag = name if tag is None else tag
+    if fr.smooth and traction == "coulomb":  # the model file's regularized law, eps a parameter
+        return sliding_contact(prog, tag, mu, w_lon, w_lat, "smooth", eps=S.expr(fr.eps))
+    if fr.law == "magic" and traction == "coulomb":  # the model file's magic-formula tyre (friction/magic.py)
+        shape = {key: S.expr(q) for key, q in fr.magic}
+        return magic_contact(prog, tag, mu, shape, S.expr(wheel.radius) * S.theta(name)[1], w_lon, w_lat)
+    return sliding_contact(prog, tag, mu, w_lon, w_lat, traction)
+
+
+def castor_laws(prog: Program, mech: Mechanics, w: list, row_index: dict) -> dict[str, Sliding]:
+    """The rolling resistance of every loaded castor: a regularized law (model file:
+    resistance_speed), so that a castor at rest has no direction."""
+    S = mech.S
+    return {c.name: sliding_contact(prog, c.name, S.expr(c.rolling_resistance), w[row_index[f"x_{c.name}"]],
+                                    w[row_index[f"y_{c.name}"]], "smooth", eps=S.expr(c.resistance_speed))
+            for c in S.spec.loaded_castors}
+
+
 def _let(prog: Program, name: str):
     return lambda e: prog.let(name, e) if not sp.sympify(e).is_Atom else sp.sympify(e)
 
@@ -111,29 +138,12 @@ def contact_model(prog: Program, mech: Mechanics, mode: Mode, traction: str) -> 
     w = [prog.let(f"w{k}", (bf.Ab[k, :] * nu)[0]) for k in range(len(bf.rows))]
     row_index = {r.name: k for k, r in enumerate(bf.rows)}
     axle_of = {wh.name: wh.axle for wh in spec.wheels}
-    # a sliding contact feels the kinetic coefficient (mu_k; = mu when the file gives one mu)
-    mu = {wh.name: S.expr(wh.friction.kinetic) for wh in spec.wheels}
 
     sliding = {}
     for name in mode.sliding:
         lat = w[row_index[f"lat_{axle_of[name]}"]] if mode.slides_laterally(axle_of[name]) else None
-        fr = next(wh.friction for wh in spec.wheels if wh.name == name)
-        if fr.smooth and traction == "coulomb":  # the model file's regularized law, eps a parameter
-            sliding[name] = sliding_contact(prog, name, mu[name], w[row_index[f"lon_{name}"]], lat, "smooth",
-                                            eps=S.expr(fr.eps))
-        elif fr.law == "magic" and traction == "coulomb":  # the model file's magic-formula tyre (friction/magic.py)
-            wheel = next(wh for wh in spec.wheels if wh.name == name)
-            shape = {key: S.expr(q) for key, q in fr.magic}
-            sliding[name] = magic_contact(prog, name, mu[name], shape, S.expr(wheel.radius) * S.theta(name)[1],
-                                          w[row_index[f"lon_{name}"]], lat)
-        else:
-            sliding[name] = sliding_contact(prog, name, mu[name], w[row_index[f"lon_{name}"]], lat, traction)
-    castors = {}
-    for c in spec.loaded_castors:
-        crr = S.expr(c.rolling_resistance)
-        # a regularized law (model file: resistance_speed): a castor at rest has no direction
-        castors[c.name] = sliding_contact(prog, c.name, crr, w[row_index[f"x_{c.name}"]], w[row_index[f"y_{c.name}"]],
-                                          "smooth", eps=S.expr(c.resistance_speed))
+        sliding[name] = wheel_law(prog, mech, name, w[row_index[f"lon_{name}"]], lat, traction)
+    castors = castor_laws(prog, mech, w, row_index)
     held = sorted([row_index[f"lon_{n}"] for n in mode.rolling] + [row_index[f"lat_{a}"] for a in mode.held_axles])
     contacts = mech.loads.contacts
     D = sp.zeros(len(bf.rows), len(contacts))
@@ -153,8 +163,8 @@ def contact_model(prog: Program, mech: Mechanics, mode: Mode, traction: str) -> 
     return ContactModel(mode, cphi, sphi, nu_val, w, held, sliding, castors, D, P, W)
 
 
-def _body_terms(prog: Program, mech: Mechanics, cm: ContactModel, Minv: sp.Matrix):
-    """f = B_b u - c_b + g_b, and the balance pieces b0 + G M^-1 f and R + G M^-1 A^T."""
+def body_forces(prog: Program, mech: Mechanics, cm: ContactModel) -> sp.Matrix:
+    """f = B_b u - c_b(nu) + g_b(phi): the body-frame generalized forces without the ground's."""
     S, bf = mech.S, mech.bf
     nu_sym = list(bf.nu)
     cb = [prog.let(f"cb{k}", prog.collect_consts("cb", e, nu_sym).xreplace(cm.nu_val)) if e != 0 else 0
@@ -164,8 +174,20 @@ def _body_terms(prog: Program, mech: Mechanics, cm: ContactModel, Minv: sp.Matri
     # the wheel torques: the inputs, or a motor's torque in its voltage and the wheel speed
     torques = sp.Matrix([S.drive_torque[t] for t in S.torques])
     f = bf.Bb * torques - sp.Matrix(cb) + sp.Matrix(gb) if S.torques else -sp.Matrix(cb) + sp.Matrix(gb)
-    f = f.applyfunc(_let(prog, "f"))
-    b0 = bf.b0.xreplace(cm.nu_val).applyfunc(lambda e: sp.expand(sp.expand_trig(e)).xreplace(trig))
+    return f.applyfunc(_let(prog, "f"))
+
+
+def balance_rhs(mech: Mechanics, cm: ContactModel) -> sp.Matrix:
+    """b0(nu, phi) of the load balance b = b0 + R_lam Lambda + G_nu nu_dot (mechanics/body_frame.py)."""
+    trig = {sp.cos(mech.S.phi): cm.cphi, sp.sin(mech.S.phi): cm.sphi}
+    return mech.bf.b0.xreplace(cm.nu_val).applyfunc(lambda e: sp.expand(sp.expand_trig(e)).xreplace(trig))
+
+
+def _body_terms(prog: Program, mech: Mechanics, cm: ContactModel, Minv: sp.Matrix):
+    """f = B_b u - c_b + g_b, and the balance pieces b0 + G M^-1 f and R + G M^-1 A^T."""
+    S, bf = mech.S, mech.bf
+    f = body_forces(prog, mech, cm)
+    b0 = balance_rhs(mech, cm)
     R = bf.R_lam.applyfunc(lambda e: prog.const("R", e))
     if not bf.G_nu.is_zero_matrix:
         G = bf.G_nu.applyfunc(lambda e: prog.const("G", e))
