@@ -12,10 +12,16 @@ from dataclasses import dataclass, field
 
 from wmrgen.model_file import PARAMETER_CONDITIONS
 
+from .contacts.kernels import KERNEL_OUTPUTS
 from .derivation import Derivation
 from .program import Program
 
 CASADI, C = "casadi", "c"
+# Built by the runtime from other generated functions (wmrgen/model.py, wmrgen/structured.py):
+# recorded in the manifest with its recipe and signature, never written as a file.  A mode's
+# Jacobians come from the kernel through the numeric solve (automatic differentiation), and
+# the subsets of a mode's outputs are views of <mode>_outputs: neither costs a file per mode.
+RUNTIME = "runtime"
 
 
 @dataclass(frozen=True)
@@ -30,6 +36,7 @@ class Entry:
     inputs: tuple[str, ...] | None = None  # a subset of the program's inputs (default: all)
     labels: dict = field(default_factory=dict)
     function: object = None  # a prebuilt casadi.Function (program None)
+    recipe: dict | None = None  # target RUNTIME: how the runtime builds it (see RUNTIME)
 
 
 def catalogue(d: Derivation) -> list[Entry]:
@@ -44,8 +51,14 @@ def catalogue(d: Derivation) -> list[Entry]:
             out.append(Entry(f"{m}_rhs_power", prog, ("xdot", "power"),
                              f"xdot of mode {m} with the power of the torques and of the ground forces (the work "
                              f"integrals of a simulation)"))
-        out.append(Entry(f"{m}_jacobian", prog, (), f"Jacobians of {m}_rhs by CasADi automatic differentiation",
-                         jacobian_of="xdot", jacobian_inputs=jac_inputs))
+        if smooth:
+            out.append(Entry(f"{m}_jacobian", prog, (), f"Jacobians of {m}_rhs by CasADi automatic differentiation",
+                             jacobian_of="xdot", jacobian_inputs=jac_inputs))
+        else:
+            out.append(Entry(f"{m}_jacobian", prog, (), f"Jacobians of {m}_rhs: automatic differentiation "
+                             f"through the structured kernel and the mode's numeric solve (wmrgen/structured.py)",
+                             frozenset({RUNTIME}), jacobian_of="xdot", jacobian_inputs=jac_inputs,
+                             recipe={"kind": "structured_jacobian", "mode": m}))
         out.append(Entry(f"{m}_outputs", prog, tuple(o for o in prog.outputs if o != "xdot"),
                          f"forces, loads, slip velocities, switching functions and power in mode {m}"))
         imp = d.implicit[m]
@@ -54,17 +67,15 @@ def catalogue(d: Derivation) -> list[Entry]:
                          f"implicit residual of mode {m}: residual(xdot, x, u{z}, p) = 0"))
         if smooth:
             continue
-        casadi_only = frozenset({CASADI})
-        out.append(Entry(f"{m}_traction", prog, ("traction", "contact_force"), f"ground forces in mode {m}",
-                         casadi_only))
-        out.append(Entry(f"{m}_normal_loads", prog, ("normal_load",), f"normal loads in mode {m}", casadi_only))
-        out.append(Entry(f"{m}_switching", prog, ("guard", "friction"), f"switching functions in mode {m}",
-                         casadi_only))
-        out.append(Entry(f"{m}_power", prog, ("power",), f"power of torques and ground forces in mode {m}",
-                         casadi_only))
+        views = [("traction", ("traction", "contact_force"), "ground forces"), ("normal_loads", ("normal_load",),
+                 "normal loads"), ("switching", ("guard", "friction"), "switching functions"),
+                 ("power", ("power",), "power of torques and ground forces")]
         if "constraint_force" in prog.outputs:
-            out.append(Entry(f"{m}_constraint_forces", prog, ("constraint_force",),
-                             f"constraint forces of the rolling contacts in mode {m}", casadi_only))
+            views.append(("constraint_forces", ("constraint_force",), "constraint forces of the rolling contacts"))
+        for suffix, outputs, what in views:
+            out.append(Entry(f"{m}_{suffix}", prog, outputs, f"{what} in mode {m} (a view of {m}_outputs)",
+                             frozenset({RUNTIME}), recipe={"kind": "view", "of": f"{m}_outputs",
+                                                           "outputs": list(outputs)}))
     # slip velocities depend on the state only (the same in every mode): inputs (x, p)
     sv = d.programs["slip"].pruned(["slip_velocity"])
     sv.inputs = {"x": sv.inputs["x"], "p": sv.inputs["p"]}
@@ -74,6 +85,10 @@ def catalogue(d: Derivation) -> list[Entry]:
                      "potential energy of gravity V(x, p) (constant on level ground)"))
     out.append(Entry("kinematics", d.programs["kinematics"], ("mass_matrix", "contact_jacobian"),
                      "mass matrix M(q) and contact Jacobian A(q) over v"))
+    kern = d.programs["kernel"]
+    out.append(Entry("kernel", kern, tuple(o for o in KERNEL_OUTPUTS if o in kern.outputs),
+                     "the structured kernel every mode shares: forces, balance, row velocities, friction directions "
+                     "and the constant matrices of the mode's linear system (contacts/kernels.py)"))
     out.append(Entry("velocity_reset", d.programs["velocity_reset"], ("x_new", "impulse"),
                      "mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity"))
     out.append(Entry("parameter_check", d.programs["parameter_check"], ("margin",),

@@ -13,6 +13,7 @@ from wmrgen import __version__ as WMRGEN_VERSION
 from wmrgen.model_file import ModelSpec
 from wmrgen.owned import sha256
 
+from .contacts.kernels import structured_table
 from .contacts.modes import held_rows, wheel_rows
 from .derivation import Derivation
 from .versions import PINNED
@@ -42,6 +43,8 @@ def manifest(d: Derivation, files: dict[str, bytes], functions: dict, op_counts:
         "modes": {m.name: {"doc": m.doc, "rolling": list(m.rolling), "sliding": list(m.sliding),
                            "held_rows": held_rows(spec, m), "lateral_slides": not m.rolling} for m in d.modes},
         "hybrid": hybrid.as_dict() if hybrid is not None else None,
+        # every mode as data for the structured kernel's numeric solve (contacts/kernels.py)
+        "structured": structured_table(d.mech, d.modes),
         "functions": functions, "op_counts": op_counts,
         "c_files": sorted(k for k in files if k.startswith("c/")),
         "c_prefix": f"wmrgen_{spec.name}", "c_functions": c_signatures,
