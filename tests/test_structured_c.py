@@ -1,0 +1,122 @@
+"""The runtime's C mode solve (wmrgen/csrc/wm_structured.c, compiled once for every model)
+over a model's generated C kernel equals the closed forms in every mode, in double and in
+float (one source, -DWM_REAL_FLOAT), built with the strict flags."""
+
+from __future__ import annotations
+
+import ctypes
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import wmrgen
+from wmrgen.cbuild import CLibrary
+from wmrgen.model import Model
+from wmrgen.sim.spec import load_spec
+from wmrgen.structured import kernel_sizes, mode_table
+
+from .c_support import STRICT, shared_library
+from .conftest import C_HEAVY_MODELS, GENERATED
+
+pytestmark = pytest.mark.compiler
+
+CSRC = Path(wmrgen.__file__).parent / "csrc"
+KERNEL_FIELDS = ("f", "b0", "w", "dir2", "dir1", "dir_castor", "xdot0", "X", "Minv", "Ab", "R", "G", "W")
+
+
+class Sizes(ctypes.Structure):
+    _fields_ = [(k, ctypes.c_int) for k in ("n", "n_eq", "n_rows", "n_contacts", "nx")]
+
+
+class ModeRows(ctypes.Structure):
+    _fields_ = [("n_held", ctypes.c_int), ("held", ctypes.POINTER(ctypes.c_int)),
+                ("n_sliding", ctypes.c_int), ("sliding", ctypes.POINTER(ctypes.c_int)),
+                ("n_castors", ctypes.c_int), ("castors", ctypes.POINTER(ctypes.c_int))]
+
+
+def _kernel_struct(real):
+    class KernelOut(ctypes.Structure):
+        _fields_ = [(k, ctypes.POINTER(real)) for k in KERNEL_FIELDS]
+    return KernelOut
+
+
+class StructuredC:
+    """The generated kernel and wm_mode_solve of one library, called from numpy."""
+
+    def __init__(self, lib: Path, model: Model, precision: str):
+        self.c = CLibrary(lib, model, precision)
+        self.real = ctypes.c_float if precision == "float" else ctypes.c_double
+        self.dtype = np.float32 if precision == "float" else np.float64
+        self.sizes = kernel_sizes(model)
+        self.sz = Sizes(**self.sizes)
+        self.fn = self.c.lib.wm_mode_solve
+        self.fn.restype = ctypes.c_int
+        self.work = np.zeros(self.c.lib.wm_work_size(ctypes.byref(self.sz)), self.dtype)
+        self.iwork = np.zeros(self.sizes["n"] + self.sizes["n_eq"] + self.sizes["n_rows"], np.intc)
+        self.modes = []
+        for held, sliding, castors in mode_table(model):
+            arrays = [np.array(a if a else [0], np.intc) for a in (held, sliding, castors)]
+            ip = ctypes.POINTER(ctypes.c_int)
+            rows = ModeRows(len(held), arrays[0].ctypes.data_as(ip), len(sliding) // 4, arrays[1].ctypes.data_as(ip),
+                            len(castors) // 4, arrays[2].ctypes.data_as(ip))
+            self.modes.append((rows, arrays, len(held)))
+        self.KernelOut = _kernel_struct(self.real)
+
+    def __call__(self, mode: int, x, u, p) -> dict:
+        k = self.c._call("kernel", {"x": x, "u": u, "p": p}, raw=True)
+        rp = ctypes.POINTER(self.real)
+        ko = self.KernelOut(**{f: (k[f].ctypes.data_as(rp) if f in k else None) for f in KERNEL_FIELDS})
+        rows, _, nh = self.modes[mode]
+        s = self.sizes
+        out = {"xdot": np.zeros(s["nx"], self.dtype), "normal_load": np.zeros(s["n_contacts"], self.dtype),
+               "contact_force": np.zeros(s["n_rows"], self.dtype), "constraint_force": np.zeros(max(nh, 1), self.dtype)}
+        status = self.fn(ctypes.byref(self.sz), ctypes.byref(ko), ctypes.byref(rows),
+                         *(out[key].ctypes.data_as(rp) for key in out),
+                         self.work.ctypes.data_as(rp), self.iwork.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
+        assert status == 0
+        out["constraint_force"] = out["constraint_force"][:nh]
+        return {key: v.astype(np.float64) for key, v in out.items()}
+
+
+@pytest.fixture(scope="module", params=[(m, prec) for m in C_HEAVY_MODELS for prec in ("double", "float")],
+                ids=lambda v: f"{v[0]}-{v[1]}")
+def structured(request, tmp_path_factory):
+    name, precision = request.param
+    out = tmp_path_factory.mktemp(f"structured_{name}_{precision}")
+    flags = ("-O1", "-I", str(CSRC)) + (("-DWM_REAL_FLOAT",) if precision == "float" else ())
+    lib = shared_library(name, precision, out, extra_sources=[CSRC / "wm_structured.c"], flags=flags)
+    model = Model(GENERATED / name)
+    return name, precision, model, StructuredC(lib, model, precision)
+
+
+def test_c_mode_solve_equals_the_closed_forms(structured):
+    name, precision, model, sc = structured
+    spec = load_spec(model.manifest)
+    rng = np.random.default_rng(7)
+    p0 = model.parameters()
+    tol = 1e-11 if precision == "double" else 2e-4
+    for k, mode in enumerate(spec.names):
+        rhs, outs = model.function(f"{mode}_rhs"), model.function(f"{mode}_outputs")
+        for _ in range(30):
+            x = rng.normal(size=len(model.state_labels))
+            u = rng.normal(size=len(model.input_labels)) * 3.0
+            p = p0 * rng.uniform(0.9, 1.1, size=len(p0))
+            if precision == "float":  # the float build sees the inputs rounded to float
+                x, u, p = (np.float32(v).astype(np.float64) for v in (x, u, p))
+            got = sc(k, x, u, p)
+            ref = outs(x=x, u=u, p=p)
+            want = {"xdot": rhs(x, u, p), "normal_load": ref["normal_load"], "contact_force": ref["contact_force"]}
+            if spec.mode(mode).held:
+                want["constraint_force"] = ref["constraint_force"]
+            for key, w in want.items():
+                w = np.array(w).ravel()
+                err = np.max(np.abs(got[key] - w)) / max(1.0, np.max(np.abs(w)))
+                assert err < tol, (name, precision, mode, key, err)
+
+
+def test_the_solve_builds_strictly_in_both_precisions(tmp_path):
+    from .c_support import HOST_CC, run
+    for extra in ((), ("-DWM_REAL_FLOAT",)):
+        run([HOST_CC, *STRICT, "-Wconversion", "-Wdouble-promotion", "-Wshadow", *extra, "-O2", "-c",
+             str(CSRC / "wm_structured.c"), "-o", str(tmp_path / "ws.o")])

@@ -1,0 +1,67 @@
+/* wmrgen's structured mode solve: one contact mode's dynamics from a model's kernel.
+ *
+ * Part of the runtime (wmrgen/csrc/), compiled once, not generated per model.  A model's
+ * generated kernel function (wmrgen_<model>_kernel: derive/contacts/kernels.py) gives the
+ * pieces every contact mode shares; a mode is data (wm_mode_rows: its held rows and its
+ * sliding contacts: the manifest's "structured" table).  wm_mode_solve eliminates the
+ * body-frame accelerations with the kernel's M_b^-1 (M_b is constant) and solves the Schur
+ * system of the load balance and the held rows,
+ *
+ *     [ I - R' D W            -R' P          ] [ beta ]   [ b0 + G M^-1 f ]
+ *     [ A_H M^-1 A^T D W      A_H M^-1 A_H^T ] [lambda] = [ -A_H M^-1 f   ]
+ *
+ * with R' = R + G M^-1 A^T, D the sliding contacts' friction directions in their rows and
+ * P the held rows' selection; then N = W beta, Lambda = D W beta + P lambda,
+ * nu_dot = M^-1 (f + A^T Lambda), xdot = xdot0 + X nu_dot.  Dense LU with partial
+ * pivoting (ties: the first row), sizes from wm_sizes; the kernel's matrices are dense
+ * and row-major, as every generated C function writes them.
+ *
+ * C99; no heap, no static state; reentrant.  wm_real is double, or float with
+ * -DWM_REAL_FLOAT (one source for both precisions). */
+
+#ifndef WM_STRUCTURED_H
+#define WM_STRUCTURED_H
+
+#ifdef WM_REAL_FLOAT
+typedef float wm_real;
+#else
+typedef double wm_real;
+#endif
+
+typedef struct {
+    int n;          /* body-frame velocities (rows of M_b) */
+    int n_eq;       /* load-balance equations (columns of W) */
+    int n_rows;     /* contact rows (rows of A_b) */
+    int n_contacts; /* load-carrying contacts (rows of W) */
+    int nx;         /* states */
+} wm_sizes;
+
+typedef struct {
+    int n_held;
+    const int *held;      /* n_held row indices */
+    int n_sliding;
+    const int *sliding;   /* per sliding wheel: contact, lon row, lateral row (-1: 1-D), wheel index */
+    int n_castors;
+    const int *castors;   /* per loaded castor: contact, x row, y row, castor index */
+} wm_mode_rows;
+
+/* The kernel's outputs (matrices row-major). */
+typedef struct {
+    const wm_real *f, *b0, *w, *dir2, *dir1, *dir_castor, *xdot0, *X, *Minv, *Ab, *R, *G, *W;
+} wm_kernel_out;
+
+/* Work space (wm_real entries) wm_mode_solve needs for these sizes. */
+#define WM_WORK_SIZE(n, n_eq, n_rows, n_contacts) \
+    ((n) + (n) * (n_rows) + (n_eq) * (n_rows) + (n_rows) * (n_contacts) + (n_rows) * (n_eq) + \
+     ((n_eq) + (n_rows)) * ((n_eq) + (n_rows)) + ((n_eq) + (n_rows)) + (n_rows) + (n))
+#define WM_IWORK_SIZE(n, n_eq, n_rows) ((n_eq) + (n_rows))
+
+int wm_work_size(const wm_sizes *sz);
+
+/* xdot (nx), normal_load (n_contacts), contact_force (n_rows), constraint_force (n_held);
+ * any output may be NULL.  Returns 0, or -1 where a pivot is zero or a result is not finite. */
+int wm_mode_solve(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_rows *mode, wm_real *xdot,
+                  wm_real *normal_load, wm_real *contact_force, wm_real *constraint_force, wm_real *work,
+                  int *iwork);
+
+#endif
