@@ -19,8 +19,10 @@ For one model (default: paper) it times, side by side in one run,
                                              parameter set) and <prefix>_<name>_eval
                                              (per state, c prepared in advance), and
                                              both in one loop (p changing every call)
-  * every Jacobian block                     <prefix>_<mode>_jac_{x,u,p}, modes slip,
-                                             noslip, slip_r, slip_l
+  * every Jacobian block                     <prefix>_<mode>_jac_{x,u,p} of the modes that
+                                             still emit them in C (none since the Jacobians
+                                             come from the structured kernel: see
+                                             bench_structured.py)
   * (extra rows) all three Jacobian blocks   jac_x + jac_u + jac_p, as
                                              wmrgen.Model.linearize needs them
 
@@ -156,7 +158,10 @@ def build_rows(manifest: dict) -> list[Row]:
         rows.append(Row(f"{mode} rhs_cf_eval (per state)", [part(f"{mode}_rhs_cf_eval", mode)], TARGET_RHS,
                         ("same, " + mode if mode != "noslip" else no_cf) + ", per state"))
     rows.append(Row("noslip rhs_cf_prepare (per p)", [part("noslip_rhs_cf_prepare", "noslip")]))
-    for mode in MODES:
+    # Jacobian blocks in C exist for the smooth variant only (a mode's Jacobians come from the
+    # structured kernel at run time, wmrgen/structured.py): rows for the modes that still have them
+    jac_modes = [m for m in MODES if f"{m}_jac_x" in cf]
+    for mode in jac_modes:
         for k in ("x", "u", "p"):
             rows.append(Row(f"{mode} jac_{k}", [part(f"{mode}_jac_{k}", mode)], TARGET_JAC, "each Jacobian"))
         rows.append(Row(f"{mode} jac_p_eval (per state)", [part(f"{mode}_jac_p_eval", mode)], TARGET_JAC,
@@ -165,7 +170,7 @@ def build_rows(manifest: dict) -> list[Row]:
         rows.append(Row(f"{mode} jac_p_prepare + eval", [part(f"{mode}_jac_p_prepare", mode),
                                                         part(f"{mode}_jac_p_eval", mode)], TARGET_JAC,
                         "each Jacobian, p changing every call"))
-    for mode in ("slip", "noslip"):
+    for mode in [m for m in ("slip", "noslip") if m in jac_modes]:
         rows.append(Row(f"{mode} jac_x + jac_u + jac_p", [part(f"{mode}_jac_{k}", mode) for k in "xup"],
                         fused=(f"{mode}_jacobian", ["df_dx", "df_du", "df_dp"])))
         rows.append(Row(f"{mode} jac_x + jac_u + jac_p_eval",

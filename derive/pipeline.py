@@ -21,7 +21,7 @@ from . import render_cache
 from .backends import casadi as casadi_backend
 from .backends.c.dynamics import c_files
 from .backends.c.hybrid import hybrid_files
-from .catalogue import catalogue, hybrid_entries
+from .catalogue import RUNTIME, catalogue, hybrid_entries
 from .derivation import derive_model
 from .hybrid.spec import hybrid_spec
 from .manifest import manifest
@@ -43,7 +43,8 @@ def render_model(spec: ModelSpec, out_root: Path | None = None) -> tuple[dict[st
     d = derive_model(spec)
     t_derive = time.perf_counter() - t0
     t0 = time.perf_counter()
-    built = {e.name: casadi_backend.build(e) for e in catalogue(d)}
+    entries = catalogue(d)
+    built = {e.name: casadi_backend.build(e) for e in entries if RUNTIME not in e.targets}
     hs = hybrid_spec(d)
     for e in hybrid_entries(d, hs, built):
         built[e.name] = casadi_backend.build(e)
@@ -55,6 +56,9 @@ def render_model(spec: ModelSpec, out_root: Path | None = None) -> tuple[dict[st
         functions[name] = {"file": f"casadi/{name}.casadi", "sha256": sha256(data), "doc": b.entry.doc,
                            "instructions": b.function.n_instructions(),
                            **casadi_backend.signature(b.function, b.labels)}
+    for e in entries:  # built by the runtime: the recipe and the signature, no file
+        if RUNTIME in e.targets:
+            functions[e.name] = {"built_from": e.recipe, "doc": e.doc, **casadi_backend.runtime_signature(e, built)}
     op_counts = {}
     for key, prog in d.programs.items():
         op_counts[key] = {"sympy_ops": prog.op_count(), "steps": len(prog.steps)}
@@ -91,14 +95,14 @@ no double arithmetic anywhere, for an FPU like the Cortex-M4F's).
 
 | file | what |
 |---|---|
-| `wmrgen_<model>.{{c,h}}`, `wmrgen_<model>_f.{{c,h}}` | the dynamics: per mode `_rhs`, `_rhs_cf` (xdot and the constraint forces in one pass), `_outputs`, `_implicit`, the Jacobian blocks `_jac_x`, `_jac_u`, `_jac_p`; `slip_velocities`, `energy`, `kinematics`, `velocity_reset` |
+| `wmrgen_<model>.{{c,h}}`, `wmrgen_<model>_f.{{c,h}}` | the dynamics: per mode `_rhs`, `_rhs_cf` (xdot and the constraint forces in one pass), `_outputs`, `_implicit`; the structured `kernel` every mode shares (with the runtime's `wmrgen/csrc/wm_structured.c` it gives any mode's dynamics); the smooth variant's Jacobian blocks `slip_smooth_jac_x`, `_jac_u`, `_jac_p`; `slip_velocities`, `energy`, `kinematics`, `velocity_reset` |
 | `wmrgen_<model>_hybrid.{{c,h}}`, `wmrgen_<model>_hybrid_f.{{c,h}}` | the hybrid core: contact-mode switching by the generated spec (crossing values, `select`, resets), a fixed-step stepper with a bounded work per step (`_config_default`, `_init`, `_step`), and in double the adaptive run and the batch the Python simulator uses |
 | `example_<model>.c` | example program: the paper's Case III for 10 s on the fixed-step stepper |
 
 Signatures, sizes and operation counts of the dynamics functions are in the headers and in
 `manifest.json` (`c_functions`).  Arrays are dense, matrices row-major; all functions return 0.
 
-**Two-stage functions.**  `<mode>_jac_p` and `<mode>_rhs_cf` also come as
+**Two-stage functions.**  `slip_smooth_jac_p` and `<mode>_rhs_cf` also come as
 `<name>_prepare(p, c)` and `<name>_eval(x, u, c, ...)`: `_prepare` computes the values that
 depend on the parameters only (`c`, of length `{U}_<NAME>_NC`), once per parameter set;
 `_eval` then gives the same result as `<name>(x, u, p, ...)` at a lower cost per state.

@@ -164,12 +164,15 @@ def test_c_is_finite_at_zero_slip(libs):
             assert np.all(np.isfinite(val)), f"{cname}.{name} is not finite at zero slip"
 
 
-STAGED_MODES = ("slip", "noslip", "slip_r", "slip_l", "slip_smooth")
+# the Jacobian blocks in C: the smooth variant's only (a mode's Jacobians come from the
+# structured kernel at run time, wmrgen/structured.py; they are not emitted per mode)
+STAGED_MODES = ("slip_smooth",)
 
 
 @pytest.mark.parametrize("model", MODELS)
 def test_new_functions_are_emitted(model):
-    """rhs_cf for every mode with sticking contacts; jac_p (and rhs_cf) also in two stages."""
+    """rhs_cf for every mode with sticking contacts; jac_p of the smooth variant (and rhs_cf) also in
+    two stages; no per-mode Jacobian blocks."""
     meta = manifest(model)["c_functions"]
     for mode in ("noslip", "slip_r", "slip_l"):
         sig = meta[f"{mode}_rhs_cf"]
@@ -179,6 +182,7 @@ def test_new_functions_are_emitted(model):
         # one pass: hardly more work than the rhs alone (the multipliers are intermediates)
         assert sig["operations_double"] <= meta[f"{mode}_rhs"]["operations_double"] + 10
     assert "slip_rhs_cf" not in meta
+    assert not [n for n in meta if "_jac_" in n and not n.startswith("slip_smooth_")]
     staged = [f"{m}_jac_p" for m in STAGED_MODES] + [f"{m}_rhs_cf" for m in ("noslip", "slip_r", "slip_l")]
     for name in staged:
         prep, ev, plain = meta[f"{name}_prepare"], meta[f"{name}_eval"], meta[name]

@@ -149,7 +149,7 @@ def test_dynamics_and_stepper_fit_in_16_kb(report):
         assert sum(e["bytes"] for e in report["sizes"]["per_function"] if e["component"] == c) == comps[c]["code"]
     names = {e["function"] for e in report["sizes"]["per_function"]}
     assert {"wmrgen_paper_step_f", "wmrgen_paper_init_f", "wmrgen_paper_noslip_rhs_f"} <= names
-    assert "wmrgen_paper_noslip_jac_x_f" not in names  # --gc-sections dropped what the stepper does not call
+    assert "wmrgen_paper_noslip_implicit_f" not in names  # --gc-sections dropped what the stepper does not call
 
 
 def test_stack_of_a_step_within_2_kb(report):

@@ -88,8 +88,9 @@ def test_cbuild_calls_the_generated_c(tmp_path, rng):
         x, u = rng.normal(size=13), rng.normal(size=2)
         np.testing.assert_allclose(lib("noslip_rhs", x=x, u=u, p=p)["xdot"], m.rhs("noslip", x, u, p),
                                    rtol=1e-12, atol=1e-12)
-        J = lib("slip_jac_x", x=x, u=u, p=p)["df_dx"]
-        np.testing.assert_allclose(J, m.linearize("slip", x, u, p)[0], rtol=1e-10, atol=1e-10)
+        o = lib("slip_outputs", x=x, u=u, p=p)
+        np.testing.assert_allclose(o["normal_load"], m.outputs("slip", x, u, p)["normal_load"], rtol=1e-12,
+                                   atol=1e-10)
     with pytest.raises(InputError, match="no C function"):
         lib("no_such_function", x=x)
     with pytest.raises(InputError, match="entries"):

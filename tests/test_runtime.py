@@ -283,9 +283,20 @@ def test_missing_casadi_file_is_refused(copy):
 
 
 def test_manifest_with_another_hash_is_refused(copy):
-    copy.edit_manifest(lambda d: d["functions"]["noslip_jacobian"].update(sha256="0" * 64))
-    expect_refused(copy, lambda M: M().linearize("noslip", X0, U0), copy.casadi("noslip_jacobian"),
-                   copy.manifest)
+    copy.edit_manifest(lambda d: d["functions"]["noslip_outputs"].update(sha256="0" * 64))
+    expect_refused(copy, lambda M: M().outputs("noslip", X0, U0), copy.casadi("noslip_outputs"), copy.manifest)
+
+
+def test_a_function_built_from_a_tampered_kernel_is_refused(copy):
+    """A mode's Jacobians are built at run time from the kernel: a kernel that does not match
+    the manifest refuses them too."""
+    copy.edit_manifest(lambda d: d["functions"]["kernel"].update(sha256="0" * 64))
+    expect_refused(copy, lambda M: M().linearize("noslip", X0, U0), copy.casadi("kernel"), copy.manifest)
+
+
+def test_an_unknown_recipe_is_refused(copy):
+    copy.edit_manifest(lambda d: d["functions"]["noslip_jacobian"].update(built_from={"kind": "guess"}))
+    expect_refused(copy, lambda M: M().linearize("noslip", X0, U0), copy.manifest, "unknown recipe")
 
 
 def test_manifest_of_another_model_is_refused(copy):

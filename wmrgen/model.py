@@ -153,13 +153,53 @@ class Model:
                              f"available: {', '.join(sorted(self.manifest['functions']))}")
         manifest_path = self.folder / "manifest.json"
         try:
-            path = self.folder / meta["file"]
-            sha256 = str(meta["sha256"])
             expected = ([(i["name"], i["rows"], i["cols"]) for i in meta["inputs"]],
                         [(o["name"], o["rows"], o["cols"]) for o in meta["outputs"]])
-        except (KeyError, TypeError) as e:
+            recipe = meta.get("built_from")  # built here from other generated functions (catalogue.RUNTIME)
+            if recipe is None:
+                path, sha256 = self.folder / meta["file"], str(meta["sha256"])
+            else:
+                path, sha256 = manifest_path, ""
+        except (KeyError, TypeError, AttributeError) as e:
             raise GeneratedMismatch(f"{manifest_path}: the entry of function {name!r} is incomplete ({e!r}); "
                                     f"run `wmrgen derive`") from None
+        f = self._load(name, path, sha256, manifest_path) if recipe is None else self._built(name, recipe)
+        signature = ([(f.name_in(i), f.size1_in(i), f.size2_in(i)) for i in range(f.n_in())],
+                     [(f.name_out(i), f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())])
+        if signature != expected:
+            raise GeneratedMismatch(f"{path}: function {name} has the signature {signature}, the manifest "
+                                    f"{expected}")
+        # The vectors the runtime validates must have the lengths the function takes.
+        sizes = {"x": len(self.state_labels), "xdot": len(self.state_labels), "u": len(self.input_labels),
+                 "p": len(self.parameter_names)}
+        for arg, rows, cols in signature[0]:
+            if arg in sizes and (rows, cols) != (sizes[arg], 1):
+                raise GeneratedMismatch(f"{path}: input {arg} has {rows}x{cols} entries but {manifest_path} "
+                                        f"lists {sizes[arg]}; run `wmrgen derive`")
+        self._functions[name] = f
+        return f
+
+    def _built(self, name: str, recipe: dict) -> ca.Function:
+        """A function the runtime builds from generated ones: a view of some outputs of
+        another function, or a mode's Jacobians through the structured kernel."""
+        kind = recipe.get("kind") if isinstance(recipe, dict) else None
+        if kind == "view":
+            src = self.function(recipe["of"])
+            args = [ca.SX.sym(src.name_in(i), src.sparsity_in(i)) for i in range(src.n_in())]
+            res = src.call(dict(zip(src.name_in(), args)))
+            return ca.Function(name, args, [res[o] for o in recipe["outputs"]], src.name_in(),
+                               list(recipe["outputs"]))
+        if kind == "structured_jacobian":
+            from .structured import mode_function
+            f = mode_function(self, recipe["mode"])
+            args = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+            xdot = f.call(dict(zip(f.name_in(), args)))["xdot"]
+            return ca.Function(name, args, [ca.jacobian(xdot, a) for a in args], f.name_in(),
+                               [f"df_d{n}" for n in f.name_in()], {"cse": True})
+        raise GeneratedMismatch(f"{self.folder / 'manifest.json'}: function {name!r} has an unknown recipe "
+                                f"{recipe!r}; run `wmrgen derive`")
+
+    def _load(self, name: str, path: Path, sha256: str, manifest_path: Path) -> ca.Function:
         try:
             data = path.read_bytes()
         except OSError:
@@ -177,18 +217,6 @@ class Model:
                                     f"run `wmrgen derive`") from None
         if f.name() != name:
             raise GeneratedMismatch(f"{path} holds function {f.name()!r}, not {name!r}; run `wmrgen derive`")
-        signature = ([(f.name_in(i), f.size1_in(i), f.size2_in(i)) for i in range(f.n_in())],
-                     [(f.name_out(i), f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())])
-        if signature != expected:
-            raise GeneratedMismatch(f"{path}: function signature {signature} differs from the manifest {expected}")
-        # The vectors the runtime validates must have the lengths the function takes.
-        sizes = {"x": len(self.state_labels), "xdot": len(self.state_labels), "u": len(self.input_labels),
-                 "p": len(self.parameter_names)}
-        for arg, rows, cols in signature[0]:
-            if arg in sizes and (rows, cols) != (sizes[arg], 1):
-                raise GeneratedMismatch(f"{path}: input {arg} has {rows}x{cols} entries but {manifest_path} "
-                                        f"lists {sizes[arg]}; run `wmrgen derive`")
-        self._functions[name] = f
         return f
 
     def labels(self, function: str, output: str) -> list[str]:

@@ -50,3 +50,22 @@ def signature(f: ca.Function, labels: dict) -> dict:
     outs = [{"name": f.name_out(i), "rows": f.size1_out(i), "cols": f.size2_out(i),
              "labels": labels.get(f.name_out(i), [])} for i in range(f.n_out())]
     return {"inputs": ins, "outputs": outs}
+
+
+def runtime_signature(entry: Entry, built: dict[str, Built]) -> dict:
+    """The signature of a function the runtime builds (catalogue.RUNTIME), from the
+    generated functions it is built from: a view's outputs are those of its source; a
+    structured Jacobian takes the mode's rhs inputs and gives one block per input."""
+    recipe = entry.recipe or {}
+    if recipe.get("kind") == "view":
+        sig = signature(built[recipe["of"]].function, built[recipe["of"]].labels)
+        by_name = {o["name"]: o for o in sig["outputs"]}
+        return {"inputs": sig["inputs"], "outputs": [by_name[o] for o in recipe["outputs"]]}
+    if recipe.get("kind") == "structured_jacobian":
+        rhs = built[f"{recipe['mode']}_rhs"].function
+        ins = signature(rhs, {})["inputs"]
+        nx = rhs.size1_out(0)
+        outs = [{"name": f"df_d{i['name']}", "rows": nx, "cols": i["rows"], "labels": []}
+                for i in ins if i["name"] in entry.jacobian_inputs]
+        return {"inputs": ins, "outputs": outs}
+    raise ValueError(f"{entry.name}: unknown recipe {recipe!r}")
