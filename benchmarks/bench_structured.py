@@ -1,0 +1,103 @@
+#!/usr/bin/env python3
+"""The structured form against the per-mode closed forms (issue 19), measured in one run.
+
+A benchmark script, not a test: it prints numbers and ratios and never fails on them.
+
+Part 1, size: per model, the CasADi SX instructions of the one kernel (derive/contacts/
+kernels.py) against the sum over the modes of the closed-form right-hand sides and of
+their Jacobians (what the generated code carries per mode today), and the bytes of the
+generated C dynamics file.
+
+Part 2, speed: per model and mode, ns per call of the generated closed-form
+``<mode>_rhs`` (gcc -O2) against the kernel + the runtime's wm_mode_solve
+(wmrgen/csrc/wm_structured.c), on the same 64 states, best of 7 (the harness is
+benchmarks/harness/structured.c).
+
+Usage:
+    python3 benchmarks/bench_structured.py                       # paper, castor
+    python3 benchmarks/bench_structured.py --models paper castor payload skid_steer
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from machine import machine_info  # noqa: E402
+
+import wmrgen  # noqa: E402
+from wmrgen.cbuild import compile_program  # noqa: E402
+from wmrgen.model import Model  # noqa: E402
+from wmrgen.sim.spec import load_spec  # noqa: E402
+from wmrgen.structured import kernel_sizes, mode_table  # noqa: E402
+
+HARNESS = Path(__file__).resolve().parent / "harness" / "structured.c"
+CSRC = Path(wmrgen.__file__).parent / "csrc"
+
+
+def sizes(name: str) -> str:
+    m = Model(ROOT / "generated" / name)
+    spec = load_spec(m.manifest)
+    kern = m.function("kernel").n_instructions()
+    rhs = sum(m.function(f"{mode}_rhs").n_instructions() for mode in spec.names)
+    jac = sum(m.function(f"{mode}_jacobian").n_instructions() for mode in spec.names)
+    c = (m.folder / "c" / f"wmrgen_{name}.c").stat().st_size
+    return (f"  {name:14s} {len(spec.names):3d} modes   kernel {kern:6d}   closed-form rhs {rhs:7d} "
+            f"({rhs / kern:5.1f}x)   + Jacobians {rhs + jac:8d} ({(rhs + jac) / kern:6.1f}x)   "
+            f"C dynamics {c / 1e6:6.2f} MB")
+
+
+def speed(name: str, tmp: Path) -> list[str]:
+    m = Model(ROOT / "generated" / name)
+    spec = load_spec(m.manifest)
+    ks = kernel_sizes(m)
+    nw = len(spec.wheels)
+    ncastor = len(spec.contacts) - nw
+    p = ",".join(repr(float(v)) for v in m.parameters())
+    out = []
+    for mode, (held, sliding, castors) in zip(spec.names, mode_table(m)):
+        exe = tmp / f"{name}_{mode}"
+        defs = {"PREFIX": f"wmrgen_{name}", "HEADER": f'"wmrgen_{name}.h"', "MODE": mode,
+                "HAS_CASTOR": int(ncastor > 0), "NK_N": ks["n"], "NK_NEQ": ks["n_eq"], "NK_NR": ks["n_rows"],
+                "NK_NC": ks["n_contacts"], "NK_NX": ks["nx"], "NK_NU": len(m.input_labels),
+                "NK_NP": len(m.parameters()), "NK_NW": nw, "NK_NCASTOR": ncastor, "P_DEFAULT": p,
+                "N_HELD": len(held), "HELD": ",".join(map(str, held or (0,))),
+                "N_SLIDING": len(sliding) // 4, "SLIDING": ",".join(map(str, sliding or (0,))),
+                "N_CASTORS": len(castors) // 4, "CASTORS": ",".join(map(str, castors or (0,)))}
+        flags = ["-O2", "-std=c99", "-I", str(CSRC), *(f"-D{k}={v}" for k, v in defs.items())]
+        compile_program([HARNESS, m.folder / "c" / f"wmrgen_{name}.c", CSRC / "wm_structured.c"], exe,
+                        flags=tuple(flags))
+        res = dict(line.split() for line in subprocess.run([str(exe)], capture_output=True, text=True,
+                                                           check=True).stdout.splitlines())
+        closed, structured = float(res["closed"]), float(res["structured"])
+        out.append(f"  {name:14s} {mode:18s} closed {closed:8.1f} ns   structured {structured:8.1f} ns   "
+                   f"ratio {structured / closed:5.2f}")
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--models", nargs="+", default=["paper", "castor"])
+    args = ap.parse_args()
+    for k, v in machine_info().items():
+        print(f"{k}: {v}")
+    print("\nsize (CasADi SX instructions; the kernel is shared by every mode):")
+    for name in args.models:
+        print(sizes(name))
+    print("\nspeed (gcc -O2; ratio = structured / closed form, same run):")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.models:
+            for line in speed(name, Path(tmp)):
+                print(line, flush=True)
+    print(f"\n{machine_info()['load']} (after)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,82 @@
+/* Timing harness of benchmarks/bench_structured.py: a mode's closed-form right-hand side
+ * (generated per mode) against the structured form (the model's kernel + the runtime's
+ * wm_mode_solve), on the same states.  Compiled by the script with
+ *   -DPREFIX=wmrgen_<model> -DHEADER="wmrgen_<model>.h" -DMODE=<mode> -DHAS_CASTOR=0|1
+ *   -DNK_*=sizes, -DN_HELD, -DHELD=..., -DN_SLIDING, -DSLIDING=..., -DN_CASTORS, -DCASTORS=...
+ * Prints "closed <ns per call>" and "structured <ns per call>" (best of REPEATS). */
+
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <time.h>
+
+#include HEADER
+#include "wm_structured.h"
+
+#define CAT2(a, b) a##b
+#define CAT(a, b) CAT2(a, b)
+#define RHS CAT(CAT(CAT(PREFIX, _), MODE), _rhs)
+#define KERNEL CAT(PREFIX, _kernel)
+
+#define NPOINTS 64
+#define CALLS 20000
+#define REPEATS 7
+
+static double now(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+int main(void)
+{
+    static double x[NPOINTS][NK_NX], u[NPOINTS][NK_NU], p[NK_NP], xdot[NK_NX];
+    static const double p_default[NK_NP] = {P_DEFAULT};
+    static double f[NK_N], b0[NK_NEQ], w[NK_NR], dir2[2 * NK_NW], dir1[NK_NW], dirc[2 * NK_NCASTOR + 1],
+        xdot0[NK_NX], X[NK_NX * NK_N], Minv[NK_N * NK_N], Ab[NK_NR * NK_N], R[NK_NEQ * NK_NR], G[NK_NEQ * NK_N],
+        W[NK_NC * NK_NEQ];
+    static double work[WM_WORK_SIZE(NK_N, NK_NEQ, NK_NR, NK_NC)];
+    static int iwork[WM_IWORK_SIZE(NK_N, NK_NEQ, NK_NR)];
+    static const int held[] = {HELD}, sliding[] = {SLIDING}, castors[] = {CASTORS};
+    const wm_sizes sz = {NK_N, NK_NEQ, NK_NR, NK_NC, NK_NX};
+    const wm_mode_rows mode = {N_HELD, held, N_SLIDING, sliding, N_CASTORS, castors};
+    const wm_kernel_out k = {f, b0, w, dir2, dir1, dirc, xdot0, X, Minv, Ab, R, G, W};
+    double best_closed = 1e30, best_structured = 1e30, sink = 0;
+    unsigned seed = 12345u;
+    int i, j, r, c;
+
+    for (i = 0; i < NK_NP; ++i)
+        p[i] = p_default[i];
+    for (i = 0; i < NPOINTS; ++i) {
+        for (j = 0; j < NK_NX; ++j) {
+            seed = seed * 1103515245u + 12345u;
+            x[i][j] = (double)((seed >> 8) % 2001u) / 1000.0 - 1.0;
+        }
+        for (j = 0; j < NK_NU; ++j)
+            u[i][j] = 2.0 + 0.5 * (double)j;
+    }
+    for (r = 0; r < REPEATS; ++r) {
+        double t0 = now();
+        for (c = 0; c < CALLS; ++c) {
+            RHS(x[c % NPOINTS], u[c % NPOINTS], p, xdot);
+            sink += xdot[NK_NX - 1];
+        }
+        double t1 = now();
+        for (c = 0; c < CALLS; ++c) {
+#if HAS_CASTOR
+            KERNEL(x[c % NPOINTS], u[c % NPOINTS], p, f, b0, w, dir2, dir1, dirc, xdot0, X, Minv, Ab, R, G, W);
+#else
+            KERNEL(x[c % NPOINTS], u[c % NPOINTS], p, f, b0, w, dir2, dir1, xdot0, X, Minv, Ab, R, G, W);
+#endif
+            wm_mode_solve(&sz, &k, &mode, xdot, 0, 0, 0, work, iwork);
+            sink += xdot[NK_NX - 1];
+        }
+        double t2 = now();
+        if ((t1 - t0) < best_closed)
+            best_closed = t1 - t0;
+        if ((t2 - t1) < best_structured)
+            best_structured = t2 - t1;
+    }
+    printf("closed %.2f\nstructured %.2f\nsink %g\n", 1e9 * best_closed / CALLS, 1e9 * best_structured / CALLS, sink);
+    return 0;
+}
