@@ -10,13 +10,9 @@
 #define WMRGEN_CASTOR_NX 13
 #define WMRGEN_CASTOR_NU 2
 #define WMRGEN_CASTOR_NP 14
-#define WMRGEN_CASTOR_SLIP_JAC_P_NC 134 /* length of c in wmrgen_castor_slip_jac_p_prepare/_eval */
 #define WMRGEN_CASTOR_NOSLIP_RHS_CF_NC 37 /* length of c in wmrgen_castor_noslip_rhs_cf_prepare/_eval */
-#define WMRGEN_CASTOR_NOSLIP_JAC_P_NC 160 /* length of c in wmrgen_castor_noslip_jac_p_prepare/_eval */
 #define WMRGEN_CASTOR_SLIP_R_RHS_CF_NC 49 /* length of c in wmrgen_castor_slip_r_rhs_cf_prepare/_eval */
-#define WMRGEN_CASTOR_SLIP_R_JAC_P_NC 214 /* length of c in wmrgen_castor_slip_r_jac_p_prepare/_eval */
 #define WMRGEN_CASTOR_SLIP_L_RHS_CF_NC 49 /* length of c in wmrgen_castor_slip_l_rhs_cf_prepare/_eval */
-#define WMRGEN_CASTOR_SLIP_L_JAC_P_NC 214 /* length of c in wmrgen_castor_slip_l_jac_p_prepare/_eval */
 #define WMRGEN_CASTOR_SLIP_SMOOTH_JAC_P_NC 134 /* length of c in wmrgen_castor_slip_smooth_jac_p_prepare/_eval */
 #endif
 
@@ -40,31 +36,6 @@ int wmrgen_castor_slip_rhs(const double x[13], const double u[2], const double p
  * inputs: x[13], u[2], p[14]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 359 double temporaries on the stack, 330 operations.  Returns 0. */
 int wmrgen_castor_slip_rhs_power(const double x[13], const double u[2], const double p[14], double xdot[13], double power[2]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1359 double temporaries on the stack, 1330 operations.  Returns 0. */
-int wmrgen_castor_slip_jac_x(const double x[13], const double u[2], const double p[14], double df_dx[169]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[14]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 210 double temporaries on the stack, 185 operations.  Returns 0. */
-int wmrgen_castor_slip_jac_u(const double x[13], const double u[2], const double p[14], double df_du[26]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[14]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 2439 double temporaries on the stack, 2408 operations.  Returns 0. */
-int wmrgen_castor_slip_jac_p(const double x[13], const double u[2], const double p[14], double df_dp[182]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_jac_p_eval.  c holds WMRGEN_CASTOR_SLIP_JAC_P_NC = 134 values
- * inputs: p[14]; outputs: c[134] (matrices dense, row-major).
- * Work arrays: none; 384 double temporaries on the stack, 364 operations.  Returns 0. */
-int wmrgen_castor_slip_jac_p_prepare(const double p[14], double c[WMRGEN_CASTOR_SLIP_JAC_P_NC]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_jac_p_prepare(p) and the other inputs (per state: 2044 of the 2408 operations; equals slip_jac_p with the same p)
- * inputs: x[13], u[2], c[134]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 2190 double temporaries on the stack, 2044 operations.  Returns 0. */
-int wmrgen_castor_slip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_CASTOR_SLIP_JAC_P_NC], double df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip
  * inputs: x[13], u[2], p[14]; outputs: slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
@@ -101,31 +72,6 @@ int wmrgen_castor_noslip_rhs_cf_eval(const double x[13], const double u[2], cons
  * Work arrays: none; 332 double temporaries on the stack, 307 operations.  Returns 0. */
 int wmrgen_castor_noslip_rhs_power(const double x[13], const double u[2], const double p[14], double xdot[13], double power[2]);
 
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1061 double temporaries on the stack, 1037 operations.  Returns 0. */
-int wmrgen_castor_noslip_jac_x(const double x[13], const double u[2], const double p[14], double df_dx[169]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[14]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 240 double temporaries on the stack, 220 operations.  Returns 0. */
-int wmrgen_castor_noslip_jac_u(const double x[13], const double u[2], const double p[14], double df_du[26]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[14]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 2664 double temporaries on the stack, 2639 operations.  Returns 0. */
-int wmrgen_castor_noslip_jac_p(const double x[13], const double u[2], const double p[14], double df_dp[182]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_jac_p_eval.  c holds WMRGEN_CASTOR_NOSLIP_JAC_P_NC = 160 values
- * inputs: p[14]; outputs: c[160] (matrices dense, row-major).
- * Work arrays: none; 433 double temporaries on the stack, 416 operations.  Returns 0. */
-int wmrgen_castor_noslip_jac_p_prepare(const double p[14], double c[WMRGEN_CASTOR_NOSLIP_JAC_P_NC]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = noslip_jac_p_prepare(p) and the other inputs (per state: 2223 of the 2639 operations; equals noslip_jac_p with the same p)
- * inputs: x[13], u[2], c[160]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 2393 double temporaries on the stack, 2223 operations.  Returns 0. */
-int wmrgen_castor_noslip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_CASTOR_NOSLIP_JAC_P_NC], double df_dp[182]);
-
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[13], u[2], p[14]; outputs: constraint_force[3], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[7], guard_scale[7], power[2] (matrices dense, row-major).
  * Work arrays: none; 407 double temporaries on the stack, 378 operations.  Returns 0. */
@@ -161,31 +107,6 @@ int wmrgen_castor_slip_r_rhs_cf_eval(const double x[13], const double u[2], cons
  * Work arrays: none; 415 double temporaries on the stack, 387 operations.  Returns 0. */
 int wmrgen_castor_slip_r_rhs_power(const double x[13], const double u[2], const double p[14], double xdot[13], double power[2]);
 
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1159 double temporaries on the stack, 1130 operations.  Returns 0. */
-int wmrgen_castor_slip_r_jac_x(const double x[13], const double u[2], const double p[14], double df_dx[169]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[14]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 292 double temporaries on the stack, 268 operations.  Returns 0. */
-int wmrgen_castor_slip_r_jac_u(const double x[13], const double u[2], const double p[14], double df_du[26]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[14]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 3629 double temporaries on the stack, 3598 operations.  Returns 0. */
-int wmrgen_castor_slip_r_jac_p(const double x[13], const double u[2], const double p[14], double df_dp[182]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_r_jac_p_eval.  c holds WMRGEN_CASTOR_SLIP_R_JAC_P_NC = 214 values
- * inputs: p[14]; outputs: c[214] (matrices dense, row-major).
- * Work arrays: none; 557 double temporaries on the stack, 536 operations.  Returns 0. */
-int wmrgen_castor_slip_r_jac_p_prepare(const double p[14], double c[WMRGEN_CASTOR_SLIP_R_JAC_P_NC]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_r_jac_p_prepare(p) and the other inputs (per state: 3062 of the 3598 operations; equals slip_r_jac_p with the same p)
- * inputs: x[13], u[2], c[214]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 3288 double temporaries on the stack, 3062 operations.  Returns 0. */
-int wmrgen_castor_slip_r_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_CASTOR_SLIP_R_JAC_P_NC], double df_dp[182]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_r
  * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
  * Work arrays: none; 414 double temporaries on the stack, 385 operations.  Returns 0. */
@@ -220,31 +141,6 @@ int wmrgen_castor_slip_l_rhs_cf_eval(const double x[13], const double u[2], cons
  * inputs: x[13], u[2], p[14]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 414 double temporaries on the stack, 387 operations.  Returns 0. */
 int wmrgen_castor_slip_l_rhs_power(const double x[13], const double u[2], const double p[14], double xdot[13], double power[2]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1158 double temporaries on the stack, 1130 operations.  Returns 0. */
-int wmrgen_castor_slip_l_jac_x(const double x[13], const double u[2], const double p[14], double df_dx[169]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[14]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 292 double temporaries on the stack, 269 operations.  Returns 0. */
-int wmrgen_castor_slip_l_jac_u(const double x[13], const double u[2], const double p[14], double df_du[26]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[14]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 3628 double temporaries on the stack, 3598 operations.  Returns 0. */
-int wmrgen_castor_slip_l_jac_p(const double x[13], const double u[2], const double p[14], double df_dp[182]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_l_jac_p_eval.  c holds WMRGEN_CASTOR_SLIP_L_JAC_P_NC = 214 values
- * inputs: p[14]; outputs: c[214] (matrices dense, row-major).
- * Work arrays: none; 556 double temporaries on the stack, 536 operations.  Returns 0. */
-int wmrgen_castor_slip_l_jac_p_prepare(const double p[14], double c[WMRGEN_CASTOR_SLIP_L_JAC_P_NC]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_l_jac_p_prepare(p) and the other inputs (per state: 3062 of the 3598 operations; equals slip_l_jac_p with the same p)
- * inputs: x[13], u[2], c[214]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 3288 double temporaries on the stack, 3062 operations.  Returns 0. */
-int wmrgen_castor_slip_l_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_CASTOR_SLIP_L_JAC_P_NC], double df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_l
  * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
@@ -320,6 +216,11 @@ int wmrgen_castor_potential_energy(const double x[13], const double p[14], doubl
  * inputs: x[13], p[14]; outputs: mass_matrix[5x5], contact_jacobian[3x5] (matrices dense, row-major).
  * Work arrays: none; 41 double temporaries on the stack, 29 operations.  Returns 0. */
 int wmrgen_castor_kinematics(const double x[13], const double p[14], double mass_matrix[25], double contact_jacobian[15]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
+ * inputs: x[13], u[2], p[14]; outputs: f[5], b0[3], w[5], dir2[4], dir1[2], dir_castor[2], xdot0[13], X[13x5], Minv[5x5], Ab[5x5], R[3x5], G[3x5], W[3x3] (matrices dense, row-major).
+ * Work arrays: none; 234 double temporaries on the stack, 205 operations.  Returns 0. */
+int wmrgen_castor_kernel(const double x[13], const double u[2], const double p[14], double f[5], double b0[3], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double xdot0[13], double X[65], double Minv[25], double Ab[25], double R[15], double G[15], double W[9]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[14]; outputs: x_new[13], impulse[3] (matrices dense, row-major).

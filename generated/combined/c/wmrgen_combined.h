@@ -10,13 +10,9 @@
 #define WMRGEN_COMBINED_NX 13
 #define WMRGEN_COMBINED_NU 2
 #define WMRGEN_COMBINED_NP 21
-#define WMRGEN_COMBINED_SLIP_JAC_P_NC 200 /* length of c in wmrgen_combined_slip_jac_p_prepare/_eval */
 #define WMRGEN_COMBINED_NOSLIP_RHS_CF_NC 80 /* length of c in wmrgen_combined_noslip_rhs_cf_prepare/_eval */
-#define WMRGEN_COMBINED_NOSLIP_JAC_P_NC 179 /* length of c in wmrgen_combined_noslip_jac_p_prepare/_eval */
 #define WMRGEN_COMBINED_SLIP_R_RHS_CF_NC 92 /* length of c in wmrgen_combined_slip_r_rhs_cf_prepare/_eval */
-#define WMRGEN_COMBINED_SLIP_R_JAC_P_NC 211 /* length of c in wmrgen_combined_slip_r_jac_p_prepare/_eval */
 #define WMRGEN_COMBINED_SLIP_L_RHS_CF_NC 92 /* length of c in wmrgen_combined_slip_l_rhs_cf_prepare/_eval */
-#define WMRGEN_COMBINED_SLIP_L_JAC_P_NC 211 /* length of c in wmrgen_combined_slip_l_jac_p_prepare/_eval */
 #define WMRGEN_COMBINED_SLIP_SMOOTH_JAC_P_NC 200 /* length of c in wmrgen_combined_slip_smooth_jac_p_prepare/_eval */
 #endif
 
@@ -40,31 +36,6 @@ int wmrgen_combined_slip_rhs(const double x[13], const double u[2], const double
  * inputs: x[13], u[2], p[21]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 687 double temporaries on the stack, 647 operations.  Returns 0. */
 int wmrgen_combined_slip_rhs_power(const double x[13], const double u[2], const double p[21], double xdot[13], double power[2]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[21]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1948 double temporaries on the stack, 1908 operations.  Returns 0. */
-int wmrgen_combined_slip_jac_x(const double x[13], const double u[2], const double p[21], double df_dx[169]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[21]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 323 double temporaries on the stack, 292 operations.  Returns 0. */
-int wmrgen_combined_slip_jac_u(const double x[13], const double u[2], const double p[21], double df_du[26]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[21]; outputs: df_dp[13x21] (matrices dense, row-major).
- * Work arrays: none; 6410 double temporaries on the stack, 6370 operations.  Returns 0. */
-int wmrgen_combined_slip_jac_p(const double x[13], const double u[2], const double p[21], double df_dp[273]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_jac_p_eval.  c holds WMRGEN_COMBINED_SLIP_JAC_P_NC = 200 values
- * inputs: p[21]; outputs: c[200] (matrices dense, row-major).
- * Work arrays: none; 310 double temporaries on the stack, 283 operations.  Returns 0. */
-int wmrgen_combined_slip_jac_p_prepare(const double p[21], double c[WMRGEN_COMBINED_SLIP_JAC_P_NC]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_jac_p_prepare(p) and the other inputs (per state: 6087 of the 6370 operations; equals slip_jac_p with the same p)
- * inputs: x[13], u[2], c[200]; outputs: df_dp[13x21] (matrices dense, row-major).
- * Work arrays: none; 6305 double temporaries on the stack, 6087 operations.  Returns 0. */
-int wmrgen_combined_slip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_COMBINED_SLIP_JAC_P_NC], double df_dp[273]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip
  * inputs: x[13], u[2], p[21]; outputs: slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
@@ -101,31 +72,6 @@ int wmrgen_combined_noslip_rhs_cf_eval(const double x[13], const double u[2], co
  * Work arrays: none; 633 double temporaries on the stack, 598 operations.  Returns 0. */
 int wmrgen_combined_noslip_rhs_power(const double x[13], const double u[2], const double p[21], double xdot[13], double power[2]);
 
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[21]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1656 double temporaries on the stack, 1622 operations.  Returns 0. */
-int wmrgen_combined_noslip_jac_x(const double x[13], const double u[2], const double p[21], double df_dx[169]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[21]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 347 double temporaries on the stack, 322 operations.  Returns 0. */
-int wmrgen_combined_noslip_jac_u(const double x[13], const double u[2], const double p[21], double df_du[26]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[21]; outputs: df_dp[13x21] (matrices dense, row-major).
- * Work arrays: none; 5615 double temporaries on the stack, 5581 operations.  Returns 0. */
-int wmrgen_combined_noslip_jac_p(const double x[13], const double u[2], const double p[21], double df_dp[273]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_jac_p_eval.  c holds WMRGEN_COMBINED_NOSLIP_JAC_P_NC = 179 values
- * inputs: p[21]; outputs: c[179] (matrices dense, row-major).
- * Work arrays: none; 283 double temporaries on the stack, 260 operations.  Returns 0. */
-int wmrgen_combined_noslip_jac_p_prepare(const double p[21], double c[WMRGEN_COMBINED_NOSLIP_JAC_P_NC]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = noslip_jac_p_prepare(p) and the other inputs (per state: 5321 of the 5581 operations; equals noslip_jac_p with the same p)
- * inputs: x[13], u[2], c[179]; outputs: df_dp[13x21] (matrices dense, row-major).
- * Work arrays: none; 5515 double temporaries on the stack, 5321 operations.  Returns 0. */
-int wmrgen_combined_noslip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_COMBINED_NOSLIP_JAC_P_NC], double df_dp[273]);
-
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[13], u[2], p[21]; outputs: constraint_force[3], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[7], guard_scale[7], power[2] (matrices dense, row-major).
  * Work arrays: none; 768 double temporaries on the stack, 728 operations.  Returns 0. */
@@ -161,31 +107,6 @@ int wmrgen_combined_slip_r_rhs_cf_eval(const double x[13], const double u[2], co
  * Work arrays: none; 750 double temporaries on the stack, 712 operations.  Returns 0. */
 int wmrgen_combined_slip_r_rhs_power(const double x[13], const double u[2], const double p[21], double xdot[13], double power[2]);
 
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[21]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1759 double temporaries on the stack, 1720 operations.  Returns 0. */
-int wmrgen_combined_slip_r_jac_x(const double x[13], const double u[2], const double p[21], double df_dx[169]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[21]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 420 double temporaries on the stack, 391 operations.  Returns 0. */
-int wmrgen_combined_slip_r_jac_u(const double x[13], const double u[2], const double p[21], double df_du[26]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[21]; outputs: df_dp[13x21] (matrices dense, row-major).
- * Work arrays: none; 7171 double temporaries on the stack, 7132 operations.  Returns 0. */
-int wmrgen_combined_slip_r_jac_p(const double x[13], const double u[2], const double p[21], double df_dp[273]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_r_jac_p_eval.  c holds WMRGEN_COMBINED_SLIP_R_JAC_P_NC = 211 values
- * inputs: p[21]; outputs: c[211] (matrices dense, row-major).
- * Work arrays: none; 341 double temporaries on the stack, 315 operations.  Returns 0. */
-int wmrgen_combined_slip_r_jac_p_prepare(const double p[21], double c[WMRGEN_COMBINED_SLIP_R_JAC_P_NC]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_r_jac_p_prepare(p) and the other inputs (per state: 6817 of the 7132 operations; equals slip_r_jac_p with the same p)
- * inputs: x[13], u[2], c[211]; outputs: df_dp[13x21] (matrices dense, row-major).
- * Work arrays: none; 7046 double temporaries on the stack, 6817 operations.  Returns 0. */
-int wmrgen_combined_slip_r_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_COMBINED_SLIP_R_JAC_P_NC], double df_dp[273]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_r
  * inputs: x[13], u[2], p[21]; outputs: constraint_force[2], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
  * Work arrays: none; 743 double temporaries on the stack, 703 operations.  Returns 0. */
@@ -220,31 +141,6 @@ int wmrgen_combined_slip_l_rhs_cf_eval(const double x[13], const double u[2], co
  * inputs: x[13], u[2], p[21]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 746 double temporaries on the stack, 709 operations.  Returns 0. */
 int wmrgen_combined_slip_l_rhs_power(const double x[13], const double u[2], const double p[21], double xdot[13], double power[2]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[21]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1755 double temporaries on the stack, 1717 operations.  Returns 0. */
-int wmrgen_combined_slip_l_jac_x(const double x[13], const double u[2], const double p[21], double df_dx[169]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[21]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 417 double temporaries on the stack, 389 operations.  Returns 0. */
-int wmrgen_combined_slip_l_jac_u(const double x[13], const double u[2], const double p[21], double df_du[26]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[21]; outputs: df_dp[13x21] (matrices dense, row-major).
- * Work arrays: none; 7165 double temporaries on the stack, 7127 operations.  Returns 0. */
-int wmrgen_combined_slip_l_jac_p(const double x[13], const double u[2], const double p[21], double df_dp[273]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_l_jac_p_eval.  c holds WMRGEN_COMBINED_SLIP_L_JAC_P_NC = 211 values
- * inputs: p[21]; outputs: c[211] (matrices dense, row-major).
- * Work arrays: none; 337 double temporaries on the stack, 312 operations.  Returns 0. */
-int wmrgen_combined_slip_l_jac_p_prepare(const double p[21], double c[WMRGEN_COMBINED_SLIP_L_JAC_P_NC]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_l_jac_p_prepare(p) and the other inputs (per state: 6815 of the 7127 operations; equals slip_l_jac_p with the same p)
- * inputs: x[13], u[2], c[211]; outputs: df_dp[13x21] (matrices dense, row-major).
- * Work arrays: none; 7044 double temporaries on the stack, 6815 operations.  Returns 0. */
-int wmrgen_combined_slip_l_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_COMBINED_SLIP_L_JAC_P_NC], double df_dp[273]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_l
  * inputs: x[13], u[2], p[21]; outputs: constraint_force[2], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
@@ -320,6 +216,11 @@ int wmrgen_combined_potential_energy(const double x[13], const double p[21], dou
  * inputs: x[13], p[21]; outputs: mass_matrix[5x5], contact_jacobian[3x5] (matrices dense, row-major).
  * Work arrays: none; 65 double temporaries on the stack, 49 operations.  Returns 0. */
 int wmrgen_combined_kinematics(const double x[13], const double p[21], double mass_matrix[25], double contact_jacobian[15]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
+ * inputs: x[13], u[2], p[21]; outputs: f[5], b0[3], w[5], dir2[4], dir1[2], dir_castor[2], xdot0[13], X[13x5], Minv[5x5], Ab[5x5], R[3x5], G[3x5], W[3x3] (matrices dense, row-major).
+ * Work arrays: none; 514 double temporaries on the stack, 474 operations.  Returns 0. */
+int wmrgen_combined_kernel(const double x[13], const double u[2], const double p[21], double f[5], double b0[3], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double xdot0[13], double X[65], double Minv[25], double Ab[25], double R[15], double G[15], double W[9]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[21]; outputs: x_new[13], impulse[3] (matrices dense, row-major).

@@ -10,13 +10,9 @@
 #define WMRGEN_COULOMB_STATIC_NX 13
 #define WMRGEN_COULOMB_STATIC_NU 2
 #define WMRGEN_COULOMB_STATIC_NP 15
-#define WMRGEN_COULOMB_STATIC_SLIP_JAC_P_NC 134 /* length of c in wmrgen_coulomb_static_slip_jac_p_prepare/_eval */
 #define WMRGEN_COULOMB_STATIC_NOSLIP_RHS_CF_NC 37 /* length of c in wmrgen_coulomb_static_noslip_rhs_cf_prepare/_eval */
-#define WMRGEN_COULOMB_STATIC_NOSLIP_JAC_P_NC 160 /* length of c in wmrgen_coulomb_static_noslip_jac_p_prepare/_eval */
 #define WMRGEN_COULOMB_STATIC_SLIP_R_RHS_CF_NC 49 /* length of c in wmrgen_coulomb_static_slip_r_rhs_cf_prepare/_eval */
-#define WMRGEN_COULOMB_STATIC_SLIP_R_JAC_P_NC 214 /* length of c in wmrgen_coulomb_static_slip_r_jac_p_prepare/_eval */
 #define WMRGEN_COULOMB_STATIC_SLIP_L_RHS_CF_NC 49 /* length of c in wmrgen_coulomb_static_slip_l_rhs_cf_prepare/_eval */
-#define WMRGEN_COULOMB_STATIC_SLIP_L_JAC_P_NC 214 /* length of c in wmrgen_coulomb_static_slip_l_jac_p_prepare/_eval */
 #define WMRGEN_COULOMB_STATIC_SLIP_SMOOTH_JAC_P_NC 134 /* length of c in wmrgen_coulomb_static_slip_smooth_jac_p_prepare/_eval */
 #endif
 
@@ -40,31 +36,6 @@ int wmrgen_coulomb_static_slip_rhs_f(const float x[13], const float u[2], const 
  * inputs: x[13], u[2], p[15]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 359 float temporaries on the stack, 330 operations.  Returns 0. */
 int wmrgen_coulomb_static_slip_rhs_power_f(const float x[13], const float u[2], const float p[15], float xdot[13], float power[2]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[15]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1359 float temporaries on the stack, 1330 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_jac_x_f(const float x[13], const float u[2], const float p[15], float df_dx[169]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[15]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 210 float temporaries on the stack, 185 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_jac_u_f(const float x[13], const float u[2], const float p[15], float df_du[26]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[15]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 2439 float temporaries on the stack, 2408 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_jac_p_f(const float x[13], const float u[2], const float p[15], float df_dp[195]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_jac_p_eval.  c holds WMRGEN_COULOMB_STATIC_SLIP_JAC_P_NC = 134 values
- * inputs: p[15]; outputs: c[134] (matrices dense, row-major).
- * Work arrays: none; 384 float temporaries on the stack, 364 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_jac_p_prepare_f(const float p[15], float c[WMRGEN_COULOMB_STATIC_SLIP_JAC_P_NC]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_jac_p_prepare(p) and the other inputs (per state: 2044 of the 2408 operations; equals slip_jac_p with the same p)
- * inputs: x[13], u[2], c[134]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 2190 float temporaries on the stack, 2044 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_COULOMB_STATIC_SLIP_JAC_P_NC], float df_dp[195]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip
  * inputs: x[13], u[2], p[15]; outputs: slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
@@ -101,31 +72,6 @@ int wmrgen_coulomb_static_noslip_rhs_cf_eval_f(const float x[13], const float u[
  * Work arrays: none; 332 float temporaries on the stack, 307 operations.  Returns 0. */
 int wmrgen_coulomb_static_noslip_rhs_power_f(const float x[13], const float u[2], const float p[15], float xdot[13], float power[2]);
 
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[15]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1061 float temporaries on the stack, 1037 operations.  Returns 0. */
-int wmrgen_coulomb_static_noslip_jac_x_f(const float x[13], const float u[2], const float p[15], float df_dx[169]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[15]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 240 float temporaries on the stack, 220 operations.  Returns 0. */
-int wmrgen_coulomb_static_noslip_jac_u_f(const float x[13], const float u[2], const float p[15], float df_du[26]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[15]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 2664 float temporaries on the stack, 2639 operations.  Returns 0. */
-int wmrgen_coulomb_static_noslip_jac_p_f(const float x[13], const float u[2], const float p[15], float df_dp[195]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_jac_p_eval.  c holds WMRGEN_COULOMB_STATIC_NOSLIP_JAC_P_NC = 160 values
- * inputs: p[15]; outputs: c[160] (matrices dense, row-major).
- * Work arrays: none; 433 float temporaries on the stack, 416 operations.  Returns 0. */
-int wmrgen_coulomb_static_noslip_jac_p_prepare_f(const float p[15], float c[WMRGEN_COULOMB_STATIC_NOSLIP_JAC_P_NC]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = noslip_jac_p_prepare(p) and the other inputs (per state: 2223 of the 2639 operations; equals noslip_jac_p with the same p)
- * inputs: x[13], u[2], c[160]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 2393 float temporaries on the stack, 2223 operations.  Returns 0. */
-int wmrgen_coulomb_static_noslip_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_COULOMB_STATIC_NOSLIP_JAC_P_NC], float df_dp[195]);
-
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[13], u[2], p[15]; outputs: constraint_force[3], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[7], guard_scale[7], power[2] (matrices dense, row-major).
  * Work arrays: none; 407 float temporaries on the stack, 378 operations.  Returns 0. */
@@ -161,31 +107,6 @@ int wmrgen_coulomb_static_slip_r_rhs_cf_eval_f(const float x[13], const float u[
  * Work arrays: none; 415 float temporaries on the stack, 387 operations.  Returns 0. */
 int wmrgen_coulomb_static_slip_r_rhs_power_f(const float x[13], const float u[2], const float p[15], float xdot[13], float power[2]);
 
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[15]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1159 float temporaries on the stack, 1130 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_r_jac_x_f(const float x[13], const float u[2], const float p[15], float df_dx[169]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[15]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 292 float temporaries on the stack, 268 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_r_jac_u_f(const float x[13], const float u[2], const float p[15], float df_du[26]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[15]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 3629 float temporaries on the stack, 3598 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_r_jac_p_f(const float x[13], const float u[2], const float p[15], float df_dp[195]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_r_jac_p_eval.  c holds WMRGEN_COULOMB_STATIC_SLIP_R_JAC_P_NC = 214 values
- * inputs: p[15]; outputs: c[214] (matrices dense, row-major).
- * Work arrays: none; 557 float temporaries on the stack, 536 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_r_jac_p_prepare_f(const float p[15], float c[WMRGEN_COULOMB_STATIC_SLIP_R_JAC_P_NC]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_r_jac_p_prepare(p) and the other inputs (per state: 3062 of the 3598 operations; equals slip_r_jac_p with the same p)
- * inputs: x[13], u[2], c[214]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 3288 float temporaries on the stack, 3062 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_r_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_COULOMB_STATIC_SLIP_R_JAC_P_NC], float df_dp[195]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_r
  * inputs: x[13], u[2], p[15]; outputs: constraint_force[2], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
  * Work arrays: none; 415 float temporaries on the stack, 385 operations.  Returns 0. */
@@ -220,31 +141,6 @@ int wmrgen_coulomb_static_slip_l_rhs_cf_eval_f(const float x[13], const float u[
  * inputs: x[13], u[2], p[15]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 414 float temporaries on the stack, 387 operations.  Returns 0. */
 int wmrgen_coulomb_static_slip_l_rhs_power_f(const float x[13], const float u[2], const float p[15], float xdot[13], float power[2]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[15]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1158 float temporaries on the stack, 1130 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_l_jac_x_f(const float x[13], const float u[2], const float p[15], float df_dx[169]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[15]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 292 float temporaries on the stack, 269 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_l_jac_u_f(const float x[13], const float u[2], const float p[15], float df_du[26]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[15]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 3628 float temporaries on the stack, 3598 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_l_jac_p_f(const float x[13], const float u[2], const float p[15], float df_dp[195]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_l_jac_p_eval.  c holds WMRGEN_COULOMB_STATIC_SLIP_L_JAC_P_NC = 214 values
- * inputs: p[15]; outputs: c[214] (matrices dense, row-major).
- * Work arrays: none; 556 float temporaries on the stack, 536 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_l_jac_p_prepare_f(const float p[15], float c[WMRGEN_COULOMB_STATIC_SLIP_L_JAC_P_NC]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_l_jac_p_prepare(p) and the other inputs (per state: 3062 of the 3598 operations; equals slip_l_jac_p with the same p)
- * inputs: x[13], u[2], c[214]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 3288 float temporaries on the stack, 3062 operations.  Returns 0. */
-int wmrgen_coulomb_static_slip_l_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_COULOMB_STATIC_SLIP_L_JAC_P_NC], float df_dp[195]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_l
  * inputs: x[13], u[2], p[15]; outputs: constraint_force[2], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
@@ -320,6 +216,11 @@ int wmrgen_coulomb_static_potential_energy_f(const float x[13], const float p[15
  * inputs: x[13], p[15]; outputs: mass_matrix[5x5], contact_jacobian[3x5] (matrices dense, row-major).
  * Work arrays: none; 41 float temporaries on the stack, 29 operations.  Returns 0. */
 int wmrgen_coulomb_static_kinematics_f(const float x[13], const float p[15], float mass_matrix[25], float contact_jacobian[15]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
+ * inputs: x[13], u[2], p[15]; outputs: f[5], b0[3], w[5], dir2[4], dir1[2], dir_castor[2], xdot0[13], X[13x5], Minv[5x5], Ab[5x5], R[3x5], G[3x5], W[3x3] (matrices dense, row-major).
+ * Work arrays: none; 234 float temporaries on the stack, 205 operations.  Returns 0. */
+int wmrgen_coulomb_static_kernel_f(const float x[13], const float u[2], const float p[15], float f[5], float b0[3], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float xdot0[13], float X[65], float Minv[25], float Ab[25], float R[15], float G[15], float W[9]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[15]; outputs: x_new[13], impulse[3] (matrices dense, row-major).

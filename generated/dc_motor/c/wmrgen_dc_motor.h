@@ -10,13 +10,9 @@
 #define WMRGEN_DC_MOTOR_NX 13
 #define WMRGEN_DC_MOTOR_NU 2
 #define WMRGEN_DC_MOTOR_NP 20
-#define WMRGEN_DC_MOTOR_SLIP_JAC_P_NC 108 /* length of c in wmrgen_dc_motor_slip_jac_p_prepare/_eval */
 #define WMRGEN_DC_MOTOR_NOSLIP_RHS_CF_NC 41 /* length of c in wmrgen_dc_motor_noslip_rhs_cf_prepare/_eval */
-#define WMRGEN_DC_MOTOR_NOSLIP_JAC_P_NC 100 /* length of c in wmrgen_dc_motor_noslip_jac_p_prepare/_eval */
 #define WMRGEN_DC_MOTOR_SLIP_R_RHS_CF_NC 54 /* length of c in wmrgen_dc_motor_slip_r_rhs_cf_prepare/_eval */
-#define WMRGEN_DC_MOTOR_SLIP_R_JAC_P_NC 121 /* length of c in wmrgen_dc_motor_slip_r_jac_p_prepare/_eval */
 #define WMRGEN_DC_MOTOR_SLIP_L_RHS_CF_NC 54 /* length of c in wmrgen_dc_motor_slip_l_rhs_cf_prepare/_eval */
-#define WMRGEN_DC_MOTOR_SLIP_L_JAC_P_NC 121 /* length of c in wmrgen_dc_motor_slip_l_jac_p_prepare/_eval */
 #define WMRGEN_DC_MOTOR_SLIP_SMOOTH_JAC_P_NC 108 /* length of c in wmrgen_dc_motor_slip_smooth_jac_p_prepare/_eval */
 #endif
 
@@ -40,31 +36,6 @@ int wmrgen_dc_motor_slip_rhs(const double x[13], const double u[2], const double
  * inputs: x[13], u[2], p[20]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 414 double temporaries on the stack, 379 operations.  Returns 0. */
 int wmrgen_dc_motor_slip_rhs_power(const double x[13], const double u[2], const double p[20], double xdot[13], double power[2]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[20]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1442 double temporaries on the stack, 1407 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_jac_x(const double x[13], const double u[2], const double p[20], double df_dx[169]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[20]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 226 double temporaries on the stack, 196 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_jac_u(const double x[13], const double u[2], const double p[20], double df_du[26]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[20]; outputs: df_dp[13x20] (matrices dense, row-major).
- * Work arrays: none; 3281 double temporaries on the stack, 3246 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_jac_p(const double x[13], const double u[2], const double p[20], double df_dp[260]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_jac_p_eval.  c holds WMRGEN_DC_MOTOR_SLIP_JAC_P_NC = 108 values
- * inputs: p[20]; outputs: c[108] (matrices dense, row-major).
- * Work arrays: none; 161 double temporaries on the stack, 137 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_jac_p_prepare(const double p[20], double c[WMRGEN_DC_MOTOR_SLIP_JAC_P_NC]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_jac_p_prepare(p) and the other inputs (per state: 3109 of the 3246 operations; equals slip_jac_p with the same p)
- * inputs: x[13], u[2], c[108]; outputs: df_dp[13x20] (matrices dense, row-major).
- * Work arrays: none; 3231 double temporaries on the stack, 3109 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_DC_MOTOR_SLIP_JAC_P_NC], double df_dp[260]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip
  * inputs: x[13], u[2], p[20]; outputs: slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
@@ -101,31 +72,6 @@ int wmrgen_dc_motor_noslip_rhs_cf_eval(const double x[13], const double u[2], co
  * Work arrays: none; 367 double temporaries on the stack, 336 operations.  Returns 0. */
 int wmrgen_dc_motor_noslip_rhs_power(const double x[13], const double u[2], const double p[20], double xdot[13], double power[2]);
 
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[20]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1203 double temporaries on the stack, 1171 operations.  Returns 0. */
-int wmrgen_dc_motor_noslip_jac_x(const double x[13], const double u[2], const double p[20], double df_dx[169]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[20]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 260 double temporaries on the stack, 235 operations.  Returns 0. */
-int wmrgen_dc_motor_noslip_jac_u(const double x[13], const double u[2], const double p[20], double df_du[26]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[20]; outputs: df_dp[13x20] (matrices dense, row-major).
- * Work arrays: none; 3149 double temporaries on the stack, 3117 operations.  Returns 0. */
-int wmrgen_dc_motor_noslip_jac_p(const double x[13], const double u[2], const double p[20], double df_dp[260]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_jac_p_eval.  c holds WMRGEN_DC_MOTOR_NOSLIP_JAC_P_NC = 100 values
- * inputs: p[20]; outputs: c[100] (matrices dense, row-major).
- * Work arrays: none; 157 double temporaries on the stack, 136 operations.  Returns 0. */
-int wmrgen_dc_motor_noslip_jac_p_prepare(const double p[20], double c[WMRGEN_DC_MOTOR_NOSLIP_JAC_P_NC]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = noslip_jac_p_prepare(p) and the other inputs (per state: 2981 of the 3117 operations; equals noslip_jac_p with the same p)
- * inputs: x[13], u[2], c[100]; outputs: df_dp[13x20] (matrices dense, row-major).
- * Work arrays: none; 3094 double temporaries on the stack, 2981 operations.  Returns 0. */
-int wmrgen_dc_motor_noslip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_DC_MOTOR_NOSLIP_JAC_P_NC], double df_dp[260]);
-
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[13], u[2], p[20]; outputs: constraint_force[3], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[7], guard_scale[7], power[2] (matrices dense, row-major).
  * Work arrays: none; 462 double temporaries on the stack, 427 operations.  Returns 0. */
@@ -161,31 +107,6 @@ int wmrgen_dc_motor_slip_r_rhs_cf_eval(const double x[13], const double u[2], co
  * Work arrays: none; 470 double temporaries on the stack, 436 operations.  Returns 0. */
 int wmrgen_dc_motor_slip_r_rhs_power(const double x[13], const double u[2], const double p[20], double xdot[13], double power[2]);
 
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[20]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1296 double temporaries on the stack, 1261 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_r_jac_x(const double x[13], const double u[2], const double p[20], double df_dx[169]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[20]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 311 double temporaries on the stack, 282 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_r_jac_u(const double x[13], const double u[2], const double p[20], double df_du[26]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[20]; outputs: df_dp[13x20] (matrices dense, row-major).
- * Work arrays: none; 4089 double temporaries on the stack, 4054 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_r_jac_p(const double x[13], const double u[2], const double p[20], double df_dp[260]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_r_jac_p_eval.  c holds WMRGEN_DC_MOTOR_SLIP_R_JAC_P_NC = 121 values
- * inputs: p[20]; outputs: c[121] (matrices dense, row-major).
- * Work arrays: none; 186 double temporaries on the stack, 162 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_r_jac_p_prepare(const double p[20], double c[WMRGEN_DC_MOTOR_SLIP_R_JAC_P_NC]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_r_jac_p_prepare(p) and the other inputs (per state: 3892 of the 4054 operations; equals slip_r_jac_p with the same p)
- * inputs: x[13], u[2], c[121]; outputs: df_dp[13x20] (matrices dense, row-major).
- * Work arrays: none; 4027 double temporaries on the stack, 3892 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_r_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_DC_MOTOR_SLIP_R_JAC_P_NC], double df_dp[260]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_r
  * inputs: x[13], u[2], p[20]; outputs: constraint_force[2], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
  * Work arrays: none; 469 double temporaries on the stack, 434 operations.  Returns 0. */
@@ -220,31 +141,6 @@ int wmrgen_dc_motor_slip_l_rhs_cf_eval(const double x[13], const double u[2], co
  * inputs: x[13], u[2], p[20]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 469 double temporaries on the stack, 436 operations.  Returns 0. */
 int wmrgen_dc_motor_slip_l_rhs_power(const double x[13], const double u[2], const double p[20], double xdot[13], double power[2]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[20]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1295 double temporaries on the stack, 1261 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_l_jac_x(const double x[13], const double u[2], const double p[20], double df_dx[169]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[20]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 311 double temporaries on the stack, 283 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_l_jac_u(const double x[13], const double u[2], const double p[20], double df_du[26]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[20]; outputs: df_dp[13x20] (matrices dense, row-major).
- * Work arrays: none; 4085 double temporaries on the stack, 4051 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_l_jac_p(const double x[13], const double u[2], const double p[20], double df_dp[260]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_l_jac_p_eval.  c holds WMRGEN_DC_MOTOR_SLIP_L_JAC_P_NC = 121 values
- * inputs: p[20]; outputs: c[121] (matrices dense, row-major).
- * Work arrays: none; 185 double temporaries on the stack, 162 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_l_jac_p_prepare(const double p[20], double c[WMRGEN_DC_MOTOR_SLIP_L_JAC_P_NC]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_l_jac_p_prepare(p) and the other inputs (per state: 3889 of the 4051 operations; equals slip_l_jac_p with the same p)
- * inputs: x[13], u[2], c[121]; outputs: df_dp[13x20] (matrices dense, row-major).
- * Work arrays: none; 4024 double temporaries on the stack, 3889 operations.  Returns 0. */
-int wmrgen_dc_motor_slip_l_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_DC_MOTOR_SLIP_L_JAC_P_NC], double df_dp[260]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_l
  * inputs: x[13], u[2], p[20]; outputs: constraint_force[2], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
@@ -320,6 +216,11 @@ int wmrgen_dc_motor_potential_energy(const double x[13], const double p[20], dou
  * inputs: x[13], p[20]; outputs: mass_matrix[5x5], contact_jacobian[3x5] (matrices dense, row-major).
  * Work arrays: none; 46 double temporaries on the stack, 32 operations.  Returns 0. */
 int wmrgen_dc_motor_kinematics(const double x[13], const double p[20], double mass_matrix[25], double contact_jacobian[15]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
+ * inputs: x[13], u[2], p[20]; outputs: f[5], b0[3], w[5], dir2[4], dir1[2], dir_castor[2], xdot0[13], X[13x5], Minv[5x5], Ab[5x5], R[3x5], G[3x5], W[3x3] (matrices dense, row-major).
+ * Work arrays: none; 283 double temporaries on the stack, 248 operations.  Returns 0. */
+int wmrgen_dc_motor_kernel(const double x[13], const double u[2], const double p[20], double f[5], double b0[3], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double xdot0[13], double X[65], double Minv[25], double Ab[25], double R[15], double G[15], double W[9]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[20]; outputs: x_new[13], impulse[3] (matrices dense, row-major).

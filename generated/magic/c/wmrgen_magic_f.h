@@ -10,7 +10,6 @@
 #define WMRGEN_MAGIC_NX 13
 #define WMRGEN_MAGIC_NU 2
 #define WMRGEN_MAGIC_NP 19
-#define WMRGEN_MAGIC_SLIP_JAC_P_NC 104 /* length of c in wmrgen_magic_slip_jac_p_prepare/_eval */
 #define WMRGEN_MAGIC_SLIP_SMOOTH_JAC_P_NC 134 /* length of c in wmrgen_magic_slip_smooth_jac_p_prepare/_eval */
 #endif
 
@@ -34,31 +33,6 @@ int wmrgen_magic_slip_rhs_f(const float x[13], const float u[2], const float p[1
  * inputs: x[13], u[2], p[19]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 421 float temporaries on the stack, 385 operations.  Returns 0. */
 int wmrgen_magic_slip_rhs_power_f(const float x[13], const float u[2], const float p[19], float xdot[13], float power[2]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[19]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1709 float temporaries on the stack, 1672 operations.  Returns 0. */
-int wmrgen_magic_slip_jac_x_f(const float x[13], const float u[2], const float p[19], float df_dx[169]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[19]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 273 float temporaries on the stack, 240 operations.  Returns 0. */
-int wmrgen_magic_slip_jac_u_f(const float x[13], const float u[2], const float p[19], float df_du[26]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[19]; outputs: df_dp[13x19] (matrices dense, row-major).
- * Work arrays: none; 3356 float temporaries on the stack, 3319 operations.  Returns 0. */
-int wmrgen_magic_slip_jac_p_f(const float x[13], const float u[2], const float p[19], float df_dp[247]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_jac_p_eval.  c holds WMRGEN_MAGIC_SLIP_JAC_P_NC = 104 values
- * inputs: p[19]; outputs: c[104] (matrices dense, row-major).
- * Work arrays: none; 158 float temporaries on the stack, 132 operations.  Returns 0. */
-int wmrgen_magic_slip_jac_p_prepare_f(const float p[19], float c[WMRGEN_MAGIC_SLIP_JAC_P_NC]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_jac_p_prepare(p) and the other inputs (per state: 3187 of the 3319 operations; equals slip_jac_p with the same p)
- * inputs: x[13], u[2], c[104]; outputs: df_dp[13x19] (matrices dense, row-major).
- * Work arrays: none; 3308 float temporaries on the stack, 3187 operations.  Returns 0. */
-int wmrgen_magic_slip_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_MAGIC_SLIP_JAC_P_NC], float df_dp[247]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip
  * inputs: x[13], u[2], p[19]; outputs: slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[3], guard_scale[3], power[2] (matrices dense, row-major).
@@ -134,6 +108,11 @@ int wmrgen_magic_potential_energy_f(const float x[13], const float p[19], float 
  * inputs: x[13], p[19]; outputs: mass_matrix[5x5], contact_jacobian[3x5] (matrices dense, row-major).
  * Work arrays: none; 41 float temporaries on the stack, 29 operations.  Returns 0. */
 int wmrgen_magic_kinematics_f(const float x[13], const float p[19], float mass_matrix[25], float contact_jacobian[15]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
+ * inputs: x[13], u[2], p[19]; outputs: f[5], b0[3], w[5], dir2[4], dir1[2], dir_castor[2], xdot0[13], X[13x5], Minv[5x5], Ab[5x5], R[3x5], G[3x5], W[3x3] (matrices dense, row-major).
+ * Work arrays: none; 333 float temporaries on the stack, 296 operations.  Returns 0. */
+int wmrgen_magic_kernel_f(const float x[13], const float u[2], const float p[19], float f[5], float b0[3], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float xdot0[13], float X[65], float Minv[25], float Ab[25], float R[15], float G[15], float W[9]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[19]; outputs: x_new[13], impulse[3] (matrices dense, row-major).

@@ -10,13 +10,9 @@
 #define WMRGEN_PAYLOAD_NX 13
 #define WMRGEN_PAYLOAD_NU 2
 #define WMRGEN_PAYLOAD_NP 19
-#define WMRGEN_PAYLOAD_SLIP_JAC_P_NC 180 /* length of c in wmrgen_payload_slip_jac_p_prepare/_eval */
 #define WMRGEN_PAYLOAD_NOSLIP_RHS_CF_NC 71 /* length of c in wmrgen_payload_noslip_rhs_cf_prepare/_eval */
-#define WMRGEN_PAYLOAD_NOSLIP_JAC_P_NC 163 /* length of c in wmrgen_payload_noslip_jac_p_prepare/_eval */
 #define WMRGEN_PAYLOAD_SLIP_R_RHS_CF_NC 86 /* length of c in wmrgen_payload_slip_r_rhs_cf_prepare/_eval */
-#define WMRGEN_PAYLOAD_SLIP_R_JAC_P_NC 192 /* length of c in wmrgen_payload_slip_r_jac_p_prepare/_eval */
 #define WMRGEN_PAYLOAD_SLIP_L_RHS_CF_NC 86 /* length of c in wmrgen_payload_slip_l_rhs_cf_prepare/_eval */
-#define WMRGEN_PAYLOAD_SLIP_L_JAC_P_NC 192 /* length of c in wmrgen_payload_slip_l_jac_p_prepare/_eval */
 #define WMRGEN_PAYLOAD_SLIP_SMOOTH_JAC_P_NC 180 /* length of c in wmrgen_payload_slip_smooth_jac_p_prepare/_eval */
 #endif
 
@@ -40,31 +36,6 @@ int wmrgen_payload_slip_rhs(const double x[13], const double u[2], const double 
  * inputs: x[13], u[2], p[19]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 570 double temporaries on the stack, 536 operations.  Returns 0. */
 int wmrgen_payload_slip_rhs_power(const double x[13], const double u[2], const double p[19], double xdot[13], double power[2]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[19]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1747 double temporaries on the stack, 1713 operations.  Returns 0. */
-int wmrgen_payload_slip_jac_x(const double x[13], const double u[2], const double p[19], double df_dx[169]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[19]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 322 double temporaries on the stack, 292 operations.  Returns 0. */
-int wmrgen_payload_slip_jac_u(const double x[13], const double u[2], const double p[19], double df_du[26]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[19]; outputs: df_dp[13x19] (matrices dense, row-major).
- * Work arrays: none; 5328 double temporaries on the stack, 5294 operations.  Returns 0. */
-int wmrgen_payload_slip_jac_p(const double x[13], const double u[2], const double p[19], double df_dp[247]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_jac_p_eval.  c holds WMRGEN_PAYLOAD_SLIP_JAC_P_NC = 180 values
- * inputs: p[19]; outputs: c[180] (matrices dense, row-major).
- * Work arrays: none; 287 double temporaries on the stack, 264 operations.  Returns 0. */
-int wmrgen_payload_slip_jac_p_prepare(const double p[19], double c[WMRGEN_PAYLOAD_SLIP_JAC_P_NC]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_jac_p_prepare(p) and the other inputs (per state: 5030 of the 5294 operations; equals slip_jac_p with the same p)
- * inputs: x[13], u[2], c[180]; outputs: df_dp[13x19] (matrices dense, row-major).
- * Work arrays: none; 5224 double temporaries on the stack, 5030 operations.  Returns 0. */
-int wmrgen_payload_slip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_PAYLOAD_SLIP_JAC_P_NC], double df_dp[247]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip
  * inputs: x[13], u[2], p[19]; outputs: slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
@@ -101,31 +72,6 @@ int wmrgen_payload_noslip_rhs_cf_eval(const double x[13], const double u[2], con
  * Work arrays: none; 520 double temporaries on the stack, 490 operations.  Returns 0. */
 int wmrgen_payload_noslip_rhs_power(const double x[13], const double u[2], const double p[19], double xdot[13], double power[2]);
 
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[19]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1459 double temporaries on the stack, 1430 operations.  Returns 0. */
-int wmrgen_payload_noslip_jac_x(const double x[13], const double u[2], const double p[19], double df_dx[169]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[19]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 347 double temporaries on the stack, 322 operations.  Returns 0. */
-int wmrgen_payload_noslip_jac_u(const double x[13], const double u[2], const double p[19], double df_du[26]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[19]; outputs: df_dp[13x19] (matrices dense, row-major).
- * Work arrays: none; 4582 double temporaries on the stack, 4553 operations.  Returns 0. */
-int wmrgen_payload_noslip_jac_p(const double x[13], const double u[2], const double p[19], double df_dp[247]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_jac_p_eval.  c holds WMRGEN_PAYLOAD_NOSLIP_JAC_P_NC = 163 values
- * inputs: p[19]; outputs: c[163] (matrices dense, row-major).
- * Work arrays: none; 264 double temporaries on the stack, 244 operations.  Returns 0. */
-int wmrgen_payload_noslip_jac_p_prepare(const double p[19], double c[WMRGEN_PAYLOAD_NOSLIP_JAC_P_NC]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = noslip_jac_p_prepare(p) and the other inputs (per state: 4309 of the 4553 operations; equals noslip_jac_p with the same p)
- * inputs: x[13], u[2], c[163]; outputs: df_dp[13x19] (matrices dense, row-major).
- * Work arrays: none; 4483 double temporaries on the stack, 4309 operations.  Returns 0. */
-int wmrgen_payload_noslip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_PAYLOAD_NOSLIP_JAC_P_NC], double df_dp[247]);
-
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[13], u[2], p[19]; outputs: constraint_force[3], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[7], guard_scale[7], power[2] (matrices dense, row-major).
  * Work arrays: none; 650 double temporaries on the stack, 616 operations.  Returns 0. */
@@ -161,31 +107,6 @@ int wmrgen_payload_slip_r_rhs_cf_eval(const double x[13], const double u[2], con
  * Work arrays: none; 634 double temporaries on the stack, 601 operations.  Returns 0. */
 int wmrgen_payload_slip_r_rhs_power(const double x[13], const double u[2], const double p[19], double xdot[13], double power[2]);
 
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[19]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1559 double temporaries on the stack, 1525 operations.  Returns 0. */
-int wmrgen_payload_slip_r_jac_x(const double x[13], const double u[2], const double p[19], double df_dx[169]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[19]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 420 double temporaries on the stack, 391 operations.  Returns 0. */
-int wmrgen_payload_slip_r_jac_u(const double x[13], const double u[2], const double p[19], double df_du[26]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[19]; outputs: df_dp[13x19] (matrices dense, row-major).
- * Work arrays: none; 6081 double temporaries on the stack, 6047 operations.  Returns 0. */
-int wmrgen_payload_slip_r_jac_p(const double x[13], const double u[2], const double p[19], double df_dp[247]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_r_jac_p_eval.  c holds WMRGEN_PAYLOAD_SLIP_R_JAC_P_NC = 192 values
- * inputs: p[19]; outputs: c[192] (matrices dense, row-major).
- * Work arrays: none; 319 double temporaries on the stack, 296 operations.  Returns 0. */
-int wmrgen_payload_slip_r_jac_p_prepare(const double p[19], double c[WMRGEN_PAYLOAD_SLIP_R_JAC_P_NC]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_r_jac_p_prepare(p) and the other inputs (per state: 5751 of the 6047 operations; equals slip_r_jac_p with the same p)
- * inputs: x[13], u[2], c[192]; outputs: df_dp[13x19] (matrices dense, row-major).
- * Work arrays: none; 5957 double temporaries on the stack, 5751 operations.  Returns 0. */
-int wmrgen_payload_slip_r_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_PAYLOAD_SLIP_R_JAC_P_NC], double df_dp[247]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_r
  * inputs: x[13], u[2], p[19]; outputs: constraint_force[2], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
  * Work arrays: none; 625 double temporaries on the stack, 591 operations.  Returns 0. */
@@ -220,31 +141,6 @@ int wmrgen_payload_slip_l_rhs_cf_eval(const double x[13], const double u[2], con
  * inputs: x[13], u[2], p[19]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 630 double temporaries on the stack, 598 operations.  Returns 0. */
 int wmrgen_payload_slip_l_rhs_power(const double x[13], const double u[2], const double p[19], double xdot[13], double power[2]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[19]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1555 double temporaries on the stack, 1522 operations.  Returns 0. */
-int wmrgen_payload_slip_l_jac_x(const double x[13], const double u[2], const double p[19], double df_dx[169]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[19]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 417 double temporaries on the stack, 389 operations.  Returns 0. */
-int wmrgen_payload_slip_l_jac_u(const double x[13], const double u[2], const double p[19], double df_du[26]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[19]; outputs: df_dp[13x19] (matrices dense, row-major).
- * Work arrays: none; 6074 double temporaries on the stack, 6041 operations.  Returns 0. */
-int wmrgen_payload_slip_l_jac_p(const double x[13], const double u[2], const double p[19], double df_dp[247]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_l_jac_p_eval.  c holds WMRGEN_PAYLOAD_SLIP_L_JAC_P_NC = 192 values
- * inputs: p[19]; outputs: c[192] (matrices dense, row-major).
- * Work arrays: none; 315 double temporaries on the stack, 293 operations.  Returns 0. */
-int wmrgen_payload_slip_l_jac_p_prepare(const double p[19], double c[WMRGEN_PAYLOAD_SLIP_L_JAC_P_NC]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_l_jac_p_prepare(p) and the other inputs (per state: 5748 of the 6041 operations; equals slip_l_jac_p with the same p)
- * inputs: x[13], u[2], c[192]; outputs: df_dp[13x19] (matrices dense, row-major).
- * Work arrays: none; 5954 double temporaries on the stack, 5748 operations.  Returns 0. */
-int wmrgen_payload_slip_l_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_PAYLOAD_SLIP_L_JAC_P_NC], double df_dp[247]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_l
  * inputs: x[13], u[2], p[19]; outputs: constraint_force[2], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
@@ -320,6 +216,11 @@ int wmrgen_payload_potential_energy(const double x[13], const double p[19], doub
  * inputs: x[13], p[19]; outputs: mass_matrix[5x5], contact_jacobian[3x5] (matrices dense, row-major).
  * Work arrays: none; 65 double temporaries on the stack, 49 operations.  Returns 0. */
 int wmrgen_payload_kinematics(const double x[13], const double p[19], double mass_matrix[25], double contact_jacobian[15]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
+ * inputs: x[13], u[2], p[19]; outputs: f[5], b0[3], w[5], dir2[4], dir1[2], dir_castor[2], xdot0[13], X[13x5], Minv[5x5], Ab[5x5], R[3x5], G[3x5], W[3x3] (matrices dense, row-major).
+ * Work arrays: none; 417 double temporaries on the stack, 383 operations.  Returns 0. */
+int wmrgen_payload_kernel(const double x[13], const double u[2], const double p[19], double f[5], double b0[3], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double xdot0[13], double X[65], double Minv[25], double Ab[25], double R[15], double G[15], double W[9]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[19]; outputs: x_new[13], impulse[3] (matrices dense, row-major).

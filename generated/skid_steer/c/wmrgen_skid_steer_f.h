@@ -10,37 +10,21 @@
 #define WMRGEN_SKID_STEER_NX 20
 #define WMRGEN_SKID_STEER_NU 2
 #define WMRGEN_SKID_STEER_NP 11
-#define WMRGEN_SKID_STEER_SLIP_JAC_P_NC 33 /* length of c in wmrgen_skid_steer_slip_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_NOSLIP_RHS_CF_NC 38 /* length of c in wmrgen_skid_steer_noslip_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_NOSLIP_JAC_P_NC 256 /* length of c in wmrgen_skid_steer_noslip_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FR_RHS_CF_NC 24 /* length of c in wmrgen_skid_steer_slip_fr_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_JAC_P_NC 57 /* length of c in wmrgen_skid_steer_slip_fr_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FL_RHS_CF_NC 24 /* length of c in wmrgen_skid_steer_slip_fl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FL_JAC_P_NC 57 /* length of c in wmrgen_skid_steer_slip_fl_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_RR_RHS_CF_NC 24 /* length of c in wmrgen_skid_steer_slip_rr_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_RR_JAC_P_NC 57 /* length of c in wmrgen_skid_steer_slip_rr_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_RL_RHS_CF_NC 24 /* length of c in wmrgen_skid_steer_slip_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_RL_JAC_P_NC 57 /* length of c in wmrgen_skid_steer_slip_rl_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FR_FL_RHS_CF_NC 25 /* length of c in wmrgen_skid_steer_slip_fr_fl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_FL_JAC_P_NC 59 /* length of c in wmrgen_skid_steer_slip_fr_fl_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FR_RR_RHS_CF_NC 25 /* length of c in wmrgen_skid_steer_slip_fr_rr_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_RR_JAC_P_NC 59 /* length of c in wmrgen_skid_steer_slip_fr_rr_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FR_RL_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fr_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_RL_JAC_P_NC 61 /* length of c in wmrgen_skid_steer_slip_fr_rl_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FL_RR_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fl_rr_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FL_RR_JAC_P_NC 61 /* length of c in wmrgen_skid_steer_slip_fl_rr_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FL_RL_RHS_CF_NC 25 /* length of c in wmrgen_skid_steer_slip_fl_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FL_RL_JAC_P_NC 59 /* length of c in wmrgen_skid_steer_slip_fl_rl_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_RR_RL_RHS_CF_NC 25 /* length of c in wmrgen_skid_steer_slip_rr_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_RR_RL_JAC_P_NC 59 /* length of c in wmrgen_skid_steer_slip_rr_rl_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FR_FL_RR_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fr_fl_rr_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_FL_RR_JAC_P_NC 61 /* length of c in wmrgen_skid_steer_slip_fr_fl_rr_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FR_FL_RL_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fr_fl_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_FL_RL_JAC_P_NC 61 /* length of c in wmrgen_skid_steer_slip_fr_fl_rl_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FR_RR_RL_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fr_rr_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_RR_RL_JAC_P_NC 61 /* length of c in wmrgen_skid_steer_slip_fr_rr_rl_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FL_RR_RL_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fl_rr_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FL_RR_RL_JAC_P_NC 61 /* length of c in wmrgen_skid_steer_slip_fl_rr_rl_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_SMOOTH_JAC_P_NC 33 /* length of c in wmrgen_skid_steer_slip_smooth_jac_p_prepare/_eval */
 #endif
 
@@ -64,31 +48,6 @@ int wmrgen_skid_steer_slip_rhs_f(const float x[20], const float u[2], const floa
  * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
  * Work arrays: none; 330 float temporaries on the stack, 302 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 1657 float temporaries on the stack, 1629 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 214 float temporaries on the stack, 190 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 1802 float temporaries on the stack, 1773 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_JAC_P_NC = 33 values
- * inputs: p[11]; outputs: c[33] (matrices dense, row-major).
- * Work arrays: none; 73 float temporaries on the stack, 57 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_JAC_P_NC]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_jac_p_prepare(p) and the other inputs (per state: 1716 of the 1773 operations; equals slip_jac_p with the same p)
- * inputs: x[20], u[2], c[33]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 1765 float temporaries on the stack, 1716 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_JAC_P_NC], float df_dp[220]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip
  * inputs: x[20], u[2], p[11]; outputs: slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
@@ -125,31 +84,6 @@ int wmrgen_skid_steer_noslip_rhs_cf_eval_f(const float x[20], const float u[2], 
  * Work arrays: none; 302 float temporaries on the stack, 281 operations.  Returns 0. */
 int wmrgen_skid_steer_noslip_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 672 float temporaries on the stack, 653 operations.  Returns 0. */
-int wmrgen_skid_steer_noslip_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 313 float temporaries on the stack, 301 operations.  Returns 0. */
-int wmrgen_skid_steer_noslip_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 2879 float temporaries on the stack, 2861 operations.  Returns 0. */
-int wmrgen_skid_steer_noslip_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_jac_p_eval.  c holds WMRGEN_SKID_STEER_NOSLIP_JAC_P_NC = 256 values
- * inputs: p[11]; outputs: c[256] (matrices dense, row-major).
- * Work arrays: none; 1447 float temporaries on the stack, 1437 operations.  Returns 0. */
-int wmrgen_skid_steer_noslip_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_NOSLIP_JAC_P_NC]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = noslip_jac_p_prepare(p) and the other inputs (per state: 1424 of the 2861 operations; equals noslip_jac_p with the same p)
- * inputs: x[20], u[2], c[256]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 1690 float temporaries on the stack, 1424 operations.  Returns 0. */
-int wmrgen_skid_steer_noslip_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_NOSLIP_JAC_P_NC], float df_dp[220]);
-
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[6], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[11], guard_scale[11], power[2] (matrices dense, row-major).
  * Work arrays: none; 427 float temporaries on the stack, 400 operations.  Returns 0. */
@@ -184,31 +118,6 @@ int wmrgen_skid_steer_slip_fr_rhs_cf_eval_f(const float x[20], const float u[2],
  * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
  * Work arrays: none; 432 float temporaries on the stack, 406 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
-/* Jacobians of slip_fr_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 966 float temporaries on the stack, 939 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_fr_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 395 float temporaries on the stack, 375 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_fr_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 4362 float temporaries on the stack, 4334 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_fr_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_JAC_P_NC = 57 values
- * inputs: p[11]; outputs: c[57] (matrices dense, row-major).
- * Work arrays: none; 119 float temporaries on the stack, 103 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_JAC_P_NC]);
-
-/* Jacobians of slip_fr_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_fr_jac_p_prepare(p) and the other inputs (per state: 4231 of the 4334 operations; equals slip_fr_jac_p with the same p)
- * inputs: x[20], u[2], c[57]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 4304 float temporaries on the stack, 4231 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_JAC_P_NC], float df_dp[220]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[5], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[9], guard_scale[9], power[2] (matrices dense, row-major).
@@ -245,31 +154,6 @@ int wmrgen_skid_steer_slip_fl_rhs_cf_eval_f(const float x[20], const float u[2],
  * Work arrays: none; 433 float temporaries on the stack, 406 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
-/* Jacobians of slip_fl_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 967 float temporaries on the stack, 939 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_fl_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 396 float temporaries on the stack, 375 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_fl_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 4363 float temporaries on the stack, 4334 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_fl_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fl_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_FL_JAC_P_NC = 57 values
- * inputs: p[11]; outputs: c[57] (matrices dense, row-major).
- * Work arrays: none; 120 float temporaries on the stack, 103 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FL_JAC_P_NC]);
-
-/* Jacobians of slip_fl_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_fl_jac_p_prepare(p) and the other inputs (per state: 4231 of the 4334 operations; equals slip_fl_jac_p with the same p)
- * inputs: x[20], u[2], c[57]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 4304 float temporaries on the stack, 4231 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FL_JAC_P_NC], float df_dp[220]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_fl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[5], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[9], guard_scale[9], power[2] (matrices dense, row-major).
  * Work arrays: none; 469 float temporaries on the stack, 441 operations.  Returns 0. */
@@ -304,31 +188,6 @@ int wmrgen_skid_steer_slip_rr_rhs_cf_eval_f(const float x[20], const float u[2],
  * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
  * Work arrays: none; 412 float temporaries on the stack, 385 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_rr_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
-/* Jacobians of slip_rr_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 931 float temporaries on the stack, 903 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_rr_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 372 float temporaries on the stack, 351 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_rr_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3891 float temporaries on the stack, 3862 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_rr_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_rr_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_RR_JAC_P_NC = 57 values
- * inputs: p[11]; outputs: c[57] (matrices dense, row-major).
- * Work arrays: none; 120 float temporaries on the stack, 103 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_RR_JAC_P_NC]);
-
-/* Jacobians of slip_rr_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_rr_jac_p_prepare(p) and the other inputs (per state: 3759 of the 3862 operations; equals slip_rr_jac_p with the same p)
- * inputs: x[20], u[2], c[57]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3832 float temporaries on the stack, 3759 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_RR_JAC_P_NC], float df_dp[220]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_rr
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[5], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[9], guard_scale[9], power[2] (matrices dense, row-major).
@@ -365,31 +224,6 @@ int wmrgen_skid_steer_slip_rl_rhs_cf_eval_f(const float x[20], const float u[2],
  * Work arrays: none; 433 float temporaries on the stack, 406 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
-/* Jacobians of slip_rl_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 967 float temporaries on the stack, 939 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rl_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_rl_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 395 float temporaries on the stack, 375 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rl_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_rl_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 4363 float temporaries on the stack, 4334 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rl_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_rl_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_rl_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_RL_JAC_P_NC = 57 values
- * inputs: p[11]; outputs: c[57] (matrices dense, row-major).
- * Work arrays: none; 119 float temporaries on the stack, 103 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rl_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_RL_JAC_P_NC]);
-
-/* Jacobians of slip_rl_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_rl_jac_p_prepare(p) and the other inputs (per state: 4231 of the 4334 operations; equals slip_rl_jac_p with the same p)
- * inputs: x[20], u[2], c[57]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 4304 float temporaries on the stack, 4231 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rl_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_RL_JAC_P_NC], float df_dp[220]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[5], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[9], guard_scale[9], power[2] (matrices dense, row-major).
  * Work arrays: none; 468 float temporaries on the stack, 440 operations.  Returns 0. */
@@ -424,31 +258,6 @@ int wmrgen_skid_steer_slip_fr_fl_rhs_cf_eval_f(const float x[20], const float u[
  * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
  * Work arrays: none; 436 float temporaries on the stack, 408 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_fl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
-/* Jacobians of slip_fr_fl_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 2509 float temporaries on the stack, 2481 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_fr_fl_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 352 float temporaries on the stack, 330 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_fr_fl_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3620 float temporaries on the stack, 3591 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_fr_fl_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_fl_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_FL_JAC_P_NC = 59 values
- * inputs: p[11]; outputs: c[59] (matrices dense, row-major).
- * Work arrays: none; 122 float temporaries on the stack, 105 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_FL_JAC_P_NC]);
-
-/* Jacobians of slip_fr_fl_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_fr_fl_jac_p_prepare(p) and the other inputs (per state: 3486 of the 3591 operations; equals slip_fr_fl_jac_p with the same p)
- * inputs: x[20], u[2], c[59]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3561 float temporaries on the stack, 3486 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_FL_JAC_P_NC], float df_dp[220]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr_fl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[3], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[9], guard_scale[9], power[2] (matrices dense, row-major).
@@ -485,31 +294,6 @@ int wmrgen_skid_steer_slip_fr_rr_rhs_cf_eval_f(const float x[20], const float u[
  * Work arrays: none; 389 float temporaries on the stack, 362 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_rr_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
-/* Jacobians of slip_fr_rr_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 836 float temporaries on the stack, 808 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_fr_rr_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 335 float temporaries on the stack, 313 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_fr_rr_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3253 float temporaries on the stack, 3224 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_fr_rr_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_rr_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_RR_JAC_P_NC = 59 values
- * inputs: p[11]; outputs: c[59] (matrices dense, row-major).
- * Work arrays: none; 122 float temporaries on the stack, 105 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_RR_JAC_P_NC]);
-
-/* Jacobians of slip_fr_rr_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_fr_rr_jac_p_prepare(p) and the other inputs (per state: 3119 of the 3224 operations; equals slip_fr_rr_jac_p with the same p)
- * inputs: x[20], u[2], c[59]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3194 float temporaries on the stack, 3119 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_RR_JAC_P_NC], float df_dp[220]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr_rr
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[4], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
  * Work arrays: none; 402 float temporaries on the stack, 374 operations.  Returns 0. */
@@ -544,31 +328,6 @@ int wmrgen_skid_steer_slip_fr_rl_rhs_cf_eval_f(const float x[20], const float u[
  * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
  * Work arrays: none; 431 float temporaries on the stack, 404 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
-/* Jacobians of slip_fr_rl_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 890 float temporaries on the stack, 862 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rl_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_fr_rl_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 365 float temporaries on the stack, 343 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rl_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_fr_rl_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3653 float temporaries on the stack, 3624 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rl_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_fr_rl_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_rl_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_RL_JAC_P_NC = 61 values
- * inputs: p[11]; outputs: c[61] (matrices dense, row-major).
- * Work arrays: none; 124 float temporaries on the stack, 107 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rl_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_RL_JAC_P_NC]);
-
-/* Jacobians of slip_fr_rl_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_fr_rl_jac_p_prepare(p) and the other inputs (per state: 3517 of the 3624 operations; equals slip_fr_rl_jac_p with the same p)
- * inputs: x[20], u[2], c[61]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3594 float temporaries on the stack, 3517 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rl_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_RL_JAC_P_NC], float df_dp[220]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[4], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
@@ -605,31 +364,6 @@ int wmrgen_skid_steer_slip_fl_rr_rhs_cf_eval_f(const float x[20], const float u[
  * Work arrays: none; 431 float temporaries on the stack, 404 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fl_rr_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
-/* Jacobians of slip_fl_rr_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 890 float temporaries on the stack, 862 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_fl_rr_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 365 float temporaries on the stack, 343 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_fl_rr_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3653 float temporaries on the stack, 3624 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_fl_rr_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fl_rr_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_FL_RR_JAC_P_NC = 61 values
- * inputs: p[11]; outputs: c[61] (matrices dense, row-major).
- * Work arrays: none; 124 float temporaries on the stack, 107 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FL_RR_JAC_P_NC]);
-
-/* Jacobians of slip_fl_rr_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_fl_rr_jac_p_prepare(p) and the other inputs (per state: 3517 of the 3624 operations; equals slip_fl_rr_jac_p with the same p)
- * inputs: x[20], u[2], c[61]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3594 float temporaries on the stack, 3517 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FL_RR_JAC_P_NC], float df_dp[220]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_fl_rr
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[4], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
  * Work arrays: none; 442 float temporaries on the stack, 414 operations.  Returns 0. */
@@ -664,31 +398,6 @@ int wmrgen_skid_steer_slip_fl_rl_rhs_cf_eval_f(const float x[20], const float u[
  * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
  * Work arrays: none; 389 float temporaries on the stack, 362 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fl_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
-/* Jacobians of slip_fl_rl_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 836 float temporaries on the stack, 808 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rl_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_fl_rl_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 335 float temporaries on the stack, 313 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rl_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_fl_rl_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3253 float temporaries on the stack, 3224 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rl_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_fl_rl_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fl_rl_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_FL_RL_JAC_P_NC = 59 values
- * inputs: p[11]; outputs: c[59] (matrices dense, row-major).
- * Work arrays: none; 122 float temporaries on the stack, 105 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rl_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FL_RL_JAC_P_NC]);
-
-/* Jacobians of slip_fl_rl_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_fl_rl_jac_p_prepare(p) and the other inputs (per state: 3119 of the 3224 operations; equals slip_fl_rl_jac_p with the same p)
- * inputs: x[20], u[2], c[59]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3194 float temporaries on the stack, 3119 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rl_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FL_RL_JAC_P_NC], float df_dp[220]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_fl_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[4], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
@@ -725,31 +434,6 @@ int wmrgen_skid_steer_slip_rr_rl_rhs_cf_eval_f(const float x[20], const float u[
  * Work arrays: none; 436 float temporaries on the stack, 408 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_rr_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
-/* Jacobians of slip_rr_rl_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 2510 float temporaries on the stack, 2482 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rl_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_rr_rl_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 352 float temporaries on the stack, 330 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rl_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_rr_rl_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3622 float temporaries on the stack, 3593 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rl_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_rr_rl_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_rr_rl_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_RR_RL_JAC_P_NC = 59 values
- * inputs: p[11]; outputs: c[59] (matrices dense, row-major).
- * Work arrays: none; 122 float temporaries on the stack, 105 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rl_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_RR_RL_JAC_P_NC]);
-
-/* Jacobians of slip_rr_rl_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_rr_rl_jac_p_prepare(p) and the other inputs (per state: 3488 of the 3593 operations; equals slip_rr_rl_jac_p with the same p)
- * inputs: x[20], u[2], c[59]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3563 float temporaries on the stack, 3488 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rl_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_RR_RL_JAC_P_NC], float df_dp[220]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_rr_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[3], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[9], guard_scale[9], power[2] (matrices dense, row-major).
  * Work arrays: none; 471 float temporaries on the stack, 443 operations.  Returns 0. */
@@ -784,31 +468,6 @@ int wmrgen_skid_steer_slip_fr_fl_rr_rhs_cf_eval_f(const float x[20], const float
  * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
  * Work arrays: none; 416 float temporaries on the stack, 388 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_fl_rr_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
-/* Jacobians of slip_fr_fl_rr_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 2014 float temporaries on the stack, 1986 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rr_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_fr_fl_rr_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 328 float temporaries on the stack, 305 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rr_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_fr_fl_rr_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3031 float temporaries on the stack, 3002 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rr_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_fr_fl_rr_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_fl_rr_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_FL_RR_JAC_P_NC = 61 values
- * inputs: p[11]; outputs: c[61] (matrices dense, row-major).
- * Work arrays: none; 124 float temporaries on the stack, 107 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rr_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_FL_RR_JAC_P_NC]);
-
-/* Jacobians of slip_fr_fl_rr_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_fr_fl_rr_jac_p_prepare(p) and the other inputs (per state: 2895 of the 3002 operations; equals slip_fr_fl_rr_jac_p with the same p)
- * inputs: x[20], u[2], c[61]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 2972 float temporaries on the stack, 2895 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rr_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_FL_RR_JAC_P_NC], float df_dp[220]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr_fl_rr
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[2], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
@@ -845,31 +504,6 @@ int wmrgen_skid_steer_slip_fr_fl_rl_rhs_cf_eval_f(const float x[20], const float
  * Work arrays: none; 416 float temporaries on the stack, 388 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_fl_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
-/* Jacobians of slip_fr_fl_rl_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 2016 float temporaries on the stack, 1988 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rl_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_fr_fl_rl_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 328 float temporaries on the stack, 305 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rl_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_fr_fl_rl_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3032 float temporaries on the stack, 3003 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rl_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_fr_fl_rl_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_fl_rl_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_FL_RL_JAC_P_NC = 61 values
- * inputs: p[11]; outputs: c[61] (matrices dense, row-major).
- * Work arrays: none; 124 float temporaries on the stack, 107 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rl_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_FL_RL_JAC_P_NC]);
-
-/* Jacobians of slip_fr_fl_rl_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_fr_fl_rl_jac_p_prepare(p) and the other inputs (per state: 2896 of the 3003 operations; equals slip_fr_fl_rl_jac_p with the same p)
- * inputs: x[20], u[2], c[61]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 2973 float temporaries on the stack, 2896 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rl_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_FL_RL_JAC_P_NC], float df_dp[220]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr_fl_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[2], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
  * Work arrays: none; 429 float temporaries on the stack, 401 operations.  Returns 0. */
@@ -905,31 +539,6 @@ int wmrgen_skid_steer_slip_fr_rr_rl_rhs_cf_eval_f(const float x[20], const float
  * Work arrays: none; 416 float temporaries on the stack, 388 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_rr_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
-/* Jacobians of slip_fr_rr_rl_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 2017 float temporaries on the stack, 1989 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rl_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_fr_rr_rl_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 328 float temporaries on the stack, 305 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rl_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_fr_rr_rl_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3034 float temporaries on the stack, 3005 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rl_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_fr_rr_rl_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_rr_rl_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_RR_RL_JAC_P_NC = 61 values
- * inputs: p[11]; outputs: c[61] (matrices dense, row-major).
- * Work arrays: none; 124 float temporaries on the stack, 107 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rl_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_RR_RL_JAC_P_NC]);
-
-/* Jacobians of slip_fr_rr_rl_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_fr_rr_rl_jac_p_prepare(p) and the other inputs (per state: 2898 of the 3005 operations; equals slip_fr_rr_rl_jac_p with the same p)
- * inputs: x[20], u[2], c[61]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 2975 float temporaries on the stack, 2898 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rl_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_RR_RL_JAC_P_NC], float df_dp[220]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr_rr_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[2], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
  * Work arrays: none; 429 float temporaries on the stack, 401 operations.  Returns 0. */
@@ -964,31 +573,6 @@ int wmrgen_skid_steer_slip_fl_rr_rl_rhs_cf_eval_f(const float x[20], const float
  * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
  * Work arrays: none; 416 float temporaries on the stack, 388 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fl_rr_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
-/* Jacobians of slip_fl_rr_rl_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[20], u[2], p[11]; outputs: df_dx[20x20] (matrices dense, row-major).
- * Work arrays: none; 2015 float temporaries on the stack, 1987 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rl_jac_x_f(const float x[20], const float u[2], const float p[11], float df_dx[400]);
-
-/* Jacobians of slip_fl_rr_rl_rhs by CasADi automatic differentiation: df_du
- * inputs: x[20], u[2], p[11]; outputs: df_du[20x2] (matrices dense, row-major).
- * Work arrays: none; 328 float temporaries on the stack, 305 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rl_jac_u_f(const float x[20], const float u[2], const float p[11], float df_du[40]);
-
-/* Jacobians of slip_fl_rr_rl_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[20], u[2], p[11]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 3033 float temporaries on the stack, 3004 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rl_jac_p_f(const float x[20], const float u[2], const float p[11], float df_dp[220]);
-
-/* Jacobians of slip_fl_rr_rl_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fl_rr_rl_jac_p_eval.  c holds WMRGEN_SKID_STEER_SLIP_FL_RR_RL_JAC_P_NC = 61 values
- * inputs: p[11]; outputs: c[61] (matrices dense, row-major).
- * Work arrays: none; 124 float temporaries on the stack, 107 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rl_jac_p_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FL_RR_RL_JAC_P_NC]);
-
-/* Jacobians of slip_fl_rr_rl_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_fl_rr_rl_jac_p_prepare(p) and the other inputs (per state: 2897 of the 3004 operations; equals slip_fl_rr_rl_jac_p with the same p)
- * inputs: x[20], u[2], c[61]; outputs: df_dp[20x11] (matrices dense, row-major).
- * Work arrays: none; 2974 float temporaries on the stack, 2897 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rl_jac_p_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FL_RR_RL_JAC_P_NC], float df_dp[220]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_fl_rr_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[2], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
@@ -1064,6 +648,11 @@ int wmrgen_skid_steer_potential_energy_f(const float x[20], const float p[11], f
  * inputs: x[20], p[11]; outputs: mass_matrix[7x7], contact_jacobian[6x7] (matrices dense, row-major).
  * Work arrays: none; 29 float temporaries on the stack, 18 operations.  Returns 0. */
 int wmrgen_skid_steer_kinematics_f(const float x[20], const float p[11], float mass_matrix[49], float contact_jacobian[42]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
+ * inputs: x[20], u[2], p[11]; outputs: f[7], b0[3], w[6], dir2[8], dir1[4], xdot0[20], X[20x7], Minv[7x7], Ab[6x7], R[3x6], G[3x7], W[4x3] (matrices dense, row-major).
+ * Work arrays: none; 184 float temporaries on the stack, 156 operations.  Returns 0. */
+int wmrgen_skid_steer_kernel_f(const float x[20], const float u[2], const float p[11], float f[7], float b0[3], float w[6], float dir2[8], float dir1[4], float xdot0[20], float X[140], float Minv[49], float Ab[42], float R[18], float G[21], float W[12]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[20], select[6], slip_target[6], p[11]; outputs: x_new[20], impulse[6] (matrices dense, row-major).

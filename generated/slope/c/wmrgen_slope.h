@@ -10,13 +10,9 @@
 #define WMRGEN_SLOPE_NX 13
 #define WMRGEN_SLOPE_NU 2
 #define WMRGEN_SLOPE_NP 15
-#define WMRGEN_SLOPE_SLIP_JAC_P_NC 102 /* length of c in wmrgen_slope_slip_jac_p_prepare/_eval */
 #define WMRGEN_SLOPE_NOSLIP_RHS_CF_NC 42 /* length of c in wmrgen_slope_noslip_rhs_cf_prepare/_eval */
-#define WMRGEN_SLOPE_NOSLIP_JAC_P_NC 173 /* length of c in wmrgen_slope_noslip_jac_p_prepare/_eval */
 #define WMRGEN_SLOPE_SLIP_R_RHS_CF_NC 52 /* length of c in wmrgen_slope_slip_r_rhs_cf_prepare/_eval */
-#define WMRGEN_SLOPE_SLIP_R_JAC_P_NC 115 /* length of c in wmrgen_slope_slip_r_jac_p_prepare/_eval */
 #define WMRGEN_SLOPE_SLIP_L_RHS_CF_NC 52 /* length of c in wmrgen_slope_slip_l_rhs_cf_prepare/_eval */
-#define WMRGEN_SLOPE_SLIP_L_JAC_P_NC 115 /* length of c in wmrgen_slope_slip_l_jac_p_prepare/_eval */
 #define WMRGEN_SLOPE_SLIP_SMOOTH_JAC_P_NC 102 /* length of c in wmrgen_slope_slip_smooth_jac_p_prepare/_eval */
 #endif
 
@@ -40,31 +36,6 @@ int wmrgen_slope_slip_rhs(const double x[13], const double u[2], const double p[
  * inputs: x[13], u[2], p[15]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 395 double temporaries on the stack, 365 operations.  Returns 0. */
 int wmrgen_slope_slip_rhs_power(const double x[13], const double u[2], const double p[15], double xdot[13], double power[2]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[15]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1423 double temporaries on the stack, 1393 operations.  Returns 0. */
-int wmrgen_slope_slip_jac_x(const double x[13], const double u[2], const double p[15], double df_dx[169]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[15]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 210 double temporaries on the stack, 185 operations.  Returns 0. */
-int wmrgen_slope_slip_jac_u(const double x[13], const double u[2], const double p[15], double df_du[26]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[15]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 3145 double temporaries on the stack, 3115 operations.  Returns 0. */
-int wmrgen_slope_slip_jac_p(const double x[13], const double u[2], const double p[15], double df_dp[195]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_jac_p_eval.  c holds WMRGEN_SLOPE_SLIP_JAC_P_NC = 102 values
- * inputs: p[15]; outputs: c[102] (matrices dense, row-major).
- * Work arrays: none; 149 double temporaries on the stack, 130 operations.  Returns 0. */
-int wmrgen_slope_slip_jac_p_prepare(const double p[15], double c[WMRGEN_SLOPE_SLIP_JAC_P_NC]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_jac_p_prepare(p) and the other inputs (per state: 2985 of the 3115 operations; equals slip_jac_p with the same p)
- * inputs: x[13], u[2], c[102]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 3101 double temporaries on the stack, 2985 operations.  Returns 0. */
-int wmrgen_slope_slip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_SLOPE_SLIP_JAC_P_NC], double df_dp[195]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip
  * inputs: x[13], u[2], p[15]; outputs: slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
@@ -101,31 +72,6 @@ int wmrgen_slope_noslip_rhs_cf_eval(const double x[13], const double u[2], const
  * Work arrays: none; 368 double temporaries on the stack, 342 operations.  Returns 0. */
 int wmrgen_slope_noslip_rhs_power(const double x[13], const double u[2], const double p[15], double xdot[13], double power[2]);
 
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[15]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1125 double temporaries on the stack, 1100 operations.  Returns 0. */
-int wmrgen_slope_noslip_jac_x(const double x[13], const double u[2], const double p[15], double df_dx[169]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[15]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 240 double temporaries on the stack, 220 operations.  Returns 0. */
-int wmrgen_slope_noslip_jac_u(const double x[13], const double u[2], const double p[15], double df_du[26]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[15]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 2889 double temporaries on the stack, 2863 operations.  Returns 0. */
-int wmrgen_slope_noslip_jac_p(const double x[13], const double u[2], const double p[15], double df_dp[195]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_jac_p_eval.  c holds WMRGEN_SLOPE_NOSLIP_JAC_P_NC = 173 values
- * inputs: p[15]; outputs: c[173] (matrices dense, row-major).
- * Work arrays: none; 472 double temporaries on the stack, 454 operations.  Returns 0. */
-int wmrgen_slope_noslip_jac_p_prepare(const double p[15], double c[WMRGEN_SLOPE_NOSLIP_JAC_P_NC]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = noslip_jac_p_prepare(p) and the other inputs (per state: 2409 of the 2863 operations; equals noslip_jac_p with the same p)
- * inputs: x[13], u[2], c[173]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 2592 double temporaries on the stack, 2409 operations.  Returns 0. */
-int wmrgen_slope_noslip_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_SLOPE_NOSLIP_JAC_P_NC], double df_dp[195]);
-
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[13], u[2], p[15]; outputs: constraint_force[3], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[7], guard_scale[7], power[2] (matrices dense, row-major).
  * Work arrays: none; 444 double temporaries on the stack, 414 operations.  Returns 0. */
@@ -161,31 +107,6 @@ int wmrgen_slope_slip_r_rhs_cf_eval(const double x[13], const double u[2], const
  * Work arrays: none; 451 double temporaries on the stack, 422 operations.  Returns 0. */
 int wmrgen_slope_slip_r_rhs_power(const double x[13], const double u[2], const double p[15], double xdot[13], double power[2]);
 
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[15]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1223 double temporaries on the stack, 1193 operations.  Returns 0. */
-int wmrgen_slope_slip_r_jac_x(const double x[13], const double u[2], const double p[15], double df_dx[169]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[15]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 292 double temporaries on the stack, 268 operations.  Returns 0. */
-int wmrgen_slope_slip_r_jac_u(const double x[13], const double u[2], const double p[15], double df_du[26]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[15]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 3991 double temporaries on the stack, 3961 operations.  Returns 0. */
-int wmrgen_slope_slip_r_jac_p(const double x[13], const double u[2], const double p[15], double df_dp[195]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_r_jac_p_eval.  c holds WMRGEN_SLOPE_SLIP_R_JAC_P_NC = 115 values
- * inputs: p[15]; outputs: c[115] (matrices dense, row-major).
- * Work arrays: none; 174 double temporaries on the stack, 155 operations.  Returns 0. */
-int wmrgen_slope_slip_r_jac_p_prepare(const double p[15], double c[WMRGEN_SLOPE_SLIP_R_JAC_P_NC]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_r_jac_p_prepare(p) and the other inputs (per state: 3806 of the 3961 operations; equals slip_r_jac_p with the same p)
- * inputs: x[13], u[2], c[115]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 3935 double temporaries on the stack, 3806 operations.  Returns 0. */
-int wmrgen_slope_slip_r_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_SLOPE_SLIP_R_JAC_P_NC], double df_dp[195]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_r
  * inputs: x[13], u[2], p[15]; outputs: constraint_force[2], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
  * Work arrays: none; 451 double temporaries on the stack, 421 operations.  Returns 0. */
@@ -220,31 +141,6 @@ int wmrgen_slope_slip_l_rhs_cf_eval(const double x[13], const double u[2], const
  * inputs: x[13], u[2], p[15]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 450 double temporaries on the stack, 422 operations.  Returns 0. */
 int wmrgen_slope_slip_l_rhs_power(const double x[13], const double u[2], const double p[15], double xdot[13], double power[2]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[15]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 1222 double temporaries on the stack, 1193 operations.  Returns 0. */
-int wmrgen_slope_slip_l_jac_x(const double x[13], const double u[2], const double p[15], double df_dx[169]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[15]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 292 double temporaries on the stack, 269 operations.  Returns 0. */
-int wmrgen_slope_slip_l_jac_u(const double x[13], const double u[2], const double p[15], double df_du[26]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[15]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 3991 double temporaries on the stack, 3962 operations.  Returns 0. */
-int wmrgen_slope_slip_l_jac_p(const double x[13], const double u[2], const double p[15], double df_dp[195]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_l_jac_p_eval.  c holds WMRGEN_SLOPE_SLIP_L_JAC_P_NC = 115 values
- * inputs: p[15]; outputs: c[115] (matrices dense, row-major).
- * Work arrays: none; 173 double temporaries on the stack, 155 operations.  Returns 0. */
-int wmrgen_slope_slip_l_jac_p_prepare(const double p[15], double c[WMRGEN_SLOPE_SLIP_L_JAC_P_NC]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_l_jac_p_prepare(p) and the other inputs (per state: 3807 of the 3962 operations; equals slip_l_jac_p with the same p)
- * inputs: x[13], u[2], c[115]; outputs: df_dp[13x15] (matrices dense, row-major).
- * Work arrays: none; 3936 double temporaries on the stack, 3807 operations.  Returns 0. */
-int wmrgen_slope_slip_l_jac_p_eval(const double x[13], const double u[2], const double c[WMRGEN_SLOPE_SLIP_L_JAC_P_NC], double df_dp[195]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_l
  * inputs: x[13], u[2], p[15]; outputs: constraint_force[2], slip_velocity[3], normal_load[3], traction[6], contact_force[5], friction[6], guard[5], guard_scale[5], power[2] (matrices dense, row-major).
@@ -320,6 +216,11 @@ int wmrgen_slope_potential_energy(const double x[13], const double p[15], double
  * inputs: x[13], p[15]; outputs: mass_matrix[5x5], contact_jacobian[3x5] (matrices dense, row-major).
  * Work arrays: none; 41 double temporaries on the stack, 29 operations.  Returns 0. */
 int wmrgen_slope_kinematics(const double x[13], const double p[15], double mass_matrix[25], double contact_jacobian[15]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
+ * inputs: x[13], u[2], p[15]; outputs: f[5], b0[3], w[5], dir2[4], dir1[2], dir_castor[2], xdot0[13], X[13x5], Minv[5x5], Ab[5x5], R[3x5], G[3x5], W[3x3] (matrices dense, row-major).
+ * Work arrays: none; 267 double temporaries on the stack, 237 operations.  Returns 0. */
+int wmrgen_slope_kernel(const double x[13], const double u[2], const double p[15], double f[5], double b0[3], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double xdot0[13], double X[65], double Minv[25], double Ab[25], double R[15], double G[15], double W[9]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[15]; outputs: x_new[13], impulse[3] (matrices dense, row-major).

@@ -10,13 +10,9 @@
 #define WMRGEN_UNEQUAL_WHEELS_NX 13
 #define WMRGEN_UNEQUAL_WHEELS_NU 2
 #define WMRGEN_UNEQUAL_WHEELS_NP 14
-#define WMRGEN_UNEQUAL_WHEELS_SLIP_JAC_P_NC 50 /* length of c in wmrgen_unequal_wheels_slip_jac_p_prepare/_eval */
 #define WMRGEN_UNEQUAL_WHEELS_NOSLIP_RHS_CF_NC 24 /* length of c in wmrgen_unequal_wheels_noslip_rhs_cf_prepare/_eval */
-#define WMRGEN_UNEQUAL_WHEELS_NOSLIP_JAC_P_NC 140 /* length of c in wmrgen_unequal_wheels_noslip_jac_p_prepare/_eval */
 #define WMRGEN_UNEQUAL_WHEELS_SLIP_R_RHS_CF_NC 24 /* length of c in wmrgen_unequal_wheels_slip_r_rhs_cf_prepare/_eval */
-#define WMRGEN_UNEQUAL_WHEELS_SLIP_R_JAC_P_NC 102 /* length of c in wmrgen_unequal_wheels_slip_r_jac_p_prepare/_eval */
 #define WMRGEN_UNEQUAL_WHEELS_SLIP_L_RHS_CF_NC 24 /* length of c in wmrgen_unequal_wheels_slip_l_rhs_cf_prepare/_eval */
-#define WMRGEN_UNEQUAL_WHEELS_SLIP_L_JAC_P_NC 102 /* length of c in wmrgen_unequal_wheels_slip_l_jac_p_prepare/_eval */
 #define WMRGEN_UNEQUAL_WHEELS_SLIP_SMOOTH_JAC_P_NC 50 /* length of c in wmrgen_unequal_wheels_slip_smooth_jac_p_prepare/_eval */
 #endif
 
@@ -40,31 +36,6 @@ int wmrgen_unequal_wheels_slip_rhs_f(const float x[13], const float u[2], const 
  * inputs: x[13], u[2], p[14]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 172 float temporaries on the stack, 145 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_rhs_power_f(const float x[13], const float u[2], const float p[14], float xdot[13], float power[2]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 622 float temporaries on the stack, 597 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_jac_x_f(const float x[13], const float u[2], const float p[14], float df_dx[169]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[14]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 3 float temporaries on the stack, 1 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_jac_u_f(const float x[13], const float u[2], const float p[14], float df_du[26]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[14]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 842 float temporaries on the stack, 814 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_jac_p_f(const float x[13], const float u[2], const float p[14], float df_dp[182]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_jac_p_eval.  c holds WMRGEN_UNEQUAL_WHEELS_SLIP_JAC_P_NC = 50 values
- * inputs: p[14]; outputs: c[50] (matrices dense, row-major).
- * Work arrays: none; 138 float temporaries on the stack, 120 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_jac_p_prepare_f(const float p[14], float c[WMRGEN_UNEQUAL_WHEELS_SLIP_JAC_P_NC]);
-
-/* Jacobians of slip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_jac_p_prepare(p) and the other inputs (per state: 694 of the 814 operations; equals slip_jac_p with the same p)
- * inputs: x[13], u[2], c[50]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 756 float temporaries on the stack, 694 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_JAC_P_NC], float df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip
  * inputs: x[13], u[2], p[14]; outputs: slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], guard_scale[4], power[2] (matrices dense, row-major).
@@ -101,31 +72,6 @@ int wmrgen_unequal_wheels_noslip_rhs_cf_eval_f(const float x[13], const float u[
  * Work arrays: none; 185 float temporaries on the stack, 166 operations.  Returns 0. */
 int wmrgen_unequal_wheels_noslip_rhs_power_f(const float x[13], const float u[2], const float p[14], float xdot[13], float power[2]);
 
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 413 float temporaries on the stack, 394 operations.  Returns 0. */
-int wmrgen_unequal_wheels_noslip_jac_x_f(const float x[13], const float u[2], const float p[14], float df_dx[169]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[14]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 152 float temporaries on the stack, 138 operations.  Returns 0. */
-int wmrgen_unequal_wheels_noslip_jac_u_f(const float x[13], const float u[2], const float p[14], float df_du[26]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[14]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 1327 float temporaries on the stack, 1308 operations.  Returns 0. */
-int wmrgen_unequal_wheels_noslip_jac_p_f(const float x[13], const float u[2], const float p[14], float df_dp[182]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_jac_p_eval.  c holds WMRGEN_UNEQUAL_WHEELS_NOSLIP_JAC_P_NC = 140 values
- * inputs: p[14]; outputs: c[140] (matrices dense, row-major).
- * Work arrays: none; 491 float temporaries on the stack, 479 operations.  Returns 0. */
-int wmrgen_unequal_wheels_noslip_jac_p_prepare_f(const float p[14], float c[WMRGEN_UNEQUAL_WHEELS_NOSLIP_JAC_P_NC]);
-
-/* Jacobians of noslip_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = noslip_jac_p_prepare(p) and the other inputs (per state: 829 of the 1308 operations; equals noslip_jac_p with the same p)
- * inputs: x[13], u[2], c[140]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 977 float temporaries on the stack, 829 operations.  Returns 0. */
-int wmrgen_unequal_wheels_noslip_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_NOSLIP_JAC_P_NC], float df_dp[182]);
-
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[13], u[2], p[14]; outputs: constraint_force[3], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[6], guard_scale[6], power[2] (matrices dense, row-major).
  * Work arrays: none; 214 float temporaries on the stack, 188 operations.  Returns 0. */
@@ -161,31 +107,6 @@ int wmrgen_unequal_wheels_slip_r_rhs_cf_eval_f(const float x[13], const float u[
  * Work arrays: none; 188 float temporaries on the stack, 165 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_r_rhs_power_f(const float x[13], const float u[2], const float p[14], float xdot[13], float power[2]);
 
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 384 float temporaries on the stack, 361 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_r_jac_x_f(const float x[13], const float u[2], const float p[14], float df_dx[169]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[14]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 122 float temporaries on the stack, 101 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_r_jac_u_f(const float x[13], const float u[2], const float p[14], float df_du[26]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[14]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 1185 float temporaries on the stack, 1161 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_r_jac_p_f(const float x[13], const float u[2], const float p[14], float df_dp[182]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_r_jac_p_eval.  c holds WMRGEN_UNEQUAL_WHEELS_SLIP_R_JAC_P_NC = 102 values
- * inputs: p[14]; outputs: c[102] (matrices dense, row-major).
- * Work arrays: none; 272 float temporaries on the stack, 256 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_r_jac_p_prepare_f(const float p[14], float c[WMRGEN_UNEQUAL_WHEELS_SLIP_R_JAC_P_NC]);
-
-/* Jacobians of slip_r_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_r_jac_p_prepare(p) and the other inputs (per state: 905 of the 1161 operations; equals slip_r_jac_p with the same p)
- * inputs: x[13], u[2], c[102]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 1017 float temporaries on the stack, 905 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_r_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_R_JAC_P_NC], float df_dp[182]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_r
  * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], guard_scale[4], power[2] (matrices dense, row-major).
  * Work arrays: none; 186 float temporaries on the stack, 159 operations.  Returns 0. */
@@ -220,31 +141,6 @@ int wmrgen_unequal_wheels_slip_l_rhs_cf_eval_f(const float x[13], const float u[
  * inputs: x[13], u[2], p[14]; outputs: xdot[13], power[2] (matrices dense, row-major).
  * Work arrays: none; 189 float temporaries on the stack, 165 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_l_rhs_power_f(const float x[13], const float u[2], const float p[14], float xdot[13], float power[2]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dx
- * inputs: x[13], u[2], p[14]; outputs: df_dx[13x13] (matrices dense, row-major).
- * Work arrays: none; 385 float temporaries on the stack, 361 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_l_jac_x_f(const float x[13], const float u[2], const float p[14], float df_dx[169]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_du
- * inputs: x[13], u[2], p[14]; outputs: df_du[13x2] (matrices dense, row-major).
- * Work arrays: none; 123 float temporaries on the stack, 102 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_l_jac_u_f(const float x[13], const float u[2], const float p[14], float df_du[26]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp
- * inputs: x[13], u[2], p[14]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 1188 float temporaries on the stack, 1163 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_l_jac_p_f(const float x[13], const float u[2], const float p[14], float df_dp[182]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_l_jac_p_eval.  c holds WMRGEN_UNEQUAL_WHEELS_SLIP_L_JAC_P_NC = 102 values
- * inputs: p[14]; outputs: c[102] (matrices dense, row-major).
- * Work arrays: none; 272 float temporaries on the stack, 256 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_l_jac_p_prepare_f(const float p[14], float c[WMRGEN_UNEQUAL_WHEELS_SLIP_L_JAC_P_NC]);
-
-/* Jacobians of slip_l_rhs by CasADi automatic differentiation: df_dp: stage 2 of 2, from c = slip_l_jac_p_prepare(p) and the other inputs (per state: 907 of the 1163 operations; equals slip_l_jac_p with the same p)
- * inputs: x[13], u[2], c[102]; outputs: df_dp[13x14] (matrices dense, row-major).
- * Work arrays: none; 1019 float temporaries on the stack, 907 operations.  Returns 0. */
-int wmrgen_unequal_wheels_slip_l_jac_p_eval_f(const float x[13], const float u[2], const float c[WMRGEN_UNEQUAL_WHEELS_SLIP_L_JAC_P_NC], float df_dp[182]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_l
  * inputs: x[13], u[2], p[14]; outputs: constraint_force[2], slip_velocity[3], normal_load[2], traction[4], contact_force[3], friction[6], guard[4], guard_scale[4], power[2] (matrices dense, row-major).
@@ -320,6 +216,11 @@ int wmrgen_unequal_wheels_potential_energy_f(const float x[13], const float p[14
  * inputs: x[13], p[14]; outputs: mass_matrix[5x5], contact_jacobian[3x5] (matrices dense, row-major).
  * Work arrays: none; 43 float temporaries on the stack, 30 operations.  Returns 0. */
 int wmrgen_unequal_wheels_kinematics_f(const float x[13], const float p[14], float mass_matrix[25], float contact_jacobian[15]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
+ * inputs: x[13], u[2], p[14]; outputs: f[5], b0[2], w[3], dir2[4], dir1[2], xdot0[13], X[13x5], Minv[5x5], Ab[3x5], R[2x3], G[2x5], W[2x2] (matrices dense, row-major).
+ * Work arrays: none; 126 float temporaries on the stack, 99 operations.  Returns 0. */
+int wmrgen_unequal_wheels_kernel_f(const float x[13], const float u[2], const float p[14], float f[5], float b0[2], float w[3], float dir2[4], float dir1[2], float xdot0[13], float X[65], float Minv[25], float Ab[15], float R[6], float G[10], float W[4]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[14]; outputs: x_new[13], impulse[3] (matrices dense, row-major).
