@@ -5,8 +5,8 @@ A benchmark script, not a test: it prints numbers and ratios and never fails on 
 
 Part 1, size: per model, the CasADi SX instructions of the one kernel (derive/contacts/
 kernels.py) against the sum over the modes of the closed-form right-hand sides and of
-their Jacobians (what the generated code carries per mode today), and the bytes of the
-generated C dynamics file.
+their AD Jacobians (what the generated code carried per mode before the Jacobians came
+from the kernel), and the bytes of the generated C dynamics file.
 
 Part 2, speed: per model and mode, ns per call of the generated closed-form
 ``<mode>_rhs`` (gcc -O2) against the kernel + the runtime's wm_mode_solve
@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import casadi as ca  # noqa: E402
 from machine import machine_info  # noqa: E402
 
 import wmrgen  # noqa: E402
@@ -47,7 +48,11 @@ def sizes(name: str) -> str:
     spec = load_spec(m.manifest)
     kern = m.function("kernel").n_instructions()
     rhs = sum(m.function(f"{mode}_rhs").n_instructions() for mode in spec.names)
-    jac = sum(m.function(f"{mode}_jacobian").n_instructions() for mode in spec.names)
+    jac = 0  # what the per-mode closed-form Jacobians (AD of <mode>_rhs) took; no longer emitted
+    for mode in spec.names:
+        f = m.function(f"{mode}_rhs")
+        args = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+        jac += ca.Function("closed_form_jacobians", args, [ca.jacobian(f(*args), a) for a in args]).n_instructions()
     c = (m.folder / "c" / f"wmrgen_{name}.c").stat().st_size
     return (f"  {name:14s} {len(spec.names):3d} modes   kernel {kern:6d}   closed-form rhs {rhs:7d} "
             f"({rhs / kern:5.1f}x)   + Jacobians {rhs + jac:8d} ({(rhs + jac) / kern:6.1f}x)   "

@@ -209,7 +209,8 @@ def test_two_stages_equal_the_plain_function_exactly(model, tmp_path, rng):
         c = CFunctions(shared_library(model, precision, tmp_path, flags=("-O2", "-ffp-contract=off")), model,
                        precision)
         staged = [n for n, s in c.meta.items() if s.get("stage") == "eval"]
-        assert len(staged) >= 8
+        # slip_smooth_jac_p and the three stick modes' rhs_cf (the paper's structure)
+        assert len(staged) >= 4
         for x, u, p, eps in random_points(wm, rng, 200):
             args = {"x": x, "u": u, "p": p, "eps": eps}
             for name in staged:
