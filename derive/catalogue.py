@@ -110,8 +110,9 @@ def hybrid_entries(d: Derivation, hs, built: dict) -> list[Entry]:
                          function=f))
     first = first_crossing_function(hs)
     out.append(Entry("first_crossing", None, ("value", "index"),
-                     "the smallest armed crossing value of a mode and its index (ties within tie: the first); "
-                     "index -1: none armed", labels={"value": ["value"], "index": ["index"]}, function=first))
+                     "the smallest armed crossing value of a mode (or a slip's passage near zero) and its index "
+                     "(values within tie of it: the first in the mode's order); index -1: none armed",
+                     labels={"value": ["value"], "index": ["index"]}, function=first))
     fns = {k: b.function for k, b in built.items()}
     fns.update(cross)
     sel = select_function(d, hs, fns)

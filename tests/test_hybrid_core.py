@@ -259,6 +259,34 @@ def test_symmetric_onset_goes_to_slip_directly():
             assert not {"slip_r", "slip_l"} & {m for s in stepper_run(sc, precision).switches for m in s[1:3]}
 
 
+ULP = 2.0 ** -52
+MIRRORED = [Scenario(f"stick_slip_{side}_4ulp", Sinusoid(amp), 10.0, {"mu": 0.1})
+            for side, amp in (("right", (4.0 * (1 + 4 * ULP), 4.0)), ("left", (4.0, 4.0 * (1 + 4 * ULP))))]
+
+
+@pytest.mark.parametrize("sc", MIRRORED, ids=[s.name for s in MIRRORED])
+def test_a_few_ulps_of_asymmetry_do_not_change_the_labels(sc):
+    """Stick-slip cycles of the symmetric robot with one wheel's torque 4 ulps larger: both
+    wheels reach their friction limits, and later their stick speeds, together to within
+    rounding and each route's own error.  Such a tie is decided by the generated tie rule
+    (equal within tie: the first crossing in the spec's order), not by the last bit: every
+    route -- the compiled core, CVODES, scipy, the stepper in double and float -- reports the
+    same switches with the right wheel's label, whichever side is perturbed."""
+    spec = simulator("paper", "c").spec
+    first = {m.name: {c.role: c.label for c in reversed(m.crossings)} for m in spec.modes}
+    expected = None
+    for route in ADAPTIVE:
+        seq = sequence(adaptive_run(sc, route).switches)
+        assert len(seq) == 6, (route, seq)
+        for frm, _to, reason in seq:
+            role = next(c.role for c in spec.mode(frm).crossings if c.label == reason)
+            assert reason == first[frm][role], (route, seq)
+        expected = expected or seq
+        assert seq == expected, route
+    for precision in ("double", "float"):
+        assert sequence(stepper_run(sc, precision).switches) == expected, precision
+
+
 def test_tipping_is_reported_on_every_route():
     sc = next(s for s in CORPUS if s.name == "tipping")
     ref = adaptive_run(sc, "c")

@@ -72,23 +72,28 @@ def crossing_functions(d: Derivation, hs: HybridSpec) -> dict[str, ca.Function]:
 
 
 def first_crossing_function(hs: HybridSpec) -> ca.Function:
-    """first_crossing(c, armed, h) -> (value, index): the smallest armed crossing value of
-    a mode (c padded to the longest mode's count) and which one it is; among values
-    within tie of the smallest, the first in the mode's order (so that two wheels
-    reaching their limits together are reported the same way on every route and in
-    either precision).  index -1 (and value 1e30): none armed."""
+    """first_crossing(c, armed, passage, h) -> (value, index): the smallest armed crossing
+    value of a mode and which one it is -- the one tie rule of every route, in either
+    precision.  c is padded to the longest mode's count; passage holds, per crossing, the
+    value of a slip that passed near zero inside the step (a sliding wheel's chord test,
+    see the routes; 1e30 where none), which counts where it is below the crossing value.
+    Among the armed values within tie of the smallest, the first in the mode's order is
+    taken: two wheels reaching their limits (or their stick speeds) together, as a
+    symmetric robot's do, are reported alike on every route, whatever the rounding and the
+    route's own error.  index -1 (and value 1e30): none armed."""
     n = max(len(m.crossings) for m in hs.modes)
-    c, armed, h = ca.SX.sym("c", n), ca.SX.sym("armed", n), ca.SX.sym("h", len(H_NAMES))
+    c, armed, passage = ca.SX.sym("c", n), ca.SX.sym("armed", n), ca.SX.sym("passage", n)
+    h = ca.SX.sym("h", len(H_NAMES))
     big = ca.SX(1e30)
-    vals = [ca.if_else(armed[k] > 0.5, c[k], big) for k in range(n)]
+    vals = [ca.if_else(armed[k] > 0.5, ca.fmin(c[k], passage[k]), big) for k in range(n)]
     best = vals[0]
     for v in vals[1:]:
         best = ca.fmin(best, v)
     index = ca.SX(-1)
     for k in reversed(range(n)):
-        index = ca.if_else(ca.logic_and(armed[k] > 0.5, c[k] <= best + h[h_index("tie")]), k, index)
-    return ca.Function("first_crossing", [c, armed, h], [best, index], ["c", "armed", "h"], ["value", "index"],
-                       {"cse": True})
+        index = ca.if_else(ca.logic_and(armed[k] > 0.5, vals[k] <= best + h[h_index("tie")]), k, index)
+    return ca.Function("first_crossing", [c, armed, passage, h], [best, index], ["c", "armed", "passage", "h"],
+                       ["value", "index"], {"cse": True})
 
 
 def spec_wheels(d: Derivation):

@@ -34,7 +34,12 @@ ROLE_CODE = {"stick_margin": 1, "slip_speed": 2, "load": 3}
 # relaxes at a rate ~ mu N |G| / |slip| (G the contacts' inverse mass), ~1e6 /s at a
 # 1e-5 m/s seed, far beyond an explicit step of 1 ms; and single precision rounds the slip
 # velocities of a robot at 10 m/s to about 1e-6 m/s.  So the stepper's thresholds sit
-# 100x higher.
+# 100x higher.  The tie tolerance is the same for both: it must lie well above the noise
+# that tells mirror-image wheels apart where they are equal in exact arithmetic -- rounding,
+# and a route's own error on the stiff relaxation of a small 2-D slip (scipy's DOP853 put
+# 4e-6 between the two stick-speed crossing values of the symmetric stick-slip cycles, the
+# compiled core 4e-10) -- and well below what tells real events apart (1e-4 is 1e-9 m/s of
+# slip speed at the adaptive v_seed, 0.01 % of a friction limit).
 THRESHOLDS = (
     ("v_stick", 1e-6, 1e-4, "m/s", "slip speed below which a sliding wheel is tested for rolling"),
     ("v_seed", 1e-5, 1e-3, "m/s", "seed slip of a wheel that starts to slide: the Coulomb direction there"),
@@ -43,8 +48,10 @@ THRESHOLDS = (
                             "when its own slip has vanished)"),
     ("seed_below", 2.0, 2.0, "1", "a wheel that slides in the new mode is seeded if its slip speed is below "
                                   "seed_below * v_seed"),
-    ("tie", 1e-6, 1e-4, "1", "a mode is entered only with every crossing value at least tie: a guard nearer "
-                             "zero would end it at once (two wheels at their limits together both slide)"),
+    ("tie", 1e-4, 1e-4, "1", "a mode is entered only with every crossing value at least tie: a guard nearer "
+                             "zero would end it at once (two wheels at their limits together both slide); "
+                             "crossing values and mode scores within tie of each other are equal: the first in "
+                             "the spec's order is taken"),
     ("floor", 1e-6, 1e-6, "1", "friction limits are measured against mu N + floor M g (zero friction stays finite)"),
 )
 KINDS = ("adaptive", "fixed_step")  # the columns of THRESHOLDS

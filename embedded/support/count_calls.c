@@ -46,12 +46,15 @@ CROSSING(noslip, 5)
 CROSSING(slip_r, 4)
 CROSSING(slip_l, 4)
 
-int R(first_crossing)(const real c[5], const real armed[5], const real h[6], real value[1], real index[1]);
-int W(first_crossing)(const real c[5], const real armed[5], const real h[6], real value[1], real index[1]);
-int W(first_crossing)(const real c[5], const real armed[5], const real h[6], real value[1], real index[1])
+int R(first_crossing)(const real c[5], const real armed[5], const real passage[5], const real h[6], real value[1],
+                      real index[1]);
+int W(first_crossing)(const real c[5], const real armed[5], const real passage[5], const real h[6], real value[1],
+                      real index[1]);
+int W(first_crossing)(const real c[5], const real armed[5], const real passage[5], const real h[6], real value[1],
+                      real index[1])
 {
     ++wm_calls[CNT_FIRST_CROSSING];
-    return R(first_crossing)(c, armed, h, value, index);
+    return R(first_crossing)(c, armed, passage, h, value, index);
 }
 
 int R(velocity_reset)(const real x[13], const real sel[3], const real target[3], const real p[12], real x_new[13],

@@ -45,14 +45,18 @@ class Hybrid:
         c, f = self.crossing[mode](x, u, p, h)
         return np.array(c).ravel(), np.array(f).ravel()
 
-    def first_crossing(self, c: np.ndarray, armed: np.ndarray, h) -> tuple[float, int]:
-        """The smallest armed crossing value and its index (-1: none armed), by the
-        generated first_crossing (its tie rule)."""
+    def first_crossing(self, c: np.ndarray, armed: np.ndarray, h, passage: np.ndarray | None = None
+                       ) -> tuple[float, int]:
+        """The smallest armed crossing value (or slip passage, per crossing: passage_values)
+        and its index (-1: none armed), by the generated first_crossing (its tie rule)."""
         n = len(c)
         cc = np.full(self.maxc, 1e30)
         aa = np.zeros(self.maxc)
+        pp = np.full(self.maxc, 1e30)
         cc[:n], aa[:n] = c, armed
-        v, k = self.first(cc, aa, h)
+        if passage is not None:
+            pp[:n] = passage
+        v, k = self.first(cc, aa, pp, h)
         return float(v), int(float(k))
 
     def choose(self, x, u, p, h, f_prev, prev: int) -> tuple[int, np.ndarray]:
@@ -66,34 +70,29 @@ class Hybrid:
         return float(self.energy(x, p))
 
 
-def passage_value(spec: HybridSpec, mode: str, s0: np.ndarray, s1: np.ndarray, h: list[float]) -> float:
-    """The C core's passage(): the closest approach to zero of the chord between two slip
-    vectors of each sliding wheel, as a crossing value; +inf if none comes near."""
+def passage_values(spec: HybridSpec, mode: str, s0: np.ndarray, s1: np.ndarray, h: list[float]) -> np.ndarray:
+    """The C core's passage(): per crossing of the mode, the closest approach to zero of the
+    chord between two slip vectors of the sliding wheel whose slip-speed crossing it is, as
+    a crossing value; 1e30 for the other crossings and where no slip comes near.  The
+    generated first_crossing takes it."""
     rows = {r: k for k, r in enumerate(spec.rows)}
     m = spec.mode(mode)
     v_stick, v_seed = h[spec.threshold_names.index("v_stick")], h[spec.threshold_names.index("v_seed")]
-    best = np.inf
+    out = np.full(len(m.crossings), 1e30)
     for w, lat in zip(m.sliding, m.lateral):
+        k = next((j for j, cr in enumerate(m.crossings) if cr.role == SLIP_SPEED and cr.contact == w), -1)
         kl = rows[f"lon_{w}"]
         ka = rows[lat] if lat else None
         a = np.array([s0[kl], s0[ka] if ka is not None else 0.0])
         d = np.array([s1[kl], s1[ka] if ka is not None else 0.0]) - a
         dd = float(d @ d)
-        if not dd > 0:
+        if k < 0 or not dd > 0:
             continue
         tau = -float(a @ d) / dd
         if not 0 < tau < 1:
             continue
-        best = min(best, (float(np.hypot(*(a + tau * d))) - v_stick) / v_seed)
-    return best
-
-
-def slip_crossing_index(spec: HybridSpec, mode: str, armed: np.ndarray) -> int:
-    """The first armed slip-speed crossing of a mode (for a slip passing zero), -1 if none."""
-    for k, cr in enumerate(spec.mode(mode).crossings):
-        if cr.role == SLIP_SPEED and armed[k]:
-            return k
-    return -1
+        out[k] = (float(np.hypot(*(a + tau * d))) - v_stick) / v_seed
+    return out
 
 
 def is_load(spec: HybridSpec, mode: str, k: int) -> bool:

@@ -7,7 +7,7 @@ and asks the generated ``select`` what happens there (events.py).  The protocol 
 that of derive/backends/c/templates/run.c.in:
 
 * the crossings are checked at each piece's end and at the output-grid samples inside
-  it, with the chord test of a slip passing zero (``passage_value``);
+  it, with the chord test of a slip passing zero (``passage_values``);
 * a crossing is located by the Illinois method to ``event_tol``;
 * a jump of the torque law ends the integration there and the crossings are checked
   with the new torques at once.
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import SimulationError
-from .events import Hybrid, is_load, passage_value, slip_crossing_index
+from .events import Hybrid, is_load, passage_values
 
 OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT = "ok", "switched", "tipped", "no_mode", "switch_limit"
 
@@ -76,13 +76,8 @@ class Loop:
         x = y[:self.nx]
         c, f = self.hy.crossings(name, x, self.u(t, x), self.p, self.h)
         self.evaluations += 1
-        v, k = self.hy.first_crossing(c, armed, self.h)
-        if s0 is not None:
-            pv = passage_value(self.spec, name, s0, self.hy.slips(x, self.p), self.h)
-            if pv < v:
-                j = slip_crossing_index(self.spec, name, armed)
-                if j >= 0:
-                    v, k = pv, j
+        pv = None if s0 is None else passage_values(self.spec, name, s0, self.hy.slips(x, self.p), self.h)
+        v, k = self.hy.first_crossing(c, armed, self.h, pv)
         return v, k, c, f
 
     def _locate(self, mode, piece: Piece, armed, s0, lo: float, fa: float, hi: float, fb: float, k: int):

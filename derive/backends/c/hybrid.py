@@ -42,6 +42,11 @@ def _table(decl: str, rows: list[list[str]]) -> str:
     return decl + " = {\n" + ",\n".join("    {" + ", ".join(r) + "}" for r in rows) + "\n};"
 
 
+def _speed_crossing(m, wheel: str) -> int:
+    """The index of a sliding wheel's slip-speed crossing in its mode (-1: none)."""
+    return next((k for k, c in enumerate(m.crossings) if c.role == "slip_speed" and c.contact == wheel), -1)
+
+
 def _tables(d: Derivation, hs: HybridSpec, prec: emit_c.Precision) -> str:
     spec = d.spec
     R = prec.ctype
@@ -74,6 +79,9 @@ def _tables(d: Derivation, hs: HybridSpec, prec: emit_c.Precision) -> str:
         _table(f"static const int SLIDE_LAT[NM][{maxs}]",
                [pad([str(row[f"lat_{a}"] if lat else -1) for _, a, lat in m.sliding], maxs, "-1")
                 for m in hs.modes]),
+        "/* ... and the index of their slip-speed crossing (-1: none). */",
+        _table(f"static const int SLIDE_CROSS[NM][{maxs}]",
+               [pad([str(_speed_crossing(m, w)) for w, _, _ in m.sliding], maxs, "-1") for m in hs.modes]),
         "static const char *const MODE_NAMES[NM] = {" + ", ".join(f'"{m.name}"' for m in hs.modes) + "};",
         f"#define MODE_ALL_ROLL {noslip} /* the mode in which every wheel rolls */",
         f"/* Parameter values of {spec.source_name}; the spec's thresholds for fixed-step integration (the",
