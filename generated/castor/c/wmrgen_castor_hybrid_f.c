@@ -59,6 +59,13 @@ static const int SLIDE_LAT[NM][2] = {
     {-1, -1},
     {-1, -1}
 };
+/* ... and the index of their slip-speed crossing (-1: none). */
+static const int SLIDE_CROSS[NM][2] = {
+    {0, 1},
+    {-1, -1},
+    {1, -1},
+    {1, -1}
+};
 static const char *const MODE_NAMES[NM] = {"slip", "noslip", "slip_r", "slip_l"};
 #define MODE_ALL_ROLL 1 /* the mode in which every wheel rolls */
 /* Parameter values of models/castor.toml; the spec's thresholds for fixed-step integration (the
@@ -141,42 +148,46 @@ static void drift(const wmrgen_castor_config_f *cfg, int mode, real x[NX], real 
     }
 }
 
-/* The smallest armed crossing value of a mode at (x, u) and its index (-1: none armed);
- * also the wheel forces there (for the seeds of select). */
+/* The smallest armed crossing value of a mode at (x, u) and its index (-1: none armed), by
+ * the generated first_crossing (the one tie rule), with the passage values pass of the slips
+ * (NULL: none); also the wheel forces there (for the seeds of select). */
 static real watch(const wmrgen_castor_config_f *cfg, const wmrgen_castor_state_f *st, int mode, const real x[NX], const real u[NU],
-                  real c[MAXC], real force[2 * NW], int *which)
+                  const real *pass, real c[MAXC], real force[2 * NW], int *which)
 {
-    real armed[MAXC], best, index;
+    real armed[MAXC], pv[MAXC], best, index;
     int k;
     mode_crossing(mode, x, u, cfg->p, cfg->h, c, force);
     for (k = 0; k < MAXC; ++k) {
         armed[k] = (k < N_CROSS[mode] && st->armed[k]) ? 1.0F : 0.0F;
+        pv[k] = pass != NULL ? pass[k] : 1e+30F;
         if (k >= N_CROSS[mode]) {
             c[k] = 1e+30F;
         }
     }
-    (void)wmrgen_castor_first_crossing_f(c, armed, cfg->h, &best, &index); /* generated: the tie rule */
+    (void)wmrgen_castor_first_crossing_f(c, armed, pv, cfg->h, &best, &index); /* generated: the tie rule */
     *which = (int)index;
     return best;
 }
 
 /* A sliding wheel's slip can pass through zero within one (sub-)step and be back above
  * the stick threshold at its end.  From the slip velocities at the start (s0) and the end
- * (s1): the closest approach to zero of the chord between them, per sliding wheel, in
- * units of its crossing value ((distance - v_stick) / v_seed); and the fraction of the
- * step where it is (for locating it).  1e30 when no sliding wheel comes near. */
-static real passage(const wmrgen_castor_config_f *cfg, int mode, const real s0[NR], const real s1[NR], real *where)
+ * (s1): per crossing of the mode, the closest approach to zero of the chord between them
+ * for the wheel whose slip-speed crossing it is, in units of that crossing value
+ * ((distance - v_stick) / v_seed); 1e30 for the other crossings and where no sliding wheel
+ * comes near.  first_crossing takes it (watch). */
+static void passage(const wmrgen_castor_config_f *cfg, int mode, const real s0[NR], const real s1[NR], real pass[MAXC])
 {
-    real best = 1e+30F;
     int j;
-    *where = 1.0F;
+    for (j = 0; j < MAXC; ++j) {
+        pass[j] = 1e+30F;
+    }
     for (j = 0; j < N_SLIDING[mode]; ++j) {
-        const int kl = SLIDE_LON[mode][j], ka = SLIDE_LAT[mode][j];
+        const int kl = SLIDE_LON[mode][j], ka = SLIDE_LAT[mode][j], kc = SLIDE_CROSS[mode][j];
         const real a0 = s0[kl], a1 = ka >= 0 ? s0[ka] : 0.0F;
         const real d0 = s1[kl] - a0, d1 = (ka >= 0 ? s1[ka] : 0.0F) - a1;
         const real dd = d0 * d0 + d1 * d1;
-        real tau, dist, v;
-        if (!(dd > 0.0F)) {
+        real tau, dist;
+        if (kc < 0 || !(dd > 0.0F)) {
             continue;
         }
         tau = -(a0 * d0 + a1 * d1) / dd;
@@ -184,13 +195,8 @@ static real passage(const wmrgen_castor_config_f *cfg, int mode, const real s0[N
             continue; /* the closest point is an end: the crossing values there tell */
         }
         dist = hypotf(a0 + tau * d0, a1 + tau * d1);
-        v = (dist - cfg->h[WMRGEN_CASTOR_H_V_STICK]) / cfg->h[WMRGEN_CASTOR_H_V_SEED];
-        if (v < best) {
-            best = v;
-            *where = tau;
-        }
+        pass[kc] = (dist - cfg->h[WMRGEN_CASTOR_H_V_STICK]) / cfg->h[WMRGEN_CASTOR_H_V_SEED];
     }
-    return best;
 }
 
 /* Arm the crossings of the current mode that are > 0. */
@@ -394,8 +400,8 @@ int wmrgen_castor_step_f(const wmrgen_castor_config_f *cfg, wmrgen_castor_state_
         const real rest = h - tau;
         /* the last sub-step the work bound allows: it takes the whole rest of the step */
         const int final = work >= cfg->max_substeps - 1;
-        real x1[NX], c[MAXC], force[2 * NW], s0[NR], s1[NR], hs = (sub < rest && !final) ? sub : rest, where, value,
-            lo, hi;
+        real x1[NX], c[MAXC], force[2 * NW], s0[NR], s1[NR], pass[MAXC], hs = (sub < rest && !final) ? sub : rest,
+            value, lo, hi;
         int which, r;
         (void)wmrgen_castor_slip_velocities_f(st->x, cfg->p, s0);
         if (!final && N_SLIDING[mode] > 0) {
@@ -418,21 +424,9 @@ int wmrgen_castor_step_f(const wmrgen_castor_config_f *cfg, wmrgen_castor_state_
             }
             hs *= 0.5F;
         }
-        value = watch(cfg, st, mode, x1, u, c, force, &which);
-        {
-            const real pv = passage(cfg, mode, s0, s1, &where);
-            if (pv < value) {
-                /* the slip passed near zero inside the sub-step: its slip-speed crossing */
-                int k;
-                for (k = 0; k < N_CROSS[mode] && k < MAXC; ++k) {
-                    if (ROLE[mode][k] == WMRGEN_CASTOR_ROLE_SLIP_SPEED && st->armed[k]) {
-                        value = pv;
-                        which = k;
-                        break;
-                    }
-                }
-            }
-        }
+        /* (a slip that passed near zero inside the sub-step counts for its slip-speed crossing) */
+        passage(cfg, mode, s0, s1, pass);
+        value = watch(cfg, st, mode, x1, u, pass, c, force, &which);
         if (!(value <= 0.0F) || which < 0) {
             for (r = 0; r < NX; ++r) {
                 st->x[r] = x1[r];
@@ -448,21 +442,15 @@ int wmrgen_castor_step_f(const wmrgen_castor_config_f *cfg, wmrgen_castor_state_
         hi = hs;
         while (hi - lo > cfg->event_tol && work < cfg->max_substeps - 1) {
             const real mid = 0.5F * (lo + hi);
-            real xm[NX], cm[MAXC], fm[2 * NW], sm[NR], vm, wm;
+            real xm[NX], cm[MAXC], fm[2 * NW], sm[NR], pm[MAXC], vm;
             int km;
             if (!rk4(cfg, st, mode, st->x, u, mid, xm)) {
                 return WMRGEN_CASTOR_BAD_INPUT;
             }
             ++work;
             (void)wmrgen_castor_slip_velocities_f(xm, cfg->p, sm);
-            vm = watch(cfg, st, mode, xm, u, cm, fm, &km);
-            {
-                const real pv = passage(cfg, mode, s0, sm, &wm);
-                if (pv < vm && ROLE[mode][which] == WMRGEN_CASTOR_ROLE_SLIP_SPEED) {
-                    vm = pv;
-                    km = which;
-                }
-            }
+            passage(cfg, mode, s0, sm, pm);
+            vm = watch(cfg, st, mode, xm, u, pm, cm, fm, &km);
             if (vm <= 0.0F && km >= 0) {
                 hi = mid;
                 which = km;

@@ -346,10 +346,10 @@ int wmrgen_combined_slip_r_crossing(const double x[13], const double u[2], const
  * Work arrays: none; 720 double temporaries on the stack, 677 operations.  Returns 0. */
 int wmrgen_combined_slip_l_crossing(const double x[13], const double u[2], const double p[21], const double h[6], double crossing[5], double wheel_force[4]);
 
-/* the smallest armed crossing value of a mode and its index (ties within tie: the first); index -1: none armed
- * inputs: c[6], armed[6], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
- * Work arrays: none; 91 double temporaries on the stack, 70 operations.  Returns 0. */
-int wmrgen_combined_first_crossing(const double c[6], const double armed[6], const double h[6], double value[1], double index[1]);
+/* the smallest armed crossing value of a mode (or a slip's passage near zero) and its index (values within tie of it: the first in the mode's order); index -1: none armed
+ * inputs: c[6], armed[6], passage[6], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
+ * Work arrays: none; 103 double temporaries on the stack, 76 operations.  Returns 0. */
+int wmrgen_combined_first_crossing(const double c[6], const double armed[6], const double passage[6], const double h[6], double value[1], double index[1]);
 
 /* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent
  * inputs: x[13], u[2], p[21], h[6], f_prev[4], prev_mode[1]; outputs: mode[1], x_new[13], score[1] (matrices dense, row-major).

@@ -1150,10 +1150,10 @@ int wmrgen_skid_steer_slip_fr_rr_rl_crossing_f(const float x[20], const float u[
  * Work arrays: none; 389 float temporaries on the stack, 358 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fl_rr_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
 
-/* the smallest armed crossing value of a mode and its index (ties within tie: the first); index -1: none armed
- * inputs: c[10], armed[10], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
- * Work arrays: none; 151 float temporaries on the stack, 118 operations.  Returns 0. */
-int wmrgen_skid_steer_first_crossing_f(const float c[10], const float armed[10], const float h[6], float value[1], float index[1]);
+/* the smallest armed crossing value of a mode (or a slip's passage near zero) and its index (values within tie of it: the first in the mode's order); index -1: none armed
+ * inputs: c[10], armed[10], passage[10], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
+ * Work arrays: none; 171 float temporaries on the stack, 128 operations.  Returns 0. */
+int wmrgen_skid_steer_first_crossing_f(const float c[10], const float armed[10], const float passage[10], const float h[6], float value[1], float index[1]);
 
 /* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent
  * inputs: x[20], u[2], p[11], h[6], f_prev[8], prev_mode[1]; outputs: mode[1], x_new[20], score[1] (matrices dense, row-major).

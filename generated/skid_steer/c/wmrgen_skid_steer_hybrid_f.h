@@ -98,7 +98,7 @@ typedef enum {
 #define WMRGEN_SKID_STEER_H_V_SEED 1 /* v_seed [m/s]: seed slip of a wheel that starts to slide: the Coulomb direction there */
 #define WMRGEN_SKID_STEER_H_HOLD 2 /* hold [1]: a row a mode holds may slip by at most hold * v_seed when it is entered (hold * v_stick if the row was free in the previous mode: a sliding contact rolls again only when its own slip has vanished) */
 #define WMRGEN_SKID_STEER_H_SEED_BELOW 3 /* seed_below [1]: a wheel that slides in the new mode is seeded if its slip speed is below seed_below * v_seed */
-#define WMRGEN_SKID_STEER_H_TIE 4 /* tie [1]: a mode is entered only with every crossing value at least tie: a guard nearer zero would end it at once (two wheels at their limits together both slide) */
+#define WMRGEN_SKID_STEER_H_TIE 4 /* tie [1]: a mode is entered only with every crossing value at least tie: a guard nearer zero would end it at once (two wheels at their limits together both slide); crossing values and mode scores within tie of each other are equal: the first in the spec's order is taken */
 #define WMRGEN_SKID_STEER_H_FLOOR 5 /* floor [1]: friction limits are measured against mu N + floor M g (zero friction stays finite) */
 
 /* Return values of _init, _step and _run: a status, possibly with the APPROXIMATE bit. */

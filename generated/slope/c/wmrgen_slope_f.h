@@ -346,10 +346,10 @@ int wmrgen_slope_slip_r_crossing_f(const float x[13], const float u[2], const fl
  * Work arrays: none; 431 float temporaries on the stack, 398 operations.  Returns 0. */
 int wmrgen_slope_slip_l_crossing_f(const float x[13], const float u[2], const float p[15], const float h[6], float crossing[5], float wheel_force[4]);
 
-/* the smallest armed crossing value of a mode and its index (ties within tie: the first); index -1: none armed
- * inputs: c[6], armed[6], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
- * Work arrays: none; 91 float temporaries on the stack, 70 operations.  Returns 0. */
-int wmrgen_slope_first_crossing_f(const float c[6], const float armed[6], const float h[6], float value[1], float index[1]);
+/* the smallest armed crossing value of a mode (or a slip's passage near zero) and its index (values within tie of it: the first in the mode's order); index -1: none armed
+ * inputs: c[6], armed[6], passage[6], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
+ * Work arrays: none; 103 float temporaries on the stack, 76 operations.  Returns 0. */
+int wmrgen_slope_first_crossing_f(const float c[6], const float armed[6], const float passage[6], const float h[6], float value[1], float index[1]);
 
 /* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent
  * inputs: x[13], u[2], p[15], h[6], f_prev[4], prev_mode[1]; outputs: mode[1], x_new[13], score[1] (matrices dense, row-major).

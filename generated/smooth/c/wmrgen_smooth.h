@@ -145,10 +145,10 @@ int wmrgen_smooth_velocity_reset(const double x[13], const double select[3], con
  * Work arrays: none; 311 double temporaries on the stack, 282 operations.  Returns 0. */
 int wmrgen_smooth_slip_crossing(const double x[13], const double u[2], const double p[15], const double h[6], double crossing[3], double wheel_force[4]);
 
-/* the smallest armed crossing value of a mode and its index (ties within tie: the first); index -1: none armed
- * inputs: c[3], armed[3], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
- * Work arrays: none; 46 double temporaries on the stack, 34 operations.  Returns 0. */
-int wmrgen_smooth_first_crossing(const double c[3], const double armed[3], const double h[6], double value[1], double index[1]);
+/* the smallest armed crossing value of a mode (or a slip's passage near zero) and its index (values within tie of it: the first in the mode's order); index -1: none armed
+ * inputs: c[3], armed[3], passage[3], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
+ * Work arrays: none; 52 double temporaries on the stack, 37 operations.  Returns 0. */
+int wmrgen_smooth_first_crossing(const double c[3], const double armed[3], const double passage[3], const double h[6], double value[1], double index[1]);
 
 /* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent
  * inputs: x[13], u[2], p[15], h[6], f_prev[4], prev_mode[1]; outputs: mode[1], x_new[13], score[1] (matrices dense, row-major).

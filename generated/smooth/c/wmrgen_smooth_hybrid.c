@@ -44,6 +44,10 @@ static const int SLIDE_LON[NM][1] = {
 static const int SLIDE_LAT[NM][1] = {
     {-1}
 };
+/* ... and the index of their slip-speed crossing (-1: none). */
+static const int SLIDE_CROSS[NM][1] = {
+    {-1}
+};
 static const char *const MODE_NAMES[NM] = {"slip"};
 #define MODE_ALL_ROLL 0 /* the mode in which every wheel rolls */
 /* Parameter values of models/smooth.toml; the spec's thresholds for fixed-step integration (the
@@ -52,7 +56,7 @@ static const double P_DEFAULT[NP] = {34.648000000000003, 5.4561196399999998, 0.0
 static const double H_DEFAULT[NH] = {0.0001, 0.001, 3.0, 2.0, 0.0001, 9.9999999999999995e-07};
 #define EPS_REAL DBL_EPSILON
 #include <float.h>
-static const double H_ADAPTIVE[NH] = {9.9999999999999995e-07, 1.0000000000000001e-05, 3.0, 2.0, 9.9999999999999995e-07, 9.9999999999999995e-07};
+static const double H_ADAPTIVE[NH] = {9.9999999999999995e-07, 1.0000000000000001e-05, 3.0, 2.0, 0.0001, 9.9999999999999995e-07};
 /* For the adaptive run: the wheel of a wheel's friction-margin crossing (-1 otherwise), and
  * each sliding wheel. */
 static const signed char CROSS_WHEEL[NM][MAXC] = {
@@ -117,42 +121,46 @@ static void drift(const wmrgen_smooth_config *cfg, int mode, real x[NX], real dt
     }
 }
 
-/* The smallest armed crossing value of a mode at (x, u) and its index (-1: none armed);
- * also the wheel forces there (for the seeds of select). */
+/* The smallest armed crossing value of a mode at (x, u) and its index (-1: none armed), by
+ * the generated first_crossing (the one tie rule), with the passage values pass of the slips
+ * (NULL: none); also the wheel forces there (for the seeds of select). */
 static real watch(const wmrgen_smooth_config *cfg, const wmrgen_smooth_state *st, int mode, const real x[NX], const real u[NU],
-                  real c[MAXC], real force[2 * NW], int *which)
+                  const real *pass, real c[MAXC], real force[2 * NW], int *which)
 {
-    real armed[MAXC], best, index;
+    real armed[MAXC], pv[MAXC], best, index;
     int k;
     mode_crossing(mode, x, u, cfg->p, cfg->h, c, force);
     for (k = 0; k < MAXC; ++k) {
         armed[k] = (k < N_CROSS[mode] && st->armed[k]) ? 1.0 : 0.0;
+        pv[k] = pass != NULL ? pass[k] : 1e+30;
         if (k >= N_CROSS[mode]) {
             c[k] = 1e+30;
         }
     }
-    (void)wmrgen_smooth_first_crossing(c, armed, cfg->h, &best, &index); /* generated: the tie rule */
+    (void)wmrgen_smooth_first_crossing(c, armed, pv, cfg->h, &best, &index); /* generated: the tie rule */
     *which = (int)index;
     return best;
 }
 
 /* A sliding wheel's slip can pass through zero within one (sub-)step and be back above
  * the stick threshold at its end.  From the slip velocities at the start (s0) and the end
- * (s1): the closest approach to zero of the chord between them, per sliding wheel, in
- * units of its crossing value ((distance - v_stick) / v_seed); and the fraction of the
- * step where it is (for locating it).  1e30 when no sliding wheel comes near. */
-static real passage(const wmrgen_smooth_config *cfg, int mode, const real s0[NR], const real s1[NR], real *where)
+ * (s1): per crossing of the mode, the closest approach to zero of the chord between them
+ * for the wheel whose slip-speed crossing it is, in units of that crossing value
+ * ((distance - v_stick) / v_seed); 1e30 for the other crossings and where no sliding wheel
+ * comes near.  first_crossing takes it (watch). */
+static void passage(const wmrgen_smooth_config *cfg, int mode, const real s0[NR], const real s1[NR], real pass[MAXC])
 {
-    real best = 1e+30;
     int j;
-    *where = 1.0;
+    for (j = 0; j < MAXC; ++j) {
+        pass[j] = 1e+30;
+    }
     for (j = 0; j < N_SLIDING[mode]; ++j) {
-        const int kl = SLIDE_LON[mode][j], ka = SLIDE_LAT[mode][j];
+        const int kl = SLIDE_LON[mode][j], ka = SLIDE_LAT[mode][j], kc = SLIDE_CROSS[mode][j];
         const real a0 = s0[kl], a1 = ka >= 0 ? s0[ka] : 0.0;
         const real d0 = s1[kl] - a0, d1 = (ka >= 0 ? s1[ka] : 0.0) - a1;
         const real dd = d0 * d0 + d1 * d1;
-        real tau, dist, v;
-        if (!(dd > 0.0)) {
+        real tau, dist;
+        if (kc < 0 || !(dd > 0.0)) {
             continue;
         }
         tau = -(a0 * d0 + a1 * d1) / dd;
@@ -160,13 +168,8 @@ static real passage(const wmrgen_smooth_config *cfg, int mode, const real s0[NR]
             continue; /* the closest point is an end: the crossing values there tell */
         }
         dist = hypot(a0 + tau * d0, a1 + tau * d1);
-        v = (dist - cfg->h[WMRGEN_SMOOTH_H_V_STICK]) / cfg->h[WMRGEN_SMOOTH_H_V_SEED];
-        if (v < best) {
-            best = v;
-            *where = tau;
-        }
+        pass[kc] = (dist - cfg->h[WMRGEN_SMOOTH_H_V_STICK]) / cfg->h[WMRGEN_SMOOTH_H_V_SEED];
     }
-    return best;
 }
 
 /* Arm the crossings of the current mode that are > 0. */
@@ -370,8 +373,8 @@ int wmrgen_smooth_step(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st,
         const real rest = h - tau;
         /* the last sub-step the work bound allows: it takes the whole rest of the step */
         const int final = work >= cfg->max_substeps - 1;
-        real x1[NX], c[MAXC], force[2 * NW], s0[NR], s1[NR], hs = (sub < rest && !final) ? sub : rest, where, value,
-            lo, hi;
+        real x1[NX], c[MAXC], force[2 * NW], s0[NR], s1[NR], pass[MAXC], hs = (sub < rest && !final) ? sub : rest,
+            value, lo, hi;
         int which, r;
         (void)wmrgen_smooth_slip_velocities(st->x, cfg->p, s0);
         if (!final && N_SLIDING[mode] > 0) {
@@ -394,21 +397,9 @@ int wmrgen_smooth_step(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st,
             }
             hs *= 0.5;
         }
-        value = watch(cfg, st, mode, x1, u, c, force, &which);
-        {
-            const real pv = passage(cfg, mode, s0, s1, &where);
-            if (pv < value) {
-                /* the slip passed near zero inside the sub-step: its slip-speed crossing */
-                int k;
-                for (k = 0; k < N_CROSS[mode] && k < MAXC; ++k) {
-                    if (ROLE[mode][k] == WMRGEN_SMOOTH_ROLE_SLIP_SPEED && st->armed[k]) {
-                        value = pv;
-                        which = k;
-                        break;
-                    }
-                }
-            }
-        }
+        /* (a slip that passed near zero inside the sub-step counts for its slip-speed crossing) */
+        passage(cfg, mode, s0, s1, pass);
+        value = watch(cfg, st, mode, x1, u, pass, c, force, &which);
         if (!(value <= 0.0) || which < 0) {
             for (r = 0; r < NX; ++r) {
                 st->x[r] = x1[r];
@@ -424,21 +415,15 @@ int wmrgen_smooth_step(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st,
         hi = hs;
         while (hi - lo > cfg->event_tol && work < cfg->max_substeps - 1) {
             const real mid = 0.5 * (lo + hi);
-            real xm[NX], cm[MAXC], fm[2 * NW], sm[NR], vm, wm;
+            real xm[NX], cm[MAXC], fm[2 * NW], sm[NR], pm[MAXC], vm;
             int km;
             if (!rk4(cfg, st, mode, st->x, u, mid, xm)) {
                 return WMRGEN_SMOOTH_BAD_INPUT;
             }
             ++work;
             (void)wmrgen_smooth_slip_velocities(xm, cfg->p, sm);
-            vm = watch(cfg, st, mode, xm, u, cm, fm, &km);
-            {
-                const real pv = passage(cfg, mode, s0, sm, &wm);
-                if (pv < vm && ROLE[mode][which] == WMRGEN_SMOOTH_ROLE_SLIP_SPEED) {
-                    vm = pv;
-                    km = which;
-                }
-            }
+            passage(cfg, mode, s0, sm, pm);
+            vm = watch(cfg, st, mode, xm, u, pm, cm, fm, &km);
             if (vm <= 0.0 && km >= 0) {
                 hi = mid;
                 which = km;
@@ -799,23 +784,12 @@ static double initial_step(run_ctx *c, double t0, const double y0[NY], const dou
 static double crossing_at(run_ctx *c, const wmrgen_smooth_state *st, const dense_t *s, double t, const double s0[NR],
                           double y[NY], int *which)
 {
-    double u[NU], cv[MAXC], force[2 * NW], sl[NR], where, v, pv;
+    double u[NU], cv[MAXC], force[2 * NW], sl[NR], pass[MAXC];
     dense_eval(s, t, y);
     law_eval(c->law, t, u);
-    v = watch(c->cfg, st, c->mode, y, u, cv, force, which);
     (void)wmrgen_smooth_slip_velocities(y, c->cfg->p, sl);
-    pv = passage(c->cfg, c->mode, s0, sl, &where);
-    if (pv < v) {
-        int k;
-        for (k = 0; k < N_CROSS[c->mode]; ++k) {
-            if (ROLE[c->mode][k] == WMRGEN_SMOOTH_ROLE_SLIP_SPEED && st->armed[k]) {
-                v = pv;
-                *which = k;
-                break;
-            }
-        }
-    }
-    return v;
+    passage(c->cfg, c->mode, s0, sl, pass);
+    return watch(c->cfg, st, c->mode, y, u, pass, cv, force, which);
 }
 
 /* Illinois on [lo, hi] with v(lo) > 0 >= v(hi); returns the end of the final bracket. */
@@ -938,7 +912,7 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
     {
         double c0[MAXC], f0[2 * NW];
         int w0;
-        c_start_min = watch(cfg, st, c.mode, y, u0, c0, f0, &w0);
+        c_start_min = watch(cfg, st, c.mode, y, u0, NULL, c0, f0, &w0);
     }
     while (t < t_end && rc == WMRGEN_SMOOTH_OK) {
         const double jump = law_next_jump(law, t);
@@ -1014,24 +988,12 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
          * (within NEAR of zero): far from zero a crossing value cannot turn and come back
          * within one error-controlled step.  The first crossing found is located. */
         {
-            double t_check = t, v_check = c_start_min, yk[NY];
+            double t_check = t, v_check = c_start_min, yk[NY], pass_new[MAXC];
             int wk, scan;
             law_eval(law, t_new, u_new);
-            cmin_new = watch(cfg, st, c.mode, y_new, u_new, c_new, force_new, &which_new);
             (void)wmrgen_smooth_slip_velocities(y_new, cfg->p, s1);
-            {
-                double where, pv = passage(cfg, c.mode, s0, s1, &where);
-                if (pv < cmin_new) {
-                    int k;
-                    for (k = 0; k < N_CROSS[c.mode] && k < MAXC; ++k) {
-                        if (ROLE[c.mode][k] == WMRGEN_SMOOTH_ROLE_SLIP_SPEED && st->armed[k]) {
-                            cmin_new = pv;
-                            which_new = k;
-                            break;
-                        }
-                    }
-                }
-            }
+            passage(cfg, c.mode, s0, s1, pass_new);
+            cmin_new = watch(cfg, st, c.mode, y_new, u_new, pass_new, c_new, force_new, &which_new);
             scan = cmin_new < NEAR || c_start_min < NEAR;
             while (t_next_sample < t_new) {
                 if (!scan && rec == NULL) { /* nothing to record or watch at this sample */
@@ -1121,7 +1083,7 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
                 break;
             }
             t = t_ev;
-            c_start_min = watch(cfg, st, c.mode, y, u_ev, cb, fb, &wtmp);
+            c_start_min = watch(cfg, st, c.mode, y, u_ev, NULL, cb, fb, &wtmp);
             run_rhs(&c, t, y, s.K[0]);
             h_abs = initial_step(&c, t, y, s.K[0], t_end, o->rtol, o->atol);
             continue;
@@ -1145,7 +1107,7 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
             double uj[NU], cj[MAXC], fj[2 * NW], vj;
             int wj;
             law_eval(law, t, uj);
-            vj = watch(cfg, st, c.mode, y, uj, cj, fj, &wj);
+            vj = watch(cfg, st, c.mode, y, uj, NULL, cj, fj, &wj);
             if (vj <= 0.0 && wj >= 0) {
                 int r, from = c.mode;
                 double ke_a, ke_b, xj[NX];

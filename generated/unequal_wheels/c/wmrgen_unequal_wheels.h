@@ -346,10 +346,10 @@ int wmrgen_unequal_wheels_slip_r_crossing(const double x[13], const double u[2],
  * Work arrays: none; 172 double temporaries on the stack, 145 operations.  Returns 0. */
 int wmrgen_unequal_wheels_slip_l_crossing(const double x[13], const double u[2], const double p[14], const double h[6], double crossing[4], double wheel_force[4]);
 
-/* the smallest armed crossing value of a mode and its index (ties within tie: the first); index -1: none armed
- * inputs: c[5], armed[5], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
- * Work arrays: none; 76 double temporaries on the stack, 58 operations.  Returns 0. */
-int wmrgen_unequal_wheels_first_crossing(const double c[5], const double armed[5], const double h[6], double value[1], double index[1]);
+/* the smallest armed crossing value of a mode (or a slip's passage near zero) and its index (values within tie of it: the first in the mode's order); index -1: none armed
+ * inputs: c[5], armed[5], passage[5], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
+ * Work arrays: none; 86 double temporaries on the stack, 63 operations.  Returns 0. */
+int wmrgen_unequal_wheels_first_crossing(const double c[5], const double armed[5], const double passage[5], const double h[6], double value[1], double index[1]);
 
 /* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent
  * inputs: x[13], u[2], p[14], h[6], f_prev[4], prev_mode[1]; outputs: mode[1], x_new[13], score[1] (matrices dense, row-major).
