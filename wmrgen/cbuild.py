@@ -82,6 +82,81 @@ def sources(model, precision: str = "double", step: bool = False) -> list[Path]:
     return out
 
 
+TEMP_TAG = ".wmrgen-tmp"  # in the name of every temporary a build writes next to its output
+STALE_AGE = 86400.0  # [s] a temporary this old is stale whoever wrote it (a build takes minutes)
+
+
+def temp_name(stem: str) -> str:
+    """The name of a build's temporary next to its output: the stem, the host and the pid
+    of the build, so that a later build can tell one of a dead process
+    (remove_stale_temporaries)."""
+    return f".{stem}.{_host()}.{os.getpid()}.{os.urandom(4).hex()}{TEMP_TAG}"
+
+
+def _host() -> str:
+    return "".join(c if c.isalnum() else "_" for c in os.uname().nodename)[:40] or "host"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True  # someone else's live process
+    return True
+
+
+def remove_stale_temporaries(folder) -> list[Path]:
+    """Remove the temporaries (files or folders) that builds killed mid-way left in folder:
+    those named by temp_name (or, from earlier versions, tmp* folders holding only a
+    libwmcore_* file) whose build process is dead -- same host, pid not running -- or that
+    are older than STALE_AGE.  A live build's temporary is kept: concurrent builds never see
+    half a library (each writes its own temporary and renames it into place).  The paths
+    removed."""
+    import time
+    folder = Path(folder)
+    removed = []
+    try:
+        entries = list(folder.iterdir())
+    except OSError:
+        return removed
+    host = _host()
+    now = time.time()
+    for e in entries:
+        try:
+            age = now - e.lstat().st_mtime
+        except OSError:
+            continue
+        if e.name.endswith(TEMP_TAG) and e.name.startswith("."):
+            parts = e.name[:-len(TEMP_TAG)].split(".")
+            try:
+                e_host, pid = parts[-3], int(parts[-2])
+            except (IndexError, ValueError):
+                continue
+            stale = age > STALE_AGE or (e_host == host and not _pid_alive(pid))
+        elif e.name.startswith("tmp") and e.is_dir() and not e.is_symlink():
+            try:
+                inside = list(e.iterdir())
+            except OSError:
+                continue
+            stale = age > STALE_AGE and all(f.name.startswith("libwmcore_") for f in inside)
+        else:
+            continue
+        if stale:
+            try:
+                if e.is_dir() and not e.is_symlink():
+                    shutil.rmtree(e)
+                else:
+                    e.unlink()
+                removed.append(e)
+            except FileNotFoundError:
+                pass  # another build removed it first
+            except OSError:
+                continue
+    return removed
+
+
 def _run(cmd, what: str, **kw) -> subprocess.CompletedProcess:
     try:
         proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, **kw)
@@ -249,7 +324,12 @@ def load(model="paper", precision: str = "double", build_dir=None, flags=("-O2",
     folder = Path(build_dir) if build_dir is not None else Path(tempfile.gettempdir()) / "wmrgen-cbuild"
     lib = folder / f"lib{m.manifest['c_prefix']}{_suffix(precision)}-{digest}.so"
     if not lib.exists():
-        tmp = lib.with_name(f"{lib.stem}.{os.getpid()}.tmp.so")
-        compile_program(srcs, tmp, flags=flags, shared=True)
-        tmp.replace(lib)  # atomic: concurrent builds do not see half-written libraries
+        folder.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(folder)
+        tmp = folder / temp_name(lib.name)
+        try:
+            compile_program(srcs, tmp, flags=flags, shared=True)
+            tmp.replace(lib)  # atomic: concurrent builds do not see half-written libraries
+        finally:
+            tmp.unlink(missing_ok=True)
     return CLibrary(lib, m, precision)

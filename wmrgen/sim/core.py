@@ -19,14 +19,17 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import shutil
+import sys
 import tempfile
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..cbuild import compile_program, host_compiler
+from ..cbuild import compile_program, host_compiler, remove_stale_temporaries, temp_name
 from ..errors import CBuildError, InputError, SimulationError
 from ..model import Model
 from .spec import HybridSpec, load_spec
@@ -357,8 +360,10 @@ def sources(model: Model, precision: str = "double") -> list[Path]:
     return [folder / f"{prefix}_hybrid{sfx}.c", folder / f"{prefix}{sfx}.c"]
 
 
-def build(model: Model, flags=None, precision: str = "double") -> Path:
-    """Compile the model's core and dynamics into the cache (once); its path."""
+def build(model: Model, flags=None, precision: str = "double", progress: bool | None = None) -> Path:
+    """Compile the model's core and dynamics into the cache (once); its path.  A compile
+    says so on stderr (a line before, one after) when progress is true, or (progress None)
+    when stderr is a terminal."""
     srcs = sources(model, precision)
     if flags is None:
         host_compiler()  # a clear CBuildError without a compiler
@@ -380,21 +385,44 @@ def build(model: Model, flags=None, precision: str = "double") -> Path:
         return lib
     host_compiler()  # a clear CBuildError without a compiler
     folder.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=folder) as tmp:
-        out = Path(tmp) / lib.name
+    remove_stale_temporaries(folder)  # what builds killed mid-way left behind
+    show = progress if progress is not None else _stderr_is_tty()
+    started = time.perf_counter()
+    if show:
+        print(f"wmrgen: compiling the C core of model {model.name} (once per machine, kept in {folder}) ...",
+              file=sys.stderr, flush=True)
+    # the build writes into a folder of its own (named with this host and pid, so that a later
+    # build removes it if this one is killed) and renames the library into place: concurrent
+    # builds never see half a library
+    tmp = folder / temp_name(lib.name)
+    try:
+        tmp.mkdir()
+        out = tmp / lib.name
         compile_program(srcs, out, flags=flags, shared=True)
         os.replace(out, lib)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    if show:
+        print(f"wmrgen: compiled the C core of model {model.name} in {time.perf_counter() - started:.1f} s",
+              file=sys.stderr, flush=True)
     return lib
+
+
+def _stderr_is_tty() -> bool:
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        return False
 
 
 _LOADED: dict = {}
 _LOCK = threading.Lock()
 
 
-def load(model: Model) -> Core:
+def load(model: Model, progress: bool | None = None) -> Core:
     """The compiled core of a model (built on first use, loaded once per process)."""
     with _LOCK:
-        path = build(model)
+        path = build(model, progress=progress)
         key = str(path)
         if key not in _LOADED:
             _LOADED[key] = Core(path, model)

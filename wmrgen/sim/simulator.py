@@ -146,6 +146,10 @@ class Simulator:
         select, as at every switch; a given mode has its rows projected to zero slip)."""
         x0, law, t_end, p = self._inputs(x0, torques, t_end, p, param_overrides)
         route = self.route_for(law)
+        build_started = _time.perf_counter()
+        if route == "c":
+            _ = self.core  # built (once per machine) and loaded before the clock of the run starts
+        build_time = _time.perf_counter() - build_started
         started = _time.perf_counter()
         forced = None if mode is None else self._start(x0, law, p, mode)
         if route == "c":
@@ -153,7 +157,8 @@ class Simulator:
         else:
             raw = self._run_python(route, x0, law, t_end, p, forced)
             fields = None
-        raw.stats["wall_time"] = _time.perf_counter() - started
+        raw.stats["wall_time"] = _time.perf_counter() - started  # the run only: no compile, no load
+        raw.stats["build_time"] = build_time
         if route == "c" and self.options.progress:  # one call into C: report its end
             print(f"  t = {raw.t[-1]:8.3f} / {t_end:g} s done in {raw.stats['wall_time']:.3f} s, "
                   f"{len(raw.switches)} switches", file=sys.stderr)
@@ -163,7 +168,7 @@ class Simulator:
     def core(self):
         """The compiled core of the model (built on first use, then kept)."""
         if self._core is None:
-            self._core = core_module.load(self.model)
+            self._core = core_module.load(self.model, progress=True if self.options.progress else None)
         return self._core
 
     def _run_c(self, x0, law, t_end, p, forced):
