@@ -51,7 +51,7 @@ def test_a_killed_build_leaves_a_temporary_that_the_next_build_removes(tmp_path,
         "    print('writing', flush=True)\n"
         "    time.sleep(600)\n"
         "core.compile_program = slow\n"
-        "core.build(Model('paper'), flags=core.FLAGS)\n")  # (no -march=native probe: it compiles too)
+        "core.build(Model('paper'), flags=core.FLAGS)\n")
     env = {**os.environ, "WMRGEN_CACHE": str(cache), "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, text=True)
     try:

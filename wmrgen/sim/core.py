@@ -21,7 +21,6 @@ import hashlib
 import os
 import shutil
 import sys
-import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -34,44 +33,12 @@ from ..errors import CBuildError, InputError, SimulationError
 from ..model import Model
 from .spec import HybridSpec, load_spec
 
-# -fno-math-errno: sqrt and friends inline (the core checks finiteness itself); -march=native
-# (about 2x on this code) where the compiler takes it -- the cache key then holds this CPU's
-# feature flags, so a cache shared between different machines keeps one library per CPU.
-# ISO C (-std=c99) keeps floating-point contraction off, so the arithmetic is the same.
+# -O3 -fno-math-errno (sqrt and friends inline; the core checks finiteness itself): 0.81x the
+# time of -O2 on an AMD EPYC (benchmarks/bench_native.py, best of 7).  No -march=native: it
+# gained 4 %, inside that run's noise (0.96x of -O3 alone), and would make the library (and
+# the cache key) depend on the CPU.  ISO C (-std=c99) keeps floating-point contraction off,
+# so every flag set measured gives the same bits.
 FLAGS = ("-O3", "-fno-math-errno")
-NATIVE = "-march=native"
-
-
-def cpu_key() -> str:
-    """What -march=native depends on: the machine and its CPU's feature flags."""
-    import platform
-    flags = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("flags", "Features")):
-                flags = line
-                break
-    except OSError:
-        pass
-    return f"{platform.machine()} {platform.processor()} {flags}"
-
-
-_NATIVE_OK: dict = {}
-
-
-def native_flags() -> tuple[str, ...]:
-    """(-march=native,) if the host compiler takes it, else ()."""
-    cc = os.environ.get("CC", "")
-    if cc not in _NATIVE_OK:
-        try:
-            with tempfile.TemporaryDirectory() as tmp:
-                src = Path(tmp) / "probe.c"
-                src.write_text("int main(void) { return 0; }\n")
-                compile_program([src], Path(tmp) / "probe", flags=(NATIVE,), libs=())
-            _NATIVE_OK[cc] = True
-        except CBuildError:
-            _NATIVE_OK[cc] = False
-    return (NATIVE,) if _NATIVE_OK[cc] else ()
 SWITCH_LOG = 16
 STATUS = {0: "OK", 1: "SWITCHED", 2: "TIPPED", 3: "NO_MODE", 4: "BAD_INPUT", 5: "SWITCH_LIMIT"}
 STATUS_MASK, APPROXIMATE = 15, 16
@@ -367,7 +334,7 @@ def build(model: Model, flags=None, precision: str = "double", progress: bool | 
     srcs = sources(model, precision)
     if flags is None:
         host_compiler()  # a clear CBuildError without a compiler
-        flags = FLAGS + native_flags()
+        flags = FLAGS
     headers = [s.with_suffix(".h") for s in srcs]
     for s in srcs + headers:
         if not s.exists():
@@ -376,8 +343,6 @@ def build(model: Model, flags=None, precision: str = "double", progress: bool | 
     for s in srcs + headers:
         h.update(s.read_bytes())
     h.update(repr(tuple(flags)).encode())
-    if NATIVE in flags:
-        h.update(cpu_key().encode())
     folder = cache_dir()
     sfx = "_f" if precision == "float" else ""
     lib = folder / f"libwmcore_{model.manifest['c_prefix']}{sfx}-{h.hexdigest()[:20]}.so"
