@@ -5,6 +5,7 @@ and simulates a model of the user's own outside the repository."""
 from __future__ import annotations
 
 import os
+import site
 import subprocess
 import sys
 from pathlib import Path
@@ -23,22 +24,48 @@ def run(cmd, cwd, timeout=600, env=None):
     return proc
 
 
+def _site_dirs() -> list[str]:
+    """The running interpreter's site directories that exist (its own, its base's for a
+    venv with --system-site-packages, the user's): where casadi, numpy, sympy are, however
+    this interpreter was installed (system Python, a venv, pip install --user)."""
+    dirs = [*site.getsitepackages(), site.getusersitepackages(), *sys.path]
+    out: list[str] = []
+    for d in dirs:
+        if d and Path(d).is_dir() and Path(d).name in ("site-packages", "dist-packages") and d not in out:
+            out.append(d)
+    return out
+
+
+def clean_env() -> dict:
+    """The environment for the venv's programs: no WMRGEN_* settings and no PYTHONPATH (which
+    would put a source tree before the installed wheel)."""
+    return {k: v for k, v in os.environ.items() if not k.startswith("WMRGEN_") and k != "PYTHONPATH"}
+
+
 @pytest.fixture(scope="module")
 def venv(tmp_path_factory):
-    """A fresh venv with the wheel of this checkout.  The venv sees the machine's site
-    packages (casadi, numpy, sympy: no downloads) but the wheel's wmrgen comes first."""
+    """A fresh venv with the wheel of this checkout.  It sees the running interpreter's site
+    directories (casadi, numpy, sympy: no downloads) through a .pth file of plain paths, so
+    their own .pth files -- an editable install of wmrgen among them -- are not processed,
+    and the venv's site-packages, with the wheel's wmrgen, comes first.  (Not
+    --system-site-packages: from inside a venv that points at the base interpreter, whose
+    packages may not be this interpreter's.)"""
     tmp = tmp_path_factory.mktemp("install")
-    run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", ROOT, "-w", tmp / "dist"], cwd=tmp)
+    run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", ROOT, "-w", tmp / "dist"], cwd=tmp,
+        env=clean_env())
     wheel = next((tmp / "dist").glob("wmrgen-*.whl"))
-    run([sys.executable, "-m", "venv", "--system-site-packages", tmp / "venv"], cwd=tmp)
+    run([sys.executable, "-m", "venv", tmp / "venv"], cwd=tmp, env=clean_env())
     py = tmp / "venv" / "bin" / "python"
-    run([py, "-m", "pip", "install", "-q", "--no-deps", wheel], cwd=tmp)
+    own = run([py, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], cwd=tmp,
+              env=clean_env()).stdout.strip()
+    (Path(own) / "wmrgen_test_parent_site.pth").write_text("".join(f"{d}\n" for d in _site_dirs()))
+    run([py, "-m", "pip", "install", "-q", "--no-deps", wheel], cwd=tmp, env=clean_env())
     return tmp, py
 
 
 def test_the_wheel_ships_the_models_and_runs_the_cases(venv):
     tmp, py = venv
-    env = {k: v for k, v in os.environ.items() if not k.startswith("WMRGEN_")}
+    env = clean_env()
     proc = run([py, "-c", "import wmrgen; m = wmrgen.Model('paper'); print(m.folder); print(m.model_file_path); "
                 "print(wmrgen.available_models())"], cwd=tmp, env=env)
     folder, model_file, names = proc.stdout.splitlines()
@@ -57,7 +84,7 @@ def test_the_wheel_ships_the_models_and_runs_the_cases(venv):
 
 def test_a_users_model_is_derived_and_simulated_outside_the_repository(venv):
     tmp, py = venv
-    env = {k: v for k, v in os.environ.items() if not k.startswith("WMRGEN_")}
+    env = clean_env()
     work = tmp / "user"
     work.mkdir()
     text = (MODELS / "unequal_wheels.toml").read_text().replace('name = "unequal_wheels"', 'name = "my_robot"')
