@@ -66,8 +66,8 @@ def test_float_build_uses_single_precision_math_only(model, tmp_path):
 
 def hybrid_inputs(model, sig: dict, rng, at_rest: bool = False) -> dict:
     """The hybrid functions' extra inputs, sized from the manifest signature: the threshold
-    vector h (the spec's adaptive values), guard values c with their armed flags, the
-    previous wheel forces f_prev and the previous mode's index."""
+    vector h (the spec's adaptive values), guard values c with their armed flags and passage
+    values, the previous wheel forces f_prev and the previous mode's index."""
     sizes = dict(sig["inputs"])
     spec = load_spec(model.manifest)
     out = {}
@@ -77,6 +77,10 @@ def hybrid_inputs(model, sig: dict, rng, at_rest: bool = False) -> dict:
         out["c"] = np.zeros(sizes["c"]) if at_rest else rng.normal(size=sizes["c"])
     if "armed" in sizes:
         out["armed"] = np.ones(sizes["armed"]) if at_rest else rng.integers(0, 2, size=sizes["armed"]).astype(float)
+    if "passage" in sizes:  # a slip's passage value per crossing, 1e30 where none
+        n = sizes["passage"]
+        out["passage"] = np.full(n, 1e30) if at_rest else np.where(rng.integers(0, 2, size=n) > 0,
+                                                                     rng.normal(size=n), 1e30)
     if "f_prev" in sizes:
         out["f_prev"] = np.zeros(sizes["f_prev"]) if at_rest else rng.normal(size=sizes["f_prev"]) * 20
     if "prev_mode" in sizes:
