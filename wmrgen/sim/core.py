@@ -19,56 +19,26 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
-import tempfile
+import shutil
+import sys
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..cbuild import compile_program, host_compiler
+from ..cbuild import compile_program, host_compiler, remove_stale_temporaries, temp_name
 from ..errors import CBuildError, InputError, SimulationError
 from ..model import Model
 from .spec import HybridSpec, load_spec
 
-# -fno-math-errno: sqrt and friends inline (the core checks finiteness itself); -march=native
-# (about 2x on this code) where the compiler takes it -- the cache key then holds this CPU's
-# feature flags, so a cache shared between different machines keeps one library per CPU.
-# ISO C (-std=c99) keeps floating-point contraction off, so the arithmetic is the same.
+# -O3 -fno-math-errno (sqrt and friends inline; the core checks finiteness itself): 0.81x the
+# time of -O2 on an AMD EPYC (benchmarks/bench_native.py, best of 7).  No -march=native: it
+# gained 4 %, inside that run's noise (0.96x of -O3 alone), and would make the library (and
+# the cache key) depend on the CPU.  ISO C (-std=c99) keeps floating-point contraction off,
+# so every flag set measured gives the same bits.
 FLAGS = ("-O3", "-fno-math-errno")
-NATIVE = "-march=native"
-
-
-def cpu_key() -> str:
-    """What -march=native depends on: the machine and its CPU's feature flags."""
-    import platform
-    flags = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("flags", "Features")):
-                flags = line
-                break
-    except OSError:
-        pass
-    return f"{platform.machine()} {platform.processor()} {flags}"
-
-
-_NATIVE_OK: dict = {}
-
-
-def native_flags() -> tuple[str, ...]:
-    """(-march=native,) if the host compiler takes it, else ()."""
-    cc = os.environ.get("CC", "")
-    if cc not in _NATIVE_OK:
-        try:
-            with tempfile.TemporaryDirectory() as tmp:
-                src = Path(tmp) / "probe.c"
-                src.write_text("int main(void) { return 0; }\n")
-                compile_program([src], Path(tmp) / "probe", flags=(NATIVE,), libs=())
-            _NATIVE_OK[cc] = True
-        except CBuildError:
-            _NATIVE_OK[cc] = False
-    return (NATIVE,) if _NATIVE_OK[cc] else ()
 SWITCH_LOG = 16
 STATUS = {0: "OK", 1: "SWITCHED", 2: "TIPPED", 3: "NO_MODE", 4: "BAD_INPUT", 5: "SWITCH_LIMIT"}
 STATUS_MASK, APPROXIMATE = 15, 16
@@ -357,12 +327,14 @@ def sources(model: Model, precision: str = "double") -> list[Path]:
     return [folder / f"{prefix}_hybrid{sfx}.c", folder / f"{prefix}{sfx}.c"]
 
 
-def build(model: Model, flags=None, precision: str = "double") -> Path:
-    """Compile the model's core and dynamics into the cache (once); its path."""
+def build(model: Model, flags=None, precision: str = "double", progress: bool | None = None) -> Path:
+    """Compile the model's core and dynamics into the cache (once); its path.  A compile
+    says so on stderr (a line before, one after) when progress is true, or (progress None)
+    when stderr is a terminal."""
     srcs = sources(model, precision)
     if flags is None:
         host_compiler()  # a clear CBuildError without a compiler
-        flags = FLAGS + native_flags()
+        flags = FLAGS
     headers = [s.with_suffix(".h") for s in srcs]
     for s in srcs + headers:
         if not s.exists():
@@ -371,8 +343,6 @@ def build(model: Model, flags=None, precision: str = "double") -> Path:
     for s in srcs + headers:
         h.update(s.read_bytes())
     h.update(repr(tuple(flags)).encode())
-    if NATIVE in flags:
-        h.update(cpu_key().encode())
     folder = cache_dir()
     sfx = "_f" if precision == "float" else ""
     lib = folder / f"libwmcore_{model.manifest['c_prefix']}{sfx}-{h.hexdigest()[:20]}.so"
@@ -380,21 +350,44 @@ def build(model: Model, flags=None, precision: str = "double") -> Path:
         return lib
     host_compiler()  # a clear CBuildError without a compiler
     folder.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=folder) as tmp:
-        out = Path(tmp) / lib.name
+    remove_stale_temporaries(folder)  # what builds killed mid-way left behind
+    show = progress if progress is not None else _stderr_is_tty()
+    started = time.perf_counter()
+    if show:
+        print(f"wmrgen: compiling the C core of model {model.name} (once per machine, kept in {folder}) ...",
+              file=sys.stderr, flush=True)
+    # the build writes into a folder of its own (named with this host and pid, so that a later
+    # build removes it if this one is killed) and renames the library into place: concurrent
+    # builds never see half a library
+    tmp = folder / temp_name(lib.name)
+    try:
+        tmp.mkdir()
+        out = tmp / lib.name
         compile_program(srcs, out, flags=flags, shared=True)
         os.replace(out, lib)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    if show:
+        print(f"wmrgen: compiled the C core of model {model.name} in {time.perf_counter() - started:.1f} s",
+              file=sys.stderr, flush=True)
     return lib
+
+
+def _stderr_is_tty() -> bool:
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        return False
 
 
 _LOADED: dict = {}
 _LOCK = threading.Lock()
 
 
-def load(model: Model) -> Core:
+def load(model: Model, progress: bool | None = None) -> Core:
     """The compiled core of a model (built on first use, loaded once per process)."""
     with _LOCK:
-        path = build(model)
+        path = build(model, progress=progress)
         key = str(path)
         if key not in _LOADED:
             _LOADED[key] = Core(path, model)
