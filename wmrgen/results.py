@@ -120,6 +120,22 @@ class Results:
             out[self.mode[k]] = out.get(self.mode[k], 0.0) + float(self.t[k + 1] - self.t[k])
         return out
 
+    def energy_balance(self) -> np.ndarray:
+        """Per sample, the residual of the energy balance since the start [J]:
+        (T + V)(t) - (T + V)(0) - W_torque(t) - W_ground(t) - (the resets' kinetic energy
+        changes so far), with T the kinetic and V the potential energy of gravity (a slope's).
+        Zero up to the integration error."""
+        T = np.asarray(self.data["kinetic_energy"], float).reshape(len(self.t), -1)[:, 0]
+        V = np.asarray(self.data["potential_energy"], float).reshape(len(self.t), -1)[:, 0]
+        W = np.asarray(self.data["work"], float)
+        resets = np.zeros(len(self.t))
+        for s in self.switches:  # a switch's reset lies between its two samples: count it from the second
+            after = np.nonzero(self.t >= s.time)[0]
+            k = after[1] if len(after) > 1 and self.t[after[1]] == s.time else (after[0] if len(after) else None)
+            if k is not None:
+                resets[k:] += s.energy_jump
+        return T + V - T[0] - V[0] - W[:, 0] - W[:, 1] - resets
+
     def columns(self) -> list[str]:
         """The CSV header: t, the state, the mode, then every field's labels (a label that
         an earlier field already used gets the field's name appended, e.g. F_LoR_contact_force)."""
@@ -171,6 +187,11 @@ class Results:
             k = int(np.nanargmax(ratio))
             lines.append(f"peak per-wheel friction demand / limit: {ratio[k]:.4g} at t = {self.t[k]:.4g} s")
         lines.append(f"peak |slip velocity|: {np.abs(self.slip_velocities).max():.4g} m/s")
+        V, W = np.asarray(self.data["potential_energy"], float)[:, 0], np.asarray(self.data["work"], float)
+        lines.append(f"energy: kinetic {float(self.data['kinetic_energy'][-1, 0]):.6g} J, potential "
+                     f"{float(V[-1] - V[0]):+.6g} J since the start, work of the torques {float(W[-1, 0]):.6g} J "
+                     f"and of the ground {float(W[-1, 1]):.6g} J; balance residual "
+                     f"{float(self.energy_balance()[-1]):.3g} J")
         lines.append(f"{len(self.switches)} switches" + (":" if self.switches else ""))
         lines += [f"  {s}" for s in self.switches[:20]]
         if len(self.switches) > 20:

@@ -29,6 +29,7 @@ import numpy as np
 from ..cbuild import compile_program, host_compiler
 from ..errors import CBuildError, InputError, SimulationError
 from ..model import Model
+from .loop import no_mode_message
 from .spec import HybridSpec, load_spec
 
 # -fno-math-errno: sqrt and friends inline (the core checks finiteness itself); -march=native
@@ -121,7 +122,7 @@ class Structs:
                         ("n_switches", L), ("first_slip", D), ("switch_t", D * 16), ("switch_to", I * 16),
                         ("peak_use", D * nw), ("peak_use_t", D * nw),
                         ("work_torque", D), ("work_friction", D), ("ke_start", D), ("ke_end", D), ("reset_energy", D),
-                        ("steps", L), ("rejected", L), ("rhs_evaluations", L)]
+                        ("pe_start", D), ("pe_end", D), ("steps", L), ("rejected", L), ("rhs_evaluations", L)]
 
         self.Config, self.Switch, self.State, self.Law = Config, Switch, State, Law
         self.RunOptions, self.Record, self.Summary = RunOptions, Record, Summary
@@ -221,9 +222,11 @@ class Core:
             for k in range(self.maxc):
                 st.armed[k] = 1 if k < len(c) and c[k] > 0 else 0
             rc = 0
+        if rc == 2:  # it tips at the start (init's select): the initial sample, status TIPPED
+            return Run(rc, np.zeros(1), np.array([list(st.x)]), np.array([st.mode], dtype=np.intc), np.zeros((1, 2)),
+                       [], None, st)
         if rc == 3:
-            raise SimulationError("no contact mode is consistent with the initial state at t = 0 (the generated "
-                                  "select found none)")
+            raise SimulationError(no_mode_message(0.0, None))
         if rc != 0:
             raise InputError("the initial state, torques or parameters are not finite")
         n_grid = int(np.ceil(t_end / dt_output - 1e-9)) + 1

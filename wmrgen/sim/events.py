@@ -55,9 +55,12 @@ class Hybrid:
         v, k = self.first(cc, aa, h)
         return float(v), int(float(k))
 
-    def choose(self, x, u, p, h, f_prev, prev: int) -> tuple[int, np.ndarray]:
-        mode, x_new, _ = self.select(x, u, p, h, f_prev, float(prev))
-        return int(float(mode)), np.array(x_new).ravel()
+    def choose(self, x, u, p, h, f_prev, prev: int) -> tuple[int, np.ndarray, tuple[int, int]]:
+        """The generated select: (mode, reset state, tip); mode -1 with tip = (mode, load
+        crossing) >= 0: the robot tips there; with tip (-1, -1): no mode is consistent."""
+        mode, x_new, _, tip = self.select(x, u, p, h, f_prev, float(prev))
+        tip = np.array(tip).ravel()
+        return int(float(mode)), np.array(x_new).ravel(), (int(tip[0]), int(tip[1]))
 
     def slips(self, x, p) -> np.ndarray:
         return np.array(self.slip(x, p)).ravel()

@@ -29,6 +29,26 @@ from .events import Hybrid, is_load, passage_value, slip_crossing_index
 OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT = "ok", "switched", "tipped", "no_mode", "switch_limit"
 
 
+def tip_message(spec, mode: int, crossing: int, t: float) -> str:
+    """What a tip says (the load crossing `crossing` of mode `mode` vanished at t), on every
+    route and in a sweep's summary: one wording."""
+    crs = spec.modes[mode].crossings if 0 <= mode < len(spec.modes) else ()
+    cr = crs[crossing] if 0 <= crossing < len(crs) else None
+    where = f"the normal load {cr.label} of contact {cr.contact}" if cr else "a normal load"
+    return (f"{where} reached zero at t = {t:.9g} s: the robot tips and the planar model is no "
+            f"longer valid; results up to there are returned")
+
+
+def no_mode_message(t: float, previous: str | None, slips=None) -> str:
+    """What an inconsistent state says (select found no mode, and none even without the
+    load conditions: no mode holds its rows at rest or fits its friction) -- not a tip."""
+    at = "with the initial state at t = 0" if previous is None else f"at t = {t:.9g} s (from {previous})"
+    extra = f" (slip velocities {np.asarray(slips).tolist()})" if slips is not None else ""
+    return (f"no contact mode is consistent {at}{extra}: no mode holds its rolling rows at rest within its "
+            f"friction limits (not a tip: the loads are not what fails)")
+
+
+
 @dataclass
 class Piece:
     """A stretch [t0, t1] of the trajectory in one mode; at(t) is the state y (x and the
@@ -122,7 +142,12 @@ class Loop:
         x = y[:self.nx]
         u = self.u(t, x)
         _, force = self.hy.crossings(name, x, u, self.p, self.h)
-        m_new, x_new = self.hy.choose(x, u, self.p, self.h, force, mode)
+        m_new, x_new, (tip_mode, tip_k) = self.hy.choose(x, u, self.p, self.h, force, mode)
+        if m_new < 0 and tip_mode >= 0:  # the mode it would take has a load <= 0: it tips here
+            raw.crossing = tip_k
+            if tip_mode != mode:  # the sample there, in that mode (as the C core records it)
+                raw.t.append(t), raw.y.append(np.array(y, float)), raw.mode.append(tip_mode)
+            return TIPPED
         if not (0 <= m_new < len(self.spec.modes)) or not np.all(np.isfinite(x_new)):
             return NO_MODE
         if m_new == mode:

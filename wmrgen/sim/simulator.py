@@ -35,7 +35,7 @@ from ..torques import TorqueLaw, as_torque_law
 from ..validate import scalar, vector
 from . import core as core_module
 from .events import Hybrid
-from .loop import NO_MODE, SWITCH_LIMIT, TIPPED, Loop, Raw
+from .loop import NO_MODE, SWITCH_LIMIT, TIPPED, Loop, Raw, no_mode_message, tip_message
 from .options import Options
 from .spec import HybridSpec, load_spec
 
@@ -114,17 +114,20 @@ class Simulator:
             self._warned.add(key)
             warnings.warn(message, FallbackWarning, stacklevel=4)
 
-    def _start(self, x0, law, p, mode: str | None) -> tuple[int, np.ndarray]:
+    def _start(self, x0, law, p, mode: str | None) -> tuple[int, np.ndarray] | Raw:
         """The initial mode and state: chosen by the generated select (as every switch),
-        or the given mode with its rows projected to zero slip."""
+        or the given mode with its rows projected to zero slip.  A robot that tips at the
+        start (select's tip: a load of the mode it would start in is <= 0) gives the Raw of
+        that tip, the initial sample only."""
         hy = self.hybrid
         u0 = law(0.0, x0)
         if mode is None:
             nf = 2 * len(self.spec.wheels)
-            m, x = hy.choose(x0, u0, p, self.h, np.zeros(nf), -1)
+            m, x, (tip_mode, tip_k) = hy.choose(x0, u0, p, self.h, np.zeros(nf), -1)
+            if m < 0 and tip_mode >= 0:
+                return Raw([0.0], [np.r_[x0, 0.0, 0.0]], [tip_mode], [], TIPPED, tip_k)
             if not (0 <= m < len(self.spec.modes)) or not np.all(np.isfinite(x)):
-                raise SimulationError(f"no contact mode is consistent with the initial state at t = 0 "
-                                      f"(slip velocities {hy.slips(x0, p).tolist()})")
+                raise SimulationError(no_mode_message(0.0, None, hy.slips(x0, p)))
             return m, x
         if mode not in self.spec.names:
             raise InputError(f"unknown mode {mode!r}; modes: {', '.join(self.spec.names)}")
@@ -188,7 +191,10 @@ class Simulator:
         from .scipy_route import ScipyRoute
 
         o, hy = self.options, self.hybrid
-        m0, xs = forced if forced is not None else self._start(x0, law, p, None)
+        start = forced if forced is not None else self._start(x0, law, p, None)
+        if isinstance(start, Raw):  # it tips at the start
+            return start
+        m0, xs = start
         stepper = (CvodesRoute if route == "cvodes" else ScipyRoute)(self.model, self.spec, law, o, p)
         stepper.v_stick = self.h[self.spec.threshold_names.index("v_stick")]
         prof = law.profile()
@@ -222,12 +228,8 @@ class Simulator:
         status, message = "completed", ""
         t_stop = float(t[-1])
         if raw.status == TIPPED:
-            m = int(modes[-1])
-            cr = spec.modes[m].crossings[raw.crossing] if 0 <= raw.crossing < len(spec.modes[m].crossings) else None
-            where = f"the normal load {cr.label} of contact {cr.contact}" if cr else "a normal load"
             status = "tipped"
-            message = (f"{where} reached zero at t = {t_stop:.9g} s: the robot tips and the planar model is no "
-                       f"longer valid; results up to there are returned")
+            message = tip_message(spec, int(modes[-1]), raw.crossing, t_stop)
             warnings.warn(message, TippingWarning, stacklevel=3)
         elif raw.status == SWITCH_LIMIT:
             status = "switch_limit"
@@ -235,20 +237,21 @@ class Simulator:
                        f"{_switch_pattern(switches)}; run stopped, results up to there are returned")
             warnings.warn(message, SwitchLimitWarning, stacklevel=3)
         elif raw.status == NO_MODE:
-            raise SimulationError(f"no contact mode is consistent at t = {t_stop:.9g} s (from "
-                                  f"{spec.names[int(modes[-1])]}): the generated select found none")
+            raise SimulationError(no_mode_message(t_stop, spec.names[int(modes[-1])]))
         X, W = Y[:, :nx], Y[:, nx:]
         labels = self._labels
-        field_names = ("u", *spec.record_fields, "kinetic_energy", "work")
+        field_names = ("u", *spec.record_fields, "kinetic_energy", "potential_energy", "work")
 
         def compute() -> dict:
             U = _torques_at(law, t, X)
             rows = core.fields(modes, X, U, p) if core is not None else _fields_casadi(self, modes, X, U, p)
             out, c = {}, 0
-            for name in field_names[:-1]:
+            for name in field_names[:-2]:
                 n = len(labels[name])
                 out[name] = rows[:, c:c + n].copy()
                 c += n
+            pe = model.function("potential_energy").map(len(t))  # the generated V(x, p)
+            out["potential_energy"] = np.array(pe(X.T, np.tile(np.reshape(p, (-1, 1)), (1, len(t))))).reshape(-1, 1)
             out["work"] = W.copy()
             return out
 
@@ -265,6 +268,7 @@ class Simulator:
         for f in self.spec.record_fields:
             labels[f] = tuple(m.labels(first, f))
         labels["kinetic_energy"] = ("kinetic_energy",)
+        labels["potential_energy"] = ("potential_energy",)
         labels["work"] = ("W_torque", "W_ground")
         return labels
 

@@ -101,7 +101,8 @@ class ChunkOutput:
     work_torque          float64 (n,)      work of the wheel torques [J]
     work_friction        float64 (n,)      work of the ground forces (<= 0) [J]
     energy_resets        float64 (n,)      kinetic energy changed by the velocity resets at switches [J]
-    energy_error         float64 (n,)      KE(end) - KE(0) - work_torque - work_friction - energy_resets [J]
+    energy_error         float64 (n,)      (KE + PE)(end) - (KE + PE)(0) - work_torque - work_friction
+                                           - energy_resets [J] (PE: the potential energy of gravity)
     trajectories         None, or flat columns of equal length m for the runs with trajectory=True:
                          "run" int64, "t" float64, one float64 column per wmrgen.results column
                          (STATE_COLUMNS, then every SAMPLE_FIELDS label), "mode" int8 (index into modes)
@@ -230,7 +231,8 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "work_torque": ("J", "work of the wheel torques"),
     "work_friction": ("J", "work of the ground forces (<= 0)"),
     "energy_resets": ("J", "kinetic energy changed by velocity resets at switches"),
-    "energy_error": ("J", "power-balance residual: KE(end) - KE(0) - work_torque - work_friction - energy_resets"),
+    "energy_error": ("J", "energy-balance residual: (KE + PE)(end) - (KE + PE)(0) - work_torque - work_friction "
+                          "- energy_resets, PE the potential energy of gravity"),
 }
 
 

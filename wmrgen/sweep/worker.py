@@ -135,6 +135,7 @@ def summarize(res, modes: list[str]) -> dict:
     ke = np.asarray(res.data["kinetic_energy"]).reshape(len(t), -1)[:, 0]
     work = np.asarray(res.data["work"])
     resets = float(sum(s.energy_jump for s in res.switches))
+    balance = res.energy_balance()  # the potential energy (a slope's) included
     w_t, w_f = float(work[-1, 0]), float(work[-1, 1])
     return {
         "t_final": float(t[-1]), "time_in_mode": tim,
@@ -144,7 +145,7 @@ def summarize(res, modes: list[str]) -> dict:
         "critical_mu": critical_mu(res) if not len(sliding) else math.nan,
         "final_pose": np.array([pose[k] for k in FINAL_POSE]),
         "kinetic_energy": float(ke[-1]), "work_torque": w_t, "work_friction": w_f, "energy_resets": resets,
-        "energy_error": float(ke[-1] - ke[0] - w_t - w_f - resets),
+        "energy_error": float(balance[-1]),
     }
 
 
@@ -296,6 +297,7 @@ def batch_chunk(inp: ChunkInput) -> ChunkOutput:
     if not batch_route(inp.options):
         return simulate_chunk(inp)
     from ..sim import core as core_module
+    from ..sim.loop import tip_message
     sim = simulator_for(inp)
     info = _batch_info(sim)
     core, o = sim.core, sim.options
@@ -348,7 +350,8 @@ def batch_chunk(inp: ChunkInput) -> ChunkOutput:
     out.work_torque[r] = s["work_torque"]
     out.work_friction[r] = s["work_friction"]
     out.energy_resets[r] = s["reset_energy"]
-    out.energy_error[r] = s["ke_end"] - s["ke_start"] - s["work_torque"] - s["work_friction"] - s["reset_energy"]
+    out.energy_error[r] = (s["ke_end"] + s["pe_end"] - s["ke_start"] - s["pe_start"] - s["work_torque"]
+                           - s["work_friction"] - s["reset_energy"])  # pe: the generated potential_energy, in C
     for i in np.nonzero(~slow & (status == FAILED))[0]:
         out.message[i] = _failure(sim, summ[i], int(code[i]))
 
@@ -379,13 +382,9 @@ def batch_chunk(inp: ChunkInput) -> ChunkOutput:
             switches[k] = (np.array([w[0] for w in rec.switches], np.float64),
                            np.array([w[2] for w in rec.switches], np.int8))
         if status[k] == TIPPED:
-            m = sim.spec.modes[int(rec.mode[-1])]
             c = rec.state.last_crossing if rec.state is not None else -1
-            where = (f"the normal load {m.crossings[c].label} of contact {m.crossings[c].contact}"
-                     if 0 <= c < len(m.crossings) else "a normal load")
             for i in rows:
-                out.message[i] = (f"{where} reached zero at t = {float(rec.t[-1]):.9g} s: the robot tips and the "
-                                  f"planar model is no longer valid; results up to there are returned")
+                out.message[i] = tip_message(sim.spec, int(rec.mode[-1]), c, float(rec.t[-1]))
         if rolled[k]:
             # the same samples for every run of the group, the friction use with each run's own
             # parameters (the split of the lateral force between the wheels depends on mu);
@@ -478,13 +477,12 @@ def _failure(sim, s, code: int) -> str:
     """The message of a batch run that failed: Simulator.run's words for the same stop."""
     t = float(s["t_end"])
     started = int(s["steps"]) > 0 or int(s["rhs_evaluations"]) > 0
+    from ..sim.loop import no_mode_message
     if code == _NO_MODE:
         if not started:
-            return ("SimulationError: no contact mode is consistent with the initial state at t = 0 (the generated "
-                    "select found none)")
+            return f"SimulationError: {no_mode_message(0.0, None)}"
         mode = sim.spec.names[int(s["mode"])] if 0 <= int(s["mode"]) < len(sim.spec.names) else "?"
-        return (f"SimulationError: no contact mode is consistent at t = {t:.9g} s (from {mode}): the generated "
-                f"select found none")
+        return f"SimulationError: {no_mode_message(t, mode)}"
     if code == _BAD and not started:
         return "InputError: the initial state, torques or parameters are not finite"
     if code == _BAD:

@@ -208,6 +208,7 @@ typedef struct {
     double peak_use_t[@PU@_NW]; /* ... and when (at an accepted step's end; the first time it slid) */
     double work_torque, work_friction; /* work of the wheel torques and of the ground forces [J] */
     double ke_start, ke_end, reset_energy; /* kinetic energy; its change at the resets (<= 0) */
+    double pe_start, pe_end; /* potential energy of gravity (the generated potential_energy) */
     long steps, rejected, rhs_evaluations;
 } @P@_summary;
 
@@ -218,7 +219,8 @@ int @P@_run(const @P@_config *cfg, @P@_state *st, const @P@_law *law, double t_e
             const @P@_run_options *o, @P@_record *rec, @P@_summary *sum);
 
 /* n runs from rest-or-x0 (x0s: n * NX), one config and law each; summaries only.  Returns the
- * number of runs whose initial mode could not be chosen (their status says why). */
+ * number of runs whose initial mode could not be chosen (their status says why; a run that tips
+ * at the start is not counted: its status is TIPPED and its summary that of the initial state). */
 int @P@_run_batch(int n, const @P@_config *cfgs, const double *x0s, const @P@_law *laws, double t_end,
                   const @P@_run_options *o, @P@_summary *sums);
 
