@@ -318,8 +318,9 @@ def test_manifest_signature_differing_from_the_file_is_refused(copy):
 
 def test_manifest_parameter_list_differing_from_the_functions_is_refused(copy):
     copy.edit_manifest(lambda d: d.update(parameters=d["parameters"][:-1]))
-    # (the first function loaded with p, the parameter check, names the mismatch)
-    expect_refused(copy, lambda M: M().rhs("slip", X0, U0, M().parameters()), copy.casadi("parameter_check"),
+    # (the first function loaded with p names the mismatch: the paper's model has no refusing
+    # parameter condition -- its load-transfer bound is a diagnostic -- so the right-hand side)
+    expect_refused(copy, lambda M: M().rhs("slip", X0, U0, M().parameters()), copy.casadi("slip_rhs"),
                    copy.manifest, "lists 11")
 
 
@@ -374,7 +375,6 @@ BAD_XUP = {
     "p negative wheel mass": (X0, U0, np.where(np.arange(12) == 3, -1.0, P_DEFAULT), ["m_w", "must be > 0"]),
     "p negative friction": (X0, U0, np.where(np.arange(12) == 7, -0.1, P_DEFAULT), ["mu", "must be >= 0"]),
     "p zero radius": (X0, U0, np.where(np.arange(12) == 6, 0.0, P_DEFAULT), ["parameter r ", "must be > 0"]),
-    "p tipping": (X0, U0, np.where(np.arange(12) == 10, 1.0, P_DEFAULT), ["load_transfer", "tips before it slides"]),
 }
 
 
@@ -407,7 +407,6 @@ def test_bad_input_is_an_input_error_naming_the_argument(case, method):
     ({"mu": "high"}, ["parameter mu", "number"]),
     ({"mu": None}, ["parameter mu", "number"]),
     ({"mu": [0.1, 0.2]}, ["parameter mu"]),
-    ({"h": 0.5}, ["load_transfer"]),
 ])
 def test_bad_parameter_override(kwargs, words):
     with pytest.raises(InputError) as info:

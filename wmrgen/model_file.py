@@ -310,14 +310,23 @@ MAGIC_CONDITIONS = (
 
 # The parameter conditions a model can generate (derive/contacts/conditions.py, the functions of
 # the same names) and the runtime checks (Model.check_parameters): name -> (strict, what fails).
-# A strict condition holds where its value is > 0, the others where it is >= 0.
+# A strict condition holds where its value is > 0, the others where it is >= 0.  Each is a
+# refusal: parameters failing it cannot be simulated.
 PARAMETER_CONDITIONS = {
-    "margin": (True, "the slip-mode load transfer (eq. 26) can become singular: with this friction and "
-                     "mass-centre height the robot tips before it slides"),
     "friction_order": (False, "the kinetic friction coefficient exceeds the static one (need mu_k <= mu_s)"),
     "magic_shape": (True, "the magic-formula tyre law needs " + ", ".join(
         f"{k} > {lo:g}" if lo is not None else f"{k} < {hi:g}" for _, k, lo, hi, _ in MAGIC_CONDITIONS)),
     "winding_inductance": (True, "a motor whose current is a state needs an inductance L > 0"),
+}
+
+# Diagnostics a model generates with its conditions (output of `parameter_check`; derive/contacts/
+# conditions.py), reported (Model.diagnostics, `wmrgen info`), never refused: name -> (strict,
+# what it means when it fails).  The load-transfer bound (eq. 26) is only sufficient: past it the
+# loads of some sliding mode may be non-unique, but a run whose loads stay positive is valid,
+# and one whose load reaches zero ends as tipped (the load crossings watch every mode).
+PARAMETER_DIAGNOSTICS = {
+    "margin": (True, "past the load-transfer bound (eq. 26, a sufficient condition): the normal loads of some "
+                     "sliding mode may be non-unique; a run ends as tipped where a load reaches zero"),
 }
 
 

@@ -42,6 +42,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"  parameters p ({len(m.info)}):")
     for i in m.info:
         print(f"    {i.symbol:10s} = {i.value:<12.6g} {i.unit:8s} {i.meaning}")
+    diag = m.diagnostics()
+    if diag:
+        print("  diagnostics at these parameters (reported, not refused):")
+        for label, value, holds, what in diag:
+            print(f"    {label:14s} = {value:<12.6g} {'holds' if holds else 'fails: ' + what}")
     print(f"  contact modes ({len(m.modes)}):")
     for mode, spec in m.manifest["modes"].items():
         print(f"    {mode:8s} {spec.get('doc', '')}")

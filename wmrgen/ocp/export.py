@@ -230,8 +230,11 @@ def _cones(m: Model, mode: str, key: str, args: dict, delta: float):
 
 
 def export_model(model: str | Model = "paper", mode: str = "noslip", traction: str = "coulomb",
-                 eps: float = 0.01, cone_delta: float = 0.01) -> OcpModel:
+                 eps: float = 0.01, cone_delta: float = 0.01, p=None, **param_overrides) -> OcpModel:
     """The dynamics of one mode, and its friction cones, as symbolic CasADi expressions.
+
+    p (a parameter vector) and overrides by name (``mu=0.3``) set ``p_default``, checked as
+    Model.parameters checks them; p stays a symbol of the expressions.
 
     traction="smooth" (slip mode only) replaces the Coulomb direction w/|w| by
     w/sqrt(|w|^2 + eps^2), differentiable everywhere; eps [m/s] is then the last
@@ -255,6 +258,7 @@ def export_model(model: str | Model = "paper", mode: str = "noslip", traction: s
         raise InputError(f"model {m.name} has magic-formula tyres, smooth already: export its own law "
                          f"(mode='slip', traction='coulomb'); traction='smooth' would replace it by regularized "
                          f"Coulomb friction")
+    p_values = m.parameters(p, **param_overrides)
     eps = scalar(eps, "eps (smoothing speed, m/s)", minimum=0.0, exclusive=True)
     cone_delta = scalar(cone_delta, "cone_delta (smoothing force, N)", minimum=0.0, exclusive=True)
     key = mode if traction == "coulomb" else "slip_smooth"
@@ -277,7 +281,7 @@ def export_model(model: str | Model = "paper", mode: str = "noslip", traction: s
         f_impl = ca.vertcat(xdot - f_expl, z - lam)
     else:
         f_impl = xdot - f_expl
-    p_default = np.concatenate([m.parameters(), [eps] if traction == "smooth" else []])
+    p_default = np.concatenate([p_values, [eps] if traction == "smooth" else []])
     cones = _cones(m, mode, key, args, cone_delta)
     return OcpModel(f"wmrgen_{m.name}_{key}", mode, traction, x, u, p, xdot, z, f_expl, f_impl,
                     list(m.state_labels), list(m.input_labels), p_labels, list(z_labels), p_default, m,

@@ -537,7 +537,11 @@ class Sweep:
         """Every run's inputs, before any run: parameter rules and the model's parameter
         condition (vectorized), torque laws, finite initial states and positive times."""
         m = self.model
-        check = m.function("parameter_check") if "parameter_check" in m.manifest["functions"] else None
+        # the refusing conditions (model_file.PARAMETER_CONDITIONS), as Model.check_parameters reads
+        # them; the diagnostics (the load-transfer bound) refuse nothing
+        from ..model_file import PARAMETER_CONDITIONS
+        checks = [(m.function(name), strict) for name, (strict, _) in PARAMETER_CONDITIONS.items()
+                  if name in m.manifest["functions"]]
         for lo in range(0, self.n_runs, block):
             hi = min(self.n_runs, lo + block)
             s = self.scenarios(lo, hi)
@@ -548,9 +552,9 @@ class Sweep:
                     bad |= P[:, k] <= 0
                 elif info.rule == "nonnegative":
                     bad |= P[:, k] < 0
-            if check is not None and not bad.any():
+            for check, strict in checks if not bad.any() else ():
                 margins = np.array(check.map(hi - lo)(P.T)).reshape(-1, hi - lo)
-                bad |= ~np.all(margins > 0, axis=0)
+                bad |= ~np.all(margins > 0 if strict else margins >= 0, axis=0)
             bad |= ~np.all(np.isfinite(s["x0"]), axis=1) | ~np.all(np.isfinite(s["torque"]), axis=1)
             bad |= ~(s["t_end"] > 0)
             if self.law == "ramp":
