@@ -93,7 +93,8 @@ typedef enum {
 enum {
     WMRGEN_DC_MOTOR_OK = 0,           /* done, no switch */
     WMRGEN_DC_MOTOR_SWITCHED = 1,     /* done, with at least one mode switch */
-    WMRGEN_DC_MOTOR_TIPPED = 2,       /* a normal load reached zero: the planar model is invalid from here */
+    WMRGEN_DC_MOTOR_TIPPED = 2,       /* a normal load reached zero (or is <= 0 in the mode select would take,
+                            * also at init): the planar model is invalid from here */
     WMRGEN_DC_MOTOR_NO_MODE = 3,      /* no contact mode is consistent at a switching point (or at init) */
     WMRGEN_DC_MOTOR_BAD_INPUT = 4,    /* non-finite x, u, p or h, h <= 0, a bad mode; or the state became non-finite */
     WMRGEN_DC_MOTOR_SWITCH_LIMIT = 5, /* more switches than allowed (chattering; see max_switches*) */
@@ -166,7 +167,8 @@ typedef struct {
 void wmrgen_dc_motor_config_default_f(wmrgen_dc_motor_config_f *cfg);
 
 /* Choose the initial mode at x0 (select, as at a switch; the forces rolling would need seed
- * any wheel that must slide) and set st.  OK, NO_MODE or BAD_INPUT. */
+ * any wheel that must slide) and set st.  OK, TIPPED (a load of the mode it would start in is
+ * <= 0: st holds x0, that mode and the load's crossing in last_crossing), NO_MODE or BAD_INPUT. */
 int wmrgen_dc_motor_init_f(const wmrgen_dc_motor_config_f *cfg, wmrgen_dc_motor_state_f *st, const float x0[WMRGEN_DC_MOTOR_NX], const float u[WMRGEN_DC_MOTOR_NU]);
 
 /* Advance st by h with u held (fixed-step RK4, bounded; see the header). */

@@ -196,12 +196,25 @@ static void enter(const wmrgen_magic_config *cfg, wmrgen_magic_state *st, int m,
     arm(st, c);
 }
 
+/* select found no mode but tip names one whose load is <= 0 (derive/hybrid/functions.py,
+ * rule 6): st takes that mode and its load crossing (the tip), returns 1; else 0. */
+static int tip_mode(wmrgen_magic_state *st, const real tip[2])
+{
+    const int m = (int)tip[0], k = (int)tip[1];
+    if (m < 0 || m >= NM || k < 0 || k >= N_CROSS[m]) {
+        return 0;
+    }
+    st->mode = m;
+    st->last_crossing = k;
+    return 1;
+}
+
 /* An armed crossing k of the current mode reached zero at (t, x): tip, switch, or carry on.
  * Returns OK (no switch), SWITCHED, TIPPED, NO_MODE or SWITCH_LIMIT; st->x is the state to
  * continue from. */
 static int event(const wmrgen_magic_config *cfg, wmrgen_magic_state *st, real t, const real x[NX], const real u[NU], int k)
 {
-    real c[MAXC], force[2 * NW], mode_d, x_new[NX], score, prev;
+    real c[MAXC], force[2 * NW], mode_d, x_new[NX], score, prev, tip[2];
     int m_new, j;
     st->last_crossing = k;
     for (j = 0; j < NX; ++j) {
@@ -212,8 +225,11 @@ static int event(const wmrgen_magic_config *cfg, wmrgen_magic_state *st, real t,
     }
     mode_crossing(st->mode, x, u, cfg->p, cfg->h, c, force);
     prev = (real)st->mode;
-    (void)wmrgen_magic_select(x, u, cfg->p, cfg->h, force, &prev, &mode_d, x_new, &score);
+    (void)wmrgen_magic_select(x, u, cfg->p, cfg->h, force, &prev, &mode_d, x_new, &score, tip);
     m_new = (int)mode_d;
+    if (m_new < 0 && tip_mode(st, tip)) {
+        return WMRGEN_MAGIC_TIPPED; /* the mode it would take has a load <= 0 */
+    }
     if (m_new < 0 || m_new >= NM || !finite_vector(x_new, NX)) {
         return WMRGEN_MAGIC_NO_MODE;
     }
@@ -504,7 +520,7 @@ void wmrgen_magic_config_default(wmrgen_magic_config *cfg)
 
 int wmrgen_magic_init(const wmrgen_magic_config *cfg, wmrgen_magic_state *st, const real x0[NX], const real u[NU])
 {
-    real mode_d, x_new[NX], score, prev = -1.0, force[2 * NW];
+    real mode_d, x_new[NX], score, prev = -1.0, force[2 * NW], tip[2];
     int k, m;
     memset(st, 0, sizeof *st);
     st->mode = 0;
@@ -519,8 +535,11 @@ int wmrgen_magic_init(const wmrgen_magic_config *cfg, wmrgen_magic_state *st, co
     for (k = 0; k < 2 * NW; ++k) {
         force[k] = 0.0;
     }
-    (void)wmrgen_magic_select(x0, u, cfg->p, cfg->h, force, &prev, &mode_d, x_new, &score);
+    (void)wmrgen_magic_select(x0, u, cfg->p, cfg->h, force, &prev, &mode_d, x_new, &score, tip);
     m = (int)mode_d;
+    if (m < 0 && tip_mode(st, tip)) {
+        return WMRGEN_MAGIC_TIPPED; /* it tips at the start: st holds x0, the mode and the vanishing load */
+    }
     if (m < 0 || m >= NM || !finite_vector(x_new, NX)) {
         return WMRGEN_MAGIC_NO_MODE;
     }
@@ -922,6 +941,7 @@ int wmrgen_magic_run(const wmrgen_magic_config *cfg, wmrgen_magic_state *st, con
     y[NX] = y[NX + 1] = 0.0;
     (void)wmrgen_magic_energy(y, cfg->p, &ke0);
     sum->ke_start = ke0;
+    (void)wmrgen_magic_potential_energy(y, cfg->p, &sum->pe_start);
     if (rec != NULL) {
         rec->n = 0;
         rec->n_switches = 0;
@@ -1118,6 +1138,10 @@ int wmrgen_magic_run(const wmrgen_magic_config *cfg, wmrgen_magic_state *st, con
                 for (i = 0; i < NY; ++i) {
                     y[i] = y_ev[i];
                 }
+                if (st->mode != c.mode) { /* it tips entering another mode: the sample there, in it */
+                    c.mode = st->mode;
+                    record_sample(rec, t_ev, y, c.mode, &full);
+                }
                 break;
             }
             t = t_ev;
@@ -1181,6 +1205,10 @@ int wmrgen_magic_run(const wmrgen_magic_config *cfg, wmrgen_magic_state *st, con
                     record_sample(rec, t, y, c.mode, &full);
                 } else if (r != WMRGEN_MAGIC_OK) {
                     rc = r;
+                    if (st->mode != c.mode) { /* it tips entering another mode: the sample there, in it */
+                        c.mode = st->mode;
+                        record_sample(rec, t, y, c.mode, &full);
+                    }
                     break;
                 }
             }
@@ -1203,6 +1231,7 @@ done:
     st->rhs_evaluations += c.nfev;
     (void)wmrgen_magic_energy(st->x, cfg->p, &ke1);
     sum->ke_end = ke1;
+    (void)wmrgen_magic_potential_energy(st->x, cfg->p, &sum->pe_end);
     sum->work_torque = y[NX];
     sum->work_friction = y[NX + 1];
     sum->t_end = t;
@@ -1234,7 +1263,19 @@ int wmrgen_magic_run_batch(int n, const wmrgen_magic_config *cfgs, const double 
             memset(&sums[k], 0, sizeof sums[k]);
             sums[k].status = r;
             sums[k].first_slip = -1.0;
-            bad++;
+            if (r == WMRGEN_MAGIC_TIPPED) { /* it tips at the start: the summary of the initial sample */
+                int i;
+                sums[k].mode = st.mode;
+                for (i = 0; i < NX; ++i) {
+                    sums[k].x[i] = st.x[i];
+                }
+                (void)wmrgen_magic_energy(st.x, cfgs[k].p, &sums[k].ke_start);
+                sums[k].ke_end = sums[k].ke_start;
+                (void)wmrgen_magic_potential_energy(st.x, cfgs[k].p, &sums[k].pe_start);
+                sums[k].pe_end = sums[k].pe_start;
+            } else {
+                bad++;
+            }
             continue;
         }
         sums[k].mode = st.mode;

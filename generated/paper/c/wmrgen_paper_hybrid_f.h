@@ -93,7 +93,8 @@ typedef enum {
 enum {
     WMRGEN_PAPER_OK = 0,           /* done, no switch */
     WMRGEN_PAPER_SWITCHED = 1,     /* done, with at least one mode switch */
-    WMRGEN_PAPER_TIPPED = 2,       /* a normal load reached zero: the planar model is invalid from here */
+    WMRGEN_PAPER_TIPPED = 2,       /* a normal load reached zero (or is <= 0 in the mode select would take,
+                            * also at init): the planar model is invalid from here */
     WMRGEN_PAPER_NO_MODE = 3,      /* no contact mode is consistent at a switching point (or at init) */
     WMRGEN_PAPER_BAD_INPUT = 4,    /* non-finite x, u, p or h, h <= 0, a bad mode; or the state became non-finite */
     WMRGEN_PAPER_SWITCH_LIMIT = 5, /* more switches than allowed (chattering; see max_switches*) */
@@ -158,7 +159,8 @@ typedef struct {
 void wmrgen_paper_config_default_f(wmrgen_paper_config_f *cfg);
 
 /* Choose the initial mode at x0 (select, as at a switch; the forces rolling would need seed
- * any wheel that must slide) and set st.  OK, NO_MODE or BAD_INPUT. */
+ * any wheel that must slide) and set st.  OK, TIPPED (a load of the mode it would start in is
+ * <= 0: st holds x0, that mode and the load's crossing in last_crossing), NO_MODE or BAD_INPUT. */
 int wmrgen_paper_init_f(const wmrgen_paper_config_f *cfg, wmrgen_paper_state_f *st, const float x0[WMRGEN_PAPER_NX], const float u[WMRGEN_PAPER_NU]);
 
 /* Advance st by h with u held (fixed-step RK4, bounded; see the header). */

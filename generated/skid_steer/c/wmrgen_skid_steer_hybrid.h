@@ -105,7 +105,8 @@ typedef enum {
 enum {
     WMRGEN_SKID_STEER_OK = 0,           /* done, no switch */
     WMRGEN_SKID_STEER_SWITCHED = 1,     /* done, with at least one mode switch */
-    WMRGEN_SKID_STEER_TIPPED = 2,       /* a normal load reached zero: the planar model is invalid from here */
+    WMRGEN_SKID_STEER_TIPPED = 2,       /* a normal load reached zero (or is <= 0 in the mode select would take,
+                            * also at init): the planar model is invalid from here */
     WMRGEN_SKID_STEER_NO_MODE = 3,      /* no contact mode is consistent at a switching point (or at init) */
     WMRGEN_SKID_STEER_BAD_INPUT = 4,    /* non-finite x, u, p or h, h <= 0, a bad mode; or the state became non-finite */
     WMRGEN_SKID_STEER_SWITCH_LIMIT = 5, /* more switches than allowed (chattering; see max_switches*) */
@@ -169,7 +170,8 @@ typedef struct {
 void wmrgen_skid_steer_config_default(wmrgen_skid_steer_config *cfg);
 
 /* Choose the initial mode at x0 (select, as at a switch; the forces rolling would need seed
- * any wheel that must slide) and set st.  OK, NO_MODE or BAD_INPUT. */
+ * any wheel that must slide) and set st.  OK, TIPPED (a load of the mode it would start in is
+ * <= 0: st holds x0, that mode and the load's crossing in last_crossing), NO_MODE or BAD_INPUT. */
 int wmrgen_skid_steer_init(const wmrgen_skid_steer_config *cfg, wmrgen_skid_steer_state *st, const double x0[WMRGEN_SKID_STEER_NX], const double u[WMRGEN_SKID_STEER_NU]);
 
 /* Advance st by h with u held (fixed-step RK4, bounded; see the header). */
@@ -226,6 +228,7 @@ typedef struct {
     double peak_use_t[WMRGEN_SKID_STEER_NW]; /* ... and when (at an accepted step's end; the first time it slid) */
     double work_torque, work_friction; /* work of the wheel torques and of the ground forces [J] */
     double ke_start, ke_end, reset_energy; /* kinetic energy; its change at the resets (<= 0) */
+    double pe_start, pe_end; /* potential energy of gravity (the generated potential_energy) */
     long steps, rejected, rhs_evaluations;
 } wmrgen_skid_steer_summary;
 
@@ -236,7 +239,8 @@ int wmrgen_skid_steer_run(const wmrgen_skid_steer_config *cfg, wmrgen_skid_steer
             const wmrgen_skid_steer_run_options *o, wmrgen_skid_steer_record *rec, wmrgen_skid_steer_summary *sum);
 
 /* n runs from rest-or-x0 (x0s: n * NX), one config and law each; summaries only.  Returns the
- * number of runs whose initial mode could not be chosen (their status says why). */
+ * number of runs whose initial mode could not be chosen (their status says why; a run that tips
+ * at the start is not counted: its status is TIPPED and its summary that of the initial state). */
 int wmrgen_skid_steer_run_batch(int n, const wmrgen_skid_steer_config *cfgs, const double *x0s, const wmrgen_skid_steer_law *laws, double t_end,
                   const wmrgen_skid_steer_run_options *o, wmrgen_skid_steer_summary *sums);
 

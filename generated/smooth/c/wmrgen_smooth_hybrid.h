@@ -90,7 +90,8 @@ typedef enum {
 enum {
     WMRGEN_SMOOTH_OK = 0,           /* done, no switch */
     WMRGEN_SMOOTH_SWITCHED = 1,     /* done, with at least one mode switch */
-    WMRGEN_SMOOTH_TIPPED = 2,       /* a normal load reached zero: the planar model is invalid from here */
+    WMRGEN_SMOOTH_TIPPED = 2,       /* a normal load reached zero (or is <= 0 in the mode select would take,
+                            * also at init): the planar model is invalid from here */
     WMRGEN_SMOOTH_NO_MODE = 3,      /* no contact mode is consistent at a switching point (or at init) */
     WMRGEN_SMOOTH_BAD_INPUT = 4,    /* non-finite x, u, p or h, h <= 0, a bad mode; or the state became non-finite */
     WMRGEN_SMOOTH_SWITCH_LIMIT = 5, /* more switches than allowed (chattering; see max_switches*) */
@@ -158,7 +159,8 @@ typedef struct {
 void wmrgen_smooth_config_default(wmrgen_smooth_config *cfg);
 
 /* Choose the initial mode at x0 (select, as at a switch; the forces rolling would need seed
- * any wheel that must slide) and set st.  OK, NO_MODE or BAD_INPUT. */
+ * any wheel that must slide) and set st.  OK, TIPPED (a load of the mode it would start in is
+ * <= 0: st holds x0, that mode and the load's crossing in last_crossing), NO_MODE or BAD_INPUT. */
 int wmrgen_smooth_init(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, const double x0[WMRGEN_SMOOTH_NX], const double u[WMRGEN_SMOOTH_NU]);
 
 /* Advance st by h with u held (fixed-step RK4, bounded; see the header). */
@@ -215,6 +217,7 @@ typedef struct {
     double peak_use_t[WMRGEN_SMOOTH_NW]; /* ... and when (at an accepted step's end; the first time it slid) */
     double work_torque, work_friction; /* work of the wheel torques and of the ground forces [J] */
     double ke_start, ke_end, reset_energy; /* kinetic energy; its change at the resets (<= 0) */
+    double pe_start, pe_end; /* potential energy of gravity (the generated potential_energy) */
     long steps, rejected, rhs_evaluations;
 } wmrgen_smooth_summary;
 
@@ -225,7 +228,8 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
             const wmrgen_smooth_run_options *o, wmrgen_smooth_record *rec, wmrgen_smooth_summary *sum);
 
 /* n runs from rest-or-x0 (x0s: n * NX), one config and law each; summaries only.  Returns the
- * number of runs whose initial mode could not be chosen (their status says why). */
+ * number of runs whose initial mode could not be chosen (their status says why; a run that tips
+ * at the start is not counted: its status is TIPPED and its summary that of the initial state). */
 int wmrgen_smooth_run_batch(int n, const wmrgen_smooth_config *cfgs, const double *x0s, const wmrgen_smooth_law *laws, double t_end,
                   const wmrgen_smooth_run_options *o, wmrgen_smooth_summary *sums);
 
