@@ -113,12 +113,12 @@ def test_select_tells_a_tip_from_its_loads():
 @pytest.mark.parametrize("model, mu, u", [("castor", 0.9, 2.0), ("payload", 0.75, 2.0)])
 def test_a_rolling_run_past_the_load_transfer_bound_completes(model, mu, u, route):
     _route(route)
-    m = wmrgen.Model(model)
-    (label, value, holds, _), = [d for d in m.diagnostics(m.parameters(mu=mu)) if d[0] == "load_transfer"]
-    assert not holds and value <= 0  # past the bound: reported, not refused
     res, tips = _run(model, u, route, t_end=2.0, mu=mu)
     assert res.status == "completed" and not tips and not res.slipped()
     assert res.t[-1] == pytest.approx(2.0) and np.all(res.normal_load > 0)
+    m = wmrgen.Model(model)
+    (label, value, holds, _), = [d for d in m.diagnostics(m.parameters(mu=mu)) if d[0] == "load_transfer"]
+    assert not holds and value <= 0  # past the bound: reported, not refused
 
 
 @pytest.mark.parametrize("route", ROUTES)
@@ -180,6 +180,16 @@ def test_model_still_refuses_what_cannot_be_simulated():
     m.parameters(mu=0.9)  # past the bound: accepted
     with pytest.raises(wmrgen.errors.InputError, match="mu_k_below_mu_s"):
         wmrgen.Model("coulomb_static").parameters(mu_k=0.5)
+
+
+def test_a_sweep_past_the_bound_is_accepted_and_its_refusing_conditions_still_refuse():
+    from wmrgen.errors import InputError
+    from wmrgen.sweep import Sweep
+    sw = Sweep("paper", grid={"h": [0.2, 3.0]}, torque={"law": "constant", "T_r": 1.0, "T_l": 1.0}, t_end=1.0)
+    assert sw.n_runs == 2  # the load-transfer bound fails at h = 3: a diagnostic, not a refusal
+    with pytest.raises(InputError, match="mu_k_below_mu_s"):
+        Sweep("coulomb_static", grid={"mu_k": [0.1, 0.5]}, torque={"law": "constant", "T_r": 1.0, "T_l": 1.0},
+              t_end=1.0)
 
 
 def test_info_reports_the_load_transfer_diagnostic():

@@ -125,7 +125,7 @@ def test_x0_speed_starts_rolling_straight():
     ({"grid": {"mu": [0.1]}, "samples": 3}, "no axis is random"),
     ({}, "no axes"),
     ({"grid": {"mu": [0.2, -0.1]}}, "run 1 (mu = -0.1): parameter mu"),
-    ({"grid": {"h": [0.2, 3.0]}}, "run 1 (h = 3): the parameters fail the model's condition"),
+    ({"grid": {"m_p": [30.0, 0.0]}}, "run 1 (m_p = 0): parameter m_p"),
     ({"grid": {"mu": [0.1], "t_end": [0.0]}}, "t_end must be > 0"),
     ({"grid": {"mu": [0.1]}, "options": {"rk": 4}}, "unknown option 'rk'"),
     ({"grid": {"mu": [0.1]}, "options": {"progress": True}}, "unknown option 'progress'"),

@@ -143,7 +143,7 @@ class Loop:
         u = self.u(t, x)
         _, force = self.hy.crossings(name, x, u, self.p, self.h)
         m_new, x_new, (tip_mode, tip_k) = self.hy.choose(x, u, self.p, self.h, force, mode)
-        if m_new < 0 and tip_mode >= 0:  # the mode it would take has a load <= 0: it tips here
+        if m_new < 0 and tip_mode >= 0 and tip_k >= 0:  # the mode it would take has a load <= 0: it tips here
             raw.crossing = tip_k
             if tip_mode != mode:  # the sample there, in that mode (as the C core records it)
                 raw.t.append(t), raw.y.append(np.array(y, float)), raw.mode.append(tip_mode)

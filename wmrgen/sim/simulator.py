@@ -124,7 +124,7 @@ class Simulator:
         if mode is None:
             nf = 2 * len(self.spec.wheels)
             m, x, (tip_mode, tip_k) = hy.choose(x0, u0, p, self.h, np.zeros(nf), -1)
-            if m < 0 and tip_mode >= 0:
+            if m < 0 and tip_mode >= 0 and tip_k >= 0:  # (as the C core's tip_mode)
                 return Raw([0.0], [np.r_[x0, 0.0, 0.0]], [tip_mode], [], TIPPED, tip_k)
             if not (0 <= m < len(self.spec.modes)) or not np.all(np.isfinite(x)):
                 raise SimulationError(no_mode_message(0.0, None, hy.slips(x0, p)))
