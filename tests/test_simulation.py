@@ -290,17 +290,16 @@ def test_cases_are_the_papers():
     assert np.allclose(u, [4.0, 4.0])
 
 
-def test_tipping_stops_the_run_with_a_message(monkeypatch):
-    """With accepted parameters a wheel cannot lose its load (the parameter check refuses
-    mu h / b >= 1, the condition for tipping before sliding).  Lift that check to drive
-    the robot into tipping: a fast turn in place with a high mass centre."""
+def test_tipping_stops_the_run_with_a_message():
+    """A fast turn in place with a high mass centre: past the load-transfer bound mu h / b < 1
+    (a diagnostic, not a refusal: model_file.PARAMETER_DIAGNOSTICS), the inner wheel's load
+    reaches zero and the run stops as tipped."""
     sim = Simulator("paper")
     names = sim.model.parameter_names
     p = sim.model.parameters()
     p[names.index("mu")], p[names.index("h")] = 1.0, 0.35
-    with pytest.raises(InputError, match="tips"):
-        sim.model.check_parameters(p)
-    monkeypatch.setattr(sim.model, "check_parameters", lambda q: np.asarray(q, float))
+    sim.model.check_parameters(p)  # accepted
+    assert [holds for label, _, holds, _ in sim.model.diagnostics(p) if label == "load_transfer"] == [False]
     from wmrgen.hybrid import TippingWarning
     with pytest.warns(TippingWarning, match="normal load N_r of contact r reached zero"):
         r = sim.run(torques=(-8.0, 8.0), t_end=5.0, p=p)
