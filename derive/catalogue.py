@@ -117,9 +117,9 @@ def hybrid_entries(d: Derivation, hs, built: dict) -> list[Entry]:
     sel = select_function(d, hs, fns)
     out.append(Entry("select", None, ("mode", "x_new", "score", "tip"),
                      "the contact mode to continue in at a switching point and the state after its reset "
-                     "(derive/hybrid/functions.py); mode -1: no mode is consistent, and then tip = (the mode it "
-                     "would take, the crossing of its vanishing load) if the robot tips there, else (-1, -1)",
+                     "(derive/hybrid/functions.py); mode -1: no mode is consistent, and then tip = the mode it "
+                     "would take if its loads were not required (the robot tips there), else -1",
                      labels={"mode": ["mode index"], "x_new": list(d.spec.state_labels), "score": ["score"],
-                             "tip": ["tip mode", "tip crossing"]},
+                             "tip": ["tip mode"]},
                      function=sel))
     return out

@@ -33,14 +33,11 @@ out):
    in the order wins: mirror-image modes of a symmetric robot, e.g. a skid-steer's front
    or rear axle sliding first, are chosen alike on every route).  None passing: mode -1
    (no consistent mode);
-6. mode -1 is told apart: if a mode would pass rule 4 without its load crossings (the mode
-   rule 5 would pick among those), the robot tips there -- a normal load of the mode it
-   would continue in is <= 0 -- and the output ``tip`` names that mode and the crossing of
-   its smallest load; otherwise ``tip`` is (-1, -1): the state is inconsistent (no mode
+6. mode -1 is told apart: if a mode would pass rule 4 without its load crossings (the first
+   such mode in the order: the most rows held), the robot tips there -- a normal load of
+   that mode is <= 0 -- and the output ``tip`` names the mode (the routes name the load: its
+   smallest load crossing); otherwise ``tip`` is -1: the state is inconsistent (no mode
    holds its rows at rest or fits its friction).
-
-select is a CasADi MX function that calls the other generated functions; the C backend
-emits it as straight-line C calling the generated C of the same functions.
 """
 
 from __future__ import annotations
@@ -174,7 +171,6 @@ def select_function(d: Derivation, hs: HybridSpec, fns: dict[str, ca.Function]) 
         c = fns[f"{m.name}_crossing"](reset(x, sel_v, tgt_v, p)[0], u, p, h)[0]  # 3: the reset state
         score = ca.MX(1e30)
         loaded = ca.MX(1)  # the load crossings clear of zero (apart: a tip is told from an inconsistency)
-        low, loads = ca.MX(1e30), []
         for k, cr in enumerate(m.crossings):  # 4: every crossing value clear of zero
             if cr.role == "slip_speed":
                 # a wheel that slid before keeps sliding through zero slip (not re-seeded):
@@ -184,45 +180,36 @@ def select_function(d: Derivation, hs: HybridSpec, fns: dict[str, ca.Function]) 
                 score = ca.fmin(score, ca.if_else(rolled[cr.contact], c[k], 1e30))
             elif cr.role == "load":
                 loaded = ca.logic_and(loaded, c[k] >= tie)
-                low = ca.fmin(low, c[k])
-                loads.append((k, c[k]))
             else:
                 ok = ca.logic_and(ok, c[k] >= tie)
                 score = ca.fmin(score, c[k])
-        # the load that vanishes: the smallest load crossing (within tie of it: the first in the order)
-        lost = ca.MX(-1)
-        for k, ck in reversed(loads):
-            lost = ca.if_else(ck <= low + tie, float(k), lost)
-        candidates.append((m, sel_v, tgt_v, ca.logic_and(ok, loaded), score, ok, lost))
+        candidates.append((m, sel_v, tgt_v, ca.logic_and(ok, loaded), score, ok))
 
-    def choose(passes: int):
-        """5: the most rows held, then the largest score (the order is by rows held), among
-        the candidates passing test `passes` (3: all of rule 4; 5: rule 4 but the loads)."""
-        found, best_rank, best_score = ca.MX(0), ca.MX(-1), ca.MX(-1e30)
-        mode, lost_best = ca.MX(-1), ca.MX(-1)
-        sel_best, tgt_best = ca.MX(ca.DM.zeros(nr)), ca.MX(ca.DM.zeros(nr))
-        for k in hs.order:
-            m, sel_v, tgt_v, score, ok, lost = (candidates[k][j] for j in (0, 1, 2, 4, passes, 6))
-            # (a score within tie of the best is a tie, kept by the earlier mode: a symmetric
-            # robot's mirror-image modes are then chosen alike on every route and in either precision)
-            take = ca.logic_and(ok, ca.logic_or(ca.logic_not(found),
-                                                ca.logic_and(best_rank == m.rank, score > best_score + tie)))
-            mode = ca.if_else(take, float(m.index), mode)
-            lost_best = ca.if_else(take, lost, lost_best)
-            sel_best = ca.if_else(take, sel_v, sel_best)
-            tgt_best = ca.if_else(take, tgt_v, tgt_best)
-            best_score = ca.if_else(take, score, best_score)
-            best_rank = ca.if_else(take, float(m.rank), best_rank)
-            found = ca.logic_or(found, take)
-        return found, mode, sel_best, tgt_best, best_score, lost_best
-
-    found, mode, sel_best, tgt_best, best_score, _ = choose(3)
+    # 5: the most rows held, then the largest score (the order is by rows held)
+    found, best_rank, best_score = ca.MX(0), ca.MX(-1), ca.MX(-1e30)
+    mode, sel_best, tgt_best = ca.MX(-1), ca.MX(ca.DM.zeros(nr)), ca.MX(ca.DM.zeros(nr))
+    for k in hs.order:
+        m, sel_v, tgt_v, ok, score, _ = candidates[k]
+        # (a score within tie of the best is a tie, kept by the earlier mode: a symmetric
+        # robot's mirror-image modes are then chosen alike on every route and in either precision)
+        take = ca.logic_and(ok, ca.logic_or(ca.logic_not(found),
+                                            ca.logic_and(best_rank == m.rank, score > best_score + tie)))
+        mode = ca.if_else(take, float(m.index), mode)
+        sel_best = ca.if_else(take, sel_v, sel_best)
+        tgt_best = ca.if_else(take, tgt_v, tgt_best)
+        best_score = ca.if_else(take, score, best_score)
+        best_rank = ca.if_else(take, float(m.rank), best_rank)
+        found = ca.logic_or(found, take)
     x_new = reset(x, sel_best, tgt_best, p)[0]
-    # No mode passes, but one would if its loads were clear of zero: the robot tips here (a
-    # load of the mode it would take is <= 0).  tip = (that mode, its vanishing load's crossing);
-    # (-1, -1) otherwise -- also when no mode passes even without the loads (an inconsistent state).
-    tip_found, tip_mode, _, _, _, tip_lost = choose(5)
-    tipped = ca.logic_and(ca.logic_not(found), tip_found)
-    tip = ca.vertcat(ca.if_else(tipped, tip_mode, -1.0), ca.if_else(tipped, tip_lost, -1.0))
+    # 6: no mode passes, but one would if its loads were clear of zero: the robot tips here (a
+    # load <= 0 in it).  tip = the first such mode in the order (the most rows held); -1
+    # otherwise -- also when no mode passes even without the loads (an inconsistent state).
+    # Which load vanishes the routes read from that mode's crossing values (its smallest load
+    # crossing).  (Kept small: the embedded stepper carries select.)
+    tip = ca.MX(-1)
+    for k in reversed(hs.order):
+        m, _, _, _, _, ok_but_loads = candidates[k]
+        tip = ca.if_else(ok_but_loads, float(m.index), tip)
+    tip = ca.if_else(found, -1.0, tip)
     return ca.Function("select", [x, u, p, h, f_prev, prev], [mode, x_new, best_score, tip],
                        ["x", "u", "p", "h", "f_prev", "prev_mode"], ["mode", "x_new", "score", "tip"])

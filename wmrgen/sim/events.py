@@ -57,10 +57,17 @@ class Hybrid:
 
     def choose(self, x, u, p, h, f_prev, prev: int) -> tuple[int, np.ndarray, tuple[int, int]]:
         """The generated select: (mode, reset state, tip); mode -1 with tip = (mode, load
-        crossing) >= 0: the robot tips there; with tip (-1, -1): no mode is consistent."""
+        crossing), both >= 0: the robot tips there (select's tip mode, and its smallest load
+        crossing at x, as the C core's tip_mode); tip (-1, -1): no mode is consistent."""
         mode, x_new, _, tip = self.select(x, u, p, h, f_prev, float(prev))
-        tip = np.array(tip).ravel()
-        return int(float(mode)), np.array(x_new).ravel(), (int(tip[0]), int(tip[1]))
+        m, tm = int(float(mode)), int(float(tip))
+        lost = -1
+        if m < 0 and 0 <= tm < len(self.spec.modes):
+            name = self.spec.modes[tm].name
+            c, _ = self.crossings(name, x, u, p, h)
+            loads = [k for k, cr in enumerate(self.spec.modes[tm].crossings) if cr.role == LOAD]
+            lost = min(loads, key=lambda k: (c[k], k)) if loads else -1
+        return m, np.array(x_new).ravel(), (tm if lost >= 0 else -1, lost)
 
     def slips(self, x, p) -> np.ndarray:
         return np.array(self.slip(x, p)).ravel()
