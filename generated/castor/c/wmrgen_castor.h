@@ -351,10 +351,10 @@ int wmrgen_castor_slip_l_crossing(const double x[13], const double u[2], const d
  * Work arrays: none; 91 double temporaries on the stack, 70 operations.  Returns 0. */
 int wmrgen_castor_first_crossing(const double c[6], const double armed[6], const double h[6], double value[1], double index[1]);
 
-/* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent, and then tip = (the mode it would take, the crossing of its vanishing load) if the robot tips there, else (-1, -1)
- * inputs: x[13], u[2], p[14], h[6], f_prev[4], prev_mode[1]; outputs: mode[1], x_new[13], score[1], tip[2] (matrices dense, row-major).
- * Work arrays: none; 729 double temporaries on the stack, 595 operations.  Returns 0. */
-int wmrgen_castor_select(const double x[13], const double u[2], const double p[14], const double h[6], const double f_prev[4], const double prev_mode[1], double mode[1], double x_new[13], double score[1], double tip[2]);
+/* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent, and then tip = the mode it would take if its loads were not required (the robot tips there), else -1
+ * inputs: x[13], u[2], p[14], h[6], f_prev[4], prev_mode[1]; outputs: mode[1], x_new[13], score[1], tip[1] (matrices dense, row-major).
+ * Work arrays: none; 573 double temporaries on the stack, 439 operations.  Returns 0. */
+int wmrgen_castor_select(const double x[13], const double u[2], const double p[14], const double h[6], const double f_prev[4], const double prev_mode[1], double mode[1], double x_new[13], double score[1], double tip[1]);
 
 #ifdef __cplusplus
 }

@@ -21382,8 +21382,8 @@ int wmrgen_magic_first_crossing_f(const float c[3], const float armed[3], const 
     return 0;
 }
 
-/* select: 45 operations, 81 temporaries */
-int wmrgen_magic_select_f(const float x[13], const float u[2], const float p[19], const float h[6], const float f_prev[4], const float prev_mode[1], float mode[1], float x_new[13], float score[1], float tip[2])
+/* select: 19 operations, 55 temporaries */
+int wmrgen_magic_select_f(const float x[13], const float u[2], const float p[19], const float h[6], const float f_prev[4], const float prev_mode[1], float mode[1], float x_new[13], float score[1], float tip[1])
 {
     (void)x;
     (void)u;
@@ -21431,35 +21431,8 @@ int wmrgen_magic_select_f(const float x[13], const float u[2], const float p[19]
     const float t35_0 = t33_0 ? (-1e+30F) : 0.0F;
     const float t36_0 = t32_0 + t35_0;
     score[0] = t36_0;
-    const float t40_0 = (float)(0.0F || t22_0);
-    const float t41_0 = (float)(!t40_0);
-    const float t42_0 = (float)(1.0F && t41_0);
-    const float t43_0 = (float)(!t42_0);
-    const float t45_0 = t43_0 ? (-1.0F) : 0.0F;
-    tip[0] = t45_0;
-    const float t50_0 = fminf((1e+30F), o11_0[0]);
-    const float t52_0 = fminf(t50_0, o11_0[1]);
-    const float t54_0 = fminf(t52_0, o11_0[2]);
-    const float t55_0 = t54_0 + h[4];
-    const float t56_0 = (float)(o11_0[0] <= t55_0);
-    const float t57_0 = (float)(!t56_0);
-    const float t59_0 = t54_0 + h[4];
-    const float t60_0 = (float)(o11_0[1] <= t59_0);
-    const float t62_0 = t60_0 ? 1.0F : 0.0F;
-    const float t63_0 = (float)(!t60_0);
-    const float t65_0 = t54_0 + h[4];
-    const float t66_0 = (float)(o11_0[2] <= t65_0);
-    const float t68_0 = t66_0 ? 2.0F : 0.0F;
-    const float t69_0 = (float)(!t66_0);
-    const float t71_0 = t69_0 ? (-1.0F) : 0.0F;
-    const float t72_0 = t68_0 + t71_0;
-    const float t73_0 = t63_0 ? t72_0 : 0.0F;
-    const float t74_0 = t62_0 + t73_0;
-    const float t75_0 = t57_0 ? t74_0 : 0.0F;
-    const float t76_0 = t42_0 ? t75_0 : 0.0F;
-    const float t77_0 = (float)(!t42_0);
-    const float t79_0 = t77_0 ? (-1.0F) : 0.0F;
-    const float t80_0 = t76_0 + t79_0;
-    tip[1] = t80_0;
+    const float t39_0 = (float)(0.0F || t22_0);
+    const float t41_0 = t39_0 ? (-1.0F) : 0.0F;
+    tip[0] = t41_0;
     return 0;
 }

@@ -188,15 +188,27 @@ static void enter(const wmrgen_magic_config_f *cfg, wmrgen_magic_state_f *st, in
 }
 
 /* select found no mode but tip names one whose load is <= 0 (derive/hybrid/functions.py,
- * rule 6): st takes that mode and its load crossing (the tip), returns 1; else 0. */
-static int tip_mode(wmrgen_magic_state_f *st, const real tip[2])
+ * rule 6): st takes that mode and its smallest load crossing at x (the vanishing load), returns 1;
+ * else 0. */
+static int tip_mode(const wmrgen_magic_config_f *cfg, wmrgen_magic_state_f *st, const real x[NX], const real u[NU], real tip)
 {
-    const int m = (int)tip[0], k = (int)tip[1];
-    if (m < 0 || m >= NM || k < 0 || k >= N_CROSS[m]) {
+    real c[MAXC], force[2 * NW];
+    const int m = (int)tip;
+    int k, lost = -1;
+    if (m < 0 || m >= NM) {
+        return 0;
+    }
+    mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
+    for (k = 0; k < N_CROSS[m]; ++k) {
+        if (ROLE[m][k] == WMRGEN_MAGIC_ROLE_LOAD && (lost < 0 || c[k] < c[lost])) {
+            lost = k;
+        }
+    }
+    if (lost < 0) {
         return 0;
     }
     st->mode = m;
-    st->last_crossing = k;
+    st->last_crossing = lost;
     return 1;
 }
 
@@ -205,7 +217,7 @@ static int tip_mode(wmrgen_magic_state_f *st, const real tip[2])
  * continue from. */
 static int event(const wmrgen_magic_config_f *cfg, wmrgen_magic_state_f *st, real t, const real x[NX], const real u[NU], int k)
 {
-    real c[MAXC], force[2 * NW], mode_d, x_new[NX], score, prev, tip[2];
+    real c[MAXC], force[2 * NW], mode_d, x_new[NX], score, prev, tip;
     int m_new, j;
     st->last_crossing = k;
     for (j = 0; j < NX; ++j) {
@@ -216,9 +228,9 @@ static int event(const wmrgen_magic_config_f *cfg, wmrgen_magic_state_f *st, rea
     }
     mode_crossing(st->mode, x, u, cfg->p, cfg->h, c, force);
     prev = (real)st->mode;
-    (void)wmrgen_magic_select_f(x, u, cfg->p, cfg->h, force, &prev, &mode_d, x_new, &score, tip);
+    (void)wmrgen_magic_select_f(x, u, cfg->p, cfg->h, force, &prev, &mode_d, x_new, &score, &tip);
     m_new = (int)mode_d;
-    if (m_new < 0 && tip_mode(st, tip)) {
+    if (m_new < 0 && tip_mode(cfg, st, x, u, tip)) {
         return WMRGEN_MAGIC_TIPPED; /* the mode it would take has a load <= 0 */
     }
     if (m_new < 0 || m_new >= NM || !finite_vector(x_new, NX)) {
@@ -511,7 +523,7 @@ void wmrgen_magic_config_default_f(wmrgen_magic_config_f *cfg)
 
 int wmrgen_magic_init_f(const wmrgen_magic_config_f *cfg, wmrgen_magic_state_f *st, const real x0[NX], const real u[NU])
 {
-    real mode_d, x_new[NX], score, prev = -1.0F, force[2 * NW], tip[2];
+    real mode_d, x_new[NX], score, prev = -1.0F, force[2 * NW], tip;
     int k, m;
     memset(st, 0, sizeof *st);
     st->mode = 0;
@@ -526,9 +538,9 @@ int wmrgen_magic_init_f(const wmrgen_magic_config_f *cfg, wmrgen_magic_state_f *
     for (k = 0; k < 2 * NW; ++k) {
         force[k] = 0.0F;
     }
-    (void)wmrgen_magic_select_f(x0, u, cfg->p, cfg->h, force, &prev, &mode_d, x_new, &score, tip);
+    (void)wmrgen_magic_select_f(x0, u, cfg->p, cfg->h, force, &prev, &mode_d, x_new, &score, &tip);
     m = (int)mode_d;
-    if (m < 0 && tip_mode(st, tip)) {
+    if (m < 0 && tip_mode(cfg, st, x0, u, tip)) {
         return WMRGEN_MAGIC_TIPPED; /* it tips at the start: st holds x0, the mode and the vanishing load */
     }
     if (m < 0 || m >= NM || !finite_vector(x_new, NX)) {

@@ -351,10 +351,10 @@ int wmrgen_payload_slip_l_crossing_f(const float x[13], const float u[2], const 
  * Work arrays: none; 91 float temporaries on the stack, 70 operations.  Returns 0. */
 int wmrgen_payload_first_crossing_f(const float c[6], const float armed[6], const float h[6], float value[1], float index[1]);
 
-/* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent, and then tip = (the mode it would take, the crossing of its vanishing load) if the robot tips there, else (-1, -1)
- * inputs: x[13], u[2], p[19], h[6], f_prev[4], prev_mode[1]; outputs: mode[1], x_new[13], score[1], tip[2] (matrices dense, row-major).
- * Work arrays: none; 729 float temporaries on the stack, 595 operations.  Returns 0. */
-int wmrgen_payload_select_f(const float x[13], const float u[2], const float p[19], const float h[6], const float f_prev[4], const float prev_mode[1], float mode[1], float x_new[13], float score[1], float tip[2]);
+/* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent, and then tip = the mode it would take if its loads were not required (the robot tips there), else -1
+ * inputs: x[13], u[2], p[19], h[6], f_prev[4], prev_mode[1]; outputs: mode[1], x_new[13], score[1], tip[1] (matrices dense, row-major).
+ * Work arrays: none; 573 float temporaries on the stack, 439 operations.  Returns 0. */
+int wmrgen_payload_select_f(const float x[13], const float u[2], const float p[19], const float h[6], const float f_prev[4], const float prev_mode[1], float mode[1], float x_new[13], float score[1], float tip[1]);
 
 #ifdef __cplusplus
 }

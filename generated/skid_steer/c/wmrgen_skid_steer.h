@@ -1155,10 +1155,10 @@ int wmrgen_skid_steer_slip_fl_rr_rl_crossing(const double x[20], const double u[
  * Work arrays: none; 151 double temporaries on the stack, 118 operations.  Returns 0. */
 int wmrgen_skid_steer_first_crossing(const double c[10], const double armed[10], const double h[6], double value[1], double index[1]);
 
-/* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent, and then tip = (the mode it would take, the crossing of its vanishing load) if the robot tips there, else (-1, -1)
- * inputs: x[20], u[2], p[11], h[6], f_prev[8], prev_mode[1]; outputs: mode[1], x_new[20], score[1], tip[2] (matrices dense, row-major).
- * Work arrays: none; 4537 double temporaries on the stack, 3817 operations.  Returns 0. */
-int wmrgen_skid_steer_select(const double x[20], const double u[2], const double p[11], const double h[6], const double f_prev[8], const double prev_mode[1], double mode[1], double x_new[20], double score[1], double tip[2]);
+/* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent, and then tip = the mode it would take if its loads were not required (the robot tips there), else -1
+ * inputs: x[20], u[2], p[11], h[6], f_prev[8], prev_mode[1]; outputs: mode[1], x_new[20], score[1], tip[1] (matrices dense, row-major).
+ * Work arrays: none; 3777 double temporaries on the stack, 3057 operations.  Returns 0. */
+int wmrgen_skid_steer_select(const double x[20], const double u[2], const double p[11], const double h[6], const double f_prev[8], const double prev_mode[1], double mode[1], double x_new[20], double score[1], double tip[1]);
 
 #ifdef __cplusplus
 }

@@ -19277,8 +19277,8 @@ int wmrgen_smooth_first_crossing(const double c[3], const double armed[3], const
     return 0;
 }
 
-/* select: 45 operations, 81 temporaries */
-int wmrgen_smooth_select(const double x[13], const double u[2], const double p[15], const double h[6], const double f_prev[4], const double prev_mode[1], double mode[1], double x_new[13], double score[1], double tip[2])
+/* select: 19 operations, 55 temporaries */
+int wmrgen_smooth_select(const double x[13], const double u[2], const double p[15], const double h[6], const double f_prev[4], const double prev_mode[1], double mode[1], double x_new[13], double score[1], double tip[1])
 {
     (void)x;
     (void)u;
@@ -19326,35 +19326,8 @@ int wmrgen_smooth_select(const double x[13], const double u[2], const double p[1
     const double t35_0 = t33_0 ? (-1e+30) : 0.0;
     const double t36_0 = t32_0 + t35_0;
     score[0] = t36_0;
-    const double t40_0 = (double)(0.0 || t22_0);
-    const double t41_0 = (double)(!t40_0);
-    const double t42_0 = (double)(1.0 && t41_0);
-    const double t43_0 = (double)(!t42_0);
-    const double t45_0 = t43_0 ? (-1.0) : 0.0;
-    tip[0] = t45_0;
-    const double t50_0 = fmin((1e+30), o11_0[0]);
-    const double t52_0 = fmin(t50_0, o11_0[1]);
-    const double t54_0 = fmin(t52_0, o11_0[2]);
-    const double t55_0 = t54_0 + h[4];
-    const double t56_0 = (double)(o11_0[0] <= t55_0);
-    const double t57_0 = (double)(!t56_0);
-    const double t59_0 = t54_0 + h[4];
-    const double t60_0 = (double)(o11_0[1] <= t59_0);
-    const double t62_0 = t60_0 ? 1.0 : 0.0;
-    const double t63_0 = (double)(!t60_0);
-    const double t65_0 = t54_0 + h[4];
-    const double t66_0 = (double)(o11_0[2] <= t65_0);
-    const double t68_0 = t66_0 ? 2.0 : 0.0;
-    const double t69_0 = (double)(!t66_0);
-    const double t71_0 = t69_0 ? (-1.0) : 0.0;
-    const double t72_0 = t68_0 + t71_0;
-    const double t73_0 = t63_0 ? t72_0 : 0.0;
-    const double t74_0 = t62_0 + t73_0;
-    const double t75_0 = t57_0 ? t74_0 : 0.0;
-    const double t76_0 = t42_0 ? t75_0 : 0.0;
-    const double t77_0 = (double)(!t42_0);
-    const double t79_0 = t77_0 ? (-1.0) : 0.0;
-    const double t80_0 = t76_0 + t79_0;
-    tip[1] = t80_0;
+    const double t39_0 = (double)(0.0 || t22_0);
+    const double t41_0 = t39_0 ? (-1.0) : 0.0;
+    tip[0] = t41_0;
     return 0;
 }
