@@ -38,6 +38,11 @@ def random_points(model: wmrgen.Model, rng, n):
             model.check_parameters(p)
         except wmrgen.InputError:
             continue
+        # past the load-transfer bound (a diagnostic, no longer a refusal) a sliding mode's
+        # loads can be near-singular, where any two evaluation orders differ by more than the
+        # tolerance: the comparison stays inside it, as it did while the bound refused
+        if not all(holds for _, _, holds, _ in model.diagnostics(p)):
+            continue
         pts.append((rng.normal(size=13) * 2, rng.normal(size=2) * 4, p, rng.uniform(1e-3, 0.1)))
     return pts
 
