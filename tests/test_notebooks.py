@@ -16,7 +16,9 @@ NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 # what each notebook needs beyond Python (the embedded one builds C, natively and for a Cortex-M4F)
 NEEDS = {"05_embedded_c": [pytest.mark.compiler, pytest.mark.arm]}
 RUNS = [pytest.param(p, marks=[pytest.mark.slow, *NEEDS.get(p.stem, [])], id=p.stem) for p in NOTEBOOKS]
-CELL_TIMEOUT = 120  # seconds per cell
+# seconds per cell: a guard against a hung kernel, not a timing test (a Monte Carlo cell
+# took over 120 s on a loaded 2-core machine)
+CELL_TIMEOUT = 600
 
 
 def test_the_notebooks_are_the_documented_ones():
