@@ -206,10 +206,11 @@ def _children(pid: int) -> list[int]:
 def test_interrupted_and_killed_sweeps_resume_without_redoing_chunks(tmp_path):
     import psutil
     spec = tmp_path / "s.toml"
-    # 1,200 chunks: at the batch route's speed (about 3,000 runs/s) a sweep of a few hundred runs
-    # can finish before the signal arrives; the engine's cost per chunk (~13 ms) keeps this one
-    # running for seconds
-    n, size = 6000, 5
+    # 3,600 chunks: at the batch route's speed (3,000 runs/s and more) a sweep of a few thousand
+    # runs can finish before the signal arrives -- or, when the first Ctrl-C is lost, before the
+    # second one 5 s later (a fresh-clone run of the 6,000-run version ended with exit 0); the
+    # engine's cost per chunk (~13 ms) keeps this one running for well over 5 s
+    n, size = 18000, 5
     spec.write_text(f"t_end = 10.0\nseed = 2\nsamples = {n}\n[torque]\nlaw = 'sinusoid'\n"
                     f"[random]\nmu = {{uniform = [0.05, 0.3]}}\n")
     out = tmp_path / "out"
@@ -247,7 +248,7 @@ def test_interrupted_and_killed_sweeps_resume_without_redoing_chunks(tmp_path):
     assert {k: saved[k] for k in kept} == kept  # the first run's chunks were not redone
     # 3. run again: only the missing chunks run, and every run is there once
     proc = _start(args)
-    stdout, err = proc.communicate(timeout=120)
+    stdout, err = proc.communicate(timeout=600)  # (a hang guard: the rest of the 18,000 runs)
     assert proc.returncode == 0, err
     assert f"{n - len(saved) * size} runs now" in stdout, stdout
     t = pq.read_table(out / "summary.parquet")
