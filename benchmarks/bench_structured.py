@@ -37,7 +37,7 @@ import wmrgen  # noqa: E402
 from wmrgen.cbuild import compile_program  # noqa: E402
 from wmrgen.model import Model  # noqa: E402
 from wmrgen.sim.spec import load_spec  # noqa: E402
-from wmrgen.structured import kernel_sizes, mode_table  # noqa: E402
+from wmrgen.structured import kernel_sizes, mode_table, structured_table  # noqa: E402
 
 HARNESS = Path(__file__).resolve().parent / "harness" / "structured.c"
 CSRC = Path(wmrgen.__file__).parent / "csrc"
@@ -70,8 +70,9 @@ def speed(name: str, tmp: Path) -> list[str]:
     for mode, (held, sliding, castors) in zip(spec.names, mode_table(m)):
         exe = tmp / f"{name}_{mode}"
         defs = {"PREFIX": f"wmrgen_{name}", "HEADER": f'"wmrgen_{name}.h"', "MODE": mode,
-                "HAS_CASTOR": int(ncastor > 0), "NK_N": ks["n"], "NK_NEQ": ks["n_eq"], "NK_NR": ks["n_rows"],
-                "NK_NC": ks["n_contacts"], "NK_NX": ks["nx"], "NK_NU": len(m.input_labels),
+                "HAS_CASTOR": int(ncastor > 0), "NK_NEQ": ks["n_eq"], "NK_NR": ks["n_rows"],
+                "NK_NC": ks["n_contacts"], "NK_NX": ks["nx"], "NK_NF": ks["n_force"], "NK_KC": f"WMRGEN_{name.upper()}_KERNEL_NC",
+                "FORCE_STATES": ",".join(map(str, structured_table(m).force_states)), "NK_NU": len(m.input_labels),
                 "NK_NP": len(m.parameters()), "NK_NW": nw, "NK_NCASTOR": ncastor, "P_DEFAULT": p,
                 "N_HELD": len(held), "HELD": ",".join(map(str, held or (0,))),
                 "N_SLIDING": len(sliding) // 4, "SLIDING": ",".join(map(str, sliding or (0,))),
@@ -81,9 +82,9 @@ def speed(name: str, tmp: Path) -> list[str]:
                         flags=tuple(flags))
         res = dict(line.split() for line in subprocess.run([str(exe)], capture_output=True, text=True,
                                                            check=True).stdout.splitlines())
-        closed, structured = float(res["closed"]), float(res["structured"])
-        out.append(f"  {name:14s} {mode:18s} closed {closed:8.1f} ns   structured {structured:8.1f} ns   "
-                   f"ratio {structured / closed:5.2f}")
+        closed, structured, kernel = float(res["closed"]), float(res["structured"]), float(res["kernel"])
+        out.append(f"  {name:14s} {mode:18s} closed {closed:8.1f} ns   structured {structured:8.1f} ns "
+                   f"(kernel {kernel:6.1f})   ratio {structured / closed:5.2f}")
     return out
 
 

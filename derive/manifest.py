@@ -44,7 +44,7 @@ def manifest(d: Derivation, files: dict[str, bytes], functions: dict, op_counts:
                            "held_rows": held_rows(spec, m), "lateral_slides": not m.rolling} for m in d.modes},
         "hybrid": hybrid.as_dict() if hybrid is not None else None,
         # every mode as data for the structured kernel's numeric solve (contacts/kernels.py)
-        "structured": structured_table(d.mech, d.modes),
+        "structured": structured_table(d.mech, d.modes, d.programs["kernel"]),
         "functions": functions, "op_counts": op_counts,
         "c_files": sorted(k for k in files if k.startswith("c/")),
         "c_prefix": f"wmrgen_{spec.name}", "c_functions": c_signatures,

@@ -14,7 +14,7 @@ import wmrgen
 from wmrgen.cbuild import CLibrary
 from wmrgen.model import Model
 from wmrgen.sim.spec import load_spec
-from wmrgen.structured import kernel_sizes, mode_table
+from wmrgen.structured import kernel_sizes, mode_table, structured_table
 
 from .c_support import STRICT, shared_library
 from .conftest import C_HEAVY_MODELS, GENERATED
@@ -22,11 +22,12 @@ from .conftest import C_HEAVY_MODELS, GENERATED
 pytestmark = pytest.mark.compiler
 
 CSRC = Path(wmrgen.__file__).parent / "csrc"
-KERNEL_FIELDS = ("f", "b0", "w", "dir2", "dir1", "dir_castor", "xdot0", "X", "Minv", "Ab", "R", "G", "W")
+KERNEL_FIELDS = ("w", "dir2", "dir1", "dir_castor", "b_free", "a_free", "xdot_free", "delassus", "R_eff", "X_A", "W")
 
 
 class Sizes(ctypes.Structure):
-    _fields_ = [(k, ctypes.c_int) for k in ("n", "n_eq", "n_rows", "n_contacts", "nx")]
+    _fields_ = [(k, ctypes.c_int) for k in ("n_eq", "n_rows", "n_contacts", "nx", "n_force")] + \
+        [("force_states", ctypes.POINTER(ctypes.c_int))]
 
 
 class ModeRows(ctypes.Structure):
@@ -49,11 +50,12 @@ class StructuredC:
         self.real = ctypes.c_float if precision == "float" else ctypes.c_double
         self.dtype = np.float32 if precision == "float" else np.float64
         self.sizes = kernel_sizes(model)
-        self.sz = Sizes(**self.sizes)
+        self.force_states = np.array(structured_table(model).force_states, np.intc)
+        self.sz = Sizes(**self.sizes, force_states=self.force_states.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
         self.fn = self.c.lib.wm_mode_solve
         self.fn.restype = ctypes.c_int
         self.work = np.zeros(self.c.lib.wm_work_size(ctypes.byref(self.sz)), self.dtype)
-        self.iwork = np.zeros(self.sizes["n"] + self.sizes["n_eq"] + self.sizes["n_rows"], np.intc)
+        self.iwork = np.zeros(self.c.lib.wm_iwork_size(ctypes.byref(self.sz)), np.intc)
         self.modes = []
         for held, sliding, castors in mode_table(model):
             arrays = [np.array(a if a else [0], np.intc) for a in (held, sliding, castors)]

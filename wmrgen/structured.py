@@ -12,7 +12,8 @@ The mode's linear system in (nu_dot, beta, lambda) is
 (Euler-Lagrange in the body frame, the load balance, the held rows), with D the sliding
 contacts' friction directions placed in their rows and P the held rows' selection;
 N = W beta, Lambda = P lambda + D W beta, xdot = xdot0 + X nu_dot.  It is solved here
-with nu_dot eliminated first (solve_mode) and the rest by elimination over the SX entries
+with nu_dot eliminated first (once for every mode, in the kernel) and the rest by elimination
+over the SX entries
 (eliminate), so automatic differentiation through it gives the Jacobians of every mode
 from the one kernel (Model.linearize).  The
 generated closed forms (``<mode>_rhs``) stay as the test oracle.
@@ -43,6 +44,7 @@ class ModeRows:
 class StructuredTable:
     rows: tuple[str, ...]
     contacts: tuple[str, ...]
+    force_states: tuple[int, ...]  # the states whose rate depends on the row forces (rows of X_A)
     modes: dict[str, ModeRows]
 
 
@@ -54,7 +56,7 @@ def structured_table(model: Model) -> StructuredTable:
         modes = {m["name"]: ModeRows(tuple(int(r) for r in m["held"]),
                                      tuple((int(s["contact"]), int(s["lon_row"]), int(s["lat_row"]), int(s["wheel"]))
                                            for s in m["sliding"]), castors) for m in t["modes"]}
-        return StructuredTable(tuple(t["rows"]), tuple(t["contacts"]), modes)
+        return StructuredTable(tuple(t["rows"]), tuple(t["contacts"]), tuple(int(i) for i in t["force_states"]), modes)
     except (KeyError, TypeError, ValueError) as e:
         raise GeneratedMismatch(f"{where} has no valid structured mode table ({type(e).__name__}: {e}); "
                                 f"run `wmrgen derive`") from None
@@ -104,32 +106,29 @@ def eliminate(A: ca.SX, b: ca.SX) -> ca.SX:
     return z
 
 
-def solve_mode(k: dict, mr: ModeRows, n_rows: int, n_contacts: int) -> dict:
-    """nu_dot, the loads, the row forces and the held rows' forces of a mode.
+def solve_mode(k: dict, mr: ModeRows, table: StructuredTable) -> dict:
+    """The loads, the row forces, the held rows' forces and xdot of a mode.
 
-    nu_dot is eliminated first with the kernel's M_b^-1 (M_b is constant): nu_dot =
-    M_b^-1 (f + A_b^T Lambda).  What remains is the Schur system in (beta, lambda), of
-    size n_eq + |held|:
+    The kernel has eliminated nu_dot = M_b^-1 (f + A_b^T Lambda) once for every mode;
+    with Lambda = D W beta + P lambda what remains is the system in (beta, lambda) of size
+    n_eq + |held|:
 
-        [ I - R' D W          -R' P          ] [ beta ]   [ b0 + G M^-1 f ]
-        [ A_H M^-1 A^T D W    A_H M^-1 A_H^T ] [lambda] = [ -A_H M^-1 f   ]
+        [ I - R_eff D W           -R_eff P     ] [ beta ]   [ b_free    ]
+        [ delassus_H D W          delassus_HH  ] [lambda] = [ -a_free_H ]
 
-    with R' = R + G M^-1 A_b^T (the elimination of contacts/dynamics.py, done here on the
-    numbers the kernel gives)."""
+    (the balance beta - R_eff Lambda = b_free and the held rows' zero acceleration), then
+    xdot = xdot_free, with X_A Lambda added to the force states' rates."""
+    n_rows, n_contacts = len(table.rows), len(table.contacts)
     D = friction_directions(k, mr, n_rows, n_contacts)
-    Minv, Ab, R, G, W, f = k["Minv"], k["Ab"], k["R"], k["G"], k["W"], k["f"]
+    R_eff, K, W = k["R_eff"], k["delassus"], k["W"]
     n_eq, nh = W.shape[1], len(mr.held)
-    Minv_f = Minv @ f
-    Minv_At = Minv @ Ab.T
-    Rp = R + G @ Minv_At
     DW = D @ W
-    A = ca.SX.eye(n_eq) - Rp @ DW
-    rhs = k["b0"] + G @ Minv_f
+    A = ca.SX.eye(n_eq) - R_eff @ DW
+    rhs = k["b_free"]
     if nh:
         H = list(mr.held)
-        S_H = Ab[H, :] @ Minv_At  # A_H M^-1 A_b^T
-        A = ca.vertcat(ca.horzcat(A, -Rp[:, H]), ca.horzcat(S_H @ DW, S_H[:, H]))
-        rhs = ca.vertcat(rhs, -Ab[H, :] @ Minv_f)
+        A = ca.vertcat(ca.horzcat(A, -R_eff[:, H]), ca.horzcat(K[H, :] @ DW, K[H, H]))
+        rhs = ca.vertcat(rhs, -k["a_free"][H])
     z = eliminate(A, rhs)
     beta, lam = z[:n_eq], z[n_eq:]
     Lam = DW @ beta
@@ -138,8 +137,9 @@ def solve_mode(k: dict, mr: ModeRows, n_rows: int, n_contacts: int) -> dict:
         for col, r in enumerate(mr.held):
             P[r, col] = 1
         Lam = Lam + P @ lam
-    nu_dot = Minv_f + Minv_At @ Lam
-    return {"nu_dot": nu_dot, "normal_load": W @ beta, "contact_force": Lam, "constraint_force": lam}
+    xdot = ca.SX(k["xdot_free"])
+    xdot[list(table.force_states)] = xdot[list(table.force_states)] + k["X_A"] @ Lam
+    return {"xdot": xdot, "normal_load": W @ beta, "contact_force": Lam, "constraint_force": lam}
 
 
 def mode_function(model: Model | str, mode: str) -> ca.Function:
@@ -152,19 +152,20 @@ def mode_function(model: Model | str, mode: str) -> ca.Function:
     kern = model.function("kernel")
     x, u, p = (ca.SX.sym(kern.name_in(i), kern.size1_in(i)) for i in range(3))
     k = kern.call({"x": x, "u": u, "p": p})
-    sol = solve_mode(k, table.modes[mode], len(table.rows), len(table.contacts))
-    xdot = k["xdot0"] + k["X"] @ sol["nu_dot"]
+    sol = solve_mode(k, table.modes[mode], table)
+    xdot = sol["xdot"]
     return ca.Function(f"{mode}_structured", [x, u, p],
                        [xdot, sol["normal_load"], sol["contact_force"], sol["constraint_force"]], ["x", "u", "p"],
                        ["xdot", "normal_load", "contact_force", "constraint_force"], {"cse": True})
 
 
 def kernel_sizes(model: Model) -> dict:
-    """The sizes wm_mode_solve (wmrgen/csrc/wm_structured.h) takes, from the kernel's signature."""
+    """The sizes wm_mode_solve (wmrgen/csrc/wm_structured.h) takes, from the kernel's signature
+    (the force states themselves: structured_table)."""
     kern = model.function("kernel")
     size = {kern.name_out(i): (kern.size1_out(i), kern.size2_out(i)) for i in range(kern.n_out())}
-    return {"n": size["Minv"][0], "n_eq": size["W"][1], "n_rows": size["Ab"][0], "n_contacts": size["W"][0],
-            "nx": size["xdot0"][0]}
+    return {"n_eq": size["W"][1], "n_rows": size["delassus"][0], "n_contacts": size["W"][0],
+            "nx": size["xdot_free"][0], "n_force": size["X_A"][0]}
 
 
 def mode_table(model: Model) -> list[tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]]:

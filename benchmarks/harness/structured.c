@@ -1,9 +1,11 @@
 /* Timing harness of benchmarks/bench_structured.py: a mode's closed-form right-hand side
  * (generated per mode) against the structured form (the model's kernel + the runtime's
- * wm_mode_solve), on the same states.  Compiled by the script with
+ * wm_mode_solve; the kernel in two stages, prepared once for the parameters as the core does),
+ * on the same states.  Compiled by the script with
  *   -DPREFIX=wmrgen_<model> -DHEADER="wmrgen_<model>.h" -DMODE=<mode> -DHAS_CASTOR=0|1
  *   -DNK_*=sizes, -DN_HELD, -DHELD=..., -DN_SLIDING, -DSLIDING=..., -DN_CASTORS, -DCASTORS=...
- * Prints "closed <ns per call>" and "structured <ns per call>" (best of REPEATS). */
+ * Prints "closed <ns per call>", "structured <ns per call>" and "kernel <ns per call>" (the kernel
+ * alone; best of REPEATS). */
 
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
@@ -15,7 +17,8 @@
 #define CAT2(a, b) a##b
 #define CAT(a, b) CAT2(a, b)
 #define RHS CAT(CAT(CAT(PREFIX, _), MODE), _rhs)
-#define KERNEL CAT(PREFIX, _kernel)
+#define KERNEL CAT(PREFIX, _kernel_eval)
+#define KERNEL_PREPARE CAT(PREFIX, _kernel_prepare)
 
 #define NPOINTS 64
 #define CALLS 20000
@@ -32,21 +35,24 @@ int main(void)
 {
     static double x[NPOINTS][NK_NX], u[NPOINTS][NK_NU], p[NK_NP], xdot[NK_NX];
     static const double p_default[NK_NP] = {P_DEFAULT};
-    static double f[NK_N], b0[NK_NEQ], w[NK_NR], dir2[2 * NK_NW], dir1[NK_NW], dirc[2 * NK_NCASTOR + 1],
-        xdot0[NK_NX], X[NK_NX * NK_N], Minv[NK_N * NK_N], Ab[NK_NR * NK_N], R[NK_NEQ * NK_NR], G[NK_NEQ * NK_N],
+    static double w[NK_NR], dir2[2 * NK_NW], dir1[NK_NW], dirc[2 * NK_NCASTOR + 1], b_free[NK_NEQ],
+        a_free[NK_NR], xdot_free[NK_NX], delassus[NK_NR * NK_NR], R_eff[NK_NEQ * NK_NR], X_A[NK_NF * NK_NR],
         W[NK_NC * NK_NEQ];
-    static double work[WM_WORK_SIZE(NK_N, NK_NEQ, NK_NR, NK_NC)];
-    static int iwork[WM_IWORK_SIZE(NK_N, NK_NEQ, NK_NR)];
+    static double work[WM_WORK_SIZE(NK_NEQ, NK_NR, NK_NC)];
+    static double kc[NK_KC];
+    static int iwork[WM_IWORK_SIZE(NK_NEQ, NK_NR)];
     static const int held[] = {HELD}, sliding[] = {SLIDING}, castors[] = {CASTORS};
-    const wm_sizes sz = {NK_N, NK_NEQ, NK_NR, NK_NC, NK_NX};
+    static const int force_states[] = {FORCE_STATES};
+    const wm_sizes sz = {NK_NEQ, NK_NR, NK_NC, NK_NX, NK_NF, force_states};
     const wm_mode_rows mode = {N_HELD, held, N_SLIDING, sliding, N_CASTORS, castors};
-    const wm_kernel_out k = {f, b0, w, dir2, dir1, dirc, xdot0, X, Minv, Ab, R, G, W};
-    double best_closed = 1e30, best_structured = 1e30, sink = 0;
+    const wm_kernel_out k = {w, dir2, dir1, dirc, b_free, a_free, xdot_free, delassus, R_eff, X_A, W};
+    double best_closed = 1e30, best_structured = 1e30, best_kernel = 1e30, sink = 0;
     unsigned seed = 12345u;
     int i, j, r, c;
 
     for (i = 0; i < NK_NP; ++i)
         p[i] = p_default[i];
+    KERNEL_PREPARE(p, kc); /* once per parameter set */
     for (i = 0; i < NPOINTS; ++i) {
         for (j = 0; j < NK_NX; ++j) {
             seed = seed * 1103515245u + 12345u;
@@ -64,19 +70,31 @@ int main(void)
         double t1 = now();
         for (c = 0; c < CALLS; ++c) {
 #if HAS_CASTOR
-            KERNEL(x[c % NPOINTS], u[c % NPOINTS], p, f, b0, w, dir2, dir1, dirc, xdot0, X, Minv, Ab, R, G, W);
+            KERNEL(x[c % NPOINTS], u[c % NPOINTS], kc, w, dir2, dir1, dirc, b_free, a_free, xdot_free, delassus, R_eff, X_A, W);
 #else
-            KERNEL(x[c % NPOINTS], u[c % NPOINTS], p, f, b0, w, dir2, dir1, xdot0, X, Minv, Ab, R, G, W);
+            KERNEL(x[c % NPOINTS], u[c % NPOINTS], kc, w, dir2, dir1, b_free, a_free, xdot_free, delassus, R_eff, X_A, W);
 #endif
             wm_mode_solve(&sz, &k, &mode, xdot, 0, 0, 0, work, iwork);
             sink += xdot[NK_NX - 1];
         }
         double t2 = now();
+        for (c = 0; c < CALLS; ++c) {
+#if HAS_CASTOR
+            KERNEL(x[c % NPOINTS], u[c % NPOINTS], kc, w, dir2, dir1, dirc, b_free, a_free, xdot_free, delassus, R_eff, X_A, W);
+#else
+            KERNEL(x[c % NPOINTS], u[c % NPOINTS], kc, w, dir2, dir1, b_free, a_free, xdot_free, delassus, R_eff, X_A, W);
+#endif
+            sink += xdot_free[NK_NX - 1];
+        }
+        double t3 = now();
+        if ((t3 - t2) < best_kernel)
+            best_kernel = t3 - t2;
         if ((t1 - t0) < best_closed)
             best_closed = t1 - t0;
         if ((t2 - t1) < best_structured)
             best_structured = t2 - t1;
     }
-    printf("closed %.2f\nstructured %.2f\nsink %g\n", 1e9 * best_closed / CALLS, 1e9 * best_structured / CALLS, sink);
+    printf("closed %.2f\nstructured %.2f\nkernel %.2f\nsink %g\n", 1e9 * best_closed / CALLS,
+           1e9 * best_structured / CALLS, 1e9 * best_kernel / CALLS, sink);
     return 0;
 }

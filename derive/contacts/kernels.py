@@ -17,15 +17,26 @@ once per model -- its size grows with the number of wheels, not with the 2^wheel
 modes -- and a mode becomes data (its held rows and sliding wheels, from the hybrid
 spec): a fixed numeric solve assembles and solves the system above per mode.
 
-Outputs (inputs x, u, p):
-    f (n), b0 (n_eq), w (rows): the forces, the balance right-hand side, the row velocities
+Outputs (inputs x, u, p).  nu_dot = M_b^-1 (f + A_b^T Lambda) is eliminated here, once for
+every mode (M_b and A_b are constant), so that what is left per mode is a system in the row
+forces only:
+    w (rows): the row velocities w = A_b nu
     dir2 (2 per wheel), dir1 (1 per wheel), dir_castor (2 per loaded castor, only with
         loaded castors): mu times the friction direction of a sliding wheel in 2-D / 1-D
         and of a castor (F = -N dir)
-    xdot0 (nx), X (nx x n): xdot = xdot0 + X nu_dot (the kinematic rows, v_dot = T nu_dot +
-        phidot T' v, the motor currents)
-    Minv (n x n, the inverse of M_b), Ab (rows x n), R (n_eq x rows), G (n_eq x n),
-        W (contacts x n_eq): constant in the state (functions of p only)
+    b_free (n_eq): b0 + G M_b^-1 f, the balance right-hand side at the free acceleration
+    a_free (rows): A_b M_b^-1 f, the rows' acceleration without contact forces
+    xdot_free (nx): xdot0 + X M_b^-1 f, with xdot = xdot0 + X nu_dot (the kinematic rows,
+        v_dot = T nu_dot + phidot T' v, the motor currents)
+    delassus (rows x rows): A_b M_b^-1 A_b^T, the rows' acceleration per unit row force
+    R_eff (n_eq x rows): R + G M_b^-1 A_b^T, the balance's dependence on the row forces
+    X_A (force states x rows): X M_b^-1 A_b^T on the states whose rate depends on the row
+        forces (the velocity rates; the structured table lists them as force_states)
+    W (contacts x n_eq): normal loads N = W beta
+delassus, R_eff and W depend on the parameters only.  A mode then reads
+
+    beta - R_eff Lambda = b_free,   delassus_H Lambda = -a_free_H,   Lambda = D W beta + P lambda,
+    xdot = xdot_free, then xdot[force_states] += X_A Lambda.
 """
 
 from __future__ import annotations
@@ -34,10 +45,10 @@ import sympy as sp
 
 from ..mechanics import Mechanics
 from ..program import Program
-from .dynamics import balance_rhs, body_forces, contact_model, inverse_entries, mode_inputs, wheel_law
+from .dynamics import _let, balance_rhs, body_forces, contact_model, inverse_entries, mode_inputs, wheel_law
 from .modes import Mode
 
-KERNEL_OUTPUTS = ("f", "b0", "w", "dir2", "dir1", "dir_castor", "xdot0", "X", "Minv", "Ab", "R", "G", "W")
+KERNEL_OUTPUTS = ("w", "dir2", "dir1", "dir_castor", "b_free", "a_free", "xdot_free", "delassus", "R_eff", "X_A", "W")
 
 
 def kernel_program(mech: Mechanics) -> Program:
@@ -60,7 +71,7 @@ def kernel_program(mech: Mechanics) -> Program:
     for c in spec.loaded_castors:
         dir_castor += [cm.castors[c.name].dir_lon, cm.castors[c.name].dir_lat]
     f = body_forces(prog, mech, cm)
-    b0 = balance_rhs(mech, cm).applyfunc(lambda e: prog.let("b0", e) if not sp.sympify(e).is_Atom else e)
+    b0 = balance_rhs(mech, cm)
 
     # xdot = xdot0 + X nu_dot: qdot = v; rho and zeta rates in nu; v_dot = T nu_dot + phidot T' v
     # (T' = dT/dphi T^T, the constant rotation generator); the inductive motors' currents.
@@ -75,8 +86,19 @@ def kernel_program(mech: Mechanics) -> Program:
     X = sp.zeros(len(xdot0), n)
     X[nq:nq + nv, :] = bf.T.xreplace(trig)
 
-    prog.output("f", list(f), [f"f[{k}]" for k in range(n)], "body-frame generalized forces B_b u - c_b + g_b")
-    prog.output("b0", list(b0), list(mech.loads.rows), "load balance right-hand side b0 (b = b0 + R Lambda + G nu_dot)")
+    # nu_dot = M_b^-1 (f + A_b^T Lambda), eliminated once for every mode (M_b, A_b constant;
+    # M_b block diagonal: its inverse block by block, adjugate over one determinant)
+    Ab = bf.Ab
+    Minv = inverse_entries(prog, bf.Mb)
+    Minv_f = (Minv * f).applyfunc(_let(prog, "Minv_f"))
+    Minv_At = (Minv * Ab.T).applyfunc(lambda e: prog.const("Minv_At", e))
+    R, G = bf.R_lam, bf.G_nu
+    n_eq, n_rows = len(mech.loads.rows), Ab.shape[0]
+    R = R if R.shape[1] else sp.zeros(n_eq, n_rows)
+    b_free = b0 + G * Minv_f if not G.is_zero_matrix else b0
+    R_eff = R + G * Minv_At if not G.is_zero_matrix else R
+    xdot_free = sp.Matrix(xdot0) + X * Minv_f
+
     prog.output("w", cm.w, [r.name for r in bf.rows], "contact row velocities w = A_b nu [m/s]")
     prog.output("dir2", dir2, [f"{k}_{n}" for n in names for k in ("lon", "lat")],
                 "mu times the friction direction of each wheel sliding in two dimensions (F = -N dir)")
@@ -85,20 +107,29 @@ def kernel_program(mech: Mechanics) -> Program:
     if dir_castor:  # (no empty outputs: C has no zero-length arrays)
         prog.output("dir_castor", dir_castor, [f"{k}_{c.name}" for c in spec.loaded_castors for k in ("x", "y")],
                     "rolling resistance times the direction of each loaded castor (F = -N dir)")
-    prog.output("xdot0", xdot0, [f"d({s})/dt" for s in spec.state_labels], "xdot = xdot0 + X nu_dot")
-    prog.output("X", X, None, "xdot = xdot0 + X nu_dot")
-    # M_b is constant and block diagonal: its inverse block by block (adjugate over one determinant)
-    prog.output("Minv", inverse_entries(prog, bf.Mb), None, "inverse of the constant body-frame mass matrix")
-    prog.output("Ab", bf.Ab, None, "constant contact Jacobian: w = A_b nu")
-    R, G = bf.R_lam, bf.G_nu
-    prog.output("R", R if R.shape[1] else sp.zeros(len(mech.loads.rows), 0), None,
-                "the balance's dependence on the row forces Lambda")
-    prog.output("G", G, None, "the balance's dependence on nu_dot (d'Alembert forces, pitch, gyroscopics)")
+    prog.output("b_free", b_free.applyfunc(_let(prog, "b_free")), list(mech.loads.rows),
+                "load balance right-hand side at the free acceleration, b0 + G M_b^-1 f")
+    prog.output("a_free", (Ab * Minv_f).applyfunc(_let(prog, "a_free")), [r.name for r in bf.rows],
+                "the rows' acceleration without contact forces, A_b M_b^-1 f [m/s^2]")
+    prog.output("xdot_free", xdot_free.applyfunc(_let(prog, "xdot_free")),
+                [f"d({s})/dt" for s in spec.state_labels], "xdot without contact forces: xdot = xdot_free + X_A Lambda")
+    prog.output("delassus", (Ab * Minv_At).applyfunc(lambda e: prog.const("delassus", e)), None,
+                "the rows' acceleration per unit row force, A_b M_b^-1 A_b^T (parameters only)")
+    prog.output("R_eff", R_eff.applyfunc(lambda e: prog.const("R_eff", e)), None,
+                "the balance's dependence on the row forces, R + G M_b^-1 A_b^T (parameters only)")
+    # only the velocity rates feel the row forces: X_A keeps the rows that are not
+    # structurally zero, and the table names their states (force_states)
+    X_A = X * Minv_At
+    force_states = [i for i in range(X_A.shape[0]) if any(e != 0 for e in X_A.row(i))]
+    prog.meta["force_states"] = force_states
+    prog.output("X_A", X_A.extract(force_states, list(range(n_rows))).applyfunc(_let(prog, "X_A")), None,
+                "the rates of the force states per unit row force, X M_b^-1 A_b^T on those rows: "
+                "xdot[force_states] += X_A Lambda")
     prog.output("W", mech.loads.W, None, "normal loads N = W beta")
     return prog
 
 
-def structured_table(mech: Mechanics, modes: list[Mode]) -> dict:
+def structured_table(mech: Mechanics, modes: list[Mode], kernel: Program) -> dict:
     """Every mode as data for the numeric solve (wmrgen/structured.py, wmrgen/csrc/): the
     kernel's rows and contacts, and per mode its held rows and, per sliding contact, its
     contact index, its rows and which of the kernel's directions it takes (dir2: in two
@@ -117,4 +148,5 @@ def structured_table(mech: Mechanics, modes: list[Mode]) -> dict:
                     "lat_row": rows.index(f"lat_{axle_of[n]}") if m.slides_laterally(axle_of[n]) else -1,
                     "wheel": wheels.index(n)} for n in m.sliding]
         table.append({"name": m.name, "held": held, "sliding": sliding})
-    return {"rows": rows, "contacts": contacts, "castors": castors, "modes": table}
+    return {"rows": rows, "contacts": contacts, "castors": castors,
+            "force_states": list(kernel.meta["force_states"]), "modes": table}

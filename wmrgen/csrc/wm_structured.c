@@ -63,147 +63,117 @@ static void lu_solve(const wm_real *a, int m, const int *piv, wm_real *b)
 
 int wm_work_size(const wm_sizes *sz)
 {
-    return WM_WORK_SIZE(sz->n, sz->n_eq, sz->n_rows, sz->n_contacts);
+    return WM_WORK_SIZE(sz->n_eq, sz->n_rows, sz->n_contacts);
+}
+
+int wm_iwork_size(const wm_sizes *sz)
+{
+    return WM_IWORK_SIZE(sz->n_eq, sz->n_rows);
+}
+
+/* A sliding contact's force -N dir in a row: row r of D W gains -dir W[contact, :] (two wheels
+ * of one axle share its lateral row).  rows lists the rows a force acts in, once each. */
+static int put_direction(int row, int contact, wm_real dir, int ne, const wm_real *W, wm_real *dw, int *rows,
+                         int n_put)
+{
+    int j, seen = 0;
+    for (j = 0; j < n_put; ++j)
+        seen |= rows[j] == row;
+    if (!seen) {
+        for (j = 0; j < ne; ++j)
+            dw[row * ne + j] = 0;
+        rows[n_put++] = row;
+    }
+    for (j = 0; j < ne; ++j)
+        dw[row * ne + j] -= dir * W[contact * ne + j];
+    return n_put;
 }
 
 int wm_mode_solve(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_rows *mode, wm_real *xdot,
                   wm_real *normal_load, wm_real *contact_force, wm_real *constraint_force, wm_real *work,
                   int *iwork)
 {
-    const int n = sz->n, ne = sz->n_eq, nr = sz->n_rows, nc = sz->n_contacts, nh = mode->n_held;
+    const int ne = sz->n_eq, nr = sz->n_rows, nc = sz->n_contacts, nh = mode->n_held;
     const int m = ne + nh;
-    wm_real *minv_f = work;              /* n: M^-1 f */
-    wm_real *minv_at = minv_f + n;       /* n x nr: M^-1 A^T */
-    wm_real *rp = minv_at + n * nr;      /* ne x nr: R' = R + G M^-1 A^T */
-    wm_real *d = rp + ne * nr;           /* nr x nc: friction directions */
-    wm_real *dw = d + nr * nc;           /* nr x ne: D W */
-    wm_real *a = dw + nr * ne;           /* m x m: the Schur system */
+    wm_real *dw = work;                  /* nr x ne, row-major: D W (its sliding rows only) */
+    wm_real *a = dw + nr * ne;           /* m x m, column-major: the system */
     wm_real *z = a + (ne + nr) * (ne + nr); /* m: its right-hand side, then (beta, lambda) */
     wm_real *lam = z + (ne + nr);        /* nr: Lambda */
-    wm_real *nu_dot = lam + nr;          /* n */
-    int i, j, c, r;
+    int *piv = iwork;                    /* m */
+    int *slid = iwork + ne + nr;         /* the rows a friction force acts in */
+    int n_slid = 0, i, j, r, c;
 
-    /* M^-1 f and M^-1 A^T (the kernel gives M^-1: M_b is constant) */
-    for (i = 0; i < n; ++i) {
-        wm_real s = 0;
-        for (j = 0; j < n; ++j)
-            s += k->Minv[i * n + j] * k->f[j];
-        minv_f[i] = s;
-    }
-    for (r = 0; r < nr; ++r)
-        for (i = 0; i < n; ++i) {
-            wm_real s = 0;
-            for (j = 0; j < n; ++j)
-                s += k->Minv[i * n + j] * k->Ab[r * n + j];
-            minv_at[i + r * n] = s;
-        }
-    /* R' = R + G M^-1 A^T */
-    for (r = 0; r < nr; ++r)
-        for (i = 0; i < ne; ++i) {
-            wm_real s = k->R[i * nr + r];
-            for (j = 0; j < n; ++j)
-                s += k->G[i * n + j] * minv_at[j + r * n];
-            rp[i + r * ne] = s;
-        }
-    /* D: a sliding wheel's force -N dir in its rows (2-D or longitudinal only), each castor's */
-    for (i = 0; i < nr * nc; ++i)
-        d[i] = 0;
     for (i = 0; i < mode->n_sliding; ++i) {
         const int *s = mode->sliding + 4 * i;
         if (s[2] >= 0) {
-            d[s[1] + s[0] * nr] = -k->dir2[2 * s[3]];
-            d[s[2] + s[0] * nr] = -k->dir2[2 * s[3] + 1];
+            n_slid = put_direction(s[1], s[0], k->dir2[2 * s[3]], ne, k->W, dw, slid, n_slid);
+            n_slid = put_direction(s[2], s[0], k->dir2[2 * s[3] + 1], ne, k->W, dw, slid, n_slid);
         } else {
-            d[s[1] + s[0] * nr] = -k->dir1[s[3]];
+            n_slid = put_direction(s[1], s[0], k->dir1[s[3]], ne, k->W, dw, slid, n_slid);
         }
     }
     for (i = 0; i < mode->n_castors; ++i) {
         const int *s = mode->castors + 4 * i;
-        d[s[1] + s[0] * nr] = -k->dir_castor[2 * s[3]];
-        d[s[2] + s[0] * nr] = -k->dir_castor[2 * s[3] + 1];
+        n_slid = put_direction(s[1], s[0], k->dir_castor[2 * s[3]], ne, k->W, dw, slid, n_slid);
+        n_slid = put_direction(s[2], s[0], k->dir_castor[2 * s[3] + 1], ne, k->W, dw, slid, n_slid);
     }
-    /* D W */
-    for (j = 0; j < ne; ++j)
-        for (r = 0; r < nr; ++r) {
-            wm_real s = 0;
-            for (c = 0; c < nc; ++c)
-                s += d[r + c * nr] * k->W[c * ne + j];
-            dw[r + j * nr] = s;
-        }
-    /* the Schur system, column-major m x m */
     for (j = 0; j < ne; ++j) {
-        for (i = 0; i < ne; ++i) { /* I - R' D W */
+        for (i = 0; i < ne; ++i) { /* I - R_eff D W */
             wm_real s = (i == j) ? 1 : 0;
-            for (r = 0; r < nr; ++r)
-                s -= rp[i + r * ne] * dw[r + j * nr];
+            for (r = 0; r < n_slid; ++r)
+                s -= k->R_eff[i * nr + slid[r]] * dw[slid[r] * ne + j];
             a[i + j * m] = s;
         }
-        for (i = 0; i < nh; ++i) { /* A_H M^-1 A^T D W */
-            const int h = mode->held[i];
+        for (i = 0; i < nh; ++i) { /* delassus_H D W */
+            const wm_real *kh = k->delassus + mode->held[i] * nr;
             wm_real s = 0;
-            for (r = 0; r < nr; ++r) {
-                wm_real sh = 0; /* (A M^-1 A^T)[h, r] */
-                for (c = 0; c < n; ++c)
-                    sh += k->Ab[h * n + c] * minv_at[c + r * n];
-                s += sh * dw[r + j * nr];
-            }
+            for (r = 0; r < n_slid; ++r)
+                s += kh[slid[r]] * dw[slid[r] * ne + j];
             a[ne + i + j * m] = s;
         }
     }
     for (j = 0; j < nh; ++j) {
         const int hj = mode->held[j];
-        for (i = 0; i < ne; ++i) /* -R' P */
-            a[i + (ne + j) * m] = -rp[i + hj * ne];
-        for (i = 0; i < nh; ++i) { /* A_H M^-1 A_H^T */
-            const int h = mode->held[i];
-            wm_real s = 0;
-            for (c = 0; c < n; ++c)
-                s += k->Ab[h * n + c] * minv_at[c + hj * n];
-            a[ne + i + (ne + j) * m] = s;
-        }
+        for (i = 0; i < ne; ++i) /* -R_eff P */
+            a[i + (ne + j) * m] = -k->R_eff[i * nr + hj];
+        for (i = 0; i < nh; ++i) /* delassus_HH */
+            a[ne + i + (ne + j) * m] = k->delassus[mode->held[i] * nr + hj];
     }
-    for (i = 0; i < ne; ++i) { /* b0 + G M^-1 f */
-        wm_real s = k->b0[i];
-        for (j = 0; j < n; ++j)
-            s += k->G[i * n + j] * minv_f[j];
-        z[i] = s;
-    }
-    for (i = 0; i < nh; ++i) { /* -A_H M^-1 f */
-        const int h = mode->held[i];
-        wm_real s = 0;
-        for (c = 0; c < n; ++c)
-            s -= k->Ab[h * n + c] * minv_f[c];
-        z[ne + i] = s;
-    }
+    for (i = 0; i < ne; ++i)
+        z[i] = k->b_free[i];
+    for (i = 0; i < nh; ++i)
+        z[ne + i] = -k->a_free[mode->held[i]];
     if (m > 0) {
-        if (lu_factor(a, m, iwork) != 0)
+        if (lu_factor(a, m, piv) != 0)
             return -1;
-        lu_solve(a, m, iwork, z);
+        lu_solve(a, m, piv, z);
     }
-    /* Lambda = D W beta + P lambda; nu_dot = M^-1 f + M^-1 A^T Lambda; xdot = xdot0 + X nu_dot */
-    for (r = 0; r < nr; ++r) {
+    /* Lambda = D W beta + P lambda */
+    for (r = 0; r < nr; ++r)
+        lam[r] = 0;
+    for (r = 0; r < n_slid; ++r) {
         wm_real s = 0;
         for (j = 0; j < ne; ++j)
-            s += dw[r + j * nr] * z[j];
-        lam[r] = s;
+            s += dw[slid[r] * ne + j] * z[j];
+        lam[slid[r]] = s;
     }
     for (i = 0; i < nh; ++i)
         lam[mode->held[i]] += z[ne + i];
-    for (i = 0; i < n; ++i) {
-        wm_real s = minv_f[i];
-        for (r = 0; r < nr; ++r)
-            s += minv_at[i + r * n] * lam[r];
-        nu_dot[i] = s;
-    }
     if (xdot) {
-        for (i = 0; i < sz->nx; ++i) {
-            wm_real s = k->xdot0[i];
-            for (j = 0; j < n; ++j)
-                s += k->X[i * n + j] * nu_dot[j];
-            if (!WM_FINITE(s))
-                return -1;
-            xdot[i] = s;
+        const wm_real *xa = k->X_A;
+        wm_real total = 0; /* non-finite when any entry is (one test, not nx) */
+        for (i = 0; i < sz->nx; ++i)
+            xdot[i] = k->xdot_free[i];
+        for (i = 0; i < sz->n_force; ++i) { /* the force states: X_A Lambda */
+            wm_real s = 0;
+            for (r = 0; r < nr; ++r)
+                s += xa[i * nr + r] * lam[r];
+            xdot[sz->force_states[i]] += s;
         }
+        for (i = 0; i < sz->nx; ++i)
+            total += xdot[i] * 0;
+        if (!WM_FINITE(total))
+            return -1;
     }
     if (normal_load) {
         for (c = 0; c < nc; ++c) {

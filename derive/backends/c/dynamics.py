@@ -31,9 +31,11 @@ def preamble(spec: ModelSpec, what: str, precision: str, by: str = "derive/backe
 
 # Functions also emitted in two stages, <name>_prepare(p, c) and <name>_eval(x, u, c, ...):
 # the work that depends on p only is done once per parameter set.  The Jacobian blocks
-# listed here (of every mode) and the rhs_cf functions.
+# listed here (of every mode), the rhs_cf functions and the functions named here (the
+# structured kernel: its delassus, R_eff and W are parameters only).
 C_STAGED_BLOCKS = ("p",)
 C_STAGED_RHS_CF = True
+C_STAGED_FUNCTIONS = ("kernel",)
 
 
 @dataclass
@@ -63,7 +65,8 @@ def _c_plan(d: Derivation, fns: dict[str, Built]) -> list[_CEntry]:
                 plan.append(_CEntry(part.name(), part, f"{g.entry.doc}: {f.name_out(i)}",
                                     {f.name_out(i): [name, f.name_out(i)]}, staged=block in C_STAGED_BLOCKS))
             continue
-        plan.append(_CEntry(name, f, g.entry.doc, {f.name_out(i): [name, f.name_out(i)] for i in range(f.n_out())}))
+        plan.append(_CEntry(name, f, g.entry.doc, {f.name_out(i): [name, f.name_out(i)] for i in range(f.n_out())},
+                            staged=name in C_STAGED_FUNCTIONS))
         mode = name[:-4] if name.endswith("_rhs") else None
         if mode in d.programs and "constraint_force" in d.programs[mode].outputs:
             # xdot and the constraint forces of the sticking contacts in one pass (the
