@@ -399,3 +399,18 @@ def test_stepper_statuses():
         rc, st = stp.init(cfg1, np.zeros(13), np.array([3.0, 5.0]))
         flags = [stp.step(cfg1, st, np.array([3.0, 5.0]), 1e-2) for _ in range(300)]
         assert any(f & APPROXIMATE for f in flags)
+
+
+@pytest.mark.parametrize("t_end, dt_output", [(0.005, 0.01), (0.0237, 0.01), (0.03, 0.01), (0.5, 0.07)])
+def test_every_route_ends_at_t_end_with_a_sample_there(t_end, dt_output):
+    """Off the output grid (0.005 with a 0.01 s grid, 0.0237) and on it (0.03): the last
+    sample is at t_end on every route, only once, and the final states agree."""
+    finals = {}
+    for route in ("c", "cvodes", "scipy"):
+        r = Simulator("paper", Options(integrator=route, dt_output=dt_output)).run(torques=(3.0, 5.0), t_end=t_end,
+                                                                                  mu=0.3)
+        assert r.t[-1] == pytest.approx(t_end, abs=1e-12), (route, r.t[-3:])
+        assert np.all(np.diff(r.t) >= 0) and (len(r.t) < 2 or r.t[-2] < t_end - 1e-12), (route, r.t[-3:])
+        finals[route] = r.x[-1]
+    for route in ("cvodes", "scipy"):
+        np.testing.assert_allclose(finals[route], finals["c"], atol=1e-6, rtol=1e-6, err_msg=route)
