@@ -1243,7 +1243,9 @@ int wmrgen_combined_run(const wmrgen_combined_config *cfg, wmrgen_combined_state
         } else {
             run_rhs(&c, t, y, s.K[0]);
         }
-        if (t >= t_end && t_next_sample <= t_end + 1e-12 * (1.0 + fabs(t_end))) {
+        if (t >= t_end && (rec == NULL || rec->n == 0 || rec->t[rec->n - 1] < t - 1e-12 * (1.0 + fabs(t)))) {
+            /* the run ends at t_end with a sample there, on the output grid or not (unless a
+             * grid sample or a switch within rounding of t_end has recorded it already) */
             record_sample(rec, t, y, c.mode, &full);
         }
     }

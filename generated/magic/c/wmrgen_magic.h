@@ -11,6 +11,7 @@
 #define WMRGEN_MAGIC_NU 2
 #define WMRGEN_MAGIC_NP 19
 #define WMRGEN_MAGIC_SLIP_SMOOTH_JAC_P_NC 134 /* length of c in wmrgen_magic_slip_smooth_jac_p_prepare/_eval */
+#define WMRGEN_MAGIC_KERNEL_NC 70 /* length of c in wmrgen_magic_kernel_prepare/_eval */
 #endif
 
 /* State x (index: name): 0: x_c, 1: y_c, 2: phi, 3: theta_r, 4: theta_l, 5: rho_r, 6: rho_l, 7: zeta, 8: xdot_c, 9: ydot_c, 10: phidot, 11: thetadot_r, 12: thetadot_l. */
@@ -110,9 +111,19 @@ int wmrgen_magic_potential_energy(const double x[13], const double p[19], double
 int wmrgen_magic_kinematics(const double x[13], const double p[19], double mass_matrix[25], double contact_jacobian[15]);
 
 /* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
- * inputs: x[13], u[2], p[19]; outputs: f[5], b0[3], w[5], dir2[4], dir1[2], dir_castor[2], xdot0[13], X[13x5], Minv[5x5], Ab[5x5], R[3x5], G[3x5], W[3x3] (matrices dense, row-major).
- * Work arrays: none; 333 double temporaries on the stack, 296 operations.  Returns 0. */
-int wmrgen_magic_kernel(const double x[13], const double u[2], const double p[19], double f[5], double b0[3], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double xdot0[13], double X[65], double Minv[25], double Ab[25], double R[15], double G[15], double W[9]);
+ * inputs: x[13], u[2], p[19]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], delassus[5x5], R_eff[3x5], X_A[5x5], W[3x3] (matrices dense, row-major).
+ * Work arrays: none; 474 double temporaries on the stack, 437 operations.  Returns 0. */
+int wmrgen_magic_kernel(const double x[13], const double u[2], const double p[19], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double delassus[25], double R_eff[15], double X_A[25], double W[9]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_MAGIC_KERNEL_NC = 70 values
+ * inputs: p[19]; outputs: c[70] (matrices dense, row-major).
+ * Work arrays: none; 234 double temporaries on the stack, 208 operations.  Returns 0. */
+int wmrgen_magic_kernel_prepare(const double p[19], double c[WMRGEN_MAGIC_KERNEL_NC]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 229 of the 437 operations; equals kernel with the same p)
+ * inputs: x[13], u[2], c[70]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], delassus[5x5], R_eff[3x5], X_A[5x5], W[3x3] (matrices dense, row-major).
+ * Work arrays: none; 311 double temporaries on the stack, 229 operations.  Returns 0. */
+int wmrgen_magic_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_MAGIC_KERNEL_NC], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double delassus[25], double R_eff[15], double X_A[25], double W[9]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[19]; outputs: x_new[13], impulse[3] (matrices dense, row-major).

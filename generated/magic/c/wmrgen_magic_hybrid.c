@@ -1192,7 +1192,9 @@ int wmrgen_magic_run(const wmrgen_magic_config *cfg, wmrgen_magic_state *st, con
         } else {
             run_rhs(&c, t, y, s.K[0]);
         }
-        if (t >= t_end && t_next_sample <= t_end + 1e-12 * (1.0 + fabs(t_end))) {
+        if (t >= t_end && (rec == NULL || rec->n == 0 || rec->t[rec->n - 1] < t - 1e-12 * (1.0 + fabs(t)))) {
+            /* the run ends at t_end with a sample there, on the output grid or not (unless a
+             * grid sample or a switch within rounding of t_end has recorded it already) */
             record_sample(rec, t, y, c.mode, &full);
         }
     }

@@ -26,6 +26,7 @@
 #define WMRGEN_SKID_STEER_SLIP_FR_RR_RL_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fr_rr_rl_rhs_cf_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FL_RR_RL_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fl_rr_rl_rhs_cf_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_SMOOTH_JAC_P_NC 33 /* length of c in wmrgen_skid_steer_slip_smooth_jac_p_prepare/_eval */
+#define WMRGEN_SKID_STEER_KERNEL_NC 33 /* length of c in wmrgen_skid_steer_kernel_prepare/_eval */
 #endif
 
 /* State x (index: name): 0: x_c, 1: y_c, 2: phi, 3: theta_fr, 4: theta_fl, 5: theta_rr, 6: theta_rl, 7: rho_fr, 8: rho_fl, 9: rho_rr, 10: rho_rl, 11: zeta_front, 12: zeta_rear, 13: xdot_c, 14: ydot_c, 15: phidot, 16: thetadot_fr, 17: thetadot_fl, 18: thetadot_rr, 19: thetadot_rl. */
@@ -650,9 +651,19 @@ int wmrgen_skid_steer_potential_energy(const double x[20], const double p[11], d
 int wmrgen_skid_steer_kinematics(const double x[20], const double p[11], double mass_matrix[49], double contact_jacobian[42]);
 
 /* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
- * inputs: x[20], u[2], p[11]; outputs: f[7], b0[3], w[6], dir2[8], dir1[4], xdot0[20], X[20x7], Minv[7x7], Ab[6x7], R[3x6], G[3x7], W[4x3] (matrices dense, row-major).
- * Work arrays: none; 184 double temporaries on the stack, 156 operations.  Returns 0. */
-int wmrgen_skid_steer_kernel(const double x[20], const double u[2], const double p[11], double f[7], double b0[3], double w[6], double dir2[8], double dir1[4], double xdot0[20], double X[140], double Minv[49], double Ab[42], double R[18], double G[21], double W[12]);
+ * inputs: x[20], u[2], p[11]; outputs: w[6], dir2[8], dir1[4], b_free[3], a_free[6], xdot_free[20], delassus[6x6], R_eff[3x6], X_A[7x6], W[4x3] (matrices dense, row-major).
+ * Work arrays: none; 225 double temporaries on the stack, 198 operations.  Returns 0. */
+int wmrgen_skid_steer_kernel(const double x[20], const double u[2], const double p[11], double w[6], double dir2[8], double dir1[4], double b_free[3], double a_free[6], double xdot_free[20], double delassus[36], double R_eff[18], double X_A[42], double W[12]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_SKID_STEER_KERNEL_NC = 33 values
+ * inputs: p[11]; outputs: c[33] (matrices dense, row-major).
+ * Work arrays: none; 79 double temporaries on the stack, 64 operations.  Returns 0. */
+int wmrgen_skid_steer_kernel_prepare(const double p[11], double c[WMRGEN_SKID_STEER_KERNEL_NC]);
+
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 134 of the 198 operations; equals kernel with the same p)
+ * inputs: x[20], u[2], c[33]; outputs: w[6], dir2[8], dir1[4], b_free[3], a_free[6], xdot_free[20], delassus[6x6], R_eff[3x6], X_A[7x6], W[4x3] (matrices dense, row-major).
+ * Work arrays: none; 181 double temporaries on the stack, 134 operations.  Returns 0. */
+int wmrgen_skid_steer_kernel_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_KERNEL_NC], double w[6], double dir2[8], double dir1[4], double b_free[3], double a_free[6], double xdot_free[20], double delassus[36], double R_eff[18], double X_A[42], double W[12]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[20], select[6], slip_target[6], p[11]; outputs: x_new[20], impulse[6] (matrices dense, row-major).
