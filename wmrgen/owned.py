@@ -9,12 +9,14 @@ edited by hand) and never touches anything else.
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import os
 import secrets
-import tempfile
-from collections.abc import Iterator
+import signal
+import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from .errors import OwnershipError
@@ -24,24 +26,79 @@ def sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+LOCK_NAME = ".wmrgen.lock"
+
+
 @contextlib.contextmanager
-def locked(folder: Path) -> Iterator[None]:
-    """An exclusive lock on a folder for the duration of a write (a lock file in the
-    system's temporary folder, named by the folder's real path)."""
+def locked(folder: Path, waiting: Callable[[], None] | None = None) -> Iterator[None]:
+    """An exclusive lock on a folder for the duration of a write: an flock on the lock file
+    ``<folder>/.wmrgen.lock`` (created if absent, never removed: removing it would let a
+    second writer lock a new file while the first still holds the old one).  The lock lives
+    with the folder, so every writer of the same folder meets the same lock whatever its
+    TMPDIR.  waiting: called once if another process holds the lock, before waiting for it."""
     try:
         import fcntl
     except ImportError:  # pragma: no cover - not POSIX: no locking
         yield
         return
-    key = hashlib.sha256(str(Path(folder).resolve()).encode()).hexdigest()[:24]
-    lock_dir = Path(tempfile.gettempdir()) / "wmrgen-locks"
-    lock_dir.mkdir(parents=True, exist_ok=True)
-    with open(lock_dir / f"{key}.lock", "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / LOCK_NAME, "a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if waiting is not None:
+                waiting()
+            fcntl.flock(fh, fcntl.LOCK_EX)
         try:
             yield
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+FAULT_ENV = "WMRGEN_TEST_FAULT"
+_fault_counts: dict[str, int] = {}
+
+
+def fault_point(name: str) -> None:
+    """A named point at which a test kills this process with SIGKILL, to check what an
+    interrupted write leaves: ``$WMRGEN_TEST_FAULT`` = ``<name>`` (the first time the point is
+    reached) or ``<name>:<k>`` (the k-th time).  Without the variable it does nothing."""
+    want = os.environ.get(FAULT_ENV)
+    if not want:
+        return
+    point, _, nth = want.partition(":")
+    if point != name:
+        return
+    _fault_counts[name] = _fault_counts.get(name, 0) + 1
+    if _fault_counts[name] == int(nth or 1):
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+_RENAME_EXCHANGE = 2  # linux/fs.h
+
+
+def exchange(a: Path, b: Path) -> bool:
+    """Swap two paths in one atomic step (Linux renameat2 with RENAME_EXCHANGE): at every
+    instant each name refers to one of the two whole folders.  Returns False, changing
+    nothing, where the system or the file system cannot do it (the caller then renames in
+    two steps); raises OSError for any other failure."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd = -100
+    if renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(a), None, str(b))
 
 
 TMP_SUFFIX = ".wmrgen-tmp"
@@ -75,8 +132,10 @@ def write_atomic(path: Path, data: bytes) -> None:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+        fault_point("temporary-written")
         os.replace(tmp, path)
         done = True
+        fault_point("file-written")
     finally:
         if not done:
             with contextlib.suppress(OSError):

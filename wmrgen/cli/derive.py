@@ -102,7 +102,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if progress:
         print(f"writing {out}", file=sys.stderr, flush=True)
-    plan = write_tree(files, out, {"README.md": index_readme, REFERENCE: reference_file}, force=args.force)
+    plan = write_tree(files, out, {"README.md": index_readme, REFERENCE: reference_file}, force=args.force,
+                      waiting=lambda: print(f"waiting for another process writing {out} to finish", file=sys.stderr,
+                                            flush=True))
     for note in plan.notes:
         print(f"note: {note}", file=sys.stderr)
     changed = len(plan.write) + len(plan.delete)
