@@ -253,18 +253,25 @@ def test_an_interrupt_while_a_temporary_is_created_leaves_none(tmp_path, monkeyp
 
 def test_the_index_is_written_after_every_model_file(tmp_path, monkeypatch):
     """An interrupted run must not leave an index that lists a model whose files are not all
-    written: the tree-level files come last, after each model's files and its manifest."""
+    written: the tree-level files come last, when each model's whole folder is in place."""
     import derive.tree as tree
     out = tmp_path / "out"
+    files = rendered("paper")
     order = []
     real = tree.write_atomic
-    monkeypatch.setattr(tree, "write_atomic", lambda path, data: (order.append(path.relative_to(out).as_posix()),
-                                                                 real(path, data)))
-    write_tree(rendered("paper"), out, {INDEX: index_readme_of, "model_file.md": index_readme_of})
-    assert "paper/manifest.json" in order and INDEX in order
-    top = [k for k, rel in enumerate(order) if "/" not in rel]
-    assert top == list(range(len(order) - len(top), len(order))), order[:3] + order[-3:]
-    assert order.index("paper/manifest.json") == len(order) - len(top) - 1
+
+    def recording(path, data):
+        rel = path.relative_to(out).as_posix()
+        in_place = all((out / r).is_file() and (out / r).read_bytes() == d for r, d in files.items())
+        order.append((rel, in_place))
+        real(path, data)
+
+    monkeypatch.setattr(tree, "write_atomic", recording)
+    write_tree(files, out, {INDEX: index_readme_of, "model_file.md": index_readme_of})
+    top = [k for k, (rel, _) in enumerate(order) if "/" not in rel]
+    assert len(top) == 2 and top == list(range(len(order) - 2, len(order))), order[:3] + order[-3:]
+    assert all(in_place for rel, in_place in order if "/" not in rel), order[-3:]
+    assert not any(in_place for rel, in_place in order if "/" in rel)  # the folder appears at once, whole
 
 
 def index_readme_of(out_root, files):
