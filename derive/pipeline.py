@@ -9,7 +9,9 @@ seeds, so two runs give byte-identical files.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -149,6 +151,35 @@ def default_models(root: Path) -> list[Path]:
     return sorted((root / "models").glob("*.toml"))
 
 
+def _die_with_parent(parent: int) -> None:
+    """Initializer of render_all's worker processes: a worker ends as soon as the process that
+    started it ends, however it ended (SIGTERM, SIGKILL), instead of deriving on for a minute.
+
+    On Linux the kernel sends the worker SIGKILL when its parent dies (prctl PR_SET_PDEATHSIG):
+    immediate, and it works while the worker is deep in SymPy or CasADi code holding the GIL,
+    which a watchdog thread would have to wait for.  (The signal follows the thread that forked
+    the worker: the one inside render_all's pool, which outlives the workers.)  A worker whose
+    parent died before the call ends at once.  Elsewhere a daemon thread checks the parent
+    every half second.  The workers write nothing, so nothing is left half done."""
+    import signal
+    if sys.platform.startswith("linux"):
+        import ctypes
+        pr_set_pdeathsig = 1
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0)
+    if os.getppid() != parent:
+        os._exit(1)
+    if not sys.platform.startswith("linux"):
+        import threading
+
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(0.5)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="wmrgen-parent-watch", daemon=True).start()
+
+
 def _render_path(args: tuple[str, Path | None, bool]):
     return render_model(load_model(args[0]), args[1], stderr_progress if args[2] else None)
 
@@ -178,8 +209,8 @@ def render_all(model_paths: list[Path], jobs: int = 1, out_root: Path | None = N
     if jobs > 1 and len(todo) > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
-        with ProcessPoolExecutor(max_workers=min(jobs, len(todo)),
-                                 mp_context=multiprocessing.get_context("fork")) as pool:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=multiprocessing.get_context("fork"),
+                                 initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
             results = list(pool.map(_render_path, [(s.path, out_root, progress) for s in todo]))
     else:
         results = [render_model(spec, out_root, stderr_progress if progress else None) for spec in todo]
