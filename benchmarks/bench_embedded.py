@@ -165,7 +165,7 @@ def part_calls(bounds, runs) -> str:
 
 def part_corpus(bounds, quick: bool) -> str:
     from tests.test_hybrid_core import CORPUS, adaptive_run, params, sequence, simulator, times
-    from wmrgen.sim.core import APPROXIMATE, STATUS_MASK, load_stepper
+    from wmrgen.sim.core import load_stepper
     names = {"stick_slip_cycles", "turn_slip", "one_wheel_spinning", "spinning_start", "torque_steps",
              "grazing_above", "tipping", "equal_torques_onset"}
     if quick:
@@ -188,12 +188,12 @@ def part_corpus(bounds, quick: bool) -> str:
                 sw, approx, status = [], 0, "completed"
                 for k in range(round(sc.t_end / fw.STEP)):
                     rc = stp.step(cfg, st, sc.torques((k + 0.5) * fw.STEP, x0), fw.STEP)
-                    approx += bool(rc & APPROXIMATE)
+                    approx += bool(rc & stp.spec.approximate)
                     for q in range(min(st.step_switches, 16)):
                         e = st.switch_log[q]
                         sw.append((float(e.t), spec.names[e.from_], spec.names[e.to],
                                    spec.modes[e.from_].crossings[e.crossing].label))
-                    if rc & STATUS_MASK == 2:
+                    if stp.spec.status_name(rc) == "TIPPED":
                         status = "tipped"
                         break
                 same = sequence(sw) == sequence(ref.switches) and status == ref.status

@@ -71,7 +71,8 @@ def speed(name: str, tmp: Path) -> list[str]:
         exe = tmp / f"{name}_{mode}"
         defs = {"PREFIX": f"wmrgen_{name}", "HEADER": f'"wmrgen_{name}.h"', "MODE": mode,
                 "HAS_CASTOR": int(ncastor > 0), "NK_NEQ": ks["n_eq"], "NK_NR": ks["n_rows"],
-                "NK_NC": ks["n_contacts"], "NK_NX": ks["nx"], "NK_NF": ks["n_force"], "NK_KC": f"WMRGEN_{name.upper()}_KERNEL_NC",
+                "NK_NC": ks["n_contacts"], "NK_NX": ks["nx"], "NK_NF": ks["n_force"],
+                "NK_KC": f"WMRGEN_{name.upper()}_KERNEL_NC",
                 "FORCE_STATES": ",".join(map(str, structured_table(m).force_states)), "NK_NU": len(m.input_labels),
                 "NK_NP": len(m.parameters()), "NK_NW": nw, "NK_NCASTOR": ncastor, "P_DEFAULT": p,
                 "N_HELD": len(held), "HELD": ",".join(map(str, held or (0,))),

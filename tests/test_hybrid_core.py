@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from wmrgen.errors import FallbackWarning, InputError, SwitchLimitWarning, TippingWarning
+from wmrgen.errors import FallbackWarning, InputError, SimulationError, SwitchLimitWarning, TippingWarning
 from wmrgen.sim import Options, Simulator
-from wmrgen.sim.core import APPROXIMATE, STATUS_MASK, load_stepper
+from wmrgen.sim.core import load_stepper
 from wmrgen.torques import Constant, Expression, Ramp, Sinusoid, Step
 
 pytestmark = pytest.mark.compiler
@@ -151,16 +151,16 @@ def stepper_run(sc: Scenario, precision: str) -> StepRun:
     for k in range(n):
         u = law((k + 0.5) * STEP, x0)  # the torque at the step's midpoint, held over the step
         rc = stp.step(cfg, st, u, STEP)
-        approx += bool(rc & APPROXIMATE)
+        approx += bool(rc & spec.approximate)
         for q in range(min(st.step_switches, 16)):
             e = st.switch_log[q]
             label = spec.modes[e.from_].crossings[e.crossing].label
             sw.append((float(e.t), spec.names[e.from_], spec.names[e.to], label))
-        code = rc & STATUS_MASK
-        if code == 2:
+        code = spec.status_name(rc)
+        if code == "TIPPED":
             status = "tipped"
             break
-        assert code in (0, 1), (sc.name, precision, rc, float(st.t))
+        assert code in ("OK", "SWITCHED"), (sc.name, precision, rc, float(st.t))
     out = StepRun(sw, status, float(st.t), np.array(st.x[:], float), approx)
     _RUNS[key] = out
     return out
@@ -390,15 +390,16 @@ def test_stepper_statuses():
         cfg = stp.config(sim.model.parameters())
         rc, st = stp.init(cfg, np.zeros(13), np.array([3.0, 5.0]))
         assert rc == 0
-        assert stp.step(cfg, st, np.array([3.0, 5.0]), 0.0) & STATUS_MASK == 4  # h <= 0: BAD_INPUT
-        assert stp.step(cfg, st, np.array([math.nan, 5.0]), 1e-3) & STATUS_MASK == 4
+        name = stp.spec.status_name
+        assert name(stp.step(cfg, st, np.array([3.0, 5.0]), 0.0)) == "BAD_INPUT"  # h <= 0
+        assert name(stp.step(cfg, st, np.array([math.nan, 5.0]), 1e-3)) == "BAD_INPUT"
         rc, st = stp.init(cfg, np.full(13, math.inf), np.array([3.0, 5.0]))
-        assert rc == 4
+        assert name(rc) == "BAD_INPUT"
         # a work bound of one sub-step marks a step that needed more as approximate
         cfg1 = stp.config(sim.model.parameters(mu=0.2), max_substeps=1)
         rc, st = stp.init(cfg1, np.zeros(13), np.array([3.0, 5.0]))
         flags = [stp.step(cfg1, st, np.array([3.0, 5.0]), 1e-2) for _ in range(300)]
-        assert any(f & APPROXIMATE for f in flags)
+        assert any(f & stp.spec.approximate for f in flags)
 
 
 @pytest.mark.parametrize("t_end, dt_output", [(0.005, 0.01), (0.0237, 0.01), (0.03, 0.01), (0.5, 0.07)])
@@ -414,3 +415,33 @@ def test_every_route_ends_at_t_end_with_a_sample_there(t_end, dt_output):
         finals[route] = r.x[-1]
     for route in ("cvodes", "scipy"):
         np.testing.assert_allclose(finals[route], finals["c"], atol=1e-6, rtol=1e-6, err_msg=route)
+
+
+def test_each_failed_integration_names_its_cause():
+    """Too many steps, a step-size underflow and a non-finite state are three statuses of the
+    core, each with its own message naming the time, the mode and the step size."""
+    from wmrgen.sim.loop import core_failure_message
+    from wmrgen.torques import as_torque_law
+    with pytest.raises(SimulationError, match=r"in mode noslip: more than max_steps = 3 steps") as e:
+        Simulator("paper", Options(integrator="c", max_steps=3)).run(torques=(3.0, 5.0), t_end=1.0)
+    assert "underflow" not in str(e.value) and "non-finite" not in str(e.value)
+    # an error test no double step can pass: the step shrinks to 10 ulp of t_end and stops there
+    with pytest.raises(SimulationError, match=r"in mode noslip: the step size underflowed \(the error test failed "
+                                              r"down to h = [0-9.e-]+ s\)") as e:
+        Simulator("paper", Options(integrator="c", rtol=1e-17, atol=1e-300)).run(torques=(3.0, 5.0), t_end=1.0)
+    assert "max_steps" not in str(e.value)
+    # torques of 1e200 N m overflow the work integral (the run's own check refuses such inputs
+    # at the start; the core is called directly here)
+    sim = simulator("paper", "c")
+    o = sim.options
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        run = sim.core.run(sim.model.parameters(), sim.h, as_torque_law((1e200, -1e200)).profile(),
+                           np.zeros(len(sim.model.state_labels)), 1.0, o.rtol, o.atol, o.dt_output, o.event_tol,
+                           o.gamma, o.max_switches, o.max_steps)
+    assert sim.spec.status_name(run.status) == "NOT_FINITE"
+    assert run.summary.fail_index >= 0 and run.summary.h_fail > 0
+    labels = (*sim.model.state_labels, "work_torque", "work_friction")
+    msg = core_failure_message("NOT_FINITE", run.summary.t_end, "noslip", run.summary.h_fail,
+                               run.summary.fail_index, labels, o.max_steps)
+    assert f"({labels[run.summary.fail_index]} first)" in msg

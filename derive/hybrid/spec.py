@@ -57,6 +57,28 @@ THRESHOLDS = (
 KINDS = ("adaptive", "fixed_step")  # the columns of THRESHOLDS
 H_NAMES = tuple(t[0] for t in THRESHOLDS)
 
+# The statuses of the compiled core (_init, _step, _run), in code order: the C enum, the
+# status names and every route's reading of a status come from this table (the manifest's
+# hybrid "statuses").  A status may carry the APPROXIMATE bit (a fixed step hit its bound).
+CORE_STATUSES = (
+    ("OK", "done, no switch"),
+    ("SWITCHED", "done, with at least one mode switch"),
+    ("TIPPED", "a normal load reached zero (or is <= 0 in the mode select would take, also at init): the planar "
+               "model is invalid from here"),
+    ("NO_MODE", "no contact mode is consistent at a switching point (or at init)"),
+    ("BAD_INPUT", "non-finite x, u, p or h, h <= 0, a bad mode or bad options, a full record; the fixed-step "
+                  "stepper: also a state that became non-finite"),
+    ("SWITCH_LIMIT", "more switches than allowed (chattering; see max_switches*)"),
+    ("MAX_STEPS", "the adaptive run: more than max_steps steps, accepted and rejected"),
+    ("STEP_UNDERFLOW", "the adaptive run: the error test failed at every step size down to the smallest (10 ulp "
+                       "of max(|t|, |t_end|)): tolerances beyond double precision, or a discontinuity of the "
+                       "right-hand side no guard reports"),
+    ("NOT_FINITE", "the adaptive run: the state or its rate was non-finite at every step size down to the "
+                   "smallest at t"),
+)
+STATUS_MASK, APPROXIMATE = 15, 16  # status & STATUS_MASK is one of CORE_STATUSES; APPROXIMATE a bit
+assert len(CORE_STATUSES) <= STATUS_MASK + 1 and APPROXIMATE > STATUS_MASK
+
 # The per-sample fields a simulation records besides the state, in this order (each mode's
 # <mode>_outputs has them, of the same size in every mode); a record row is
 # [u, these..., kinetic energy] in every route.
@@ -109,6 +131,8 @@ class HybridSpec:
                            for t in THRESHOLDS],
             "selection_order": [self.modes[k].name for k in self.order],
             "record_fields": list(RECORD_FIELDS),
+            "statuses": [{"name": n, "code": k, "meaning": doc} for k, (n, doc) in enumerate(CORE_STATUSES)],
+            "status_mask": STATUS_MASK, "approximate_bit": APPROXIMATE,
             "modes": [{"name": m.name, "held_rows": list(m.held),
                        "sliding": [{"wheel": w, "axle": a, "lateral": lat} for w, a, lat in m.sliding],
                        "crossings": [{"label": c.label, "role": c.role, "contact": c.contact, "guard": c.guard}

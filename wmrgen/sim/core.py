@@ -41,8 +41,6 @@ from .spec import HybridSpec, load_spec
 # so every flag set measured gives the same bits.
 FLAGS = ("-O3", "-fno-math-errno")
 SWITCH_LOG = 16
-STATUS = {0: "OK", 1: "SWITCHED", 2: "TIPPED", 3: "NO_MODE", 4: "BAD_INPUT", 5: "SWITCH_LIMIT"}
-STATUS_MASK, APPROXIMATE = 15, 16
 
 d_p = ctypes.POINTER(ctypes.c_double)
 i_p = ctypes.POINTER(ctypes.c_int)
@@ -92,7 +90,8 @@ class Structs:
                         ("n_switches", L), ("first_slip", D), ("switch_t", D * 16), ("switch_to", I * 16),
                         ("peak_use", D * nw), ("peak_use_t", D * nw),
                         ("work_torque", D), ("work_friction", D), ("ke_start", D), ("ke_end", D), ("reset_energy", D),
-                        ("pe_start", D), ("pe_end", D), ("steps", L), ("rejected", L), ("rhs_evaluations", L)]
+                        ("pe_start", D), ("pe_end", D), ("steps", L), ("rejected", L), ("rhs_evaluations", L),
+                        ("h_fail", D), ("fail_index", I)]
 
         self.Config, self.Switch, self.State, self.Law = Config, Switch, State, Law
         self.RunOptions, self.Record, self.Summary = RunOptions, Record, Summary
@@ -192,12 +191,12 @@ class Core:
             for k in range(self.maxc):
                 st.armed[k] = 1 if k < len(c) and c[k] > 0 else 0
             rc = 0
-        if rc == 2:  # it tips at the start (init's select): the initial sample, status TIPPED
+        if rc == self.spec.status("TIPPED"):  # it tips at the start (init's select): the initial sample
             return Run(rc, np.zeros(1), np.array([list(st.x)]), np.array([st.mode], dtype=np.intc), np.zeros((1, 2)),
                        [], None, st)
-        if rc == 3:
+        if rc == self.spec.status("NO_MODE"):
             raise SimulationError(no_mode_message(0.0, None))
-        if rc != 0:
+        if rc != self.spec.status("OK"):
             raise InputError("the initial state, torques or parameters are not finite")
         n_grid = int(np.ceil(t_end / dt_output - 1e-9)) + 1
         cap = n_grid + 2 * (max_switches if max_switches > 0 else 1000) + 8

@@ -48,6 +48,23 @@ def no_mode_message(t: float, previous: str | None, slips=None) -> str:
             f"friction limits (not a tip: the loads are not what fails)")
 
 
+def core_failure_message(status: str, t: float, mode: str, h_fail: float, fail_index: int,
+                         labels: tuple[str, ...], max_steps: int) -> str:
+    """What a failed integration of the compiled core says, per cause (the statuses
+    MAX_STEPS, STEP_UNDERFLOW, NOT_FINITE; labels: the state's, then the two work integrals)."""
+    where = f"the compiled core stopped at t = {t:.9g} s in mode {mode}"
+    if status == "MAX_STEPS":
+        return (f"{where}: more than max_steps = {max_steps} steps (accepted and rejected; the last step tried "
+                f"{h_fail:.3g} s); raise Options(max_steps=...), or look for a stretch the integrator crawls through")
+    if status == "STEP_UNDERFLOW":
+        return (f"{where}: the step size underflowed (the error test failed down to h = {h_fail:.3g} s): rtol/atol "
+                f"beyond double precision, or a jump of the right-hand side that no guard reports")
+    if status == "NOT_FINITE":
+        what = labels[fail_index] if 0 <= fail_index < len(labels) else "an entry"
+        return (f"{where}: the state became non-finite ({what} first) at every step size down to h = "
+                f"{h_fail:.3g} s")
+    return f"{where}: status {status}"
+
 
 @dataclass
 class Piece:

@@ -42,11 +42,12 @@ from ..torques import TorqueLaw, as_torque_law, describe
 from ..validate import scalar, vector
 from . import core as core_module
 from .events import Hybrid
-from .loop import NO_MODE, SWITCH_LIMIT, TIPPED, Loop, Raw, no_mode_message, tip_message
+from .loop import NO_MODE, SWITCH_LIMIT, TIPPED, Loop, Raw, core_failure_message, no_mode_message, tip_message
 from .options import Options
 from .spec import HybridSpec, load_spec
 
-_C_STATUS = {0: "ok", 1: "ok", 2: TIPPED, 3: NO_MODE, 4: "bad", 5: SWITCH_LIMIT}
+# the core's statuses (by name: the manifest's table) as Results statuses; any other is a failure
+_C_STATUS = {"OK": "ok", "SWITCHED": "ok", "TIPPED": TIPPED, "NO_MODE": NO_MODE, "SWITCH_LIMIT": SWITCH_LIMIT}
 
 
 class Simulator:
@@ -212,10 +213,14 @@ class Simulator:
         prof = law.profile()
         run = core.run(p, self.h, prof, x0, t_end, o.rtol, o.atol, o.dt_output, o.event_tol, o.gamma,
                        o.max_switches, o.max_steps, forced=forced, hybrid=self.hybrid if forced else None)
-        status = _C_STATUS.get(run.status & core_module.STATUS_MASK, "bad")
+        name = self.spec.status_name(run.status)
+        status = _C_STATUS.get(name, "bad")
         if status == "bad":
-            raise SimulationError(f"the compiled core stopped at t = {run.t[-1]:.9g} s: more than max_steps = "
-                                  f"{o.max_steps} steps, a non-finite state, or the step size underflowed")
+            s = run.summary
+            mode = self.spec.names[s.mode] if 0 <= s.mode < len(self.spec.names) else "?"
+            raise SimulationError(core_failure_message(name, float(s.t_end), mode, float(s.h_fail), int(s.fail_index),
+                                                       (*self.model.state_labels, "work_torque", "work_friction"),
+                                                       o.max_steps))
         raw = Raw(run.t, np.hstack([run.x, run.work]), run.mode, run.switches, status,
                   run.state.last_crossing if run.state is not None else -1)
         if run.summary is not None:
@@ -345,8 +350,9 @@ class Simulator:
                               o.max_switches, o.max_steps, threads=threads)
         nm, nw = len(self.spec.modes), len(self.spec.wheels)
         out = {
-            "status": np.array([_C_STATUS.get(s.status & core_module.STATUS_MASK, "bad") if s.status not in (0, 1)
-                                else "completed" for s in sums], dtype=object),
+            "status": np.array([_C_STATUS.get(self.spec.status_name(s.status), "bad")
+                                if self.spec.status_name(s.status) not in ("OK", "SWITCHED") else "completed"
+                                for s in sums], dtype=object),
             "mode": np.array([self.spec.names[s.mode] if 0 <= s.mode < nm else "" for s in sums], dtype=object),
             "n_switches": np.array([s.n_switches for s in sums]),
             "first_slip": np.array([s.first_slip for s in sums]),

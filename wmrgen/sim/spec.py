@@ -43,6 +43,18 @@ class HybridSpec:
     threshold_names: tuple[str, ...]
     thresholds: dict  # "adaptive" | "fixed_step" -> tuple of values
     record_fields: tuple[str, ...] = ()  # per-sample fields of a record row, after u
+    statuses: tuple[str, ...] = ()  # the compiled core's status names, by code (derive/hybrid/spec.py)
+    status_mask: int = 15  # status & status_mask is a code of statuses
+    approximate: int = 16  # the bit of a fixed step that hit its work bound
+
+    def status(self, name: str) -> int:
+        """The code of a core status by name (OK, SWITCHED, TIPPED, ...)."""
+        return self.statuses.index(name)
+
+    def status_name(self, code: int) -> str:
+        """The name of a core status (the APPROXIMATE bit ignored); "?" for an unknown code."""
+        c = int(code) & self.status_mask
+        return self.statuses[c] if 0 <= c < len(self.statuses) else "?"
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -74,8 +86,12 @@ def load_spec(manifest: dict, where: str = "manifest") -> HybridSpec:
                       for k, m in enumerate(h["modes"]))
         names = tuple(t["name"] for t in h["thresholds"])
         thresholds = {k: tuple(float(t[k]) for t in h["thresholds"]) for k in ("adaptive", "fixed_step")}
+        statuses = [(int(st["code"]), str(st["name"])) for st in h["statuses"]]
+        if [c for c, _ in statuses] != list(range(len(statuses))):
+            raise ValueError("status codes are not 0, 1, ...")
         return HybridSpec(tuple(h["rows"]), tuple(h["wheels"]), tuple(h["contacts"]), modes,
-                          tuple(h["selection_order"]), names, thresholds, tuple(h["record_fields"]))
+                          tuple(h["selection_order"]), names, thresholds, tuple(h["record_fields"]),
+                          tuple(n for _, n in statuses), int(h["status_mask"]), int(h["approximate_bit"]))
     except (KeyError, TypeError, ValueError) as e:
         raise GeneratedMismatch(f"{where} has no valid hybrid spec ({type(e).__name__}: {e}); run `wmrgen derive`") \
             from None

@@ -258,9 +258,16 @@ def trajectory_columns(res, run: int, modes: list[str], state_labels) -> dict[st
 # The batch chunk function: the compiled core's batch route, no Python per simulated step
 # --------------------------------------------------------------------------------------
 SWITCH_LOG = 16  # switches a batch summary keeps (times and modes entered)
-# status of the core (masked) -> ChunkOutput status; anything else is a failed run
-_CORE_STATUS = {0: COMPLETED, 1: COMPLETED, 2: TIPPED, 5: SWITCH_LIMIT}
-_NO_MODE, _BAD = 3, 4
+# status of the core (by name: the manifest's table) -> ChunkOutput status; any other fails
+_CORE_STATUS = {"OK": COMPLETED, "SWITCHED": COMPLETED, "TIPPED": TIPPED, "SWITCH_LIMIT": SWITCH_LIMIT}
+
+
+def _chunk_status(spec, codes: np.ndarray) -> np.ndarray:
+    """ChunkOutput statuses of the core's status codes."""
+    status = np.full(len(codes), FAILED, np.int8)
+    for c in np.unique(codes):
+        status[codes == c] = _CORE_STATUS.get(spec.status_name(int(c)), FAILED)
+    return status
 
 
 def batch_route(options: dict) -> bool:
@@ -296,7 +303,6 @@ def batch_chunk(inp: ChunkInput) -> ChunkOutput:
     rows: it is a sum over samples, which the batch does not keep."""
     if not batch_route(inp.options):
         return simulate_chunk(inp)
-    from ..sim import core as core_module
     from ..sim.loop import tip_message
     sim = simulator_for(inp)
     info = _batch_info(sim)
@@ -322,10 +328,7 @@ def batch_chunk(inp: ChunkInput) -> ChunkOutput:
         sums = core.run_batch(P[idx], X0[idx], [profiles[i] for i in idx], float(te), sim.h, o.rtol, o.atol,
                               o.dt_output, o.event_tol, o.gamma, o.max_switches, o.max_steps, threads=1)
         summ[idx] = np.ctypeslib.as_array(sums)
-    code = summ["status"] & core_module.STATUS_MASK
-    status = np.full(n, FAILED, np.int8)
-    for c, v in _CORE_STATUS.items():
-        status[code == c] = v
+    status = _chunk_status(sim.spec, summ["status"])
     status[slow] = COMPLETED  # simulate_chunk's, below
     out.status[:] = status
     ok = ~slow & (status != FAILED)
@@ -353,7 +356,7 @@ def batch_chunk(inp: ChunkInput) -> ChunkOutput:
     out.energy_error[r] = (s["ke_end"] + s["pe_end"] - s["ke_start"] - s["pe_start"] - s["work_torque"]
                            - s["work_friction"] - s["reset_energy"])  # pe: the generated potential_energy, in C
     for i in np.nonzero(~slow & (status == FAILED))[0]:
-        out.message[i] = _failure(sim, summ[i], int(code[i]))
+        out.message[i] = _failure(sim, summ[i], int(summ["status"][i]))
 
     # the runs that need a recorded run of the core
     switches: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # row -> all its switches
@@ -374,7 +377,7 @@ def batch_chunk(inp: ChunkInput) -> ChunkOutput:
         k = rows[0]
         rec = core.run(P[k], sim.h, profiles[k], X0[k], float(t_end[k]), o.rtol, o.atol, o.dt_output, o.event_tol,
                        o.gamma, o.max_switches, o.max_steps)
-        if (_CORE_STATUS.get(rec.status & core_module.STATUS_MASK, FAILED) != status[k]
+        if (_CORE_STATUS.get(sim.spec.status_name(rec.status), FAILED) != status[k]
                 or len(rec.switches) != summ["n_switches"][k] or not len(rec.t) or rec.t[-1] != summ["t_end"][k]):
             slow[rows] = True
             continue
@@ -477,18 +480,20 @@ def _failure(sim, s, code: int) -> str:
     """The message of a batch run that failed: Simulator.run's words for the same stop."""
     t = float(s["t_end"])
     started = int(s["steps"]) > 0 or int(s["rhs_evaluations"]) > 0
-    from ..sim.loop import no_mode_message
-    if code == _NO_MODE:
+    from ..sim.loop import core_failure_message, no_mode_message
+    name = sim.spec.status_name(code)
+    mode = sim.spec.names[int(s["mode"])] if 0 <= int(s["mode"]) < len(sim.spec.names) else "?"
+    if name == "NO_MODE":
         if not started:
             return f"SimulationError: {no_mode_message(0.0, None)}"
-        mode = sim.spec.names[int(s["mode"])] if 0 <= int(s["mode"]) < len(sim.spec.names) else "?"
         return f"SimulationError: {no_mode_message(t, mode)}"
-    if code == _BAD and not started:
+    if name == "BAD_INPUT" and not started:
         return "InputError: the initial state, torques or parameters are not finite"
-    if code == _BAD:
-        return (f"SimulationError: the compiled core stopped at t = {t:.9g} s: more than max_steps = "
-                f"{sim.options.max_steps} steps, a non-finite state, or the step size underflowed")
-    return f"SimulationError: the compiled core returned status {code} at t = {t:.9g} s"
+    if name in ("MAX_STEPS", "STEP_UNDERFLOW", "NOT_FINITE"):
+        labels = (*sim.model.state_labels, "work_torque", "work_friction")
+        return "SimulationError: " + core_failure_message(name, t, mode, float(s["h_fail"]), int(s["fail_index"]),
+                                                          labels, sim.options.max_steps)
+    return f"SimulationError: the compiled core returned status {name} at t = {t:.9g} s"
 
 
 def _switch_limit_message(sim, s, log) -> str:

@@ -13,7 +13,7 @@ import re
 from pathlib import Path
 
 from ...derivation import Derivation
-from ...hybrid.spec import RECORD_FIELDS, ROLE_CODE, THRESHOLDS, HybridSpec
+from ...hybrid.spec import APPROXIMATE, CORE_STATUSES, RECORD_FIELDS, ROLE_CODE, STATUS_MASK, THRESHOLDS, HybridSpec
 from ..casadi import Built
 from . import emit as emit_c
 from .dynamics import preamble
@@ -36,6 +36,14 @@ def fill(template: str, values: dict[str, str], prec: emit_c.Precision) -> str:
     text = re.sub(r"@([A-Z_]+)@", name, text)
     assert "@" not in text.replace("@{", ""), "unfilled template placeholder"
     return text
+
+
+def _enum_line(entry: str, doc: str) -> str:
+    """An enum entry with its comment wrapped to 110 columns."""
+    import textwrap
+    head = f"    {entry:<22} "
+    lines = textwrap.wrap(doc, 110 - len(head) - 3)
+    return "\n".join([head + "/* " + lines[0]] + [" " * len(head) + " * " + ln for ln in lines[1:]]) + " */"
 
 
 def _table(decl: str, rows: list[list[str]]) -> str:
@@ -218,11 +226,14 @@ typedef struct {
     double ke_start, ke_end, reset_energy; /* kinetic energy; its change at the resets (<= 0) */
     double pe_start, pe_end; /* potential energy of gravity (the generated potential_energy) */
     long steps, rejected, rhs_evaluations;
+    double h_fail;         /* MAX_STEPS, STEP_UNDERFLOW, NOT_FINITE: the last step size tried [s] */
+    int fail_index;        /* NOT_FINITE: the first non-finite entry of x (NX, NX + 1: the work integrals) */
 } @P@_summary;
 
 /* Simulate from st (set by _init) to t_end with the torque law; samples into rec (NULL: none),
  * the summary into sum.  Returns the status (OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT,
- * BAD_INPUT: bad options, a failed integration, or rec full). */
+ * MAX_STEPS, STEP_UNDERFLOW, NOT_FINITE: a failed integration, with sum->h_fail and sum->fail_index;
+ * BAD_INPUT: bad options or rec full). */
 int @P@_run(const @P@_config *cfg, @P@_state *st, const @P@_law *law, double t_end,
             const @P@_run_options *o, @P@_record *rec, @P@_summary *sum);
 
@@ -254,6 +265,11 @@ def hybrid_files(d: Derivation, hs: HybridSpec, built: dict[str, Built], c_signa
     mode_enum = "\n".join(f"    {U}_MODE_{m.name.upper()} = {m.index}{',' if k + 1 < len(hs.modes) else ''} "
                           f"/* {d.modes[m.index].doc} */" for k, m in enumerate(hs.modes))
     select_calls = 3 + 2 * len(hs.modes)
+    status_enum = "\n".join([_enum_line(f"{U}_{n} = {k},", doc) for k, (n, doc) in enumerate(CORE_STATUSES)]
+                            + [f"    {U}_STATUS_MASK = {STATUS_MASK},",
+                               _enum_line(f"{U}_APPROXIMATE = {APPROXIMATE}", "bit: a step hit its work bound "
+                                                                              "(see the header)")])
+    status_names = ", ".join(f'"{n}"' for n, _ in CORE_STATUSES)
     out = {}
     for prec in (emit_c.DOUBLE, emit_c.FLOAT):
         base = f"{prefix}_hybrid{prec.suffix}"
@@ -279,6 +295,7 @@ def hybrid_files(d: Derivation, hs: HybridSpec, built: dict[str, Built], c_signa
             "STATE_DOC": ", ".join(f"{i}: {n}" for i, n in enumerate(spec.state_labels)),
             "INPUT_DOC": ", ".join(f"{i}: {n}" for i, n in enumerate(spec.input_labels)),
             "INPUT_KIND": spec.input_kind,
+            "STATUS_ENUM": status_enum, "STATUS_NAMES": status_names,
             "TABLES": _tables(d, hs, prec), "DISPATCH": _dispatch(prefix, hs, prec),
             "RUN": run, "RUN_DECLS": fill(RUN_DECLS, {"P": prefix, "PU": U, "NF": str(sum(
                 n for _, n in record_layout(c_signatures, hs)))}, prec) if prec.name == "double" else "",
