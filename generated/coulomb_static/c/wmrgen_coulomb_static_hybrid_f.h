@@ -91,15 +91,24 @@ typedef enum {
 
 /* Return values of _init, _step and _run: a status, possibly with the APPROXIMATE bit. */
 enum {
-    WMRGEN_COULOMB_STATIC_OK = 0,           /* done, no switch */
-    WMRGEN_COULOMB_STATIC_SWITCHED = 1,     /* done, with at least one mode switch */
-    WMRGEN_COULOMB_STATIC_TIPPED = 2,       /* a normal load reached zero (or is <= 0 in the mode select would take,
-                            * also at init): the planar model is invalid from here */
-    WMRGEN_COULOMB_STATIC_NO_MODE = 3,      /* no contact mode is consistent at a switching point (or at init) */
-    WMRGEN_COULOMB_STATIC_BAD_INPUT = 4,    /* non-finite x, u, p or h, h <= 0, a bad mode; or the state became non-finite */
+    WMRGEN_COULOMB_STATIC_OK = 0, /* done, no switch */
+    WMRGEN_COULOMB_STATIC_SWITCHED = 1, /* done, with at least one mode switch */
+    WMRGEN_COULOMB_STATIC_TIPPED = 2, /* a normal load reached zero (or is <= 0 in the mode select would take,
+                                       * also at init): the planar model is invalid from here */
+    WMRGEN_COULOMB_STATIC_NO_MODE = 3, /* no contact mode is consistent at a switching point (or at init) */
+    WMRGEN_COULOMB_STATIC_BAD_INPUT = 4, /* non-finite x, u, p or h, h <= 0, a bad mode or bad options, a full
+                                          * record; the fixed-step stepper: also a state that became non-
+                                          * finite */
     WMRGEN_COULOMB_STATIC_SWITCH_LIMIT = 5, /* more switches than allowed (chattering; see max_switches*) */
+    WMRGEN_COULOMB_STATIC_MAX_STEPS = 6, /* the adaptive run: more than max_steps steps, accepted and rejected */
+    WMRGEN_COULOMB_STATIC_STEP_UNDERFLOW = 7, /* the adaptive run: the error test failed at every step size
+                                               * down to the smallest (10 ulp of max(|t|, |t_end|)):
+                                               * tolerances beyond double precision, or a discontinuity of the
+                                               * right-hand side no guard reports */
+    WMRGEN_COULOMB_STATIC_NOT_FINITE = 8, /* the adaptive run: the state or its rate was non-finite at every
+                                           * step size down to the smallest at t */
     WMRGEN_COULOMB_STATIC_STATUS_MASK = 15,
-    WMRGEN_COULOMB_STATIC_APPROXIMATE = 16  /* bit: a step hit its work bound (see the header) */
+    WMRGEN_COULOMB_STATIC_APPROXIMATE = 16 /* bit: a step hit its work bound (see the header) */
 };
 
 /* Indices of the parameters in p (see wmrgen_coulomb_static_f.h for units). */

@@ -593,9 +593,9 @@ const char *wmrgen_slope_mode_name(int mode)
 
 const char *wmrgen_slope_status_name(int status)
 {
-    static const char *const names[] = {"OK", "SWITCHED", "TIPPED", "NO_MODE", "BAD_INPUT", "SWITCH_LIMIT"};
+    static const char *const names[] = {"OK", "SWITCHED", "TIPPED", "NO_MODE", "BAD_INPUT", "SWITCH_LIMIT", "MAX_STEPS", "STEP_UNDERFLOW", "NOT_FINITE"};
     const int s = status & WMRGEN_SLOPE_STATUS_MASK;
-    return (s >= 0 && s < 6) ? names[s] : "?";
+    return (s >= 0 && s < (int)(sizeof names / sizeof names[0])) ? names[s] : "?";
 }
 
 const char *wmrgen_slope_crossing_label(int mode, int k)
@@ -962,6 +962,7 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
     int rc = WMRGEN_SLOPE_OK, i, stg;
     double u0[NU];
     memset(sum, 0, sizeof *sum);
+    sum->fail_index = -1;
     sum->first_slip = st->mode == MODE_ALL_ROLL ? -1.0 : st->t;
     if (!(t_end > t) || !(o->rtol > 0) || !(o->atol > 0) || !(o->dt_output > 0) || st->mode < 0 || st->mode >= NM) {
         sum->status = WMRGEN_SLOPE_BAD_INPUT;
@@ -1005,9 +1006,13 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
         double h, t_new, err_norm, cmin_new, c_new[MAXC], force_new[2 * NW], u_new[NU];
         int accepted = 0, rejected = 0, which_new, event_here = 0, which_ev = -1;
         double t_ev = 0.0, y_ev[NY];
-        const double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t);
+        /* the smallest step: 10 ulp of the run's largest time (near t = 0 the ulp of t itself is
+         * denormal, and a step that small cannot move t_end's clock) */
+        const double t_scale = fmax(fabs(t), fabs(t_end));
+        const double min_step = 10.0 * (nextafter(t_scale, INFINITY) - t_scale);
         if (n_acc + n_rej >= o->max_steps) {
-            rc = WMRGEN_SLOPE_BAD_INPUT;
+            rc = WMRGEN_SLOPE_MAX_STEPS;
+            sum->h_fail = h_abs;
             break;
         }
         (void)wmrgen_slope_slip_velocities(y, cfg->p, s0);
@@ -1016,6 +1021,7 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
         }
         while (!accepted) {
             double e5, e3, factor;
+            int not_finite;
             t_new = t + h_abs;
             if (t_new > t_stop) {
                 t_new = t_stop;
@@ -1040,7 +1046,8 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
             e5 *= e5;
             e3 *= e3;
             err_norm = (e5 == 0.0 && e3 == 0.0) ? 0.0 : h * e5 / sqrt(e5 + 0.01 * e3);
-            if (!finite_vector(y_new, NY) || !finite_vector(s.K[STAGES], NY)) {
+            not_finite = !finite_vector(y_new, NY) || !finite_vector(s.K[STAGES], NY);
+            if (not_finite) {
                 err_norm = NAN;
             }
             if (err_norm < 1.0) {
@@ -1055,8 +1062,14 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
                 h_abs *= (factor > 0.2) ? factor : 0.2; /* NaN -> 0.2 */
                 rejected = 1;
                 n_rej++;
-                if (h_abs < min_step) {
-                    rc = WMRGEN_SLOPE_BAD_INPUT;
+                if (h_abs < min_step) { /* the smallest step failed too: why */
+                    rc = not_finite ? WMRGEN_SLOPE_NOT_FINITE : WMRGEN_SLOPE_STEP_UNDERFLOW;
+                    sum->h_fail = h;
+                    for (i = 0; i < NY && sum->fail_index < 0; ++i) {
+                        if (!isfinite(y_new[i]) || !isfinite(s.K[STAGES][i])) {
+                            sum->fail_index = i;
+                        }
+                    }
                     goto done;
                 }
             }

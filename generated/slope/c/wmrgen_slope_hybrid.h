@@ -91,15 +91,22 @@ typedef enum {
 
 /* Return values of _init, _step and _run: a status, possibly with the APPROXIMATE bit. */
 enum {
-    WMRGEN_SLOPE_OK = 0,           /* done, no switch */
-    WMRGEN_SLOPE_SWITCHED = 1,     /* done, with at least one mode switch */
-    WMRGEN_SLOPE_TIPPED = 2,       /* a normal load reached zero (or is <= 0 in the mode select would take,
-                            * also at init): the planar model is invalid from here */
-    WMRGEN_SLOPE_NO_MODE = 3,      /* no contact mode is consistent at a switching point (or at init) */
-    WMRGEN_SLOPE_BAD_INPUT = 4,    /* non-finite x, u, p or h, h <= 0, a bad mode; or the state became non-finite */
+    WMRGEN_SLOPE_OK = 0,   /* done, no switch */
+    WMRGEN_SLOPE_SWITCHED = 1, /* done, with at least one mode switch */
+    WMRGEN_SLOPE_TIPPED = 2, /* a normal load reached zero (or is <= 0 in the mode select would take, also at
+                              * init): the planar model is invalid from here */
+    WMRGEN_SLOPE_NO_MODE = 3, /* no contact mode is consistent at a switching point (or at init) */
+    WMRGEN_SLOPE_BAD_INPUT = 4, /* non-finite x, u, p or h, h <= 0, a bad mode or bad options, a full record;
+                                 * the fixed-step stepper: also a state that became non-finite */
     WMRGEN_SLOPE_SWITCH_LIMIT = 5, /* more switches than allowed (chattering; see max_switches*) */
+    WMRGEN_SLOPE_MAX_STEPS = 6, /* the adaptive run: more than max_steps steps, accepted and rejected */
+    WMRGEN_SLOPE_STEP_UNDERFLOW = 7, /* the adaptive run: the error test failed at every step size down to the
+                                      * smallest (10 ulp of max(|t|, |t_end|)): tolerances beyond double
+                                      * precision, or a discontinuity of the right-hand side no guard reports */
+    WMRGEN_SLOPE_NOT_FINITE = 8, /* the adaptive run: the state or its rate was non-finite at every step size
+                                  * down to the smallest at t */
     WMRGEN_SLOPE_STATUS_MASK = 15,
-    WMRGEN_SLOPE_APPROXIMATE = 16  /* bit: a step hit its work bound (see the header) */
+    WMRGEN_SLOPE_APPROXIMATE = 16 /* bit: a step hit its work bound (see the header) */
 };
 
 /* Indices of the parameters in p (see wmrgen_slope.h for units). */
@@ -222,11 +229,14 @@ typedef struct {
     double ke_start, ke_end, reset_energy; /* kinetic energy; its change at the resets (<= 0) */
     double pe_start, pe_end; /* potential energy of gravity (the generated potential_energy) */
     long steps, rejected, rhs_evaluations;
+    double h_fail;         /* MAX_STEPS, STEP_UNDERFLOW, NOT_FINITE: the last step size tried [s] */
+    int fail_index;        /* NOT_FINITE: the first non-finite entry of x (NX, NX + 1: the work integrals) */
 } wmrgen_slope_summary;
 
 /* Simulate from st (set by _init) to t_end with the torque law; samples into rec (NULL: none),
  * the summary into sum.  Returns the status (OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT,
- * BAD_INPUT: bad options, a failed integration, or rec full). */
+ * MAX_STEPS, STEP_UNDERFLOW, NOT_FINITE: a failed integration, with sum->h_fail and sum->fail_index;
+ * BAD_INPUT: bad options or rec full). */
 int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, const wmrgen_slope_law *law, double t_end,
             const wmrgen_slope_run_options *o, wmrgen_slope_record *rec, wmrgen_slope_summary *sum);
 

@@ -551,9 +551,9 @@ const char *wmrgen_smooth_mode_name(int mode)
 
 const char *wmrgen_smooth_status_name(int status)
 {
-    static const char *const names[] = {"OK", "SWITCHED", "TIPPED", "NO_MODE", "BAD_INPUT", "SWITCH_LIMIT"};
+    static const char *const names[] = {"OK", "SWITCHED", "TIPPED", "NO_MODE", "BAD_INPUT", "SWITCH_LIMIT", "MAX_STEPS", "STEP_UNDERFLOW", "NOT_FINITE"};
     const int s = status & WMRGEN_SMOOTH_STATUS_MASK;
-    return (s >= 0 && s < 6) ? names[s] : "?";
+    return (s >= 0 && s < (int)(sizeof names / sizeof names[0])) ? names[s] : "?";
 }
 
 const char *wmrgen_smooth_crossing_label(int mode, int k)
@@ -911,6 +911,7 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
     int rc = WMRGEN_SMOOTH_OK, i, stg;
     double u0[NU];
     memset(sum, 0, sizeof *sum);
+    sum->fail_index = -1;
     sum->first_slip = st->mode == MODE_ALL_ROLL ? -1.0 : st->t;
     if (!(t_end > t) || !(o->rtol > 0) || !(o->atol > 0) || !(o->dt_output > 0) || st->mode < 0 || st->mode >= NM) {
         sum->status = WMRGEN_SMOOTH_BAD_INPUT;
@@ -954,9 +955,13 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
         double h, t_new, err_norm, cmin_new, c_new[MAXC], force_new[2 * NW], u_new[NU];
         int accepted = 0, rejected = 0, which_new, event_here = 0, which_ev = -1;
         double t_ev = 0.0, y_ev[NY];
-        const double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t);
+        /* the smallest step: 10 ulp of the run's largest time (near t = 0 the ulp of t itself is
+         * denormal, and a step that small cannot move t_end's clock) */
+        const double t_scale = fmax(fabs(t), fabs(t_end));
+        const double min_step = 10.0 * (nextafter(t_scale, INFINITY) - t_scale);
         if (n_acc + n_rej >= o->max_steps) {
-            rc = WMRGEN_SMOOTH_BAD_INPUT;
+            rc = WMRGEN_SMOOTH_MAX_STEPS;
+            sum->h_fail = h_abs;
             break;
         }
         (void)wmrgen_smooth_slip_velocities(y, cfg->p, s0);
@@ -965,6 +970,7 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
         }
         while (!accepted) {
             double e5, e3, factor;
+            int not_finite;
             t_new = t + h_abs;
             if (t_new > t_stop) {
                 t_new = t_stop;
@@ -989,7 +995,8 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
             e5 *= e5;
             e3 *= e3;
             err_norm = (e5 == 0.0 && e3 == 0.0) ? 0.0 : h * e5 / sqrt(e5 + 0.01 * e3);
-            if (!finite_vector(y_new, NY) || !finite_vector(s.K[STAGES], NY)) {
+            not_finite = !finite_vector(y_new, NY) || !finite_vector(s.K[STAGES], NY);
+            if (not_finite) {
                 err_norm = NAN;
             }
             if (err_norm < 1.0) {
@@ -1004,8 +1011,14 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
                 h_abs *= (factor > 0.2) ? factor : 0.2; /* NaN -> 0.2 */
                 rejected = 1;
                 n_rej++;
-                if (h_abs < min_step) {
-                    rc = WMRGEN_SMOOTH_BAD_INPUT;
+                if (h_abs < min_step) { /* the smallest step failed too: why */
+                    rc = not_finite ? WMRGEN_SMOOTH_NOT_FINITE : WMRGEN_SMOOTH_STEP_UNDERFLOW;
+                    sum->h_fail = h;
+                    for (i = 0; i < NY && sum->fail_index < 0; ++i) {
+                        if (!isfinite(y_new[i]) || !isfinite(s.K[STAGES][i])) {
+                            sum->fail_index = i;
+                        }
+                    }
                     goto done;
                 }
             }

@@ -88,15 +88,22 @@ typedef enum {
 
 /* Return values of _init, _step and _run: a status, possibly with the APPROXIMATE bit. */
 enum {
-    WMRGEN_SMOOTH_OK = 0,           /* done, no switch */
-    WMRGEN_SMOOTH_SWITCHED = 1,     /* done, with at least one mode switch */
-    WMRGEN_SMOOTH_TIPPED = 2,       /* a normal load reached zero (or is <= 0 in the mode select would take,
-                            * also at init): the planar model is invalid from here */
-    WMRGEN_SMOOTH_NO_MODE = 3,      /* no contact mode is consistent at a switching point (or at init) */
-    WMRGEN_SMOOTH_BAD_INPUT = 4,    /* non-finite x, u, p or h, h <= 0, a bad mode; or the state became non-finite */
+    WMRGEN_SMOOTH_OK = 0,  /* done, no switch */
+    WMRGEN_SMOOTH_SWITCHED = 1, /* done, with at least one mode switch */
+    WMRGEN_SMOOTH_TIPPED = 2, /* a normal load reached zero (or is <= 0 in the mode select would take, also at
+                               * init): the planar model is invalid from here */
+    WMRGEN_SMOOTH_NO_MODE = 3, /* no contact mode is consistent at a switching point (or at init) */
+    WMRGEN_SMOOTH_BAD_INPUT = 4, /* non-finite x, u, p or h, h <= 0, a bad mode or bad options, a full record;
+                                  * the fixed-step stepper: also a state that became non-finite */
     WMRGEN_SMOOTH_SWITCH_LIMIT = 5, /* more switches than allowed (chattering; see max_switches*) */
+    WMRGEN_SMOOTH_MAX_STEPS = 6, /* the adaptive run: more than max_steps steps, accepted and rejected */
+    WMRGEN_SMOOTH_STEP_UNDERFLOW = 7, /* the adaptive run: the error test failed at every step size down to
+                                       * the smallest (10 ulp of max(|t|, |t_end|)): tolerances beyond double
+                                       * precision, or a discontinuity of the right-hand side no guard reports */
+    WMRGEN_SMOOTH_NOT_FINITE = 8, /* the adaptive run: the state or its rate was non-finite at every step size
+                                   * down to the smallest at t */
     WMRGEN_SMOOTH_STATUS_MASK = 15,
-    WMRGEN_SMOOTH_APPROXIMATE = 16  /* bit: a step hit its work bound (see the header) */
+    WMRGEN_SMOOTH_APPROXIMATE = 16 /* bit: a step hit its work bound (see the header) */
 };
 
 /* Indices of the parameters in p (see wmrgen_smooth.h for units). */
@@ -219,11 +226,14 @@ typedef struct {
     double ke_start, ke_end, reset_energy; /* kinetic energy; its change at the resets (<= 0) */
     double pe_start, pe_end; /* potential energy of gravity (the generated potential_energy) */
     long steps, rejected, rhs_evaluations;
+    double h_fail;         /* MAX_STEPS, STEP_UNDERFLOW, NOT_FINITE: the last step size tried [s] */
+    int fail_index;        /* NOT_FINITE: the first non-finite entry of x (NX, NX + 1: the work integrals) */
 } wmrgen_smooth_summary;
 
 /* Simulate from st (set by _init) to t_end with the torque law; samples into rec (NULL: none),
  * the summary into sum.  Returns the status (OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT,
- * BAD_INPUT: bad options, a failed integration, or rec full). */
+ * MAX_STEPS, STEP_UNDERFLOW, NOT_FINITE: a failed integration, with sum->h_fail and sum->fail_index;
+ * BAD_INPUT: bad options or rec full). */
 int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, const wmrgen_smooth_law *law, double t_end,
             const wmrgen_smooth_run_options *o, wmrgen_smooth_record *rec, wmrgen_smooth_summary *sum);
 

@@ -542,9 +542,9 @@ const char *wmrgen_smooth_mode_name_f(int mode)
 
 const char *wmrgen_smooth_status_name_f(int status)
 {
-    static const char *const names[] = {"OK", "SWITCHED", "TIPPED", "NO_MODE", "BAD_INPUT", "SWITCH_LIMIT"};
+    static const char *const names[] = {"OK", "SWITCHED", "TIPPED", "NO_MODE", "BAD_INPUT", "SWITCH_LIMIT", "MAX_STEPS", "STEP_UNDERFLOW", "NOT_FINITE"};
     const int s = status & WMRGEN_SMOOTH_STATUS_MASK;
-    return (s >= 0 && s < 6) ? names[s] : "?";
+    return (s >= 0 && s < (int)(sizeof names / sizeof names[0])) ? names[s] : "?";
 }
 
 const char *wmrgen_smooth_crossing_label_f(int mode, int k)
