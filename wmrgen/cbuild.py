@@ -67,7 +67,9 @@ def step_available(model, precision: str = "double") -> bool:
 
 def sources(model, precision: str = "double", step: bool = False) -> list[Path]:
     """The generated C sources of a model: the dynamics, and with step=True also the
-    hybrid core with its fixed-step stepper (an error if it has not been generated)."""
+    hybrid core with its fixed-step stepper (an error if it has not been generated).
+    Each source and its header must hash to what the manifest records (GeneratedMismatch
+    naming the file)."""
     m = _model(model)
     sfx, prefix, folder = _suffix(precision), m.manifest["c_prefix"], c_folder(m)
     out = [folder / f"{prefix}{sfx}.c"]
@@ -79,6 +81,9 @@ def sources(model, precision: str = "double", step: bool = False) -> list[Path]:
     for path in out:
         if not path.exists():
             raise CBuildError(f"{path} is missing; run `wmrgen derive`")
+    for path in out:  # C of another derivation than the manifest would not fit its signatures
+        m.check_file(f"c/{path.name}")
+        m.check_file(f"c/{path.stem}.h")
     return out
 
 

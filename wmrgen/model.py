@@ -8,7 +8,6 @@ an out-of-date derivation, are refused with a clear error.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -17,6 +16,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from . import filecache
 from .errors import GeneratedMismatch, InputError
 from .locate import generated_dir, models_dir
 from .model_file import PARAMETER_CONDITIONS, PARAMETER_DIAGNOSTICS
@@ -57,30 +57,27 @@ class Model:
         if not isinstance(name, (str, Path)):
             raise InputError(f"model must be a model name or a folder, got {type(name).__name__}")
         self.folder = _model_folder(name, generated)
+        self._folder_str = str(self.folder)
         manifest_path = self.folder / "manifest.json"
         try:
-            self.manifest = json.loads(manifest_path.read_text())
-            owner = self.manifest["model"]["name"]
-            self.info = [ParameterInfo(p["symbol"], float(p["value"]), p["unit"], p["rule"], p["source"],
-                                       p["meaning"], p["field"], p["wheel"], tuple(p.get("used_in", ())))
-                         for p in self.manifest["parameters"]]
-            self.state_labels = tuple(self.manifest["state"])
-            self.input_labels = tuple(self.manifest["input"])
-            # the unit of each input (a manifest written before units were recorded: torques)
-            self.input_units = tuple(self.manifest.get("input_units", ["N m"] * len(self.input_labels)))
-            self.modes = tuple(self.manifest["modes"])
-            if not isinstance(self.manifest["functions"], dict):
-                raise TypeError("'functions' is not a table")
+            loaded = _loaded_manifest(manifest_path)
         except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
             what = f"lacks the entry {e}" if isinstance(e, KeyError) else f"is not a valid manifest ({e})"
             raise GeneratedMismatch(f"{manifest_path} {what}; run `wmrgen derive`") from None
+        # shared by every Model of this manifest in the process: read-only
+        self.manifest_sha256, self.manifest = loaded.sha256, loaded.manifest
+        owner, self.info = loaded.owner, list(loaded.info)
+        self.state_labels, self.input_labels, self.input_units = loaded.state, loaded.input, loaded.input_units
+        self.modes = loaded.modes
         expected = self.folder.name if generated is not None or not _is_path(name) else owner
         if owner != expected:
             raise GeneratedMismatch(f"{manifest_path} belongs to model {owner!r}, not {expected!r}")
         self.name = owner
         self.parameter_names = tuple(p.symbol for p in self.info)
         self._functions: dict[str, ca.Function] = {}
-        self._passed_checks: set[bytes] = set()  # parameter vectors that passed check_parameters
+        # parameter vectors that passed check_parameters (shared by the Models of this manifest: the
+        # conditions are generated functions whose files the manifest's hashes fix)
+        self._passed_checks: set[bytes] = loaded.passed_checks
         self.model_file_path: Path | None = None
         if model_file is not None:
             self.check_model_file(model_file)
@@ -116,8 +113,11 @@ class Model:
         (StaleModelWarning) and makes the file's values the defaults."""
         from .model_file import load_model
         path = Path(path)
-        data = path.read_bytes() if path.is_file() else None
-        if data is not None and hashlib.sha256(data).hexdigest() == self.manifest["model"].get("file_sha256"):
+        try:
+            digest = filecache.digest(path) if path.is_file() else None
+        except OSError:
+            digest = None
+        if digest is not None and digest == self.manifest["model"].get("file_sha256"):
             self.model_file_path = path
             return
         spec = load_model(path)
@@ -202,24 +202,59 @@ class Model:
                                 f"{recipe!r}; run `wmrgen derive`")
 
     def _load(self, name: str, path: Path, sha256: str, manifest_path: Path) -> ca.Function:
+        """The CasADi function in path, which must hash to sha256 (the manifest's).  A function
+        is loaded once per process and content (_FUNCTIONS); each call checks the file's hash,
+        by its stat while the file is unchanged (filecache)."""
+        for _ in range(3):
+            try:
+                before = filecache.stamp(path)
+                digest = filecache.digest(path)
+            except OSError:
+                raise GeneratedMismatch(f"{path} is missing; run `wmrgen derive`") from None
+            if digest != sha256:
+                raise GeneratedMismatch(f"{path} does not match {manifest_path} (sha256 {digest[:12]} "
+                                        f"!= {sha256[:12]}): it was not generated for model {self.name!r} "
+                                        f"by this derivation; run `wmrgen derive`")
+            f = _FUNCTIONS.get((sha256, name))
+            if f is not None:
+                return f
+            try:
+                f = ca.Function.load(str(path))
+            except RuntimeError as e:
+                reason = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
+                raise GeneratedMismatch(f"{path} is not a loadable CasADi function ({reason}); "
+                                        f"run `wmrgen derive`") from None
+            if f.name() != name:
+                raise GeneratedMismatch(f"{path} holds function {f.name()!r}, not {name!r}; run `wmrgen derive`")
+            try:
+                unchanged = filecache.stamp(path) == before
+            except OSError:
+                unchanged = False
+            if unchanged:  # what was loaded is what was hashed
+                _FUNCTIONS[(sha256, name)] = f
+                return f
+        raise GeneratedMismatch(f"{path} changed while it was loaded; is `wmrgen derive` writing it?")
+
+    def check_file(self, rel: str) -> str:
+        """Check that the generated file rel (a path inside this folder, with "/", as the
+        manifest's "files" table lists it: "c/wmrgen_paper.c") hashes to what the manifest
+        records, else GeneratedMismatch naming it; its SHA-256.  Checked by the file's stat
+        while it is unchanged (filecache)."""
+        path = os.path.join(self._folder_str, rel)
+        files = self.manifest.get("files")
+        want = files.get(rel) if isinstance(files, dict) else None
+        if not isinstance(want, str):
+            raise GeneratedMismatch(f"{path} is not listed in {self.folder / 'manifest.json'}: it was not generated "
+                                    f"for model {self.name!r} by this derivation; run `wmrgen derive`")
         try:
-            data = path.read_bytes()
+            digest = filecache.digest(path)
         except OSError:
             raise GeneratedMismatch(f"{path} is missing; run `wmrgen derive`") from None
-        digest = hashlib.sha256(data).hexdigest()
-        if digest != sha256:
-            raise GeneratedMismatch(f"{path} does not match {manifest_path} (sha256 {digest[:12]} "
-                                    f"!= {sha256[:12]}): it was not generated for model {self.name!r} "
-                                    f"by this derivation; run `wmrgen derive`")
-        try:
-            f = ca.Function.load(str(path))
-        except RuntimeError as e:
-            reason = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
-            raise GeneratedMismatch(f"{path} is not a loadable CasADi function ({reason}); "
-                                    f"run `wmrgen derive`") from None
-        if f.name() != name:
-            raise GeneratedMismatch(f"{path} holds function {f.name()!r}, not {name!r}; run `wmrgen derive`")
-        return f
+        if digest != want:
+            raise GeneratedMismatch(f"{path} does not match {self.folder / 'manifest.json'} (sha256 {digest[:12]} != "
+                                    f"{want[:12]}): it was not generated for model {self.name!r} by this derivation; "
+                                    f"run `wmrgen derive`")
+        return digest
 
     def labels(self, function: str, output: str) -> list[str]:
         if function not in self.manifest["functions"]:
@@ -374,6 +409,51 @@ class Model:
                              f"the paper's model)")
         x = vector(x, "x", self.state_labels)
         return self._call(name, {"x": x, "p": self._p(p)}, False)
+
+
+@dataclass(frozen=True)
+class _Manifest:
+    """A parsed manifest, kept per process by its SHA-256 (_MANIFESTS)."""
+
+    sha256: str
+    manifest: dict
+    owner: str
+    info: tuple[ParameterInfo, ...]
+    state: tuple[str, ...]
+    input: tuple[str, ...]
+    input_units: tuple[str, ...]
+    modes: tuple[str, ...]
+    passed_checks: set
+
+
+_MANIFESTS: dict[str, _Manifest] = {}  # manifest sha256 -> its parsed content
+_FUNCTIONS: dict[tuple[str, str], ca.Function] = {}  # (file sha256, name) -> the loaded CasADi function
+
+
+def _loaded_manifest(path: Path) -> _Manifest:
+    """The parsed manifest at path: by its hash (filecache: a stat while the file is
+    unchanged) from _MANIFESTS, else read, parsed and kept."""
+    hit = _MANIFESTS.get(filecache.known(path) or "")
+    if hit is not None:
+        return hit
+    digest, data = filecache.read(path)
+    if digest in _MANIFESTS:
+        return _MANIFESTS[digest]
+    manifest = json.loads(data.decode())
+    owner = manifest["model"]["name"]
+    info = tuple(ParameterInfo(p["symbol"], float(p["value"]), p["unit"], p["rule"], p["source"], p["meaning"],
+                               p["field"], p["wheel"], tuple(p.get("used_in", ()))) for p in manifest["parameters"])
+    inputs = tuple(manifest["input"])
+    # the unit of each input (a manifest written before units were recorded: torques)
+    units = tuple(manifest.get("input_units", ["N m"] * len(inputs)))
+    if not isinstance(manifest["functions"], dict):
+        raise TypeError("'functions' is not a table")
+    loaded = _Manifest(digest, manifest, owner, info, tuple(manifest["state"]), inputs, units,
+                       tuple(manifest["modes"]), set())
+    if len(_MANIFESTS) >= 64:
+        _MANIFESTS.clear()
+    _MANIFESTS[digest] = loaded
+    return loaded
 
 
 def available_models(generated: str | Path | None = None) -> list[str]:

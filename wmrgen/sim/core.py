@@ -6,8 +6,12 @@ adaptive DOP853 run) and the dynamics (wmrgen_<model>.c).  They are compiled tog
 once, into a shared library in a cache folder ($WMRGEN_CACHE, else
 $XDG_CACHE_HOME/wmrgen, else ~/.cache/wmrgen), named by the SHA-256 of the sources and
 flags; the library is written to a temporary file and renamed, so concurrent builds
-never see half a library.  No glue code is written: the structs below mirror the
-generated header, sized from the manifest.
+never see half a library, and a lock file beside it makes concurrent first builds
+compile it once.  The C must hash to what the manifest records (else a refusal, never
+C of another derivation behind structs sized from this manifest); the core is loaded
+once per process and each load() checks the files by their stat (wmrgen/filecache.py).
+No glue code is written: the structs below mirror the generated header, sized from the
+manifest.
 
     core = load(model)                          # builds on first use (needs gcc or cc)
     out = core.run(p, h, law, x0, t_end, opts)  # one run with its samples
@@ -16,6 +20,7 @@ generated header, sized from the manifest.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import os
@@ -28,8 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import filecache
 from ..cbuild import compile_program, host_compiler, remove_stale_temporaries, temp_name
-from ..errors import CBuildError, InputError, SimulationError
+from ..errors import CBuildError, GeneratedMismatch, InputError, SimulationError
 from ..model import Model
 from .loop import no_mode_message
 from .spec import HybridSpec, load_spec
@@ -324,56 +330,132 @@ class Stepper:
 
 
 def sources(model: Model, precision: str = "double") -> list[Path]:
+    return [model.folder / rel for rel in _source_names(model, precision)]
+
+
+def _source_names(model: Model, precision: str) -> list[str]:
+    """The core's C sources inside the model's folder, as the manifest lists them."""
     prefix = model.manifest["c_prefix"]
-    folder = model.folder / "c"
     sfx = "_f" if precision == "float" else ""
-    return [folder / f"{prefix}_hybrid{sfx}.c", folder / f"{prefix}{sfx}.c"]
+    return [f"c/{prefix}_hybrid{sfx}.c", f"c/{prefix}{sfx}.c"]
 
 
 def build(model: Model, flags=None, precision: str = "double", progress: bool | None = None) -> Path:
-    """Compile the model's core and dynamics into the cache (once); its path.  A compile
-    says so on stderr (a line before, one after) when progress is true, or (progress None)
-    when stderr is a terminal."""
-    srcs = sources(model, precision)
+    """Compile the model's core and dynamics into the cache (once); its path.
+
+    The C sources and headers must hash to what the model's manifest records (else
+    GeneratedMismatch naming the file: C from another derivation than the manifest that
+    sizes the structs would crash the process), and the bytes compiled are the bytes
+    checked.  Concurrent first builds of the same library, in threads or processes,
+    compile it once: a lock file beside the library in the cache folder, then a look
+    whether the library appeared meanwhile.  A compile says so on stderr (a line before,
+    one after; a wait for another process's compile too) when progress is true, or
+    (progress None) when stderr is a terminal."""
+    names = _source_names(model, precision)
     if flags is None:
-        host_compiler()  # a clear CBuildError without a compiler
+        _compiler()  # a clear CBuildError without a compiler
         flags = FLAGS
-    headers = [s.with_suffix(".h") for s in srcs]
-    for s in srcs + headers:
-        if not s.exists():
-            raise CBuildError(f"{s} is missing; run `wmrgen derive`")
-    h = hashlib.sha256()
-    for s in srcs + headers:
-        h.update(s.read_bytes())
-    h.update(repr(tuple(flags)).encode())
+    names += [n[:-2] + ".h" for n in names]
+    for n in names:
+        if not os.path.exists(os.path.join(model._folder_str, n)):
+            raise CBuildError(f"{model.folder / n} is missing; run `wmrgen derive`")
+    digests = tuple(model.check_file(n) for n in names)  # by their stat while unchanged
+    key = (digests, tuple(flags))
+    name_hash = _LIB_HASHES.get(key)
+    if name_hash is None:  # the library's name hashes the sources' bytes and the flags
+        h = hashlib.sha256()
+        for data in _verified_bytes(model, [model.folder / n for n in names], digests):
+            h.update(data)
+        h.update(repr(tuple(flags)).encode())
+        name_hash = _LIB_HASHES[key] = h.hexdigest()[:20]
     folder = cache_dir()
     sfx = "_f" if precision == "float" else ""
-    lib = folder / f"libwmcore_{model.manifest['c_prefix']}{sfx}-{h.hexdigest()[:20]}.so"
+    lib = folder / f"libwmcore_{model.manifest['c_prefix']}{sfx}-{name_hash}.so"
     if lib.exists():
         return lib
-    host_compiler()  # a clear CBuildError without a compiler
+    _compiler()  # a clear CBuildError without a compiler
     folder.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(folder)  # what builds killed mid-way left behind
     show = progress if progress is not None else _stderr_is_tty()
-    started = time.perf_counter()
-    if show:
-        print(f"wmrgen: compiling the C core of model {model.name} (once per machine, kept in {folder}) ...",
-              file=sys.stderr, flush=True)
-    # the build writes into a folder of its own (named with this host and pid, so that a later
-    # build removes it if this one is killed) and renames the library into place: concurrent
-    # builds never see half a library
-    tmp = folder / temp_name(lib.name)
-    try:
-        tmp.mkdir()
-        out = tmp / lib.name
-        compile_program(srcs, out, flags=flags, shared=True)
-        os.replace(out, lib)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    if show:
-        print(f"wmrgen: compiled the C core of model {model.name} in {time.perf_counter() - started:.1f} s",
-              file=sys.stderr, flush=True)
+    with _build_lock(lib, model.name, show):
+        if lib.exists():  # another process built it while this one waited
+            return lib
+        remove_stale_temporaries(folder)  # what builds killed mid-way left behind
+        started = time.perf_counter()
+        if show:
+            print(f"wmrgen: compiling the C core of model {model.name} (once per machine, kept in {folder}) ...",
+                  file=sys.stderr, flush=True)
+        # the build writes into a folder of its own (named with this host and pid, so that a later
+        # build removes it if this one is killed): the checked bytes of the sources, then the
+        # library, which is renamed into place (concurrent readers never see half a library)
+        tmp = folder / temp_name(lib.name)
+        files = [model.folder / n for n in names]
+        srcs = files[:2]
+        try:
+            tmp.mkdir()
+            for s, data in zip(files, _verified_bytes(model, files, digests)):
+                (tmp / s.name).write_bytes(data)
+            out = tmp / lib.name
+            compile_program([tmp / s.name for s in srcs], out, flags=flags, shared=True)
+            os.replace(out, lib)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if show:
+            print(f"wmrgen: compiled the C core of model {model.name} in {time.perf_counter() - started:.1f} s",
+                  file=sys.stderr, flush=True)
     return lib
+
+
+_LIB_HASHES: dict = {}  # (sources' sha256s, flags) -> the hash in the library's name
+_COMPILERS: dict = {}  # $PATH -> a host compiler was found
+
+
+def _compiler() -> None:
+    """host_compiler()'s check (a CBuildError without a compiler), once per $PATH."""
+    key = os.environ.get("PATH", "")
+    if key not in _COMPILERS:
+        host_compiler()
+        _COMPILERS[key] = True
+
+
+def _verified_bytes(model: Model, files: list[Path], digests: tuple) -> list[bytes]:
+    """The bytes of files, read now, each hashing to its checked digest."""
+    out = []
+    for s, want in zip(files, digests):
+        try:
+            got, data = filecache.read(s)
+        except OSError:
+            raise CBuildError(f"{s} is missing; run `wmrgen derive`") from None
+        if got != want:
+            raise GeneratedMismatch(f"{s} changed while the core of model {model.name} was built (sha256 "
+                                    f"{got[:12]} != {want[:12]}); is `wmrgen derive` writing it? Run again")
+        out.append(data)
+    return out
+
+
+@contextlib.contextmanager
+def _build_lock(lib: Path, model_name: str, show: bool):
+    """An exclusive lock for building lib: the lock file <lib>.lock beside it (so processes
+    with different temporary folders, or on other hosts sharing the cache, exclude each
+    other).  Without fcntl (not POSIX) there is no lock: builds then may compile twice, never
+    half (each renames its own library into place)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    path = lib.with_name(lib.name + ".lock")
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if show:
+                print(f"wmrgen: waiting for another process compiling the C core of model {model_name} "
+                      f"(lock {path}) ...", file=sys.stderr, flush=True)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def _stderr_is_tty() -> bool:
@@ -383,25 +465,28 @@ def _stderr_is_tty() -> bool:
         return False
 
 
-_LOADED: dict = {}
+_LOADED: dict = {}  # (library, manifest sha256[, precision]) -> Core or Stepper
 _LOCK = threading.Lock()
 
 
 def load(model: Model, progress: bool | None = None) -> Core:
-    """The compiled core of a model (built on first use, loaded once per process)."""
+    """The compiled core of a model (built on first use, loaded once per process).  Each call
+    checks the model's C against its manifest, by the files' stat while they are unchanged:
+    a changed file is hashed again (and refused, or built anew)."""
     with _LOCK:
         path = build(model, progress=progress)
-        key = str(path)
+        key = (str(path), model.manifest_sha256)
         if key not in _LOADED:
             _LOADED[key] = Core(path, model)
         return _LOADED[key]
 
 
 def load_stepper(model: Model, precision: str = "double") -> Stepper:
-    """The fixed-step stepper of a model in double or float (built on first use)."""
+    """The fixed-step stepper of a model in double or float (built on first use, loaded once
+    per process; checked as load's core)."""
     with _LOCK:
         path = build(model, precision=precision)
-        key = (str(path), precision)
+        key = (str(path), model.manifest_sha256, precision)
         if key not in _LOADED:
             _LOADED[key] = Stepper(path, model, precision)
         return _LOADED[key]

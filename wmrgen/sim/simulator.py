@@ -60,7 +60,7 @@ class Simulator:
             raise InputError(f"model {self.model.name} has {len(inputs)} inputs ({', '.join(inputs)}); the simulator's "
                              f"torque laws give two, (right, left): let the wheels share them with a [[drives]] table "
                              f"(see models/skid_steer.toml)")
-        self.spec: HybridSpec = load_spec(self.model.manifest, str(self.model.folder / "manifest.json"))
+        self.spec: HybridSpec = _spec(self.model)
         self.options = (options or Options()).checked(self.spec.threshold_names)
         self.h = self.spec.h("adaptive", **self.options.thresholds)
         self._hybrid: Hybrid | None = None
@@ -105,8 +105,10 @@ class Simulator:
         """One ImplausibleInputWarning per run whose inputs are far beyond what the robot's
         friction can transmit (plausibility.py; the verdict is kept per law and parameters)."""
         from .plausibility import absurd_input
-        key = (law.key(), p.tobytes(), None if law.profile() is not None else x0.tobytes())
-        cache = self.__dict__.setdefault("_plausible", {})
+        # kept per process (for every Simulator of this manifest: the verdict follows from its
+        # generated functions, whose files the manifest's hashes fix)
+        key = (self.model.manifest_sha256, law.key(), p.tobytes(), None if law.profile() is not None else x0.tobytes())
+        cache = _PLAUSIBLE
         if key not in cache:
             if len(cache) > 256:
                 cache.clear()
@@ -369,6 +371,21 @@ class Simulator:
     def with_options(self, **changes) -> Simulator:
         """A simulator of the same model with some options changed."""
         return Simulator(self.model, replace(self.options, **changes))
+
+
+_SPECS: dict[str, HybridSpec] = {}  # manifest sha256 -> its hybrid spec
+_PLAUSIBLE: dict = {}  # (manifest sha256, law, p, x0) -> absurd_input's verdict
+
+
+def _spec(model: Model) -> HybridSpec:
+    """The hybrid spec of a model's manifest (read once per process and manifest)."""
+    spec = _SPECS.get(model.manifest_sha256)
+    if spec is None:
+        spec = load_spec(model.manifest, str(model.folder / "manifest.json"))
+        if len(_SPECS) >= 64:
+            _SPECS.clear()
+        _SPECS[model.manifest_sha256] = spec
+    return spec
 
 
 CHATTER = 1e-3  # switches closer than this [s] are chattering, not stick-slip
