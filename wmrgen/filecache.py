@@ -36,7 +36,8 @@ def stamp(path: str | Path) -> tuple:
 
 
 def _key(path: str | Path) -> str:
-    return os.path.abspath(os.fspath(path))
+    text = os.fspath(path)
+    return text if os.path.isabs(text) else os.path.abspath(text)
 
 
 def _trusted(st: tuple) -> bool:

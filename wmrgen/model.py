@@ -58,7 +58,7 @@ class Model:
             raise InputError(f"model must be a model name or a folder, got {type(name).__name__}")
         self.folder = _model_folder(name, generated)
         self._folder_str = str(self.folder)
-        manifest_path = self.folder / "manifest.json"
+        manifest_path = os.path.join(self._folder_str, "manifest.json")
         try:
             loaded = _loaded_manifest(manifest_path)
         except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
@@ -93,14 +93,14 @@ class Model:
         rec = self.manifest["model"]
         rel = rec.get("path")
         if isinstance(rel, str):
-            cand = (self.folder / rel)
-            if cand.is_file():
-                return cand
+            cand = os.path.join(self._folder_str, rel)
+            if os.path.isfile(cand):
+                return Path(cand)
         shipped = models_dir()
         if shipped is not None and isinstance(rec.get("file"), str):
-            cand = shipped / Path(rec["file"]).name
-            if cand.is_file() and self.folder.parent.resolve() == generated_dir().resolve():
-                return cand
+            cand = os.path.join(str(shipped), os.path.basename(rec["file"]))
+            if os.path.isfile(cand) and _same_folder(self.folder.parent, generated_dir()):
+                return Path(cand)
         return None
 
     def check_model_file(self, path: str | Path, numbers: str = "ignore") -> None:
@@ -114,8 +114,8 @@ class Model:
         from .model_file import load_model
         path = Path(path)
         try:
-            digest = filecache.digest(path) if path.is_file() else None
-        except OSError:
+            digest = filecache.digest(path)
+        except OSError:  # missing, or not a file: load_model says so
             digest = None
         if digest is not None and digest == self.manifest["model"].get("file_sha256"):
             self.model_file_path = path
@@ -235,21 +235,21 @@ class Model:
                 return f
         raise GeneratedMismatch(f"{path} changed while it was loaded; is `wmrgen derive` writing it?")
 
-    def check_file(self, rel: str) -> str:
+    def check_file(self, rel: str, missing: type[Exception] = GeneratedMismatch) -> str:
         """Check that the generated file rel (a path inside this folder, with "/", as the
         manifest's "files" table lists it: "c/wmrgen_paper.c") hashes to what the manifest
-        records, else GeneratedMismatch naming it; its SHA-256.  Checked by the file's stat
-        while it is unchanged (filecache)."""
+        records, else GeneratedMismatch naming it (a missing file: the error `missing`); its
+        SHA-256.  Checked by the file's stat while it is unchanged (filecache)."""
         path = os.path.join(self._folder_str, rel)
+        try:
+            digest = filecache.digest(path)
+        except OSError:
+            raise missing(f"{path} is missing; run `wmrgen derive`") from None
         files = self.manifest.get("files")
         want = files.get(rel) if isinstance(files, dict) else None
         if not isinstance(want, str):
             raise GeneratedMismatch(f"{path} is not listed in {self.folder / 'manifest.json'}: it was not generated "
                                     f"for model {self.name!r} by this derivation; run `wmrgen derive`")
-        try:
-            digest = filecache.digest(path)
-        except OSError:
-            raise GeneratedMismatch(f"{path} is missing; run `wmrgen derive`") from None
         if digest != want:
             raise GeneratedMismatch(f"{path} does not match {self.folder / 'manifest.json'} (sha256 {digest[:12]} != "
                                     f"{want[:12]}): it was not generated for model {self.name!r} by this derivation; "
@@ -430,7 +430,7 @@ _MANIFESTS: dict[str, _Manifest] = {}  # manifest sha256 -> its parsed content
 _FUNCTIONS: dict[tuple[str, str], ca.Function] = {}  # (file sha256, name) -> the loaded CasADi function
 
 
-def _loaded_manifest(path: Path) -> _Manifest:
+def _loaded_manifest(path: str) -> _Manifest:
     """The parsed manifest at path: by its hash (filecache: a stat while the file is
     unchanged) from _MANIFESTS, else read, parsed and kept."""
     hit = _MANIFESTS.get(filecache.known(path) or "")
@@ -461,6 +461,13 @@ def available_models(generated: str | Path | None = None) -> list[str]:
     return sorted(p.parent.name for p in base.glob("*/manifest.json"))
 
 
+def _same_folder(a: Path, b: Path) -> bool:
+    try:
+        return a == b or os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
 def _is_path(name: str | Path) -> bool:
     text = str(name)
     return isinstance(name, Path) or "/" in text or os.sep in text or text.startswith(".")
@@ -482,7 +489,7 @@ def _model_folder(name: str | Path, generated: str | Path | None) -> Path:
     else:
         base = generated_dir()
         folder = base / str(name)
-    if not (folder / "manifest.json").is_file():
+    if not os.path.isfile(os.path.join(folder, "manifest.json")):
         available = sorted(p.parent.name for p in base.glob("*/manifest.json"))
         raise GeneratedMismatch(f"no generated model {str(name)!r} in {base} (available: "
                                 f"{', '.join(map(repr, available)) or 'none'}); for a model of your own, run "

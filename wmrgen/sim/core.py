@@ -55,11 +55,15 @@ i_p = ctypes.POINTER(ctypes.c_int)
 
 
 def cache_dir() -> Path:
+    return Path(_cache_dir_str())
+
+
+def _cache_dir_str() -> str:
     env = os.environ.get("WMRGEN_CACHE")
     if env:
-        return Path(env)
+        return env
     base = os.environ.get("XDG_CACHE_HOME")
-    return (Path(base) if base else Path.home() / ".cache") / "wmrgen"
+    return os.path.join(base if base else os.path.join(os.path.expanduser("~"), ".cache"), "wmrgen")
 
 
 class Structs:
@@ -351,29 +355,15 @@ def build(model: Model, flags=None, precision: str = "double", progress: bool | 
     whether the library appeared meanwhile.  A compile says so on stderr (a line before,
     one after; a wait for another process's compile too) when progress is true, or
     (progress None) when stderr is a terminal."""
-    names = _source_names(model, precision)
     if flags is None:
         _compiler()  # a clear CBuildError without a compiler
         flags = FLAGS
-    names += [n[:-2] + ".h" for n in names]
-    for n in names:
-        if not os.path.exists(os.path.join(model._folder_str, n)):
-            raise CBuildError(f"{model.folder / n} is missing; run `wmrgen derive`")
-    digests = tuple(model.check_file(n) for n in names)  # by their stat while unchanged
-    key = (digests, tuple(flags))
-    name_hash = _LIB_HASHES.get(key)
-    if name_hash is None:  # the library's name hashes the sources' bytes and the flags
-        h = hashlib.sha256()
-        for data in _verified_bytes(model, [model.folder / n for n in names], digests):
-            h.update(data)
-        h.update(repr(tuple(flags)).encode())
-        name_hash = _LIB_HASHES[key] = h.hexdigest()[:20]
-    folder = cache_dir()
-    sfx = "_f" if precision == "float" else ""
-    lib = folder / f"libwmcore_{model.manifest['c_prefix']}{sfx}-{name_hash}.so"
+    lib_path, names, digests = _library(model, tuple(flags), precision)
+    lib = Path(lib_path)
     if lib.exists():
         return lib
     _compiler()  # a clear CBuildError without a compiler
+    folder = lib.parent
     folder.mkdir(parents=True, exist_ok=True)
     show = progress if progress is not None else _stderr_is_tty()
     with _build_lock(lib, model.name, show):
@@ -403,6 +393,25 @@ def build(model: Model, flags=None, precision: str = "double", progress: bool | 
             print(f"wmrgen: compiled the C core of model {model.name} in {time.perf_counter() - started:.1f} s",
                   file=sys.stderr, flush=True)
     return lib
+
+
+def _library(model: Model, flags: tuple, precision: str) -> tuple[str, list[str], tuple]:
+    """The cache path of the model's core library for these flags (it may not exist yet),
+    its sources and headers (inside the model's folder) and their checked SHA-256s."""
+    names = _source_names(model, precision)
+    names += [n[:-2] + ".h" for n in names]
+    digests = tuple(model.check_file(n, missing=CBuildError) for n in names)  # by their stat while unchanged
+    key = (digests, flags)
+    name_hash = _LIB_HASHES.get(key)
+    if name_hash is None:  # the library's name hashes the sources' bytes and the flags
+        h = hashlib.sha256()
+        for data in _verified_bytes(model, [model.folder / n for n in names], digests):
+            h.update(data)
+        h.update(repr(flags).encode())
+        name_hash = _LIB_HASHES[key] = h.hexdigest()[:20]
+    sfx = "_f" if precision == "float" else ""
+    return os.path.join(_cache_dir_str(), f"libwmcore_{model.manifest['c_prefix']}{sfx}-{name_hash}.so"), names, \
+        digests
 
 
 _LIB_HASHES: dict = {}  # (sources' sha256s, flags) -> the hash in the library's name
@@ -474,9 +483,10 @@ def load(model: Model, progress: bool | None = None) -> Core:
     checks the model's C against its manifest, by the files' stat while they are unchanged:
     a changed file is hashed again (and refused, or built anew)."""
     with _LOCK:
-        path = build(model, progress=progress)
-        key = (str(path), model.manifest_sha256)
-        if key not in _LOADED:
+        lib, _, _ = _library(model, FLAGS, "double")  # checks the C against the manifest
+        key = (lib, model.manifest_sha256)
+        if key not in _LOADED:  # (a library loaded once stays loaded: no need to look for its file again)
+            path = build(model, progress=progress)
             _LOADED[key] = Core(path, model)
         return _LOADED[key]
 
@@ -485,9 +495,10 @@ def load_stepper(model: Model, precision: str = "double") -> Stepper:
     """The fixed-step stepper of a model in double or float (built on first use, loaded once
     per process; checked as load's core)."""
     with _LOCK:
-        path = build(model, precision=precision)
-        key = (str(path), model.manifest_sha256, precision)
+        lib, _, _ = _library(model, FLAGS, precision)  # checks the C against the manifest
+        key = (lib, model.manifest_sha256, precision)
         if key not in _LOADED:
+            path = build(model, precision=precision)
             _LOADED[key] = Stepper(path, model, precision)
         return _LOADED[key]
 
