@@ -49,6 +49,7 @@ FLAGS = ("-O3", "-fno-math-errno")
 SWITCH_LOG = 16
 STATUS = {0: "OK", 1: "SWITCHED", 2: "TIPPED", 3: "NO_MODE", 4: "BAD_INPUT", 5: "SWITCH_LIMIT"}
 STATUS_MASK, APPROXIMATE = 15, 16
+KEEP_SAMPLES = 20_000  # a thread keeps the sample buffers of runs up to this many samples (about 3 MB) for the next
 
 d_p = ctypes.POINTER(ctypes.c_double)
 i_p = ctypes.POINTER(ctypes.c_int)
@@ -123,15 +124,20 @@ class Run:
 
 
 def _law_struct(S: Structs, profile, keep: list):
+    """The C law of a profile; the knot arrays it points to are appended to keep (they must
+    live as long as the law is used)."""
     law = S.Law()
+    knot_t, knot_v = law.knot_t, law.knot_v
     for i, w in enumerate(profile):
-        kt = np.ascontiguousarray(w.times, dtype=float)
-        kv = np.ascontiguousarray(w.values, dtype=float)
+        kt = (ctypes.c_double * len(w.times))(*w.times)
+        kv = (ctypes.c_double * len(w.values))(*w.values)
         keep += [kt, kv]
-        law.n_knots[i] = len(kt)
-        law.knot_t[i] = kt.ctypes.data_as(d_p)
-        law.knot_v[i] = kv.ctypes.data_as(d_p)
-        law.amp[i], law.omega[i], law.phase[i] = w.amplitude, w.omega, w.phase
+        knot_t[i] = ctypes.cast(kt, d_p)
+        knot_v[i] = ctypes.cast(kv, d_p)
+    law.n_knots[:] = [len(w.times) for w in profile]
+    law.amp[:] = [w.amplitude for w in profile]
+    law.omega[:] = [w.omega for w in profile]
+    law.phase[:] = [w.phase for w in profile]
     return law
 
 
@@ -168,6 +174,7 @@ class Core:
         self._fields.restype = None
         self._default.restype = None
         self.nf = int(sum(n for n in self._record_sizes()))
+        self._buffers = threading.local()  # each thread's sample buffers (_record)
 
     def _record_sizes(self):
         sig = self.model.manifest["c_functions"][f"{self.spec.modes[0].name}_outputs"]["outputs"]
@@ -212,15 +219,7 @@ class Core:
         n_grid = int(np.ceil(t_end / dt_output - 1e-9)) + 1
         cap = n_grid + 2 * (max_switches if max_switches > 0 else 1000) + 8
         swcap = max_switches if max_switches > 0 else 1000
-        t = np.empty(cap)
-        x = np.empty((cap, self.nx))
-        work = np.empty((cap, 2))
-        mode = np.empty(cap, dtype=np.intc)
-        sw_t, sw_e = np.empty(swcap), np.empty(swcap)
-        sw_f, sw_to, sw_c = (np.empty(swcap, dtype=np.intc) for _ in range(3))
-        rec = S.Record(cap, 0, t.ctypes.data_as(d_p), x.ctypes.data_as(d_p), work.ctypes.data_as(d_p),
-                       mode.ctypes.data_as(i_p), swcap, 0, sw_t.ctypes.data_as(d_p), sw_e.ctypes.data_as(d_p),
-                       sw_f.ctypes.data_as(i_p), sw_to.ctypes.data_as(i_p), sw_c.ctypes.data_as(i_p))
+        t, x, work, mode, sw_t, sw_e, sw_f, sw_to, sw_c, rec = self._record(cap, swcap)
         opts = S.RunOptions(float(rtol), float(atol), float(dt_output), int(max_steps))
         summ = S.Summary()
         rc = self._run(ctypes.byref(cfg), ctypes.byref(st), ctypes.byref(law), float(t_end), ctypes.byref(opts),
@@ -228,6 +227,30 @@ class Core:
         n, ns = rec.n, rec.n_switches
         switches = [(float(sw_t[k]), int(sw_f[k]), int(sw_to[k]), int(sw_c[k]), float(sw_e[k])) for k in range(ns)]
         return Run(rc, t[:n].copy(), x[:n].copy(), mode[:n].copy(), work[:n].copy(), switches, summ, st)
+
+    def _record(self, cap: int, swcap: int):
+        """The sample and switch buffers of a run and the Record pointing to them, with room
+        for cap samples and swcap switches: kept per thread and reused while big enough (the
+        run copies out what it recorded)."""
+        local = self._buffers
+        buf = getattr(local, "buf", None)
+        if buf is None or len(buf[0]) < cap or len(buf[4]) < swcap:
+            keep = cap <= KEEP_SAMPLES and swcap <= KEEP_SAMPLES  # (a long run's buffers are not kept)
+            cap_a = max(cap, len(buf[0]) if buf is not None and keep else 0)
+            sw_a = max(swcap, len(buf[4]) if buf is not None and keep else 0)
+            t, x, work = np.empty(cap_a), np.empty((cap_a, self.nx)), np.empty((cap_a, 2))
+            mode = np.empty(cap_a, dtype=np.intc)
+            sw_t, sw_e = np.empty(sw_a), np.empty(sw_a)
+            sw_f, sw_to, sw_c = (np.empty(sw_a, dtype=np.intc) for _ in range(3))
+            rec = self.S.Record(cap_a, 0, t.ctypes.data_as(d_p), x.ctypes.data_as(d_p), work.ctypes.data_as(d_p),
+                                mode.ctypes.data_as(i_p), sw_a, 0, sw_t.ctypes.data_as(d_p), sw_e.ctypes.data_as(d_p),
+                                sw_f.ctypes.data_as(i_p), sw_to.ctypes.data_as(i_p), sw_c.ctypes.data_as(i_p))
+            buf = (t, x, work, mode, sw_t, sw_e, sw_f, sw_to, sw_c, rec)
+            if keep:
+                local.buf = buf
+        rec = buf[-1]
+        rec.capacity, rec.sw_capacity, rec.n, rec.n_switches = cap, swcap, 0, 0
+        return buf
 
     def fields(self, modes: np.ndarray, x: np.ndarray, u: np.ndarray, p) -> np.ndarray:
         """The recorded fields of samples: rows [u, slip_velocity, normal_load, traction,
