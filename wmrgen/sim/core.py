@@ -6,8 +6,12 @@ adaptive DOP853 run) and the dynamics (wmrgen_<model>.c).  They are compiled tog
 once, into a shared library in a cache folder ($WMRGEN_CACHE, else
 $XDG_CACHE_HOME/wmrgen, else ~/.cache/wmrgen), named by the SHA-256 of the sources and
 flags; the library is written to a temporary file and renamed, so concurrent builds
-never see half a library.  No glue code is written: the structs below mirror the
-generated header, sized from the manifest.
+never see half a library, and a lock file beside it makes concurrent first builds
+compile it once.  The C must hash to what the manifest records (else a refusal, never
+C of another derivation behind structs sized from this manifest); the core is loaded
+once per process and each load() checks the files by their stat (wmrgen/filecache.py).
+No glue code is written: the structs below mirror the generated header, sized from the
+manifest.
 
     core = load(model)                          # builds on first use (needs gcc or cc)
     out = core.run(p, h, law, x0, t_end, opts)  # one run with its samples
@@ -16,6 +20,7 @@ generated header, sized from the manifest.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import os
@@ -28,8 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import filecache
 from ..cbuild import compile_program, host_compiler, remove_stale_temporaries, temp_name
-from ..errors import CBuildError, InputError, SimulationError
+from ..errors import CBuildError, GeneratedMismatch, InputError, SimulationError
 from ..model import Model
 from .loop import no_mode_message
 from .spec import HybridSpec, load_spec
@@ -41,17 +47,22 @@ from .spec import HybridSpec, load_spec
 # so every flag set measured gives the same bits.
 FLAGS = ("-O3", "-fno-math-errno")
 SWITCH_LOG = 16
+KEEP_SAMPLES = 20_000  # a thread keeps the sample buffers of runs up to this many samples (about 3 MB) for the next run
 
 d_p = ctypes.POINTER(ctypes.c_double)
 i_p = ctypes.POINTER(ctypes.c_int)
 
 
 def cache_dir() -> Path:
+    return Path(_cache_dir_str())
+
+
+def _cache_dir_str() -> str:
     env = os.environ.get("WMRGEN_CACHE")
     if env:
-        return Path(env)
+        return env
     base = os.environ.get("XDG_CACHE_HOME")
-    return (Path(base) if base else Path.home() / ".cache") / "wmrgen"
+    return os.path.join(base if base else os.path.join(os.path.expanduser("~"), ".cache"), "wmrgen")
 
 
 class Structs:
@@ -112,15 +123,20 @@ class Run:
 
 
 def _law_struct(S: Structs, profile, keep: list):
+    """The C law of a profile; the knot arrays it points to are appended to keep (they must
+    live as long as the law is used)."""
     law = S.Law()
+    knot_t, knot_v = law.knot_t, law.knot_v
     for i, w in enumerate(profile):
-        kt = np.ascontiguousarray(w.times, dtype=float)
-        kv = np.ascontiguousarray(w.values, dtype=float)
+        kt = (ctypes.c_double * len(w.times))(*w.times)
+        kv = (ctypes.c_double * len(w.values))(*w.values)
         keep += [kt, kv]
-        law.n_knots[i] = len(kt)
-        law.knot_t[i] = kt.ctypes.data_as(d_p)
-        law.knot_v[i] = kv.ctypes.data_as(d_p)
-        law.amp[i], law.omega[i], law.phase[i] = w.amplitude, w.omega, w.phase
+        knot_t[i] = ctypes.cast(kt, d_p)
+        knot_v[i] = ctypes.cast(kv, d_p)
+    law.n_knots[:] = [len(w.times) for w in profile]
+    law.amp[:] = [w.amplitude for w in profile]
+    law.omega[:] = [w.omega for w in profile]
+    law.phase[:] = [w.phase for w in profile]
     return law
 
 
@@ -157,6 +173,7 @@ class Core:
         self._fields.restype = None
         self._default.restype = None
         self.nf = int(sum(n for n in self._record_sizes()))
+        self._buffers = threading.local()  # each thread's sample buffers (_record)
 
     def _record_sizes(self):
         sig = self.model.manifest["c_functions"][f"{self.spec.modes[0].name}_outputs"]["outputs"]
@@ -201,15 +218,7 @@ class Core:
         n_grid = int(np.ceil(t_end / dt_output - 1e-9)) + 1
         cap = n_grid + 2 * (max_switches if max_switches > 0 else 1000) + 8
         swcap = max_switches if max_switches > 0 else 1000
-        t = np.empty(cap)
-        x = np.empty((cap, self.nx))
-        work = np.empty((cap, 2))
-        mode = np.empty(cap, dtype=np.intc)
-        sw_t, sw_e = np.empty(swcap), np.empty(swcap)
-        sw_f, sw_to, sw_c = (np.empty(swcap, dtype=np.intc) for _ in range(3))
-        rec = S.Record(cap, 0, t.ctypes.data_as(d_p), x.ctypes.data_as(d_p), work.ctypes.data_as(d_p),
-                       mode.ctypes.data_as(i_p), swcap, 0, sw_t.ctypes.data_as(d_p), sw_e.ctypes.data_as(d_p),
-                       sw_f.ctypes.data_as(i_p), sw_to.ctypes.data_as(i_p), sw_c.ctypes.data_as(i_p))
+        t, x, work, mode, sw_t, sw_e, sw_f, sw_to, sw_c, rec = self._record(cap, swcap)
         opts = S.RunOptions(float(rtol), float(atol), float(dt_output), int(max_steps))
         summ = S.Summary()
         rc = self._run(ctypes.byref(cfg), ctypes.byref(st), ctypes.byref(law), float(t_end), ctypes.byref(opts),
@@ -217,6 +226,30 @@ class Core:
         n, ns = rec.n, rec.n_switches
         switches = [(float(sw_t[k]), int(sw_f[k]), int(sw_to[k]), int(sw_c[k]), float(sw_e[k])) for k in range(ns)]
         return Run(rc, t[:n].copy(), x[:n].copy(), mode[:n].copy(), work[:n].copy(), switches, summ, st)
+
+    def _record(self, cap: int, swcap: int):
+        """The sample and switch buffers of a run and the Record pointing to them, with room
+        for cap samples and swcap switches: kept per thread and reused while big enough (the
+        run copies out what it recorded)."""
+        local = self._buffers
+        buf = getattr(local, "buf", None)
+        if buf is None or len(buf[0]) < cap or len(buf[4]) < swcap:
+            keep = cap <= KEEP_SAMPLES and swcap <= KEEP_SAMPLES  # (a long run's buffers are not kept)
+            cap_a = max(cap, len(buf[0]) if buf is not None and keep else 0)
+            sw_a = max(swcap, len(buf[4]) if buf is not None and keep else 0)
+            t, x, work = np.empty(cap_a), np.empty((cap_a, self.nx)), np.empty((cap_a, 2))
+            mode = np.empty(cap_a, dtype=np.intc)
+            sw_t, sw_e = np.empty(sw_a), np.empty(sw_a)
+            sw_f, sw_to, sw_c = (np.empty(sw_a, dtype=np.intc) for _ in range(3))
+            rec = self.S.Record(cap_a, 0, t.ctypes.data_as(d_p), x.ctypes.data_as(d_p), work.ctypes.data_as(d_p),
+                                mode.ctypes.data_as(i_p), sw_a, 0, sw_t.ctypes.data_as(d_p), sw_e.ctypes.data_as(d_p),
+                                sw_f.ctypes.data_as(i_p), sw_to.ctypes.data_as(i_p), sw_c.ctypes.data_as(i_p))
+            buf = (t, x, work, mode, sw_t, sw_e, sw_f, sw_to, sw_c, rec)
+            if keep:
+                local.buf = buf
+        rec = buf[-1]
+        rec.capacity, rec.sw_capacity, rec.n, rec.n_switches = cap, swcap, 0, 0
+        return buf
 
     def fields(self, modes: np.ndarray, x: np.ndarray, u: np.ndarray, p) -> np.ndarray:
         """The recorded fields of samples: rows [u, slip_velocity, normal_load, traction,
@@ -323,56 +356,137 @@ class Stepper:
 
 
 def sources(model: Model, precision: str = "double") -> list[Path]:
+    return [model.folder / rel for rel in _source_names(model, precision)]
+
+
+def _source_names(model: Model, precision: str) -> list[str]:
+    """The core's C sources inside the model's folder, as the manifest lists them."""
     prefix = model.manifest["c_prefix"]
-    folder = model.folder / "c"
     sfx = "_f" if precision == "float" else ""
-    return [folder / f"{prefix}_hybrid{sfx}.c", folder / f"{prefix}{sfx}.c"]
+    return [f"c/{prefix}_hybrid{sfx}.c", f"c/{prefix}{sfx}.c"]
 
 
 def build(model: Model, flags=None, precision: str = "double", progress: bool | None = None) -> Path:
-    """Compile the model's core and dynamics into the cache (once); its path.  A compile
-    says so on stderr (a line before, one after) when progress is true, or (progress None)
-    when stderr is a terminal."""
-    srcs = sources(model, precision)
+    """Compile the model's core and dynamics into the cache (once); its path.
+
+    The C sources and headers must hash to what the model's manifest records (else
+    GeneratedMismatch naming the file: C from another derivation than the manifest that
+    sizes the structs would crash the process), and the bytes compiled are the bytes
+    checked.  Concurrent first builds of the same library, in threads or processes,
+    compile it once: a lock file beside the library in the cache folder, then a look
+    whether the library appeared meanwhile.  A compile says so on stderr (a line before,
+    one after; a wait for another process's compile too) when progress is true, or
+    (progress None) when stderr is a terminal."""
     if flags is None:
-        host_compiler()  # a clear CBuildError without a compiler
+        _compiler()  # a clear CBuildError without a compiler
         flags = FLAGS
-    headers = [s.with_suffix(".h") for s in srcs]
-    for s in srcs + headers:
-        if not s.exists():
-            raise CBuildError(f"{s} is missing; run `wmrgen derive`")
-    h = hashlib.sha256()
-    for s in srcs + headers:
-        h.update(s.read_bytes())
-    h.update(repr(tuple(flags)).encode())
-    folder = cache_dir()
-    sfx = "_f" if precision == "float" else ""
-    lib = folder / f"libwmcore_{model.manifest['c_prefix']}{sfx}-{h.hexdigest()[:20]}.so"
+    lib_path, names, digests = _library(model, tuple(flags), precision)
+    lib = Path(lib_path)
     if lib.exists():
         return lib
-    host_compiler()  # a clear CBuildError without a compiler
+    _compiler()  # a clear CBuildError without a compiler
+    folder = lib.parent
     folder.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(folder)  # what builds killed mid-way left behind
     show = progress if progress is not None else _stderr_is_tty()
-    started = time.perf_counter()
-    if show:
-        print(f"wmrgen: compiling the C core of model {model.name} (once per machine, kept in {folder}) ...",
-              file=sys.stderr, flush=True)
-    # the build writes into a folder of its own (named with this host and pid, so that a later
-    # build removes it if this one is killed) and renames the library into place: concurrent
-    # builds never see half a library
-    tmp = folder / temp_name(lib.name)
-    try:
-        tmp.mkdir()
-        out = tmp / lib.name
-        compile_program(srcs, out, flags=flags, shared=True)
-        os.replace(out, lib)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    if show:
-        print(f"wmrgen: compiled the C core of model {model.name} in {time.perf_counter() - started:.1f} s",
-              file=sys.stderr, flush=True)
+    with _build_lock(lib, model.name, show):
+        if lib.exists():  # another process built it while this one waited
+            return lib
+        remove_stale_temporaries(folder)  # what builds killed mid-way left behind
+        started = time.perf_counter()
+        if show:
+            print(f"wmrgen: compiling the C core of model {model.name} (once per machine, kept in {folder}) ...",
+                  file=sys.stderr, flush=True)
+        # the build writes into a folder of its own (named with this host and pid, so that a later
+        # build removes it if this one is killed): the checked bytes of the sources, then the
+        # library, which is renamed into place (concurrent readers never see half a library)
+        tmp = folder / temp_name(lib.name)
+        files = [model.folder / n for n in names]
+        srcs = files[:2]
+        try:
+            tmp.mkdir()
+            for s, data in zip(files, _verified_bytes(model, files, digests)):
+                (tmp / s.name).write_bytes(data)
+            out = tmp / lib.name
+            compile_program([tmp / s.name for s in srcs], out, flags=flags, shared=True)
+            os.replace(out, lib)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if show:
+            print(f"wmrgen: compiled the C core of model {model.name} in {time.perf_counter() - started:.1f} s",
+                  file=sys.stderr, flush=True)
     return lib
+
+
+def _library(model: Model, flags: tuple, precision: str) -> tuple[str, list[str], tuple]:
+    """The cache path of the model's core library for these flags (it may not exist yet),
+    its sources and headers (inside the model's folder) and their checked SHA-256s."""
+    names = _source_names(model, precision)
+    names += [n[:-2] + ".h" for n in names]
+    digests = tuple(model.check_file(n, missing=CBuildError) for n in names)  # by their stat while unchanged
+    key = (digests, flags)
+    name_hash = _LIB_HASHES.get(key)
+    if name_hash is None:  # the library's name hashes the sources' bytes and the flags
+        h = hashlib.sha256()
+        for data in _verified_bytes(model, [model.folder / n for n in names], digests):
+            h.update(data)
+        h.update(repr(flags).encode())
+        name_hash = _LIB_HASHES[key] = h.hexdigest()[:20]
+    sfx = "_f" if precision == "float" else ""
+    return os.path.join(_cache_dir_str(), f"libwmcore_{model.manifest['c_prefix']}{sfx}-{name_hash}.so"), names, \
+        digests
+
+
+_LIB_HASHES: dict = {}  # (sources' sha256s, flags) -> the hash in the library's name
+_COMPILERS: dict = {}  # $PATH -> a host compiler was found
+
+
+def _compiler() -> None:
+    """host_compiler()'s check (a CBuildError without a compiler), once per $PATH."""
+    key = os.environ.get("PATH", "")
+    if key not in _COMPILERS:
+        host_compiler()
+        _COMPILERS[key] = True
+
+
+def _verified_bytes(model: Model, files: list[Path], digests: tuple) -> list[bytes]:
+    """The bytes of files, read now, each hashing to its checked digest."""
+    out = []
+    for s, want in zip(files, digests):
+        try:
+            got, data = filecache.read(s)
+        except OSError:
+            raise CBuildError(f"{s} is missing; run `wmrgen derive`") from None
+        if got != want:
+            raise GeneratedMismatch(f"{s} changed while the core of model {model.name} was built (sha256 "
+                                    f"{got[:12]} != {want[:12]}); is `wmrgen derive` writing it? Run again")
+        out.append(data)
+    return out
+
+
+@contextlib.contextmanager
+def _build_lock(lib: Path, model_name: str, show: bool):
+    """An exclusive lock for building lib: the lock file <lib>.lock beside it (so processes
+    with different temporary folders, or on other hosts sharing the cache, exclude each
+    other).  Without fcntl (not POSIX) there is no lock: builds then may compile twice, never
+    half (each renames its own library into place)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    path = lib.with_name(lib.name + ".lock")
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if show:
+                print(f"wmrgen: waiting for another process compiling the C core of model {model_name} "
+                      f"(lock {path}) ...", file=sys.stderr, flush=True)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def _stderr_is_tty() -> bool:
@@ -382,26 +496,31 @@ def _stderr_is_tty() -> bool:
         return False
 
 
-_LOADED: dict = {}
+_LOADED: dict = {}  # (library, manifest sha256[, precision]) -> Core or Stepper
 _LOCK = threading.Lock()
 
 
 def load(model: Model, progress: bool | None = None) -> Core:
-    """The compiled core of a model (built on first use, loaded once per process)."""
+    """The compiled core of a model (built on first use, loaded once per process).  Each call
+    checks the model's C against its manifest, by the files' stat while they are unchanged:
+    a changed file is hashed again (and refused, or built anew)."""
     with _LOCK:
-        path = build(model, progress=progress)
-        key = str(path)
-        if key not in _LOADED:
+        lib, _, _ = _library(model, FLAGS, "double")  # checks the C against the manifest
+        key = (lib, model.manifest_sha256)
+        if key not in _LOADED:  # (a library loaded once stays loaded: no need to look for its file again)
+            path = build(model, progress=progress)
             _LOADED[key] = Core(path, model)
         return _LOADED[key]
 
 
 def load_stepper(model: Model, precision: str = "double") -> Stepper:
-    """The fixed-step stepper of a model in double or float (built on first use)."""
+    """The fixed-step stepper of a model in double or float (built on first use, loaded once
+    per process; checked as load's core)."""
     with _LOCK:
-        path = build(model, precision=precision)
-        key = (str(path), precision)
+        lib, _, _ = _library(model, FLAGS, precision)  # checks the C against the manifest
+        key = (lib, model.manifest_sha256, precision)
         if key not in _LOADED:
+            path = build(model, precision=precision)
             _LOADED[key] = Stepper(path, model, precision)
         return _LOADED[key]
 
