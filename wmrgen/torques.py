@@ -59,11 +59,15 @@ class WheelProfile:
     def __call__(self, t: float) -> float:
         return float(_pwl_numeric(self.times, self.values, t) + self.amplitude * math.sin(self.omega * t + self.phase))
 
-    def at(self, t: np.ndarray) -> np.ndarray:
-        """T at many times at once (the same values as calling it at each)."""
+    def at(self, t: np.ndarray, left=None) -> np.ndarray:
+        """T at many times at once (the same values as calling it at each); where left (a
+        boolean mask, or True for all) holds, the limit from the left: at a jump, the value
+        before it."""
         t = np.asarray(t, dtype=float)
         kt, kv = np.asarray(self.times, float), np.asarray(self.values, float)
         k = np.searchsorted(kt, t, side="right") - 1  # the last knot at or before t
+        if left is not None:  # ... or strictly before t
+            k = np.where(np.broadcast_to(left, t.shape), np.searchsorted(kt, t, side="left") - 1, k)
         out = np.where(k < 0, kv[0], kv[-1]).astype(float)
         inside = (k >= 0) & (k < len(kt) - 1)
         ki = k[inside]
@@ -72,6 +76,17 @@ class WheelProfile:
         if self.amplitude != 0.0:
             out = out + self.amplitude * np.sin(self.omega * t + self.phase)
         return out
+
+
+def sample_torques(profile, t: np.ndarray) -> np.ndarray:
+    """The inputs at a run's samples (one column per wheel profile).  The first sample of a
+    switch's pair (two samples at one time: before and after the reset) takes the value from
+    the left, so that a switch a torque jump causes shows the old mode with the old torque
+    (the mode it leaves held up to the jump, not after it)."""
+    t = np.asarray(t, dtype=float)
+    before = np.zeros(len(t), bool)
+    before[:-1] = t[:-1] == t[1:]
+    return np.stack([w.at(t, left=before) for w in profile], axis=1)
 
 
 def _pwl_numeric(times: Sequence[float], values: Sequence[float], t: float) -> float:

@@ -66,8 +66,8 @@ CORE_STATUSES = (
     ("TIPPED", "a normal load reached zero (or is <= 0 in the mode select would take, also at init): the planar "
                "model is invalid from here"),
     ("NO_MODE", "no contact mode is consistent at a switching point (or at init)"),
-    ("BAD_INPUT", "non-finite x, u, p or h, h <= 0, a bad mode or bad options, a full record; the fixed-step "
-                  "stepper: also a state that became non-finite"),
+    ("BAD_INPUT", "non-finite x, u, p or h, h <= 0, a bad mode or bad options; the fixed-step stepper: also a "
+                  "state that became non-finite"),
     ("SWITCH_LIMIT", "more switches than allowed (chattering; see max_switches*)"),
     ("MAX_STEPS", "the adaptive run: more than max_steps steps, accepted and rejected"),
     ("STEP_UNDERFLOW", "the adaptive run: the error test failed at every step size down to the smallest (10 ulp "
@@ -75,6 +75,8 @@ CORE_STATUSES = (
                        "right-hand side no guard reports"),
     ("NOT_FINITE", "the adaptive run: the state or its rate was non-finite at every step size down to the "
                    "smallest at t"),
+    ("RECORD_FULL", "the adaptive run: the record had no room for every sample (the run went on to its end and "
+                    "its summary is complete; the samples stop where the record filled)"),
 )
 STATUS_MASK, APPROXIMATE = 15, 16  # status & STATUS_MASK is one of CORE_STATUSES; APPROXIMATE a bit
 assert len(CORE_STATUSES) <= STATUS_MASK + 1 and APPROXIMATE > STATUS_MASK

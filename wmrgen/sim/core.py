@@ -47,6 +47,7 @@ from .spec import HybridSpec, load_spec
 # so every flag set measured gives the same bits.
 FLAGS = ("-O3", "-fno-math-errno")
 SWITCH_LOG = 16
+MAX_RECORD = 4_000_000  # samples: a run whose record fills up is run again with more room, up to this
 KEEP_SAMPLES = 20_000  # a thread keeps the sample buffers of runs up to this many samples (about 3 MB) for the next run
 
 d_p = ctypes.POINTER(ctypes.c_double)
@@ -218,11 +219,20 @@ class Core:
         n_grid = int(np.ceil(t_end / dt_output - 1e-9)) + 1
         cap = n_grid + 2 * (max_switches if max_switches > 0 else 1000) + 8
         swcap = max_switches if max_switches > 0 else 1000
-        t, x, work, mode, sw_t, sw_e, sw_f, sw_to, sw_c, rec = self._record(cap, swcap)
         opts = S.RunOptions(float(rtol), float(atol), float(dt_output), int(max_steps))
-        summ = S.Summary()
-        rc = self._run(ctypes.byref(cfg), ctypes.byref(st), ctypes.byref(law), float(t_end), ctypes.byref(opts),
-                       ctypes.byref(rec), ctypes.byref(summ))
+        start = S.State()
+        ctypes.pointer(start)[0] = st  # (a copy: a run with too small a record starts again from it)
+        while True:
+            t, x, work, mode, sw_t, sw_e, sw_f, sw_to, sw_c, rec = self._record(cap, swcap)
+            summ = S.Summary()
+            rc = self._run(ctypes.byref(cfg), ctypes.byref(st), ctypes.byref(law), float(t_end), ctypes.byref(opts),
+                           ctypes.byref(rec), ctypes.byref(summ))
+            if self.spec.status_name(rc) != "RECORD_FULL" or cap >= MAX_RECORD:
+                break
+            # events that keep the mode (a crossing select answers with the same mode) record a
+            # sample each and are not bounded by max_switches: the same run with more room
+            cap = min(4 * cap, MAX_RECORD)
+            ctypes.pointer(st)[0] = start
         n, ns = rec.n, rec.n_switches
         switches = [(float(sw_t[k]), int(sw_f[k]), int(sw_to[k]), int(sw_c[k]), float(sw_e[k])) for k in range(ns)]
         return Run(rc, t[:n].copy(), x[:n].copy(), mode[:n].copy(), work[:n].copy(), switches, summ, st)

@@ -76,6 +76,22 @@ class Hybrid:
     def slips(self, x, p) -> np.ndarray:
         return np.array(self.slip(x, p)).ravel()
 
+    def project_samples(self, ys: list, modes: list, p) -> None:
+        """Project each sample's state (in place; the work integrals after it untouched) onto
+        the rows its mode holds, by the generated velocity_reset to zero slip there: a
+        sample of an interpolant inside a long step then does not show the interpolant's
+        error as a held row's slip (the compiled core records its samples the same way)."""
+        nx, nr = self.reset.size1_in(0), len(self.spec.rows)
+        for k in {int(m) for m in modes}:
+            held = self.held[self.spec.modes[k].name]
+            idx = [i for i, m in enumerate(modes) if int(m) == k]
+            if not held.any() or not idx:
+                continue
+            X = np.array([ys[i][:nx] for i in idx]).T
+            out = np.array(self.reset.map(len(idx))(X, held, np.zeros(nr), np.asarray(p, float))[0])
+            for j, i in enumerate(idx):
+                ys[i][:nx] = out[:, j]
+
     def kinetic(self, x, p) -> float:
         return float(self.energy(x, p))
 

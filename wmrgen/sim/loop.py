@@ -63,6 +63,9 @@ def core_failure_message(status: str, t: float, mode: str, h_fail: float, fail_i
         what = labels[fail_index] if 0 <= fail_index < len(labels) else "an entry"
         return (f"{where}: the state became non-finite ({what} first) at every step size down to h = "
                 f"{h_fail:.3g} s")
+    if status == "RECORD_FULL":
+        return (f"{where}: its record was full (grid samples, and one sample per event: a run with millions of "
+                f"events that keep the mode, a chattering guard)")
     return f"{where}: status {status}"
 
 
@@ -260,4 +263,5 @@ class Loop:
         if raw.t[-1] < t:
             raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(st["mode"])
         raw.stats["crossing_evaluations"] = self.evaluations
+        self.hy.project_samples(raw.y, raw.mode, self.p)
         return raw

@@ -38,7 +38,7 @@ from ..errors import (
 )
 from ..model import Model
 from ..results import Fields, Results, Switch
-from ..torques import TorqueLaw, as_torque_law, describe
+from ..torques import TorqueLaw, as_torque_law, describe, sample_torques
 from ..validate import scalar, vector
 from . import core as core_module
 from .events import Hybrid
@@ -415,7 +415,7 @@ def _switch_pattern(switches: list) -> str:
 def _torques_at(law: TorqueLaw, t: np.ndarray, X: np.ndarray) -> np.ndarray:
     prof = law.profile()
     if prof is not None:
-        return np.stack([w.at(t) for w in prof], axis=1)
+        return sample_torques(prof, t)
     f = law.function(X.shape[1]).map(len(t))
     return np.array(f(t.reshape(1, -1), X.T)).T
 

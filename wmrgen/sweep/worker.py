@@ -304,6 +304,7 @@ def batch_chunk(inp: ChunkInput) -> ChunkOutput:
     if not batch_route(inp.options):
         return simulate_chunk(inp)
     from ..sim.loop import tip_message
+    from ..torques import sample_torques
     sim = simulator_for(inp)
     info = _batch_info(sim)
     core, o = sim.core, sim.options
@@ -393,7 +394,7 @@ def batch_chunk(inp: ChunkInput) -> ChunkOutput:
             # parameters (the split of the lateral force between the wheels depends on mu);
             # critical_mu once per distinct set of ground forces and loads (which rolling leaves
             # independent of mu: in practice once per group)
-            U = np.stack([w.at(rec.t) for w in profiles[k]], axis=1)
+            U = sample_torques(profiles[k], rec.t)
             shared: list = []
             for i in rows:
                 fields = core.fields(rec.mode, rec.x, U, P[i])

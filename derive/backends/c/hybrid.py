@@ -233,7 +233,7 @@ typedef struct {
 /* Simulate from st (set by _init) to t_end with the torque law; samples into rec (NULL: none),
  * the summary into sum.  Returns the status (OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT,
  * MAX_STEPS, STEP_UNDERFLOW, NOT_FINITE: a failed integration, with sum->h_fail and sum->fail_index;
- * BAD_INPUT: bad options or rec full). */
+ * RECORD_FULL: rec had no room for every sample; BAD_INPUT: bad options). */
 int @P@_run(const @P@_config *cfg, @P@_state *st, const @P@_law *law, double t_end,
             const @P@_run_options *o, @P@_record *rec, @P@_summary *sum);
 
