@@ -93,8 +93,8 @@ enum {
     WMRGEN_MAGIC_TIPPED = 2, /* a normal load reached zero (or is <= 0 in the mode select would take, also at
                               * init): the planar model is invalid from here */
     WMRGEN_MAGIC_NO_MODE = 3, /* no contact mode is consistent at a switching point (or at init) */
-    WMRGEN_MAGIC_BAD_INPUT = 4, /* non-finite x, u, p or h, h <= 0, a bad mode or bad options, a full record;
-                                 * the fixed-step stepper: also a state that became non-finite */
+    WMRGEN_MAGIC_BAD_INPUT = 4, /* non-finite x, u, p or h, h <= 0, a bad mode or bad options; the fixed-step
+                                 * stepper: also a state that became non-finite */
     WMRGEN_MAGIC_SWITCH_LIMIT = 5, /* more switches than allowed (chattering; see max_switches*) */
     WMRGEN_MAGIC_MAX_STEPS = 6, /* the adaptive run: more than max_steps steps, accepted and rejected */
     WMRGEN_MAGIC_STEP_UNDERFLOW = 7, /* the adaptive run: the error test failed at every step size down to the
@@ -102,6 +102,9 @@ enum {
                                       * precision, or a discontinuity of the right-hand side no guard reports */
     WMRGEN_MAGIC_NOT_FINITE = 8, /* the adaptive run: the state or its rate was non-finite at every step size
                                   * down to the smallest at t */
+    WMRGEN_MAGIC_RECORD_FULL = 9, /* the adaptive run: the record had no room for every sample (the run went
+                                   * on to its end and its summary is complete; the samples stop where the
+                                   * record filled) */
     WMRGEN_MAGIC_STATUS_MASK = 15,
     WMRGEN_MAGIC_APPROXIMATE = 16 /* bit: a step hit its work bound (see the header) */
 };

@@ -722,7 +722,7 @@ const char *wmrgen_skid_steer_mode_name_f(int mode)
 
 const char *wmrgen_skid_steer_status_name_f(int status)
 {
-    static const char *const names[] = {"OK", "SWITCHED", "TIPPED", "NO_MODE", "BAD_INPUT", "SWITCH_LIMIT", "MAX_STEPS", "STEP_UNDERFLOW", "NOT_FINITE"};
+    static const char *const names[] = {"OK", "SWITCHED", "TIPPED", "NO_MODE", "BAD_INPUT", "SWITCH_LIMIT", "MAX_STEPS", "STEP_UNDERFLOW", "NOT_FINITE", "RECORD_FULL"};
     const int s = status & WMRGEN_SKID_STEER_STATUS_MASK;
     return (s >= 0 && s < (int)(sizeof names / sizeof names[0])) ? names[s] : "?";
 }

@@ -593,7 +593,7 @@ const char *wmrgen_slope_mode_name(int mode)
 
 const char *wmrgen_slope_status_name(int status)
 {
-    static const char *const names[] = {"OK", "SWITCHED", "TIPPED", "NO_MODE", "BAD_INPUT", "SWITCH_LIMIT", "MAX_STEPS", "STEP_UNDERFLOW", "NOT_FINITE"};
+    static const char *const names[] = {"OK", "SWITCHED", "TIPPED", "NO_MODE", "BAD_INPUT", "SWITCH_LIMIT", "MAX_STEPS", "STEP_UNDERFLOW", "NOT_FINITE", "RECORD_FULL"};
     const int s = status & WMRGEN_SLOPE_STATUS_MASK;
     return (s >= 0 && s < (int)(sizeof names / sizeof names[0])) ? names[s] : "?";
 }
@@ -911,8 +911,16 @@ static double locate(run_ctx *c, const wmrgen_slope_state *st, const dense_t *s,
     return hi;
 }
 
-static void record_sample(wmrgen_slope_record *rec, double t, const double y[NY], int mode, long *full)
+/* A sample of the run: the state projected onto the rows its mode holds (the mass-metric
+ * velocity_reset to zero slip there), so that a dense-output sample inside a long step does
+ * not show the interpolant's error as a held row's slip (nor as work of its constraint
+ * force); the integrator's own state is corrected by drift() after each step. */
+static void record_sample(const wmrgen_slope_config *cfg, wmrgen_slope_record *rec, double t, const double y[NY], int mode,
+                          long *full)
 {
+    static const double zero[NR] = {0.0};
+    double xp[NX], impulse[NR];
+    const double *x = y;
     int i;
     if (rec == NULL) {
         return;
@@ -921,9 +929,13 @@ static void record_sample(wmrgen_slope_record *rec, double t, const double y[NY]
         *full = 1;
         return;
     }
+    if (N_HELD[mode] > 0) {
+        (void)wmrgen_slope_velocity_reset(y, HELD[mode], zero, cfg->p, xp, impulse);
+        x = xp;
+    }
     rec->t[rec->n] = t;
     for (i = 0; i < NX; ++i) {
-        rec->x[rec->n * NX + i] = y[i];
+        rec->x[rec->n * NX + i] = x[i];
     }
     rec->work[2 * rec->n] = y[NX];
     rec->work[2 * rec->n + 1] = y[NX + 1];
@@ -984,7 +996,7 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
         rec->n = 0;
         rec->n_switches = 0;
     }
-    record_sample(rec, t, y, c.mode, &full);
+    record_sample(cfg, rec, t, y, c.mode, &full);
     law_eval(law, t, u0);
     if (!finite_vector(u0, NU)) {
         sum->status = WMRGEN_SLOPE_BAD_INPUT;
@@ -1114,7 +1126,7 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
                 } else {
                     dense_eval(&s, t_next_sample, yk);
                 }
-                record_sample(rec, t_next_sample, yk, c.mode, &full);
+                record_sample(cfg, rec, t_next_sample, yk, c.mode, &full);
                 k_sample += 1;
                 t_next_sample = st->t + (double)k_sample * o->dt_output;
             }
@@ -1132,7 +1144,7 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
             double u_ev[NU], x_ev[NX], ke_a, ke_b, cb[MAXC], fb[2 * NW];
             int r, from = c.mode, wtmp;
             summary_step(sum, c.mode, NULL, t, t_ev - t);
-            record_sample(rec, t_ev, y_ev, c.mode, &full);
+            record_sample(cfg, rec, t_ev, y_ev, c.mode, &full);
             law_eval(law, t_ev, u_ev);
             for (i = 0; i < NX; ++i) {
                 x_ev[i] = y_ev[i];
@@ -1165,7 +1177,7 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
                 }
                 y[NX] = y_ev[NX];
                 y[NX + 1] = y_ev[NX + 1];
-                record_sample(rec, t_ev, y, c.mode, &full);
+                record_sample(cfg, rec, t_ev, y, c.mode, &full);
             } else if (r == WMRGEN_SLOPE_OK) {
                 for (i = 0; i < NY; ++i) {
                     y[i] = y_ev[i];
@@ -1178,7 +1190,7 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
                 }
                 if (st->mode != c.mode) { /* it tips entering another mode: the sample there, in it */
                     c.mode = st->mode;
-                    record_sample(rec, t_ev, y, c.mode, &full);
+                    record_sample(cfg, rec, t_ev, y, c.mode, &full);
                 }
                 break;
             }
@@ -1235,17 +1247,17 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
                         rec->sw_energy[rec->n_switches] = ke_b - ke_a;
                         rec->n_switches += 1;
                     }
-                    record_sample(rec, t, y, from, &full);
+                    record_sample(cfg, rec, t, y, from, &full);
                     c.mode = st->mode;
                     for (i = 0; i < NX; ++i) {
                         y[i] = st->x[i];
                     }
-                    record_sample(rec, t, y, c.mode, &full);
+                    record_sample(cfg, rec, t, y, c.mode, &full);
                 } else if (r != WMRGEN_SLOPE_OK) {
                     rc = r;
                     if (st->mode != c.mode) { /* it tips entering another mode: the sample there, in it */
                         c.mode = st->mode;
-                        record_sample(rec, t, y, c.mode, &full);
+                        record_sample(cfg, rec, t, y, c.mode, &full);
                     }
                     break;
                 }
@@ -1259,7 +1271,7 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
         if (t >= t_end && (rec == NULL || rec->n == 0 || rec->t[rec->n - 1] < t - 1e-12 * (1.0 + fabs(t)))) {
             /* the run ends at t_end with a sample there, on the output grid or not (unless a
              * grid sample or a switch within rounding of t_end has recorded it already) */
-            record_sample(rec, t, y, c.mode, &full);
+            record_sample(cfg, rec, t, y, c.mode, &full);
         }
     }
 done:
@@ -1279,8 +1291,8 @@ done:
     sum->steps = n_acc;
     sum->rejected = n_rej;
     sum->rhs_evaluations = c.nfev;
-    if (rc == WMRGEN_SLOPE_OK && full) {
-        rc = WMRGEN_SLOPE_BAD_INPUT;
+    if ((rc == WMRGEN_SLOPE_OK || rc == WMRGEN_SLOPE_SWITCHED) && full) {
+        rc = WMRGEN_SLOPE_RECORD_FULL;
     }
     if (rc == WMRGEN_SLOPE_OK && sum->n_switches > 0) {
         rc = WMRGEN_SLOPE_SWITCHED;

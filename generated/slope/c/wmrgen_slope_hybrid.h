@@ -96,8 +96,8 @@ enum {
     WMRGEN_SLOPE_TIPPED = 2, /* a normal load reached zero (or is <= 0 in the mode select would take, also at
                               * init): the planar model is invalid from here */
     WMRGEN_SLOPE_NO_MODE = 3, /* no contact mode is consistent at a switching point (or at init) */
-    WMRGEN_SLOPE_BAD_INPUT = 4, /* non-finite x, u, p or h, h <= 0, a bad mode or bad options, a full record;
-                                 * the fixed-step stepper: also a state that became non-finite */
+    WMRGEN_SLOPE_BAD_INPUT = 4, /* non-finite x, u, p or h, h <= 0, a bad mode or bad options; the fixed-step
+                                 * stepper: also a state that became non-finite */
     WMRGEN_SLOPE_SWITCH_LIMIT = 5, /* more switches than allowed (chattering; see max_switches*) */
     WMRGEN_SLOPE_MAX_STEPS = 6, /* the adaptive run: more than max_steps steps, accepted and rejected */
     WMRGEN_SLOPE_STEP_UNDERFLOW = 7, /* the adaptive run: the error test failed at every step size down to the
@@ -105,6 +105,9 @@ enum {
                                       * precision, or a discontinuity of the right-hand side no guard reports */
     WMRGEN_SLOPE_NOT_FINITE = 8, /* the adaptive run: the state or its rate was non-finite at every step size
                                   * down to the smallest at t */
+    WMRGEN_SLOPE_RECORD_FULL = 9, /* the adaptive run: the record had no room for every sample (the run went
+                                   * on to its end and its summary is complete; the samples stop where the
+                                   * record filled) */
     WMRGEN_SLOPE_STATUS_MASK = 15,
     WMRGEN_SLOPE_APPROXIMATE = 16 /* bit: a step hit its work bound (see the header) */
 };
@@ -236,7 +239,7 @@ typedef struct {
 /* Simulate from st (set by _init) to t_end with the torque law; samples into rec (NULL: none),
  * the summary into sum.  Returns the status (OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT,
  * MAX_STEPS, STEP_UNDERFLOW, NOT_FINITE: a failed integration, with sum->h_fail and sum->fail_index;
- * BAD_INPUT: bad options or rec full). */
+ * RECORD_FULL: rec had no room for every sample; BAD_INPUT: bad options). */
 int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, const wmrgen_slope_law *law, double t_end,
             const wmrgen_slope_run_options *o, wmrgen_slope_record *rec, wmrgen_slope_summary *sum);
 
