@@ -78,11 +78,14 @@ class Verdict:
     ok: bool
     problems: list
     power_max: float  # the largest ground-force power on any sample [W]
-    drift_max: float  # the largest held-row slip on any sample [m/s]
+    drift_max: float  # the largest held-row slip on any sample and of the integrator's final state [m/s]
 
 
-def check(r, sc: Scenario, spec) -> Verdict:
-    """The invariants of one finished run (a Results)."""
+def check(r, sc: Scenario, model: Model) -> Verdict:
+    """The invariants of one finished run (a Results).  The samples are projected onto their
+    mode's held rows, so the drift is also measured on the integrator's own final state
+    (Results.stats["final_state"], unprojected)."""
+    spec = load_spec(model.manifest)
     problems = []
     if r.status not in ("completed", "tipped", "switch_limit"):
         problems.append(f"status {r.status}")
@@ -103,6 +106,13 @@ def check(r, sc: Scenario, spec) -> Verdict:
         held = [rows.index(h) if isinstance(h, str) else int(h) for h in spec.mode(name).held]
         if held:
             drift_max = max(drift_max, float(np.max(np.abs(slip[np.asarray(r.mode) == name][:, held]))))
+    final = r.stats.get("final_state")
+    if r.status == "completed" and final is None:
+        problems.append("no final_state in the run's stats")
+    elif r.status == "completed":
+        held = [rows.index(h) if isinstance(h, str) else int(h) for h in spec.mode(r.mode[-1]).held]
+        w = np.array(model.function("slip_velocities")(final, model.parameters(**sc.params))).ravel()
+        drift_max = max(drift_max, float(np.max(np.abs(w[held]))) if held else 0.0)
     if drift_max > DRIFT_TOL:
         problems.append(f"a held row drifts by {drift_max:.3g} m/s")
     return Verdict(not problems, problems, power_max, drift_max)

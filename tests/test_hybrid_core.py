@@ -445,3 +445,32 @@ def test_each_failed_integration_names_its_cause():
     msg = core_failure_message("NOT_FINITE", run.summary.t_end, "noslip", run.summary.h_fail,
                                run.summary.fail_index, labels, o.max_steps)
     assert f"({labels[run.summary.fail_index]} first)" in msg
+
+
+@pytest.mark.parametrize("route", ["c", "scipy"])
+def test_a_switch_at_a_torque_jump_on_the_grid_shows_each_mode_with_its_torque(route):
+    """Step at 0.5 s, on the 0.01 s output grid: the samples there are the old mode with the
+    torque before the jump, then the new mode (the switch's second sample and the grid
+    sample) with the torque after it (review: the grid sample made the second look like a
+    'before' sample)."""
+    r = Simulator("paper", Options(integrator=route)).run(torques=Step(0.5, (1.0, 1.0), (40.0, -40.0)), t_end=0.6,
+                                                          mu=0.3)
+    at = np.nonzero(np.abs(r.t - 0.5) < 1e-12)[0]
+    assert len(at) >= 2 and r.mode[at[0]] != r.mode[at[-1]], (r.t[at], r.mode[at])
+    u = np.asarray(r.data["u"])
+    np.testing.assert_allclose(u[at[0]], [1.0, 1.0])
+    for k in at[1:]:
+        np.testing.assert_allclose(u[k], [40.0, -40.0], err_msg=f"sample {k} in {r.mode[k]}")
+
+
+def test_a_run_whose_record_fills_up_runs_again_with_more_room():
+    sim = simulator("paper", "c")
+    o = sim.options
+    law = Step(0.5, (3.0, 5.0), (-6.0, 8.0)).profile()
+    args = (sim.model.parameters(mu=0.3), sim.h, law, np.zeros(len(sim.model.state_labels)), 2.0, o.rtol, o.atol,
+            o.dt_output, o.event_tol, o.gamma, o.max_switches, o.max_steps)
+    ref = sim.core.run(*args)
+    small = sim.core.run(*args, capacity=5)  # 5, 20, 80, 320 samples: the fourth has room
+    assert len(ref.t) > 80 and sim.spec.status_name(small.status) == sim.spec.status_name(ref.status)
+    np.testing.assert_array_equal(small.t, ref.t)
+    np.testing.assert_array_equal(small.x, ref.x)

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from wmrgen import Options, Simulator
-from wmrgen.sim.spec import load_spec
 
 from .conftest import GENERATED
 from .soak import check, scenario
@@ -32,11 +31,10 @@ def _run(sim, sc):
 @pytest.mark.parametrize("model", sorted(RUNS))
 def test_seeded_soak_keeps_the_invariants(model):
     sim = Simulator(GENERATED / model, Options(integrator="c"))
-    spec = load_spec(sim.model.manifest)
     failures = []
     for seed in range(RUNS[model]):
         sc = scenario(seed, sim.model)
-        v = check(_run(sim, sc), sc, spec)
+        v = check(_run(sim, sc), sc, sim.model)
         if not v.ok:
             failures.append((seed, sc.start, v.problems))
     assert not failures, failures
@@ -46,11 +44,10 @@ def test_seeded_soak_keeps_the_invariants(model):
 def test_seeded_soak_routes_agree(route):
     c = Simulator(GENERATED / "paper", Options(integrator="c"))
     other = Simulator(GENERATED / "paper", Options(integrator=route))
-    spec = load_spec(c.model.manifest)
     for seed in ROUTE_SEEDS:
         sc = scenario(seed, c.model)
         a, b = _run(c, sc), _run(other, sc)
-        v = check(b, sc, spec)
+        v = check(b, sc, other.model)
         assert v.ok, (route, seed, v.problems)
         assert b.status == a.status and b.t[-1] == pytest.approx(a.t[-1], abs=1e-12)
         assert [s.to_mode for s in b.switches] == [s.to_mode for s in a.switches], (route, seed)

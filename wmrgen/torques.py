@@ -78,14 +78,16 @@ class WheelProfile:
         return out
 
 
-def sample_torques(profile, t: np.ndarray) -> np.ndarray:
-    """The inputs at a run's samples (one column per wheel profile).  The first sample of a
-    switch's pair (two samples at one time: before and after the reset) takes the value from
-    the left, so that a switch a torque jump causes shows the old mode with the old torque
-    (the mode it leaves held up to the jump, not after it)."""
+def sample_torques(profile, t: np.ndarray, modes: np.ndarray) -> np.ndarray:
+    """The inputs at a run's samples (one column per wheel profile).  The sample just before a
+    reset (the next sample at the same time, in another mode) takes the value from the left, so
+    that a switch a torque jump causes shows the old mode with the old torque (the mode it
+    leaves held up to the jump, not after it); every other sample, the value at its time (a
+    grid sample on the jump after the switch included)."""
     t = np.asarray(t, dtype=float)
+    modes = np.asarray(modes)
     before = np.zeros(len(t), bool)
-    before[:-1] = t[:-1] == t[1:]
+    before[:-1] = (t[:-1] == t[1:]) & (modes[:-1] != modes[1:])
     return np.stack([w.at(t, left=before) for w in profile], axis=1)
 
 

@@ -1,6 +1,7 @@
 /* Timing harness of benchmarks/bench_structured.py: a mode's closed-form right-hand side
  * (generated per mode) against the structured form (the model's kernel + the runtime's
- * wm_mode_solve; the kernel in two stages, prepared once for the parameters as the core does),
+ * wm_mode_solve; the kernel in two stages, prepared once for the parameters, as a core that
+ * used it would: the compiled hybrid core still calls the closed forms),
  * on the same states.  Compiled by the script with
  *   -DPREFIX=wmrgen_<model> -DHEADER="wmrgen_<model>.h" -DMODE=<mode> -DHAS_CASTOR=0|1
  *   -DNK_*=sizes, -DN_HELD, -DHELD=..., -DN_SLIDING, -DSLIDING=..., -DN_CASTORS, -DCASTORS=...

@@ -175,13 +175,20 @@ int wm_mode_solve(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_rows
         if (!WM_FINITE(total))
             return -1;
     }
-    if (normal_load) {
+    {
+        wm_real total = 0; /* the loads and the row forces: non-finite when any is */
         for (c = 0; c < nc; ++c) {
             wm_real s = 0;
             for (j = 0; j < ne; ++j)
                 s += k->W[c * ne + j] * z[j];
-            normal_load[c] = s;
+            total += s * 0;
+            if (normal_load)
+                normal_load[c] = s;
         }
+        for (r = 0; r < nr; ++r)
+            total += lam[r] * 0;
+        if (!WM_FINITE(total))
+            return -1;
     }
     if (contact_force)
         for (r = 0; r < nr; ++r)

@@ -190,9 +190,11 @@ class Core:
         return cfg
 
     def run(self, p, h, profile, x0, t_end: float, rtol: float, atol: float, dt_output: float, event_tol: float,
-            gamma: float, max_switches: int, max_steps: int, forced=None, hybrid=None) -> Run:
+            gamma: float, max_switches: int, max_steps: int, forced=None, hybrid=None, capacity=None) -> Run:
         """One run.  forced: (mode index, state) to start from instead of the core's own
-        selection (hybrid: the CasADi crossing functions, to arm that mode's crossings)."""
+        selection (hybrid: the CasADi crossing functions, to arm that mode's crossings);
+        capacity: the record's first size in samples (default: the grid and two per switch;
+        a run that fills it is run again with four times the room)."""
         S = self.S
         cfg = self.config(p, h, gamma, event_tol, max_switches)
         st = S.State()
@@ -217,7 +219,7 @@ class Core:
         if rc != self.spec.status("OK"):
             raise InputError("the initial state, torques or parameters are not finite")
         n_grid = int(np.ceil(t_end / dt_output - 1e-9)) + 1
-        cap = n_grid + 2 * (max_switches if max_switches > 0 else 1000) + 8
+        cap = n_grid + 2 * (max_switches if max_switches > 0 else 1000) + 8 if capacity is None else int(capacity)
         swcap = max_switches if max_switches > 0 else 1000
         opts = S.RunOptions(float(rtol), float(atol), float(dt_output), int(max_steps))
         start = S.State()
@@ -227,11 +229,12 @@ class Core:
             summ = S.Summary()
             rc = self._run(ctypes.byref(cfg), ctypes.byref(st), ctypes.byref(law), float(t_end), ctypes.byref(opts),
                            ctypes.byref(rec), ctypes.byref(summ))
-            if self.spec.status_name(rc) != "RECORD_FULL" or cap >= MAX_RECORD:
+            if rec.n < rec.capacity or cap >= MAX_RECORD:
                 break
+            # the record filled up (whatever the run's status, e.g. a tip after it filled):
             # events that keep the mode (a crossing select answers with the same mode) record a
-            # sample each and are not bounded by max_switches: the same run with more room
-            cap = min(4 * cap, MAX_RECORD)
+            # sample each and are not bounded by max_switches; the same run with more room
+            cap = min(4 * max(cap, rec.capacity), MAX_RECORD)
             ctypes.pointer(st)[0] = start
         n, ns = rec.n, rec.n_switches
         switches = [(float(sw_t[k]), int(sw_f[k]), int(sw_to[k]), int(sw_c[k]), float(sw_e[k])) for k in range(ns)]

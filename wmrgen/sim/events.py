@@ -76,15 +76,17 @@ class Hybrid:
     def slips(self, x, p) -> np.ndarray:
         return np.array(self.slip(x, p)).ravel()
 
-    def project_samples(self, ys: list, modes: list, p) -> None:
+    def project_samples(self, ys: list, modes: list, p, skip=()) -> None:
         """Project each sample's state (in place; the work integrals after it untouched) onto
         the rows its mode holds, by the generated velocity_reset to zero slip there: a
         sample of an interpolant inside a long step then does not show the interpolant's
-        error as a held row's slip (the compiled core records its samples the same way)."""
+        error as a held row's slip (the compiled core records its samples the same way).  skip:
+        the indices of samples kept as they are (the sample of a mode it tips entering)."""
         nx, nr = self.reset.size1_in(0), len(self.spec.rows)
+        skip = set(skip)
         for k in {int(m) for m in modes}:
             held = self.held[self.spec.modes[k].name]
-            idx = [i for i, m in enumerate(modes) if int(m) == k]
+            idx = [i for i, m in enumerate(modes) if int(m) == k and i not in skip]
             if not held.any() or not idx:
                 continue
             X = np.array([ys[i][:nx] for i in idx]).T

@@ -27,6 +27,9 @@ from ..errors import SimulationError
 from .events import Hybrid, is_load, passage_values
 
 OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT = "ok", "switched", "tipped", "no_mode", "switch_limit"
+# the compiled core's statuses (by name: the manifest's table) that end a run normally, as the
+# outcome of a run; any other status is a failure (a NO_MODE one is raised as such)
+CORE_OUTCOME = {"OK": "completed", "SWITCHED": "completed", "TIPPED": TIPPED, "SWITCH_LIMIT": SWITCH_LIMIT}
 
 
 def tip_message(spec, mode: int, crossing: int, t: float) -> str:
@@ -61,11 +64,11 @@ def core_failure_message(status: str, t: float, mode: str, h_fail: float, fail_i
                 f"beyond double precision, or a jump of the right-hand side that no guard reports")
     if status == "NOT_FINITE":
         what = labels[fail_index] if 0 <= fail_index < len(labels) else "an entry"
-        return (f"{where}: the state became non-finite ({what} first) at every step size down to h = "
-                f"{h_fail:.3g} s")
+        return (f"{where}: the state or its rate became non-finite ({what} first) at every step size down to "
+                f"h = {h_fail:.3g} s: inputs or parameters outside the model's range")
     if status == "RECORD_FULL":
-        return (f"{where}: its record was full (grid samples, and one sample per event: a run with millions of "
-                f"events that keep the mode, a chattering guard)")
+        return (f"{where}: its record was full (grid samples, and one sample per event: millions of events "
+                f"that keep the mode, a chattering guard); a coarser Options(dt_output=...) leaves more room")
     return f"{where}: status {status}"
 
 
@@ -92,6 +95,7 @@ class Raw:
     status: str = OK
     crossing: int = -1  # the crossing of the last event (the tip's load guard)
     stats: dict = field(default_factory=dict)
+    unprojected: list = field(default_factory=list)  # samples not projected (a mode it tips entering)
 
 
 class Loop:
@@ -160,7 +164,8 @@ class Loop:
         m_new, x_new, (tip_mode, tip_k) = self.hy.choose(x, u, self.p, self.h, force, mode)
         if m_new < 0 and tip_mode >= 0 and tip_k >= 0:  # the mode it would take has a load <= 0: it tips here
             raw.crossing = tip_k
-            if tip_mode != mode:  # the sample there, in that mode (as the C core records it)
+            if tip_mode != mode:  # the sample there, in that mode (as the C core records it: unprojected)
+                raw.unprojected.append(len(raw.t))
                 raw.t.append(t), raw.y.append(np.array(y, float)), raw.mode.append(tip_mode)
             return TIPPED
         if not (0 <= m_new < len(self.spec.modes)) or not np.all(np.isfinite(x_new)):
@@ -263,5 +268,6 @@ class Loop:
         if raw.t[-1] < t:
             raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(st["mode"])
         raw.stats["crossing_evaluations"] = self.evaluations
-        self.hy.project_samples(raw.y, raw.mode, self.p)
+        raw.stats["final_state"] = np.array(st["y"][:self.nx], float)  # the integrator's own, unprojected
+        self.hy.project_samples(raw.y, raw.mode, self.p, skip=raw.unprojected)
         return raw

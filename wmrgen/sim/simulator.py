@@ -42,12 +42,22 @@ from ..torques import TorqueLaw, as_torque_law, describe, sample_torques
 from ..validate import scalar, vector
 from . import core as core_module
 from .events import Hybrid
-from .loop import NO_MODE, SWITCH_LIMIT, TIPPED, Loop, Raw, core_failure_message, no_mode_message, tip_message
+from .loop import (
+    CORE_OUTCOME,
+    NO_MODE,
+    SWITCH_LIMIT,
+    TIPPED,
+    Loop,
+    Raw,
+    core_failure_message,
+    no_mode_message,
+    tip_message,
+)
 from .options import Options
 from .spec import HybridSpec, load_spec
 
-# the core's statuses (by name: the manifest's table) as Results statuses; any other is a failure
-_C_STATUS = {"OK": "ok", "SWITCHED": "ok", "TIPPED": TIPPED, "NO_MODE": NO_MODE, "SWITCH_LIMIT": SWITCH_LIMIT}
+# the core's statuses as a run's (loop.CORE_OUTCOME; NO_MODE is raised as such)
+_C_STATUS = {**{k: ("ok" if v == "completed" else v) for k, v in CORE_OUTCOME.items()}, "NO_MODE": NO_MODE}
 
 
 class Simulator:
@@ -227,7 +237,8 @@ class Simulator:
                   run.state.last_crossing if run.state is not None else -1)
         if run.summary is not None:
             s = run.summary
-            raw.stats.update(steps=int(s.steps), rejected=int(s.rejected), rhs_evaluations=int(s.rhs_evaluations))
+            raw.stats.update(steps=int(s.steps), rejected=int(s.rejected), rhs_evaluations=int(s.rhs_evaluations),
+                             final_state=np.array(s.x[:], float))  # the integrator's own, unprojected
         return raw, core
 
     def _run_python(self, route, x0, law, t_end, p, forced) -> Raw:
@@ -287,7 +298,7 @@ class Simulator:
         field_names = ("u", *spec.record_fields, "kinetic_energy", "potential_energy", "work")
 
         def compute() -> dict:
-            U = _torques_at(law, t, X)
+            U = _torques_at(law, t, X, modes)
             rows = core.fields(modes, X, U, p) if core is not None else _fields_casadi(self, modes, X, U, p)
             out, c = {}, 0
             for name in field_names[:-2]:
@@ -412,10 +423,10 @@ def _switch_pattern(switches: list) -> str:
             f"(raise max_switches, or 0 for no limit)")
 
 
-def _torques_at(law: TorqueLaw, t: np.ndarray, X: np.ndarray) -> np.ndarray:
+def _torques_at(law: TorqueLaw, t: np.ndarray, X: np.ndarray, modes: np.ndarray) -> np.ndarray:
     prof = law.profile()
     if prof is not None:
-        return sample_torques(prof, t)
+        return sample_torques(prof, t, modes)
     f = law.function(X.shape[1]).map(len(t))
     return np.array(f(t.reshape(1, -1), X.T)).T
 

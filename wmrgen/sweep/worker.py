@@ -25,7 +25,7 @@ import warnings
 
 import numpy as np
 
-from .chunk import COMPLETED, FAILED, FINAL_POSE, SWITCH_LIMIT, TIPPED, ChunkInput, ChunkOutput, empty_output
+from .chunk import COMPLETED, FAILED, FINAL_POSE, STATUS, SWITCH_LIMIT, TIPPED, ChunkInput, ChunkOutput, empty_output
 from .design import law_from_row
 
 # simulated seconds per second of one worker on one core: the runner sizes chunks with it
@@ -258,15 +258,19 @@ def trajectory_columns(res, run: int, modes: list[str], state_labels) -> dict[st
 # The batch chunk function: the compiled core's batch route, no Python per simulated step
 # --------------------------------------------------------------------------------------
 SWITCH_LOG = 16  # switches a batch summary keeps (times and modes entered)
-# status of the core (by name: the manifest's table) -> ChunkOutput status; any other fails
-_CORE_STATUS = {"OK": COMPLETED, "SWITCHED": COMPLETED, "TIPPED": TIPPED, "SWITCH_LIMIT": SWITCH_LIMIT}
+
+
+def _core_status():
+    """The core's statuses (sim.loop.CORE_OUTCOME) as ChunkOutput statuses; any other fails."""
+    from ..sim.loop import CORE_OUTCOME
+    return {k: STATUS.index(v) for k, v in CORE_OUTCOME.items()}
 
 
 def _chunk_status(spec, codes: np.ndarray) -> np.ndarray:
     """ChunkOutput statuses of the core's status codes."""
     status = np.full(len(codes), FAILED, np.int8)
     for c in np.unique(codes):
-        status[codes == c] = _CORE_STATUS.get(spec.status_name(int(c)), FAILED)
+        status[codes == c] = _core_status().get(spec.status_name(int(c)), FAILED)
     return status
 
 
@@ -378,7 +382,7 @@ def batch_chunk(inp: ChunkInput) -> ChunkOutput:
         k = rows[0]
         rec = core.run(P[k], sim.h, profiles[k], X0[k], float(t_end[k]), o.rtol, o.atol, o.dt_output, o.event_tol,
                        o.gamma, o.max_switches, o.max_steps)
-        if (_CORE_STATUS.get(sim.spec.status_name(rec.status), FAILED) != status[k]
+        if (_core_status().get(sim.spec.status_name(rec.status), FAILED) != status[k]
                 or len(rec.switches) != summ["n_switches"][k] or not len(rec.t) or rec.t[-1] != summ["t_end"][k]):
             slow[rows] = True
             continue
@@ -394,7 +398,7 @@ def batch_chunk(inp: ChunkInput) -> ChunkOutput:
             # parameters (the split of the lateral force between the wheels depends on mu);
             # critical_mu once per distinct set of ground forces and loads (which rolling leaves
             # independent of mu: in practice once per group)
-            U = sample_torques(profiles[k], rec.t)
+            U = sample_torques(profiles[k], rec.t, rec.mode)
             shared: list = []
             for i in rows:
                 fields = core.fields(rec.mode, rec.x, U, P[i])
