@@ -914,9 +914,12 @@ static double locate(run_ctx *c, const wmrgen_dc_motor_state *st, const dense_t 
 /* A sample of the run: the state projected onto the rows its mode holds (the mass-metric
  * velocity_reset to zero slip there), so that a dense-output sample inside a long step does
  * not show the interpolant's error as a held row's slip (nor as work of its constraint
- * force); the integrator's own state is corrected by drift() after each step. */
+ * force); the integrator's own state is corrected by drift() after each step (at an event
+ * that keeps the mode it goes on from the unprojected state: the two differ by the
+ * interpolant's error).  project 0: as it is (the sample of a mode it tips entering, which
+ * it never enters nor resets into). */
 static void record_sample(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_record *rec, double t, const double y[NY], int mode,
-                          long *full)
+                          int project, long *full)
 {
     static const double zero[NR] = {0.0};
     double xp[NX], impulse[NR];
@@ -929,7 +932,7 @@ static void record_sample(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_rec
         *full = 1;
         return;
     }
-    if (N_HELD[mode] > 0) {
+    if (project && N_HELD[mode] > 0) {
         (void)wmrgen_dc_motor_velocity_reset(y, HELD[mode], zero, cfg->p, xp, impulse);
         x = xp;
     }
@@ -996,7 +999,7 @@ int wmrgen_dc_motor_run(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_state
         rec->n = 0;
         rec->n_switches = 0;
     }
-    record_sample(cfg, rec, t, y, c.mode, &full);
+    record_sample(cfg, rec, t, y, c.mode, 1, &full);
     law_eval(law, t, u0);
     if (!finite_vector(u0, NU)) {
         sum->status = WMRGEN_DC_MOTOR_BAD_INPUT;
@@ -1126,7 +1129,7 @@ int wmrgen_dc_motor_run(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_state
                 } else {
                     dense_eval(&s, t_next_sample, yk);
                 }
-                record_sample(cfg, rec, t_next_sample, yk, c.mode, &full);
+                record_sample(cfg, rec, t_next_sample, yk, c.mode, 1, &full);
                 k_sample += 1;
                 t_next_sample = st->t + (double)k_sample * o->dt_output;
             }
@@ -1144,7 +1147,7 @@ int wmrgen_dc_motor_run(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_state
             double u_ev[NU], x_ev[NX], ke_a, ke_b, cb[MAXC], fb[2 * NW];
             int r, from = c.mode, wtmp;
             summary_step(sum, c.mode, NULL, t, t_ev - t);
-            record_sample(cfg, rec, t_ev, y_ev, c.mode, &full);
+            record_sample(cfg, rec, t_ev, y_ev, c.mode, 1, &full);
             law_eval(law, t_ev, u_ev);
             for (i = 0; i < NX; ++i) {
                 x_ev[i] = y_ev[i];
@@ -1177,7 +1180,7 @@ int wmrgen_dc_motor_run(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_state
                 }
                 y[NX] = y_ev[NX];
                 y[NX + 1] = y_ev[NX + 1];
-                record_sample(cfg, rec, t_ev, y, c.mode, &full);
+                record_sample(cfg, rec, t_ev, y, c.mode, 1, &full);
             } else if (r == WMRGEN_DC_MOTOR_OK) {
                 for (i = 0; i < NY; ++i) {
                     y[i] = y_ev[i];
@@ -1190,7 +1193,7 @@ int wmrgen_dc_motor_run(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_state
                 }
                 if (st->mode != c.mode) { /* it tips entering another mode: the sample there, in it */
                     c.mode = st->mode;
-                    record_sample(cfg, rec, t_ev, y, c.mode, &full);
+                    record_sample(cfg, rec, t_ev, y, c.mode, 0, &full);
                 }
                 break;
             }
@@ -1247,17 +1250,17 @@ int wmrgen_dc_motor_run(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_state
                         rec->sw_energy[rec->n_switches] = ke_b - ke_a;
                         rec->n_switches += 1;
                     }
-                    record_sample(cfg, rec, t, y, from, &full);
+                    record_sample(cfg, rec, t, y, from, 1, &full);
                     c.mode = st->mode;
                     for (i = 0; i < NX; ++i) {
                         y[i] = st->x[i];
                     }
-                    record_sample(cfg, rec, t, y, c.mode, &full);
+                    record_sample(cfg, rec, t, y, c.mode, 1, &full);
                 } else if (r != WMRGEN_DC_MOTOR_OK) {
                     rc = r;
                     if (st->mode != c.mode) { /* it tips entering another mode: the sample there, in it */
                         c.mode = st->mode;
-                        record_sample(cfg, rec, t, y, c.mode, &full);
+                        record_sample(cfg, rec, t, y, c.mode, 0, &full);
                     }
                     break;
                 }
@@ -1271,7 +1274,7 @@ int wmrgen_dc_motor_run(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_state
         if (t >= t_end && (rec == NULL || rec->n == 0 || rec->t[rec->n - 1] < t - 1e-12 * (1.0 + fabs(t)))) {
             /* the run ends at t_end with a sample there, on the output grid or not (unless a
              * grid sample or a switch within rounding of t_end has recorded it already) */
-            record_sample(cfg, rec, t, y, c.mode, &full);
+            record_sample(cfg, rec, t, y, c.mode, 1, &full);
         }
     }
 done:
