@@ -153,7 +153,7 @@ def torque_law(name: str):
 def host_run(name: str, precision: str, bound: int | None = None, t_end: float = N_STEPS * STEP) -> Case:
     """The firmware's loop on the host: the generated stepper (double or float) through
     ctypes, the torque at each step's midpoint, the pose every second, the switches."""
-    from wmrgen.sim.core import APPROXIMATE, STATUS_MASK, load_stepper
+    from wmrgen.sim.core import load_stepper
     sim = simulator()
     stp = load_stepper(sim.model, precision)
     spec = sim.spec
@@ -170,16 +170,16 @@ def host_run(name: str, precision: str, bound: int | None = None, t_end: float =
     for k in range(n):
         u = law((k + 0.5) * STEP, x0)
         rc = stp.step(cfg, st, u, STEP)
-        approx += bool(rc & APPROXIMATE)
+        approx += bool(rc & spec.approximate)
         for q in range(min(st.step_switches, 16)):
             e = st.switch_log[q]
             case.switches.append((float(e.t), spec.names[e.from_], spec.names[e.to],
                                   spec.modes[e.from_].crossings[e.crossing].label))
-        if rc & STATUS_MASK > 1:
+        if spec.status_name(rc) not in ("OK", "SWITCHED"):
             break
         if (k + 1) % REPORT_EVERY == 0:
             case.poses.append((float(st.t), float(st.x[0]), float(st.x[1]), float(st.x[2]), spec.names[st.mode]))
-    case.end = {"status": rc & STATUS_MASK, "approx": approx, "work_max": st.work_max, "switches": st.switches,
+    case.end = {"status": rc & spec.status_mask, "approx": approx, "work_max": st.work_max, "switches": st.switches,
                 "x": [float(v) for v in st.x]}
     return case
 
