@@ -310,7 +310,7 @@ def test_record_fields_in_c_equal_casadi():
     from wmrgen.sim.simulator import _fields_casadi, _torques_at
     sim = simulator("paper", "c")
     modes = np.array([sim.spec.names.index(m) for m in r.mode])
-    U = _torques_at(sc.torques, r.t, r.x)
+    U = _torques_at(sc.torques, r.t, r.x, modes)
     p = sim.model.parameters(**sc.params)
     a = core.load(sim.model).fields(modes, r.x, U, p)
     b = _fields_casadi(sim, modes, r.x, U, p)
