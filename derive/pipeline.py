@@ -114,11 +114,15 @@ def c_readme(model: str) -> list[str]:
 
 C99, no heap, no static state, no dependencies beyond `<math.h>`; every file has a do-not-modify
 preamble.  `_f` files are the single-precision build (float literals and `sinf`, `sqrtf`, ...:
-no double arithmetic anywhere, for an FPU like the Cortex-M4F's).
+no double arithmetic anywhere, for an FPU like the Cortex-M4F's).  The dynamics come from one
+source for both precisions: `wmrgen_<model>.c` is the double build as it is, and
+`wmrgen_<model>_f.c` defines `WMRGEN_<MODEL>_FLOAT` and includes it (the type, literals, math
+functions and names are the macros `WM_REAL`, `WM_LIT`, `WM_MATH`, `WM_NAME` at its top); one header,
+`wmrgen_<model>.h`, declares both (`_f.h` includes it).
 
 | file | what |
 |---|---|
-| `wmrgen_<model>.{{c,h}}`, `wmrgen_<model>_f.{{c,h}}` | the dynamics: per mode `_rhs`, `_rhs_cf` (xdot and the constraint forces in one pass), `_outputs`, `_implicit`; the structured `kernel` every mode shares (with the runtime's `wmrgen/csrc/wm_structured.c` it gives any mode's dynamics); the smooth variant's Jacobian blocks `slip_smooth_jac_x`, `_jac_u`, `_jac_p`; `slip_velocities`, `energy`, `kinematics`, `velocity_reset` |
+| `wmrgen_<model>.{{c,h}}` (double and float), `wmrgen_<model>_f.{{c,h}}` (the float build's wrappers) | the dynamics: per mode `_rhs`, `_rhs_cf` (xdot and the constraint forces in one pass), `_outputs`, `_implicit`; the structured `kernel` every mode shares (with the runtime's `wmrgen/csrc/wm_structured.c` it gives any mode's dynamics); the smooth variant's Jacobian blocks `slip_smooth_jac_x`, `_jac_u`, `_jac_p`; `slip_velocities`, `energy`, `kinematics`, `velocity_reset` |
 | `wmrgen_<model>_hybrid.{{c,h}}`, `wmrgen_<model>_hybrid_f.{{c,h}}` | the hybrid core: contact-mode switching by the generated spec (crossing values, `select`, resets), a fixed-step stepper with a bounded work per step (`_config_default`, `_init`, `_step`), and in double the adaptive run and the batch the Python simulator uses |
 | `example_<model>.c` | example program: the paper's Case III for 10 s on the fixed-step stepper |
 

@@ -3,6 +3,8 @@ sanitizers, and a real single-precision build for a Cortex-M4F."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -64,9 +66,13 @@ def test_float_build_uses_single_precision_math_only(model, tmp_path):
     double_math = {"sin", "cos", "sincos", "sqrt", "fabs", "fmax", "fmin", "pow", "tan", "exp", "log"}
     assert not (undefined & double_math), f"float build calls double-precision math: {undefined & double_math}"
     assert undefined & {"sinf", "sincosf", "cosf"}, undefined
-    text = source(model, "float").read_text()
-    body = text[text.index("#include <math.h>"):]
+    # the float build as the compiler sees it (one source for both precisions: the wrapper
+    # defines the float flag and includes the source)
+    text = run([HOST_CC, "-E", "-P", str(source(model, "float"))]).stdout
+    first = re.search(rf"int wmrgen_{model}_\w+_f\([^;{{]*\)\s*\{{", text)  # the first definition
+    body = text[first.start():]
     assert " sin(" not in body and " sqrt(" not in body and " cos(" not in body
+    assert " sinf(" in body or " cosf(" in body
 
 
 def hybrid_inputs(model, sig: dict, rng, at_rest: bool = False) -> dict:
@@ -203,10 +209,13 @@ def test_new_functions_are_emitted(model):
         # the per-state stage does less, and the two stages together no more, than the plain function
         assert ev["operations_double"] < plain["operations_double"]
         assert ev["operations_double"] + prep["operations_double"] == plain["operations_double"]
-        for suffix in ("", "_f"):
-            header = (GENERATED / model / "c" / f"wmrgen_{model}{suffix}.h").read_text()
-            assert f"#define {prep['nc_macro']} {nc} " in header
-            assert f"double c[{prep['nc_macro']}]" in header or f"float c[{prep['nc_macro']}]" in header
+        # one header declares both precisions (the float build's _f.h includes it)
+        header = (GENERATED / model / "c" / f"wmrgen_{model}.h").read_text()
+        assert f"#define {prep['nc_macro']} {nc} " in header
+        for real, suffix in (("double", ""), ("float", "_f")):
+            assert f"int wmrgen_{model}_{name}_prepare{suffix}(const {real} p[" in header
+            assert f"{real} c[{prep['nc_macro']}]" in header
+        assert f'#include "wmrgen_{model}.h"' in (GENERATED / model / "c" / f"wmrgen_{model}_f.h").read_text()
 
 
 @pytest.mark.parametrize("model", MODELS)

@@ -435,6 +435,9 @@ def _library(model: Model, flags: tuple, precision: str) -> tuple[str, list[str]
     its sources and headers (inside the model's folder) and their checked SHA-256s."""
     names = _source_names(model, precision)
     names += [n[:-2] + ".h" for n in names]
+    if precision == "float":  # the float build's dynamics (_f.c) include the one source for both precisions
+        prefix = model.manifest["c_prefix"]
+        names += [f"c/{prefix}.c", f"c/{prefix}.h"]
     digests = tuple(model.check_file(n, missing=CBuildError) for n in names)  # by their stat while unchanged
     key = (digests, flags)
     name_hash = _LIB_HASHES.get(key)

@@ -1,7 +1,7 @@
-"""The C backend's dynamics files: wmrgen_<model>{,_f}.{c,h}, double and float, from the
-catalogue entries whose targets include C (Jacobians one block per function, the
-mode right-hand sides also with their constraint forces in one pass, and two-stage
-variants of the functions evaluated many times with one parameter set)."""
+"""The C backend's dynamics files: wmrgen_<model>.{c,h}, one source for double and float, and the
+float build's wrappers wmrgen_<model>_f.{c,h}, from the catalogue entries whose targets include C
+(Jacobians one block per function, the mode right-hand sides also with their constraint forces in
+one pass, and two-stage variants of the functions evaluated many times with one parameter set)."""
 
 from __future__ import annotations
 
@@ -86,57 +86,74 @@ def _c_io(fn: emit_c.CFunction) -> dict:
 
 
 def c_files(d: Derivation, fns: dict[str, Built]) -> tuple[dict[str, str], dict]:
-    """C sources and headers (double and float) and the C functions' signatures."""
+    """The dynamics' C: one source for both precisions (wmrgen_<model>.c, written with the
+    precision macros of emit.GENERIC) and one header declaring both; the float build is
+    wmrgen_<model>_f.c, which defines <PREFIX>_FLOAT and includes the source (its header
+    _f.h includes the one header).  Also the C functions' signatures."""
     spec = d.spec
     prefix = f"wmrgen_{spec.name}"
+    prec = emit_c.GENERIC
     out = {}
     signatures: dict[str, dict] = {}
     plan = _c_plan(d, fns)
-    for prec in (emit_c.DOUBLE, emit_c.FLOAT):
-        cfns, nc_defines = [], []
-        for e in plan:
-            if e.function.is_a("MXFunction"):
-                fn = translate_mx(e.function, e.name, e.doc, prec, prefix, {c.name: c for c in cfns})
-            else:
-                fn = emit_c.translate(e.function, e.name, e.doc, prec)
-            cfns.append(fn)
-            sig = signatures.setdefault(e.name, {})
-            if len({v[0] for v in e.reference.values()}) == 1:
-                sig.setdefault("casadi", next(iter(e.reference.values()))[0])
-                sig.setdefault("outputs_of", [v[1] for v in e.reference.values()])
-            sig.update({"reference": e.reference, **_c_io(fn), f"operations_{prec.name}": fn.n_operations})
-            if not e.staged:
-                continue
-            macro = f"{prefix.upper()}_{e.name.upper()}_NC"
-            st = emit_c.translate_staged(e.function, e.name, e.doc, prec, macro)
-            cfns += [st.prepare, st.eval]
-            nc_defines.append(f"#define {macro} {st.n_constants} /* length of c in {prefix}_{e.name}_prepare/_eval */")
-            single = {k: sig[k] for k in ("casadi", "outputs_of") if k in sig}
-            sp_ = signatures.setdefault(st.prepare.name, {**single, "outputs_of": [], "reference": {},
-                                                         "stage": "prepare", "staged_from": e.name})
-            sp_.update({**_c_io(st.prepare), "nc_macro": macro, f"operations_{prec.name}": st.prepare.n_operations})
-            se = signatures.setdefault(st.eval.name, {**single, "reference": e.reference, "stage": "eval",
-                                                      "staged_from": e.name, "prepare": st.prepare.name})
-            se.update({**_c_io(st.eval), "nc_macro": macro, f"operations_{prec.name}": st.eval.n_operations})
-            for s in (sp_, se):
-                assert s.setdefault("n_constants", st.n_constants) == st.n_constants
-        base = f"{prefix}{prec.suffix}"
-        pre = preamble(spec, f"Dynamics of the {spec.description}.", prec.name)
-        guard = f"{base.upper()}_H"
-        sizes = [f"#define {prefix.upper()}_NX {len(spec.state_labels)}",
-                 f"#define {prefix.upper()}_NU {len(spec.input_labels)}",
-                 f"#define {prefix.upper()}_NP {len(spec.parameters)}"]
-        defines = [f"#ifndef {prefix.upper()}_NX", *sizes, *nc_defines, "#endif"]
-        doc = ["State x (index: name): " + ", ".join(f"{i}: {n}" for i, n in enumerate(spec.state_labels)) + ".",
-               "Input u: " + ", ".join(f"{i}: {n}" for i, n in enumerate(spec.input_labels))
-               + (" (wheel torques, N m)." if not spec.motors else f" ({spec.input_kind})."),
-               "Parameters p: " + ", ".join(f"{i}: {q.symbol} [{q.unit}]" for i, q in enumerate(spec.parameters)) + ".",
-               "Modes: " + "; ".join(f"{m.name}: {m.doc}" for m in d.modes) + "."]
-        if nc_defines:
-            doc += ["", "Two-stage functions: <name>_prepare(p, c) computes the *_NC values of c that depend on the "
-                    "parameters only (once per parameter set); <name>_eval(x, u, c, ...) then gives the same result as "
-                    "<name>(x, u, p, ...) at a lower cost per state.  c is plain data (no pointers): it may be copied, "
-                    "and it is valid for the p it was prepared from only."]
-        out[f"c/{base}.h"] = emit_c.render_header(prefix, guard, cfns, prec, pre, defines, doc)
-        out[f"c/{base}.c"] = emit_c.render_source(prefix, cfns, prec, pre, f"{base}.h")
+    cfns, nc_defines = [], []
+    for e in plan:
+        if e.function.is_a("MXFunction"):
+            fn = translate_mx(e.function, e.name, e.doc, prec, prefix, {c.name: c for c in cfns})
+        else:
+            fn = emit_c.translate(e.function, e.name, e.doc, prec)
+        cfns.append(fn)
+        sig = signatures.setdefault(e.name, {})
+        if len({v[0] for v in e.reference.values()}) == 1:
+            sig.setdefault("casadi", next(iter(e.reference.values()))[0])
+            sig.setdefault("outputs_of", [v[1] for v in e.reference.values()])
+        sig.update({"reference": e.reference, **_c_io(fn), **_operations(fn)})
+        if not e.staged:
+            continue
+        macro = f"{prefix.upper()}_{e.name.upper()}_NC"
+        st = emit_c.translate_staged(e.function, e.name, e.doc, prec, macro)
+        cfns += [st.prepare, st.eval]
+        nc_defines.append(f"#define {macro} {st.n_constants} /* length of c in {prefix}_{e.name}_prepare/_eval */")
+        single = {k: sig[k] for k in ("casadi", "outputs_of") if k in sig}
+        signatures[st.prepare.name] = {**single, "outputs_of": [], "reference": {}, "stage": "prepare",
+                                       "staged_from": e.name, **_c_io(st.prepare), "nc_macro": macro,
+                                       **_operations(st.prepare), "n_constants": st.n_constants}
+        signatures[st.eval.name] = {**single, "reference": e.reference, "stage": "eval", "staged_from": e.name,
+                                    "prepare": st.prepare.name, **_c_io(st.eval), "nc_macro": macro,
+                                    **_operations(st.eval), "n_constants": st.n_constants}
+    flag = f"{prefix.upper()}_FLOAT"
+    pre = preamble(spec, f"Dynamics of the {spec.description}.",
+                   f"double, or float where {flag} is defined ({prefix}_f.c)")
+    guard = f"{prefix.upper()}_H"
+    sizes = [f"#define {prefix.upper()}_NX {len(spec.state_labels)}",
+             f"#define {prefix.upper()}_NU {len(spec.input_labels)}",
+             f"#define {prefix.upper()}_NP {len(spec.parameters)}"]
+    defines = [*sizes, *nc_defines]
+    doc = ["State x (index: name): " + ", ".join(f"{i}: {n}" for i, n in enumerate(spec.state_labels)) + ".",
+           "Input u: " + ", ".join(f"{i}: {n}" for i, n in enumerate(spec.input_labels))
+           + (" (wheel torques, N m)." if not spec.motors else f" ({spec.input_kind})."),
+           "Parameters p: " + ", ".join(f"{i}: {q.symbol} [{q.unit}]" for i, q in enumerate(spec.parameters)) + ".",
+           "Modes: " + "; ".join(f"{m.name}: {m.doc}" for m in d.modes) + ".",
+           "",
+           f"Each function in double (<name>) and in float (<name>_f): both come from one source, {prefix}.c; "
+           f"compile it for double and {prefix}_f.c for float (either or both)."]
+    if nc_defines:
+        doc += ["", "Two-stage functions: <name>_prepare(p, c) computes the *_NC values of c that depend on the "
+                "parameters only (once per parameter set); <name>_eval(x, u, c, ...) then gives the same result as "
+                "<name>(x, u, p, ...) at a lower cost per state.  c is plain data (no pointers): it may be copied, "
+                "and it is valid for the p it was prepared from only."]
+    out[f"c/{prefix}.h"] = emit_c.render_header(prefix, guard, cfns, (emit_c.DOUBLE, emit_c.FLOAT), pre, defines,
+                                                doc)
+    out[f"c/{prefix}.c"] = emit_c.render_source(prefix, cfns, prec, pre, f"{prefix}.h")
+    pre_f = preamble(spec, f"Dynamics of the {spec.description}: the float build of {prefix}.c.", "float")
+    out[f"c/{prefix}_f.h"] = (f"{pre_f}#ifndef {prefix.upper()}_F_H\n#define {prefix.upper()}_F_H\n\n"
+                              f"/* Declares the float functions (<name>_f) with the double ones. */\n"
+                              f'#include "{prefix}.h"\n\n#endif /* {prefix.upper()}_F_H */\n')
+    out[f"c/{prefix}_f.c"] = (f"{pre_f}\n/* {prefix}.c with float literals, the float math functions and names "
+                              f"ending in _f. */\n#define {flag}\n#include \"{prefix}.c\"\n")
     return out, signatures
+
+
+def _operations(fn: emit_c.CFunction) -> dict:
+    """The operation counts (one source: the same in both precisions)."""
+    return {f"operations_{p.name}": fn.n_operations for p in (emit_c.DOUBLE, emit_c.FLOAT)}

@@ -24,7 +24,7 @@ OPS = {getattr(ca, k): k[3:] for k in dir(ca) if k.startswith("OP_")}
 
 @dataclass(frozen=True)
 class Precision:
-    name: str  # "double" or "float"
+    name: str  # "double", "float", or "generic" (one source for both: see GENERIC)
     ctype: str
     suffix: str  # function-name suffix
     literal_digits: int
@@ -40,14 +40,46 @@ class Precision:
             text = f"{value:.{self.literal_digits}g}"
             if "e" not in text and "." not in text:
                 text += ".0"
+        if self is GENERIC:
+            return f"WM_LIT({text})"
         return text + self.literal_suffix
 
     def fn(self, name: str) -> str:
-        return name + self.math_suffix
+        return f"WM_MATH({name})" if self is GENERIC else name + self.math_suffix
+
+    def cname(self, prefix: str, name: str) -> str:
+        """The C name of the generated function `name` (catalogue name) in this precision."""
+        return f"WM_NAME({name})" if self is GENERIC else f"{prefix}_{name}{self.suffix}"
 
 
 DOUBLE = Precision("double", "double", "", 17, "", "")
 FLOAT = Precision("float", "float", "_f", 9, "F", "f")
+# One source for both precisions: the type, literals, math functions and names are the macros
+# WM_REAL, WM_LIT, WM_MATH and WM_NAME, which precision_macros() defines at the top of the file
+# (double by default, float where <PREFIX>_FLOAT is defined).  Literals keep 17 digits: a float
+# build rounds each once, from its decimal text, to the nearest float.
+GENERIC = Precision("generic", "WM_REAL", "", 17, "", "")
+
+
+def precision_macros(prefix: str) -> list[str]:
+    """The block that makes a GENERIC source the double build, or the float build where
+    <PREFIX>_FLOAT is defined (the _f.c wrapper defines it)."""
+    flag = f"{prefix.upper()}_FLOAT"
+    return [f"#ifdef {flag} /* the float build: float literals and math functions, names ending in _f */",
+            "#define WM_REAL float",
+            "#define WM_LIT(x) x##F",
+            "#define WM_MATH(fn) fn##f",
+            f"#define WM_NAME(name) {prefix}_##name##_f",
+            "#else /* the double build */",
+            "#define WM_REAL double",
+            "#define WM_LIT(x) x",
+            "#define WM_MATH(fn) fn",
+            f"#define WM_NAME(name) {prefix}_##name",
+            "#endif"]
+
+
+PRECISION_UNDEFS = ["#undef WM_REAL", "#undef WM_LIT", "#undef WM_MATH", "#undef WM_NAME"]
+
 
 UNARY = {
     "SQRT": "sqrt({a})", "SIN": "sin({a})", "COS": "cos({a})", "TAN": "tan({a})", "EXP": "exp({a})",
@@ -320,22 +352,32 @@ def signature(prefix: str, fn: CFunction, prec: Precision) -> str:
     size = lambda n, k: fn.size_macros.get(n, str(k))  # noqa: E731
     args = [f"const {r} {n}[{size(n, k)}]" for n, k in fn.inputs]
     args += [f"{r} {n}[{size(n, rows * cols)}]" for n, (rows, cols) in fn.outputs]
-    return f"int {prefix}_{fn.name}{prec.suffix}({', '.join(args)})"
+    return f"int {prec.cname(prefix, fn.name)}({', '.join(args)})"
 
 
 def render_source(prefix: str, fns: list[CFunction], prec: Precision, preamble: str, header_name: str) -> str:
+    """The functions' definitions.  A GENERIC source opens with the precision macros and
+    undefines them at its end (so that several generated sources may share one translation unit)."""
     out = [preamble, f'#include "{header_name}"', "#include <math.h>", ""]
+    if prec is GENERIC:
+        out += [*precision_macros(prefix), ""]
     for fn in fns:
         out.append(f"/* {fn.name}: {fn.n_operations} operations, {fn.n_temporaries} temporaries */")
         out.append(signature(prefix, fn, prec))
         out.append("{")
         out += [f"    {line}" for line in fn.body]
         out += ["    return 0;", "}", ""]
+    if prec is GENERIC:
+        out += [*PRECISION_UNDEFS, ""]
     return "\n".join(out)
 
 
-def render_header(prefix: str, guard: str, fns: list[CFunction], prec: Precision, preamble: str,
-                  defines: list[str], extra_doc: list[str]) -> str:
+def render_header(prefix: str, guard: str, fns: list[CFunction], prec: Precision | tuple[Precision, ...],
+                  preamble: str, defines: list[str], extra_doc: list[str]) -> str:
+    """The declarations, in one precision or (a tuple) in several: one comment per function,
+    then its prototype in each precision."""
+    precs = prec if isinstance(prec, tuple) else (prec,)
+    temps = precs[0].ctype if len(precs) == 1 else "/".join(p.ctype for p in precs)
     out = [preamble, f"#ifndef {guard}", f"#define {guard}", "", *defines, ""]
     out += [f"/* {line} */" if line else "" for line in extra_doc]
     out.append("")
@@ -344,7 +386,8 @@ def render_header(prefix: str, guard: str, fns: list[CFunction], prec: Precision
         ins = ", ".join(f"{n}[{s}]" for n, s in fn.inputs)
         outs = ", ".join(f"{n}[{a}x{b}]" if b > 1 else f"{n}[{a}]" for n, (a, b) in fn.outputs)
         out += [f"/* {fn.doc}", f" * inputs: {ins}; outputs: {outs} (matrices dense, row-major).",
-                f" * Work arrays: none; {fn.n_temporaries} {prec.ctype} temporaries on the stack, "
-                f"{fn.n_operations} operations.  Returns 0. */", signature(prefix, fn, prec) + ";", ""]
+                f" * Work arrays: none; {fn.n_temporaries} {temps} temporaries on the stack, "
+                f"{fn.n_operations} operations.  Returns 0. */",
+                *(signature(prefix, fn, p) + ";" for p in precs), ""]
     out += ["#ifdef __cplusplus", "}", "#endif", "", f"#endif /* {guard} */", ""]
     return "\n".join(out)

@@ -99,7 +99,7 @@ def translate_mx(f: ca.Function, name: str, doc: str, prec: Precision, prefix: s
                 body.append(f"{r} {arr}[{max(callee.nnz_out(j), 1)}];")
                 args.append(arr)
                 n_temps += callee.nnz_out(j)
-            body.append(f"(void){prefix}_{cfn.name}{prec.suffix}({', '.join(args)});")
+            body.append(f"(void){prec.cname(prefix, cfn.name)}({', '.join(args)});")
             for j, o in enumerate(outs):
                 if o >= 0:
                     val[o] = [f"o{k}_{j}[{i}]" for i in range(callee.nnz_out(j))]
