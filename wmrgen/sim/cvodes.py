@@ -161,7 +161,9 @@ class CvodesRoute:
             if m >= 1:
                 H, Y = self._call(mode, t, y, m * dt, m)
                 ends = t + H * np.arange(1, len(Y) + 1) / len(Y) if len(Y) == m else [t + H]
+                chunk = []  # the chunk's grid intervals, watched together (Loop._points)
                 for te, ye in zip(ends, Y):
-                    yield self._piece(mode, t, y, float(te), ye)
+                    chunk.append(self._piece(mode, t, y, float(te), ye))
                     t, y = float(te), ye
+                yield chunk
             quiet += 1

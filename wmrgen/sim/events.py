@@ -19,6 +19,8 @@ import numpy as np
 from ..model import Model
 from .spec import LOAD, SLIP_SPEED, HybridSpec
 
+BLOCK = 64  # the most points one mapped call of a generated function evaluates (Hybrid.many)
+
 
 @dataclass
 class Hybrid:
@@ -40,6 +42,38 @@ class Hybrid:
         nr = len(self.spec.rows)
         self.held = {mode.name: np.array([1.0 if k in mode.held else 0.0 for k in range(nr)])
                      for mode in self.spec.modes}
+        self._maps: dict = {}  # (id of a function, width) -> (the function, its map over width points)
+
+    def many(self, f, *args, maps: dict | None = None) -> list[np.ndarray]:
+        """f (a CasADi function) at many points at once: each argument is a matrix with one
+        column per point, or a vector the same for all; one call of f.map per block of
+        points (blocks of BLOCK, the last padded with its last point).  The maps are kept
+        in `maps` (by default this object's, for the model's generated functions; a run's
+        own torque law passes its own)."""
+        maps = self._maps if maps is None else maps
+        n = max(a.shape[1] for a in args if getattr(a, "ndim", 1) == 2)
+        width = min(BLOCK, 1 << max(n - 1, 0).bit_length())
+        entry = maps.get((id(f), width))
+        if entry is None or entry[0] is not f:  # (f is kept: its id is not reused meanwhile)
+            entry = maps[(id(f), width)] = (f, f.map(width))
+        mapped = entry[1]
+        outs: list[list[np.ndarray]] = [[] for _ in range(f.n_out())]
+        for start in range(0, n, width):
+            stop = min(start + width, n)
+            block = []
+            for a in args:
+                if getattr(a, "ndim", 1) == 2:
+                    b = a[:, start:stop]
+                    if stop - start < width:
+                        b = np.hstack([b, np.repeat(b[:, -1:], width - (stop - start), axis=1)])
+                    block.append(b)
+                else:
+                    block.append(a)
+            res = mapped(*block)
+            res = res if isinstance(res, (list, tuple)) else [res]
+            for o, r in zip(outs, res):
+                o.append(np.array(r).reshape(-1, width)[:, :stop - start])
+        return [np.hstack(o) for o in outs]
 
     def crossings(self, mode: str, x, u, p, h) -> tuple[np.ndarray, np.ndarray]:
         c, f = self.crossing[mode](x, u, p, h)
@@ -90,7 +124,7 @@ class Hybrid:
             if not held.any() or not idx:
                 continue
             X = np.array([ys[i][:nx] for i in idx]).T
-            out = np.array(self.reset.map(len(idx))(X, held, np.zeros(nr), np.asarray(p, float))[0])
+            out = self.many(self.reset, X, held, np.zeros(nr), np.asarray(p, float))[0]
             for j, i in enumerate(idx):
                 ys[i][:nx] = out[:, j]
 

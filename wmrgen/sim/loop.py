@@ -15,6 +15,7 @@ that of derive/backends/c/templates/run.c.in:
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import time as _time
@@ -103,11 +104,15 @@ class Loop:
     integration in a mode from (t, y) towards t_stop; u(t, x) is the torque law."""
 
     def __init__(self, hy: Hybrid, p, h, u: Callable[[float, np.ndarray], np.ndarray],
-                 pieces: Callable[[int, float, np.ndarray, float], Iterator[Piece]], jumps: list[float],
-                 dt_output: float, event_tol: float, max_switches: int, progress: bool = False):
+                 pieces: Callable[[int, float, np.ndarray, float], Iterator[Piece | list[Piece]]],
+                 jumps: list[float], dt_output: float, event_tol: float, max_switches: int, progress: bool = False,
+                 u_function=None):
         self.hy, self.spec = hy, hy.spec
         self.p, self.h = np.asarray(p, float), list(h)
         self.u, self.pieces, self.jumps = u, pieces, sorted(jumps)
+        self.u_function = u_function  # u(t, x) as a CasADi function (evaluated at many points at once), or None
+        self._u_maps: dict = {}
+        self._h = np.asarray(h, float)
         self.dt, self.tol, self.max_switches, self.progress = dt_output, event_tol, max_switches, progress
         self.nx = len(hy.model.state_labels)
         self.evaluations = 0
@@ -123,6 +128,61 @@ class Loop:
         pv = None if s0 is None else passage_values(self.spec, name, s0, self.hy.slips(x, self.p), self.h)
         v, k = self.hy.first_crossing(c, armed, self.h, pv)
         return v, k, c, f
+
+    def _points(self, mode: int, batch: list[Piece], armed: np.ndarray, k_grid: int):
+        """The points the protocol checks on a batch of consecutive pieces (per piece: the
+        output-grid samples inside it, then its end), with the crossing values and the
+        smallest armed one at each, evaluated together (Hybrid.many: a few mapped calls,
+        not several calls per point).  The crossings armed at a point are those armed at
+        the batch's start and those > 0 at an earlier piece's end, as the point-by-point
+        protocol has them (an event ends the batch).  Per piece: its slips at the start
+        (None outside sliding) and its points as (t, y, on the grid, value, index, crossing
+        values)."""
+        name, hy, nx = self.spec.modes[mode].name, self.hy, self.nx
+        where: list[tuple[int, float, bool, np.ndarray]] = []
+        k = k_grid
+        for j, piece in enumerate(batch):
+            tol = 1e-12 * max(1.0, abs(piece.t1))
+            while k * self.dt < piece.t1 - tol:
+                where.append((j, k * self.dt, True, piece.at(k * self.dt)))
+                k += 1
+            where.append((j, piece.t1, False, piece.y1))
+            if abs(piece.t1 - k * self.dt) <= tol:
+                k += 1
+        n = len(where)
+        self.evaluations += n
+        X = np.array([y[:nx] for _, _, _, y in where], float).T
+        T = np.array([[tp for _, tp, _, _ in where]])
+        if self.u_function is not None:
+            U = hy.many(self.u_function, T, X, maps=self._u_maps)[0]
+        else:
+            U = np.array([self.u(tp, X[:, i]) for i, tp in enumerate(T[0])]).T
+        C, _ = hy.many(hy.crossing[name], X, U, self.p, self._h)
+        nc = C.shape[0]
+        A = np.empty((nc, n), bool)
+        a = np.array(armed, bool)
+        for i, (_, _, on_grid, _) in enumerate(where):
+            A[:, i] = a
+            if not on_grid:  # a piece's end: what is > 0 there is armed from the next piece on
+                a = a | (C[:, i] > 0)
+        s0s: list = [None] * len(batch)
+        P = np.full((nc, n), 1e30)
+        if self.spec.modes[mode].sliding:
+            S0 = hy.many(hy.slip, np.array([pc.y0[:nx] for pc in batch], float).T, self.p)[0]
+            S = hy.many(hy.slip, X, self.p)[0]
+            s0s = [S0[:, j].copy() for j in range(len(batch))]
+            for i, (j, _, _, _) in enumerate(where):
+                P[:, i] = passage_values(self.spec, name, S0[:, j], S[:, i], self.h)
+        pad = hy.maxc - nc
+        V, K = hy.many(hy.first, np.vstack([C, np.full((pad, n), 1e30)]), np.vstack([A, np.zeros((pad, n))]),
+                       np.vstack([P, np.full((pad, n), 1e30)]), self._h)
+        per: list[list] = [[] for _ in batch]
+        for i, (j, tp, on_grid, y) in enumerate(where):
+            per[j].append((tp, y, on_grid, float(V[0, i]), int(K[0, i]), C[:, i]))
+        return s0s, per
+
+    def _first_value(self, c: np.ndarray, armed: np.ndarray) -> float:
+        return self.hy.first_crossing(c, armed, self.h)[0]
 
     def _locate(self, mode, piece: Piece, armed, s0, lo: float, fa: float, hi: float, fb: float, k: int):
         """Illinois on [lo, hi] with value(lo) > 0 >= value(hi): the end of the final bracket,
@@ -201,41 +261,43 @@ class Loop:
             mode = st["mode"]
             v_start, _, _, _ = self._watch(mode, t, st["y"], st["armed"], None)
             event = None
-            for piece in self.pieces(mode, t, st["y"], t_stop):
-                # the slip passage is watched only where a wheel slides
-                s0 = self.hy.slips(piece.y0[:self.nx], self.p) if self.spec.modes[mode].sliding else None
-                t_check, v_check = piece.t0, v_start
-                while True:
-                    t_grid = k_grid * self.dt
-                    on_grid = t_grid < piece.t1 - 1e-12 * max(1.0, abs(piece.t1))
-                    tp = t_grid if on_grid else piece.t1
-                    yp = piece.at(tp) if on_grid else piece.y1
-                    v, k, c, _ = self._watch(mode, tp, yp, st["armed"], s0)
-                    if v <= 0 and k >= 0:
-                        if not v_check > 0:  # already at zero at the start: the event is there
-                            event = (t_check, piece.at(t_check), k)
-                        else:
-                            event = (*self._locate(mode, piece, st["armed"], s0, t_check, v_check, tp, v, k),)
+            for item in self.pieces(mode, t, st["y"], t_stop):
+                batch = item if isinstance(item, list) else [item]  # a route may give several pieces at once
+                s0s, points = self._points(mode, batch, st["armed"], k_grid)
+                for piece, s0, at in zip(batch, s0s, points):
+                    # (s0: the slip passage is watched only where a wheel slides)
+                    t_check, v_check = piece.t0, v_start
+                    for tp, yp, on_grid, v, k, _ in at:
+                        if v <= 0 and k >= 0:
+                            if callable(v_check):
+                                v_check = v_check()
+                            if not v_check > 0:  # already at zero at the start: the event is there
+                                event = (t_check, piece.at(t_check), k)
+                            else:
+                                event = (*self._locate(mode, piece, st["armed"], s0, t_check, v_check, tp, v, k),)
+                            break
+                        if on_grid:
+                            raw.t.append(tp), raw.y.append(yp.copy()), raw.mode.append(mode)
+                            k_grid += 1
+                            t_check, v_check = tp, v
+                    if event is not None:
                         break
-                    if on_grid:
-                        raw.t.append(tp), raw.y.append(yp.copy()), raw.mode.append(mode)
-                        k_grid += 1
-                        t_check, v_check = tp, v
-                        continue
-                    break
+                    t, st["y"] = piece.t1, piece.y1.copy()
+                    c = at[-1][5]  # the crossing values at the piece's end
+                    st["armed"] |= c > 0
+                    # the smallest armed value at the piece's end, which the next piece starts from:
+                    # needed only where an event follows at once (evaluated then)
+                    v_start = functools.partial(self._first_value, c, st["armed"].copy())
+                    if abs(t - k_grid * self.dt) <= 1e-12 * max(1.0, abs(t)) or t >= t_end:
+                        raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(mode)
+                        if abs(t - k_grid * self.dt) <= 1e-12 * max(1.0, abs(t)):
+                            k_grid += 1
+                    if self.progress and _time.perf_counter() - last > 0.5:
+                        last = _time.perf_counter()
+                        print(f"\r  t = {t:8.3f} / {t_end:g} s, mode {self.spec.modes[mode].name:8s}, "
+                              f"{len(raw.switches)} switches", end="", file=sys.stderr, flush=True)
                 if event is not None:
                     break
-                t, st["y"] = piece.t1, piece.y1.copy()
-                st["armed"] |= c > 0
-                v_start = self.hy.first_crossing(c, st["armed"], self.h)[0]
-                if abs(t - k_grid * self.dt) <= 1e-12 * max(1.0, abs(t)) or t >= t_end:
-                    raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(mode)
-                    if abs(t - k_grid * self.dt) <= 1e-12 * max(1.0, abs(t)):
-                        k_grid += 1
-                if self.progress and _time.perf_counter() - last > 0.5:
-                    last = _time.perf_counter()
-                    print(f"\r  t = {t:8.3f} / {t_end:g} s, mode {self.spec.modes[mode].name:8s}, "
-                          f"{len(raw.switches)} switches", end="", file=sys.stderr, flush=True)
             if event is not None:
                 t_ev, y_ev, k = event
                 raw.t.append(t_ev), raw.y.append(y_ev.copy()), raw.mode.append(mode)

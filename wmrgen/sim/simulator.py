@@ -260,7 +260,7 @@ class Simulator:
             return np.array(ufun(t, x)).ravel()
 
         loop = Loop(hy, p, self.h, u, stepper.pieces, jumps, o.dt_output, o.event_tol, o.max_switches,
-                    progress=o.progress)
+                    progress=o.progress, u_function=ufun)
         raw = loop.run(m0, np.r_[xs, 0.0, 0.0], t_end)
         if route == "cvodes":
             raw.stats["integrator_calls"] = stepper.calls
