@@ -123,10 +123,59 @@ def test_a_resumed_sweep_removes_the_temporaries_of_a_killed_writer(tmp_path, re
     out = tmp_path / "out"
     with pytest.raises(SweepError, match="injected"):
         run(design(), out, engine="inline", chunk_size=6, chunk_function=fail_late, progress=False)
-    assert sorted(p.name for p in (out / "parts").iterdir()) == ["summary-000000.parquet", "summary-000001.parquet"]
+    assert sorted(p.name for p in (out / "parts").iterdir()) == [
+        "summary-000000.parquet", "summary-000000.parquet.sha256", "summary-000001.parquet",
+        "summary-000001.parquet.sha256"]
     (out / "parts" / ".summary-000002.parquet.k1ll3d.wmrgen-tmp").write_bytes(b"half a parquet file")
     res = run(design(), out, engine="inline", progress=False)
     assert res.ran == N_RUNS - 12 and not (out / "parts").exists()
+    assert res.summary().equals(reference)
+
+
+def _flip(path: Path, at: float = 0.5) -> None:
+    """Corrupt one byte of a file (inside its data, not its Parquet footer)."""
+    data = bytearray(path.read_bytes())
+    data[int(len(data) * at)] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def test_a_part_that_fails_its_hash_is_run_again(tmp_path, reference):
+    """A finished part that no longer matches the SHA-256 written beside it (a flipped byte, a
+    truncation) is not taken for a finished chunk: the resumed sweep runs its chunk again and
+    says so in one line; the result is the undisturbed sweep's."""
+    from wmrgen.sweep import SweepError, SweepRepairWarning
+    out = tmp_path / "out"
+    with pytest.raises(SweepError, match="injected"):
+        run(design(), out, engine="inline", chunk_size=6, chunk_function=fail_late, progress=False)
+    _flip(out / "parts" / "summary-000001.parquet")
+    part0 = out / "parts" / "summary-000000.parquet"
+    part0.write_bytes(part0.read_bytes()[:-100])
+    with pytest.warns(SweepRepairWarning) as caught:
+        res = run(design(), out, engine="inline", progress=False)
+    notes = sorted(str(w.message) for w in caught if issubclass(w.category, SweepRepairWarning))
+    assert notes == [f"sweep: parts/summary-00000{k}.parquet fails its recorded hash: its chunk {k} is run again"
+                     for k in (0, 1)], notes
+    assert res.ran == N_RUNS and res.complete
+    assert res.summary().equals(reference)
+
+
+def test_a_merged_summary_that_fails_its_hash_is_rebuilt(tmp_path, reference):
+    """After completion the merged summary's SHA-256 is in sweep.json.  A corrupted summary is not
+    'complete', reading it is a one-line error, and running the sweep again rebuilds it (its
+    parts are gone, so its chunks run again) with a one-line note."""
+    from wmrgen.errors import InputError
+    from wmrgen.sweep import SweepRepairWarning
+    out = tmp_path / "out"
+    assert run(design(), out, engine="inline", chunk_size=6, progress=False).complete
+    _flip(out / "summary.parquet")
+    broken = read(out)
+    assert not broken.complete
+    with pytest.raises(InputError, match=r"summary.parquet fails its recorded hash: run the sweep again"):
+        broken.summary()
+    with pytest.warns(SweepRepairWarning, match=r"^sweep: summary.parquet fails its recorded hash: its chunks are "
+                                                 r"run again$"):
+        res = run(design(), out, engine="inline", progress=False)
+    assert res.complete and res.ran == N_RUNS and read(out).complete
     assert res.summary().equals(reference)
 
 

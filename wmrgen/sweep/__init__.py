@@ -22,7 +22,7 @@ _EXPORTS = {
     "ChunkInput": "chunk", "ChunkOutput": "chunk", "STATUS": "chunk", "ContractError": "chunk",
     "simulate_chunk": "worker",
     "run": "runner", "chunk_size_for": "runner", "SweepError": "runner",
-    "SweepResult": "store", "read": "store",
+    "SweepResult": "store", "read": "store", "SweepRepairWarning": "store",
     "slip_map": "slipmap", "critical_mu_curve": "slipmap",
 }
 

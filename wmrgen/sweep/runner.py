@@ -117,7 +117,7 @@ def run(sweep, out, *, client=None, dask: str | None = None, workers: int | None
         raise InputError(f"--out {folder} was started with chunk size {ident['chunk_size']}: resume with the "
                          f"same one (or leave it out)")
     fn = chunk_function or default_chunk_function(sweep.options)
-    if ident is not None and ident.get("complete") and (folder / "summary.parquet").exists():
+    if ident is not None and ident.get("complete") and SweepResult(folder).complete:  # (its hashes checked)
         return SweepResult(folder, elapsed=time.perf_counter() - started, ran=0)
 
     if client is not None or dask is not None or engine == "dask":

@@ -15,22 +15,37 @@ A folder is taken only if it is new, empty, or holds this very sweep (same ident
 wmrgen version); a second process working on the same folder is refused while the first
 holds its lock.  On completion the parts are merged into the two files, which are read back
 and checked (every run exactly once) before the parts are removed.
+
+Every file is checked by its SHA-256.  A part's is written beside it when the part is
+written (parts/NAME.parquet.sha256, after the part: a part without one is unfinished); the
+merged files' are recorded in sweep.json.  A part that fails its hash or cannot be read is
+run again with a one-line note; a merged file that fails its hash is merged again from its
+parts, or, where they are gone, its chunks are run again (a sweep is a function of its
+specification), with a note.  A reader never takes a file that fails its hash for a result.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime
+import hashlib
 import json
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, OwnershipError
+from .. import filecache
+from ..errors import InputError, OwnershipError, WmrgenWarning
 from ..owned import write_atomic
 
 WRITER = "wmrgen sweep"
+
+
+class SweepRepairWarning(WmrgenWarning):
+    """A file of a sweep folder failed its recorded SHA-256 or could not be read, and is being
+    rebuilt (its chunks run again, or merged again from the parts)."""
 ROW_GROUP = 65536
 
 
@@ -56,6 +71,49 @@ def _write(path: Path, data: bytes) -> None:
     mask = os.umask(0)
     os.umask(mask)
     os.chmod(path, 0o666 & ~mask)
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _hash_file(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def _write_checked(path: Path, data: bytes) -> None:
+    """A part, then its SHA-256 beside it (the part counts as written once both are there)."""
+    _write(path, data)
+    _write(_hash_file(path), (hashlib.sha256(data).hexdigest() + "\n").encode())
+
+
+def part_fault(path: Path) -> str | None:
+    """Why a part cannot be trusted (None: it matches the hash written beside it)."""
+    try:
+        want = _hash_file(path).read_text().strip()
+    except OSError:
+        return "has no recorded hash (its write did not finish)"
+    try:
+        got = _sha256(path)
+    except OSError as e:
+        return f"cannot be read ({e.strerror or e})"
+    return None if got == want else "fails its recorded hash"
+
+
+def merged_fault(path: Path, ident: dict | None) -> str | None:
+    """Why a merged file cannot be trusted (None: it matches the hash sweep.json records)."""
+    want = (ident or {}).get("sha256", {}).get(path.name)
+    if not want:
+        return "has no recorded hash (its merge did not finish)"
+    try:
+        got = filecache.digest(path)
+    except OSError as e:
+        return f"cannot be read ({e.strerror or e})"
+    return None if got == want else "fails its recorded hash"
 
 
 def read_identity(folder: Path) -> dict | None:
@@ -127,13 +185,15 @@ class Store:
             self.chunk_size = int(chunk_size)
             self.created = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
             self.resumed = False
+        self.identity = ident or {}
+        self.notes: list[str] = []  # one line per file found faulty (and what is done about it)
         self.n_runs = sweep.n_runs
         self.n_chunks = -(-self.n_runs // self.chunk_size)
         self.version = wmrgen.__version__
         self.parts.mkdir(exist_ok=True)
         # a writer killed mid-write (SIGKILL: no cleanup) leaves its temporary file in parts/;
         # under the folder's lock no one else is writing, so any there is stale
-        for stale in self.parts.glob(".*.wmrgen-tmp"):
+        for stale in [*self.parts.glob(".*.wmrgen-tmp"), *self.folder.glob(".*.wmrgen-tmp")]:
             with contextlib.suppress(OSError):
                 stale.unlink()
         if ident is None:
@@ -148,13 +208,21 @@ class Store:
             self._lock.close()
             self._lock = None
 
-    def _write_identity(self, complete: bool):
+    def _write_identity(self, complete: bool, sha256: dict | None = None):
         sw = self.sweep
         data = {"writer": WRITER, "format": 1, "wmrgen_version": self.version, "model": sw.model.name,
                 "structure_hash": sw.structure_hash, "sweep_hash": sw.hash, "runs": self.n_runs,
                 "chunk_size": self.chunk_size, "chunks": self.n_chunks, "created": self.created,
                 "complete": complete, "spec": sw.to_dict()}
+        if sha256:
+            data["sha256"] = sha256  # the merged files' SHA-256, by name
         _write(self.folder / "sweep.json", (json.dumps(data, indent=1) + "\n").encode())
+        self.identity = data
+
+    def _note(self, line: str) -> None:
+        """A faulty file and what is done about it: one line, as a SweepRepairWarning."""
+        self.notes.append(line)
+        warnings.warn(line, SweepRepairWarning, stacklevel=4)
 
     # ---- chunks ---------------------------------------------------------------------
     def bounds(self, chunk: int) -> tuple[int, int]:
@@ -168,29 +236,59 @@ class Store:
         """Chunks whose summary part is on disk and holds the rows it should (a part that
         does not is ours to redo)."""
         _, pq = _pa()
-        if (self.folder / "summary.parquet").exists():
-            merged = pq.read_metadata(self.folder / "summary.parquet")
-            if merged.num_rows == self.n_runs:
-                return set(range(self.n_chunks))
+        if self._merged_ok():
+            return set(range(self.n_chunks))
         done = set()
-        for path in self.parts.glob("summary-*.parquet"):
+        for path in sorted(self.parts.glob("summary-*.parquet")):
             try:
                 chunk = int(path.stem.split("-")[1])
+            except (IndexError, ValueError):
+                continue
+            if not 0 <= chunk < self.n_chunks:
+                continue
+            trajectories = self.part("trajectories", chunk)
+            fault = next(((p, f) for p in (path, trajectories) if p.exists() and (f := part_fault(p))), None)
+            if fault is not None:
+                if fault[1] != "has no recorded hash (its write did not finish)":
+                    self._note(f"sweep: {fault[0].relative_to(self.folder)} {fault[1]}: its chunk {chunk} is run again")
+                continue
+            try:
                 meta = pq.read_metadata(path)
                 lo, hi = self.bounds(chunk)
                 ok = (meta.num_rows == hi - lo and meta.metadata
                       and meta.metadata.get(b"wmrgen.sweep_hash") == self.sweep.hash.encode())
             except Exception:  # unreadable or not ours to trust: redo it
                 ok = False
-            if ok and 0 <= chunk < self.n_chunks:
+            if ok:
                 done.add(chunk)
         return done
+
+    def _merged_ok(self) -> bool:
+        """The merged summary (and trajectories, if merged) is there and matches its recorded
+        hash; one that does not is removed (a note says so) and rebuilt: merged again from
+        the parts where they are still there, else by running its chunks again."""
+        merged = [self.folder / "summary.parquet", self.folder / "trajectories.parquet"]
+        if not merged[0].exists():
+            return False
+        faults = [(p, f) for p in merged if p.exists() and (f := merged_fault(p, self.identity))]
+        if not faults:
+            return True
+        for path, fault in faults:
+            again = "merged again from its parts" if any(self.parts.glob("summary-*.parquet")) else \
+                "its chunks are run again"
+            if fault != "has no recorded hash (its merge did not finish)":
+                self._note(f"sweep: {path.name} {fault}: {again}")
+        for path in merged:  # both: the trajectories are merged with the summary
+            with contextlib.suppress(OSError):
+                path.unlink()
+        self._write_identity(complete=False)
+        return False
 
     def write_chunk(self, chunk: int, summary, trajectories=None):
         """A finished chunk: trajectories first, then the summary part (its presence marks the chunk done)."""
         if trajectories is not None:
-            _write(self.part("trajectories", chunk), _parquet_bytes(trajectories))
-        _write(self.part("summary", chunk), _parquet_bytes(summary))
+            _write_checked(self.part("trajectories", chunk), _parquet_bytes(trajectories))
+        _write_checked(self.part("summary", chunk), _parquet_bytes(summary))
 
     # ---- completion -------------------------------------------------------------------
     def finish(self) -> None:
@@ -198,11 +296,13 @@ class Store:
         remove the parts."""
         _, pq = _pa()
         summary = self.folder / "summary.parquet"
-        if not (summary.exists() and pq.read_metadata(summary).num_rows == self.n_runs):
-            self._merge("summary", summary, range(self.n_chunks), required=True)
-        traj_parts = sorted(self.parts.glob("trajectories-*.parquet"))
         traj = self.folder / "trajectories.parquet"
-        if traj_parts and not traj.exists():
+        if self._merged_ok():  # merged and recorded before: what a killed finish left of the parts goes
+            self._remove_parts()
+            return
+        traj_parts = sorted(self.parts.glob("trajectories-*.parquet"))
+        self._merge("summary", summary, range(self.n_chunks), required=True)
+        if traj_parts:
             self._merge("trajectories", traj, sorted(int(p.stem.split("-")[1]) for p in traj_parts), required=False)
         # every run exactly once, in order, before a part is removed
         runs = pq.read_table(summary, columns=["run"]).column("run").to_numpy()
@@ -212,11 +312,15 @@ class Store:
             want = sum(pq.read_metadata(p).num_rows for p in traj_parts)
             if pq.read_metadata(traj).num_rows != want:
                 raise RuntimeError(f"{traj}: the merged trajectories lack rows")
-        for p in sorted(self.parts.glob("*.parquet")):
+        # the merged files' hashes are recorded before a part is removed
+        self._write_identity(complete=True, sha256={p.name: _sha256(p) for p in (summary, traj) if p.exists()})
+        self._remove_parts()
+
+    def _remove_parts(self) -> None:
+        for p in sorted([*self.parts.glob("*.parquet"), *self.parts.glob("*.parquet.sha256")]):
             p.unlink()
         with contextlib.suppress(OSError):
             self.parts.rmdir()
-        self._write_identity(complete=True)
 
     def _merge(self, kind: str, target: Path, chunks, required: bool):
         pa, pq = _pa()
@@ -230,6 +334,9 @@ class Store:
                     if required:
                         raise RuntimeError(f"{path} is missing: the sweep is not complete")
                     continue
+                fault = part_fault(path)
+                if fault is not None:  # done_chunks checked it: changed since
+                    raise InputError(f"{path} {fault} (changed while the sweep ran): run the sweep again")
                 t = pq.read_table(path)
                 if writer is None:
                     writer = pq.ParquetWriter(tmp, t.schema.with_metadata(self.metadata), compression="zstd")
@@ -296,7 +403,21 @@ class SweepResult:
 
     @property
     def complete(self) -> bool:
-        return bool(self.identity.get("complete")) and (self.folder / "summary.parquet").exists()
+        """The sweep finished and its merged files match their recorded hashes."""
+        return (bool(self.identity.get("complete")) and self.summary_path.exists()
+                and self._merged_fault(self.summary_path) is None
+                and (not self.trajectories_path.exists() or self._merged_fault(self.trajectories_path) is None))
+
+    def _merged_fault(self, path: Path) -> str | None:
+        return merged_fault(path, self.identity)
+
+    def _checked(self, path: Path, merged: bool) -> Path:
+        """path, if it matches its recorded hash; else a one-line InputError."""
+        fault = self._merged_fault(path) if merged else part_fault(path)
+        if fault is not None:
+            raise InputError(f"{path} {fault}: run the sweep again (wmrgen.sweep.run with the same folder) to "
+                             f"rebuild it")
+        return path
 
     @property
     def summary_path(self) -> Path:
@@ -309,26 +430,27 @@ class SweepResult:
     def summary(self, columns=None):
         """All summary rows so far as a pyarrow Table (``.to_pandas()``, ``polars.from_arrow``)."""
         pa, pq = _pa()
-        if self.complete:
-            return pq.read_table(self.summary_path, columns=columns)
-        parts = sorted((self.folder / "parts").glob("summary-*.parquet"))
+        if self.identity.get("complete") and self.summary_path.exists():
+            return pq.read_table(self._checked(self.summary_path, True), columns=columns)
+        parts = [p for p in sorted((self.folder / "parts").glob("summary-*.parquet"))
+                 if _hash_file(p).exists()]  # (a part without its hash is still being written)
         if not parts:
             raise InputError(f"{self.folder}: no finished chunk yet")
-        return pa.concat_tables([pq.read_table(p, columns=columns) for p in parts])
+        return pa.concat_tables([pq.read_table(self._checked(p, False), columns=columns) for p in parts])
 
     def trajectories(self, runs=None):
         """The stored samples (long form: one row per run and sample), optionally of some runs."""
         pa, pq = _pa()
-        if self.complete:
+        if self.identity.get("complete") and self.summary_path.exists():
             if not self.trajectories_path.exists():
                 raise InputError(f"{self.folder}: the sweep stored no trajectories (ask for some: trajectories = "
                                  f"...)")
             filters = None if runs is None else [("run", "in", [int(r) for r in np.atleast_1d(runs)])]
-            return pq.read_table(self.trajectories_path, filters=filters)
-        parts = sorted((self.folder / "parts").glob("trajectories-*.parquet"))
+            return pq.read_table(self._checked(self.trajectories_path, True), filters=filters)
+        parts = [p for p in sorted((self.folder / "parts").glob("trajectories-*.parquet")) if _hash_file(p).exists()]
         if not parts:
             raise InputError(f"{self.folder}: no trajectories stored yet")
-        t = pa.concat_tables([pq.read_table(p) for p in parts])
+        t = pa.concat_tables([pq.read_table(self._checked(p, False)) for p in parts])
         if runs is not None:
             import pyarrow.compute as pc
             t = t.filter(pc.is_in(t.column("run"), pa.array([int(r) for r in np.atleast_1d(runs)], pa.int64())))
