@@ -36,6 +36,8 @@ class Case:
     overrides: dict = field(default_factory=dict)
 
 
+#: The paper's simulation cases by name ("I", "II", "III"): friction coefficient, torque law
+#: and the paper's claim of each (Sec. IV).
 CASES = {
     "I": Case("I", "Equal wheel torques", 0.7, Sinusoid(4.0, 1.0),
               "moves in a straight line with no slip; slip velocities zero (Figs. 3, 4)", figures="Figs. 3-4"),
@@ -97,7 +99,14 @@ def scenario_parameters(model: Model, case: Case | None, mu: float | None = None
 def run_case(name: str, model: Model | str = "paper", t_end: float | None = None, mu: float | None = None,
              torques=None, x0=None, options: Options | None = None, simulator: Simulator | None = None,
              **overrides) -> Results:
-    """Simulate a paper case; mu, torques, x0, t_end and any parameter can be overridden."""
+    """Simulate a paper case; mu, torques, x0, t_end and any parameter can be overridden.
+
+    name: the case, "I", "II" or "III" (CASES); model: a Model or a model's name; t_end [s]:
+    the end time (default: the case's, 10 s); mu: the friction coefficient (every wheel's;
+    default: the case's for a model with one mu, else the model's own); torques: a torque
+    law or a pair [N m] instead of the case's; x0: the initial state (default: at rest at the
+    origin); options: the Options of a new Simulator; simulator: a Simulator to reuse
+    (its model and options then apply); overrides: other parameters by name."""
     case = get_case(name)
     sim = simulator or Simulator(model, options)
     law = case.torques if torques is None else as_torque_law(torques)

@@ -267,7 +267,10 @@ class CLibrary:
 
     Inputs are taken by name (extra keywords are ignored); a two-stage ``<name>_eval``
     gets its constants c from ``<name>_prepare`` on the p given unless c is given.
-    Outputs are float64 arrays (matrices reshaped, row-major as the C stores them)."""
+    Outputs are float64 arrays (matrices reshaped, row-major as the C stores them).
+
+    path: the shared library; model: the Model (or its name) whose manifest lists the
+    functions and their signatures; precision: "double" or "float" (the ``_f`` functions)."""
 
     def __init__(self, path, model, precision: str = "double"):
         self.model = _model(model)
@@ -280,6 +283,7 @@ class CLibrary:
         self.prefix = self.model.manifest["c_prefix"]
 
     def c_name(self, name: str) -> str:
+        """The C symbol of the generated function name at this library's precision."""
         return f"{self.prefix}_{name}{self.suffix}"
 
     def __call__(self, name: str, **inputs) -> dict[str, np.ndarray]:

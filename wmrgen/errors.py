@@ -36,7 +36,8 @@ class InputError(WmrgenError, ValueError):
 class ModelFileError(WmrgenError, ValueError):
     """A model file is unreadable, incomplete, or describes a non-physical robot.
 
-    The message starts with the file and the field (``table.key``) at fault."""
+    The message starts with the file and the field (``table.key``) at fault: path, field
+    and message are the file, the field and what is wrong with it."""
 
     def __init__(self, path: str | Path, field: str, message: str):
         self.path = str(path)

@@ -22,6 +22,7 @@ from .locate import generated_dir, models_dir
 from .model_file import PARAMETER_CONDITIONS, PARAMETER_DIAGNOSTICS
 from .validate import finite_outputs, scalar, vector
 
+#: The contact modes of the paper's model (each model lists its own: ``Model.modes``).
 MODES = ("slip", "noslip", "slip_r", "slip_l")  # the paper model's modes (a model lists its own: Model.modes)
 TRACTIONS = ("coulomb", "smooth")  # the traction variants of the generated right-hand sides (slip_smooth_*)
 
@@ -40,7 +41,8 @@ class ParameterInfo:
 
 
 class Model:
-    """The generated dynamics of one robot model.
+    """The generated dynamics of one robot model: its CasADi functions, each checked against
+    the folder's manifest (SHA-256 and signature) when it is loaded.
 
     >>> m = Model("paper")
     >>> p = m.parameters(mu=0.3)
@@ -50,10 +52,11 @@ class Model:
     def __init__(self, name: str | Path = "paper", generated: str | Path | None = None,
                  model_file: str | Path | None = None, check_model_file: bool = True):
         """name: a shipped model ("paper"), or the folder `wmrgen derive --out DIR` wrote for a
-        model (DIR/<model>); generated: a folder holding model folders, to look `name` up in.
-        The model file the folder was derived from is compared with the manifest when it can
-        be found: edited numbers give a StaleModelWarning and become the defaults; an edited
-        structure is refused (regenerate)."""
+        model (DIR/<model>); generated: a folder holding model folders, to look `name` up in;
+        model_file: the model file the folder was derived from (default: the one the manifest
+        records, or the shipped one of that name); check_model_file: compare that file with the
+        manifest (when it can be found): edited numbers give a StaleModelWarning and become the
+        defaults; an edited structure is refused (regenerate)."""
         if not isinstance(name, (str, Path)):
             raise InputError(f"model must be a model name or a folder, got {type(name).__name__}")
         self.folder = _model_folder(name, generated)
@@ -104,7 +107,7 @@ class Model:
         return None
 
     def check_model_file(self, path: str | Path, numbers: str = "ignore") -> None:
-        """Compare a model file with what this folder was derived from.
+        """Compare the model file at path with what this folder was derived from.
 
         A different structure (or model name) is refused with GeneratedMismatch: the
         functions no longer fit; regenerate.  Different numbers only: numbers="ignore"
@@ -146,7 +149,9 @@ class Model:
                                        i.field, i.wheel, i.used_in) for i in self.info]
 
     def function(self, name: str) -> ca.Function:
-        """A generated CasADi function, verified against the manifest."""
+        """The generated CasADi function called name (``manifest["functions"]``), verified
+        against the manifest; the views and Jacobians the manifest lists as built at run time
+        are built from verified files."""
         if name in self._functions:
             return self._functions[name]
         meta = self.manifest["functions"].get(name)
@@ -257,6 +262,8 @@ class Model:
         return digest
 
     def labels(self, function: str, output: str) -> list[str]:
+        """The labels of the entries of one output of a generated function (function: its
+        name; output: the output's name), from the manifest."""
         if function not in self.manifest["functions"]:
             raise InputError(f"model {self.name!r} has no generated function {function!r}")
         for o in self.manifest["functions"][function]["outputs"]:
@@ -266,7 +273,8 @@ class Model:
 
     # --- parameters -------------------------------------------------------------
     def parameters(self, values=None, **overrides) -> np.ndarray:
-        """The parameter vector p: defaults from the model file, overridden by name.
+        """The parameter vector p: values (a whole vector, checked), else the defaults from the
+        model file; then the overrides by name, in the parameters' own units (``info``).
 
         A per-wheel parameter can be set for both wheels with its base name
         (``mu=0.3`` sets mu_r and mu_l in a per-wheel model)."""
@@ -287,6 +295,8 @@ class Model:
         return self.check_parameters(p)
 
     def check_parameters(self, p) -> np.ndarray:
+        """The parameter vector p, checked: its length, each parameter's sign rule, and the
+        model's parameter conditions (an InputError naming the first that fails)."""
         p = vector(p, "p", self.parameter_names)
         for val, info in zip(p, self.info):
             if info.rule == "positive" and val <= 0:
@@ -327,6 +337,7 @@ class Model:
         return out
 
     def parameter_dict(self, p=None) -> dict[str, float]:
+        """The parameter vector p (default: the defaults) as {name: value}, SI units."""
         p = self.parameters() if p is None else self.check_parameters(p)
         return dict(zip(self.parameter_names, map(float, p)))
 
@@ -367,17 +378,32 @@ class Model:
         return x, u, self._p(p), batch
 
     def rhs(self, mode: str, x, u, p=None) -> np.ndarray:
-        """Explicit ODE xdot = f(x, u, p) of a mode."""
+        """Explicit ODE xdot = f(x, u, p) of a mode (one of ``modes``).
+
+        x: the state (``state_labels``: positions, then velocities, SI units), one row or a
+        batch of rows; u: the wheel torques (``input_labels``) [N m]; p: the parameter vector
+        (default: ``parameters()``)."""
         x, u, p, batch = self._xup(x, u, p)
         return self._call(f"{self._mode(mode)}_rhs", {"x": x, "u": u, "p": p}, batch)["xdot"]
 
     def outputs(self, mode: str, x, u, p=None) -> dict[str, np.ndarray]:
-        """Slip velocities, normal loads, traction, friction, switching functions, power."""
+        """The outputs of a mode (one of ``modes``) at (x, u, p): slip velocities [m/s],
+        normal loads and traction [N], friction demand and limit, switching functions,
+        power [W]; the labels are in the manifest (``labels``).
+
+        x: the state (``state_labels``: positions, then velocities, SI units), one row or a
+        batch of rows; u: the wheel torques (``input_labels``) [N m]; p: the parameter vector
+        (default: ``parameters()``)."""
         x, u, p, batch = self._xup(x, u, p)
         return self._call(f"{self._mode(mode)}_outputs", {"x": x, "u": u, "p": p}, batch)
 
     def linearize(self, mode: str, x, u, p=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A = df/dx, B = df/du, P = df/dp at (x, u, p), by CasADi automatic differentiation."""
+        """A = df/dx, B = df/du, P = df/dp of a mode's ODE at one (x, u, p), by CasADi
+        automatic differentiation.
+
+        mode: one of ``modes``; x: the state (``state_labels``: positions, then velocities, SI
+        units), one row; u: the wheel torques (``input_labels``) [N m]; p: the parameter vector
+        (default: ``parameters()``)."""
         x, u, p, batch = self._xup(x, u, p)
         if batch:
             raise InputError("linearize takes one state at a time")
@@ -385,22 +411,29 @@ class Model:
         return out["df_dx"], out["df_du"], out["df_dp"]
 
     def energy(self, x, p=None) -> float | np.ndarray:
+        """The kinetic energy [J] at the state x (one row, or a batch: one value per row);
+        p: the parameter vector (default: the defaults)."""
         x = vector(x, "x", self.state_labels, allow_batch=True)
         out = self._call("energy", {"x": x, "p": self._p(p)}, x.ndim == 2)["kinetic_energy"]
         return out.ravel() if x.ndim == 2 else float(out[0])
 
     def slip_velocities(self, x, p=None) -> np.ndarray:
+        """The contacts' slip velocities [m/s] at the state x (one row or a batch); p: the
+        parameter vector (default: the defaults)."""
         x = vector(x, "x", self.state_labels, allow_batch=True)
         return self._call("slip_velocities", {"x": x, "p": self._p(p)}, x.ndim == 2)["slip_velocity"]
 
     def kinematics(self, x, p=None) -> tuple[np.ndarray, np.ndarray]:
-        """Mass matrix M(q) (5x5) and contact Jacobian A(q) (3x5) over v."""
+        """Mass matrix M(q) (5x5) and contact Jacobian A(q) (3x5) over v, at the state x
+        (one row); p: the parameter vector (default: the defaults)."""
         x = vector(x, "x", self.state_labels)
         out = self._call("kinematics", {"x": x, "p": self._p(p)}, False)
         return out["mass_matrix"], out["contact_jacobian"]
 
     def descriptor(self, mode: str, x, p=None, printed: bool = False) -> dict[str, np.ndarray]:
-        """The M, C, B, F of the paper's 8-coordinate form (derived, or as printed)."""
+        """The M, C, B, F of the paper's 8-coordinate form of mode "slip" or "noslip", at the
+        state x with the parameter vector p (default: the defaults): as derived, or with
+        printed=True as the paper prints them (the paper's model only)."""
         if mode not in ("slip", "noslip"):
             raise InputError(f"descriptor matrices exist for the paper's modes slip and noslip, not {mode!r}")
         name = f"paper_{mode}_descriptor" if printed else f"{mode}_descriptor"
@@ -457,6 +490,8 @@ def _loaded_manifest(path: str) -> _Manifest:
 
 
 def available_models(generated: str | Path | None = None) -> list[str]:
+    """The names of the model folders (those with a manifest.json) in generated (default: the
+    shipped generated models)."""
     base = Path(generated) if generated is not None else generated_dir()
     return sorted(p.parent.name for p in base.glob("*/manifest.json"))
 

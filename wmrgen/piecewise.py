@@ -21,13 +21,19 @@ from .torques import TorqueLaw
 class PiecewiseConstant(TorqueLaw):
     """T(t) = values[k] for times[k] <= t < times[k + 1]  [s, N m].
 
-    times: the N + 1 grid points, strictly increasing.
-    values: N torque pairs (T_r, T_l), as an (N, 2) array; a (2, N) array (the
-        layout of an Opti control matrix) is accepted too, except for N = 2, where
-        the array is read as (N, 2).
+    times [s]: the N + 1 grid points, strictly increasing.
+
+    values [N m]: N torque pairs (T_r, T_l), as an (N, 2) array; a (2, N) array (the
+    layout of an Opti control matrix) is accepted too, except for N = 2, where the array
+    is read as (N, 2).
+
     before: the torques for t < times[0]: "first" (hold values[0], default) or a pair.
-    after: the torques for t >= times[-1]: a pair (default (0, 0): the plan has
-        ended) or "last" (hold values[-1]).
+
+    after: the torques for t >= times[-1]: a pair (default (0, 0): the plan has ended) or
+    "last" (hold values[-1]).
+
+    description: the law's description in a run's Results (default: the grid's size and
+    span).
     """
 
     def __init__(self, times, values, after=(0.0, 0.0), before="first", description: str | None = None):

@@ -20,6 +20,10 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Switch:
+    """One mode switch of a run: at time [s] from_mode ended (reason: the label of the
+    crossing that ended it) and to_mode began; energy_jump: the kinetic energy change of the
+    velocity reset [J] (<= 0)."""
+
     time: float
     from_mode: str
     to_mode: str
@@ -69,7 +73,17 @@ class Fields(dict):
 @dataclass
 class Results:
     """Samples of a run.  Arrays have one row per sample; a switch appears as two samples
-    at the same time (just before and just after the velocity reset)."""
+    at the same time (just before and just after the velocity reset).
+
+    t: the sample times [s]; x: the states (one row per sample, ``state_labels``, SI units);
+    mode: the mode name per sample; data: field name -> (N, k) array (forces [N], loads [N],
+    slip velocities [m/s], friction use, powers [W], work [J]; computed from the states on
+    first access; each field's column labels in ``labels``, and each field is an attribute
+    too: ``res.normal_load``); switches: the Switch list; status: how the run ended
+    ("completed", or what stopped it, explained in message); parameters: the parameter
+    values of the run by name; description: what was run (the torque law, the case);
+    route: the route that ran it ("c", "cvodes", "scipy"); stats: counters and timings of
+    the run (e.g. ``wall_time`` [s], ``build_time`` [s], the integrator's final state)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -93,6 +107,7 @@ class Results:
 
     @property
     def slip_velocities(self) -> np.ndarray:
+        """The contacts' slip velocities per sample [m/s] (``labels["slip_velocity"]``)."""
         return self.data["slip_velocity"]
 
     @property
@@ -103,18 +118,20 @@ class Results:
 
     @property
     def friction_demand(self) -> np.ndarray:
-        """Per wheel, then the whole vehicle: |F|."""
+        """Per wheel, then the whole vehicle: the friction force demanded, ``|F|`` [N]."""
         return self.data["friction"][:, 0::2]
 
     @property
     def friction_limit(self) -> np.ndarray:
-        """Per wheel, then the whole vehicle: mu N."""
+        """Per wheel, then the whole vehicle: the friction limit mu N [N]."""
         return self.data["friction"][:, 1::2]
 
     def slipped(self) -> bool:
+        """Whether any sample is in a mode other than "noslip"."""
         return bool(np.any(self.mode != "noslip"))
 
     def time_in_mode(self) -> dict[str, float]:
+        """The time spent in each mode [s], by mode name."""
         out: dict[str, float] = {}
         for k in range(len(self.t) - 1):
             out[self.mode[k]] = out.get(self.mode[k], 0.0) + float(self.t[k + 1] - self.t[k])
@@ -146,6 +163,8 @@ class Results:
         return cols
 
     def to_csv(self, path: str | Path) -> Path:
+        """Write the samples to the CSV file at path (header: ``columns()``; SI units); returns
+        the path."""
         path = Path(path)
         with path.open("w", newline="") as fh:
             w = csv.writer(fh)
@@ -170,6 +189,8 @@ class Results:
                 "speed": v, "phidot": float(x[i["phidot"]]), "distance": float(steps.sum())}
 
     def summary(self) -> str:
+        """A few lines on the run: its status, the final pose, the time in each mode, the peak
+        friction use and slip speed, the energy balance and the switches."""
         lines = [self.description] if self.description else []
         lines.append(f"{len(self.t)} samples, t = {self.t[0]:g} .. {self.t[-1]:g} s, status {self.status}"
                      + (f": {self.message}" if self.message else ""))

@@ -132,6 +132,8 @@ class TorqueLaw:
     description = "torque law"
 
     def expression(self, t, x):  # pragma: no cover - interface
+        """The torques (T_r, T_l) [N m] as a CasADi SX column (2, 1) of the time t [s] and the
+        state x (SX symbols)."""
         raise NotImplementedError
 
     def profile(self) -> tuple[WheelProfile, WheelProfile] | None:
@@ -181,6 +183,8 @@ class _ProfileLaw(TorqueLaw):
 
 @dataclass(frozen=True)
 class Constant(_ProfileLaw):
+    """Constant torques T_r, T_l [N m] (right, left)."""
+
     T_r: float
     T_l: float
 
@@ -198,7 +202,10 @@ class Constant(_ProfileLaw):
 
 @dataclass(frozen=True)
 class Sinusoid(_ProfileLaw):
-    """T_i = offset_i + amplitude_i sin(omega t + phase_i) [N m, rad/s, rad]."""
+    """T_i = offset_i + amplitude_i sin(omega t + phase_i) [N m, rad/s, rad].
+
+    amplitude [N m], phase [rad], offset [N m]: a number for both wheels or a (right, left)
+    pair; omega [rad/s]: the angular frequency, shared."""
 
     amplitude: float | tuple = 4.0
     omega: float = 1.0
@@ -291,7 +298,8 @@ class TimeSeries(_ProfileLaw):
 
     interpolation "linear" joins the samples by straight lines; "previous" holds each
     sample until the next (a zero-order hold, as a controller's output).  Outside the
-    table the first and last values are held."""
+    table the first and last values are held.  description: the law's description in a
+    run's Results (default: the table's size and span)."""
 
     def __init__(self, times, values, interpolation: str = "linear", description: str | None = None):
         t = np.asarray(times, dtype=float).ravel()
@@ -316,8 +324,8 @@ class TimeSeries(_ProfileLaw):
 
     @classmethod
     def from_csv(cls, path: str | Path, interpolation: str = "linear") -> TimeSeries:
-        """Read a CSV file with a header row naming the columns t, T_r, T_l (any order;
-        other columns are ignored)."""
+        """Read the CSV file at path with a header row naming the columns t [s], T_r, T_l [N m]
+        (any order; other columns are ignored); interpolation as in TimeSeries."""
         path = Path(path)
         try:
             with path.open(newline="", encoding="utf-8") as fh:
@@ -379,7 +387,9 @@ class PerWheel(_ProfileLaw):
 
 
 class Expression(TorqueLaw):
-    """A user function f(t, x) -> (T_r, T_l) traced once with CasADi symbols."""
+    """A user function fn(t, x) -> (T_r, T_l) [N m] traced once with CasADi symbols (a state
+    feedback: it runs on the CVODES route); description: the law's description in a run's
+    Results (default: the function's name)."""
 
     def __init__(self, fn: Callable, description: str | None = None):
         self.fn = fn

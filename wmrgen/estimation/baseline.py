@@ -36,11 +36,15 @@ from ..errors import InputError
 from ..model import Model
 from ..validate import scalar, vector
 
+#: The baseline filter's sensor values, in order: wheel rates and yaw rate [rad/s],
+#: longitudinal and lateral acceleration in the body frame [m/s^2].
 MEASUREMENT_LABELS = ("thetadot_r", "thetadot_l", "phidot", "a_lon", "a_lat")
 
 
 def measurement(model: Model, mode: str, x, u, p, jacobians: bool = False):
-    """The sensor values y (MEASUREMENT_LABELS) of state x under torques u in a mode.
+    """The sensor values y (MEASUREMENT_LABELS: wheel rates and yaw rate [rad/s], body-frame
+    accelerations [m/s^2]) of state x under torques u [N m] in a mode of model, with the
+    parameter vector p.
 
     With jacobians=True returns (y, H_x, H_p): dy/dx (5 x 13) and dy/dp (5 x n_p),
     from the generated Jacobians of the mode's right-hand side."""
@@ -66,10 +70,11 @@ def measurement(model: Model, mode: str, x, u, p, jacobians: bool = False):
 
 def friction_lower_bound(model: Model, x, u, p, per_wheel: bool = False):
     """What rolling proves about the friction: the friction each wheel uses per unit
-    normal load, |F_i| / N_i, of the no-slip forces at (x, u).  These forces do not
-    depend on mu, so while both wheels roll mu_i >= |F_i| / N_i, and nothing more is
-    known.  Returns the larger of the two (the bound on a shared mu), or with
-    per_wheel=True the pair (right, left) (the bounds on mu_r, mu_l)."""
+    normal load, ``|F_i| / N_i``, of model's no-slip forces at (x, u) with the parameter vector
+    p (u: torques [N m]).  These forces do not depend on mu, so while both wheels roll
+    ``mu_i >= |F_i| / N_i``, and nothing more is known.  Returns the larger of the two (the
+    bound on a shared mu), or with per_wheel=True the pair (right, left) (the bounds on mu_r,
+    mu_l)."""
     out = model.outputs("noslip", x, u, p)
     f, N = out["friction"], out["normal_load"]
     pair = (float(f[0] / N[0]), float(f[2] / N[1]))
@@ -140,7 +145,7 @@ class SlipEKF:
     must win by before it is chosen over rolling; v_seed [m/s]: seed slip speed of a
     wheel that starts to slide; cap_at_onset: a slip hypothesis entered from rolling
     uses at most the friction the sliding wheel used while rolling (a wheel starts to
-    slide because it needs more than mu N, so its mu is at most |F|/N at that moment;
+    slide because it needs more than mu N, so its mu is at most ``|F|/N`` at that moment;
     without this, a friction estimate far above the truth makes every slip hypothesis
     predict far too much traction and delays the detection); modes: the hypotheses.
 
@@ -203,6 +208,7 @@ class SlipEKF:
     # --- the parts ------------------------------------------------------------------
     @property
     def state(self) -> np.ndarray:
+        """The estimated model state (the first entries of the filter state)."""
         return self.x[:len(self.model.state_labels)]
 
     @property
@@ -214,6 +220,7 @@ class SlipEKF:
 
     @property
     def param_std(self) -> np.ndarray:
+        """The standard deviations of the estimated parameters (``estimate``), in their units."""
         nx = len(self.model.state_labels)
         return np.sqrt(np.diag(self.P)[nx:])
 
@@ -230,7 +237,8 @@ class SlipEKF:
         return self.model.check_parameters(p)
 
     def enter(self, mode, x, u, p):
-        """x mapped into a mode, and the Jacobian of the map (see the module doc)."""
+        """x mapped into a mode under the torques u [N m] and the parameter vector p, and the
+        Jacobian of the map (see the module doc)."""
         stick = self._sticking[mode]
         slip = self.model.slip_velocities(x, p)  # delta_r_dot, delta_l_dot, zeta_dot
         select, target = np.zeros(3), np.zeros(3)
@@ -288,8 +296,8 @@ class SlipEKF:
         return x_pred, P_pred
 
     def step(self, u, y, dt: float) -> StepInfo:
-        """One predict/update cycle with the torques u applied over dt and the
-        sensor values y at the end of the step."""
+        """One predict/update cycle with the torques u [N m] applied over dt [s] and the
+        sensor values y (MEASUREMENT_LABELS) at the end of the step."""
         nx = len(self.model.state_labels)
         u = vector(u, "u", self.model.input_labels)
         y = vector(y, "y", MEASUREMENT_LABELS)

@@ -233,11 +233,12 @@ def export_model(model: str | Model = "paper", mode: str = "noslip", traction: s
                  eps: float = 0.01, cone_delta: float = 0.01, p=None, **param_overrides) -> OcpModel:
     """The dynamics of one mode, and its friction cones, as symbolic CasADi expressions.
 
-    p (a parameter vector) and overrides by name (``mu=0.3``) set ``p_default``, checked as
-    Model.parameters checks them; p stays a symbol of the expressions.
+    model: a Model or a model's name; mode: one of its modes; p (a parameter vector) and
+    param_overrides by name (``mu=0.3``) set ``p_default``, checked as Model.parameters
+    checks them; p stays a symbol of the expressions.
 
-    traction="smooth" (slip mode only) replaces the Coulomb direction w/|w| by
-    w/sqrt(|w|^2 + eps^2), differentiable everywhere; eps [m/s] is then the last
+    traction="smooth" (slip mode only) replaces the Coulomb direction ``w/|w|`` by
+    ``w/sqrt(|w|^2 + eps^2)``, differentiable everywhere; eps [m/s] is then the last
     entry of p (default value ``eps``).  cone_delta [N] is the smoothing force of
     ``cone_margin``.
 

@@ -221,7 +221,7 @@ def solve_min_time(model: str | Model = "paper", target=(2.0, 1.0, 0.0), *, n: i
                    cone_delta: float = 0.01, scaling: bool = True,
                    max_iter: int = 500, max_cpu_time: float | None = None, verbose: bool = False) -> Plan:
     """Minimum time from rest at x0 (default: the origin) to rest at `target`, in the no-slip
-    model, |T| <= torque_max, every rolling wheel in its friction cone (reduced by `reserve`,
+    model, ``|T| <= torque_max`` [N m], every rolling wheel in its friction cone (reduced by `reserve`,
     a fraction: the cone radius is (1 - reserve) mu N) at every interval start.
 
     target: a pose (x_c, y_c, phi) or a dict {state label: value}.  mu: the friction

@@ -12,7 +12,10 @@ ROUTES = ("auto", "c", "cvodes", "scipy")
 
 @dataclass(frozen=True)
 class CvodesSettings:
-    """The CVODES route (a cross-check; no compiler needed)."""
+    """The CVODES route (a cross-check; no compiler needed).
+
+    chunk: output points of the first integrator call after an event, growing to max_chunk
+    while nothing happens; max_steps: steps per integrator call (a chunk), at most."""
 
     chunk: int = 100        # output points of the first integrator call after an event
     max_chunk: int = 1000   # ... growing to this many while nothing happens
@@ -21,21 +24,27 @@ class CvodesSettings:
 
 @dataclass(frozen=True)
 class ScipySettings:
-    """The scipy route (solve_ivp with terminal events; a cross-check)."""
+    """The scipy route (solve_ivp with terminal events; a cross-check); method: solve_ivp's
+    method."""
 
     method: str = "DOP853"
 
 
 @dataclass(frozen=True)
 class Options:
-    """rtol, atol: the integrators' error test; dt_output: the output grid [s] (the
+    """The options of a simulation (frozen; ``dataclasses.replace`` or
+    ``Simulator.with_options`` make changed copies).
+
+    rtol, atol: the integrators' error test; dt_output: the output grid [s] (the
     crossings are watched on it too); event_tol: a switch is located to this width [s];
     max_switches: a run stops after this many switches (0: no limit); gamma: the
     drift-correction rate [1/s]; thresholds: overrides of the hybrid spec's thresholds by
     name (e.g. {"v_stick": 1e-7}); integrator: the route, "auto" (the compiled core
     where a C compiler exists and the torque law is a time law, else CVODES, with a
-    one-line notice), "c", "cvodes" or "scipy"; progress: report to stderr;
-    max_samples: a run whose output grid (t_end / dt_output + 1 samples, all kept in
+    one-line notice), "c", "cvodes" or "scipy"; progress: report to stderr; cvodes, scipy:
+    the settings of those routes (CvodesSettings, ScipySettings); max_steps: the accepted and
+    rejected steps of the compiled core in one run, at most (a run that needs more ends with
+    status MAX_STEPS); max_samples: a run whose output grid (t_end / dt_output + 1 samples, all kept in
     memory with their fields) would be longer is refused before it starts (1,000,000
     samples: 10,000 s at the default dt_output, about 0.5 GB with the fields)."""
 
@@ -54,6 +63,8 @@ class Options:
     max_samples: int = 1_000_000  # output samples of one run, at most (t_end / dt_output + 1)
 
     def checked(self, threshold_names=()) -> Options:
+        """These options, checked (an InputError naming the first bad one); threshold_names:
+        the names ``thresholds`` may override (the hybrid spec's)."""
         for name in ("rtol", "atol", "dt_output", "event_tol"):
             scalar(getattr(self, name), f"option {name}", minimum=0, exclusive=True)
         scalar(self.gamma, "option gamma", minimum=0)

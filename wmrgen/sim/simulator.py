@@ -62,7 +62,10 @@ _C_STATUS = {**{k: ("ok" if v == "completed" else v) for k, v in CORE_OUTCOME.it
 
 class Simulator:
     """Hybrid simulation of one model; integrators and the compiled core are built once
-    and reused across runs (parameters, initial states and torques are run inputs)."""
+    and reused across runs (parameters, initial states and torques are run inputs).
+
+    model: a Model or the name (or folder) of one; options: the Options of every run
+    (default ``Options()``; ``with_options`` makes a simulator with others)."""
 
     def __init__(self, model: Model | str = "paper", options: Options | None = None):
         self.model = model if isinstance(model, Model) else Model(model)
@@ -80,6 +83,7 @@ class Simulator:
 
     @property
     def modes(self) -> tuple[str, ...]:
+        """The model's contact modes, in the generated hybrid spec's order."""
         return self.spec.names
 
     @property
@@ -184,12 +188,13 @@ class Simulator:
     # ---- a run --------------------------------------------------------------------
     def run(self, x0=None, torques=(0.0, 0.0), t_end: float = 10.0, p=None, mode: str | None = None,
             description: str = "", **param_overrides) -> Results:
-        """Simulate from x0 (default: at rest at the origin) for t_end seconds.
+        """Simulate from x0 (default: at rest at the origin) for t_end [s].
 
-        torques: a pair (T_r, T_l), a law of wmrgen.torques or a function f(t, x);
-        p: the parameter vector (default: the model file's values), with overrides by
+        torques: a pair (T_r, T_l) [N m], a law of wmrgen.torques or a function f(t, x);
+        p: the parameter vector (default: the model file's values), with param_overrides by
         name (``mu=0.1``); mode: the initial mode (default: chosen by the generated
-        select, as at every switch; a given mode has its rows projected to zero slip)."""
+        select, as at every switch; a given mode has its rows projected to zero slip);
+        description: the run's description in its Results (default: the torque law's)."""
         x0, law, t_end, p = self._inputs(x0, torques, t_end, p, param_overrides)
         self._check_plausible(law, x0, p)
         route = self.route_for(law)
@@ -331,7 +336,8 @@ class Simulator:
     def run_batch(self, P, torques, t_end: float, x0=None, threads: int | None = None) -> dict:
         """Summaries of many runs of the compiled core (no samples): P an (N, n_p) array of
         parameter rows (or a list of override dicts), torques one time law or a list of N,
-        x0 one state or an (N, n_x) array.  Returns arrays: status, mode, n_switches,
+        x0 one state or an (N, n_x) array; t_end [s] the end time of every run; threads: the
+        threads to run them on (default: every core).  Returns arrays: status, mode, n_switches,
         first_slip (-1: never), t_end, x (final states), time_in_mode, peak_use (per
         wheel: the largest friction demand / limit) and peak_use_t (when), switch_t and
         switch_to (the first 16 switches: times, modes entered), work_torque, work_ground,
@@ -386,7 +392,8 @@ class Simulator:
         return out
 
     def with_options(self, **changes) -> Simulator:
-        """A simulator of the same model with some options changed."""
+        """A simulator of the same model with some options changed (changes: Options fields by
+        name, e.g. ``integrator="cvodes"``)."""
         return Simulator(self.model, replace(self.options, **changes))
 
 
@@ -457,5 +464,11 @@ def _fields_casadi(sim: Simulator, modes: np.ndarray, X: np.ndarray, U: np.ndarr
 
 def simulate(model: Model | str = "paper", x0=None, torques=(0.0, 0.0), t_end: float = 10.0, p=None,
              options: Options | None = None, **kw) -> Results:
-    """One-call hybrid simulation; see Simulator.run."""
+    """One-call hybrid simulation: ``Simulator(model, options).run(x0, torques, t_end, p, **kw)``.
+
+    model: a Model or a model's name; x0: the initial state (default: at rest at the
+    origin); torques: a pair (T_r, T_l) [N m], a torque law or a function f(t, x); t_end [s]:
+    the end time; p: the parameter vector (default: the model file's); options: Options;
+    kw: what Simulator.run takes besides (``mode``, ``description``, parameter overrides by
+    name such as ``mu=0.1``)."""
     return Simulator(model, options).run(x0, torques, t_end, p, **kw)
