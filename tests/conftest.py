@@ -18,11 +18,12 @@ TOOLS = {
     "arm": (("arm-none-eabi-gcc",), "install the ARM toolchain (apt-get install gcc-arm-none-eabi "
                                     "libnewlib-arm-none-eabi), as ./scripts/main.sh does"),
     "qemu": (("qemu-system-arm",), "install QEMU (apt-get install qemu-system-arm), as ./scripts/main.sh does"),
+    "browser": (("chromium",), "install chromium (apt-get install chromium), as ./scripts/main.sh does"),
 }
 
 
 def pytest_collection_modifyitems(config, items):
-    """Tests marked compiler/arm/qemu are skipped, with the reason, where the tool is missing.
+    """Tests marked compiler/arm/qemu/browser are skipped, with the reason, where the tool is missing.
     CI (WMRGEN_REQUIRE_ALL=1, set by .ci/run) refuses any skip: see pytest_sessionfinish."""
     missing = {m: hint for m, (progs, hint) in TOOLS.items() if not any(shutil.which(p) for p in progs)}
     for item in items:

@@ -3,6 +3,7 @@ without outputs (so no stale results are ever shown)."""
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
@@ -22,11 +23,16 @@ CELL_TIMEOUT = 600
 
 
 def test_the_notebooks_are_the_documented_ones():
-    """Every notebook is listed in the README (and every listed one exists)."""
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    """Every notebook is listed, and rendered, on the documentation site's notebooks page (and
+    every listed one exists)."""
+    listed = (ROOT / "docs" / "site" / "notebooks.md").read_text(encoding="utf-8")
     for p in NOTEBOOKS:
-        assert f"notebooks/{p.name}" in readme, f"{p.name} is not in the README"
+        assert f"notebooks/{p.name}" in listed, f"{p.name} is not on the site's notebooks page"
     assert [p.name[:3] for p in NOTEBOOKS] == [f"{k:02d}_" for k in range(1, len(NOTEBOOKS) + 1)]
+    rendered = re.findall(r"^notebooks/(\S+)$", listed, re.MULTILINE)  # the page's toctree entries
+    assert rendered == [p.stem for p in NOTEBOOKS], rendered
+    for name in re.findall(r"`notebooks/([^`]+\.ipynb)`", listed):
+        assert (ROOT / "notebooks" / name).is_file(), f"the notebooks page lists {name}, which does not exist"
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])

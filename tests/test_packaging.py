@@ -16,3 +16,10 @@ def test_every_package_is_listed():
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
     templates = ROOT / "derive" / "backends" / "c" / "templates"
     assert any(templates.glob("*.in")) and "templates/*" in data["derive.backends.c"]
+
+
+def test_the_docs_extra_is_in_dev():
+    """The README's first command installs '.[dev]': it must bring what scripts/docs.sh needs."""
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert extras["docs"], "no docs extra"
+    assert set(extras["docs"]) <= set(extras["dev"]), f"not in dev: {sorted(set(extras['docs']) - set(extras['dev']))}"

@@ -77,19 +77,21 @@ def run(sweep, out, *, client=None, dask: str | None = None, workers: int | None
         engine: str | None = None, dask_timeout: float = 10.0, log=None) -> SweepResult:
     """Run (or resume) a sweep into the folder ``out``; returns its SweepResult.
 
-    sweep           a Sweep, or the path of a sweep TOML file
-    out             the output folder: new, empty, or holding this same sweep (then only the
-                    chunks not yet on disk run); a folder with anything else is refused
-    client / dask   a dask.distributed Client, or a scheduler address ('tcp://host:8786', or
-                    'local' for a LocalCluster of this machine's cores); default: local processes
-    workers         local worker processes (default: every core)
-    chunk_size      runs per chunk (default: chunk_size_for; a resumed sweep keeps its own)
-    progress        a progress line on stderr (default: only when stderr is a terminal)
-    chunk_function  f(ChunkInput) -> ChunkOutput, importable by the workers (default:
-                    default_chunk_function(sweep.options): wmrgen.sweep.worker.batch_chunk where
-                    a C compiler exists, else wmrgen.sweep.worker.simulate_chunk)
-    engine          'inline' runs the chunks in this process (no workers)
-    log             called with the start line (default: printed on stderr when progress is on)
+    The arguments::
+
+        sweep           a Sweep, or the path of a sweep TOML file
+        out             the output folder: new, empty, or holding this same sweep (then only the
+                        chunks not yet on disk run); a folder with anything else is refused
+        client / dask   a dask.distributed Client, or a scheduler address ('tcp://host:8786', or
+                        'local' for a LocalCluster of this machine's cores); default: local processes
+        workers         local worker processes (default: every core)
+        chunk_size      runs per chunk (default: chunk_size_for; a resumed sweep keeps its own)
+        progress        a progress line on stderr (default: only when stderr is a terminal)
+        chunk_function  f(ChunkInput) -> ChunkOutput, importable by the workers (default:
+                        default_chunk_function(sweep.options): wmrgen.sweep.worker.batch_chunk where
+                        a C compiler exists, else wmrgen.sweep.worker.simulate_chunk)
+        engine          'inline' runs the chunks in this process (no workers)
+        log             called with the start line (default: printed on stderr when progress is on)
 
     Everything is checked before the first run: the sweep, the folder, the scheduler."""
     started = time.perf_counter()
