@@ -152,7 +152,7 @@ def _dump_dom(url: str, profile: Path) -> str:
 @pytest.mark.parametrize("page, heading, text, min_figures", [
     ("index.html", "wmrgen", "Getting started", 0),
     ("api/simulation.html", "Simulation", "wmrgen.Simulator", 0),
-    ("notebooks/02_paper_cases.html", "02 — The paper’s simulation cases I–III, and the variants that switch",
+    ("notebooks/02_paper_cases.html", "02 — The paper's simulation cases I–III, and the variants that switch",
      "Case III", 1),
 ])
 def test_pages_render_in_a_browser(site, tmp_path, page, heading, text, min_figures):

@@ -34,6 +34,7 @@ extensions = [
 ]
 
 root_doc = "index"
+smartquotes = False  # code-like text in docstrings ("auto", 'local') stays as written
 exclude_patterns = ["_build", "**/.ipynb_checkpoints"]
 source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb"}
 
