@@ -149,18 +149,20 @@ def _dump_dom(url: str, profile: Path) -> str:
 
 
 @pytest.mark.browser
-@pytest.mark.parametrize("page, heading, text, min_figures", [
-    ("index.html", "wmrgen", "Getting started", 0),
-    ("api/simulation.html", "Simulation", "wmrgen.Simulator", 0),
+@pytest.mark.parametrize("page, heading, text, min_figures, math", [
+    ("index.html", "wmrgen", "Getting started", 0, False),
+    ("api/simulation.html", "Simulation", "wmrgen.Simulator", 0, False),
     ("notebooks/02_paper_cases.html", "02 — The paper's simulation cases I–III, and the variants that switch",
-     "Case III", 1),
+     "Case III", 1, True),
 ])
-def test_pages_render_in_a_browser(site, tmp_path, page, heading, text, min_figures):
+def test_pages_render_in_a_browser(site, tmp_path, page, heading, text, min_figures, math):
     path = site / page
     raw = _dump_dom(path.as_uri(), tmp_path / "profile")
     dom = parse(raw)
     assert heading in dom.headings, f"{page}: headings {dom.headings[:10]}"
     assert text in raw, f"{page}: {text!r} is not in the rendered page"
+    if math:  # typeset by the MathJax the site carries (no network)
+        assert "mjx-container" in raw, f"{page}: its math was not typeset"
     figures = [s for s in dom.images if _local_target(path, s) is not None]
     assert len(figures) >= min_figures, f"{page}: {len(figures)} figures"
     for src in figures:

@@ -31,6 +31,7 @@ extensions = [
     "myst_nb",               # Markdown (MyST) pages and the notebooks
     "sphinx.ext.autodoc",    # the API reference from the docstrings
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",  # MathJax copied into _static: the math renders without a network
 ]
 
 root_doc = "index"
