@@ -120,6 +120,15 @@ def test_site_builds_with_the_version_and_every_page(site):
         assert (site / f"{page}.html").is_file(), f"{page}.html was not built"
 
 
+def test_the_api_reference_has_every_public_name(site):
+    import wmrgen
+    ids = set().union(*(parse(p.read_text(encoding="utf-8")).ids for p in (site / "api").glob("*.html")))
+    missing = [n for n in wmrgen.__all__
+               if f"wmrgen.{n}" not in ids and not any(i.startswith("wmrgen.") and i.endswith(f".{n}") for i in ids)]
+    assert not missing, f"not in the API reference: {missing}"
+    assert "wmrgen.Simulator.run" in ids and "wmrgen.sweep.Sweep" in ids
+
+
 def test_no_broken_internal_link(site):
     problems = broken_links(site)
     assert not problems, f"{len(problems)} broken internal links:\n" + "\n".join(problems[:40])

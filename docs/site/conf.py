@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -71,11 +72,14 @@ def _source_key() -> str:
     return h.hexdigest()[:16]
 
 
-_CACHE_ROOT = Path(os.environ.get("WMRGEN_DOCS_CACHE", ROOT / "build" / "docs" / "jupyter_cache"))
+_CACHE_ROOT = ROOT / "build" / "docs" / "jupyter_cache"
 nb_execution_cache_path = str(_CACHE_ROOT / _source_key())
 if nb_execution_mode == "cache" and _CACHE_ROOT.is_dir():
-    for old in _CACHE_ROOT.iterdir():  # caches of other sources: never shown again
-        if old.is_dir() and str(old) != nb_execution_cache_path:
+    # the caches of other sources are never shown again: removed, and only what is one
+    # (a folder named by a key, holding jupyter-cache's database)
+    for old in _CACHE_ROOT.iterdir():
+        if (old.is_dir() and str(old) != nb_execution_cache_path and re.fullmatch(r"[0-9a-f]{16}", old.name)
+                and (old / "global.db").is_file()):
             shutil.rmtree(old, ignore_errors=True)
 
 # ---- autodoc
