@@ -32,7 +32,9 @@ class _Page(HTMLParser):
         self.links: list[tuple[str, str]] = []  # (tag, url)
         self.images: list[str] = []
         self.headings: list[str] = []
+        self.title = ""
         self._heading: list[str] | None = None
+        self._in_title = False
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
@@ -46,12 +48,17 @@ class _Page(HTMLParser):
             self.images.append(a["src"])
         if tag in ("h1", "h2"):
             self._heading = []
+        self._in_title = tag == "title" and not self.title  # the page's, not an icon's (svg <title>)
 
     def handle_data(self, data):
         if self._heading is not None:
             self._heading.append(data)
+        if self._in_title:
+            self.title += data
 
     def handle_endtag(self, tag):
+        if tag == "title":
+            self._in_title = False
         if tag in ("h1", "h2") and self._heading is not None:
             self.headings.append(" ".join("".join(self._heading).split()).rstrip("#¶ "))
             self._heading = None
@@ -111,9 +118,13 @@ def site(tmp_path_factory) -> Path:
 
 
 def test_site_builds_with_the_version_and_every_page(site):
+    import tomllib
+
     import wmrgen
-    index = (site / "index.html").read_text(encoding="utf-8")
-    assert wmrgen.__version__ in index
+    index = parse((site / "index.html").read_text(encoding="utf-8"))
+    version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    assert wmrgen.__version__ == version, "wmrgen.__version__ and pyproject.toml disagree"
+    assert f"wmrgen {version}" in index.title, index.title
     for page in ("getting_started", "model_file", "paper", "reproduction", "benchmarks", "changelog",
                  "api/simulation", "guides/robot", "guides/embedded", "guides/optimal_control", "guides/sweeps",
                  "guides/estimation", *(f"notebooks/{p.stem}" for p in sorted((ROOT / "notebooks").glob("*.ipynb")))):
