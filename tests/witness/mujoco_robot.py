@@ -161,8 +161,12 @@ def _v(*xs: float) -> str:
     return " ".join(_f(x) for x in xs)
 
 
-def build_mjcf(params: dict | None = None, contact: dict | None = None, timestep: float | None = None) -> str:
-    """The MJCF text of the robot (resolved parameters, contact dict as in simulate)."""
+def build_mjcf(params: dict | None = None, contact: dict | None = None, timestep: float | None = None,
+               smooth_friction: bool = False) -> str:
+    """The MJCF text of the robot (resolved parameters, contact dict as in simulate).
+    smooth_friction: the wheel-ground pairs get condim 1 (normal force only), the
+    tangential force being applied by simulate's smoothed Coulomb law instead of
+    MuJoCo's elliptic cone."""
     p = resolve_params(params)
     c = {**DEFAULT_CONTACT, **(contact or {})}
     unknown = set(c) - set(DEFAULT_CONTACT)
@@ -180,6 +184,9 @@ def build_mjcf(params: dict | None = None, contact: dict | None = None, timestep
     solimp = _v(c["dmin"], c["dmax"], c["width"], 0.5, 2.0)
     mu = p["mu"]
     fric = _v(mu, mu, 0, 0, 0)
+    wheel_condim = "3"
+    if smooth_friction:  # normal only: the friction is an applied force (_Robot.wheel_friction)
+        wheel_condim, fric = "1", "0 0 0 0 0"
     payload_xml = []
     for i, pl in enumerate(p["payload"]):
         x, y, z = pl["pos"]
@@ -221,9 +228,9 @@ def build_mjcf(params: dict | None = None, contact: dict | None = None, timestep
     </body>
   </worldbody>
   <contact>
-    <pair geom1="floor" geom2="wheel_r" condim="3" friction="{fric}" solref="{solref}"
+    <pair geom1="floor" geom2="wheel_r" condim="{wheel_condim}" friction="{fric}" solref="{solref}"
           solreffriction="{solreffriction}" solimp="{solimp}"/>
-    <pair geom1="floor" geom2="wheel_l" condim="3" friction="{fric}" solref="{solref}"
+    <pair geom1="floor" geom2="wheel_l" condim="{wheel_condim}" friction="{fric}" solref="{solref}"
           solreffriction="{solreffriction}" solimp="{solimp}"/>
     <pair geom1="floor" geom2="castor" condim="1" friction="0 0 0 0 0" solref="{solref}" solimp="{solimp}"/>
   </contact>
@@ -242,8 +249,8 @@ def build_mjcf(params: dict | None = None, contact: dict | None = None, timestep
 
 
 def build_model(params: dict | None = None, contact: dict | None = None,
-                timestep: float | None = None) -> mujoco.MjModel:
-    return mujoco.MjModel.from_xml_string(build_mjcf(params, contact, timestep))
+                timestep: float | None = None, smooth_friction: bool = False) -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_string(build_mjcf(params, contact, timestep, smooth_friction))
 
 
 # ---------------------------------------------------------------- simulation
@@ -290,9 +297,12 @@ _CONTACT_KEYS = ("N_r", "N_l", "N_c", "F_lon_r", "F_lat_r", "F_lon_l", "F_lat_l"
 class _Robot:
     """Model + data + ids, and the readout of one sampled state."""
 
-    def __init__(self, params, contact, timestep):
+    def __init__(self, params, contact, timestep, coulomb_eps=None):
         self.p = resolve_params(params)
-        self.m = build_model(self.p, contact, timestep)
+        self.eps = None if coulomb_eps is None else float(coulomb_eps)
+        if self.eps is not None and not self.eps > 0.0:
+            raise ValueError(f"coulomb_eps must be > 0 (a speed, m/s), got {coulomb_eps!r}")
+        self.m = build_model(self.p, contact, timestep, smooth_friction=self.eps is not None)
         self.d = mujoco.MjData(self.m)
         m = self.m
         name = lambda t, n: mujoco.mj_name2id(m, t, n)  # noqa: E731
@@ -313,6 +323,12 @@ class _Robot:
         self._f6 = np.zeros(6)
         self._v6 = np.zeros(6)
         self.N_c_last = 0.0
+        # smoothed Coulomb friction (coulomb_eps given): the normal loads N_r, N_l of the
+        # last step, and per wheel the horizontal slip velocity of the contact point and
+        # the friction force (world frame) of the last wheel_friction call
+        self.N_w_last = np.zeros(2)
+        self.slip_v = np.zeros((2, 2))
+        self.F_w = np.zeros((2, 2))
 
     def contacts(self) -> np.ndarray:
         """Contact forces on the robot at the current mjData, via
@@ -379,6 +395,8 @@ class _Robot:
             "v_lon": vC @ ex, "v_lat": vC @ ey, "phidot": w @ ez,
         }
         con = self.contacts()
+        if self.eps is not None:  # condim 1: the tangential forces are the applied smoothed friction
+            con[3:7] = self.applied_tangential()
         for j, s in enumerate("rl"):
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self.body_w[s], self._v6, 0)
             ww, vw = self._v6[:3], self._v6[3:]
@@ -400,6 +418,61 @@ class _Robot:
         rec["potential_energy"] = d.energy[0]
         rec["T_r"], rec["T_l"] = T
         return rec
+
+    def wheel_friction(self) -> None:
+        """xfrc_applied of the smoothed Coulomb law at each wheel (coulomb_eps given).
+
+        At the wheel's material point P on the ground plane below its centre (the
+        sphere's contact point), with v_t the horizontal velocity of P and N the
+        wheel's normal load of the previous step (the netforce contact sensor read
+        after it: a lag of one step, O(dt)):  F = -mu N v_t / sqrt(|v_t|^2 + eps^2),
+        applied at P on the wheel body (force and its moment about the wheel centre).
+        Needs the velocities of the current state (after mj_step1 or mj_forward)."""
+        m, d = self.m, self.d
+        mu, eps2 = self.p["mu"], self.eps * self.eps
+        for j, s in enumerate("rl"):
+            b = self.body_w[s]
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, b, self._v6, 0)
+            wx, wy = self._v6[0], self._v6[1]
+            hc = d.xpos[b, 2]  # height of the centre above the plane: P = centre - (0, 0, hc)
+            # v_P = v_centre + omega x (0, 0, -hc), horizontal part
+            vx = self._v6[3] - hc * wy
+            vy = self._v6[4] + hc * wx
+            N = self.N_w_last[j]
+            k = -mu * N / math.sqrt(vx * vx + vy * vy + eps2) if N > 0.0 else 0.0
+            Fx, Fy = k * vx, k * vy
+            self.slip_v[j] = vx, vy
+            self.F_w[j] = Fx, Fy
+            f = d.xfrc_applied[b]
+            f[0], f[1], f[2] = Fx, Fy, 0.0
+            # moment about the centre (the wheel's mass centre) of F at P: (0, 0, -hc) x F
+            f[3], f[4], f[5] = hc * Fy, -hc * Fx, 0.0
+
+    def step(self) -> None:
+        """One time step with the applied forces: castor rolling resistance and, with
+        coulomb_eps, the smoothed wheel friction computed from this step's state
+        (mj_step1: kinematics and velocities; then the forces; mj_step2: the
+        contact solve and the semi-implicit Euler update)."""
+        m, d = self.m, self.d
+        if self.eps is None:
+            self.castor_resistance()
+            mujoco.mj_step(m, d)
+            return
+        mujoco.mj_step1(m, d)
+        self.castor_resistance()
+        self.wheel_friction()
+        mujoco.mj_step2(m, d)
+        f = d.sensordata[self.sens_adr:self.sens_adr + 12]
+        # the normal loads this step applied (world z = the ground normal)
+        self.N_w_last[0], self.N_w_last[1], self.N_c_last = f[3], f[7], f[11]
+
+    def applied_tangential(self) -> np.ndarray:
+        """[F_lon_r, F_lat_r, F_lon_l, F_lat_l] of the smoothed friction of the last
+        wheel_friction call, along the platform's x, y axes [N]."""
+        R = self.d.xmat[self.body_p].reshape(3, 3)
+        ex, ey = R[:2, 0], R[:2, 1]
+        F = self.F_w
+        return np.array([F[0] @ ex, F[0] @ ey, F[1] @ ex, F[1] @ ey])
 
     def castor_resistance(self) -> None:
         """xfrc_applied for the castor rolling resistance (uses the last N_c
@@ -443,7 +516,11 @@ def settle(robot: _Robot, phi0: float, settle_time: float) -> None:
         m.dof_damping[robot.vadr[s]] = 1e4
     d.ctrl[:] = 0.0
     n = max(1, round(settle_time / m.opt.timestep))
-    mujoco.mj_step(m, d, n)
+    if robot.eps is None:
+        mujoco.mj_step(m, d, n)
+    else:  # the smoothed friction holds the robot (on a slope it creeps at ~eps tan(alpha) / mu)
+        for _ in range(n):
+            robot.step()
     m.dof_damping[:] = damping
     d.qvel[:] = 0.0
     d.qacc_warmstart[:] = 0.0
@@ -473,7 +550,8 @@ def _set_initial(robot: _Robot, x0: dict) -> None:
 
 def simulate(params: dict | None, torques, t_end: float, x0: dict | None = None,
              contact: dict | None = None, timestep: float | None = None, sample_dt: float = 0.01,
-             settle_time: float | None = None, average: bool = True) -> dict:
+             settle_time: float | None = None, average: bool = True, coulomb_eps: float | None = None,
+             record_steps: bool = False) -> dict:
     """Simulate the robot from rest (contacts settled) or from x0.
 
     params: dict of overrides of default_params() (see PARAM_DOC); None = defaults.
@@ -492,13 +570,24 @@ def simulate(params: dict | None, torques, t_end: float, x0: dict | None = None,
         impulse / sample_dt); needs a Python loop over the steps (about 2x
         slower).  With average=False the *_avg keys repeat the instantaneous
         values.
+    coulomb_eps: None (MuJoCo's elliptic friction cone, condim 3) or a speed eps
+        [m/s]: the wheel contacts are normal-only (condim 1) and each step applies
+        the smoothed Coulomb force -mu N v_t / sqrt(|v_t|^2 + eps^2) at each wheel's
+        contact point (_Robot.wheel_friction; README "Sliding witness").  The
+        explicit force needs timestep << m_eff eps / (mu N) (m_eff ~ 6 kg, the
+        wheel's spin inertia seen at the contact): the caller chooses it.
+    record_steps: also return 'steps', a dict of per-step arrays 't' (the state
+        the step's forces were computed from) and 'slip_speed_r', 'slip_speed_l'
+        (|v_t| of the friction law; only with coulomb_eps).
 
     Returns a dict of numpy arrays on the output grid t = 0, sample_dt, ...,
     keys in OUT_KEYS (units in OUT_DOC), plus 'model' (the MjModel), 'params'
     (the resolved parameter dict), 'contact' (the contact dict) and 'timestep'.
     """
     c = {**DEFAULT_CONTACT, **(contact or {})}
-    robot = _Robot(params, c, timestep)
+    robot = _Robot(params, c, timestep, coulomb_eps)
+    if record_steps and coulomb_eps is None:
+        raise ValueError("record_steps needs coulomb_eps (the per-step slip speeds are the friction law's)")
     m, d = robot.m, robot.d
     fn, constant = _torque_fn(torques)
     x0 = dict(x0 or {})
@@ -512,15 +601,25 @@ def simulate(params: dict | None, torques, t_end: float, x0: dict | None = None,
     n_samples = math.floor(t_end / (k * dt) + 1e-9) + 1
     out = {key: np.empty(n_samples) for key in OUT_KEYS}
     work = 0.0
-    per_step = average or (not constant) or robot.p["c_rr"] != 0.0
+    per_step = average or (not constant) or robot.p["c_rr"] != 0.0 or robot.eps is not None
+    smooth = robot.eps is not None
+    if record_steps:
+        n_steps = (n_samples - 1) * k
+        steps = {"t": np.empty(n_steps), "slip_speed_r": np.empty(n_steps), "slip_speed_l": np.empty(n_steps)}
+        i_step = 0
     ar, al = robot.qadr["r"], robot.qadr["l"]
     n_avg = len(_AVG_KEYS)
 
     def sample(j, avg):
         T = fn(d.time)
         d.ctrl[:] = T
-        robot.castor_resistance()
-        mujoco.mj_forward(m, d)
+        if smooth:
+            mujoco.mj_forward(m, d)  # velocities of this state for the friction law ...
+            robot.castor_resistance()
+            robot.wheel_friction()
+        else:
+            robot.castor_resistance()
+        mujoco.mj_forward(m, d)  # ... and the contact forces with these applied forces
         rec = robot.read(T)
         rec["t"] = d.time
         rec["work"] = work
@@ -537,14 +636,26 @@ def simulate(params: dict | None, torques, t_end: float, x0: dict | None = None,
             for _ in range(k):
                 T = fn(d.time)
                 d.ctrl[:] = T
-                robot.castor_resistance()
                 th_r, th_l = d.qpos[ar], d.qpos[al]
-                mujoco.mj_step(m, d)
-                # the sensors now hold the contact forces this step applied
-                if average or robot.p["c_rr"] != 0.0:
-                    f = robot.sensor_forces()
-                    acc += f
-                    robot.N_c_last = f[2]
+                if smooth:
+                    robot.step()  # sets N_w_last, N_c_last from the sensors
+                    if record_steps:
+                        steps["t"][i_step] = d.time - dt
+                        steps["slip_speed_r"][i_step] = math.hypot(*robot.slip_v[0])
+                        steps["slip_speed_l"][i_step] = math.hypot(*robot.slip_v[1])
+                        i_step += 1
+                    if average:
+                        f = robot.sensor_forces()
+                        f[3:7] = robot.applied_tangential()
+                        acc += f
+                else:
+                    robot.castor_resistance()
+                    mujoco.mj_step(m, d)
+                    # the sensors now hold the contact forces this step applied
+                    if average or robot.p["c_rr"] != 0.0:
+                        f = robot.sensor_forces()
+                        acc += f
+                        robot.N_c_last = f[2]
                 work += T[0] * (d.qpos[ar] - th_r) + T[1] * (d.qpos[al] - th_l)
             sample(j, acc / k if average else None)
         else:
@@ -555,6 +666,8 @@ def simulate(params: dict | None, torques, t_end: float, x0: dict | None = None,
             work += T[0] * (d.qpos[ar] - th_r) + T[1] * (d.qpos[al] - th_l)
             sample(j, None)
     out["phi"] = np.unwrap(out["phi"])
+    if record_steps:
+        out["steps"] = steps
     out["model"] = m
     out["params"] = robot.p
     out["contact"] = c
