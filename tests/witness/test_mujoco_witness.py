@@ -339,3 +339,46 @@ def test_castor_rolling_resistance():
     free = mr.simulate(None, (0.0, 0.0), 2.0, x0=x0)
     assert free["kinetic_energy"][0] - free["kinetic_energy"][-1] < 1e-3 * want
     assert np.abs(o["phidot"]).max() < 1e-9  # on the centreline: no yaw
+
+
+# ------------------------------------------------------------------ f. smoothed Coulomb friction
+
+
+def test_smoothed_coulomb_braking_slide():
+    """coulomb_eps (wheel contacts normal-only, friction applied by the smoothed law):
+    the robot launched at v0 = 1 m/s with the wheels not turning, zero torque, mu = 0.3.
+    Both contact points slide forward at v - r thetadot until the wheels roll.
+
+    Rigid Coulomb, both wheels at N (symmetry): the ground pulls each wheel back by mu N,
+    so m dv/dt = -2 mu N and I_w dthetadot/dt = mu N r; the slip s = v - r thetadot
+    falls at mu N (2 / m + r^2 / I_w) (N from the witness), reaching K eps at
+    t = (v0 - K eps) / that rate.  Whatever N: the friction impulse J taken from the
+    linear momentum m v is given to the spins, I_w thetadot = (J / 2) r per wheel, and the
+    slide ends when v = r thetadot: v_f = v0 / (1 + 2 I_w / (m r^2)) (= 0.7108 m/s).
+    Pitch balance about the wheel-contact line during the slide (d'Alembert force
+    m |dv/dt| at height h, nose down; the spin accelerations' -I_w thetaddot, nose up):
+    L N_c = m g (x_G + d) + m |dv/dt| h - 2 I_w thetaddot.
+    Measured: v_f to 5e-7, the re-grip time to 2e-4, N_c to 1e-5 at eps = 2 mm/s; required
+    1e-4, 2e-3, 1e-3 (the smoothing leaves O(eps) creep: F = mu N (1 - eps^2 / 2 s^2))."""
+    p = mr.resolve_params(None)
+    m, xG, _, h = mass_centre(p)
+    r, Iw, L, d, g, mu = p["r"], p["I_w"], p["castor_offset"], p["d"], p["g"], 0.3
+    eps, K = 0.002, 8.0
+    o = mr.simulate({"mu": mu}, (0.0, 0.0), 0.4, x0={"v_lon": 1.0}, contact={"timeconst": 4e-4}, timestep=4e-5,
+                    coulomb_eps=eps, sample_dt=0.002, record_steps=True)
+    st = o["steps"]
+    t_grip = [st["t"][np.argmax(st[f"slip_speed_{s}"] < K * eps)] for s in "rl"]
+    assert t_grip[0] == t_grip[1] and 0.1 < t_grip[0] < 0.3  # both re-grip together, mid-run
+    slide = (o["t"] > 0.02) & (o["t"] < t_grip[0] - 0.01)
+    N = 0.5 * (o["N_r_avg"][slide] + o["N_l_avg"][slide]).mean()
+    assert N < 0.95 * static_loads(p)[0]  # braking moves load onto the castor
+    t_hand = (1.0 - K * eps) / (mu * N * (2 / m + r * r / Iw))
+    assert abs(t_grip[0] / t_hand - 1) < 2e-3, (t_grip[0], t_hand)
+    v_f = 1.0 / (1 + 2 * Iw / (m * r * r))
+    assert abs(o["v_lon"][-1] / v_f - 1) < 1e-4 and abs(r * o["thetadot_r"][-1] / v_f - 1) < 1e-4
+    Nc = (m * g * (xG + d) + (2 * mu * N) * h - 2 * Iw * (mu * N * r / Iw)) / L
+    assert np.all(np.abs(o["N_c_avg"][slide] / Nc - 1) < 1e-3), (o["N_c_avg"][slide].min(), Nc)
+    # the tangential readouts are the applied law: backwards, mu N while sliding fast
+    fast = slide & (o["slip_speed_r"] > 50 * eps)
+    assert fast.sum() > 20
+    assert np.allclose(o["F_lon_r"][fast], -mu * o["N_r"][fast], rtol=1e-3)
