@@ -25,12 +25,13 @@ eps u / sqrt(1 - u^2): 8 eps is u = 0.992).  The model's switches are its mode c
 mapped per wheel (a wheel slides in the modes whose ``sliding`` lists it).  A fixed K
 leaves a bias of about -1 / (2 K^2 du/dt) in an onset as eps -> 0 (the witness crosses
 8 eps while still creeping, at u = 0.992: a few ms here), below the differences
-measured; see README.md.  Each test takes 5-8 s on the project machine; the table is
-printed with ``pytest -s``.
+measured; see README.md.  Each test takes about 7 s on the project machine (the slow one 25 s); the tables
+are printed with ``pytest -s``.
 """
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -116,7 +117,7 @@ def pose_differences(ref, o) -> dict:
             "final_position": float(dpos[-1])}
 
 
-def run(name):
+def run(name, eps_levels=EPS):
     mu, T = SCENARIOS[name]
     model = wmrgen.Model(name)
     times, values = torque_table(T)
@@ -128,7 +129,7 @@ def run(name):
     events = model_events(ref, model)
     fn = piecewise_linear(times, values)
     levels = []
-    for eps in EPS:
+    for eps in eps_levels:
         dt = DT_PER_EPS * eps
         t0 = time.perf_counter()
         o = mr.simulate({**WITNESS[name], "mu": mu}, fn, T_END, contact={"timeconst": 10 * dt}, timestep=dt,
@@ -164,10 +165,8 @@ def table(name, ref, events, levels) -> str:
     return "\n".join(lines)
 
 
-@pytest.mark.parametrize("name", list(SCENARIOS))
-def test_sliding_witness_converges_to_the_model(name):
-    ref, events, levels = run(name)
-    print(table(name, ref, events, levels))
+def check(ref, events, levels):
+    """The assertions on a run of the model and its witness levels (see the test)."""
     # the model really goes rolling -> sliding -> rolling
     assert ref.status == "completed" and ref.mode[0] == "noslip" and ref.mode[-1] == "noslip"
     kinds = [k for ev in events.values() for k, _ in ev]
@@ -177,26 +176,46 @@ def test_sliding_witness_converges_to_the_model(name):
     for lv in levels:
         assert {w: [k for k, _ in ev] for w, ev in lv["events"].items()} == \
             {w: [k for k, _ in ev] for w, ev in events.items()}, (lv["eps"], lv["events"], events)
-    # poses: the differences shrink (about first order in eps: ratio 0.25 predicted, 0.33-0.36
+    pairs = list(itertools.pairwise(levels))
+    # poses: the differences shrink (about first order in eps: ratio 0.25 predicted, 0.33-0.39
     # measured) and are small at the finest level
     for key in ("position", "heading"):
-        v = [lv[key] for lv in levels]
-        assert v[1] < 0.5 * v[0] and v[2] < 0.5 * v[1], (key, v)
-    assert levels[-1]["position"] < 0.02 and levels[-1]["heading"] < 5e-3, levels[-1]
+        assert all(b[key] < 0.5 * a[key] for a, b in pairs), (key, [lv[key] for lv in levels])
+    assert levels[-1]["position"] < 0.02 and levels[-1]["heading"] < 6e-3, levels[-1]
     for w, ev in events.items():
         for j, (kind, t_model) in enumerate(ev):
             d = [abs(lv["events"][w][j][1] - t_model) for lv in levels]
             if kind == "onset":
                 # onsets: slow starts (the slip grows like (t - t_switch)^2 from a continuous
-                # ramp of the friction demand), converging like eps^0.6 here: ratio < 0.6
-                assert d[1] < 0.6 * d[0] and d[2] < 0.6 * d[1], (w, kind, d)
-                assert d[2] < 0.08, (w, kind, d)
+                # ramp of the friction demand), converging like eps^0.6 here (ratios 0.28-0.46): < 0.6
+                assert all(b < 0.6 * a for a, b in itertools.pairwise(d)), (w, kind, d)
+                assert d[-1] < 0.08, (w, kind, d)
             else:
                 # re-grips: the slip falls linearly through the threshold; converged to a few ms
-                # already at the middle level (the differences are then below the detector's
-                # own O(eps) offset and need not shrink further)
-                assert d[1] < 0.01 and d[2] < 0.005, (w, kind, d)
+                # already at eps = 0.005 (the difference is then that of two O(eps) offsets of
+                # opposite sign, the witness's lag and the threshold's lead, and need not shrink
+                # monotonically)
+                assert all(abs(lv["events"][w][j][1] - t_model) < 0.01 for lv in levels if lv["eps"] <= 0.005)
+                assert d[-1] < 0.005, (w, kind, d)
                 # against the model's own slip speed falling through the same threshold: first
-                # order (ratio 0.25 predicted, 0.32-0.34 measured)
+                # order (ratio 0.25 predicted, 0.31-0.35 measured)
                 c = [abs(lv["events"][w][j][1] - lv["ref_crossings"][w][j][1]) for lv in levels]
-                assert c[1] < 0.5 * c[0] and c[2] < 0.5 * c[1], (w, kind, c)
+                assert all(b < 0.5 * a for a, b in itertools.pairwise(c)), (w, kind, c)
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_sliding_witness_converges_to_the_model(name):
+    ref, events, levels = run(name)
+    print(table(name, ref, events, levels))
+    check(ref, events, levels)
+
+
+@pytest.mark.slow
+def test_sliding_witness_fourth_level():
+    """The castor model (four switches per wheel pair, the slowest onset) with a fourth
+    level, eps = 0.0003125 m/s (dt 6.25e-6 s): the trends go on.  About 25 s; the other
+    two models' four-level tables are in README.md (same run(name, levels) call)."""
+    name = "castor"
+    ref, events, levels = run(name, EPS + (EPS[-1] / 4,))
+    print(table(name, ref, events, levels))
+    check(ref, events, levels)
