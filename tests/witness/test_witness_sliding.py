@@ -84,7 +84,7 @@ def model_events(ref, model) -> dict:
     """Per wheel, the list of (kind, time) of the model's run: 'onset' when a mode that
     lets the wheel slide begins, 'regrip' when it ends."""
     sliding = {name: set(m["sliding"]) for name, m in model.manifest["modes"].items()}
-    out = {"r": [], "l": []}
+    out = {w: [] for w in model.manifest["wheels"]}
     for s in ref.switches:
         for w in out:
             a, b = w in sliding[s.from_mode], w in sliding[s.to_mode]
