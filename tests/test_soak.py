@@ -62,3 +62,35 @@ def test_the_scenarios_are_a_pure_function_of_the_seed():
     assert (a.mu, a.t_end) != (c.mu, c.t_end)
     starts = {scenario(s, sim.model).start for s in range(30)}
     assert starts == {"rest", "spin", "skid"}
+
+
+@pytest.mark.parametrize("route", ["c", "cvodes"])
+def test_a_wheel_that_cannot_roll_yet_rolls_once_rolling_fits(route):
+    """Castor seed 47 (a spinning start at mu 0.29): at t = 1.2745 s the right wheel's slip falls
+    below v_stick while rolling would still need 0.2 % more than its friction limit, so select
+    keeps `slip`.  Its slip then lingers at 1e-8 m/s instead of passing through zero, and the
+    rolling mode fits a fraction of a millisecond later.  The crossing used to be disarmed
+    there for good: the compiled core crawled through 10 million steps of 1e-8 s to
+    MAX_STEPS and CVODES did not finish in 600 s.  Now the lingering crossing asks select
+    again after every step, and the wheel rolls."""
+    sim = Simulator(GENERATED / "castor", Options(integrator=route))
+    sc = scenario(47, sim.model)
+    r = _run(sim, sc)
+    v = check(r, sc, sim.model)
+    assert v.ok, v.problems
+    regrip = [s for s in r.switches if s.from_mode == "slip" and s.to_mode == "slip_l" and 1.27 < s.time < 1.28]
+    assert len(regrip) == 1, r.switches
+    assert r.stats.get("steps", 0) < 100_000
+    # rolling fits where it was taken: the right wheel's stick force is inside its friction limit
+    m, s = sim.model, regrip[0]
+    k = int(np.searchsorted(r.t, s.time))
+    while r.mode[k] != "slip_l":
+        k += 1
+    out = m.function("slip_l_outputs").call({"x": r.x[k], "u": r.u[k], "p": list(r.parameters.values())})
+    friction = dict(zip(m.labels("slip_l_outputs", "friction"), np.array(out["friction"]).ravel()))
+    demand_r, limit_r = friction["demand_r"], friction["limit_r"]
+    assert demand_r < limit_r
+    # and the two routes end in the same state
+    if route == "cvodes":
+        c = _run(Simulator(GENERATED / "castor", Options(integrator="c")), sc)
+        np.testing.assert_allclose(r.x[-1], c.x[-1], atol=2e-5, rtol=1e-5)

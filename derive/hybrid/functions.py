@@ -19,7 +19,9 @@ out):
    (f_prev; at the start, the force rolling would need), so the Coulomb direction is
    defined.  A wheel that slid before is never re-seeded: if it cannot roll when its slip
    vanishes, select returns the same mode, and the slip passes through zero (the route
-   continues without a switch);
+   continues without a switch) -- or it lingers below v_stick, its friction at the limit,
+   and the routes ask select again after every step until rolling fits (the stick test
+   above) or the slip grows back past v_stick;
 3. the velocities are reset in the mass metric (velocity_reset: held rows projected to
    zero slip, seeded rows set; the kinetic energy never grows);
 4. at the reset state every crossing value must be at least tie (friction margins: the

@@ -5,7 +5,10 @@ the protocol at an event, the same as the C core's (derive/backends/c/templates/
   mode is entered is armed only once it has been > 0;
 * at a trigger: a load crossing ends the run (the robot tips); otherwise the generated
   ``select`` chooses the mode and the reset state -- the same mode means no switch, and
-  the crossing is disarmed until it is > 0 again.
+  the crossing is disarmed until it is > 0 again;
+* a slip-speed crossing that select answered with the same mode (a wheel whose slip fell
+  below v_stick cannot roll yet) lingers: select is asked again at the end of every step
+  while it is <= 0, so the wheel rolls as soon as rolling fits.
 
 No switching rule is here: the rules are in ``select`` and the crossing functions.
 """

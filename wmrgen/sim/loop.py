@@ -10,7 +10,10 @@ that of derive/backends/c/templates/run.c.in:
   it, with the chord test of a slip passing zero (``passage_values``);
 * a crossing is located by the Illinois method to ``event_tol``;
 * a jump of the torque law ends the integration there and the crossings are checked
-  with the new torques at once.
+  with the new torques at once;
+* a slip-speed crossing whose select kept the mode (a wheel below v_stick that cannot roll
+  yet) lingers: select is asked again at each piece's end until the wheel rolls or its
+  slip is back above v_stick.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import numpy as np
 
 from ..errors import SimulationError
 from .events import Hybrid, is_load, passage_values
+from .spec import SLIP_SPEED
 
 OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT = "ok", "switched", "tipped", "no_mode", "switch_limit"
 # the compiled core's statuses (by name: the manifest's table) that end a run normally, as the
@@ -231,7 +235,11 @@ class Loop:
         if not (0 <= m_new < len(self.spec.modes)) or not np.all(np.isfinite(x_new)):
             return NO_MODE
         if m_new == mode:
-            st["armed"][k] = False  # the slip passes zero; re-armed once the crossing is > 0 again
+            # re-armed once the crossing is > 0 again; a sliding wheel whose slip fell below
+            # v_stick but cannot roll yet lingers: select is asked again after every piece while
+            # its slip stays below, so it rolls once rolling fits (the C core's poll)
+            st["armed"][k] = False
+            st["linger"][k] = self.spec.modes[mode].crossings[k].role == SLIP_SPEED
             return OK
         if self.max_switches > 0 and len(raw.switches) >= self.max_switches:
             return SWITCH_LIMIT
@@ -244,7 +252,7 @@ class Loop:
         """Enter a mode at (t, y): its crossings are armed where > 0."""
         name = self.spec.modes[mode].name
         c, _ = self.hy.crossings(name, y[:self.nx], self.u(t, y[:self.nx]), self.p, self.h)
-        st.update(mode=mode, y=np.array(y, float), armed=c > 0)
+        st.update(mode=mode, y=np.array(y, float), armed=c > 0, linger=np.zeros(len(c), bool))
 
     # ---- the run --------------------------------------------------------------------
     def run(self, mode: int, y0: np.ndarray, t_end: float) -> Raw:
@@ -260,7 +268,7 @@ class Loop:
             t_stop = min(t_end, jump)
             mode = st["mode"]
             v_start, _, _, _ = self._watch(mode, t, st["y"], st["armed"], None)
-            event = None
+            event = polled = None
             for item in self.pieces(mode, t, st["y"], t_stop):
                 batch = item if isinstance(item, list) else [item]  # a route may give several pieces at once
                 s0s, points = self._points(mode, batch, st["armed"], k_grid)
@@ -285,6 +293,7 @@ class Loop:
                     t, st["y"] = piece.t1, piece.y1.copy()
                     c = at[-1][5]  # the crossing values at the piece's end
                     st["armed"] |= c > 0
+                    st["linger"] &= ~(c > 0)  # back above v_stick: armed again
                     # the smallest armed value at the piece's end, which the next piece starts from:
                     # needed only where an event follows at once (evaluated then)
                     v_start = functools.partial(self._first_value, c, st["armed"].copy())
@@ -292,12 +301,28 @@ class Loop:
                         raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(mode)
                         if abs(t - k_grid * self.dt) <= 1e-12 * max(1.0, abs(t)):
                             k_grid += 1
+                    if st["linger"].any() and t < t_stop:
+                        # a wheel below v_stick that could not roll: select again here
+                        y_before = st["y"].copy()
+                        r = self._event(st, t, y_before, int(np.argmax(st["linger"])), raw)
+                        if r != OK:
+                            polled = (y_before, r)
+                            break
                     if self.progress and _time.perf_counter() - last > 0.5:
                         last = _time.perf_counter()
                         print(f"\r  t = {t:8.3f} / {t_end:g} s, mode {self.spec.modes[mode].name:8s}, "
                               f"{len(raw.switches)} switches", end="", file=sys.stderr, flush=True)
-                if event is not None:
+                if event is not None or polled is not None:
                     break
+            if polled is not None:
+                y_before, r = polled
+                if r == SWITCHED:
+                    raw.t.append(t), raw.y.append(y_before), raw.mode.append(mode)
+                    raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(st["mode"])
+                else:
+                    st["y"] = y_before
+                    raw.status = r
+                continue
             if event is not None:
                 t_ev, y_ev, k = event
                 raw.t.append(t_ev), raw.y.append(y_ev.copy()), raw.mode.append(mode)
