@@ -21,6 +21,12 @@ typedef float real;
 #define MAXC WMRGEN_DC_MOTOR_MAXC
 #define NR 3 /* wheel rows: the velocity_reset selection */
 
+/* st->armed[k]: whether crossing k of the mode triggers (it has been > 0 since the mode was
+ * entered or since it last triggered), or lingers (see event) */
+#define DISARMED 0
+#define ARMED 1
+#define LINGERING 2
+
 /* Per mode (the manifest's order): the wheel rows it holds (the velocity_reset selection). */
 static const int N_HELD[NM] = {0, 3, 2, 2};
 static const float HELD[NM][NR] = {
@@ -158,7 +164,7 @@ static real watch(const wmrgen_dc_motor_config_f *cfg, const wmrgen_dc_motor_sta
     int k;
     mode_crossing(mode, x, u, cfg->p, cfg->h, c, force);
     for (k = 0; k < MAXC; ++k) {
-        armed[k] = (k < N_CROSS[mode] && st->armed[k]) ? 1.0F : 0.0F;
+        armed[k] = (k < N_CROSS[mode] && st->armed[k] == ARMED) ? 1.0F : 0.0F;
         pv[k] = pass != NULL ? pass[k] : 1e+30F;
         if (k >= N_CROSS[mode]) {
             c[k] = 1e+30F;
@@ -199,13 +205,14 @@ static void passage(const wmrgen_dc_motor_config_f *cfg, int mode, const real s0
     }
 }
 
-/* Arm the crossings of the current mode that are > 0. */
+/* Arm the crossings of the current mode that are > 0 (a lingering one too: its slip is back
+ * above v_stick). */
 static void arm(wmrgen_dc_motor_state_f *st, const real c[MAXC])
 {
     int k;
     for (k = 0; k < N_CROSS[st->mode] && k < MAXC; ++k) {
         if (c[k] > 0.0F) {
-            st->armed[k] = 1;
+            st->armed[k] = ARMED;
         }
     }
 }
@@ -276,7 +283,11 @@ static int event(const wmrgen_dc_motor_config_f *cfg, wmrgen_dc_motor_state_f *s
         return WMRGEN_DC_MOTOR_NO_MODE;
     }
     if (m_new == st->mode) {
-        st->armed[k] = 0; /* the slip passes zero; the crossing re-arms once it is > 0 again */
+        /* the crossing re-arms once it is > 0 again.  A sliding wheel whose slip fell below
+         * v_stick but cannot roll yet lingers: select is asked again after every step while
+         * its slip stays below (lingering), so it rolls once rolling fits its friction, whether
+         * or not its slip ever grows back past v_stick */
+        st->armed[k] = ROLE[st->mode][k] == WMRGEN_DC_MOTOR_ROLE_SLIP_SPEED ? LINGERING : DISARMED;
         return WMRGEN_DC_MOTOR_OK;
     }
     if (cfg->max_switches > 0 && st->switches >= cfg->max_switches) {
@@ -293,6 +304,19 @@ static int event(const wmrgen_dc_motor_config_f *cfg, wmrgen_dc_motor_state_f *s
     st->switches += 1;
     enter(cfg, st, m_new, x_new, u);
     return WMRGEN_DC_MOTOR_SWITCHED;
+}
+
+/* The first crossing of the current mode that lingers (event: a wheel below v_stick that
+ * could not roll yet), or -1. */
+static int lingering(const wmrgen_dc_motor_state_f *st)
+{
+    int k;
+    for (k = 0; k < N_CROSS[st->mode] && k < MAXC; ++k) {
+        if (st->armed[k] == LINGERING) {
+            return k;
+        }
+    }
+    return -1;
 }
 
 /* ------------------------------------------------------------------------------------ */
@@ -462,35 +486,43 @@ int wmrgen_dc_motor_step_f(const wmrgen_dc_motor_config_f *cfg, wmrgen_dc_motor_
             arm(st, c);
             tau += hs;
             sub = hs == rest ? h : 2.0F * hs;
-            continue;
-        }
-        /* A crossing in (0, hs]: bisect on the sub-step length, each trial an RK4 sub-step
-         * from its start, within the work bound; keep the state just past the crossing. */
-        lo = 0.0F;
-        hi = hs;
-        while (hi - lo > cfg->event_tol && work < cfg->max_substeps - 1) {
-            const real mid = 0.5F * (lo + hi);
-            real xm[NX], cm[MAXC], fm[2 * NW], sm[NR], pm[MAXC], vm;
-            int km;
-            if (!rk4(cfg, st, mode, st->x, u, mid, xm)) {
-                return WMRGEN_DC_MOTOR_BAD_INPUT;
+            /* at the step's end, a wheel below v_stick that could not roll (event): select
+             * again here, with a selection left in the step's budget (after its crossings:
+             * it never takes one from them) */
+            which = (tau >= h && selections < cfg->max_switches_per_step) ? lingering(st) : -1;
+            if (which < 0) {
+                continue;
             }
-            ++work;
-            (void)wmrgen_dc_motor_slip_velocities_f(xm, cfg->p, sm);
-            passage(cfg, mode, s0, sm, pm);
-            vm = watch(cfg, st, mode, xm, u, pm, cm, fm, &km);
-            if (vm <= 0.0F && km >= 0) {
-                hi = mid;
-                which = km;
-                for (r = 0; r < NX; ++r) {
-                    x1[r] = xm[r];
+            hi = 0.0F;
+        } else {
+            /* A crossing in (0, hs]: bisect on the sub-step length, each trial an RK4 sub-step
+             * from its start, within the work bound; keep the state just past the crossing. */
+            lo = 0.0F;
+            hi = hs;
+            while (hi - lo > cfg->event_tol && work < cfg->max_substeps - 1) {
+                const real mid = 0.5F * (lo + hi);
+                real xm[NX], cm[MAXC], fm[2 * NW], sm[NR], pm[MAXC], vm;
+                int km;
+                if (!rk4(cfg, st, mode, st->x, u, mid, xm)) {
+                    return WMRGEN_DC_MOTOR_BAD_INPUT;
                 }
-            } else {
-                lo = mid;
+                ++work;
+                (void)wmrgen_dc_motor_slip_velocities_f(xm, cfg->p, sm);
+                passage(cfg, mode, s0, sm, pm);
+                vm = watch(cfg, st, mode, xm, u, pm, cm, fm, &km);
+                if (vm <= 0.0F && km >= 0) {
+                    hi = mid;
+                    which = km;
+                    for (r = 0; r < NX; ++r) {
+                        x1[r] = xm[r];
+                    }
+                } else {
+                    lo = mid;
+                }
             }
-        }
-        if (hi - lo > cfg->event_tol) {
-            approx = 1; /* the work bound: the switch is placed at the end of the last sub-step tried */
+            if (hi - lo > cfg->event_tol) {
+                approx = 1; /* the work bound: the switch is placed at the end of the last sub-step tried */
+            }
         }
         if (selections >= cfg->max_switches_per_step) {
             st->t = t0 + tau;

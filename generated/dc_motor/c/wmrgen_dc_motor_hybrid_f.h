@@ -20,7 +20,9 @@
  *   - a load crossing (role LOAD): a wheel lost its load, the robot tips: TIPPED;
  *   - select returns another mode: the switch, with select's reset state;
  *   - select returns the same mode (a sliding wheel whose slip vanished cannot roll):
- *     no switch, the crossing is disarmed until it is > 0 again, the slip passes zero.
+ *     no switch, the crossing is disarmed until it is > 0 again, the slip passes zero;
+ *     while such a slip stays below v_stick, select is asked again at the end of every
+ *     step (within the step's selection budget), so the wheel rolls once rolling fits.
  * The drift of the rolling constraints is corrected after every accepted (sub-)step,
  * x += (1 - exp(-gamma dt)) (P(x) - x), P the mass-metric projection onto the mode's
  * rolling rows (wmrgen_dc_motor_velocity_reset_f with the held rows, targets 0).

@@ -21,6 +21,12 @@ typedef double real;
 #define MAXC WMRGEN_SMOOTH_MAXC
 #define NR 3 /* wheel rows: the velocity_reset selection */
 
+/* st->armed[k]: whether crossing k of the mode triggers (it has been > 0 since the mode was
+ * entered or since it last triggered), or lingers (see event) */
+#define DISARMED 0
+#define ARMED 1
+#define LINGERING 2
+
 /* Per mode (the manifest's order): the wheel rows it holds (the velocity_reset selection). */
 static const int N_HELD[NM] = {0};
 static const double HELD[NM][NR] = {
@@ -131,7 +137,7 @@ static real watch(const wmrgen_smooth_config *cfg, const wmrgen_smooth_state *st
     int k;
     mode_crossing(mode, x, u, cfg->p, cfg->h, c, force);
     for (k = 0; k < MAXC; ++k) {
-        armed[k] = (k < N_CROSS[mode] && st->armed[k]) ? 1.0 : 0.0;
+        armed[k] = (k < N_CROSS[mode] && st->armed[k] == ARMED) ? 1.0 : 0.0;
         pv[k] = pass != NULL ? pass[k] : 1e+30;
         if (k >= N_CROSS[mode]) {
             c[k] = 1e+30;
@@ -172,13 +178,14 @@ static void passage(const wmrgen_smooth_config *cfg, int mode, const real s0[NR]
     }
 }
 
-/* Arm the crossings of the current mode that are > 0. */
+/* Arm the crossings of the current mode that are > 0 (a lingering one too: its slip is back
+ * above v_stick). */
 static void arm(wmrgen_smooth_state *st, const real c[MAXC])
 {
     int k;
     for (k = 0; k < N_CROSS[st->mode] && k < MAXC; ++k) {
         if (c[k] > 0.0) {
-            st->armed[k] = 1;
+            st->armed[k] = ARMED;
         }
     }
 }
@@ -249,7 +256,11 @@ static int event(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, real 
         return WMRGEN_SMOOTH_NO_MODE;
     }
     if (m_new == st->mode) {
-        st->armed[k] = 0; /* the slip passes zero; the crossing re-arms once it is > 0 again */
+        /* the crossing re-arms once it is > 0 again.  A sliding wheel whose slip fell below
+         * v_stick but cannot roll yet lingers: select is asked again after every step while
+         * its slip stays below (lingering), so it rolls once rolling fits its friction, whether
+         * or not its slip ever grows back past v_stick */
+        st->armed[k] = ROLE[st->mode][k] == WMRGEN_SMOOTH_ROLE_SLIP_SPEED ? LINGERING : DISARMED;
         return WMRGEN_SMOOTH_OK;
     }
     if (cfg->max_switches > 0 && st->switches >= cfg->max_switches) {
@@ -266,6 +277,19 @@ static int event(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, real 
     st->switches += 1;
     enter(cfg, st, m_new, x_new, u);
     return WMRGEN_SMOOTH_SWITCHED;
+}
+
+/* The first crossing of the current mode that lingers (event: a wheel below v_stick that
+ * could not roll yet), or -1. */
+static int lingering(const wmrgen_smooth_state *st)
+{
+    int k;
+    for (k = 0; k < N_CROSS[st->mode] && k < MAXC; ++k) {
+        if (st->armed[k] == LINGERING) {
+            return k;
+        }
+    }
+    return -1;
 }
 
 /* ------------------------------------------------------------------------------------ */
@@ -435,35 +459,43 @@ int wmrgen_smooth_step(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st,
             arm(st, c);
             tau += hs;
             sub = hs == rest ? h : 2.0 * hs;
-            continue;
-        }
-        /* A crossing in (0, hs]: bisect on the sub-step length, each trial an RK4 sub-step
-         * from its start, within the work bound; keep the state just past the crossing. */
-        lo = 0.0;
-        hi = hs;
-        while (hi - lo > cfg->event_tol && work < cfg->max_substeps - 1) {
-            const real mid = 0.5 * (lo + hi);
-            real xm[NX], cm[MAXC], fm[2 * NW], sm[NR], pm[MAXC], vm;
-            int km;
-            if (!rk4(cfg, st, mode, st->x, u, mid, xm)) {
-                return WMRGEN_SMOOTH_BAD_INPUT;
+            /* at the step's end, a wheel below v_stick that could not roll (event): select
+             * again here, with a selection left in the step's budget (after its crossings:
+             * it never takes one from them) */
+            which = (tau >= h && selections < cfg->max_switches_per_step) ? lingering(st) : -1;
+            if (which < 0) {
+                continue;
             }
-            ++work;
-            (void)wmrgen_smooth_slip_velocities(xm, cfg->p, sm);
-            passage(cfg, mode, s0, sm, pm);
-            vm = watch(cfg, st, mode, xm, u, pm, cm, fm, &km);
-            if (vm <= 0.0 && km >= 0) {
-                hi = mid;
-                which = km;
-                for (r = 0; r < NX; ++r) {
-                    x1[r] = xm[r];
+            hi = 0.0;
+        } else {
+            /* A crossing in (0, hs]: bisect on the sub-step length, each trial an RK4 sub-step
+             * from its start, within the work bound; keep the state just past the crossing. */
+            lo = 0.0;
+            hi = hs;
+            while (hi - lo > cfg->event_tol && work < cfg->max_substeps - 1) {
+                const real mid = 0.5 * (lo + hi);
+                real xm[NX], cm[MAXC], fm[2 * NW], sm[NR], pm[MAXC], vm;
+                int km;
+                if (!rk4(cfg, st, mode, st->x, u, mid, xm)) {
+                    return WMRGEN_SMOOTH_BAD_INPUT;
                 }
-            } else {
-                lo = mid;
+                ++work;
+                (void)wmrgen_smooth_slip_velocities(xm, cfg->p, sm);
+                passage(cfg, mode, s0, sm, pm);
+                vm = watch(cfg, st, mode, xm, u, pm, cm, fm, &km);
+                if (vm <= 0.0 && km >= 0) {
+                    hi = mid;
+                    which = km;
+                    for (r = 0; r < NX; ++r) {
+                        x1[r] = xm[r];
+                    }
+                } else {
+                    lo = mid;
+                }
             }
-        }
-        if (hi - lo > cfg->event_tol) {
-            approx = 1; /* the work bound: the switch is placed at the end of the last sub-step tried */
+            if (hi - lo > cfg->event_tol) {
+                approx = 1; /* the work bound: the switch is placed at the end of the last sub-step tried */
+            }
         }
         if (selections >= cfg->max_switches_per_step) {
             st->t = t0 + tau;
@@ -895,6 +927,29 @@ static void record_sample(const wmrgen_smooth_config *cfg, wmrgen_smooth_record 
     rec->n += 1;
 }
 
+/* A switch at t from one mode to another by crossing k (de: the reset's kinetic-energy change)
+ * into the summary and the record. */
+static void note_switch(wmrgen_smooth_summary *sum, wmrgen_smooth_record *rec, double t, int from, int to, int k, double de)
+{
+    sum->reset_energy += de;
+    if (sum->n_switches < 16) {
+        sum->switch_t[sum->n_switches] = t;
+        sum->switch_to[sum->n_switches] = to;
+    }
+    if (sum->first_slip < 0.0 && from == MODE_ALL_ROLL) {
+        sum->first_slip = t;
+    }
+    sum->n_switches += 1;
+    if (rec != NULL && rec->n_switches < rec->sw_capacity) {
+        rec->sw_t[rec->n_switches] = t;
+        rec->sw_from[rec->n_switches] = from;
+        rec->sw_to[rec->n_switches] = to;
+        rec->sw_crossing[rec->n_switches] = k;
+        rec->sw_energy[rec->n_switches] = de;
+        rec->n_switches += 1;
+    }
+}
+
 static void summary_step(wmrgen_smooth_summary *sum, int mode, const double *c, double t0, double dt)
 {
     int k;
@@ -1106,23 +1161,7 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
             r = event(cfg, st, t_ev, x_ev, u_ev, which_ev);
             if (r == WMRGEN_SMOOTH_SWITCHED) {
                 (void)wmrgen_smooth_energy(st->x, cfg->p, &ke_b);
-                sum->reset_energy += ke_b - ke_a;
-                if (sum->n_switches < 16) {
-                    sum->switch_t[sum->n_switches] = t_ev;
-                    sum->switch_to[sum->n_switches] = st->mode;
-                }
-                if (sum->first_slip < 0.0 && from == MODE_ALL_ROLL) {
-                    sum->first_slip = t_ev;
-                }
-                sum->n_switches += 1;
-                if (rec != NULL && rec->n_switches < rec->sw_capacity) {
-                    rec->sw_t[rec->n_switches] = t_ev;
-                    rec->sw_from[rec->n_switches] = from;
-                    rec->sw_to[rec->n_switches] = st->mode;
-                    rec->sw_crossing[rec->n_switches] = which_ev;
-                    rec->sw_energy[rec->n_switches] = ke_b - ke_a;
-                    rec->n_switches += 1;
-                }
+                note_switch(sum, rec, t_ev, from, st->mode, which_ev, ke_b - ke_a);
                 c.mode = st->mode;
                 for (i = 0; i < NX; ++i) {
                     y[i] = st->x[i];
@@ -1166,6 +1205,39 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
                 }
             }
         }
+        if (t < t_end && t != jump && lingering(st) >= 0) {
+            /* a wheel below v_stick that could not roll (event): select again here */
+            int r, from = c.mode;
+            double ke_a, ke_b, xl[NX];
+            for (i = 0; i < NX; ++i) {
+                xl[i] = y[i];
+            }
+            (void)wmrgen_smooth_energy(xl, cfg->p, &ke_a);
+            r = event(cfg, st, t, xl, u_new, lingering(st));
+            if (r == WMRGEN_SMOOTH_SWITCHED) {
+                double cb[MAXC], fb[2 * NW];
+                int wtmp;
+                (void)wmrgen_smooth_energy(st->x, cfg->p, &ke_b);
+                note_switch(sum, rec, t, from, st->mode, st->last_crossing, ke_b - ke_a);
+                record_sample(cfg, rec, t, y, from, 1, &full);
+                c.mode = st->mode;
+                for (i = 0; i < NX; ++i) {
+                    y[i] = st->x[i];
+                }
+                record_sample(cfg, rec, t, y, c.mode, 1, &full);
+                c_start_min = watch(cfg, st, c.mode, y, u_new, NULL, cb, fb, &wtmp);
+                run_rhs(&c, t, y, s.K[0]);
+                h_abs = initial_step(&c, t, y, s.K[0], t_end, o->rtol, o->atol);
+                continue;
+            } else if (r != WMRGEN_SMOOTH_OK) {
+                rc = r;
+                if (st->mode != c.mode) { /* it tips entering another mode: the sample there, in it */
+                    c.mode = st->mode;
+                    record_sample(cfg, rec, t, y, c.mode, 0, &full);
+                }
+                break;
+            }
+        }
         if (t == jump && t < t_end) {
             /* a jump of the torques: the crossings with the new torques, at once */
             double uj[NU], cj[MAXC], fj[2 * NW], vj;
@@ -1182,23 +1254,7 @@ int wmrgen_smooth_run(const wmrgen_smooth_config *cfg, wmrgen_smooth_state *st, 
                 r = event(cfg, st, t, xj, uj, wj);
                 if (r == WMRGEN_SMOOTH_SWITCHED) {
                     (void)wmrgen_smooth_energy(st->x, cfg->p, &ke_b);
-                    sum->reset_energy += ke_b - ke_a;
-                    if (sum->n_switches < 16) {
-                        sum->switch_t[sum->n_switches] = t;
-                        sum->switch_to[sum->n_switches] = st->mode;
-                    }
-                    if (sum->first_slip < 0.0 && from == MODE_ALL_ROLL) {
-                        sum->first_slip = t;
-                    }
-                    sum->n_switches += 1;
-                    if (rec != NULL && rec->n_switches < rec->sw_capacity) {
-                        rec->sw_t[rec->n_switches] = t;
-                        rec->sw_from[rec->n_switches] = from;
-                        rec->sw_to[rec->n_switches] = st->mode;
-                        rec->sw_crossing[rec->n_switches] = wj;
-                        rec->sw_energy[rec->n_switches] = ke_b - ke_a;
-                        rec->n_switches += 1;
-                    }
+                    note_switch(sum, rec, t, from, st->mode, wj, ke_b - ke_a);
                     record_sample(cfg, rec, t, y, from, 1, &full);
                     c.mode = st->mode;
                     for (i = 0; i < NX; ++i) {
