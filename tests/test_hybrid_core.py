@@ -474,3 +474,23 @@ def test_a_run_whose_record_fills_up_runs_again_with_more_room():
     assert len(ref.t) > 80 and sim.spec.status_name(small.status) == sim.spec.status_name(ref.status)
     np.testing.assert_array_equal(small.t, ref.t)
     np.testing.assert_array_equal(small.x, ref.x)
+
+
+def test_a_completed_run_that_chatters_says_so():
+    """Issue 27 item 4: a run made slow by switches that come within a millisecond of each other
+    tells the user (a ChatteringWarning and the message), with the count and the modes; a run
+    whose stick-slip switches are seconds apart says nothing."""
+    from wmrgen.errors import ChatteringWarning
+    from wmrgen.sim.simulator import CHATTER, CHATTER_NOTICE
+
+    sim = Simulator("paper", Options(max_switches=0))
+    with pytest.warns(ChatteringWarning, match=r"chattering: \d+ of \d+ switches .* between noslip and slip"):
+        r = sim.run(torques=Sinusoid((4.0, 4.0), 3000.0), t_end=0.2, mu=0.1)  # 477 Hz around the limit
+    gaps = np.diff([s.time for s in r.switches])
+    assert r.status == "completed" and r.message.startswith("chattering")
+    assert (gaps < CHATTER).sum() >= CHATTER_NOTICE
+    assert f" {(gaps < CHATTER).sum()} of {len(r.switches)} switches" in r.message
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ChatteringWarning)
+        calm = sim.run(torques=Sinusoid(4.0), t_end=10.0, mu=0.1)  # stick-slip, switches seconds apart
+    assert calm.status == "completed" and len(calm.switches) >= 2 and calm.message == ""

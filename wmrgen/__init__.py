@@ -16,7 +16,8 @@ __version__ = "0.2.0"
 _EXPORTS = {
     "WmrgenError": "errors", "InputError": "errors", "ModelFileError": "errors", "GeneratedMismatch": "errors",
     "SimulationError": "errors", "CBuildError": "errors", "OwnershipError": "errors", "VersionMismatch": "errors",
-    "WmrgenWarning": "errors", "SwitchLimitWarning": "errors", "TippingWarning": "errors",
+    "WmrgenWarning": "errors", "SwitchLimitWarning": "errors", "ChatteringWarning": "errors",
+    "TippingWarning": "errors",
     "StaleModelWarning": "errors", "FallbackWarning": "errors", "ImplausibleInputWarning": "errors",
     "Model": "model", "MODES": "model", "available_models": "model",
     "Options": "hybrid", "Simulator": "hybrid", "simulate": "hybrid",
@@ -52,6 +53,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from .cbuild import CLibrary
     from .errors import (
         CBuildError,
+        ChatteringWarning,
         FallbackWarning,
         GeneratedMismatch,
         ImplausibleInputWarning,

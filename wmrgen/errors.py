@@ -76,6 +76,12 @@ class SwitchLimitWarning(WmrgenWarning):
     """More switches than the switch cap: the run was stopped (results up to there are kept)."""
 
 
+class ChatteringWarning(WmrgenWarning):
+    """A completed run switched modes many times within a millisecond of each other: that is
+    what made it slow, and its switch times say more about the thresholds (or an input that
+    fast) than about the physics.  The message says how many, between which modes and when."""
+
+
 class TippingWarning(WmrgenWarning):
     """A wheel's normal load reached zero: the planar model is no longer valid."""
 

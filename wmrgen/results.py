@@ -80,7 +80,8 @@ class Results:
     slip velocities [m/s], friction use, powers [W], work [J]; computed from the states on
     first access; each field's column labels in ``labels``, and each field is an attribute
     too: ``res.normal_load``); switches: the Switch list; status: how the run ended
-    ("completed", or what stopped it, explained in message); parameters: the parameter
+    ("completed", or what stopped it, explained in message; a completed run's message is empty
+    or a notice, e.g. that it chattered: ChatteringWarning); parameters: the parameter
     values of the run by name; description: what was run (the torque law, the case);
     route: the route that ran it ("c", "cvodes", "scipy"); stats: counters and timings of
     the run (e.g. ``wall_time`` [s], ``build_time`` [s], the integrator's final state)."""

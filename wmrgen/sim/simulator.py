@@ -29,6 +29,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..errors import (
+    ChatteringWarning,
     FallbackWarning,
     ImplausibleInputWarning,
     InputError,
@@ -298,6 +299,10 @@ class Simulator:
             warnings.warn(message, SwitchLimitWarning, stacklevel=3)
         elif raw.status == NO_MODE:
             raise SimulationError(no_mode_message(t_stop, spec.names[int(modes[-1])]))
+        else:
+            message = _chattering(switches, float(raw.stats.get("wall_time", 0.0)))
+            if message:
+                warnings.warn(message, ChatteringWarning, stacklevel=3)
         X, W = Y[:, :nx], Y[:, nx:]
         labels = self._labels
         field_names = ("u", *spec.record_fields, "kinetic_energy", "potential_energy", "work")
@@ -413,6 +418,28 @@ def _spec(model: Model) -> HybridSpec:
 
 
 CHATTER = 1e-3  # switches closer than this [s] are chattering, not stick-slip
+CHATTER_NOTICE = 50  # a completed run with this many switches within CHATTER of the one before says so
+
+
+def _chattering(switches: list, wall_time: float) -> str:
+    """The notice of a completed run whose switches came within CHATTER of each other at least
+    CHATTER_NOTICE times ("" otherwise): how many, between which modes, when, and what it cost."""
+    if len(switches) <= CHATTER_NOTICE:
+        return ""
+    times = np.array([s.time for s in switches])
+    close = np.nonzero(np.diff(times) < CHATTER)[0] + 1  # switches close to the one before
+    if len(close) < CHATTER_NOTICE:
+        return ""
+    pairs: dict = {}
+    for k in close:  # the pair of modes it most often switches between (ties: the first seen)
+        key = tuple(sorted((switches[k].from_mode, switches[k].to_mode)))
+        pairs[key] = pairs.get(key, 0) + 1
+    a, b = max(pairs, key=pairs.get)
+    return (f"chattering: {len(close)} of {len(switches)} switches came within {CHATTER * 1e3:g} ms of the one "
+            f"before, most often between {a} and {b}, from t = {times[close[0]]:.6g} to {times[close[-1]]:.6g} s; "
+            f"each costs a mode selection and a restart of the integrator, which is where most of this run's "
+            f"{wall_time:.3g} s went (either the input switches the contacts that fast, or the modes chatter: "
+            f"a tie the thresholds do not resolve, see Options.thresholds)")
 
 
 def _switch_pattern(switches: list) -> str:
