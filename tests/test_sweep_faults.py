@@ -179,6 +179,29 @@ def test_a_merged_summary_that_fails_its_hash_is_rebuilt(tmp_path, reference):
     assert res.summary().equals(reference)
 
 
+
+@pytest.mark.parametrize("damage", ["truncated", "no runs"])
+def test_a_damaged_sweep_json_is_named_as_damaged(tmp_path, damage):
+    """A sweep.json cut short (or one that lost a key) is refused as damaged, with what to do,
+    not as a file somebody else wrote; the folder is left as it was."""
+    import json
+
+    from wmrgen.errors import OwnershipError
+    out = tmp_path / "out"
+    assert run(design(), out, engine="inline", chunk_size=6, progress=False).complete
+    path = out / "sweep.json"
+    text = path.read_text()
+    if damage == "truncated":
+        path.write_text(text[: len(text) // 2])
+    else:
+        data = json.loads(text)
+        del data["runs"]
+        path.write_text(json.dumps(data))
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    with pytest.raises(OwnershipError, match=r"sweep.json is damaged \((not JSON|no runs)\b.*move the folder aside"):
+        run(design(), out, engine="inline", progress=False)
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+
 def _live_workers(client):
     return client.run(os.getpid)
 

@@ -121,14 +121,20 @@ def read_identity(folder: Path) -> dict | None:
     path = folder / "sweep.json"
     if not path.exists():
         return None
+    damaged = (f": it cannot say which sweep {folder} holds, so nothing is written into that folder; move "
+               f"the folder aside and run the sweep into a new one")
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-        if data.get("writer") != WRITER:
-            raise ValueError
-        data["sweep_hash"], data["spec"], data["runs"], data["chunk_size"]
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    except OSError as e:
+        raise InputError(f"{path}: cannot be read ({e.strerror or e})") from None
+    except ValueError as e:  # (a UnicodeDecodeError is one too)
+        raise OwnershipError(f"{path} is damaged (not JSON: {e}){damaged}") from None
+    if not isinstance(data, dict) or data.get("writer") != WRITER:
         raise OwnershipError(f"{path} exists and was not written by {WRITER}: refusing to write into "
-                             f"{folder}") from None
+                             f"{folder}")
+    missing = [k for k in ("sweep_hash", "spec", "runs", "chunk_size") if k not in data]
+    if missing:
+        raise OwnershipError(f"{path} is damaged (no {', '.join(missing)}){damaged}")
     return data
 
 
