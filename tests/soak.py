@@ -12,7 +12,8 @@ A scenario draws, from numpy's PCG64 seeded with (seed, the model's name):
 
 The invariants (check): the run ends at t_end unless it stopped for a reason it names
 (tipped, switch_limit), every sample is finite, the ground forces never do positive work
-(P_ground <= tolerance), and the rows a mode holds do not drift (|slip| <= tolerance)."""
+(P_ground <= tolerance; up to the tip sample of a tipped run, whose load is <= 0), and the
+rows a mode holds do not drift (|slip| <= tolerance)."""
 
 from __future__ import annotations
 
@@ -95,6 +96,11 @@ def check(r, sc: Scenario, model: Model) -> Verdict:
         problems.append("a non-finite state")
     power = np.asarray(r.data["power"], float)
     ground = power[:, list(r.labels["power"]).index("P_friction")]
+    if r.status == "tipped" and len(ground) and np.min(r.normal_load[-1]) <= 0:
+        # the last sample of a tipped run is where the planar model stops being valid: a load
+        # there is <= 0 (it can jump below zero at a torque step or a reset), and a friction
+        # law mu N with N < 0 pushes along the slip.  The invariant holds up to there.
+        ground = ground[:-1]
     power_max = float(np.max(ground)) if len(ground) else 0.0
     if power_max > POWER_TOL:
         k = int(np.argmax(ground))
