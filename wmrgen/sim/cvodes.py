@@ -4,7 +4,7 @@ CVODES integrates each mode over a scaled time tau in [0, 1] (t = t0 + tau H, wi
 and H run-time parameters), so one integrator per mode and output count serves every
 interval.  A chunk of output-grid intervals is one integrator call; the chunks grow
 (x4, to ``CvodesSettings.max_chunk`` intervals) while no event happens, since every
-call restarts CVODES's step-size history.  The work integrals are quadratures outside
+call restarts CVODES's step-size history, and shrink after a chunk that failed.  The work integrals are quadratures outside
 the error test (in rolling modes the ground-force power is rounding noise that would
 otherwise reject steps).  A state inside an interval (to locate a crossing) is a short
 integrator call from the interval's start.  Sliding modes take short chunks: CVODES
@@ -135,6 +135,10 @@ class CvodesRoute:
     def pieces(self, mode: int, t: float, y: np.ndarray, t_stop: float) -> Iterator[Piece]:
         dt, o = self.o.dt_output, self.o
         quiet = 0  # chunks without an event since this mode was entered
+        # the longest chunk after a failed one: a chunk that fails costs its max_steps internal steps
+        # (a slip ahead that CVODES cannot pass), so it shrinks x4 at each failure and grows x2 after
+        # each chunk that succeeds, instead of failing again at every grid interval
+        cap = o.cvodes.max_chunk
         while t < t_stop:
             # first to the next grid time (or t_stop), then whole grid intervals in one call
             k = np.floor(t / dt + 1e-9) + 1
@@ -152,7 +156,7 @@ class CvodesRoute:
             H, Y = self._call(mode, t, y, first - t, 1)
             yield self._piece(mode, t, y, t + H, Y[0])
             t, y = t + H, Y[0]
-            n = min(o.cvodes.max_chunk, o.cvodes.chunk * 4 ** min(quiet, 8))
+            n = min(o.cvodes.max_chunk, o.cvodes.chunk * 4 ** min(quiet, 8), cap)
             if self.spec.modes[mode].sliding:
                 n = min(n, SLIDING_CHUNK)
             m = min(n, int(np.floor((t_stop - t) / dt + 1e-9)))
@@ -160,6 +164,7 @@ class CvodesRoute:
                 m = min(m, int(np.floor(0.5 * (land - (first - t0)) / dt)))
             if m >= 1:
                 H, Y = self._call(mode, t, y, m * dt, m)
+                cap = min(2 * cap, o.cvodes.max_chunk) if len(Y) == m else max(1, m // 4)
                 ends = t + H * np.arange(1, len(Y) + 1) / len(Y) if len(Y) == m else [t + H]
                 chunk = []  # the chunk's grid intervals, watched together (Loop._points)
                 for te, ye in zip(ends, Y):
