@@ -4,12 +4,13 @@ CVODES integrates each mode over a scaled time tau in [0, 1] (t = t0 + tau H, wi
 and H run-time parameters), so one integrator per mode and output count serves every
 interval.  A chunk of output-grid intervals is one integrator call; the chunks grow
 (x4, to ``CvodesSettings.max_chunk`` intervals) while no event happens, since every
-call restarts CVODES's step-size history, and shrink after a chunk that failed.  The work integrals are quadratures outside
-the error test (in rolling modes the ground-force power is rounding noise that would
-otherwise reject steps).  A state inside an interval (to locate a crossing) is a short
-integrator call from the interval's start.  Sliding modes take short chunks: CVODES
-stalls where a slip passes zero (the Coulomb law switches direction there), and a
-failed call is retried on half the interval down to ``event_tol``.
+call restarts CVODES's step-size history, and they shrink after a chunk that failed.
+The work integrals are quadratures outside the error test (in rolling modes the
+ground-force power is rounding noise that would otherwise reject steps).  A state inside
+an interval (to locate a crossing) is a short integrator call from the interval's start.
+Sliding modes take short chunks: CVODES stalls where a slip passes zero (the Coulomb law
+switches direction there), and a failed call is retried on half the interval down to
+``event_tol``.
 """
 
 from __future__ import annotations

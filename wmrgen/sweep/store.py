@@ -17,7 +17,7 @@ holds its lock.  On completion the parts are merged into the two files, which ar
 and checked (every run exactly once) before the parts are removed.
 
 Every file is checked by its SHA-256.  A part's is written beside it when the part is
-written (parts/NAME.parquet.sha256, after the part: a part without one is unfinished); the
+written (parts/NAME.parquet.sha256, just before the part: a part on disk always has one); the
 merged files' are recorded in sweep.json.  A part that fails its hash or cannot be read is
 run again with a one-line note; a merged file that fails its hash is merged again from its
 parts, or, where they are gone, its chunks are run again (a sweep is a function of its
@@ -86,9 +86,10 @@ def _hash_file(path: Path) -> Path:
 
 
 def _write_checked(path: Path, data: bytes) -> None:
-    """A part, then its SHA-256 beside it (the part counts as written once both are there)."""
-    _write(path, data)
+    """A part's SHA-256 beside it, then the part (each atomically): a part on disk always has its
+    hash, so a kill between the two leaves only a hash without its part, and the chunk runs again."""
     _write(_hash_file(path), (hashlib.sha256(data).hexdigest() + "\n").encode())
+    _write(path, data)
 
 
 def part_fault(path: Path) -> str | None:
