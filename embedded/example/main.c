@@ -270,7 +270,6 @@ static void measure_end(stats_t *s, const before_t *b, long k, const state_t *st
 {
     const uint32_t c = board_elapsed(b->ticks0, board_ticks());
     const long rhs = st->rhs_evaluations - b->rhs0, substeps = st->substeps - b->substeps0;
-    int i;
     cost[k] = (uint16_t)(c > 65535u ? 65535u : c);
     s->total += c;
     s->n = k + 1;
@@ -285,13 +284,12 @@ static void measure_end(stats_t *s, const before_t *b, long k, const state_t *st
         ++s->approx;
     }
 #ifdef WMRGEN_COUNT_CALLS
-    for (i = 0; i < CNT_N; ++i) {
+    for (int i = 0; i < CNT_N; ++i) {
         if (wm_calls[i] - b->calls0[i] > s->calls_max[i]) {
             s->calls_max[i] = wm_calls[i] - b->calls0[i];
         }
     }
 #endif
-    (void)i;
     if (substeps > 1 || st->step_switches > 0) {
         rep_str("work k=");
         rep_int(k);
@@ -311,7 +309,6 @@ static void measure_end(stats_t *s, const before_t *b, long k, const state_t *st
 
 static void report_end(const state_t *st, int status, stats_t *s, uint32_t init_cost, uint32_t stack)
 {
-    int i;
     rep_str("end status=");
     rep_str(API(wmrgen_paper_status_name)(status));
     rep_str(" t=");
@@ -349,7 +346,7 @@ static void report_end(const state_t *st, int status, stats_t *s, uint32_t init_
     rep_end();
 #ifdef WMRGEN_COUNT_CALLS
     rep_str("calls per_step_max");
-    for (i = 0; i < CNT_N; ++i) {
+    for (int i = 0; i < CNT_N; ++i) {
         rep_str(" ");
         rep_str(wm_call_names[i]);
         rep_str("=");
@@ -357,7 +354,6 @@ static void report_end(const state_t *st, int status, stats_t *s, uint32_t init_
     }
     rep_end();
 #endif
-    (void)i;
     rep_str("stack used=");
     rep_uint(stack);
     rep_str(" state=");

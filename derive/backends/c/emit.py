@@ -202,12 +202,15 @@ def _expression(name: str, n: Node, prec: Precision, input_ref) -> tuple[str, bo
         expr = _math(UNARY[op], prec, a=t(a[0]))
     elif op in BINARY_FN:
         expr = _math(BINARY_FN[op], prec, a=t(a[0]), b=t(a[1]))
+    elif op in ("AND", "OR"):  # CasADi's truth values are reals: the tests written out (-Wfloat-conversion)
+        z = prec.lit(0.0)
+        expr = f"({r})({t(a[0])} != {z} {COMPARE[op]} {t(a[1])} != {z})"
     elif op in COMPARE:
         expr = f"({r})({t(a[0])} {COMPARE[op]} {t(a[1])})"
     elif op == "NOT":
-        expr = f"({r})(!{t(a[0])})"
+        expr = f"({r})({t(a[0])} == {prec.lit(0.0)})"
     elif op == "IF_ELSE_ZERO":
-        expr = f"{t(a[0])} ? {t(a[1])} : {prec.lit(0.0)}"
+        expr = f"({t(a[0])} != {prec.lit(0.0)}) ? {t(a[1])} : {prec.lit(0.0)}"
     elif op == "SIGN":
         z = prec.lit(0.0)
         expr = (f"({t(a[0])} > {z}) ? {prec.lit(1.0)} : "

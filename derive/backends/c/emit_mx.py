@@ -18,17 +18,21 @@ cannot be emitted wrongly.
 
 from __future__ import annotations
 
+import collections
+import re
+
 import casadi as ca
 
 from .emit import CFunction, Precision
 
 OPS = {getattr(ca, k): k[3:] for k in dir(ca) if k.startswith("OP_")}
 UNARY = {"NEG": "-{a}", "SQ": "{a} * {a}", "TWICE": "{a} + {a}", "INV": "{one} / {a}",
-         "SQRT": "@sqrt({a})", "FABS": "@fabs({a})", "SIN": "@sin({a})", "COS": "@cos({a})", "NOT": "({r})(!{a})"}
+         "SQRT": "@sqrt({a})", "FABS": "@fabs({a})", "SIN": "@sin({a})", "COS": "@cos({a})", "NOT": "({r})({a} == {zero})"}
 BINARY = {"ADD": "{a} + {b}", "SUB": "{a} - {b}", "MUL": "{a} * {b}", "DIV": "{a} / {b}",
           "LT": "({r})({a} < {b})", "LE": "({r})({a} <= {b})", "EQ": "({r})({a} == {b})",
-          "NE": "({r})({a} != {b})", "AND": "({r})({a} && {b})", "OR": "({r})({a} || {b})",
-          "FMIN": "@fmin({a}, {b})", "FMAX": "@fmax({a}, {b})", "IF_ELSE_ZERO": "{a} ? {b} : {zero}",
+          "NE": "({r})({a} != {b})", "AND": "({r})({a} != {zero} && {b} != {zero})",
+          "OR": "({r})({a} != {zero} || {b} != {zero})",
+          "FMIN": "@fmin({a}, {b})", "FMAX": "@fmax({a}, {b})", "IF_ELSE_ZERO": "({a} != {zero}) ? {b} : {zero}",
           "COPYSIGN": "@copysign({a}, {b})"}
 MATH = ("sqrt", "fabs", "sin", "cos", "fmin", "fmax", "copysign")
 
@@ -115,6 +119,9 @@ def translate_mx(f: ca.Function, name: str, doc: str, prec: Precision, prefix: s
                 refs = [s[i] if len(s) > 1 else s[0] for s in srcs]
                 expr = math(tmpl.format(a=_paren(refs[0]), b=_paren(refs[1]) if len(refs) > 1 else "", r=r,
                                         one=prec.lit(1.0), zero=prec.lit(0.0)))
+                if op == "IF_ELSE_ZERO" and refs[1] == prec.lit(0.0):
+                    names.append(refs[1])  # c ? 0 : 0 is the literal (cppcheck's duplicateValueTernary)
+                    continue
                 t = f"t{k}_{i}"
                 body.append(f"const {r} {t} = {expr};")
                 names.append(t)
@@ -123,6 +130,7 @@ def translate_mx(f: ca.Function, name: str, doc: str, prec: Precision, prefix: s
             n_temps += n
         else:
             raise NotImplementedError(f"{name}: CasADi MX operation {op} has no C translation")
+    body = _drop_unused(body, r)
     text = "\n".join(body)
     body = [f"(void){n};" for n in in_names if f"{n}[" not in text] + body
     shapes = [(f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())]
@@ -142,3 +150,15 @@ def _paren(expr: str) -> str:
     """Parenthesize an operand unless it is a plain name, array element or literal."""
     simple = expr.replace("_", "").replace("[", "").replace("]", "").replace(".", "").replace("-", "", 1)
     return expr if simple.isalnum() and not expr.startswith("-") else f"({expr})"
+
+
+def _drop_unused(body: list[str], r: str) -> list[str]:
+    """Without the temporaries nothing reads (a condition whose if-else folded to a literal
+    zero): they are pure expressions."""
+    decl = re.compile(rf"^const {r} (t\d+_\d+) = ")
+    while True:
+        words = collections.Counter(w for line in body for w in re.findall(r"\bt\d+_\d+\b", line))
+        keep = [line for line in body if not ((m := decl.match(line)) and words[m.group(1)] == 1)]
+        if len(keep) == len(body):
+            return body
+        body = keep

@@ -91,16 +91,14 @@ def _tables(d: Derivation, hs: HybridSpec, prec: emit_c.Precision) -> str:
         _table(f"static const int SLIDE_CROSS[NM][{maxs}]",
                [pad([str(_speed_crossing(m, w)) for w, _, _ in m.sliding], maxs, "-1") for m in hs.modes]),
         "static const char *const MODE_NAMES[NM] = {" + ", ".join(f'"{m.name}"' for m in hs.modes) + "};",
-        f"#define MODE_ALL_ROLL {noslip} /* the mode in which every wheel rolls */",
         f"/* Parameter values of {spec.source_name}; the spec's thresholds for fixed-step integration (the",
         " * defaults of _config_default) and for adaptive integration (_config_adaptive, double only). */",
         f"static const {R} P_DEFAULT[NP] = {{" + ", ".join(prec.lit(q.value) for q in spec.parameters) + "};",
         f"static const {R} H_DEFAULT[NH] = {{" + ", ".join(prec.lit(t[2]) for t in THRESHOLDS) + "};",
-        f"#define EPS_REAL {'DBL_EPSILON' if prec.name == 'double' else 'FLT_EPSILON'}",
-        "#include <float.h>",
     ]
     if prec.name == "double":  # the tables only the adaptive run uses
         lines += [
+            f"#define MODE_ALL_ROLL {noslip} /* the mode in which every wheel rolls */",
             f"static const {R} H_ADAPTIVE[NH] = {{" + ", ".join(prec.lit(t[1]) for t in THRESHOLDS) + "};",
             "/* For the adaptive run: the wheel of a wheel's friction-margin crossing (-1 otherwise), and",
             " * each sliding wheel. */",
