@@ -73,13 +73,11 @@ static const int SLIDE_CROSS[NM][2] = {
     {1, -1}
 };
 static const char *const MODE_NAMES[NM] = {"slip", "noslip", "slip_r", "slip_l"};
-#define MODE_ALL_ROLL 1 /* the mode in which every wheel rolls */
 /* Parameter values of models/payload.toml; the spec's thresholds for fixed-step integration (the
  * defaults of _config_default) and for adaptive integration (_config_adaptive, double only). */
 static const double P_DEFAULT[NP] = {34.648000000000003, 5.4561196399999998, 0.02, 1.556, 0.070800000000000002, 0.035400000000000001, 0.096000000000000002, 0.69999999999999996, 0.20699999999999999, 0.11600000000000001, 0.20934, 9.8000000000000007, 0.23400000000000001, 8.0, 0.0, 0.12, 0.29999999999999999, 0.050000000000000003, 0.02};
 static const double H_DEFAULT[NH] = {0.0001, 0.001, 3.0, 2.0, 0.0001, 9.9999999999999995e-07};
-#define EPS_REAL DBL_EPSILON
-#include <float.h>
+#define MODE_ALL_ROLL 1 /* the mode in which every wheel rolls */
 static const double H_ADAPTIVE[NH] = {9.9999999999999995e-07, 1.0000000000000001e-05, 3.0, 2.0, 0.0001, 9.9999999999999995e-07};
 /* For the adaptive run: the wheel of a wheel's friction-margin crossing (-1 otherwise), and
  * each sliding wheel. */
@@ -1073,7 +1071,8 @@ int wmrgen_payload_run(const wmrgen_payload_config *cfg, wmrgen_payload_state *s
         const double t_stop = fmin(t_end, jump);
         const double cap = isfinite(jump) ? jump - 1e-12 * fmax(1.0, fabs(jump)) : INFINITY;
         c.t_cap = cap;
-        double h, t_new, err_norm, cmin_new, c_new[MAXC], force_new[2 * NW], u_new[NU];
+        double h = 0.0, t_new = t, err_norm, /* (set in the first pass of the loop below) */
+                cmin_new, c_new[MAXC], force_new[2 * NW], u_new[NU];
         int accepted = 0, rejected = 0, which_new, event_here = 0, which_ev = -1;
         double t_ev = 0.0, y_ev[NY];
         /* the smallest step: 10 ulp of the run's largest time (near t = 0 the ulp of t itself is

@@ -145,13 +145,10 @@ static const int SLIDE_CROSS[NM][4] = {
     {1, 2, 3, -1}
 };
 static const char *const MODE_NAMES[NM] = {"slip", "noslip", "slip_fr", "slip_fl", "slip_rr", "slip_rl", "slip_fr_fl", "slip_fr_rr", "slip_fr_rl", "slip_fl_rr", "slip_fl_rl", "slip_rr_rl", "slip_fr_fl_rr", "slip_fr_fl_rl", "slip_fr_rr_rl", "slip_fl_rr_rl"};
-#define MODE_ALL_ROLL 1 /* the mode in which every wheel rolls */
 /* Parameter values of models/skid_steer.toml; the spec's thresholds for fixed-step integration (the
  * defaults of _config_default) and for adaptive integration (_config_adaptive, double only). */
 static const float P_DEFAULT[NP] = {40.0F, 2.4667F, 2.0F, 0.0272F, 0.0136F, 0.165F, 0.7F, 0.256F, 0.28F, 0.25F, 9.8F};
 static const float H_DEFAULT[NH] = {0.0001F, 0.001F, 3.0F, 2.0F, 0.0001F, 1e-06F};
-#define EPS_REAL FLT_EPSILON
-#include <float.h>
 
 static void mode_rhs(int mode, const float x[NX], const float u[NU], const float p[NP], float xdot[NX])
 {

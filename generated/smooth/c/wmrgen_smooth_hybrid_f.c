@@ -55,13 +55,10 @@ static const int SLIDE_CROSS[NM][1] = {
     {-1}
 };
 static const char *const MODE_NAMES[NM] = {"slip"};
-#define MODE_ALL_ROLL 0 /* the mode in which every wheel rolls */
 /* Parameter values of models/smooth.toml; the spec's thresholds for fixed-step integration (the
  * defaults of _config_default) and for adaptive integration (_config_adaptive, double only). */
 static const float P_DEFAULT[NP] = {34.648F, 5.45611964F, 0.02F, 1.556F, 0.0708F, 0.0354F, 0.096F, 0.7F, 0.01F, 0.207F, 0.116F, 0.20934F, 9.8F, 0.234F, 0.02F};
 static const float H_DEFAULT[NH] = {0.0001F, 0.001F, 3.0F, 2.0F, 0.0001F, 1e-06F};
-#define EPS_REAL FLT_EPSILON
-#include <float.h>
 
 static void mode_rhs(int mode, const float x[NX], const float u[NU], const float p[NP], float xdot[NX])
 {
