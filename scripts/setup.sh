@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Set up this machine for wmrgen: the system packages the tests need (a C compiler, the
 # ARM cross toolchain with newlib, QEMU for the emulated Cortex-M4F, chromium for the
-# documentation's browser test) and the Python
+# documentation's browser test, cppcheck and clang for the firmware lint) and the Python
 # packages (editable install with the dev extras).  Safe to run again: it installs only
 # what is missing.  System packages need root (or sudo); without either it says what to
 # install and stops.
@@ -16,6 +16,8 @@ command -v arm-none-eabi-gcc >/dev/null 2>&1 || need+=(gcc-arm-none-eabi)
 [ -e /usr/lib/arm-none-eabi/newlib/libc.a ] || [ -e /usr/lib/arm-none-eabi/lib/libc.a ] || need+=(libnewlib-arm-none-eabi)
 command -v qemu-system-arm >/dev/null 2>&1 || need+=(qemu-system-arm)
 command -v chromium >/dev/null 2>&1 || need+=(chromium)   # the documentation's browser test
+command -v cppcheck >/dev/null 2>&1 || need+=(cppcheck)   # the firmware lint (tests/test_firmware_lint.py)
+command -v clang >/dev/null 2>&1 || need+=(clang)         # the same: clang -Weverything
 
 if [ ${#need[@]} -gt 0 ]; then
     if [ "$(id -u)" -eq 0 ]; then

@@ -19,11 +19,13 @@ TOOLS = {
                                     "libnewlib-arm-none-eabi), as ./scripts/main.sh does"),
     "qemu": (("qemu-system-arm",), "install QEMU (apt-get install qemu-system-arm), as ./scripts/main.sh does"),
     "browser": (("chromium",), "install chromium (apt-get install chromium), as ./scripts/main.sh does"),
+    "lint": (("cppcheck",), "install cppcheck (apt-get install cppcheck), as ./scripts/setup.sh does"),
+    "clang": (("clang",), "install clang (apt-get install clang), as ./scripts/setup.sh does"),
 }
 
 
 def pytest_collection_modifyitems(config, items):
-    """Tests marked compiler/arm/qemu/browser are skipped, with the reason, where the tool is missing.
+    """Tests marked compiler/arm/qemu/browser/lint/clang are skipped, with the reason, where the tool is missing.
     CI (WMRGEN_REQUIRE_ALL=1, set by .ci/run) refuses any skip: see pytest_sessionfinish."""
     missing = {m: hint for m, (progs, hint) in TOOLS.items() if not any(shutil.which(p) for p in progs)}
     for item in items:
