@@ -27,7 +27,8 @@ from .emit import CFunction, Precision
 
 OPS = {getattr(ca, k): k[3:] for k in dir(ca) if k.startswith("OP_")}
 UNARY = {"NEG": "-{a}", "SQ": "{a} * {a}", "TWICE": "{a} + {a}", "INV": "{one} / {a}",
-         "SQRT": "@sqrt({a})", "FABS": "@fabs({a})", "SIN": "@sin({a})", "COS": "@cos({a})", "NOT": "({r})({a} == {zero})"}
+         "SQRT": "@sqrt({a})", "FABS": "@fabs({a})", "SIN": "@sin({a})", "COS": "@cos({a})",
+         "NOT": "({r})({a} == {zero})"}
 BINARY = {"ADD": "{a} + {b}", "SUB": "{a} - {b}", "MUL": "{a} * {b}", "DIV": "{a} / {b}",
           "LT": "({r})({a} < {b})", "LE": "({r})({a} <= {b})", "EQ": "({r})({a} == {b})",
           "NE": "({r})({a} != {b})", "AND": "({r})({a} != {zero} && {b} != {zero})",
