@@ -106,9 +106,9 @@ def model_units(model: str, dynamics: bool) -> list[tuple[str, list[str]]]:
     return units
 
 
-# cppcheck's value flow takes about 60 s per MB of straight-line dynamics and configuration
-# (22 s for paper's 0.37 MB, 46 s for castor's 0.79 MB, several minutes for skid_steer's
-# 2.2 MB): the dynamics are checked, double and float, for the models whose whole dynamics
+# cppcheck's value flow takes 60-90 s of CPU per MB of straight-line dynamics and configuration
+# (22 s for paper's 0.37 MB, 42 s for magic's 0.48 MB, 46 s for castor's 0.79 MB; skid_steer's
+# 2.2 MB had not finished after 9 min): the dynamics are checked, double and float, for the models whose whole dynamics
 # the C tests compile (C_HEAVY_MODELS: the emitter writes the same kinds of code for every
 # model), every model's with WMRGEN_LINT_ALL=1; the hybrid core and the example of every model.
 LINT_DYNAMICS = STRUCTURES if os.environ.get("WMRGEN_LINT_ALL") == "1" else C_HEAVY_MODELS
