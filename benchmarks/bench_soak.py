@@ -34,7 +34,7 @@ from machine import machine_info  # noqa: E402
 
 from tests.soak import check, scenario  # noqa: E402
 from wmrgen import Options, Simulator  # noqa: E402
-from wmrgen.errors import WmrgenError  # noqa: E402
+from wmrgen.base.errors import WmrgenError  # noqa: E402
 
 MODELS = ("paper", "castor", "payload", "slope", "combined", "coulomb_static", "dc_motor", "unequal_wheels",
           "magic", "smooth", "skid_steer")

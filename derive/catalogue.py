@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from wmrgen.model_file import PARAMETER_CONDITIONS
+from wmrgen.base.conditions import PARAMETER_CONDITIONS
 
 from .contacts.kernels import KERNEL_OUTPUTS
 from .derivation import Derivation

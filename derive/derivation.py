@@ -7,8 +7,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-from wmrgen.errors import ModelFileError
-from wmrgen.model_file import ModelSpec
+from wmrgen.base.errors import ModelFileError
+from wmrgen.base.model_file import ModelSpec
 
 from .contacts.conditions import parameter_check_program
 from .contacts.dynamics import implicit_program, mode_program

@@ -9,9 +9,9 @@ import json
 import os
 from pathlib import Path
 
-from wmrgen import __version__ as WMRGEN_VERSION
-from wmrgen.model_file import ModelSpec
-from wmrgen.owned import sha256
+from wmrgen.base.model_file import ModelSpec
+from wmrgen.base.owned import sha256
+from wmrgen.base.version import __version__ as WMRGEN_VERSION
 
 from .contacts.kernels import structured_table
 from .contacts.modes import held_rows, wheel_rows

@@ -17,9 +17,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from wmrgen.errors import ModelFileError
-from wmrgen.model_file import ModelSpec, load_model, reference_markdown
-from wmrgen.owned import sha256
+from wmrgen.base.errors import ModelFileError
+from wmrgen.base.model_file import ModelSpec, load_model, reference_markdown
+from wmrgen.base.owned import sha256
 
 from . import render_cache
 from .backends import casadi as casadi_backend
@@ -261,5 +261,5 @@ REFERENCE = "model_file.md"
 
 
 def reference_file(out_root: Path, files: dict[str, bytes]) -> str:
-    """The model-file reference, written from the schema (wmrgen/model_file.py)."""
+    """The model-file reference, written from the schema (wmrgen/base/model_file.py)."""
     return INDEX_MARK.replace("the index of this folder", "the model-file reference") + "\n" + reference_markdown()

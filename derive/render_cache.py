@@ -21,8 +21,8 @@ import json
 import sys
 from pathlib import Path
 
-from wmrgen.model_file import ModelSpec
-from wmrgen.owned import sha256, write_atomic
+from wmrgen.base.model_file import ModelSpec
+from wmrgen.base.owned import sha256, write_atomic
 
 ROOT = Path(__file__).resolve().parent.parent
 SOURCE_DIRS = ("derive", "wmrgen")
@@ -52,7 +52,7 @@ def render_key(spec: ModelSpec, out_root: Path | None) -> str:
 
 
 def _record_path(key: str) -> Path:
-    from wmrgen.sim.core import cache_dir
+    from wmrgen.base.cache import cache_dir
     return cache_dir() / "verified-renders" / f"{key}.json"
 
 

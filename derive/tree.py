@@ -41,8 +41,16 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from wmrgen.errors import OwnershipError
-from wmrgen.owned import exchange, fault_point, is_temporary, locked, remove_stale_temporaries, sha256, write_atomic
+from wmrgen.base.errors import OwnershipError
+from wmrgen.base.owned import (
+    exchange,
+    fault_point,
+    is_temporary,
+    locked,
+    remove_stale_temporaries,
+    sha256,
+    write_atomic,
+)
 
 MANIFEST = "manifest.json"
 INDEX = "README.md"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import sympy as sp
 
-from wmrgen.errors import VersionMismatch
+from wmrgen.base.errors import VersionMismatch
 
 PINNED = {"sympy": "1.14.0", "casadi": "3.8.2"}
 

@@ -3,7 +3,7 @@ invariants every run must keep (issue 27).  Used by tests/test_soak.py (a few hu
 and benchmarks/bench_soak.py (thousands, with latency and memory figures).
 
 A scenario draws, from numpy's PCG64 seeded with (seed, the model's name):
-  * every friction coefficient of the model (cases.friction_parameters) set to one mu ~ U(0.05, 0.9);
+  * every friction coefficient of the model (Model.friction_parameters) set to one mu ~ U(0.05, 0.9);
   * per input a random staircase (up to four steps) or a sinusoid, of a size that scales with
     the wheels an input drives (torques) or the motors' supply (voltages);
   * the start: at rest, spinning wheels on a body at rest, or a skidding body (a lateral and
@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from wmrgen.cases import friction_parameters
 from wmrgen.model import Model
 from wmrgen.sim.spec import load_spec
 from wmrgen.torques import Sinusoid, TimeSeries, TorqueLaw
@@ -71,7 +70,7 @@ def scenario(seed: int, model: Model) -> Scenario:
     if start == "skid":
         for name, lo, hi in (("xdot_c", -1.5, 1.5), ("ydot_c", -1.0, 1.0), ("phidot", -2.0, 2.0)):
             x0[labels.index(name)] = rng.uniform(lo, hi)
-    return Scenario(seed, model.name, mu, law, x0, t_end, start, {n: mu for n in friction_parameters(model)})
+    return Scenario(seed, model.name, mu, law, x0, t_end, start, {n: mu for n in model.friction_parameters()})
 
 
 @dataclass

@@ -195,7 +195,7 @@ def test_a_run_too_long_for_memory_is_refused_before_it_starts():
     """t_end = 1e7 s on the 0.01 s grid would be 1e9 samples (a MemoryError after a long wait):
     the API refuses it before the run with the numbers and the way out."""
     import wmrgen as api
-    from wmrgen.errors import InputError
+    from wmrgen.base.errors import InputError
     sim = api.Simulator("paper")
     with pytest.raises(InputError, match="max_samples = 1,000,000"):
         sim.run(torques=(3.0, 5.0), t_end=1e7)

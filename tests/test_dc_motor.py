@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.model_file import load_model
+from wmrgen.base.model_file import load_model
 from wmrgen.torques import Constant, TimeSeries
 
 from .conftest import ROOT
@@ -363,7 +363,7 @@ def test_bad_inductance(tmp_path, edit, field, words):
 def test_runtime_inductance_must_stay_positive(inductive):
     """L = 0 at run time is refused in one line: by the parameter's rule, and by the generated
     condition winding_inductance (which also holds for an inductance written as an expression)."""
-    from wmrgen.errors import InputError
+    from wmrgen.base.errors import InputError
     with pytest.raises(InputError, match=r"L_a .* must be > 0"):
         inductive.run(torques=Constant(1.0, 1.0), t_end=0.1, L_a=0.0)
     m = inductive.model

@@ -3,7 +3,7 @@ model folder whole (the old one or the new one), the next run removes what a kil
 and is not refused after a failed first write, workers die with their parent, and the folder
 lock lives with the folder.
 
-Kills are injected at named points ($WMRGEN_TEST_FAULT, wmrgen.owned.fault_point): the
+Kills are injected at named points ($WMRGEN_TEST_FAULT, wmrgen.base.owned.fault_point): the
 process kills itself with SIGKILL there, so every test knows exactly where it was stopped."""
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import pytest
 
 import derive.tree as tree
 from derive.tree import STAGING, diff_tree, write_tree
-from wmrgen.owned import FAULT_ENV, is_temporary, locked, sha256
+from wmrgen.base.owned import FAULT_ENV, is_temporary, locked, sha256
 
 from .conftest import MODELS
 from .test_output_safety import _variant, index, rendered
@@ -284,7 +284,7 @@ def test_two_writers_with_different_tmpdirs_exclude_each_other(tmp_path, monkeyp
     (tmp_path / "tmp-b").mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp-a"))
     second = textwrap.dedent(f"""
-        from wmrgen.owned import locked
+        from wmrgen.base.owned import locked
         with locked({str(out)!r}):
             print("entered", flush=True)
     """)

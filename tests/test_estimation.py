@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.errors import InputError
+from wmrgen.base.errors import InputError
 from wmrgen.estimation import (
     HybridSpec,
     SensorSpec,
@@ -93,7 +93,7 @@ def test_layout_carries_what_the_sensors_see(paper):
 def test_truncated_gaussian_moments_match_scipy():
     casadi = pytest.importorskip("casadi")
     stats = pytest.importorskip("scipy.stats")
-    from wmrgen.estimation.imm import _truncate
+    from wmrgen.estimation.gaussian import truncate
     rng = np.random.default_rng(3)
     checked = 0
     for _ in range(400):
@@ -103,7 +103,7 @@ def test_truncated_gaussian_moments_match_scipy():
         a, b = (lo - m) / s, (hi - m) / s
         if a > 20 or b < -20:
             continue
-        z, P, logz = _truncate(casadi.DM([m]), casadi.DM([[s * s]]), 0, lo, hi)
+        z, P, logz = truncate(casadi.DM([m]), casadi.DM([[s * s]]), 0, lo, hi)
         ref = stats.truncnorm(a, b, loc=m, scale=s)
         assert abs(float(z) - ref.mean()) <= 2e-3 * ref.std() + 1e-12
         assert float(P) == pytest.approx(ref.var(), rel=3e-2)  # (narrow intervals: linearised density)

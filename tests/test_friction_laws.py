@@ -33,8 +33,8 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.errors import InputError, ModelFileError
-from wmrgen.model_file import load_model
+from wmrgen.base.errors import InputError, ModelFileError
+from wmrgen.base.model_file import load_model
 from wmrgen.torques import Ramp, Sinusoid, TimeSeries
 
 from .conftest import ROOT

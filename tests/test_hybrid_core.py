@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from wmrgen.errors import FallbackWarning, InputError, SimulationError, SwitchLimitWarning, TippingWarning
+from wmrgen.base.errors import FallbackWarning, InputError, SimulationError, SwitchLimitWarning, TippingWarning
 from wmrgen.sim import Options, Simulator
 from wmrgen.sim.core import load_stepper
 from wmrgen.torques import Constant, Expression, Ramp, Sinusoid, Step
@@ -480,7 +480,7 @@ def test_a_completed_run_that_chatters_says_so():
     """Issue 27 item 4: a run made slow by switches that come within a millisecond of each other
     tells the user (a ChatteringWarning and the message), with the count and the modes; a run
     whose stick-slip switches are seconds apart says nothing."""
-    from wmrgen.errors import ChatteringWarning
+    from wmrgen.base.errors import ChatteringWarning
     from wmrgen.sim.simulator import CHATTER, CHATTER_NOTICE
 
     sim = Simulator("paper", Options(max_switches=0))

@@ -26,7 +26,7 @@ import pytest
 
 import wmrgen
 from wmrgen import cbuild, filecache
-from wmrgen.errors import GeneratedMismatch
+from wmrgen.base.errors import GeneratedMismatch
 from wmrgen.sim import Options, core
 
 from .conftest import GENERATED, ROOT

@@ -23,7 +23,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq, minimize_scalar
 
 import wmrgen
-from wmrgen.errors import InputError
+from wmrgen.base.errors import InputError
 
 from .conftest import ROOT
 from .hand_robot import castor_robot
@@ -116,7 +116,7 @@ def test_law_module_in_one_dimension_and_in_each_backend(tmp_path):
     from derive.backends.casadi_program import program_function
     from derive.friction.magic import magic_contact
     from derive.program import Program, lambdify_program
-    from wmrgen.model_file import load_model
+    from wmrgen.base.model_file import load_model
 
     names = ("mu", "B", "C", "E", "v_low", "roll", "w_lon", "w_lat")
     syms = sp.symbols(names, real=True)

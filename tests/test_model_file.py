@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from wmrgen.model_checks import static_loads
-from wmrgen.model_file import SCHEMA, ModelFileError, load_model, reference_markdown
+from wmrgen.base.model_checks import static_loads
+from wmrgen.base.model_file import SCHEMA, ModelFileError, load_model, reference_markdown
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = (ROOT / "models" / "paper.toml").read_text()

@@ -10,7 +10,7 @@ import warnings
 import pytest
 
 import wmrgen
-from wmrgen.errors import GeneratedMismatch, ModelFileError, StaleModelWarning
+from wmrgen.base.errors import GeneratedMismatch, ModelFileError, StaleModelWarning
 
 from .conftest import GENERATED, MODELS
 

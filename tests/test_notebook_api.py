@@ -9,7 +9,7 @@ import pytest
 
 import wmrgen
 from wmrgen import cbuild
-from wmrgen.errors import InputError
+from wmrgen.base.errors import InputError
 from wmrgen.estimation import measurement, resample, sensor_values
 
 

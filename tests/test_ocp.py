@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.errors import InputError
+from wmrgen.base.errors import InputError
 from wmrgen.ocp import export_model
 
 VARIANTS = [("noslip", "coulomb"), ("slip", "coulomb"), ("slip", "smooth"), ("slip_r", "coulomb"),

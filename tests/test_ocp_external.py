@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.errors import InputError
+from wmrgen.base.errors import InputError
 from wmrgen.ocp import build_external, export_model
 
 pytestmark = pytest.mark.compiler

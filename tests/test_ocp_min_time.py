@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from wmrgen.errors import InputError
+from wmrgen.base.errors import InputError
 from wmrgen.ocp import solve_min_time
 
 MU, TARGET = 0.15, (2.0, 1.0, 0.0)

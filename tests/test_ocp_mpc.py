@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.errors import InputError
+from wmrgen.base.errors import InputError
 
 pytest.importorskip("do_mpc")
 from wmrgen.ocp.mpc import Floor, FrictionEstimator, Patch, Reference, make_controller, run_closed_loop, with_mu

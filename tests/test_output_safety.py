@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 
 from derive.tree import INDEX, diff_tree, owned_files, write_tree
-from wmrgen.errors import OwnershipError
-from wmrgen.owned import locked, sha256
+from wmrgen.base.errors import OwnershipError
+from wmrgen.base.owned import locked, sha256
 
 from .conftest import GENERATED, MODELS, ROOT
 
@@ -204,7 +204,7 @@ def test_written_files_get_ordinary_permissions(tmp_path):
     import os
     import stat
 
-    from wmrgen.owned import write_atomic
+    from wmrgen.base.owned import write_atomic
     old = os.umask(0o022)
     try:
         write_atomic(tmp_path / "a.txt", b"x")

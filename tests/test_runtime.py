@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.errors import GeneratedMismatch, InputError, WmrgenError
+from wmrgen.base.errors import GeneratedMismatch, InputError, WmrgenError
 
 from .conftest import GENERATED, MODELS, ROOT, derivation
 

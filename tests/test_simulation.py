@@ -9,8 +9,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from wmrgen.base.errors import InputError
 from wmrgen.cases import CASES, get_case, run_case
-from wmrgen.errors import InputError
 from wmrgen.hybrid import Options, Simulator, SwitchLimitWarning
 from wmrgen.reproduce import friction_threshold, state, straight_line_closed_form
 from wmrgen.torques import Constant, Expression, Sinusoid
@@ -292,7 +292,7 @@ def test_cases_are_the_papers():
 
 def test_tipping_stops_the_run_with_a_message():
     """A fast turn in place with a high mass centre: past the load-transfer bound mu h / b < 1
-    (a diagnostic, not a refusal: model_file.PARAMETER_DIAGNOSTICS), the inner wheel's load
+    (a diagnostic, not a refusal: conditions.PARAMETER_DIAGNOSTICS), the inner wheel's load
     reaches zero and the run stops as tipped."""
     sim = Simulator("paper")
     names = sim.model.parameter_names

@@ -45,8 +45,8 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.errors import FallbackWarning, InputError
-from wmrgen.model_file import load_model
+from wmrgen.base.errors import FallbackWarning, InputError
+from wmrgen.base.model_file import load_model
 from wmrgen.torques import Ramp
 
 from .conftest import ROOT

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.errors import TippingWarning
+from wmrgen.base.errors import TippingWarning
 
 ROUTES = ("c", "cvodes", "scipy")
 # (model, constant input): each tips at t = 0 (the castor lifts: its load in the mode the
@@ -168,22 +168,22 @@ def test_export_model_takes_parameter_values():
     assert np.array_equal(om.p_default, q)
     om = export_model("castor", "noslip", mu=0.9)  # past the load-transfer bound: not refused
     assert om.p_default[wmrgen.Model("castor").parameter_names.index("mu")] == 0.9
-    with pytest.raises(wmrgen.errors.InputError, match="m_p"):
+    with pytest.raises(wmrgen.base.errors.InputError, match="m_p"):
         export_model("paper", "noslip", m_p=0.0)  # what cannot be simulated is still refused
 
 
 def test_model_still_refuses_what_cannot_be_simulated():
     m = wmrgen.Model("castor")
     for bad in ({"m_p": 0.0}, {"r": -0.1}, {"mu": -0.2}):
-        with pytest.raises(wmrgen.errors.InputError):
+        with pytest.raises(wmrgen.base.errors.InputError):
             m.parameters(**bad)
     m.parameters(mu=0.9)  # past the bound: accepted
-    with pytest.raises(wmrgen.errors.InputError, match="mu_k_below_mu_s"):
+    with pytest.raises(wmrgen.base.errors.InputError, match="mu_k_below_mu_s"):
         wmrgen.Model("coulomb_static").parameters(mu_k=0.5)
 
 
 def test_a_sweep_past_the_bound_is_accepted_and_its_refusing_conditions_still_refuse():
-    from wmrgen.errors import InputError
+    from wmrgen.base.errors import InputError
     from wmrgen.sweep import Sweep
     sw = Sweep("paper", grid={"h": [0.2, 3.0]}, torque={"law": "constant", "T_r": 1.0, "T_l": 1.0}, t_end=1.0)
     assert sw.n_runs == 2  # the load-transfer bound fails at h = 3: a diagnostic, not a refusal

@@ -82,6 +82,6 @@ def test_a_mode_is_data_not_code():
 
 
 def test_an_unknown_mode_is_refused():
-    from wmrgen.errors import InputError
+    from wmrgen.base.errors import InputError
     with pytest.raises(InputError, match="unknown mode 'slip_x'"):
-        mode_function("paper", "slip_x")
+        mode_function(Model("paper"), "slip_x")

@@ -20,7 +20,7 @@ pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
 
 import wmrgen  # noqa: E402
-from wmrgen.errors import InputError, OwnershipError, SimulationError  # noqa: E402
+from wmrgen.base.errors import InputError, OwnershipError, SimulationError  # noqa: E402
 from wmrgen.sweep import STATUS, ChunkInput, Sweep, Uniform, run, slip_map  # noqa: E402
 from wmrgen.sweep.chunk import ContractError, empty_output  # noqa: E402
 from wmrgen.sweep.design import LAW_FIELDS, Normal  # noqa: E402

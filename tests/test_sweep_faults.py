@@ -163,7 +163,7 @@ def test_a_merged_summary_that_fails_its_hash_is_rebuilt(tmp_path, reference):
     """After completion the merged summary's SHA-256 is in sweep.json.  A corrupted summary is not
     'complete', reading it is a one-line error, and running the sweep again rebuilds it (its
     parts are gone, so its chunks run again) with a one-line note."""
-    from wmrgen.errors import InputError
+    from wmrgen.base.errors import InputError
     from wmrgen.sweep import SweepRepairWarning
     out = tmp_path / "out"
     assert run(design(), out, engine="inline", chunk_size=6, progress=False).complete
@@ -186,7 +186,7 @@ def test_a_damaged_sweep_json_is_named_as_damaged(tmp_path, damage):
     not as a file somebody else wrote; the folder is left as it was."""
     import json
 
-    from wmrgen.errors import OwnershipError
+    from wmrgen.base.errors import OwnershipError
     out = tmp_path / "out"
     assert run(design(), out, engine="inline", chunk_size=6, progress=False).complete
     path = out / "sweep.json"

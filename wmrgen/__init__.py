@@ -2,7 +2,7 @@
 
 Needs only CasADi and numpy; the SymPy derivation lives in ``derive/`` and writes
 the generated model folders, which this package loads.  Names are imported on
-first use, so ``import wmrgen`` (and ``import wmrgen.errors``) stays cheap.
+first use, so ``import wmrgen`` (and ``import wmrgen.base.errors``) stays cheap.
 """
 
 from __future__ import annotations
@@ -10,15 +10,13 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.2.0"
+from .base.version import __version__
 
 # public name -> module that defines it
+_ERRORS = ("WmrgenError", "InputError", "ModelFileError", "GeneratedMismatch", "SimulationError", "CBuildError",
+           "OwnershipError", "VersionMismatch", "WmrgenWarning", "SwitchLimitWarning", "ChatteringWarning",
+           "TippingWarning", "StaleModelWarning", "FallbackWarning", "ImplausibleInputWarning")
 _EXPORTS = {
-    "WmrgenError": "errors", "InputError": "errors", "ModelFileError": "errors", "GeneratedMismatch": "errors",
-    "SimulationError": "errors", "CBuildError": "errors", "OwnershipError": "errors", "VersionMismatch": "errors",
-    "WmrgenWarning": "errors", "SwitchLimitWarning": "errors", "ChatteringWarning": "errors",
-    "TippingWarning": "errors",
-    "StaleModelWarning": "errors", "FallbackWarning": "errors", "ImplausibleInputWarning": "errors",
     "Model": "model", "MODES": "model", "available_models": "model",
     "Options": "hybrid", "Simulator": "hybrid", "simulate": "hybrid",
     "Results": "results", "Switch": "results",
@@ -30,6 +28,7 @@ _EXPORTS = {
     "SlipEKF": "estimation", "MEASUREMENT_LABELS": "estimation", "friction_lower_bound": "estimation",
     "measurement": "estimation",
     "CLibrary": "cbuild",
+    **{name: "base.errors" for name in _ERRORS},  # the error tree (wmrgen/base/errors.py)
 }
 
 __all__ = sorted(_EXPORTS)
@@ -49,9 +48,7 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
-    from .cases import CASES, run_case
-    from .cbuild import CLibrary
-    from .errors import (
+    from .base.errors import (
         CBuildError,
         ChatteringWarning,
         FallbackWarning,
@@ -68,6 +65,8 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         WmrgenError,
         WmrgenWarning,
     )
+    from .cases import CASES, run_case
+    from .cbuild import CLibrary
     from .estimation import MEASUREMENT_LABELS, SlipEKF, friction_lower_bound, measurement
     from .hybrid import Options, Simulator, simulate
     from .model import MODES, Model, available_models

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from .base.errors import InputError
 from .hybrid import Options, Simulator
 from .model import Model
 from .results import Results
@@ -57,12 +57,6 @@ def get_case(name: str) -> Case:
     return CASES[key]
 
 
-def friction_parameters(model: Model) -> list[str]:
-    """The model's friction coefficients (one shared ``mu``, one per wheel, or static and kinetic ones)."""
-    return [i.symbol for i in model.info
-            if any(u.endswith((".friction", ".friction.mu", ".friction.mu_s", ".friction.mu_k")) for u in i.used_in)]
-
-
 def scenario_parameters(model: Model, case: Case | None, mu: float | None = None,
                         overrides: dict[str, Any] | None = None) -> tuple[dict[str, float], list[str]]:
     """The parameter overrides of a run and the words that describe them.
@@ -76,7 +70,7 @@ def scenario_parameters(model: Model, case: Case | None, mu: float | None = None
         mu = overrides.pop("mu")
     params: dict[str, float] = {}
     words: list[str] = []
-    friction = friction_parameters(model)
+    friction = model.friction_parameters()
     if mu is not None:
         params.update({n: mu for n in friction})
     elif case is not None and friction == ["mu"]:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import CBuildError, InputError
+from .base.errors import CBuildError, InputError
 from .model import Model
 
 PRECISIONS = {"double": ("", np.float64), "float": ("_f", np.float32)}

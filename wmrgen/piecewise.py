@@ -14,7 +14,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .errors import InputError
+from .base.errors import InputError
 from .torques import TorqueLaw
 
 

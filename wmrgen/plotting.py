@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, WmrgenError
+from .base.errors import InputError, WmrgenError
 from .results import Results
 
 MODE_COLORS = {"noslip": "tab:green", "slip_r": "tab:orange", "slip_l": "tab:purple", "slip": "tab:red"}

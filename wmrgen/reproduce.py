@@ -99,7 +99,7 @@ REPORT_RECORD = "reproduction.json"
 def write_report(out_dir: str | Path, figures: bool = True, progress=print, force: bool = False) -> Path:
     """Simulate the paper's cases and write <out_dir>/reproduction.md with figures in
     <out_dir>/figures/.  Owns only the files it recorded in <out_dir>/reproduction.json
-    (wmrgen.owned): anything else in the folder is left alone."""
+    (wmrgen.base.owned): anything else in the folder is left alone."""
     out_dir = Path(out_dir)
     files: dict[str, bytes] = {}
     sim = Simulator("paper")
@@ -202,6 +202,6 @@ def write_report(out_dir: str | Path, figures: bool = True, progress=print, forc
         lines += [f"*T_right = {after[0]:g}, T_left = {after[1]:g} N m from 1 s: {what}.*", "", *_describe(res), ""]
         show(res, name, f"skid_steer: 8 N m per side, then T_right = {after[0]:g}, T_left = {after[1]:g} N m")
     files["reproduction.md"] = ("\n".join(lines) + "\n").encode()
-    from .owned import write_owned
+    from .base.owned import write_owned
     write_owned(out_dir, files, REPORT_RECORD, "wmrgen reproduce", force=force)
     return out_dir / "reproduction.md"

@@ -22,11 +22,14 @@ generated closed forms (``<mode>_rhs``) stay as the test oracle.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
 
-from .errors import GeneratedMismatch, InputError
-from .model import Model
+from .base.errors import GeneratedMismatch, InputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .model import Model
 
 
 @dataclass(frozen=True)
@@ -142,10 +145,9 @@ def solve_mode(k: dict, mr: ModeRows, table: StructuredTable) -> dict:
     return {"xdot": xdot, "normal_load": W @ beta, "contact_force": Lam, "constraint_force": lam}
 
 
-def mode_function(model: Model | str, mode: str) -> ca.Function:
+def mode_function(model: Model, mode: str) -> ca.Function:
     """(x, u, p) -> (xdot, normal_load, contact_force, constraint_force) of a mode, from the
     kernel and a numeric solve (constraint_force empty where no row is held)."""
-    model = model if isinstance(model, Model) else Model(model)
     table = structured_table(model)
     if mode not in table.modes:
         raise InputError(f"unknown mode {mode!r} of model {model.name}; modes: {', '.join(table.modes)}")

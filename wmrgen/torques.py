@@ -34,7 +34,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .errors import InputError
+from .base.errors import InputError
 from .validate import scalar
 
 

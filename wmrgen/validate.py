@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
+from .base.errors import InputError
 
 
 def vector(value, name: str, labels, allow_batch: bool = False) -> np.ndarray:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from wmrgen.model_file import MAGIC_CONDITIONS, condition_margin, condition_text
+from wmrgen.base.conditions import MAGIC_CONDITIONS, condition_margin, condition_text
 
 from ..mechanics import Mechanics
 from ..program import Program
@@ -63,7 +63,7 @@ def parameter_check_program(mech: Mechanics) -> Program:
                     [f"mu_k_below_mu_s_{w.name}" for w in order],
                     "mu_s - mu_k per wheel: >= 0, the kinetic friction coefficient is at most the static one")
     magic = [w for w in spec.wheels if w.friction.law == "magic"]
-    if magic:  # the magic formula's shape (friction/magic.py): model_file.MAGIC_CONDITIONS, each > 0
+    if magic:  # the magic formula's shape (friction/magic.py): base.conditions.MAGIC_CONDITIONS, each > 0
         values, labels = [], []
         for w in magic:
             for label, key, lower, upper, _ in MAGIC_CONDITIONS:

@@ -21,7 +21,7 @@ F_i = mu N g(lam) s_i with g(lam) = sin(C atan(phi(lam))) / lam, the power is
     F . w = -mu N g(lam) (B w_lon^2 + B_lat w_lat^2) / V_ref  <=  0,
 
 since for E <= 1 phi(lam) >= 0 and so 0 <= C atan(phi) < C pi/2 < pi when C < 2: g >= 0.
-(1 < C < 2 and E < 1 -- E = 1 would cap phi and miss the peak -- are checked: wmrgen/model_file.py
+(1 < C < 2 and E < 1 -- E = 1 would cap phi and miss the peak -- are checked: wmrgen/base/conditions.py
 MAGIC_CONDITIONS, used by model_checks.py and contacts/conditions.py.)
 
 Low speed: below about v_low the reference speed is about v_low, so the law is a linear

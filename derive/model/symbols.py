@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from wmrgen.model_file import ModelSpec, Quantity
+from wmrgen.base.model_file import ModelSpec, Quantity
 
 # LaTeX names of the paper's symbols (others print as they are written).
 LATEX = {

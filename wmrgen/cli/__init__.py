@@ -17,7 +17,7 @@ import sys
 import warnings
 from collections.abc import Sequence
 
-from ..errors import CBuildError, VersionMismatch, WmrgenError, WmrgenWarning
+from ..base.errors import CBuildError, VersionMismatch, WmrgenError, WmrgenWarning
 from . import build, derive, info, reproduce, simulate, sweep
 
 COMMANDS = (derive, simulate, reproduce, sweep, build, info)

@@ -24,8 +24,9 @@ def run(args: argparse.Namespace) -> int:
     if not core.available():
         print("no C compiler found (gcc or cc; set CC): simulations will run on the CVODES route")
         return 0
+    from ..base.cache import cache_dir
     from ..cbuild import remove_stale_temporaries
-    for path in remove_stale_temporaries(core.cache_dir()):
+    for path in remove_stale_temporaries(cache_dir()):
         print(f"removed {path} (left by a build that was killed)")
     for name in args.model or available_models():
         m = Model(name)

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..errors import InputError
+from ..base.errors import InputError
 from ..locate import repo_root
 
 
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: exists and is not a folder")
     if not args.check:  # refuse an output folder that cannot be written before the derivation runs
-        from ..owned import check_writable
+        from ..base.owned import check_writable
         check_writable(out, "--out" if args.out else "output folder")
     t0 = time.perf_counter()
     check_versions()

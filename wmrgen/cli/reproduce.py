@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..errors import InputError
+from ..base.errors import InputError
 from ..locate import repo_root
 
 

@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 
-from ..errors import InputError
+from ..base.errors import InputError
 from ..torques import TORQUE_SYNTAX, describe
 
 INTEGRATORS = ("auto", "c", "cvodes", "scipy")

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..errors import InputError
+from ..base.errors import InputError
 
 EXAMPLE = '''\
 # wmrgen sweep: where does Case II slip?  (wmrgen sweep this.toml --out DIR --slip-map map.png)
@@ -98,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
     if args.example:
         sys.stdout.write(EXAMPLE)
         return 0
-    from ..sweep.design import Sweep, column_name
+    from ..sweep.chunk import column_name
+    from ..sweep.design import Sweep
     from ..sweep.store import read_identity
     if not args.out:
         raise InputError("give --out DIR (the folder the sweep writes to, or holds)")

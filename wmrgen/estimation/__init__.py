@@ -23,9 +23,11 @@ from .baseline import (
                        resample,
                        sensor_values,
 )
-from .imm import IMMRun, IMMStep, SlipIMM, Tuning
+from .imm import SlipIMM
+from .records import IMMRun, IMMStep
 from .sensors import SensorData, SensorSpec, baseline_measurements, measurement_labels, simulate_sensors
 from .spec import HybridSpec
+from .tuning import Tuning
 
 __all__ = [
                        "MEASUREMENT_LABELS",

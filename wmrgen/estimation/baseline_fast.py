@@ -19,10 +19,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError
+from ..base.errors import InputError
 from ..model import Model
 from .baseline import MEASUREMENT_LABELS
-from .imm import _cholesky, _forward, np_to_tri, sym_to_tri, tri_size, tri_to_np, tri_to_sym
+from .gaussian import cholesky, forward_solve, np_to_tri, sym_to_tri, tri_size, tri_to_np, tri_to_sym
 
 
 def _clip_mu(model: Model, p, names, index):
@@ -144,8 +144,8 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
             H = Hx
         nu_ = y - yh
         S = H @ P_pred @ H.T + ca.diag(r)
-        L = _cholesky(S)
-        e = _forward(L, nu_)
+        L = cholesky(S)
+        e = forward_solve(L, nu_)
         ll = -0.5 * ca.dot(e, e) - sum(ca.log(L[i, i]) for i in range(ny))
         if mode != "noslip":
             ll = ll - penalty
@@ -229,8 +229,7 @@ int {P}_baseline_run(int n, const double *u, const double *y, const double *dt, 
 
 
 def _library(model: Model, ekf) -> Path:
-    from derive.backends.c import emit
-
+    from ..base import c_emit as emit
     from ..cbuild import compile_program
     from .cexport import FLAGS
     f = _function(model, ekf)

@@ -20,12 +20,13 @@ import numpy as np
 
 import wmrgen
 
-from ..errors import InputError
+from ..base.errors import InputError
 from ..model import Model
 from .evaluate import RunMetrics, evaluate_run, summarize
-from .imm import SlipIMM, Tuning
+from .imm import SlipIMM
 from .scenarios import FAMILIES, Scenario, Truth, simulate_truth
 from .sensors import SensorSpec, baseline_measurements, simulate_sensors
+from .tuning import Tuning
 
 PRIOR_MU = 0.5          # the filters' prior mean of every friction coefficient
 PRIOR_MU_STD = 0.25

@@ -21,7 +21,7 @@ import numpy as np
 
 import wmrgen
 
-from ..errors import InputError
+from ..base.errors import InputError
 from ..model import Model
 from .baseline import Sampled, resample
 from .sensors import SensorSpec, state_index

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
+from ..base.errors import InputError
 from ..model import Model
 
 ROW_SIGN = {"lon": 1.0, "lat": -1.0}  # slip velocity direction along the friction force it carries

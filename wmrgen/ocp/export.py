@@ -55,7 +55,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError
+from ..base.errors import InputError
 from ..model import TRACTIONS, Model
 from ..validate import scalar
 

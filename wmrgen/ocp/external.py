@@ -24,7 +24,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from ..errors import CBuildError, InputError
+from ..base.errors import CBuildError, InputError
 from ..model import Model
 
 

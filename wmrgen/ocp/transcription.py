@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError
+from ..base.errors import InputError
 from ..model import Model
 from ..validate import scalar
 from .export import OcpModel, export_model

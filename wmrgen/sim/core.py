@@ -34,8 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import filecache
+from ..base.cache import cache_dir_str
+from ..base.errors import CBuildError, GeneratedMismatch, InputError, SimulationError
 from ..cbuild import compile_program, host_compiler, remove_stale_temporaries, temp_name
-from ..errors import CBuildError, GeneratedMismatch, InputError, SimulationError
 from ..model import Model
 from .loop import no_mode_message
 from .spec import HybridSpec, load_spec
@@ -54,16 +55,6 @@ d_p = ctypes.POINTER(ctypes.c_double)
 i_p = ctypes.POINTER(ctypes.c_int)
 
 
-def cache_dir() -> Path:
-    return Path(_cache_dir_str())
-
-
-def _cache_dir_str() -> str:
-    env = os.environ.get("WMRGEN_CACHE")
-    if env:
-        return env
-    base = os.environ.get("XDG_CACHE_HOME")
-    return os.path.join(base if base else os.path.join(os.path.expanduser("~"), ".cache"), "wmrgen")
 
 
 class Structs:
@@ -448,7 +439,7 @@ def _library(model: Model, flags: tuple, precision: str) -> tuple[str, list[str]
         h.update(repr(flags).encode())
         name_hash = _LIB_HASHES[key] = h.hexdigest()[:20]
     sfx = "_f" if precision == "float" else ""
-    return os.path.join(_cache_dir_str(), f"libwmcore_{model.manifest['c_prefix']}{sfx}-{name_hash}.so"), names, \
+    return os.path.join(cache_dir_str(), f"libwmcore_{model.manifest['c_prefix']}{sfx}-{name_hash}.so"), names, \
         digests
 
 

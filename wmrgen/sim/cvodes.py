@@ -20,7 +20,7 @@ from collections.abc import Iterator
 import casadi as ca
 import numpy as np
 
-from ..errors import SimulationError
+from ..base.errors import SimulationError
 from ..model import Model
 from ..torques import TorqueLaw
 from .loop import Piece

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import SimulationError
+from ..base.errors import SimulationError
 from .events import Hybrid, is_load, passage_values
 from .spec import SLIP_SPEED
 

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..errors import InputError
+from ..base.errors import InputError
 from ..validate import scalar
 
 ROUTES = ("auto", "c", "cvodes", "scipy")
+SCIPY_METHODS = ("DOP853", "RK45", "Radau", "BDF", "LSODA")  # solve_ivp methods the scipy route runs
 
 
 @dataclass(frozen=True)
@@ -76,9 +77,9 @@ class Options:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise InputError(f"option {name} must be a positive integer, got {v!r}")
-        from .scipy_route import METHODS
-        if self.scipy.method not in METHODS:
-            raise InputError(f"option scipy.method must be one of {', '.join(METHODS)}, got {self.scipy.method!r}")
+        if self.scipy.method not in SCIPY_METHODS:
+            raise InputError(f"option scipy.method must be one of {', '.join(SCIPY_METHODS)}, "
+                             f"got {self.scipy.method!r}")
         for name in ("chunk", "max_chunk", "max_steps"):
             v = getattr(self.cvodes, name)
             if not (isinstance(v, int) and v >= 1):

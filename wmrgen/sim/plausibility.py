@@ -35,13 +35,12 @@ def peak_inputs(law, x0) -> np.ndarray:
 
 def absurd_input(sim, law, x0, p) -> str | None:
     """The warning text when the law's peak inputs are absurd for the model at p, else None."""
-    from ..cases import friction_parameters
     model, spec = sim.model, sim.spec
     peaks = peak_inputs(law, x0)
     if not np.all(np.isfinite(peaks)) or not peaks.any():
         return None
     values = dict(zip(model.parameter_names, map(float, p)))
-    mus = [values[n] for n in friction_parameters(model)]
+    mus = [values[n] for n in model.friction_parameters()]
     if not mus or max(mus) <= 0:
         return None  # no friction at all: nothing for an input to be measured against
     mu_max = max(mus)

@@ -8,15 +8,13 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from ..errors import SimulationError
+from ..base.errors import SimulationError
 from ..model import Model
 from ..torques import TorqueLaw
 from .loop import Piece
 from .ode import rhs_function
 from .options import Options
 from .spec import HybridSpec
-
-METHODS = ("DOP853", "RK45", "Radau", "BDF", "LSODA")
 
 
 class ScipyRoute:

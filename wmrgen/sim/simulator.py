@@ -28,7 +28,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..errors import (
+from ..base.errors import (
     ChatteringWarning,
     FallbackWarning,
     ImplausibleInputWarning,

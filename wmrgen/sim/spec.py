@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..errors import GeneratedMismatch
+from ..base.errors import GeneratedMismatch
 
 STICK_MARGIN, SLIP_SPEED, LOAD = "stick_margin", "slip_speed", "load"
 

@@ -236,6 +236,11 @@ COLUMNS: dict[str, tuple[str, str]] = {
 }
 
 
+def column_name(axis: str) -> str:
+    """The summary column of an axis: dots become underscores (x0.thetadot_r -> x0_thetadot_r)."""
+    return axis.replace(".", "_")
+
+
 def result_columns(modes) -> list[str]:
     cols = list(COLUMNS)
     i = cols.index("n_switches")
@@ -247,7 +252,6 @@ def to_table(out: ChunkOutput, inputs: dict[str, np.ndarray], modes, metadata: d
     NaN in a float result column becomes null."""
     import pyarrow as pa
 
-    from .design import column_name
     n = len(out.run)
     modes = list(modes)
     arrays: dict[str, Any] = {"run": pa.array(out.run, pa.int64())}

@@ -34,7 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, WmrgenError
+from ..base.errors import InputError, WmrgenError
+from .chunk import column_name, result_columns
 
 FORMAT = 1
 MAX_RUNS = 100_000_000  # beyond this the inputs alone need gigabytes: split the study
@@ -199,11 +200,6 @@ def _flatten(table: Mapping, where: str, prefix: str = "") -> dict[str, Any]:
         else:
             out[name] = v
     return out
-
-
-def column_name(axis: str) -> str:
-    """The summary column of an axis: dots become underscores (x0.thetadot_r -> x0_thetadot_r)."""
-    return axis.replace(".", "_")
 
 
 # --------------------------------------------------------------------------------------
@@ -373,7 +369,6 @@ class Sweep:
         self._parameter_targets(name, where)
 
     def _check_conflicts(self, where):
-        from .chunk import result_columns
         names = {n for n, _ in self.grid} | {n for n, _ in self.random}
         reserved = set(result_columns(self.model.modes))
         cols: dict[str, str] = {}
@@ -537,9 +532,9 @@ class Sweep:
         """Every run's inputs, before any run: parameter rules and the model's parameter
         condition (vectorized), torque laws, finite initial states and positive times."""
         m = self.model
-        # the refusing conditions (model_file.PARAMETER_CONDITIONS), as Model.check_parameters reads
+        # the refusing conditions (conditions.PARAMETER_CONDITIONS), as Model.check_parameters reads
         # them; the diagnostics (the load-transfer bound) refuse nothing
-        from ..model_file import PARAMETER_CONDITIONS
+        from ..base.conditions import PARAMETER_CONDITIONS
         checks = [(m.function(name), strict) for name, (strict, _) in PARAMETER_CONDITIONS.items()
                   if name in m.manifest["functions"]]
         for lo in range(0, self.n_runs, block):

@@ -28,7 +28,7 @@ import threading
 import time
 import uuid
 
-from ..errors import InputError
+from ..base.errors import InputError
 
 
 class InlineEngine:

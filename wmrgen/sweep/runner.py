@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, WmrgenError
+from ..base.errors import InputError, WmrgenError
 from .chunk import CRASHED, FAILED, ChunkInput, concat_outputs, empty_output, to_table, trajectory_table
 from .design import Sweep
 from .engines import DaskEngine, InlineEngine, LocalEngine

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from .design import column_name
+from ..base.errors import InputError
+from .chunk import column_name
 
 
 def _table(source):
@@ -143,7 +143,7 @@ def slip_map(source, x: str | None = None, y: str | None = None, path: str | Pat
     ax.set_title(title or f"slip map: {n_slip} of {table.num_rows} runs slip", fontsize=10)
     fig.tight_layout()
     if path is not None:
-        from ..owned import write_atomic
+        from ..base.owned import write_atomic
         buf = io.BytesIO()
         fmt = Path(path).suffix.lstrip(".").lower()
         fig.savefig(buf, format=fmt, dpi=120, metadata={"Software": None} if fmt == "png" else None)

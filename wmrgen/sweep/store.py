@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import filecache
-from ..errors import InputError, OwnershipError, WmrgenWarning
-from ..owned import write_atomic
+from ..base.errors import InputError, OwnershipError, WmrgenWarning
+from ..base.owned import write_atomic
 
 WRITER = "wmrgen sweep"
 

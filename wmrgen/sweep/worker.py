@@ -71,7 +71,7 @@ def simulator_for(inp: ChunkInput):
 
 def simulate_chunk(inp: ChunkInput) -> ChunkOutput:
     """The chunk contract (wmrgen.sweep.chunk) implemented with wmrgen.Simulator, run by run."""
-    from ..errors import WmrgenWarning
+    from ..base.errors import WmrgenWarning
     sim = simulator_for(inp)
     n, modes = len(inp), list(inp.modes)
     out = empty_output(inp, COMPLETED, [""] * n)

@@ -23,7 +23,7 @@ import re
 
 import casadi as ca
 
-from .emit import CFunction, Precision
+from wmrgen.base.c_emit import CFunction, Precision
 
 OPS = {getattr(ca, k): k[3:] for k in dir(ca) if k.startswith("OP_")}
 UNARY = {"NEG": "-{a}", "SQ": "{a} * {a}", "TWICE": "{a} + {a}", "INV": "{one} / {a}",

@@ -12,10 +12,11 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from wmrgen.base import c_emit as emit_c
+
 from ...derivation import Derivation
 from ...hybrid.spec import APPROXIMATE, CORE_STATUSES, RECORD_FIELDS, ROLE_CODE, STATUS_MASK, THRESHOLDS, HybridSpec
 from ..casadi import Built
-from . import emit as emit_c
 from .dynamics import preamble
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"

@@ -26,8 +26,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 def magic_shape_faults(friction, p: dict[str, float]) -> list[tuple[str, str, str]]:
     """The violated conditions of a magic-formula law at parameters p, as (field, value, need):
-    model_file.MAGIC_CONDITIONS (a peak mu N, no force reversal, a reference speed) and mu >= 0."""
-    from .model_file import MAGIC_CONDITIONS, condition_margin, condition_text
+    conditions.MAGIC_CONDITIONS (a peak mu N, no force reversal, a reference speed) and mu >= 0."""
+    from .conditions import MAGIC_CONDITIONS, condition_margin, condition_text
     out = []
     for _, key, lower, upper, why in MAGIC_CONDITIONS:
         value = friction.shape(key).value(p)

@@ -1,0 +1,184 @@
+"""The layers the imports draw (issue 21): the base layer (wmrgen/base/) under the generator
+(derive/) and the runtime (the rest of wmrgen/); derive never imports the runtime, the
+runtime imports derive only in its ``wmrgen derive`` command, and no module imports itself
+back through a cycle.
+
+The graph is read from the source with ``ast``: every import statement, at module level or
+inside a function (a lazy import is still an arrow), except those under ``if TYPE_CHECKING:``
+(annotations only, never executed).  A package's ``__init__`` importing its own submodules is
+an arrow like any other.
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("wmrgen", "derive")
+BASE = "wmrgen.base"
+DERIVE_COMMAND = "wmrgen.cli.derive"  # the runtime's one door into derive/
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            mods[".".join(parts)] = path
+    return mods
+
+
+def _type_checking_nodes(tree: ast.AST) -> set[int]:
+    """ids of the import nodes inside ``if TYPE_CHECKING:`` blocks."""
+    out: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            for stmt in node.body:
+                out.update(id(n) for n in ast.walk(stmt))
+    return out
+
+
+def _targets(mods: dict[str, Path], here: str, node: ast.Import | ast.ImportFrom) -> list[str]:
+    """The project modules an import statement loads (a name imported from a package that is a
+    submodule counts as that submodule)."""
+    names = []
+    if isinstance(node, ast.Import):
+        names = [a.name for a in node.names]
+    else:
+        base = node.module or ""
+        if node.level:
+            parts = here.split(".")
+            if mods[here].name != "__init__.py":
+                parts = parts[:-1]
+            parts = parts[:len(parts) - (node.level - 1)]
+            base = ".".join(parts + ([base] if base else []))
+        names = [f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base for a in node.names]
+    out = []
+    for name in names:
+        while name and name not in mods:
+            name = name.rpartition(".")[0]
+        if name and name != here:
+            out.append(name)
+    return out
+
+
+def import_graph() -> dict[str, dict[str, int]]:
+    """module -> {imported project module: line of the first such import}."""
+    mods = _modules()
+    graph: dict[str, dict[str, int]] = {}
+    for name, path in mods.items():
+        tree = ast.parse(path.read_text(), str(path))
+        skip = _type_checking_nodes(tree)
+        edges: dict[str, int] = {}
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in skip:
+                for t in _targets(mods, name, node):
+                    edges.setdefault(t, node.lineno)
+        graph[name] = edges
+    return graph
+
+
+def cycles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan, iterative)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found = []
+    counter = 0
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = counter
+        counter += 1
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            v, it = work[-1]
+            w = next(it, None)
+            if w is None:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[v])
+                if low[v] == index[v]:
+                    comp = []
+                    while True:
+                        x = stack.pop()
+                        on_stack.discard(x)
+                        comp.append(x)
+                        if x == v:
+                            break
+                    if len(comp) > 1:
+                        found.append(sorted(comp))
+            elif w not in index:
+                index[w] = low[w] = counter
+                counter += 1
+                stack.append(w)
+                on_stack.add(w)
+                work.append((w, iter(sorted(graph.get(w, {})))))
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+    return found
+
+
+def _in(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+def _arrows(graph, source, target) -> list[str]:
+    return [f"{a}:{line} -> {b}" for a, edges in sorted(graph.items()) if source(a)
+            for b, line in sorted(edges.items()) if target(b)]
+
+
+GRAPH = import_graph()
+
+
+def test_the_graph_reads_the_project():
+    """The reader finds the layers' known arrows (a reader that saw nothing would pass every rule)."""
+    assert len(GRAPH) > 100
+    assert "wmrgen.base.errors" in GRAPH["wmrgen.base.model_file"]
+    assert "derive.pipeline" in GRAPH[DERIVE_COMMAND]  # a lazy import inside a function
+    assert "wmrgen.sim.simulator" in GRAPH["wmrgen.sim"]
+
+
+def test_no_import_cycles():
+    assert cycles(GRAPH) == []
+
+
+def test_cycle_finder_finds_a_cycle():
+    g = {"a": {"b": 1}, "b": {"c": 1}, "c": {"a": 1}, "d": {"a": 1}}
+    assert cycles(g) == [["a", "b", "c"]]
+
+
+def test_the_base_imports_only_itself():
+    bad = _arrows(GRAPH, lambda a: _in(a, BASE), lambda b: not _in(b, BASE) and b != "wmrgen")
+    assert bad == [], "the base layer imports from above it:\n" + "\n".join(bad)
+
+
+def test_derive_imports_only_the_base_of_wmrgen():
+    bad = _arrows(GRAPH, lambda a: _in(a, "derive"), lambda b: _in(b, "wmrgen") and not _in(b, BASE))
+    assert bad == [], "derive/ imports the runtime:\n" + "\n".join(bad)
+
+
+def test_the_runtime_imports_derive_only_in_its_derive_command():
+    bad = _arrows(GRAPH, lambda a: _in(a, "wmrgen") and a != DERIVE_COMMAND, lambda b: _in(b, "derive"))
+    assert bad == [], "the runtime imports derive/ outside `wmrgen derive`:\n" + "\n".join(bad)
+
+
+@pytest.mark.parametrize("module", ["wmrgen.base.model_file", "wmrgen.base.c_emit", "derive.pipeline"])
+def test_importing_a_lower_layer_loads_nothing_above_it(module):
+    """What the rules mean at run time: importing the base (or the generator) executes no runtime module."""
+    code = (f"import sys, {module}\n"
+            "print('\\n'.join(m for m in sys.modules if m.startswith('wmrgen')"
+            " and m != 'wmrgen' and not m.startswith('wmrgen.base')))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == []
