@@ -67,7 +67,7 @@ def test_usage_errors_are_one_line_too():
 def test_help_lists_only_commands_that_exist():
     proc = wmrgen("--help")
     assert proc.returncode == 0
-    for command in ("derive", "simulate", "reproduce", "info"):
+    for command in ("derive", "simulate", "reproduce", "export", "info"):
         assert command in proc.stdout
         assert wmrgen(command, "--help").returncode == 0
     assert "c (compiled" in wmrgen("simulate", "--help").stdout  # the fast route is offered

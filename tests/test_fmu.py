@@ -42,7 +42,7 @@ def paper_fmu(tmp_path_factory):
 
 def _inputs(law, names, t_end=T_END, dt=DT):
     """The input table fmpy applies: the law at the communication points."""
-    t = np.arange(int(round(t_end / dt)) + 1) * dt
+    t = np.arange(round(t_end / dt) + 1) * dt
     u = np.array([law(tk, np.zeros(13)) for tk in t]).reshape(len(t), -1)
     table = np.zeros(len(t), dtype=[("time", float)] + [(n, float) for n in names])
     table["time"] = t
@@ -193,13 +193,16 @@ def test_castor_fmu_builds_and_validates(tmp_path):
     assert dev.max() < 1e-6 and np.array_equal(fm, rm)
 
 
-def test_dc_motor_inputs_are_voltages(tmp_path):
-    from wmrgen.fmu import build_fmu
-    out = build_fmu("dc_motor", tmp_path / "dc_motor.fmu")
-    with zipfile.ZipFile(out) as z:
-        md = ET.fromstring(z.read("modelDescription.xml"))
+def test_dc_motor_inputs_are_voltages():
+    """The inputs are the manifest's, with its units: the dc_motor model's are voltages."""
+    from wmrgen.fmu import interface, model_description
+    m = Model("dc_motor")
+    md = ET.fromstring(model_description(m, interface(m)))
     inputs = [(v.get("name"), v.get("unit")) for v in md.find("ModelVariables") if v.get("causality") == "input"]
     assert inputs == [("V_r", "V"), ("V_l", "V")]
+    params = {v.get("name"): v for v in md.find("ModelVariables") if v.get("causality") == "parameter"}
+    for p in m.manifest["parameters"]:
+        assert float(params[p["symbol"]].get("start")) == p["value"]
 
 
 def test_cli_errors(tmp_path, monkeypatch, capsys):
@@ -221,3 +224,34 @@ def test_cli_errors(tmp_path, monkeypatch, capsys):
     assert main(["export", "fmu", "--model", "paper", "--out", str(out), "--force"]) == 0
     assert zipfile.is_zipfile(out)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporaries left
+
+
+def test_binary_builds_from_the_fmus_sources(paper_fmu, tmp_path):
+    """The route for another platform: the FMU's sources/ and buildDescription.xml, compiled by
+    FMPy's CMake build (here for the host again), give a binary that simulates Case III as the
+    shipped one does."""
+    import shutil as _shutil
+
+    from fmpy import extract
+    from fmpy.build import build_platform_binary
+    if _shutil.which("cmake") is None:
+        pytest.fail("cmake is not on the PATH (FMPy installs it: pip install 'wmrgen[fmu]')")
+    unzip = tmp_path / "unzipped"
+    extract(str(paper_fmu), str(unzip))
+    shipped = simulate_fmu(str(unzip), stop_time=1.0, output_interval=DT, output=OUTPUTS,
+                           start_values={"T_r": 3.0, "T_l": 5.0})
+    _shutil.rmtree(unzip / "binaries")
+    build_platform_binary(str(unzip.resolve()), build_dir=None)
+    assert validate_fmu(str(unzip)) == []
+    rebuilt = simulate_fmu(str(unzip), stop_time=1.0, output_interval=DT, output=OUTPUTS,
+                           start_values={"T_r": 3.0, "T_l": 5.0})
+    assert np.max(np.abs(rebuilt["x_c"] - shipped["x_c"])) < 1e-9
+    assert np.array_equal(rebuilt["mode"], shipped["mode"])
+
+
+def test_fmu_extra_is_in_dev():
+    import tomllib
+    from pathlib import Path
+    toml = Path(__file__).resolve().parent.parent / "pyproject.toml"
+    extras = tomllib.loads(toml.read_text())["project"]["optional-dependencies"]
+    assert extras["fmu"] and set(extras["fmu"]) <= set(extras["dev"])

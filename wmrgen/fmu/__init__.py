@@ -95,7 +95,8 @@ class Interface:
 def interface(m: Model) -> Interface:
     man = m.manifest
     hy = man["hybrid"]
-    sizes = {name: rows * cols for name, rows, cols in man["c_functions"][f"{hy['modes'][0]['name']}_outputs"]["outputs"]}
+    outputs = man["c_functions"][f"{hy['modes'][0]['name']}_outputs"]["outputs"]
+    sizes = {name: rows * cols for name, rows, cols in outputs}
     fields = list(hy["record_fields"])
     if "friction" not in fields:
         raise CBuildError(f"model {m.name}: the manifest's record fields have no friction field")
@@ -152,7 +153,8 @@ def model_description(m: Model, itf: Interface, stop_time: float = 10.0, step: f
     ET.SubElement(root, "CoSimulation", {
         "modelIdentifier": itf.prefix, "canHandleVariableCommunicationStepSize": "true",
         "canGetAndSetFMUState": "false", "canSerializeFMUState": "false", "providesDirectionalDerivatives": "false",
-        "hasEventMode": "false", "canReturnEarlyAfterIntermediateUpdate": "false", "providesIntermediateUpdate": "false"})
+        "hasEventMode": "false", "canReturnEarlyAfterIntermediateUpdate": "false",
+        "providesIntermediateUpdate": "false"})
     units = sorted({u for _, u in itf.inputs if u} | {p[2] for p in itf.parameters if p[2]}
                    | {u for u in map(state_unit, itf.states) if u} | {"1", "s"})
     ud = ET.SubElement(root, "UnitDefinitions")
@@ -214,6 +216,19 @@ def model_description(m: Model, itf: Interface, stop_time: float = 10.0, step: f
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
 
+def build_description(itf: Interface, sources: list[str]) -> bytes:
+    """sources/buildDescription.xml: how to compile the binary from the FMU's sources (FMI 3.0,
+    2.4.x), for an importer that builds a platform's binary itself (e.g. FMPy's
+    fmpy.build.build_platform_binary)."""
+    root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
+    bc = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": itf.prefix})
+    fs = ET.SubElement(bc, "SourceFileSet", {"language": "C99"})
+    for name in sources:
+        ET.SubElement(fs, "SourceFile", {"name": name})
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+
+
 def _options():
     from ..sim.options import Options
     return Options()
@@ -257,6 +272,7 @@ def build_fmu(model, out, force: bool = False, cc: str | None = None) -> Path:
             z.writestr("modelDescription.xml", md)
             z.write(lib, f"binaries/{tuple_}/{lib_name}")
             # the sources, to build the binary for another platform (docs/site/guides/fmu.md)
+            z.writestr("sources/buildDescription.xml", build_description(itf, [src.name, dyn.name]))
             z.writestr(f"sources/{src.name}", wrapper)
             for f in (dyn, dyn.with_suffix(".h"), hybrid, hybrid.with_suffix(".h")):
                 z.write(f, f"sources/{f.name}")
