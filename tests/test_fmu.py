@@ -40,6 +40,14 @@ def paper_fmu(tmp_path_factory):
     return build_fmu("paper", tmp_path_factory.mktemp("fmu") / "paper.fmu")
 
 
+@pytest.fixture(scope="module")
+def castor_fmu(tmp_path_factory):
+    """A non-paper model's FMU, built through the command line."""
+    out = tmp_path_factory.mktemp("fmu") / "castor.fmu"
+    assert main(["export", "fmu", "--model", "castor", "--out", str(out)]) == 0
+    return out
+
+
 def _inputs(law, names, t_end=T_END, dt=DT):
     """The input table fmpy applies: the law at the communication points."""
     t = np.arange(round(t_end / dt) + 1) * dt
@@ -181,9 +189,8 @@ def test_tunable_parameter_between_steps(paper_fmu):
         fmu.freeInstance()
 
 
-def test_castor_fmu_builds_and_validates(tmp_path):
-    out = tmp_path / "castor.fmu"
-    assert main(["export", "fmu", "--model", "castor", "--out", str(out)]) == 0
+def test_castor_fmu_builds_and_validates(castor_fmu):
+    out = castor_fmu
     assert validate_fmu(str(out)) == []
     m = Model("castor")
     table, _, _ = _inputs(get_case("III").torques, m.input_labels, t_end=1.0)
@@ -255,3 +262,25 @@ def test_fmu_extra_is_in_dev():
     toml = Path(__file__).resolve().parent.parent / "pyproject.toml"
     extras = tomllib.loads(toml.read_text())["project"]["optional-dependencies"]
     assert extras["fmu"] and set(extras["fmu"]) <= set(extras["dev"])
+
+
+def test_tipping_ends_the_simulation_where_run_case_does(castor_fmu):
+    """A load that vanishes ends the FMU's simulation there (terminateSimulation; with early
+    return allowed the last output is at the tip), where run_case ends.  (Here the tip comes at
+    a communication point: the torque step there takes the castor's load below zero at once.)"""
+    import warnings
+
+    from wmrgen.torques import Sinusoid
+    out = castor_fmu
+    m = Model("castor")
+    law = Sinusoid(50.0, 3.0)  # drives the castor's load to zero within a tenth of a second
+    table, t, u = _inputs(law, m.input_labels, t_end=0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", wmrgen.TippingWarning)
+        ref = wmrgen.run_case("III", model="castor", torques=TimeSeries(t, u, "previous"), t_end=0.5)
+    assert ref.status == "tipped" and 0 < ref.t[-1] < 0.5
+    res = simulate_fmu(str(out), stop_time=0.5, output_interval=DT, input=table, output=["x_c", "y_c", "mode"],
+                       early_return_allowed=True)
+    print(f"tip: run_case at {ref.t[-1]:.12g} s, the FMU's last output at {res['time'][-1]:.12g} s")
+    assert abs(res["time"][-1] - ref.t[-1]) < 1e-9
+    assert np.hypot(res["x_c"][-1] - ref.x[-1, 0], res["y_c"][-1] - ref.x[-1, 1]) < 1e-6

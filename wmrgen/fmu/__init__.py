@@ -153,7 +153,7 @@ def model_description(m: Model, itf: Interface, stop_time: float = 10.0, step: f
     ET.SubElement(root, "CoSimulation", {
         "modelIdentifier": itf.prefix, "canHandleVariableCommunicationStepSize": "true",
         "canGetAndSetFMUState": "false", "canSerializeFMUState": "false", "providesDirectionalDerivatives": "false",
-        "hasEventMode": "false", "canReturnEarlyAfterIntermediateUpdate": "false",
+        "hasEventMode": "false", "mightReturnEarlyFromDoStep": "true", "canReturnEarlyAfterIntermediateUpdate": "false",
         "providesIntermediateUpdate": "false"})
     units = sorted({u for _, u in itf.inputs if u} | {p[2] for p in itf.parameters if p[2]}
                    | {u for u in map(state_unit, itf.states) if u} | {"1", "s"})
