@@ -276,5 +276,37 @@ def build_fmu(model, out, force: bool = False, cc: str | None = None) -> Path:
             z.writestr(f"sources/{src.name}", wrapper)
             for f in (dyn, dyn.with_suffix(".h"), hybrid, hybrid.with_suffix(".h")):
                 z.write(f, f"sources/{f.name}")
-    write_atomic(out, buf.getvalue())
+    if force:
+        write_atomic(out, buf.getvalue())
+    else:
+        _write_new(out, buf.getvalue())
     return out
+
+
+def _write_new(path: Path, data: bytes) -> None:
+    """Write a file that must not exist yet, atomically and without replacing one that appeared
+    meanwhile: a temporary beside it, hard-linked to the name (which fails if the name exists)."""
+    import contextlib
+    import os
+    import secrets
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.wmrgen-tmp"
+    try:
+        with open(tmp, "xb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            raise OwnershipError(f"{path} exists; use --force to replace it") from None
+        except OSError:  # a file system without hard links: the check, then the rename
+            if path.exists():
+                raise OwnershipError(f"{path} exists; use --force to replace it") from None
+            os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
