@@ -43,6 +43,11 @@ def manifest(d: Derivation, files: dict[str, bytes], functions: dict, op_counts:
         "modes": {m.name: {"doc": m.doc, "rolling": list(m.rolling), "sliding": list(m.sliding),
                            "held_rows": held_rows(spec, m), "lateral_slides": not m.rolling} for m in d.modes},
         "hybrid": hybrid.as_dict() if hybrid is not None else None,
+        # what parameters and modes are for, so that no reader parses names: the friction
+        # coefficients (ModelSpec.friction_coefficients) and the mode in which every wheel rolls
+        # (null for a single-mode law, whose wheels always slide)
+        "roles": {"friction": spec.friction_coefficients(),
+                  "all_roll": next((m.name for m in d.modes if not m.sliding), None)},
         # every mode as data for the structured kernel's numeric solve (contacts/kernels.py)
         "structured": structured_table(d.mech, d.modes, d.programs["kernel"]),
         "functions": functions, "op_counts": op_counts,

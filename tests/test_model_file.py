@@ -251,3 +251,29 @@ def test_the_reference_names_every_field_of_the_schema():
             assert f"| `{f.key}` |" in text, (table.name, f.key)
     committed = (ROOT / "generated" / "model_file.md").read_text()
     assert committed.split("\n", 1)[1] == text  # generated/ holds the reference of this schema
+
+
+# --- roles: what a parameter is for, from the structure, never from its name ---------------
+@pytest.mark.parametrize("model, expected", [
+    ("paper", {"mu": {"kind": "mu", "wheels": ["r", "l"]}}),
+    ("unequal_wheels", {"mu_r": {"kind": "mu", "wheels": ["r"]}, "mu_l": {"kind": "mu", "wheels": ["l"]}}),
+    ("coulomb_static", {"mu_s": {"kind": "mu_s", "wheels": ["r", "l"]},
+                        "mu_k": {"kind": "mu_k", "wheels": ["r", "l"]}}),
+    ("skid_steer", {"mu": {"kind": "mu", "wheels": ["fr", "fl", "rr", "rl"]}}),
+    ("magic", {"mu": {"kind": "mu", "wheels": ["r", "l"]}}),  # B, C, E shape the law: not coefficients
+])
+def test_friction_coefficients_are_read_from_the_structure(model, expected):
+    assert load_model(ROOT / "models" / f"{model}.toml").friction_coefficients() == expected
+
+
+def test_a_friction_coefficient_needs_no_particular_name(tmp_path):
+    """The old name rules (mu, mu_*) would miss a coefficient called grip, and would take mu_d, the
+    axle's offset here, for one."""
+    text = (ROOT / "models" / "paper.toml").read_text()
+    for old, new in [('friction = "mu"', 'friction = "grip"'), ("\nmu    = {", "\ngrip  = {"),
+                     ("\nd     = {", "\nmu_d  = {"), ('x = "-d"', 'x = "-mu_d"'), ('name = "paper"', 'name = "grip"')]:
+        assert old in text, old
+        text = text.replace(old, new)
+    path = tmp_path / "grip.toml"
+    path.write_text(text)
+    assert load_model(path).friction_coefficients() == {"grip": {"kind": "mu", "wheels": ["r", "l"]}}

@@ -541,3 +541,28 @@ def test_state_only_batches(model):
 def test_errors_share_a_base_class():
     assert issubclass(InputError, WmrgenError) and issubclass(InputError, ValueError)
     assert issubclass(GeneratedMismatch, WmrgenError)
+
+
+# --- roles: the runtime asks the manifest, which the derivation wrote from the model file ----
+def test_roles_in_the_manifest_are_the_model_files():
+    from wmrgen.base.model_file import load_model
+
+    from .conftest import MODELS, STRUCTURES
+    for name in STRUCTURES:
+        m = wmrgen.Model(name)
+        spec = load_model(MODELS / f"{name}.toml")
+        coeffs = spec.friction_coefficients()
+        assert m.friction_parameters() == list(coeffs), name
+        for symbol, entry in coeffs.items():
+            assert m.friction_wheels(symbol) == tuple(entry["wheels"]) and m.friction_kind(symbol) == entry["kind"]
+        rolling = [k for k, v in m.manifest["modes"].items() if not v["sliding"]]
+        assert m.all_roll == (rolling[0] if rolling else None), name
+    assert wmrgen.Model("paper").all_roll == "noslip" and wmrgen.Model("smooth").all_roll is None
+    assert wmrgen.Model("paper").friction_kind("b") is None and wmrgen.Model("paper").friction_wheels("b") == ()
+
+
+def test_results_know_the_all_rolling_mode():
+    res = wmrgen.Simulator("paper").run(torques=(1.0, 1.0), t_end=0.05)
+    assert res.all_roll == "noslip" and not res.slipped()
+    res = wmrgen.Simulator("smooth").run(torques=(1.0, 1.0), t_end=0.05)
+    assert res.all_roll is None and res.slipped()  # its wheels always slide

@@ -72,6 +72,9 @@ class Model:
         owner, self.info = loaded.owner, list(loaded.info)
         self.state_labels, self.input_labels, self.input_units = loaded.state, loaded.input, loaded.input_units
         self.modes = loaded.modes
+        # the mode in which every wheel rolls (None: a single-mode law, its wheels always slide)
+        self.all_roll: str | None = loaded.all_roll
+        self._friction = loaded.friction
         expected = self.folder.name if generated is not None or not _is_path(name) else owner
         if owner != expected:
             raise GeneratedMismatch(f"{manifest_path} belongs to model {owner!r}, not {expected!r}")
@@ -337,11 +340,19 @@ class Model:
         return out
 
     def friction_parameters(self) -> list[str]:
-        """The model's friction coefficients: the parameters a wheel's friction law uses as its
-        coefficient (one shared ``mu``, one per wheel, or static and kinetic ones), read from the
-        manifest's record of where each parameter is used."""
-        ends = (".friction", ".friction.mu", ".friction.mu_s", ".friction.mu_k")
-        return [i.symbol for i in self.info if any(u.endswith(ends) for u in i.used_in)]
+        """The model's friction coefficients (one shared ``mu``, one per wheel, or static and
+        kinetic ones ``mu_s``, ``mu_k``), in parameter order: the manifest's roles
+        (ModelSpec.friction_coefficients), not their names."""
+        return list(self._friction)
+
+    def friction_wheels(self, parameter: str) -> tuple[str, ...]:
+        """The wheels whose friction coefficient a parameter is (empty for another parameter)."""
+        return tuple(self._friction.get(parameter, {}).get("wheels", ()))
+
+    def friction_kind(self, parameter: str) -> str | None:
+        """"mu" (a wheel's one coefficient), "mu_s" or "mu_k" (static, kinetic); None for another
+        parameter."""
+        return self._friction.get(parameter, {}).get("kind")
 
     def parameter_dict(self, p=None) -> dict[str, float]:
         """The parameter vector p (default: the defaults) as {name: value}, SI units."""
@@ -464,6 +475,8 @@ class _Manifest:
     input_units: tuple[str, ...]
     modes: tuple[str, ...]
     passed_checks: set
+    friction: dict  # the manifest's roles: friction coefficient -> {"kind", "wheels"}
+    all_roll: str | None  # ... and the mode in which every wheel rolls
 
 
 _MANIFESTS: dict[str, _Manifest] = {}  # manifest sha256 -> its parsed content
@@ -488,8 +501,9 @@ def _loaded_manifest(path: str) -> _Manifest:
     units = tuple(manifest.get("input_units", ["N m"] * len(inputs)))
     if not isinstance(manifest["functions"], dict):
         raise TypeError("'functions' is not a table")
+    roles = manifest["roles"]
     loaded = _Manifest(digest, manifest, owner, info, tuple(manifest["state"]), inputs, units,
-                       tuple(manifest["modes"]), set())
+                       tuple(manifest["modes"]), set(), dict(roles["friction"]), roles["all_roll"])
     if len(_MANIFESTS) >= 64:
         _MANIFESTS.clear()
     _MANIFESTS[digest] = loaded

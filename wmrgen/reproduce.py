@@ -35,9 +35,9 @@ def friction_threshold(res: Results) -> float:
     fits in what is left, |F_La| <= sum_i sqrt((mu N_i)^2 - F_Lo_i^2).  Both sides are
     monotone in mu: bisect for the smallest mu that passes at every sample."""
     cf, N = res.data["contact_force"], res.data["normal_load"]
-    sel = res.mode == "noslip"
+    sel = res.mode == res.all_roll
     if not sel.all():
-        raise ValueError("friction_threshold needs a run that stayed in no-slip")
+        raise ValueError("friction_threshold needs a run in which every wheel rolled")
     Flo, Fla = np.abs(cf[:, :2]), np.abs(cf[:, 2])
 
     def passes(mu):

@@ -84,7 +84,8 @@ class Results:
     or a notice, e.g. that it chattered: ChatteringWarning); parameters: the parameter
     values of the run by name; description: what was run (the torque law, the case);
     route: the route that ran it ("c", "cvodes", "scipy"); stats: counters and timings of
-    the run (e.g. ``wall_time`` [s], ``build_time`` [s], the integrator's final state)."""
+    the run (e.g. ``wall_time`` [s], ``build_time`` [s], the integrator's final state);
+    all_roll: the model's mode in which every wheel rolls (None for a single-mode law)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -99,6 +100,7 @@ class Results:
     state_labels: tuple = ()
     route: str = ""
     stats: dict = field(default_factory=dict)
+    all_roll: str | None = None  # the model's mode in which every wheel rolls (Model.all_roll)
 
     def __getattr__(self, name: str):
         data = self.__dict__.get("data")
@@ -128,8 +130,8 @@ class Results:
         return self.data["friction"][:, 1::2]
 
     def slipped(self) -> bool:
-        """Whether any sample is in a mode other than "noslip"."""
-        return bool(np.any(self.mode != "noslip"))
+        """Whether any sample is in a mode other than the one in which every wheel rolls."""
+        return bool(np.any(self.mode != self.all_roll))
 
     def time_in_mode(self) -> dict[str, float]:
         """The time spent in each mode [s], by mode name."""

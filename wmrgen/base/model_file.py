@@ -480,6 +480,20 @@ class ModelSpec:
     def driven(self) -> tuple[Wheel, ...]:
         return tuple(w for w in self.wheels if w.driven)
 
+    def friction_coefficients(self) -> dict[str, dict]:
+        """The parameters that are a wheel's friction coefficient: symbol -> {"kind": "mu" (one
+        coefficient), "mu_s" or "mu_k" (static and kinetic), "wheels": [...]}, in parameter order.
+        The one rule: a parameter written as a wheel's ``friction`` (or its ``mu``, ``mu_s``,
+        ``mu_k`` field); the manifest's ``roles`` carry it to the runtime."""
+        out: dict[str, dict] = {}
+        for prm in self.parameters:
+            for use in prm.used_in:
+                m = re.fullmatch(r"wheels\[(\w+)\]\.friction(?:\.(mu|mu_s|mu_k))?", use)
+                if m:
+                    entry = out.setdefault(prm.symbol, {"kind": m.group(2) or "mu", "wheels": []})
+                    entry["wheels"].append(m.group(1))
+        return out
+
     @property
     def loaded_castors(self) -> tuple[Castor, ...]:
         return () if self.assumptions.castors_unloaded else self.castors

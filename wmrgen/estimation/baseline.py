@@ -75,7 +75,7 @@ def friction_lower_bound(model: Model, x, u, p, per_wheel: bool = False):
     ``mu_i >= |F_i| / N_i``, and nothing more is known.  Returns the larger of the two (the
     bound on a shared mu), or with per_wheel=True the pair (right, left) (the bounds on mu_r,
     mu_l)."""
-    out = model.outputs("noslip", x, u, p)
+    out = model.outputs(model.all_roll, x, u, p)
     f, N = out["friction"], out["normal_load"]
     pair = (float(f[0] / N[0]), float(f[2] / N[1]))
     return pair if per_wheel else max(pair)
@@ -166,10 +166,13 @@ class SlipEKF:
     modes: tuple | None = None
     x: np.ndarray = field(init=False)
     P: np.ndarray = field(init=False)
-    mode: str = field(init=False, default="noslip")
+    mode: str = field(init=False, default="")  # set to the model's all-rolling mode
 
     def __post_init__(self):
         m = self.model
+        if m.all_roll is None:
+            raise InputError(f"model {m.name!r} has no mode in which every wheel rolls; the estimator needs one")
+        self.mode = m.all_roll
         nx = len(m.state_labels)
         self.p = m.check_parameters(self.p).copy()
         self.modes = tuple(self.modes or m.modes)
@@ -232,7 +235,7 @@ class SlipEKF:
         d = dict(zip(self.model.parameter_names, p))
         top = 0.99 * d["b"] / d["h"] if d["h"] > 0 else np.inf
         for k, name in zip(self.param_index, self.param_names):
-            if name.split("_")[0] == "mu":
+            if self.model.friction_kind(name) is not None:
                 p[k] = min(max(p[k], 0.0), top)
         return self.model.check_parameters(p)
 
@@ -247,7 +250,7 @@ class SlipEKF:
         def seed(k, sign):
             nonlocal need
             if need is None:
-                need = self.model.outputs("noslip", x, u, p)["contact_force"]
+                need = self.model.outputs(self.model.all_roll, x, u, p)["contact_force"]
             # slip along the force: F_Lo ~ +delta_dot, F_La ~ -zeta_dot (eqs. 19-21, 25)
             select[k], target[k] = 1.0, sign * self.v_seed * (1.0 if need[k] >= 0 else -1.0)
 
@@ -269,7 +272,7 @@ class SlipEKF:
         """A wheel that starts to slide needs more friction than it has: entering a slip
         hypothesis from rolling, the friction of its sliding wheels is at most what they
         use rolling (used: |F_i| / N_i of the no-slip forces, per wheel)."""
-        if used is None or mode == "noslip":
+        if used is None or mode == self.model.all_roll:
             return theta
         sliding = [w for w in ("right", "left") if w not in self._sticking[mode]]
         theta = theta.copy()
@@ -303,7 +306,7 @@ class SlipEKF:
         y = vector(y, "y", MEASUREMENT_LABELS)
         dt = scalar(dt, "dt", minimum=0, exclusive=True)
         best, scores, used = None, {}, None
-        if self.cap_at_onset and self.mode == "noslip":
+        if self.cap_at_onset and self.mode == self.model.all_roll:
             used = dict(zip(("right", "left"), friction_lower_bound(
                 self.model, self.state, u, self._valid_parameters(self.x[nx:]), per_wheel=True)))
         for mode in self.modes:
@@ -322,7 +325,7 @@ class SlipEKF:
                 continue
             z = np.linalg.solve(L, nu)
             ll = -0.5 * float(z @ z) - float(np.log(np.diag(L)).sum())
-            if mode != "noslip":
+            if mode != self.model.all_roll:
                 ll -= self.slip_penalty
             scores[mode] = ll
             if best is None or ll > best[0]:

@@ -152,7 +152,7 @@ def run_baseline(model: Model, truth: Truth, data, slip_penalty: float = 3.0, ba
     if backend == "python":
         for k in range(1, n):
             info = ekf.step(data.u[k - 1], y[k], data.t[k] - data.t[k - 1])
-            slide[k] = float(info.mode != "noslip")
+            slide[k] = float(info.mode != ekf.model.all_roll)
             mu[k], sd[k] = ekf.parameters[ekf.param_index], ekf.param_std
     else:
         from .baseline_fast import run_fast

@@ -81,7 +81,7 @@ class Truth:
                     out[sel, j] = True
         return out
 
-    _all_rolling: str = "noslip"
+    _all_rolling: str = ""  # the model's all-rolling mode (set from its spec)
     _sliding_wheels: dict = field(default_factory=dict)
     _friction_wheels: dict = field(default_factory=dict)
 

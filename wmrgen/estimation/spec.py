@@ -3,8 +3,8 @@
 Nothing here names a wheel: the wheels, the contact rows and the modes come from
 ``model.manifest`` ("wheels", "contact_rows", "modes": per mode the rolling and
 sliding wheels, the held rows and whether the lateral row slides), the friction
-parameters from the parameter table (those whose "used_in" names a
-``wheels[<w>].friction`` field).
+parameters and the all-rolling mode from its roles (``Model.friction_parameters``,
+``Model.all_roll``).
 
 Row conventions (those of the derivation, ``derive/contacts``): a longitudinal row
 is named ``lon_<wheel>``, a lateral row ``lat_<axle>``; a sliding longitudinal row
@@ -16,7 +16,6 @@ another convention is refused (InputError) rather than estimated wrongly.
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,19 +88,14 @@ class HybridSpec:
             else:
                 on_axle = tuple(w for w in wheels if axles.get(w) == what)
                 owners.append(on_axle or wheels)
-        full = [m.name for m in specs if set(m.held_rows) == set(range(len(rows)))]
-        if not full:
+        if model.all_roll is None or model.all_roll not in names:
             raise InputError(f"the modes {names!r} of model {model.name!r} include none that holds every contact "
                              f"row (all wheels rolling); the estimator needs it")
-        friction = {}
-        for info in model.info:
-            hit = [re.match(r"wheels\[(.+)\]\.friction$", u) for u in info.used_in]
-            ws = tuple(m.group(1) for m in hit if m)
-            if ws:
-                friction[info.symbol] = ws
+        # the friction coefficients (the manifest's roles) that are a wheel's one coefficient mu
+        friction = {s: model.friction_wheels(s) for s in model.friction_parameters() if model.friction_kind(s) == "mu"}
         if not friction:
             raise InputError(f"model {model.name!r} has no friction parameter (none is used in a wheel's friction)")
-        return cls(model.name, wheels, rows, tuple(signs), tuple(owners), tuple(specs), friction, full[0])
+        return cls(model.name, wheels, rows, tuple(signs), tuple(owners), tuple(specs), friction, model.all_roll)
 
     # --- derived tables -------------------------------------------------------------
     @property

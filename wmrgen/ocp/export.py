@@ -229,11 +229,12 @@ def _cones(m: Model, mode: str, key: str, args: dict, delta: float):
                 _lat_guess_expr=ca.vertcat(*guess) if guess else ca.SX(0, 1))
 
 
-def export_model(model: str | Model = "paper", mode: str = "noslip", traction: str = "coulomb",
+def export_model(model: str | Model = "paper", mode: str | None = None, traction: str = "coulomb",
                  eps: float = 0.01, cone_delta: float = 0.01, p=None, **param_overrides) -> OcpModel:
     """The dynamics of one mode, and its friction cones, as symbolic CasADi expressions.
 
-    model: a Model or a model's name; mode: one of its modes; p (a parameter vector) and
+    model: a Model or a model's name; mode: one of its modes (default: the one in which every
+    wheel rolls, ``Model.all_roll``); p (a parameter vector) and
     param_overrides by name (``mu=0.3``) set ``p_default``, checked as Model.parameters
     checks them; p stays a symbol of the expressions.
 
@@ -247,6 +248,11 @@ def export_model(model: str | Model = "paper", mode: str = "noslip", traction: s
     z - Lambda(x, u, p)] (index 1).  The derivation's own descriptor form, in which z
     enter the Euler-Lagrange rows, is ``dae_residual_expr`` (same z)."""
     m = model if isinstance(model, Model) else Model(model)
+    if mode is None:
+        if m.all_roll is None:
+            raise InputError(f"model {m.name} has no mode in which every wheel rolls: name one of its modes "
+                             f"({', '.join(m.modes)})")
+        mode = m.all_roll
     if mode not in m.modes:  # (the model's own modes: any wheel list)
         raise InputError(f"unknown mode {mode!r}; modes: {', '.join(m.modes)}")
     if traction not in TRACTIONS:

@@ -172,13 +172,9 @@ class Floor:
 # Friction estimation from measured states
 # --------------------------------------------------------------------------------------
 def friction_symbols(m: Model) -> list[str]:
-    """The parameter names of the wheels' friction coefficients (from the manifest's structure)."""
-    spec = m.manifest.get("model", {}).get("structure", {})
-    names = [f.get(k) for w in spec.get("wheels", []) if isinstance(w, dict)
-             for f in [w.get("friction", {})] for k in ("mu", "mu_k") if k in f]  # (mu: static; mu_k: kinetic)
-    names = [n for n in dict.fromkeys(names) if n in m.parameter_names]
-    if not names:
-        names = [n for n in m.parameter_names if n == "mu" or n.startswith("mu_")]
+    """The parameter names of the wheels' friction coefficients that act while sliding (the
+    manifest's roles): a wheel's one coefficient mu, or its kinetic one mu_k."""
+    names = [n for n in m.friction_parameters() if m.friction_kind(n) in ("mu", "mu_k")]
     if not names:
         raise InputError(f"model {m.name!r} has no friction coefficient parameter")
     return names
@@ -391,7 +387,7 @@ class Controller:
     def measured(self, x) -> np.ndarray:
         """The plant state mapped onto the no-slip manifold (mass-metric projection), reduced."""
         m = self.om.model
-        held = m.manifest["modes"]["noslip"]["held_rows"]
+        held = m.manifest["modes"][m.all_roll]["held_rows"]
         select = [1.0 if k in held else 0.0 for k in range(len(m.manifest["contact_rows"]))]
         xp = np.array(m.function("velocity_reset")(x, select, np.zeros(len(select)), m.parameters())[0]).ravel()
         return xp[self.keep]
@@ -446,7 +442,7 @@ def make_controller(model: str | Model = "paper", *, aware: bool, reference: Ref
         if unknown:
             raise InputError(f"weights: unknown keys {sorted(unknown)}; keys: {', '.join(w)}")
         w.update({k: scalar(v, f"weights[{k}]", minimum=0) for k, v in weights.items()})
-    om = export_model(m, mode="noslip")
+    om = export_model(m, mode=m.all_roll)
     rates = [f"thetadot_{wh}" for wh in m.manifest["wheels"]]
     keep = reduced_indices(om, keep=(*POSE, *rates))
     ns, nu, nl = len(keep), len(om.u_labels), om.lat.numel()
@@ -622,7 +618,7 @@ def run_closed_loop(controller: Controller, floor: Floor, t_end: float, estimato
     ix, iy = m.state_labels.index("x_c"), m.state_labels.index("y_c")
     x = np.zeros(nx)
     X, U, mus, muh, muc, refs = [x.copy()], [], [], [], [], [controller.reference(0.0)]
-    tf, xf, mf = [np.zeros(1)], [x[None, :]], [np.array(["noslip"])]
+    tf, xf, mf = [np.zeros(1)], [x[None, :]], [np.array([m.all_roll])]
     slipping, slip_int, changes, last_mode = 0.0, 0, 0, None
     for k in range(steps):
         t = k * dt
@@ -637,7 +633,7 @@ def run_closed_loop(controller: Controller, floor: Floor, t_end: float, estimato
             changes += 1
         last_mode = modes[-1]
         tim = res.time_in_mode()
-        s = sum(v for mode, v in tim.items() if str(mode) != "noslip")
+        s = sum(v for mode, v in tim.items() if str(mode) != m.all_roll)
         slipping += s
         slip_int += s > 0
         x_next = np.asarray(res.x[-1], float)

@@ -143,7 +143,7 @@ class Plan:
         end = res.x[-1]
         pos = math.hypot(end[lab.index("x_c")] - self.target["x_c"], end[lab.index("y_c")] - self.target["y_c"])
         speed = math.hypot(end[lab.index("xdot_c")], end[lab.index("ydot_c")])
-        slipping = sum(v for mname, v in res.time_in_mode().items() if mname != "noslip")
+        slipping = sum(v for mname, v in res.time_in_mode().items() if mname != res.all_roll)
         return Replay(res, pos, float(end[lab.index("phi")] - self.target["phi"]), speed, bool(res.slipped()),
                       float(slipping), len(res.switches), secs)
 
@@ -248,7 +248,7 @@ def solve_min_time(model: str | Model = "paper", target=(2.0, 1.0, 0.0), *, n: i
         raise InputError(f"duration_bounds must be a pair (min, max) [s], got {duration_bounds!r}") from None
     if not 0 < t_lo < t_hi:
         raise InputError(f"duration_bounds must satisfy 0 < min < max, got {duration_bounds!r}")
-    om = export_model(m, mode="noslip", cone_delta=cone_delta)
+    om = export_model(m, mode=m.all_roll, cone_delta=cone_delta)
     if p is None:
         p = m.parameters() if mu is None else m.parameters(mu=mu)
     else:

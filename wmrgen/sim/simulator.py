@@ -323,7 +323,7 @@ class Simulator:
         stats = {"route": route, "samples": len(t), "switches": len(switches), **raw.stats}
         return Results(t, X.copy(), names, Fields(compute, field_names), switches, status, message,
                        dict(zip(model.parameter_names, map(float, p))), description, labels,
-                       tuple(model.state_labels), route, stats)
+                       tuple(model.state_labels), route, stats, model.all_roll)
 
     @functools.cached_property
     def _labels(self) -> dict:

@@ -128,7 +128,7 @@ def summarize(res, modes: list[str]) -> dict:
     tim = np.zeros(len(modes))
     for name, v in zip(names, per):
         tim[index[str(name)]] = v
-    sliding = np.nonzero(mode != "noslip")[0]
+    sliding = np.nonzero(mode != res.all_roll)[0]
     onset = float(t[sliding[0]]) if len(sliding) else math.nan
     peak, peak_t = peak_use(t, np.asarray(res.data["friction"]))
     pose = res.final_pose()
