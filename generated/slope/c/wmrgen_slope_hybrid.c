@@ -1311,6 +1311,7 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
                         y[i] = st->x[i];
                     }
                     record_sample(cfg, rec, t, y, c.mode, 1, &full);
+                    vj = watch(cfg, st, c.mode, y, uj, NULL, cj, fj, &wj); /* the new mode's crossings */
                 } else if (r != WMRGEN_SLOPE_OK) {
                     rc = r;
                     if (st->mode != c.mode) { /* it tips entering another mode: the sample there, in it */
@@ -1320,6 +1321,9 @@ int wmrgen_slope_run(const wmrgen_slope_config *cfg, wmrgen_slope_state *st, con
                     break;
                 }
             }
+            /* the next step's scan starts from the crossings after the jump (and after a switch
+             * at it, in the new mode), as after an event or a lingering check */
+            c_start_min = vj;
             c.t_cap = INFINITY; /* from here on, the torques after the jump */
             run_rhs(&c, t, y, s.K[0]);
             h_abs = initial_step(&c, t, y, s.K[0], t_end, o->rtol, o->atol);
