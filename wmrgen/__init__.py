@@ -16,6 +16,7 @@ __version__ = "0.2.0"
 _EXPORTS = {
     "WmrgenError": "errors", "InputError": "errors", "ModelFileError": "errors", "GeneratedMismatch": "errors",
     "SimulationError": "errors", "CBuildError": "errors", "OwnershipError": "errors", "VersionMismatch": "errors",
+    "UrdfImportError": "errors",
     "WmrgenWarning": "errors", "SwitchLimitWarning": "errors", "ChatteringWarning": "errors",
     "TippingWarning": "errors",
     "StaleModelWarning": "errors", "FallbackWarning": "errors", "ImplausibleInputWarning": "errors",
@@ -64,6 +65,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         StaleModelWarning,
         SwitchLimitWarning,
         TippingWarning,
+        UrdfImportError,
         VersionMismatch,
         WmrgenError,
         WmrgenWarning,

@@ -6,6 +6,7 @@ the function), in one line, so the command line can print it as it is.
     WmrgenError
     |-- InputError          a caller passed a value of the wrong shape, type or range
     |-- ModelFileError      a model file is unreadable, incomplete or non-physical
+    |-- UrdfImportError     a URDF cannot be read, or holds something a model file cannot say
     |-- GeneratedMismatch   generated files do not belong to the model, or are out of date
     |-- VersionMismatch     the installed SymPy/CasADi differ from the pinned ones
     |-- OwnershipError      the pipeline would overwrite a file it does not own
@@ -45,6 +46,11 @@ class ModelFileError(WmrgenError, ValueError):
         self.message = message
         where = f"{self.path}: {field}: " if field else f"{self.path}: "
         super().__init__(where + message)
+
+
+class UrdfImportError(WmrgenError, ValueError):
+    """A URDF cannot be read, or holds a construct a model file cannot express (a mesh-only
+    wheel, a steered wheel, a prismatic joint ...): the message names the joint or link."""
 
 
 class GeneratedMismatch(WmrgenError):

@@ -1,4 +1,4 @@
-"""The command line: `wmrgen derive | simulate | reproduce | info`.
+"""The command line: `wmrgen derive | simulate | reproduce | sweep | build | info | import`.
 
 Every command is a module of this package with ``add_parser(sub)``; ``main`` turns
 every error into one line on stderr and an exit status (no traceback reaches a
@@ -18,9 +18,9 @@ import warnings
 from collections.abc import Sequence
 
 from ..errors import CBuildError, VersionMismatch, WmrgenError, WmrgenWarning
-from . import build, derive, info, reproduce, simulate, sweep
+from . import build, derive, import_urdf, info, reproduce, simulate, sweep
 
-COMMANDS = (derive, simulate, reproduce, sweep, build, info)
+COMMANDS = (derive, simulate, reproduce, sweep, build, info, import_urdf)
 
 
 class _Parser(argparse.ArgumentParser):
