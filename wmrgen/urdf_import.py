@@ -213,8 +213,8 @@ class _Importer:
         for sub in self.children.get(j.child, []):
             below = self.links[sub.child]
             if sub.type != "fixed" and sub.name not in self.fixed:
-                raise self.fail(f"joint {sub.name}: a moving joint below the moving joint {j.name} (a steered "
-                                f"wheel, or a wheel on a swing arm) cannot be mapped")
+                raise self.fail(f"joint {sub.name} turns on the moving joint {j.name}: a steered wheel (or a wheel "
+                                f"on a swing arm) cannot be mapped")
             if self._body(below, frame) is not None or self._geometry(below):
                 raise self.fail(f"link {below.name}: fixed to the turning link {j.child} of joint {j.name}; only "
                                 f"a single wheel link (or castor sphere) can turn on a joint")
@@ -423,7 +423,9 @@ class _Importer:
             axle_rows.append((an, par(f"x_{an}", x, "m", f"axle {an}: position ahead of C",
                                       f"URDF joint{'s' if len(grp) > 1 else ''} {joints}/origin "
                                       f"(x of the wheel centres {pos_note})")))
-        wheel_rows = []
+        # per-wheel values; a number every wheel shares becomes one parameter (as in models/*.toml), so
+        # that changing it changes every wheel, and the derivation stays as small as the robot is simple
+        rows = []
         for an, grp in zip(axle_names, groups):
             for w in grp:
                 wn = unique(_identifier(re.sub(r"_?joint$", "", w.joint), "wheel"))
@@ -432,21 +434,47 @@ class _Importer:
                 for what, v in (("spin (about the axle)", spin), ("yaw (about the vertical)", yaw)):
                     if not v > 0:
                         raise self.fail(f"link {w.link}: inertial/inertia gives no {what} inertia: {v!r}")
-                inertia_src = f"URDF link {w.link}/inertial/inertia"
-                wheel_rows.append(dict(
-                    name=wn, axle=an, y_value=w.centre[1],
-                    y=par(f"y_{wn}", w.centre[1], "m", f"wheel {wn}: contact point left of C",
-                          f"URDF joint {w.joint}/origin and link {w.link}/collision[{w.collision_index}]/origin "
-                          f"(y of the wheel centre {pos_note})"),
-                    radius=par(f"r_{wn}", w.radius, "m", f"wheel {wn}: radius",
-                               f"URDF link {w.link}/collision[{w.collision_index}]/geometry/cylinder/radius",
-                               "positive"),
-                    mass=par(f"m_{wn}", w.body.mass, "kg", f"wheel {wn}: mass", f"URDF link {w.link}/inertial/mass"),
-                    spin=par(f"Is_{wn}", spin, "kg m^2", f"wheel {wn}: inertia about the axle",
-                             f"{inertia_src} (about the axle, body y)"),
-                    yaw=par(f"Iy_{wn}", yaw, "kg m^2", f"wheel {wn}: inertia about a vertical diameter",
-                            f"{inertia_src} (about the body z axis)"),
-                ))
+                rows.append(dict(name=wn, axle=an, w=w, y_value=w.centre[1], radius=w.radius, mass=w.body.mass,
+                                 spin=spin, yaw=yaw))
+
+        fields = {
+            "radius": ("r_w", "r", "m", "wheel radius", "positive",
+                       lambda w: f"collision[{w.collision_index}]/geometry/cylinder/radius"),
+            "mass": ("m_w", "m", "kg", "wheel mass", None, lambda w: "inertial/mass"),
+            "spin": ("I_w", "Is", "kg m^2", "wheel inertia about the axle", None,
+                     lambda w: "inertial/inertia (about the axle, body y)"),
+            "yaw": ("I_m", "Iy", "kg m^2", "wheel inertia about a vertical diameter", None,
+                    lambda w: "inertial/inertia (about the body z axis)"),
+        }
+        for key, (shared_name, stem, unit, meaning, rule, element) in fields.items():
+            values = {_num(r[key]) for r in rows}
+            if len(values) == 1:
+                src = (f"URDF link{'s' if len(rows) > 1 else ''} {', '.join(r['w'].link for r in rows)}/"
+                       f"{element(rows[0]['w'])}")
+                pname = par(shared_name, rows[0][key], unit, meaning + (" (every wheel)" if len(rows) > 1 else ""),
+                            src, rule)
+                for r in rows:
+                    r[f"{key}_text"] = pname
+            else:
+                for r in rows:
+                    r[f"{key}_text"] = par(f"{stem}_{r['name']}", r[key], unit, f"wheel {r['name']}: {meaning}",
+                                           f"URDF link {r['w'].link}/{element(r['w'])}", rule)
+        half = {_num(abs(r["y_value"])) for r in rows}
+        if len(half) == 1 and all(abs(r["y_value"]) > TOL for r in rows) and len(rows) > 1:
+            srcs = ", ".join(f"{r['w'].joint}/origin" for r in rows)
+            b = par("b", abs(rows[0]["y_value"]), "m", "half the track: each wheel's contact point from the centreline",
+                    f"URDF joints {srcs} (y of the wheel centres {pos_note})", "positive")
+            for r in rows:
+                r["y_text"] = f"-{b}" if r["y_value"] < 0 else b
+        else:
+            for r in rows:
+                w = r["w"]
+                r["y_text"] = par(f"y_{r['name']}", r["y_value"], "m", f"wheel {r['name']}: contact point left of C",
+                                  f"URDF joint {w.joint}/origin and link {w.link}/collision[{w.collision_index}]/"
+                                  f"origin (y of the wheel centre {pos_note})")
+        wheel_rows = [dict(name=r["name"], axle=r["axle"], y_value=r["y_value"], y=r["y_text"],
+                           radius=r["radius_text"], mass=r["mass_text"], spin=r["spin_text"], yaw=r["yaw_text"])
+                      for r in rows]
         mu = par("mu", self.mu, "1", "Coulomb friction coefficient of the wheels (static = kinetic)",
                  "NOT IN URDF: the importer's default (--mu)")
         castor_rows = []
@@ -571,7 +599,9 @@ def import_urdf(urdf: str | Path, out: str | Path | None = None, *, name: str | 
     imp = _Importer(robot, str(path), set(fixed), float(mu), float(gravity), float(rolling_resistance),
                     shared_side_drives)
     text, _notes = imp.build(name, base)
-    _check(text, path, out)
+    _check(text, path, out, "" if "\n[[castors]]\n" in text else
+           " (no castor found in the URDF: a castor is a link with a <sphere> collision whose bottom is on the "
+           "wheels' ground)")
     if out is not None:
         from .owned import write_atomic
         target = Path(out)
@@ -583,7 +613,7 @@ def import_urdf(urdf: str | Path, out: str | Path | None = None, *, name: str | 
     return text
 
 
-def _check(text: str, urdf: Path, out) -> None:
+def _check(text: str, urdf: Path, out, hint: str) -> None:
     """The model-file checks (types, tipping, load balance) on the text, before it is written."""
     from .model_file import load_model
     fname = Path(out).name if out is not None else "imported.toml"
@@ -594,4 +624,4 @@ def _check(text: str, urdf: Path, out) -> None:
             load_model(p)
         except ModelFileError as exc:
             raise UrdfImportError(f"{urdf}: the imported model is refused by the model-file checks: "
-                                  f"{exc.field}: {exc.message}") from None
+                                  f"{exc.field}: {exc.message}{hint}") from None
