@@ -20,6 +20,7 @@ moment balances.  The imported model files are derived into a folder of the test
 
 from __future__ import annotations
 
+import itertools
 import math
 import subprocess
 import sys
@@ -34,6 +35,7 @@ from wmrgen.errors import UrdfImportError
 from wmrgen.urdf_import import import_urdf
 
 from .conftest import ROOT
+from .witness import mujoco_urdf
 
 URDF = ROOT / "tests" / "urdf"
 DIFF, SKID = URDF / "diff_drive.urdf", URDF / "skid_steer.urdf"
@@ -228,6 +230,54 @@ def test_skid_steer_accelerates_with_the_spin_inertia_about_the_axle(derived):
     assert a == pytest.approx(expected, rel=1e-9)
     assert abs(expected - wrong) > 1e-3 * expected
     assert abs(xdot[m.state_labels.index("phidot")]) < 1e-12
+
+
+# ---- the MuJoCo witness on the same URDF files (tests/witness/mujoco_urdf.py) ---------------------
+DIFF_CONTACTS = ["wheel_right_link", "wheel_left_link", "caster_back_link"]
+SKID_WHEELS = ("front_right_wheel", "front_left_wheel", "rear_right_wheel", "rear_left_wheel")
+
+
+@pytest.mark.slow
+def test_mujoco_reading_the_same_urdf_gives_the_castor_load_and_the_sides(derived):
+    """MuJoCo's wheels are the URDF's cylinders: each touches the ground along a line (two rim
+    points 0.018 m apart), so it can carry a little roll moment of its own, which the model's
+    point contact cannot; the left/right split can differ by at most the moment the widths
+    carry, (w/2) (N_r + N_l) / (2 b).  The castor's load follows from the pitch balance about
+    the axle line, which the widths do not touch: it agrees closely."""
+    mj = mujoco_urdf.rest_loads(DIFF, DIFF_CONTACTS, root_height=0.0, timeconst=0.002)
+    N = _loads_at_rest(derived["diff"])
+    assert mj["caster_back_link"] == pytest.approx(N["caster_back"], rel=1e-4)
+    width = float(_tree(DIFF).find("link[@name='wheel_left_link']/collision/geometry/cylinder").get("length"))
+    bound = width / 2 * (N["wheel_right"] + N["wheel_left"]) / (2 * diff_hand()["b"])
+    for link, name in (("wheel_right_link", "wheel_right"), ("wheel_left_link", "wheel_left")):
+        assert abs(mj[link] - N[name]) < bound, (link, mj[link], N[name], bound)
+    # a swapped axle would be off by the whole left/right difference, far beyond the bound
+    assert N["wheel_left"] - N["wheel_right"] > 2 * bound
+    assert sum(mj.values()) == pytest.approx(sum(N.values()), rel=1e-6)
+
+
+@pytest.mark.slow
+def test_mujoco_reading_the_same_urdf_agrees_on_a_straight_run_in_the_stiff_limit(derived):
+    """Both sides' torque T from rest for 0.5 s (each wheel T / 2), friction 0.7: the imported
+    model (rolling, no slip) and MuJoCo on the URDF with stiffer and stiffer contacts.  The
+    distance converges to the model's (first order in the contact time constant); the robot
+    with the spin inertia read about x instead of the axle would travel 6 mm further."""
+    T, t_end = 6.0, 0.5
+    sim = wmrgen.Simulator(derived["skid"], wmrgen.Options(dt_output=0.01, rtol=1e-10, atol=1e-12))
+    res = sim.run(torques=wmrgen.Constant(T, T), t_end=t_end)
+    assert set(res.mode) == {"noslip"}
+    x_model = res.final_pose()["x"]
+    h = skid_hand()
+    diffs = []
+    for tc in (0.004, 0.002, 0.001):
+        o = mujoco_urdf.straight_run(SKID, [f"{w}_link" for w in SKID_WHEELS], -h["ground"],
+                                     dict.fromkeys(SKID_WHEELS, T / 2), t_end, mu=0.7, timeconst=tc)
+        assert abs(o["heading"]) < 1e-4 and abs(o["y"]) < 1e-4, o
+        diffs.append(abs(o["x"] - x_model))
+    assert all(b < 0.7 * a for a, b in itertools.pairwise(diffs)), diffs
+    assert diffs[-1] < 5e-5, diffs  # m, of about 0.14 m travelled
+    a_wrong = (2 * T / h["r"]) / (h["M"] + 4 * h["wrong"] / h["r"] ** 2)
+    assert abs(0.5 * a_wrong * t_end**2 - x_model) > 30 * diffs[-1]
 
 
 # ---- the model file itself (no derivation) --------------------------------------------------
