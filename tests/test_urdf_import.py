@@ -423,3 +423,8 @@ def test_an_unreadable_urdf_is_one_line(tmp_path):
     assert "\n" not in str(err.value)
     with pytest.raises(UrdfImportError, match="cannot read"):
         import_urdf(tmp_path / "absent.urdf")
+    xacro = tmp_path / "robot.urdf.xacro"
+    xacro.write_text(DIFF_TEXT.replace("<link name=\"base_footprint\"/>", '<xacro:include filename="wheels.xacro"/>\n'
+                                       '  <link name="base_footprint"/>'))
+    with pytest.raises(UrdfImportError, match="expand it to a URDF first"):
+        import_urdf(xacro)

@@ -35,6 +35,7 @@ import re
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -237,7 +238,8 @@ class _Importer:
         if lateral > AXIS_TOL:
             what = ("a vertical axis (a steering joint)" if abs(axis[2]) > 0.9 else "an axis not along the body y axis")
             raise self.fail(f"joint {j.name}: turns about {what}, {_vec(axis)} in {self.root_name}'s frame: only "
-                            f"wheels on axles across the body (y) can be mapped")
+                            f"wheels on axles across the body (y) can be mapped (if it is not a wheel, treat it as "
+                            f"fixed with --fixed {j.name})")
         k, origin, cyl = cylinders[0]
         cframe = frame.then(origin)
         caxis = cframe.R[:, 2]  # a URDF cylinder's axis is its own z axis
@@ -425,7 +427,7 @@ class _Importer:
                                       f"(x of the wheel centres {pos_note})")))
         # per-wheel values; a number every wheel shares becomes one parameter (as in models/*.toml), so
         # that changing it changes every wheel, and the derivation stays as small as the robot is simple
-        rows = []
+        rows: list[dict[str, Any]] = []
         for an, grp in zip(axle_names, groups):
             for w in grp:
                 wn = unique(_identifier(re.sub(r"_?joint$", "", w.joint), "wheel"))
@@ -522,14 +524,14 @@ class _Importer:
         for pname, m, com, I_b in pay_rows:
             out += ["", "[[payloads]]", f"name = {_q(pname)}", f"mass = {_q(m)}",
                     f"com = [{', '.join(_q(c) for c in com)}]", f"yaw_inertia = {_q(I_b)}"]
-        for an, x in axle_rows:
-            out += ["", "[[axles]]", f"name = {_q(an)}", f"x = {_q(x)}"]
+        for an, xname in axle_rows:
+            out += ["", "[[axles]]", f"name = {_q(an)}", f"x = {_q(xname)}"]
         for r in wheel_rows:
             out += ["", "[[wheels]]", f"name = {_q(r['name'])}", f"axle = {_q(r['axle'])}", f"y = {_q(r['y'])}",
                     f"radius = {_q(r['radius'])}", f"mass = {_q(r['mass'])}", f"spin_inertia = {_q(r['spin'])}",
                     f"yaw_inertia = {_q(r['yaw'])}", f"friction = {_q(mu)}"]
-        for cn, x, y in castor_rows:
-            out += ["", "[[castors]]", f"name = {_q(cn)}", f"x = {_q(x)}", f"y = {_q(y)}",
+        for cn, xname, yname in castor_rows:
+            out += ["", "[[castors]]", f"name = {_q(cn)}", f"x = {_q(xname)}", f"y = {_q(yname)}",
                     f"rolling_resistance = {_q(c_rr)}"]
         if shared:
             for side, names in (("right", right), ("left", left)):
@@ -545,7 +547,7 @@ def _count(n: int, what: str) -> str:
     return f"{n} {what}{'' if n == 1 else 's'}"
 
 
-def _q(text: str) -> str:
+def _q(text: object) -> str:
     """A TOML basic string."""
     return '"' + str(text).replace("\\", "\\\\").replace('"', '\\"') + '"'
 
@@ -563,6 +565,9 @@ def _read_urdf(path: Path):
         data = path.read_bytes()
     except OSError as exc:
         raise UrdfImportError(f"{path}: cannot read the URDF ({exc.strerror})") from None
+    if b"<xacro:" in data:
+        raise UrdfImportError(f"{path}: a xacro file (it has <xacro:...> elements): expand it to a URDF first, "
+                              f"`xacro {path.name} > robot.urdf`")
     complaints: list[str] = []
     old = core.on_error
     core.on_error = complaints.append  # the parser's notes on unknown elements: not printed
