@@ -369,6 +369,9 @@ BAD = {
     "no castor": (_in_link(DIFF_TEXT, "caster_back_link", '<geometry><sphere radius="0.010"/></geometry>',
                            '<geometry><box size="0.02 0.02 0.02"/></geometry>'),
                   ["refused by the model-file checks", "no castor found"]),
+    "wheel mass off its mid-plane": (_in_link(DIFF_TEXT, "wheel_right_link", '<origin xyz="0 0 0" rpy="0 0 0"/>\n'
+                                              '      <mass', '<origin xyz="0 0 0.004" rpy="0 0 0"/>\n      <mass'),
+                                     ["wheel_right_link", "mid-plane"]),
     "wheel off the ground": (SKID_TEXT.replace('<origin xyz="-0.256 0.2854 0.03282" rpy="0 0 0"/>',
                                                '<origin xyz="-0.256 0.2854 0.04282" rpy="0 0 0"/>'),
                              ["rear_left_wheel", "ground"]),

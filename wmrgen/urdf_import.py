@@ -262,6 +262,10 @@ class _Importer:
         if np.linalg.norm(c_off - axis * float(c_off @ axis)) > TOL:
             raise self.fail(f"link {link.name}: its mass centre is off the axle of joint {j.name}: an unbalanced "
                             f"wheel cannot be mapped")
+        along = float((body.com - cframe.p) @ axis)
+        if abs(along) > TOL:
+            raise self.fail(f"link {link.name}: its mass centre is {abs(along):.4g} m along the axle from its "
+                            f"cylinder's centre: a model-file wheel has its mass in its mid-plane")
         # the wheel's centre: the cylinder's centre (on the axle)
         wheels.append(_Wheel(j.name, link.name, cframe.p, radius, body, k))
 
