@@ -14,8 +14,8 @@ from .base.version import __version__
 
 # public name -> module that defines it
 _ERRORS = ("WmrgenError", "InputError", "ModelFileError", "GeneratedMismatch", "SimulationError", "CBuildError",
-           "OwnershipError", "VersionMismatch", "WmrgenWarning", "SwitchLimitWarning", "ChatteringWarning",
-           "TippingWarning", "StaleModelWarning", "FallbackWarning", "ImplausibleInputWarning")
+           "OwnershipError", "VersionMismatch", "UrdfImportError", "WmrgenWarning", "SwitchLimitWarning",
+           "ChatteringWarning", "TippingWarning", "StaleModelWarning", "FallbackWarning", "ImplausibleInputWarning")
 _EXPORTS = {
     "Model": "model", "MODES": "model", "available_models": "model",
     "Options": "hybrid", "Simulator": "hybrid", "simulate": "hybrid",
@@ -61,6 +61,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         StaleModelWarning,
         SwitchLimitWarning,
         TippingWarning,
+        UrdfImportError,
         VersionMismatch,
         WmrgenError,
         WmrgenWarning,
