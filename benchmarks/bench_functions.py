@@ -31,7 +31,7 @@ in these implementations:
   C      the generated double-precision C (generated/<model>/c/<prefix>.c),
          compiled with `gcc -O2` and, as an extra column, `gcc -O3 -march=native`;
          also the generated float build (<prefix>_f.c, `gcc -O2`).  Timed by a C
-         harness written to a temporary directory (see HARNESS below).
+         harness (benchmarks/harness/functions.c.in) written to a temporary directory.
   (a)    numpy code from sympy.lambdify of the same straight-line programs, via
          derive.program.lambdify_program (the path the tests use), called once
          per evaluation with 27 Python-float scalars, as a user would call it.
@@ -288,108 +288,8 @@ def casadi_function(model: wmrgen.Model, refs) -> ca.Function:
 
 # --- (C) the C harness -------------------------------------------------------------
 
-HARNESS = r"""/* Written by benchmarks/bench_functions.py; timing harness for the generated C. */
-#define _POSIX_C_SOURCE 199309L
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <time.h>
-#include "@HEADER@"
-
-#ifdef BENCH_FLOAT
-typedef float real;
-#define FN(name) name##_f
-#define FMT "%.9g"
-#else
-typedef double real;
-#define FN(name) name
-#define FMT "%.17g"
-#endif
-
-#define RING @RING@
-#define NX @NX@
-#define NU @NU@
-#define NP @NP@
-
-/* Precomputed random valid inputs (see sample_inputs in the script). */
-static const real X[RING][NX] = {@X@};
-static const real U[RING][NU] = {@U@};
-static const real P[RING][NP] = {@P@};
-
-/* Constants of the two-stage functions, prepared once per input p (in main). */
-@CONSTANTS@
-
-/* Sink for the accumulated outputs: keeps every call observable. */
-volatile double bench_sink;
-
-/* An empty function in its own translation unit: the loop + call overhead. */
-int bench_noop(const real *x, const real *u, const real *p, real *out);
-
-static double now_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
-}
-
-@LOOPS@
-
-typedef double (*loop_fn)(long n);
-static const loop_fn LOOPS[] = {@LOOP_TABLE@};
-static const char *const NAMES[] = {@NAME_TABLE@};
-#define N_LOOPS ((int)(sizeof LOOPS / sizeof LOOPS[0]))
-
-static int by_value(const void *a, const void *b)
-{
-    const double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
-@CHECK@
-
-int main(int argc, char **argv)
-{
-    prepare_constants();
-    if (argc > 1 && strcmp(argv[1], "check") == 0) {
-        check();
-        return 0;
-    }
-    const double seconds = argc > 1 ? atof(argv[1]) : 0.2; /* per repeat */
-    int repeats = argc > 2 ? atoi(argv[2]) : 5;
-    if (repeats > 64) repeats = 64;
-    for (int e = 0; e < N_LOOPS; e++) {
-        /* Calibrate (and warm up): grow n until one run takes 5 % of the target. */
-        long n = RING;
-        double per_call = LOOPS[e](n);
-        while (per_call * (double)n < 0.05 * seconds * 1e9 && n < (1L << 40)) {
-            n *= 4;
-            per_call = LOOPS[e](n);
-        }
-        n = (long)(seconds * 1e9 / per_call);
-        if (n < RING) n = RING;
-        double t[64];
-        for (int r = 0; r < repeats; r++) t[r] = LOOPS[e](n);
-        qsort(t, (size_t)repeats, sizeof t[0], by_value);
-        printf("%s\t%ld\t%.4f\t%.4f\n", NAMES[e], n, t[0], t[repeats / 2]);
-        fflush(stdout);
-    }
-    return 0;
-}
-"""
-
-NOOP = """/* Written by benchmarks/bench_functions.py: the empty call the overhead is measured with. */
-#ifdef BENCH_FLOAT
-typedef float real;
-#else
-typedef double real;
-#endif
-int bench_noop(const real *x, const real *u, const real *p, real *out);
-int bench_noop(const real *x, const real *u, const real *p, real *out)
-{
-    out[0] = x[0] + u[0] + p[0];
-    return 0;
-}
-"""
+HARNESS = Path(__file__).resolve().parent / "harness" / "functions.c.in"  # @NAME@ placeholders
+NOOP = Path(__file__).resolve().parent / "harness" / "noop.c"
 
 
 def _c_array(rows: list[np.ndarray]) -> str:
@@ -486,7 +386,7 @@ def harness_source(prefix: str, header: str, entries: list[tuple[str, list[str]]
         "@LOOPS@": "\n\n".join(loops), "@LOOP_TABLE@": ", ".join(f"loop_{e}" for e in range(len(entries))),
         "@NAME_TABLE@": ", ".join(f'"{n}"' for n in names), "@CHECK@": "\n".join(check),
     }
-    text = HARNESS
+    text = HARNESS.read_text()
     for k, v in subst.items():
         text = text.replace(k, v)
     return text
@@ -516,7 +416,7 @@ def compile_harness(build: CBuild, work: Path, cdir: Path, prefix: str, harness:
     out.mkdir()
     define = ["-DBENCH_FLOAT"] if build.precision == "float" else []
     (out / "harness.c").write_text(harness)
-    (out / "noop.c").write_text(NOOP)
+    (out / "noop.c").write_text(NOOP.read_text())
     run([cc, *build.flags, "-c", str(cdir / f"{prefix}{suffix}.c"), "-o", str(out / "gen.o")])
     run([cc, *build.flags, *define, "-c", str(out / "noop.c"), "-o", str(out / "noop.o")])
     run([cc, *build.flags, *define, "-I", str(cdir), "-c", str(out / "harness.c"), "-o", str(out / "harness.o")])
