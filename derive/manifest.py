@@ -37,7 +37,7 @@ def manifest(d: Derivation, files: dict[str, bytes], functions: dict, op_counts:
                   "file_sha256": hashlib.sha256(model_text).hexdigest(), "structure": spec.structure(),
                   "structure_hash": spec.structure_hash()},
         "parameters": [p.as_dict() for p in spec.parameters],
-        "state": list(spec.state_labels), "input": list(spec.input_labels),
+        "state": list(spec.state_labels), "state_units": list(spec.state_units), "input": list(spec.input_labels),
         "input_units": list(spec.input_units),
         "wheels": [w.name for w in spec.wheels], "contact_rows": wheel_rows(spec),
         "modes": {m.name: {"doc": m.doc, "rolling": list(m.rolling), "sliding": list(m.sliding),

@@ -95,8 +95,10 @@ def test_paper_fmu_validates(paper_fmu):
         assert float(v.get("start")) == p["value"] and v.get("unit") == p["unit"]
     for name, unit in zip(m.manifest["input"], m.manifest["input_units"]):
         assert variables[name].get("causality") == "input" and variables[name].get("unit") == unit
-    for name in m.state_labels:
-        assert variables[name].get("causality") == "output"
+    assert len(m.manifest["state_units"]) == len(m.state_labels)
+    for name, unit in zip(m.state_labels, m.manifest["state_units"]):
+        assert variables[name].get("causality") == "output" and variables[name].get("unit") == unit
+    assert variables["phi"].get("unit") == "rad" and variables["thetadot_r"].get("unit") == "rad/s"
 
 
 def test_case_III_matches_run_case(paper_fmu):

@@ -527,6 +527,15 @@ class ModelSpec:
         return self.coordinates + self.velocities + self.currents
 
     @property
+    def state_units(self) -> tuple[str, ...]:
+        """The unit of each state (state_labels' order), from what it is: the reference point's
+        position [m], the heading and the wheel angles [rad], the slip displacements along each
+        wheel and across each axle [m], their rates per second, the motor currents [A]."""
+        nw, na = len(self.wheels), len(self.axles)
+        return (("m", "m", "rad") + ("rad",) * nw + ("m",) * nw + ("m",) * na
+                + ("m/s", "m/s", "rad/s") + ("rad/s",) * nw + ("A",) * len(self.currents))
+
+    @property
     def smooth(self) -> bool:
         """Every wheel has the smooth (regularized) law: a single contact mode, slip."""
         return all(w.friction.smooth for w in self.wheels)

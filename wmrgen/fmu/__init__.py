@@ -37,21 +37,6 @@ RULES = {"finite": 0, "nonnegative": 1, "positive": 2}
 # value references: the blocks of the template (VR_*), far enough apart for any model
 VR = {"time": 0, "u": 1, "p": 1000, "x": 2000, "mode": 3000, "use": 3001, "x0": 4000, "rtol": 5000, "atol": 5001}
 
-# The manifest names the states but gives no units: by their names (positions, angles, their
-# rates); a state no rule covers gets no unit.
-_STATE_UNITS = (("x_c", "m"), ("y_c", "m"), ("phi", "rad"), ("theta", "rad"), ("rho", "m"), ("zeta", "m"),
-                ("xdot_c", "m/s"), ("ydot_c", "m/s"), ("phidot", "rad/s"), ("thetadot", "rad/s"))
-
-
-def state_unit(name: str) -> str | None:
-    """The unit of a state by its name: x_c, y_c, rho_*, zeta* [m]; phi, theta_* [rad]; their
-    rates (xdot_c, ydot_c, phidot, thetadot_*) per second; None for another name."""
-    for stem, unit in sorted(_STATE_UNITS, key=lambda s: -len(s[0])):
-        if name == stem or name.startswith(stem + "_"):
-            return unit
-    return None
-
-
 def platform_tuple() -> str:
     """The FMI 3.0 platform tuple of this host (binaries/<tuple>/): <arch>-<os>."""
     machine = platform.machine().lower()
@@ -86,6 +71,7 @@ class Interface:
     inputs: list  # (name, unit)
     parameters: list  # (symbol, value, unit, rule, description)
     states: list  # names
+    state_units: list  # their units (the manifest's state_units)
     wheels: list  # names
     modes: list  # names
     friction_offset: int
@@ -115,7 +101,8 @@ def interface(m: Model) -> Interface:
         params.append((p["symbol"], float(p["value"]), p.get("unit") or None, p["rule"], desc))
     token = "{" + hashlib.sha256((m.manifest_sha256 + TEMPLATE.read_text()).encode()).hexdigest()[:32] + "}"
     return Interface(m.name, man["c_prefix"], token, list(zip(man["input"], man["input_units"])), params,
-                     list(man["state"]), list(hy["wheels"]), [md["name"] for md in hy["modes"]], offset, row)
+                     list(man["state"]), list(man["state_units"]), list(hy["wheels"]),
+                     [md["name"] for md in hy["modes"]], offset, row)
 
 
 def _c_double(v: float) -> str:
@@ -156,7 +143,7 @@ def model_description(m: Model, itf: Interface, stop_time: float = 10.0, step: f
         "hasEventMode": "false", "mightReturnEarlyFromDoStep": "true", "canReturnEarlyAfterIntermediateUpdate": "false",
         "providesIntermediateUpdate": "false"})
     units = sorted({u for _, u in itf.inputs if u} | {p[2] for p in itf.parameters if p[2]}
-                   | {u for u in map(state_unit, itf.states) if u} | {"1", "s"})
+                   | set(itf.state_units) | {"1", "s"})
     ud = ET.SubElement(root, "UnitDefinitions")
     for u in units:
         ET.SubElement(ud, "Unit", {"name": u})
@@ -189,8 +176,8 @@ def model_description(m: Model, itf: Interface, stop_time: float = 10.0, step: f
         var("Float64", sym, VR["p"] + k, "parameter", "tunable", unit, f"{desc}; must be {rule}", start=repr(value),
             min="0" if rule in ("positive", "nonnegative") else None)
     outputs = []
-    for k, name in enumerate(itf.states):
-        var("Float64", name, VR["x"] + k, "output", "continuous", state_unit(name), f"state {name}")
+    for k, (name, unit) in enumerate(zip(itf.states, itf.state_units)):
+        var("Float64", name, VR["x"] + k, "output", "continuous", unit, f"state {name}")
         outputs.append(VR["x"] + k)
     var("Int32", "mode", VR["mode"], "output", "discrete", None,
         "contact mode: " + ", ".join(f"{k} {n}" for k, n in enumerate(itf.modes)) + " (-1 before initialization)")
@@ -199,8 +186,8 @@ def model_description(m: Model, itf: Interface, stop_time: float = 10.0, step: f
         var("Float64", f"friction_use_{w}", VR["use"] + k, "output", "continuous", "1",
             f"friction use of wheel {w}: |F| / (mu N), 1 while it slides")
         outputs.append(VR["use"] + k)
-    for k, name in enumerate(itf.states):
-        var("Float64", f"{name}_start", VR["x0"] + k, "parameter", "fixed", state_unit(name),
+    for k, (name, unit) in enumerate(zip(itf.states, itf.state_units)):
+        var("Float64", f"{name}_start", VR["x0"] + k, "parameter", "fixed", unit,
             f"initial value of state {name}", start="0")
     var("Float64", "rtol", VR["rtol"], "parameter", "fixed", None,
         "relative tolerance of the core's DOP853 (the importer's tolerance replaces it)", start=repr(_options().rtol),
