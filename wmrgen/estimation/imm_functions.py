@@ -133,7 +133,8 @@ class IMMFunctions:
         xs, ps = self.full_x(zs), self.full_p(zs, p)
         held = set(mode.held_rows)
         sliding = set(spec.sliding_rows(mode))
-        select, target = [0.0] * rows, [0.0] * rows
+        select: list[float | ca.SX] = [0.0] * rows
+        target: list[float | ca.SX] = [0.0] * rows
         for k in held:
             select[k] = 1.0
         seeded = {}
@@ -146,12 +147,12 @@ class IMMFunctions:
                     continue
                 speed = ca.sqrt(sum(slip[k] ** 2 for k in mine))
                 force = [spec.row_sign[k] * (need[k] + 1e-9) for k in mine]
-                norm = ca.sqrt(sum(f ** 2 for f in force))
+                norm = ca.sqrt(sum(fk ** 2 for fk in force))
                 seed = speed < v_seed
                 seeded[w] = seed
-                for k, f in zip(mine, force):
+                for k, fk in zip(mine, force):
                     select[k] = ca.if_else(seed, 1.0, select[k])
-                    target[k] = ca.if_else(seed, v_seed * f / norm, target[k])
+                    target[k] = ca.if_else(seed, v_seed * fk / norm, target[k])
         reset = self.model.function("velocity_reset")
         if held or sliding:
             xe = reset.call({"x": xs, "select": ca.vertcat(*select), "slip_target": ca.vertcat(*target),
@@ -374,12 +375,13 @@ class IMMFunctions:
         held_all = self.model.function("velocity_reset").call(
             {"x": xc, "select": ca.DM.ones(len(spec.rows)), "slip_target": ca.DM.zeros(len(spec.rows)),
              "p": pc})["x_new"]
-        o = self.model.function(f"{spec.all_rolling}_outputs").call({"x": held_all, "u": u0, "p": pc})
+        rolled = self.model.function(f"{spec.all_rolling}_outputs").call({"x": held_all, "u": u0, "p": pc})
         cf = dict(zip(self.model.labels(f"{spec.all_rolling}_outputs", "constraint_force"),
-                      ca.vertsplit(o["constraint_force"])))
+                      ca.vertsplit(rolled["constraint_force"])))
         need = ca.vertcat(*[cf[row] for row in spec.rows])
-        fr = dict(zip(self.model.labels(f"{spec.all_rolling}_outputs", "friction"), ca.vertsplit(o["friction"])))
-        ld = dict(zip(self.model.labels(f"{spec.all_rolling}_outputs", "normal_load"), ca.vertsplit(o["normal_load"])))
+        fr = dict(zip(self.model.labels(f"{spec.all_rolling}_outputs", "friction"), ca.vertsplit(rolled["friction"])))
+        ld = dict(zip(self.model.labels(f"{spec.all_rolling}_outputs", "normal_load"),
+                      ca.vertsplit(rolled["normal_load"])))
         onset = ca.vertcat(*[fr[f"demand_{w}"] / ca.fmax(ld[f"N_{w}"], 1e-9) for w in spec.wheels])
         # friction fades with the distance travelled (correlation length of the ground)
         speed = ca.sqrt(xc[self._i["xdot_c"]] ** 2 + xc[self._i["ydot_c"]] ** 2)
@@ -419,12 +421,12 @@ class IMMFunctions:
         c = [sum((Pi[i][j] * prob[i] for i in range(M)), ca.SX(0)) for j in range(M)]
         outs = []
         for j, mode in enumerate(spec.modes):
-            w = [Pi[i][j] * prob[i] / c[j] for i in range(M)]
-            z0 = sum((w[i] * Z[i] for i in range(M)), ca.SX.zeros(n, 1))
+            weight = [Pi[i][j] * prob[i] / c[j] for i in range(M)]
+            z0 = sum((weight[i] * Z[i] for i in range(M)), ca.SX.zeros(n, 1))
             P0 = ca.SX.zeros(n, n)
             for i in range(M):
                 d = Z[i] - z0
-                P0 = P0 + w[i] * (Ps[i] + d @ d.T)
+                P0 = P0 + weight[i] * (Ps[i] + d @ d.T)
             outs.append(self.mode_function(mode).call([z0, sym_to_tri(P0, n), u0, u1, y, dt, p, q, r, v_seed,
                                                        need, onset, mu_max, mu0, sd0, h, fade, carried,
                                                        kappa]))
@@ -436,9 +438,9 @@ class IMMFunctions:
             top = ca.fmax(top, v)
         e = [ca.exp(v - top) for v in logw]
         tot = sum(e[1:], e[0])
-        pr = [ca.fmax(v / tot, P_FLOOR) for v in e]
-        tot2 = sum(pr[1:], pr[0])
-        pr = ca.vertcat(*[v / tot2 for v in pr])
+        floored = [ca.fmax(v / tot, P_FLOOR) for v in e]
+        tot2 = sum(floored[1:], floored[0])
+        pr = ca.vertcat(*[v / tot2 for v in floored])
         Zs = [o[0] for o in outs]
         Pn = [tri_to_sym(o[1], n) for o in outs]
         # the combination reported: each mode's friction conditioned on its proven interval
@@ -456,13 +458,13 @@ class IMMFunctions:
         zc, Pc = self._combine(Zr, Pr, pr)
         p_slide = ca.vertcat(*[sum((pr[j] for j, m in enumerate(spec.modes) if m.slides(w)), ca.SX(0))
                                for w in spec.wheels])
-        new_bound = []
+        bounds = []
         for jf, fname in enumerate(lay.friction):
             now = sum((pr[j] * outs[j][4][jf] for j in range(M)), ca.SX(0))
             keep = sum((pr[j] for j, m in enumerate(spec.modes)
                         if all(w in m.rolling for w in spec.friction[fname])), ca.SX(0))
-            new_bound.append(ca.fmax(now, carried[jf] * keep))
-        new_bound = ca.vertcat(*new_bound)
+            bounds.append(ca.fmax(now, carried[jf] * keep))
+        new_bound = ca.vertcat(*bounds)
         p_jump = sum((pr[j] * outs[j][5] for j in range(M)), ca.SX(0))
         return ca.Function(
             "imm_step", [Zv, Pv, prob, bound, u0, u1, y, dt, p, s],

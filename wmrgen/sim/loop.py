@@ -102,6 +102,12 @@ class Raw:
     stats: dict = field(default_factory=dict)
     unprojected: list = field(default_factory=list)  # samples not projected (a mode it tips entering)
 
+    def sample(self, t: float, y: np.ndarray, mode: int) -> None:
+        """Record one sample: its time, state and mode."""
+        self.t.append(t)
+        self.y.append(y)
+        self.mode.append(mode)
+
 
 class Loop:
     """One run of a Python route.  pieces(mode, t, y, t_stop) yields the pieces of the
@@ -230,7 +236,7 @@ class Loop:
             raw.crossing = tip_k
             if tip_mode != mode:  # the sample there, in that mode (as the C core records it: unprojected)
                 raw.unprojected.append(len(raw.t))
-                raw.t.append(t), raw.y.append(np.array(y, float)), raw.mode.append(tip_mode)
+                raw.sample(t, np.array(y, float), tip_mode)
             return TIPPED
         if not (0 <= m_new < len(self.spec.modes)) or not np.all(np.isfinite(x_new)):
             return NO_MODE
@@ -260,7 +266,7 @@ class Loop:
         st: dict = {}
         self.enter(st, mode, 0.0, y0)
         t = 0.0
-        raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(st["mode"])
+        raw.sample(t, st["y"].copy(), st["mode"])
         k_grid = 1
         started = last = _time.perf_counter()
         while t < t_end and raw.status == OK:
@@ -285,7 +291,7 @@ class Loop:
                                 event = (*self._locate(mode, piece, st["armed"], s0, t_check, v_check, tp, v, k),)
                             break
                         if on_grid:
-                            raw.t.append(tp), raw.y.append(yp.copy()), raw.mode.append(mode)
+                            raw.sample(tp, yp.copy(), mode)
                             k_grid += 1
                             t_check, v_check = tp, v
                     if event is not None:
@@ -298,7 +304,7 @@ class Loop:
                     # needed only where an event follows at once (evaluated then)
                     v_start = functools.partial(self._first_value, c, st["armed"].copy())
                     if abs(t - k_grid * self.dt) <= 1e-12 * max(1.0, abs(t)) or t >= t_end:
-                        raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(mode)
+                        raw.sample(t, st["y"].copy(), mode)
                         if abs(t - k_grid * self.dt) <= 1e-12 * max(1.0, abs(t)):
                             k_grid += 1
                     if st["linger"].any() and t < t_stop:
@@ -317,19 +323,19 @@ class Loop:
             if polled is not None:
                 y_before, r = polled
                 if r == SWITCHED:
-                    raw.t.append(t), raw.y.append(y_before), raw.mode.append(mode)
-                    raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(st["mode"])
+                    raw.sample(t, y_before, mode)
+                    raw.sample(t, st["y"].copy(), st["mode"])
                 else:
                     st["y"] = y_before
                     raw.status = r
                 continue
             if event is not None:
                 t_ev, y_ev, k = event
-                raw.t.append(t_ev), raw.y.append(y_ev.copy()), raw.mode.append(mode)
+                raw.sample(t_ev, y_ev.copy(), mode)
                 r = self._event(st, t_ev, y_ev, k, raw)
                 t = t_ev
                 if r == SWITCHED:
-                    raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(st["mode"])
+                    raw.sample(t, st["y"].copy(), st["mode"])
                 elif r == OK:
                     st["y"] = y_ev.copy()
                 else:
@@ -343,8 +349,8 @@ class Loop:
                     y_before = st["y"].copy()
                     r = self._event(st, t, y_before, k, raw)
                     if r == SWITCHED:
-                        raw.t.append(t), raw.y.append(y_before), raw.mode.append(mode)
-                        raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(st["mode"])
+                        raw.sample(t, y_before, mode)
+                        raw.sample(t, st["y"].copy(), st["mode"])
                     elif r != OK:
                         raw.status = r
             elif t < t_end and not (t > raw.t[-1] or t == raw.t[-1]):
@@ -353,7 +359,7 @@ class Loop:
             print(f"\r  t = {t:8.3f} / {t_end:g} s done in {_time.perf_counter() - started:.2f} s, "
                   f"{len(raw.switches)} switches" + " " * 10, file=sys.stderr)
         if raw.t[-1] < t:
-            raw.t.append(t), raw.y.append(st["y"].copy()), raw.mode.append(st["mode"])
+            raw.sample(t, st["y"].copy(), st["mode"])
         raw.stats["crossing_evaluations"] = self.evaluations
         raw.stats["final_state"] = np.array(st["y"][:self.nx], float)  # the integrator's own, unprojected
         self.hy.project_samples(raw.y, raw.mode, self.p, skip=raw.unprojected)

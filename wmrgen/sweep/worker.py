@@ -199,7 +199,7 @@ def critical_mu_of(forces: list, loads: list) -> np.ndarray:
     bracket lies below another sample's lower end cannot hold its run's maximum and is left
     out, which changes nothing but the work (each sample is bisected on its own, to 1e-14)."""
     out = np.full(len(forces), np.nan)
-    Flo, Fla, N, lo, hi, owner = [], [], [], [], [], []
+    parts: list[tuple[np.ndarray, ...]] = []  # per run: Flo, Fla, N, lo, hi, owner of the samples kept
     for j, (cf, n) in enumerate(zip(forces, loads)):
         cf, n = np.asarray(cf, float), np.asarray(n, float)
         if cf.ndim != 2 or cf.shape[1] != 3 or n.shape != (len(cf), 2) or not len(cf) or np.any(n <= 0):
@@ -208,12 +208,10 @@ def critical_mu_of(forces: list, loads: list) -> np.ndarray:
         a = np.max(flo / n, axis=1)
         b = np.maximum(a, np.min(np.sqrt(flo ** 2 + fla[:, None] ** 2) / n, axis=1))
         keep = b >= a.max()
-        Flo.append(flo[keep]), Fla.append(fla[keep]), N.append(n[keep])
-        lo.append(a[keep]), hi.append(b[keep]), owner.append(np.full(int(keep.sum()), j))
-    if not owner:
+        parts.append((flo[keep], fla[keep], n[keep], a[keep], b[keep], np.full(int(keep.sum()), j)))
+    if not parts:
         return out
-    Flo, Fla, N = np.concatenate(Flo), np.concatenate(Fla), np.concatenate(N)
-    lo, hi, owner = np.concatenate(lo), np.concatenate(hi), np.concatenate(owner)
+    Flo, Fla, N, lo, hi, owner = (np.concatenate(column) for column in zip(*parts))
 
     def passes(mu):
         lim = mu[:, None] * N
@@ -436,13 +434,13 @@ def batch_chunk(inp: ChunkInput) -> ChunkOutput:
     plain = np.nonzero(ok & ~slow & (out.n_switches <= SWITCH_LOG))[0]
     plain = plain[[int(i) not in switches for i in plain]] if switches else plain
     if len(plain):
-        j = np.arange(SWITCH_LOG)
-        mask = j[None, :] < out.n_switches[plain][:, None]
-        pos = (out.switch_offsets[plain][:, None] + j[None, :])[mask]
+        slot = np.arange(SWITCH_LOG)
+        mask = slot[None, :] < out.n_switches[plain][:, None]
+        pos = (out.switch_offsets[plain][:, None] + slot[None, :])[mask]
         out.switch_times[pos] = summ["switch_t"][plain][mask]
         out.switch_modes[pos] = summ["switch_to"][plain][mask].astype(np.int8)
-    for i, (times, modes) in switches.items():
-        a, b = out.switch_offsets[i], out.switch_offsets[i + 1]
+    for row, (times, modes) in switches.items():
+        a, b = out.switch_offsets[row], out.switch_offsets[row + 1]
         out.switch_times[a:b], out.switch_modes[a:b] = times, modes
     return out
 
