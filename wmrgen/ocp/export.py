@@ -51,6 +51,7 @@ it for the smooth law), so it is reported but must not be imposed:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -84,19 +85,19 @@ class OcpModel:
     model: Model = field(repr=False)
     # the derivation's descriptor form M(q) vdot + C - B u - F(q, z) = 0 with the held rows'
     # acceleration constraints (generated <mode>_implicit; z are the same constraint forces)
-    dae_residual_expr: ca.SX = field(repr=False, default=None)
+    dae_residual_expr: ca.SX = field(repr=False, kw_only=True)
     # friction cones (module docstring)
-    lat: ca.SX = field(repr=False, default=None)
+    lat: ca.SX = field(repr=False, kw_only=True)
     lat_labels: list[str] = field(default_factory=list)
     cone_labels: list[str] = field(default_factory=list)
     cone_rolling: tuple[bool, ...] = ()
-    cone_sq_expr: ca.SX = field(repr=False, default=None)
-    cone_margin_expr: ca.SX = field(repr=False, default=None)
-    lat_balance_expr: ca.SX = field(repr=False, default=None)
+    cone_sq_expr: ca.SX = field(repr=False, kw_only=True)
+    cone_margin_expr: ca.SX = field(repr=False, kw_only=True)
+    lat_balance_expr: ca.SX = field(repr=False, kw_only=True)
     lat_balance_labels: list[str] = field(default_factory=list)
-    normal_load_expr: ca.SX = field(repr=False, default=None)
-    limit_expr: ca.SX = field(repr=False, default=None)
-    lateral_total_expr: ca.SX = field(repr=False, default=None)
+    normal_load_expr: ca.SX = field(repr=False, kw_only=True)
+    limit_expr: ca.SX = field(repr=False, kw_only=True)
+    lateral_total_expr: ca.SX = field(repr=False, kw_only=True)
     cone_delta: float = 0.01
 
     # --- functions -----------------------------------------------------------------------
@@ -162,7 +163,7 @@ class OcpModel:
         return np.zeros(n_c + n_b), np.r_[np.full(n_c, np.inf), np.zeros(n_b)]
 
     # (set in export_model)
-    _lat_guess_expr: ca.SX = field(repr=False, default=None)
+    _lat_guess_expr: ca.SX = field(repr=False, kw_only=True)
 
 
 def _args(m: Model, traction: str, x, u, p) -> dict:
@@ -178,7 +179,7 @@ def wheel_axles(m: Model) -> dict[str, str]:
     manifest has no structure has one lateral contact row, which every wheel shares)."""
     wheels = list(m.manifest["wheels"])
     spec = m.manifest.get("model", {}).get("structure", {})
-    listed = {w.get("name"): w.get("axle") for w in spec.get("wheels", []) if isinstance(w, dict)}
+    listed: dict[str | None, Any] = {w.get("name"): w.get("axle") for w in spec.get("wheels", []) if isinstance(w, dict)}
     if all(listed.get(w) for w in wheels):
         return {w: listed[w] for w in wheels}
     lat_rows = [r for r in m.manifest["contact_rows"] if r.startswith("lat_")]

@@ -67,6 +67,7 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -244,7 +245,7 @@ class FrictionEstimator:
             self.bounds = (self.bounds[0], 0.98 * cap)
         self._grid = np.geomspace(self.bounds[0], self.bounds[1], 61)
         self.fit_tol = 0.01  # a fit is accepted if it explains the velocity change to 1 %
-        self.last_fit = None
+        self.last_fit: tuple[float, float, float] | None = None  # (mu, its misfit, the velocity change)
         self.since_slip = math.inf
         self._slip = model.function("slip_velocities")
         self._fit: dict = {}
@@ -370,7 +371,7 @@ class FrictionEstimator:
 @dataclass
 class Controller:
     """A do-mpc MPC on the reduced no-slip model."""
-    mpc: object
+    mpc: Any  # do_mpc.controller.MPC (do-mpc has no type information)
     aware: bool
     om: OcpModel
     keep: list[int]
@@ -511,7 +512,7 @@ def make_controller(model: str | Model = "paper", *, aware: bool, reference: Ref
         if nl:
             # lat_last = F_La - sum(other shares): the balance is linear with unit coefficients
             bal = ca.Function("bal", [om.x, om.u, om.p, om.lat], [om.lat_balance_expr])
-            parts = list(ca.vertsplit(L)) if n_free else []
+            parts = list(ca.vertsplit(L)) if L is not None else []  # (L is None where n_free == 0)
             lat = ca.vertcat(*parts, -bal(full, T, p_sym, ca.vertcat(*parts, ca.SX(0))))
         sq, _, _, _, lim = om.friction_cones()(full, T, p_sym, lat)
         rows = [k for k, r in enumerate(om.cone_rolling) if r]

@@ -16,6 +16,7 @@ switches direction there), and a failed call is retried on half the interval dow
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -38,7 +39,7 @@ class CvodesRoute:
         self.nx = len(model.state_labels)
         self._integrators: dict = {}
         self._slips = model.function("slip_velocities")
-        self.v_stick = None  # set by the simulator (the thresholds of the run)
+        self.v_stick: float | None = None  # set by the simulator (the thresholds of the run)
         self.calls = 0
         self.failures = 0  # integrator calls that failed (and were retried on a shorter interval)
 
@@ -55,7 +56,7 @@ class CvodesRoute:
             # torques, the end of the step must see the torques before it, not after
             t = ca.fmin(t0 + tau * H, t_cap)
             xdot, power = rhs_expressions(m, self.spec.modes[mode], self.law, self.o.gamma, t, x, p)
-            opts = {"abstol": self.o.atol, "reltol": self.o.rtol, "max_num_steps": max_steps,
+            opts: dict[str, Any] = {"abstol": self.o.atol, "reltol": self.o.rtol, "max_num_steps": max_steps,
                     "linear_multistep_method": "adams", "nonlinear_solver_iteration": "newton",
                     "quad_err_con": False, "print_stats": False, "show_eval_warnings": False,
                     "disable_internal_warnings": True}
@@ -124,16 +125,18 @@ class CvodesRoute:
         s0 = np.array(self._slips(x, self.p)).ravel()
         s1 = np.array(self._slips(x + delta * xdot, self.p)).ravel()
         rows = {r: k for k, r in enumerate(self.spec.rows)}
+        v_stick = self.v_stick
+        assert v_stick is not None, "the simulator sets v_stick before a run"
         best = np.inf
         for w, lat in zip(m.sliding, m.lateral):
             idx = [rows[f"lon_{w}"]] + ([rows[lat]] if lat else [])
             a = float(np.linalg.norm(s0[idx]))
             rate = float(s0[idx] @ (s1[idx] - s0[idx])) / (delta * a) if a > 0 else 0.0  # d|s|/dt
-            if rate < 0 and a > self.v_stick:
-                best = min(best, 0.9 * (a - 0.5 * self.v_stick) / -rate)  # 0.9: the rate may grow
+            if rate < 0 and a > v_stick:
+                best = min(best, 0.9 * (a - 0.5 * v_stick) / -rate)  # 0.9: the rate may grow
         return best
 
-    def pieces(self, mode: int, t: float, y: np.ndarray, t_stop: float) -> Iterator[Piece]:
+    def pieces(self, mode: int, t: float, y: np.ndarray, t_stop: float) -> Iterator[Piece | list[Piece]]:
         dt, o = self.o.dt_output, self.o
         quiet = 0  # chunks without an event since this mode was entered
         # the longest chunk after a failed one: a chunk that fails costs its max_steps internal steps

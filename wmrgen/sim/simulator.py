@@ -256,8 +256,12 @@ class Simulator:
         if isinstance(start, Raw):  # it tips at the start
             return start
         m0, xs = start
-        stepper = (CvodesRoute if route == "cvodes" else ScipyRoute)(self.model, self.spec, law, o, p)
-        stepper.v_stick = self.h[self.spec.threshold_names.index("v_stick")]
+        stepper: CvodesRoute | ScipyRoute
+        if route == "cvodes":
+            stepper = CvodesRoute(self.model, self.spec, law, o, p)
+            stepper.v_stick = self.h[self.spec.threshold_names.index("v_stick")]
+        else:
+            stepper = ScipyRoute(self.model, self.spec, law, o, p)
         prof = law.profile()
         jumps = sorted({j for w in prof for j in w.jumps()}) if prof is not None else []
         ufun = law.function(len(self.model.state_labels))
@@ -268,7 +272,7 @@ class Simulator:
         loop = Loop(hy, p, self.h, u, stepper.pieces, jumps, o.dt_output, o.event_tol, o.max_switches,
                     progress=o.progress, u_function=ufun)
         raw = loop.run(m0, np.r_[xs, 0.0, 0.0], t_end)
-        if route == "cvodes":
+        if isinstance(stepper, CvodesRoute):
             raw.stats["integrator_calls"] = stepper.calls
             raw.stats["failed_calls"] = stepper.failures
         else:
@@ -430,11 +434,11 @@ def _chattering(switches: list, wall_time: float) -> str:
     close = np.nonzero(np.diff(times) < CHATTER)[0] + 1  # switches close to the one before
     if len(close) < CHATTER_NOTICE:
         return ""
-    pairs: dict = {}
+    pairs: dict[tuple[str, ...], int] = {}
     for k in close:  # the pair of modes it most often switches between (ties: the first seen)
         key = tuple(sorted((switches[k].from_mode, switches[k].to_mode)))
         pairs[key] = pairs.get(key, 0) + 1
-    a, b = max(pairs, key=pairs.get)
+    a, b = max(pairs, key=lambda pair: pairs[pair])
     return (f"chattering: {len(close)} of {len(switches)} switches came within {CHATTER * 1e3:g} ms of the one "
             f"before, most often between {a} and {b}, from t = {times[close[0]]:.6g} to {times[close[-1]]:.6g} s; "
             f"each costs a mode selection and a restart of the integrator, which is where most of this run's "
