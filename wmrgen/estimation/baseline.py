@@ -155,9 +155,9 @@ class SlipEKF:
     p: np.ndarray
     x0: np.ndarray
     P0x: np.ndarray
-    P0_param: np.ndarray
+    P0_param: np.ndarray | float
     q_state: np.ndarray
-    q_param: np.ndarray
+    q_param: np.ndarray | float
     r: np.ndarray
     estimate: tuple = ("mu",)
     slip_penalty: float = 3.0
@@ -306,7 +306,7 @@ class SlipEKF:
         if self.cap_at_onset and self.mode == "noslip":
             used = dict(zip(("right", "left"), friction_lower_bound(
                 self.model, self.state, u, self._valid_parameters(self.x[nx:]), per_wheel=True)))
-        for mode in self.modes:
+        for mode in self.modes or ():  # (a tuple once __post_init__ ran)
             try:
                 x_pred, P_pred = self._predict(mode, u, dt, used)
                 p = self._valid_parameters(x_pred[nx:])

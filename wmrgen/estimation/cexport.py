@@ -161,8 +161,10 @@ def _sizes(model, fns):
                 NW=len(fns.spec.wheels), NF=len(lay.friction), NFA=max(1, len(lay.friction)))
 
 
-def c_sources(model: Model, modes=None, estimate=(), fixes: bool = False, precision: str = "double") -> dict:
-    """{file name: text} of the filter's C (header and source) in one precision."""
+def c_sources(model: Model, modes=None, estimate=(), fixes: bool = False,
+              precision: str = "double") -> tuple[dict[str, str], dict[str, tuple[int, int]]]:
+    """{file name: text} of the filter's C (header and source) in one precision, and
+    {C function: (operations, temporaries)}."""
     if precision not in ("double", "float"):
         raise InputError(f"precision must be 'double' or 'float', got {precision!r}")
     emit = _emitter()
@@ -287,8 +289,8 @@ _LOADED: dict = {}
 def library(model: Model, modes=None, estimate=(), fixes: bool = False, build_dir=None, flags=FLAGS) -> Path:
     """The shared library of a filter configuration (double), compiled once."""
     files, _ = c_sources(model, modes, estimate, fixes, "double")
-    digest = hashlib.sha256("".join(files[k] for k in sorted(files)).encode() + repr(tuple(flags)).encode())
-    digest = digest.hexdigest()[:16]
+    sha = hashlib.sha256("".join(files[k] for k in sorted(files)).encode() + repr(tuple(flags)).encode())
+    digest = sha.hexdigest()[:16]
     folder = Path(build_dir) if build_dir is not None else Path(tempfile.gettempdir()) / "wmrgen-cbuild"
     lib = folder / f"lib{model.manifest['c_prefix']}_imm-{digest}.so"
     if not lib.exists():
@@ -412,7 +414,7 @@ def measure_cost(model: Model, imm, data, precision: str = "double", steps: int 
     result = {"precision": precision, "flags": " ".join(flags), "ns_per_step": min(times), "ns_runs": times,
               "steps": steps, "source": str(srcs[0])}
     if callgrind and shutil.which("valgrind"):
-        counts = []
+        counts: list[int | None] = []
         for n in (0, 2000):
             cg = work / f"callgrind.{precision}.{n}.out"
             subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg}", str(exe), str(n)],
@@ -422,6 +424,7 @@ def measure_cost(model: Model, imm, data, precision: str = "double", steps: int 
                 if line.startswith(("summary:", "totals:")):
                     total = int(line.split()[1])
             counts.append(total)
-        if None not in counts:
-            result["instructions_per_step"] = (counts[1] - counts[0]) / 2000
+        at_0, at_2000 = counts
+        if at_0 is not None and at_2000 is not None:
+            result["instructions_per_step"] = (at_2000 - at_0) / 2000
     return result

@@ -155,7 +155,7 @@ def evaluate_run(truth, t, p_slide_max: np.ndarray, threshold: float, mu_est=Non
             if e.t_off - e.t_on >= MU_AFTER - 1e-9:
                 k = int(np.searchsorted(t, e.t_on + MU_AFTER - 1e-9))
                 e.mu_error_05 = float(aerr[k])
-            if e.detected:
+            if e.t_detect is not None:  # (e.detected)
                 k_d = max(k_on, int(np.searchsorted(t, e.t_detect - 1e-9)))
                 seg = aerr[k_d:k_off]
                 e.mu_sq_after, e.n_after = float((seg ** 2).sum()), len(seg)

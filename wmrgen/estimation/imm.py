@@ -168,7 +168,7 @@ class SlipIMM:
         self.last: IMMStep | None = None
         self.bound = np.zeros(len(lay.friction))  # the proven lower bound of each friction parameter
         self.p_jump = 0.0
-        self._reported = None                     # (z, Pz) of the last step
+        self._reported: tuple[np.ndarray, np.ndarray] | None = None  # (z, Pz) of the last step
 
     # --- settings ---------------------------------------------------------------------
     def settings_vector(self) -> np.ndarray:
@@ -191,15 +191,15 @@ class SlipIMM:
                 q.append(tu.q_other * self.p[self.model.parameter_names.index(lab)] ** 2 + 1e-18)
             else:
                 q.append(tu.q_position)
-        r = []
+        variances = []
         for lab in lay.measurements:
             if lab.startswith("encoder_"):
-                r.append(s.lsb ** 2 / 12 + tu.encoder_floor)
+                variances.append(s.lsb ** 2 / 12 + tu.encoder_floor)
             elif lab == "gyro":
-                r.append(s.gyro_noise ** 2)
+                variances.append(s.gyro_noise ** 2)
             else:
-                r.append(s.accel_noise ** 2)
-        r = np.array(r) * tu.r_scale
+                variances.append(s.accel_noise ** 2)
+        r = np.array(variances) * tu.r_scale
         mu_max = [friction_ceiling(self.model, self.p, f) for f in lay.friction]
         mu0 = [self.p[self.model.parameter_names.index(f)] for f in lay.friction]
         sd0 = [self.prior_std[f] for f in lay.friction]

@@ -107,7 +107,7 @@ def run_imm(model: Model, truth: Truth, data, tuning: Tuning | None = None, back
     lay = run.layout
     kf = [lay.z_index(n) for n in truth.friction_names]
     std = run.std
-    states = {}
+    states: dict[str, tuple[np.ndarray, ...]] = {}
     x = truth.sampled.x
     for lab in lay.labels[:lay.n_x]:
         if "dot" in lab:

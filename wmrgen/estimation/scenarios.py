@@ -164,11 +164,11 @@ def simulate_truth(model: Model, scenario: Scenario, sensors: SensorSpec, simula
         parts.append(resample(model, res, clock[sel] - ta, p))
         parts[-1].t = clock[sel]
         mus.append(np.tile([p[model.parameter_names.index(n)] for n in names], (sel.sum(), 1)))
-    s = Sampled(np.concatenate([q.t for q in parts]), np.vstack([q.x for q in parts]),
+    sampled = Sampled(np.concatenate([q.t for q in parts]), np.vstack([q.x for q in parts]),
                 np.vstack([q.u for q in parts]), np.concatenate([q.mode for q in parts]),
                 np.vstack([q.xdot for q in parts]))
-    slip = model.slip_velocities(s.x, segs[0][2])
-    truth = Truth(scenario, s, np.vstack(mus), names, np.atleast_2d(slip), [sg[1] for sg in segs], status)
+    slip = model.slip_velocities(sampled.x, segs[0][2])
+    truth = Truth(scenario, sampled, np.vstack(mus), names, np.atleast_2d(slip), [sg[1] for sg in segs], status)
     truth._all_rolling = spec.all_rolling
     truth._sliding_wheels = {m.name: m.sliding for m in spec.modes}
     truth._friction_wheels = dict(spec.friction)
@@ -201,6 +201,8 @@ def make_scenario(model: Model, family: str, seed: int, mismatch: float = 0.1) -
     names = tuple(HybridSpec.from_model(model).friction)
     p = mismatched(model, rng, mismatch)
     u = rng.uniform
+    law: wmrgen.TorqueLaw
+    fr: tuple[tuple[float, dict], ...]  # (arc length [m], the friction values from there)
     if family == "paper_I":
         law, t_end, fr = wmrgen.Sinusoid(4.0, 1.0), 10.0, ((0.0, _friction_values(names, 0.7)),)
     elif family == "paper_II":

@@ -69,9 +69,9 @@ class HybridSpec:
             raise InputError(f"modes must name distinct modes of model {model.name!r}, got {names!r}")
         specs = []
         for n in names:
-            e = table[n]
-            specs.append(ModeSpec(n, tuple(e["rolling"]), tuple(e["sliding"]), tuple(sorted(e["held_rows"])),
-                                  bool(e["lateral_slides"])))
+            entry = table[n]
+            specs.append(ModeSpec(n, tuple(entry["rolling"]), tuple(entry["sliding"]),
+                                  tuple(sorted(entry["held_rows"])), bool(entry["lateral_slides"])))
         axles = {}
         for w in (man.get("model", {}).get("structure", {}) or {}).get("wheels", []) or []:
             if isinstance(w, dict) and "name" in w:
