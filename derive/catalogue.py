@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import casadi as ca
+
 from wmrgen.base.conditions import PARAMETER_CONDITIONS
 
 from .contacts.kernels import KERNEL_OUTPUTS
@@ -35,7 +37,7 @@ class Entry:
     jacobian_inputs: tuple[str, ...] = ()
     inputs: tuple[str, ...] | None = None  # a subset of the program's inputs (default: all)
     labels: dict = field(default_factory=dict)
-    function: object = None  # a prebuilt casadi.Function (program None)
+    function: ca.Function | None = None  # a prebuilt function (program None)
     recipe: dict | None = None  # target RUNTIME: how the runtime builds it (see RUNTIME)
 
 

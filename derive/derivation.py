@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from wmrgen.base.errors import ModelFileError
 from wmrgen.base.model_file import ModelSpec
@@ -19,6 +20,9 @@ from .mechanics import Mechanics, derive_mechanics
 from .model.symbols import Symbols
 from .program import Program
 
+if TYPE_CHECKING:
+    from .check.compare import CheckResult
+
 PAPER_PARAMETERS = ("m_p", "I_p", "Delta", "m_w", "I_w", "I_m", "r", "mu", "b", "d", "h", "g")
 
 
@@ -31,7 +35,7 @@ class Derivation:
     programs: dict[str, Program]  # <mode>, slip_smooth, energy, kinematics, velocity_reset, parameter_check, kernel
     implicit: dict[str, Program]
     descriptors: dict[str, Program]
-    check: object | None  # check.compare.CheckResult for the paper's robot
+    check: CheckResult | None  # for the paper's robot
     timings: dict[str, float] = field(default_factory=dict)
 
     @property

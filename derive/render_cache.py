@@ -36,7 +36,7 @@ def source_digest() -> str:
     import numpy
     import sympy
     h = hashlib.sha256()
-    h.update(f"python {sys.version}; sympy {sympy.__version__}; casadi {casadi.__version__}; "
+    h.update(f"python {sys.version}; sympy {sympy.__version__}; casadi {casadi.__version__}; "  # type: ignore[attr-defined]  # not in casadi's stubs
              f"numpy {numpy.__version__}".encode())
     for folder in SOURCE_DIRS:
         for path in sorted((ROOT / folder).rglob("*")):

@@ -420,8 +420,8 @@ def recover_staging(out_root: Path) -> list[str]:
     if container.is_symlink() or not container.is_dir():
         return []
     notes = []
-    entries = [(e, _stage_entry(e.name)) for e in sorted(container.iterdir())]
-    entries = [(e, parsed) for e, parsed in entries if parsed is not None and e.is_dir() and not e.is_symlink()]
+    listed = [(e, _stage_entry(e.name)) for e in sorted(container.iterdir())]
+    entries = [(e, parsed) for e, parsed in listed if parsed is not None and e.is_dir() and not e.is_symlink()]
     for e, (model, kind) in entries:
         live = Path(out_root) / model
         if kind == "old" and not live.exists() and not live.is_symlink():

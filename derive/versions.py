@@ -11,7 +11,7 @@ PINNED = {"sympy": "1.14.0", "casadi": "3.8.2"}
 
 
 def check_versions() -> None:
-    have = {"sympy": sp.__version__, "casadi": ca.__version__}
+    have = {"sympy": sp.__version__, "casadi": ca.__version__}  # type: ignore[attr-defined]  # not in casadi's stubs
     bad = {k: v for k, v in have.items() if v != PINNED[k]}
     if bad:
         raise VersionMismatch(

@@ -109,4 +109,4 @@ def run_case(name: str, model: Model | str = "paper", t_end: float | None = None
     desc = (f"Case {case.name} ({case.title}) on model {sim.model.name}: " + ", ".join(words)
             + f"; {inputs}; " + ("given initial state" if x0 is not None else "from rest"))
     return sim.run(x0=None if x0 is None else np.asarray(x0, float), torques=law,
-                   t_end=case.t_end if t_end is None else t_end, description=desc, **params)
+                   t_end=case.t_end if t_end is None else t_end, description=desc, p=sim.model.parameters(**params))

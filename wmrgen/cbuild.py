@@ -121,7 +121,7 @@ def remove_stale_temporaries(folder) -> list[Path]:
     removed."""
     import time
     folder = Path(folder)
-    removed = []
+    removed: list[Path] = []
     try:
         entries = list(folder.iterdir())
     except OSError:

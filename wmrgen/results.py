@@ -39,7 +39,7 @@ class Fields(dict):
 
     def __init__(self, compute: Callable[[], dict[str, np.ndarray]], names: tuple[str, ...]):
         super().__init__()
-        self._compute = compute
+        self._compute: Callable[[], dict[str, np.ndarray]] | None = compute  # None once computed
         self._names = names
 
     def _fill(self) -> None:

@@ -393,7 +393,7 @@ class Expression(TorqueLaw):
 
     def __init__(self, fn: Callable, description: str | None = None):
         self.fn = fn
-        self.description = description or getattr(fn, "__name__", "user torque law")
+        self.description = description or str(getattr(fn, "__name__", "user torque law"))
         # trace now, so a bad law fails here and not mid-run; on a state longer than any model's
         # (a run traces it again on its model's own state size)
         self.function(TRACE_STATES)
@@ -473,8 +473,8 @@ def parse_torque(text: str, option: str = "--torques") -> TorqueLaw:
     if m:
         name, args = m.group(1), m.group(2)
         if name == "sin":
-            a = _numbers(args, what, (2, 3, 4)) + [0.0, 0.0]
-            return Sinusoid(a[0], a[1], a[2], a[3])
+            sin_args = _numbers(args, what, (2, 3, 4)) + [0.0, 0.0]
+            return Sinusoid(sin_args[0], sin_args[1], sin_args[2], sin_args[3])
         if name == "step":
             t0, before, after = _numbers(args, what, (3,))
             return Step(t0, before, after)

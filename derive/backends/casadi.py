@@ -24,6 +24,7 @@ def build(entry: Entry) -> Built:
     if entry.function is not None:
         return Built(entry, entry.function, dict(entry.labels))
     prog = entry.program
+    assert prog is not None, f"{entry.name}: an entry has a program or a function"
     extra = None
     if entry.jacobian_of is not None:
         of = entry.jacobian_of

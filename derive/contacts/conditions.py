@@ -32,7 +32,7 @@ def parameter_check_program(mech: Mechanics) -> Program:
         # R' = R + G M^-1 A^T (constant): the loads' dependence on the accelerations
         R = R + bf.G_nu * bf.Mb.inv() * bf.Ab.T
     W = loads.W
-    rows_of = {}
+    rows_of: dict[str, list[int]] = {}
     for k, r in enumerate(bf.rows):
         if r.kind == "lon":
             rows_of.setdefault(r.owner, []).append(k)

@@ -133,8 +133,8 @@ def select_function(d: Derivation, hs: HybridSpec, fns: dict[str, ca.Function]) 
     row = {name: k for k, name in enumerate(hs.rows)}
     wheel_index = {w: k for k, w in enumerate(hs.wheels)}
     axle_wheels: dict[str, list[str]] = {}
-    for w in spec.wheels:
-        axle_wheels.setdefault(w.axle, []).append(w.name)
+    for wheel in spec.wheels:
+        axle_wheels.setdefault(wheel.axle, []).append(wheel.name)
 
     # whether each row was held in the previous mode (at the start: all count as held)
     held_before = []

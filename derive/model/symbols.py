@@ -89,6 +89,7 @@ class Symbols:
         i = (V - k_e n thetadot) / R.  thetadot is the wheel's spin relative to the platform
         (the rotor turns at n thetadot in its stator)."""
         m = self.spec.motor(wheel)
+        assert m is not None, f"wheel {wheel!r} has no motor"  # called for the wheels of motors only
         k_t, k_e, R, n, eta = (self.expr(q) for q in (m.torque_constant, m.back_emf_constant, m.resistance,
                                                       m.gear_ratio, m.efficiency))
         if m.inductance is not None:

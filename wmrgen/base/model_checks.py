@@ -119,9 +119,11 @@ def check_physics(spec: ModelSpec) -> None:
             for key, bad, need in magic_shape_faults(w.friction, p):
                 raise ModelFileError(path, f"wheels[{w.name}].friction.{key}", f"{bad}: need {need}")
     for m in spec.inductive_motors:  # a current state: L di/dt = V - R i - k_e n thetadot needs L > 0
-        if not m.inductance.value(p) > 0:
+        inductance = m.inductance
+        assert inductance is not None, "inductive_motors are those with an inductance"
+        if not inductance.value(p) > 0:
             raise ModelFileError(path, f"motors[{m.name}].inductance",
-                                 f"must be > 0 for the current to be a state, got {m.inductance.value(p):g} "
+                                 f"must be > 0 for the current to be a state, got {inductance.value(p):g} "
                                  f"(leave it out, or write 0, for the quasi-static current)")
     for m in spec.motors:  # a gearbox passes at most the motor's torque times the ratio
         if m.efficiency.value(p) > 1.0:

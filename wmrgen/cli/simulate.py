@@ -152,13 +152,13 @@ def run(args: argparse.Namespace) -> int:
                                          dt_output=args.dt_output))
     x0 = parse_x0(args.x0[0], list(sim.model.state_labels)) if args.x0 else None
     params, words = scenario_parameters(sim.model, case, args.mu, parse_params(args.param))
-    sim.model.parameters(**params)  # refuse bad values before the run
+    p = sim.model.parameters(**params)  # refuses bad values before the run
     t_end = args.t_end if args.t_end is not None else (case.t_end if case else 10.0)
     what = f"Case {case.name} ({case.title})" if case else "run"
     inputs = describe(law, sim.model.input_labels, sim.model.input_units)
     desc = (f"{what} on model {sim.model.name}: " + ", ".join(words) + f"; {inputs}; "
             + ("given initial state" if x0 is not None else "from rest") + f"; {t_end:g} s")
-    res = sim.run(x0=x0, torques=law, t_end=t_end, description=desc, **params)
+    res = sim.run(x0=x0, torques=law, t_end=t_end, description=desc, p=p)
     print(res.summary())
     if args.csv:
         print(f"wrote {res.to_csv(args.csv)}")

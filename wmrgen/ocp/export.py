@@ -179,7 +179,8 @@ def wheel_axles(m: Model) -> dict[str, str]:
     manifest has no structure has one lateral contact row, which every wheel shares)."""
     wheels = list(m.manifest["wheels"])
     spec = m.manifest.get("model", {}).get("structure", {})
-    listed: dict[str | None, Any] = {w.get("name"): w.get("axle") for w in spec.get("wheels", []) if isinstance(w, dict)}
+    listed: dict[str | None, Any] = {w.get("name"): w.get("axle") for w in spec.get("wheels", [])
+                                     if isinstance(w, dict)}
     if all(listed.get(w) for w in wheels):
         return {w: listed[w] for w in wheels}
     lat_rows = [r for r in m.manifest["contact_rows"] if r.startswith("lat_")]

@@ -185,8 +185,11 @@ def empty_output(inp: ChunkInput, status: int, messages: list[str]) -> ChunkOutp
     nan = np.full(n, np.nan)
     return ChunkOutput(np.asarray(inp.run, np.int64), np.full(n, status, np.int8), list(messages), nan.copy(),
                        np.full((n, M), np.nan), np.zeros(n, np.int32), np.zeros(n + 1, np.int64), np.zeros(0),
-                       np.zeros(0, np.int8), *(nan.copy() for _ in range(4)), np.full((n, len(FINAL_POSE)), np.nan),
-                       *(nan.copy() for _ in range(5)))
+                       np.zeros(0, np.int8), slip_onset=nan.copy(), peak_friction_use=nan.copy(),
+                       peak_friction_use_t=nan.copy(), critical_mu=nan.copy(),
+                       final_pose=np.full((n, len(FINAL_POSE)), np.nan), kinetic_energy=nan.copy(),
+                       work_torque=nan.copy(), work_friction=nan.copy(), energy_resets=nan.copy(),
+                       energy_error=nan.copy())
 
 
 def concat_outputs(parts: list[ChunkOutput]) -> ChunkOutput:

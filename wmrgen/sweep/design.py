@@ -248,7 +248,8 @@ class Sweep:
             raise InputError(f"{where}parameters: {exc}") from None
         self.base_p = base_p
         # --- fixed initial state ---
-        self.base_x0, self.base_speed = np.zeros(len(m.state_labels)), None
+        self.base_x0 = np.zeros(len(m.state_labels))
+        self.base_speed: float | None = None
         for k, v in _flatten({"x0": dict(x0 or {})}, where).items():
             self._set_x0(k, _number(v, f"{where}{k}"), where)
         self.base_torque = fixed_torque

@@ -122,6 +122,7 @@ def run(sweep, out, *, client=None, dask: str | None = None, workers: int | None
     if ident is not None and ident.get("complete") and SweepResult(folder).complete:  # (its hashes checked)
         return SweepResult(folder, elapsed=time.perf_counter() - started, ran=0)
 
+    eng: DaskEngine | InlineEngine | LocalEngine
     if client is not None or dask is not None or engine == "dask":
         eng = DaskEngine(client=client, address=dask, timeout=dask_timeout)
     elif engine == "inline":

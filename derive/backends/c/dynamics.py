@@ -96,7 +96,8 @@ def c_files(d: Derivation, fns: dict[str, Built]) -> tuple[dict[str, str], dict]
     out = {}
     signatures: dict[str, dict] = {}
     plan = _c_plan(d, fns)
-    cfns, nc_defines = [], []
+    cfns: list[emit_c.CFunction] = []
+    nc_defines: list[str] = []
     for e in plan:
         if e.function.is_a("MXFunction"):
             fn = translate_mx(e.function, e.name, e.doc, prec, prefix, {c.name: c for c in cfns})

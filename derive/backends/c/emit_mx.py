@@ -39,7 +39,7 @@ MATH = ("sqrt", "fabs", "sin", "cos", "fmin", "fmax", "copysign")
 
 
 def translate_mx(f: ca.Function, name: str, doc: str, prec: Precision, prefix: str,
-                 callees: dict[str, object]) -> CFunction:
+                 callees: dict[str, CFunction]) -> CFunction:
     """One MX function as C calling the generated C functions of its callees (looked up
     by their catalogue names in ``callees``)."""
     r = prec.ctype

@@ -116,12 +116,13 @@ def _tables(d: Derivation, hs: HybridSpec, prec: emit_c.Precision) -> str:
 
 
 def record_layout(c_signatures: dict, hs: HybridSpec) -> list[tuple[str, int]]:
-    sizes = None
+    sizes: list[tuple[str, int]] | None = None
     for m in hs.modes:
         outs = {n: r * c for n, r, c in c_signatures[f"{m.name}_outputs"]["outputs"]}
         here = [(f, outs[f]) for f in RECORD_FIELDS]
         assert sizes is None or here == sizes, "the recorded fields have the same size in every mode"
         sizes = here
+    assert sizes is not None, "a model has modes"
     return sizes
 
 
