@@ -314,11 +314,13 @@ class Store:
         # every run exactly once, in order, before a part is removed
         runs = pq.read_table(summary, columns=["run"]).column("run").to_numpy()
         if not np.array_equal(runs, np.arange(self.n_runs)):
-            raise RuntimeError(f"{summary}: the merged runs are not 0..{self.n_runs - 1} exactly once")
+            raise InputError(f"{summary}: the merged runs are not 0..{self.n_runs - 1} exactly once (a part changed "
+                             f"while the sweep ran?): run the sweep again")
         if traj_parts:
             want = sum(pq.read_metadata(p).num_rows for p in traj_parts)
             if pq.read_metadata(traj).num_rows != want:
-                raise RuntimeError(f"{traj}: the merged trajectories lack rows")
+                raise InputError(f"{traj}: the merged trajectories lack rows (a part changed while the sweep ran?): "
+                                 f"run the sweep again")
         # the merged files' hashes are recorded before a part is removed
         self._write_identity(complete=True, sha256={p.name: _sha256(p) for p in (summary, traj) if p.exists()})
         self._remove_parts()
@@ -339,7 +341,7 @@ class Store:
                 path = self.part(kind, chunk)
                 if not path.exists():
                     if required:
-                        raise RuntimeError(f"{path} is missing: the sweep is not complete")
+                        raise InputError(f"{path} is missing: the sweep is not complete; run the sweep again")
                     continue
                 fault = part_fault(path)
                 if fault is not None:  # done_chunks checked it: changed since

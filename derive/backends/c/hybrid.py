@@ -13,6 +13,7 @@ import re
 from pathlib import Path
 
 from wmrgen.base import c_emit as emit_c
+from wmrgen.base.errors import ModelFileError
 
 from ...derivation import Derivation
 from ...hybrid.spec import APPROXIMATE, CORE_STATUSES, RECORD_FIELDS, ROLE_CODE, STATUS_MASK, THRESHOLDS, HybridSpec
@@ -30,9 +31,9 @@ def fill(template: str, values: dict[str, str], prec: emit_c.Precision) -> str:
     text = re.sub(r"@L:([^@]+)@", lambda m: prec.lit(float(m.group(1))), template)
     text = re.sub(r"@M:([a-z0-9]+)@", lambda m: prec.fn(m.group(1)), text)
 
-    def name(m):
-        if m.group(1) not in values:
-            raise KeyError(f"template placeholder @{m.group(1)}@ has no value")
+    def name(m: re.Match[str]) -> str:
+        # the templates ship with the emitter: a placeholder without a value is a bug here
+        assert m.group(1) in values, f"template placeholder @{m.group(1)}@ has no value"
         return values[m.group(1)]
     text = re.sub(r"@([A-Z_]+)@", name, text)
     assert "@" not in text.replace("@{", ""), "unfilled template placeholder"
@@ -257,7 +258,8 @@ def hybrid_files(d: Derivation, hs: HybridSpec, built: dict[str, Built], c_signa
     symbols = [q.symbol for q in spec.parameters]
     macro = {s: f"{U}_P_{re.sub(r'[^A-Za-z0-9]', '_', s).upper()}" for s in symbols}
     if len(set(macro.values())) != len(macro):
-        raise ValueError(f"parameter names collide as C macros: {symbols}")
+        raise ModelFileError(spec.path, "parameters", f"the names {symbols} collide as C macros "
+                             f"(each character outside A-Z, a-z, 0-9 becomes _)")
     param_macros = "\n".join(f"#define {macro[q.symbol]} {k} /* {q.symbol} [{q.unit}] */"
                              for k, q in enumerate(spec.parameters))
     h_macros = "\n".join(f"#define {U}_H_{t[0].upper()} {k} /* {t[0]} [{t[3]}]: {t[4]} */"
