@@ -15,11 +15,13 @@ many times with the same p.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Set
 from dataclasses import dataclass, field
 
 import casadi as ca
 
 OPS = {getattr(ca, k): k[3:] for k in dir(ca) if k.startswith("OP_")}
+InputRef = Callable[[int, int], str]  # (input index, nonzero) -> the C expression that reads it
 
 
 @dataclass(frozen=True)
@@ -93,7 +95,7 @@ BINARY_OP = {"ADD": "+", "SUB": "-", "MUL": "*", "DIV": "/"}
 COMPARE = {"LT": "<", "LE": "<=", "EQ": "==", "NE": "!=", "AND": "&&", "OR": "||"}
 
 
-def _math(template: str, prec: Precision, **kw) -> str:
+def _math(template: str, prec: Precision, **kw: str) -> str:
     name, rest = template.split("(", 1)
     return f"{prec.fn(name)}({rest}".format(**kw)
 
@@ -113,17 +115,17 @@ class CFunction:
 @dataclass
 class Node:
     op: str
-    args: tuple  # SSA ids, or (input index, nonzero) for INPUT
+    args: tuple[int, ...]  # SSA ids, or (input index, nonzero) for INPUT
     const: float = 0.0
 
 
-def _ssa(f: ca.Function):
+def _ssa(f: ca.Function) -> tuple[list[Node], list[tuple[int, int, int]]]:
     """Turn CasADi's register-reusing instruction list into SSA form.
 
     Returns (nodes, outputs) with outputs a list of (output index, nonzero, node id)."""
     nodes: list[Node] = []
     current: dict[int, int] = {}  # register -> SSA id
-    outputs = []
+    outputs: list[tuple[int, int, int]] = []
     for k in range(f.n_instructions()):
         op = OPS[f.instruction_id(k)]
         ins, outs = f.instruction_input(k), f.instruction_output(k)
@@ -167,7 +169,7 @@ def _share_reciprocals(nodes: list[Node]) -> tuple[list[Node], dict[int, int]]:
     return out, remap
 
 
-def _check_io(f: ca.Function, name: str):
+def _check_io(f: ca.Function, name: str) -> list[tuple[int, int]]:
     for i in range(f.n_in()):
         if not f.sparsity_in(i).is_dense() or f.size2_in(i) != 1:
             raise ValueError(f"{name}: input {f.name_in(i)} must be a dense column vector")
@@ -179,11 +181,13 @@ def _check_io(f: ca.Function, name: str):
     return shapes
 
 
-def _expression(name: str, n: Node, prec: Precision, input_ref) -> tuple[str, bool]:
+def _expression(name: str, n: Node, prec: Precision, input_ref: InputRef) -> tuple[str, bool]:
     """C expression of one SSA node; returns (text, counts as an operation)."""
     op, a = n.op, n.args
     r = prec.ctype
-    t = lambda i: f"t{i}"  # noqa: E731
+
+    def t(i: int) -> str:
+        return f"t{i}"
     if op == "INPUT":
         return input_ref(a[0], a[1]), False
     if op == "CONST":
@@ -220,9 +224,10 @@ def _expression(name: str, n: Node, prec: Precision, input_ref) -> tuple[str, bo
     return expr, True
 
 
-def _needed(nodes: list[Node], roots, stop=frozenset()) -> set[int]:
+def _needed(nodes: list[Node], roots: Iterable[int], stop: Set[int] = frozenset()) -> set[int]:
     """SSA ids the roots depend on (the roots included), not looking past `stop`."""
-    seen, stack = set(), list(roots)
+    seen: set[int] = set()
+    stack = list(roots)
     while stack:
         i = stack.pop()
         if i in seen:
@@ -233,9 +238,12 @@ def _needed(nodes: list[Node], roots, stop=frozenset()) -> set[int]:
     return seen
 
 
-def _body(name: str, nodes: list[Node], keep: set[int], prec: Precision, input_ref, loads=None):
+def _body(name: str, nodes: list[Node], keep: set[int], prec: Precision, input_ref: InputRef,
+          loads: dict[int, str] | None = None) -> tuple[list[str], int, set[int]]:
     """Straight-line C for the nodes in keep, in order; loads: SSA id -> C expression read instead."""
-    body, n_ops, used = [], 0, set()
+    body: list[str] = []
+    n_ops = 0
+    used: set[int] = set()
     for i, n in enumerate(nodes):
         if i not in keep:
             continue
@@ -250,7 +258,7 @@ def _body(name: str, nodes: list[Node], keep: set[int], prec: Precision, input_r
     return body, n_ops, used
 
 
-def _store(out_names, out_shapes, out_index, nz, node) -> str:
+def _store(out_names: list[str], out_shapes: list[tuple[int, int]], out_index: int, nz: int, node: int) -> str:
     rows, cols = out_shapes[out_index]
     row, col = nz % rows, nz // rows  # CasADi stores column-major
     return f"{out_names[out_index]}[{row * cols + col}] = t{node};"
@@ -352,7 +360,9 @@ def translate_staged(f: ca.Function, name: str, doc: str, prec: Precision, nc_ma
 
 def signature(prefix: str, fn: CFunction, prec: Precision) -> str:
     r = prec.ctype
-    size = lambda n, k: fn.size_macros.get(n, str(k))  # noqa: E731
+
+    def size(n: str, k: int) -> str:
+        return fn.size_macros.get(n, str(k))
     args = [f"const {r} {n}[{size(n, k)}]" for n, k in fn.inputs]
     args += [f"{r} {n}[{size(n, rows * cols)}]" for n, (rows, cols) in fn.outputs]
     return f"int {prec.cname(prefix, fn.name)}({', '.join(args)})"

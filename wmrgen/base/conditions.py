@@ -42,10 +42,13 @@ PARAMETER_DIAGNOSTICS = {
 }
 
 
-def condition_margin(value, lower, upper):
+def condition_margin(value: float, lower: float | None, upper: float | None) -> float:
     """A strict condition's margin, > 0 when it holds (value - lower, or upper - value)."""
-    return value - lower if lower is not None else upper - value
+    if lower is not None:
+        return value - lower
+    assert upper is not None, "a condition has a lower or an upper bound"
+    return upper - value
 
 
-def condition_text(field: str, lower, upper) -> str:
+def condition_text(field: str, lower: float | None, upper: float | None) -> str:
     return f"{field} > {lower:g}" if lower is not None else f"{field} < {upper:g}"

@@ -21,10 +21,10 @@ import numpy as np
 from .errors import ModelFileError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .model_file import ModelSpec
+    from .model_file import Friction, ModelSpec
 
 
-def magic_shape_faults(friction, p: dict[str, float]) -> list[tuple[str, str, str]]:
+def magic_shape_faults(friction: Friction, p: dict[str, float]) -> list[tuple[str, str, str]]:
     """The violated conditions of a magic-formula law at parameters p, as (field, value, need):
     conditions.MAGIC_CONDITIONS (a peak mu N, no force reversal, a reference speed) and mu >= 0."""
     from .conditions import MAGIC_CONDITIONS, condition_margin, condition_text

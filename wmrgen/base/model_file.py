@@ -34,7 +34,7 @@ from .errors import ModelFileError
 # ---------------------------------------------------------------------------------------
 # Expressions: a number, a parameter name, or arithmetic on them
 # ---------------------------------------------------------------------------------------
-Tree = tuple  # ("num", v) | ("par", name) | ("neg", t) | (op, a, b) for op in + - * / ** | ("sqrt", t)
+Tree = tuple[Any, ...]  # ("num", v) | ("par", name) | ("neg", t) | (op, a, b) for op in + - * / ** | ("sqrt", t)
 _BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**"}
 _FUNCS = ("sqrt",)
 
@@ -77,7 +77,8 @@ def _evaluate(t: Tree, p: dict[str, float]) -> float:
     if kind == "sqrt":
         return math.sqrt(_evaluate(t[1], p))
     a, b = _evaluate(t[1], p), _evaluate(t[2], p)
-    return {"+": a + b, "-": a - b, "*": a * b, "/": a / b if b != 0 else math.inf, "**": a ** b}[kind]
+    out: float = {"+": a + b, "-": a - b, "*": a * b, "/": a / b if b != 0 else math.inf, "**": a ** b}[kind]
+    return out  # (a ** b is complex for a < 0 and a fractional b: not converted here)
 
 
 def parse_expression(text: str, where: str, path: Path) -> Tree:
@@ -117,7 +118,7 @@ class FieldSpec:
     rule: str = "finite"  # for quantities: "positive", "nonnegative", "finite"
     default: Any = None  # REQUIRED, or the value when absent (None: absent means "none")
     meaning: str = ""
-    choices: tuple = ()
+    choices: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -318,7 +319,7 @@ class Parameter:
     def wheel(self) -> str | None:  # kept for the manifest's readers
         return None
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         return {"symbol": self.symbol, "field": self.field, "wheel": None, "value": self.value, "unit": self.unit,
                 "rule": self.rule, "source": self.source, "meaning": self.meaning, "used_in": list(self.used_in)}
 
@@ -573,12 +574,12 @@ class ModelSpec:
         return "motor voltages V_ [V] and wheel torques T_ [N m]"
 
     # --- structure ---------------------------------------------------------------------
-    def structure(self) -> dict:
+    def structure(self) -> dict[str, Any]:
         """Everything that decides the form of the derived equations (no numbers)."""
         def q(v: Quantity | None) -> str | None:
             return None if v is None else v.text
 
-        def body(b: Body) -> dict:
+        def body(b: Body) -> dict[str, Any]:
             return {"name": b.name, "mass": q(b.mass), "com": [q(c) for c in b.com], "yaw_inertia": q(b.yaw_inertia)}
         a = self.assumptions
         out = {
@@ -615,7 +616,7 @@ class ModelSpec:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _friction_structure(f: Friction) -> dict:
+def _friction_structure(f: Friction) -> dict[str, Any]:
     out = {"law": f.law, "mu": f.mu.text}
     if f.mu_k is not None:  # (absent for mu_s = mu_k: the paper's models keep their structure hash)
         out["mu_k"] = f.mu_k.text
@@ -649,9 +650,9 @@ def _check_rule(path: Path, where: str, v: float, rule: str, what: str = "") -> 
 class _Reader:
     """Builds a ModelSpec from TOML data, collecting the parameters as it goes."""
 
-    def __init__(self, path: Path, data: dict):
+    def __init__(self, path: Path, data: dict[str, Any]):
         self.path, self.data = path, data
-        self.declared: dict[str, dict] = {}  # name -> {value, unit, meaning, source, rule, where}
+        self.declared: dict[str, dict[str, Any]] = {}  # name -> {value, unit, meaning, source, rule, where}
         self.auto: list[Parameter] = []
         self.uses: dict[str, list[tuple[str, str, str]]] = {}  # name -> [(where, rule, unit)]
         self.expression_names: set[str] = set()  # every parameter some quantity refers to
@@ -752,7 +753,7 @@ class _Reader:
             out[f.key] = self.value(f, raw[f.key], fw, owner)
         return out
 
-    def default(self, f: FieldSpec, where: str, owner: str):
+    def default(self, f: FieldSpec, where: str, owner: str) -> Any:
         if f.kind in ("bool",):
             return bool(f.default)
         if f.kind in ("choice", "text"):
@@ -765,7 +766,7 @@ class _Reader:
             return self.quantity(repr(float(f.default)), where, owner, where.rsplit(".", 1)[-1], f)
         return f.default
 
-    def value(self, f: FieldSpec, raw: Any, where: str, owner: str):
+    def value(self, f: FieldSpec, raw: Any, where: str, owner: str) -> Any:
         key = where.rsplit(".", 1)[-1]
         if f.kind == "name":
             if not isinstance(raw, str) or not NAME.match(raw):
@@ -843,7 +844,7 @@ class _Reader:
             return Friction("coulomb", self.quantity(raw, where, owner, "mu", f))
         raise AssertionError(f.kind)  # pragma: no cover
 
-    def magic_friction(self, raw: dict, where: str, owner: str, f: FieldSpec) -> Friction:
+    def magic_friction(self, raw: dict[str, Any], where: str, owner: str, f: FieldSpec) -> Friction:
         """{ law = "magic", mu, B, C, E, v_low[, B_lat] }: the magic-formula tyre law."""
         for key in ("mu_s", "mu_k", "eps"):
             if key in raw:
@@ -892,7 +893,7 @@ def load_model(path: str | Path) -> ModelSpec:
     return spec
 
 
-def _build(path: Path, data: dict) -> ModelSpec:
+def _build(path: Path, data: dict[str, Any]) -> ModelSpec:
     for key in data:
         if key not in TABLES:
             raise ModelFileError(path, f"[{key}]", f"unknown table (expected {list(TABLES)})")
@@ -917,7 +918,7 @@ def _build(path: Path, data: dict) -> ModelSpec:
                                                TABLES["ground"].field("slope_direction"))
     platform = r.table(TABLES["platform"], data["platform"], "platform", "platform")
 
-    def objects(name: str) -> list[dict]:
+    def objects(name: str) -> list[dict[str, Any]]:
         spec = TABLES[name]
         out, seen = [], set()
         entries = data.get(name, [])
@@ -1026,7 +1027,7 @@ def _build(path: Path, data: dict) -> ModelSpec:
                                                        "(or set assumptions.lumped_height)")
     params = r.parameters()
 
-    def body(d: dict, name: str) -> Body:
+    def body(d: dict[str, Any], name: str) -> Body:
         return Body(name, d["mass"], d["com"], d["yaw_inertia"])
 
     return ModelSpec(
