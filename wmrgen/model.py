@@ -12,9 +12,11 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import filecache
 from .base.conditions import PARAMETER_CONDITIONS, PARAMETER_DIAGNOSTICS
@@ -186,7 +188,7 @@ class Model:
         self._functions[name] = f
         return f
 
-    def _built(self, name: str, recipe: dict) -> ca.Function:
+    def _built(self, name: str, recipe: dict[str, Any]) -> ca.Function:
         """A function the runtime builds from generated ones: a view of some outputs of
         another function, or a mode's Jacobians through the structured kernel."""
         kind = recipe.get("kind") if isinstance(recipe, dict) else None
@@ -268,11 +270,12 @@ class Model:
             raise InputError(f"model {self.name!r} has no generated function {function!r}")
         for o in self.manifest["functions"][function]["outputs"]:
             if o["name"] == output:
-                return o["labels"]
+                labels: list[str] = o["labels"]
+                return labels
         raise InputError(f"{function} has no output {output!r}")
 
     # --- parameters -------------------------------------------------------------
-    def parameters(self, values=None, **overrides) -> np.ndarray:
+    def parameters(self, values: ArrayLike | None = None, **overrides: float) -> np.ndarray:
         """The parameter vector p: values (a whole vector, checked), else the defaults from the
         model file; then the overrides by name, in the parameters' own units (``info``).
 
@@ -294,7 +297,7 @@ class Model:
                 p[k] = val
         return self.check_parameters(p)
 
-    def check_parameters(self, p) -> np.ndarray:
+    def check_parameters(self, p: ArrayLike) -> np.ndarray:
         """The parameter vector p, checked: its length, each parameter's sign rule, and the
         model's parameter conditions (an InputError naming the first that fails)."""
         p = vector(p, "p", self.parameter_names)
@@ -322,7 +325,7 @@ class Model:
         self._passed_checks.add(key)
         return p
 
-    def diagnostics(self, p=None) -> list[tuple[str, float, bool, str]]:
+    def diagnostics(self, p: ArrayLike | None = None) -> list[tuple[str, float, bool, str]]:
         """The model's parameter diagnostics at p (conditions.PARAMETER_DIAGNOSTICS: reported,
         not refused), as (label, value, holds, what it means when it fails)."""
         p = self._p(p)
@@ -343,7 +346,7 @@ class Model:
         ends = (".friction", ".friction.mu", ".friction.mu_s", ".friction.mu_k")
         return [i.symbol for i in self.info if any(u.endswith(ends) for u in i.used_in)]
 
-    def parameter_dict(self, p=None) -> dict[str, float]:
+    def parameter_dict(self, p: ArrayLike | None = None) -> dict[str, float]:
         """The parameter vector p (default: the defaults) as {name: value}, SI units."""
         p = self.parameters() if p is None else self.check_parameters(p)
         return dict(zip(self.parameter_names, map(float, p)))
@@ -354,17 +357,17 @@ class Model:
             raise InputError(f"unknown mode {mode!r}; modes: {', '.join(self.modes)}")
         return mode
 
-    def _p(self, p) -> np.ndarray:
+    def _p(self, p: ArrayLike | None) -> np.ndarray:
         return self.parameters() if p is None else self.check_parameters(p)
 
-    def _call(self, fname: str, args: dict, batch: bool):
+    def _call(self, fname: str, args: dict[str, Any], batch: bool) -> dict[str, np.ndarray]:
         f = self.function(fname)
         if batch:
             n = next(len(a) for a in args.values() if np.ndim(a) == 2)
             f = f.map(n)
             args = {k: (a.T if np.ndim(a) == 2 else np.tile(np.reshape(a, (-1, 1)), (1, n))) for k, a in args.items()}
         res = f.call(args)
-        out = {}
+        out: dict[str, np.ndarray] = {}
         for k, v in res.items():
             a = np.array(v)
             if batch:
@@ -376,7 +379,7 @@ class Model:
             out[k] = a
         return finite_outputs(out, fname)
 
-    def _xup(self, x, u, p):
+    def _xup(self, x: ArrayLike, u: ArrayLike, p: ArrayLike | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
         x = vector(x, "x", self.state_labels, allow_batch=True)
         u = vector(u, "u", self.input_labels, allow_batch=True)
         batch = x.ndim == 2 or u.ndim == 2
@@ -384,7 +387,7 @@ class Model:
             raise InputError(f"x has {len(x)} rows but u has {len(u)}")
         return x, u, self._p(p), batch
 
-    def rhs(self, mode: str, x, u, p=None) -> np.ndarray:
+    def rhs(self, mode: str, x: ArrayLike, u: ArrayLike, p: ArrayLike | None = None) -> np.ndarray:
         """Explicit ODE xdot = f(x, u, p) of a mode (one of ``modes``).
 
         x: the state (``state_labels``: positions, then velocities, SI units), one row or a
@@ -393,7 +396,7 @@ class Model:
         x, u, p, batch = self._xup(x, u, p)
         return self._call(f"{self._mode(mode)}_rhs", {"x": x, "u": u, "p": p}, batch)["xdot"]
 
-    def outputs(self, mode: str, x, u, p=None) -> dict[str, np.ndarray]:
+    def outputs(self, mode: str, x: ArrayLike, u: ArrayLike, p: ArrayLike | None = None) -> dict[str, np.ndarray]:
         """The outputs of a mode (one of ``modes``) at (x, u, p): slip velocities [m/s],
         normal loads and traction [N], friction demand and limit, switching functions,
         power [W]; the labels are in the manifest (``labels``).
@@ -404,7 +407,8 @@ class Model:
         x, u, p, batch = self._xup(x, u, p)
         return self._call(f"{self._mode(mode)}_outputs", {"x": x, "u": u, "p": p}, batch)
 
-    def linearize(self, mode: str, x, u, p=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def linearize(self, mode: str, x: ArrayLike, u: ArrayLike,
+                  p: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A = df/dx, B = df/du, P = df/dp of a mode's ODE at one (x, u, p), by CasADi
         automatic differentiation.
 
@@ -417,27 +421,28 @@ class Model:
         out = self._call(f"{self._mode(mode)}_jacobian", {"x": x, "u": u, "p": p}, False)
         return out["df_dx"], out["df_du"], out["df_dp"]
 
-    def energy(self, x, p=None) -> float | np.ndarray:
+    def energy(self, x: ArrayLike, p: ArrayLike | None = None) -> float | np.ndarray:
         """The kinetic energy [J] at the state x (one row, or a batch: one value per row);
         p: the parameter vector (default: the defaults)."""
         x = vector(x, "x", self.state_labels, allow_batch=True)
         out = self._call("energy", {"x": x, "p": self._p(p)}, x.ndim == 2)["kinetic_energy"]
         return out.ravel() if x.ndim == 2 else float(out[0])
 
-    def slip_velocities(self, x, p=None) -> np.ndarray:
+    def slip_velocities(self, x: ArrayLike, p: ArrayLike | None = None) -> np.ndarray:
         """The contacts' slip velocities [m/s] at the state x (one row or a batch); p: the
         parameter vector (default: the defaults)."""
         x = vector(x, "x", self.state_labels, allow_batch=True)
         return self._call("slip_velocities", {"x": x, "p": self._p(p)}, x.ndim == 2)["slip_velocity"]
 
-    def kinematics(self, x, p=None) -> tuple[np.ndarray, np.ndarray]:
+    def kinematics(self, x: ArrayLike, p: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Mass matrix M(q) (5x5) and contact Jacobian A(q) (3x5) over v, at the state x
         (one row); p: the parameter vector (default: the defaults)."""
         x = vector(x, "x", self.state_labels)
         out = self._call("kinematics", {"x": x, "p": self._p(p)}, False)
         return out["mass_matrix"], out["contact_jacobian"]
 
-    def descriptor(self, mode: str, x, p=None, printed: bool = False) -> dict[str, np.ndarray]:
+    def descriptor(self, mode: str, x: ArrayLike, p: ArrayLike | None = None,
+                   printed: bool = False) -> dict[str, np.ndarray]:
         """The M, C, B, F of the paper's 8-coordinate form of mode "slip" or "noslip", at the
         state x with the parameter vector p (default: the defaults): as derived, or with
         printed=True as the paper prints them (the paper's model only)."""
@@ -456,14 +461,14 @@ class _Manifest:
     """A parsed manifest, kept per process by its SHA-256 (_MANIFESTS)."""
 
     sha256: str
-    manifest: dict
+    manifest: dict[str, Any]
     owner: str
     info: tuple[ParameterInfo, ...]
     state: tuple[str, ...]
     input: tuple[str, ...]
     input_units: tuple[str, ...]
     modes: tuple[str, ...]
-    passed_checks: set
+    passed_checks: set[bytes]
 
 
 _MANIFESTS: dict[str, _Manifest] = {}  # manifest sha256 -> its parsed content
