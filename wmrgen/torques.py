@@ -131,7 +131,7 @@ class TorqueLaw:
 
     description = "torque law"
 
-    def expression(self, t, x):  # pragma: no cover - interface
+    def expression(self, t: ca.SX, x: ca.SX) -> ca.SX:  # pragma: no cover - interface
         """The torques (T_r, T_l) [N m] as a CasADi SX column (2, 1) of the time t [s] and the
         state x (SX symbols)."""
         raise NotImplementedError

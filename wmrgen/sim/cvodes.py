@@ -20,6 +20,7 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..base.errors import SimulationError
 from ..model import Model
@@ -33,11 +34,11 @@ SLIDING_CHUNK = 20  # output intervals per call at most in a mode with a sliding
 
 
 class CvodesRoute:
-    def __init__(self, model: Model, spec: HybridSpec, law: TorqueLaw, options: Options, p):
+    def __init__(self, model: Model, spec: HybridSpec, law: TorqueLaw, options: Options, p: ArrayLike):
         self.model, self.spec, self.law, self.o = model, spec, law, options
         self.p = np.asarray(p, float)
         self.nx = len(model.state_labels)
-        self._integrators: dict = {}
+        self._integrators: dict[tuple[int, int, int], ca.Function] = {}
         self._slips = model.function("slip_velocities")
         self.v_stick: float | None = None  # set by the simulator (the thresholds of the run)
         self.calls = 0
@@ -66,7 +67,8 @@ class CvodesRoute:
             self._integrators[key] = f
         return f
 
-    def integrate(self, mode: int, t0: float, y0: np.ndarray, H: float, n_out: int, max_steps: int = 3000):
+    def integrate(self, mode: int, t0: float, y0: np.ndarray, H: float, n_out: int,
+                  max_steps: int = 3000) -> np.ndarray | None:
         """y at t0 + H k / n_out, k = 1..n_out, shape (n_out, nx + 2); None if CVODES fails."""
         self.calls += 1
         try:
@@ -82,7 +84,7 @@ class CvodesRoute:
             return None
         return Y
 
-    def _call(self, mode: int, t: float, y: np.ndarray, H: float, n: int):
+    def _call(self, mode: int, t: float, y: np.ndarray, H: float, n: int) -> tuple[float, np.ndarray]:
         """integrate, and on failure retry one interval of half the length, down to event_tol."""
         Y = self.integrate(mode, t, y, H, n)
         if Y is not None:
@@ -107,7 +109,8 @@ class CvodesRoute:
             if tq <= ta:
                 return ya
             _, r = self._call(mode, ta, ya, tq - ta, 1)
-            return r[0]
+            y_at: np.ndarray = r[0]
+            return y_at
         return Piece(ta, ya, tb, yb, at)
 
     def _time_to_land(self, mode: int, t: float, y: np.ndarray) -> float:

@@ -15,12 +15,17 @@ No switching rule is here: the rules are in ``select`` and the crossing function
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from ..model import Model
 from .spec import LOAD, SLIP_SPEED, HybridSpec
+
+Values = np.ndarray | Sequence[float]  # what the CasADi functions take: an array or a list of numbers
+Maps = dict[tuple[int, int], tuple[ca.Function, ca.Function]]  # (id of a function, width) -> (it, its map)
 
 BLOCK = 64  # the most points one mapped call of a generated function evaluates (Hybrid.many)
 
@@ -45,9 +50,9 @@ class Hybrid:
         nr = len(self.spec.rows)
         self.held = {mode.name: np.array([1.0 if k in mode.held else 0.0 for k in range(nr)])
                      for mode in self.spec.modes}
-        self._maps: dict = {}  # (id of a function, width) -> (the function, its map over width points)
+        self._maps: Maps = {}  # (id of a function, width) -> (the function, its map over width points)
 
-    def many(self, f, *args, maps: dict | None = None) -> list[np.ndarray]:
+    def many(self, f: ca.Function, *args: np.ndarray, maps: Maps | None = None) -> list[np.ndarray]:
         """f (a CasADi function) at many points at once: each argument is a matrix with one
         column per point, or a vector the same for all; one call of f.map per block of
         points (blocks of BLOCK, the last padded with its last point).  The maps are kept
@@ -78,11 +83,12 @@ class Hybrid:
                 o.append(np.array(r).reshape(-1, width)[:, :stop - start])
         return [np.hstack(o) for o in outs]
 
-    def crossings(self, mode: str, x, u, p, h) -> tuple[np.ndarray, np.ndarray]:
+    def crossings(self, mode: str, x: Values, u: Values, p: Values, h: Values
+                  ) -> tuple[np.ndarray, np.ndarray]:
         c, f = self.crossing[mode](x, u, p, h)
         return np.array(c).ravel(), np.array(f).ravel()
 
-    def first_crossing(self, c: np.ndarray, armed: np.ndarray, h, passage: np.ndarray | None = None
+    def first_crossing(self, c: np.ndarray, armed: np.ndarray, h: Values, passage: np.ndarray | None = None
                        ) -> tuple[float, int]:
         """The smallest armed crossing value (or slip passage, per crossing: passage_values)
         and its index (-1: none armed), by the generated first_crossing (its tie rule)."""
@@ -96,7 +102,8 @@ class Hybrid:
         v, k = self.first(cc, aa, pp, h)
         return float(v), int(float(k))
 
-    def choose(self, x, u, p, h, f_prev, prev: int) -> tuple[int, np.ndarray, tuple[int, int]]:
+    def choose(self, x: Values, u: Values, p: Values, h: Values, f_prev: Values,
+               prev: int) -> tuple[int, np.ndarray, tuple[int, int]]:
         """The generated select: (mode, reset state, tip); mode -1 with tip = (mode, load
         crossing), both >= 0: the robot tips there (select's tip mode, and its smallest load
         crossing at x, as the C core's tip_mode); tip (-1, -1): no mode is consistent."""
@@ -110,20 +117,21 @@ class Hybrid:
             lost = min(loads, key=lambda k: (c[k], k)) if loads else -1
         return m, np.array(x_new).ravel(), (tm if lost >= 0 else -1, lost)
 
-    def slips(self, x, p) -> np.ndarray:
+    def slips(self, x: Values, p: Values) -> np.ndarray:
         return np.array(self.slip(x, p)).ravel()
 
-    def project_samples(self, ys: list, modes: list, p, skip=()) -> None:
+    def project_samples(self, ys: list[np.ndarray], modes: list[int], p: Values,
+                        skip: Iterable[int] = ()) -> None:
         """Project each sample's state (in place; the work integrals after it untouched) onto
         the rows its mode holds, by the generated velocity_reset to zero slip there: a
         sample of an interpolant inside a long step then does not show the interpolant's
         error as a held row's slip (the compiled core records its samples the same way).  skip:
         the indices of samples kept as they are (the sample of a mode it tips entering)."""
         nx, nr = self.reset.size1_in(0), len(self.spec.rows)
-        skip = set(skip)
+        skipped = set(skip)
         for k in {int(m) for m in modes}:
             held = self.held[self.spec.modes[k].name]
-            idx = [i for i, m in enumerate(modes) if int(m) == k and i not in skip]
+            idx = [i for i, m in enumerate(modes) if int(m) == k and i not in skipped]
             if not held.any() or not idx:
                 continue
             X = np.array([ys[i][:nx] for i in idx]).T
@@ -131,7 +139,7 @@ class Hybrid:
             for j, i in enumerate(idx):
                 ys[i][:nx] = out[:, j]
 
-    def kinetic(self, x, p) -> float:
+    def kinetic(self, x: Values, p: Values) -> float:
         return float(self.energy(x, p))
 
 

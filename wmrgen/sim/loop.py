@@ -22,14 +22,17 @@ import functools
 import math
 import sys
 import time as _time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
+import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..base.errors import SimulationError
-from .events import Hybrid, is_load, passage_values
-from .spec import SLIP_SPEED
+from .events import Hybrid, Maps, is_load, passage_values
+from .spec import SLIP_SPEED, HybridSpec
 
 OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT = "ok", "switched", "tipped", "no_mode", "switch_limit"
 # the compiled core's statuses (by name: the manifest's table) that end a run normally, as the
@@ -37,7 +40,7 @@ OK, SWITCHED, TIPPED, NO_MODE, SWITCH_LIMIT = "ok", "switched", "tipped", "no_mo
 CORE_OUTCOME = {"OK": "completed", "SWITCHED": "completed", "TIPPED": TIPPED, "SWITCH_LIMIT": SWITCH_LIMIT}
 
 
-def tip_message(spec, mode: int, crossing: int, t: float) -> str:
+def tip_message(spec: HybridSpec, mode: int, crossing: int, t: float) -> str:
     """What a tip says (the load crossing `crossing` of mode `mode` vanished at t), on every
     route and in a sweep's summary: one wording."""
     crs = spec.modes[mode].crossings if 0 <= mode < len(spec.modes) else ()
@@ -47,7 +50,7 @@ def tip_message(spec, mode: int, crossing: int, t: float) -> str:
             f"longer valid; results up to there are returned")
 
 
-def no_mode_message(t: float, previous: str | None, slips=None) -> str:
+def no_mode_message(t: float, previous: str | None, slips: ArrayLike | None = None) -> str:
     """What an inconsistent state says (select found no mode, and none even without the
     load conditions: no mode holds its rows at rest or fits its friction) -- not a tip."""
     at = "with the initial state at t = 0" if previous is None else f"at t = {t:.9g} s (from {previous})"
@@ -89,18 +92,23 @@ class Piece:
     at: Callable[[float], np.ndarray]
 
 
+# a point the protocol checks: (t, y, on the output grid, smallest armed value, its index, crossing values)
+Point = tuple[float, np.ndarray, bool, float, int, np.ndarray]
+
+
 @dataclass
 class Raw:
     """What a route returns: samples, switches and how the run ended."""
 
-    t: list = field(default_factory=list)
-    y: list = field(default_factory=list)
-    mode: list = field(default_factory=list)
-    switches: list = field(default_factory=list)  # (t, from, to, crossing index, energy jump)
+    t: list[float] = field(default_factory=list)
+    y: list[np.ndarray] = field(default_factory=list)
+    mode: list[int] = field(default_factory=list)
+    switches: list[tuple[float, int, int, int, float]] = field(default_factory=list)  # (t, from, to,
+    # crossing index, energy jump)
     status: str = OK
     crossing: int = -1  # the crossing of the last event (the tip's load guard)
-    stats: dict = field(default_factory=dict)
-    unprojected: list = field(default_factory=list)  # samples not projected (a mode it tips entering)
+    stats: dict[str, Any] = field(default_factory=dict)
+    unprojected: list[int] = field(default_factory=list)  # samples not projected (a mode it tips entering)
 
     def sample(self, t: float, y: np.ndarray, mode: int) -> None:
         """Record one sample: its time, state and mode."""
@@ -113,22 +121,23 @@ class Loop:
     """One run of a Python route.  pieces(mode, t, y, t_stop) yields the pieces of the
     integration in a mode from (t, y) towards t_stop; u(t, x) is the torque law."""
 
-    def __init__(self, hy: Hybrid, p, h, u: Callable[[float, np.ndarray], np.ndarray],
+    def __init__(self, hy: Hybrid, p: ArrayLike, h: Sequence[float], u: Callable[[float, np.ndarray], np.ndarray],
                  pieces: Callable[[int, float, np.ndarray, float], Iterator[Piece | list[Piece]]],
                  jumps: list[float], dt_output: float, event_tol: float, max_switches: int, progress: bool = False,
-                 u_function=None):
+                 u_function: ca.Function | None = None):
         self.hy, self.spec = hy, hy.spec
         self.p, self.h = np.asarray(p, float), list(h)
         self.u, self.pieces, self.jumps = u, pieces, sorted(jumps)
         self.u_function = u_function  # u(t, x) as a CasADi function (evaluated at many points at once), or None
-        self._u_maps: dict = {}
+        self._u_maps: Maps = {}
         self._h = np.asarray(h, float)
         self.dt, self.tol, self.max_switches, self.progress = dt_output, event_tol, max_switches, progress
         self.nx = len(hy.model.state_labels)
         self.evaluations = 0
 
     # ---- the protocol at one point --------------------------------------------------
-    def _watch(self, mode: int, t: float, y: np.ndarray, armed: np.ndarray, s0: np.ndarray | None):
+    def _watch(self, mode: int, t: float, y: np.ndarray, armed: np.ndarray,
+               s0: np.ndarray | None) -> tuple[float, int, np.ndarray, np.ndarray]:
         """(smallest armed crossing value incl. the slip passage from s0, its index,
         crossing values, wheel forces)."""
         name = self.spec.modes[mode].name
@@ -139,7 +148,8 @@ class Loop:
         v, k = self.hy.first_crossing(c, armed, self.h, pv)
         return v, k, c, f
 
-    def _points(self, mode: int, batch: list[Piece], armed: np.ndarray, k_grid: int):
+    def _points(self, mode: int, batch: list[Piece], armed: np.ndarray,
+                k_grid: int) -> tuple[list[np.ndarray | None], list[list[Point]]]:
         """The points the protocol checks on a batch of consecutive pieces (per piece: the
         output-grid samples inside it, then its end), with the crossing values and the
         smallest armed one at each, evaluated together (Hybrid.many: a few mapped calls,
@@ -175,7 +185,7 @@ class Loop:
             A[:, i] = a
             if not on_grid:  # a piece's end: what is > 0 there is armed from the next piece on
                 a = a | (C[:, i] > 0)
-        s0s: list = [None] * len(batch)
+        s0s: list[np.ndarray | None] = [None] * len(batch)
         P = np.full((nc, n), 1e30)
         if self.spec.modes[mode].sliding:
             S0 = hy.many(hy.slip, np.array([pc.y0[:nx] for pc in batch], float).T, self.p)[0]
@@ -186,7 +196,7 @@ class Loop:
         pad = hy.maxc - nc
         V, K = hy.many(hy.first, np.vstack([C, np.full((pad, n), 1e30)]), np.vstack([A, np.zeros((pad, n))]),
                        np.vstack([P, np.full((pad, n), 1e30)]), self._h)
-        per: list[list] = [[] for _ in batch]
+        per: list[list[Point]] = [[] for _ in batch]
         for i, (j, tp, on_grid, y) in enumerate(where):
             per[j].append((tp, y, on_grid, float(V[0, i]), int(K[0, i]), C[:, i]))
         return s0s, per
@@ -194,7 +204,8 @@ class Loop:
     def _first_value(self, c: np.ndarray, armed: np.ndarray) -> float:
         return self.hy.first_crossing(c, armed, self.h)[0]
 
-    def _locate(self, mode, piece: Piece, armed, s0, lo: float, fa: float, hi: float, fb: float, k: int):
+    def _locate(self, mode: int, piece: Piece, armed: np.ndarray, s0: np.ndarray | None, lo: float, fa: float,
+                hi: float, fb: float, k: int) -> tuple[float, np.ndarray, int]:
         """Illinois on [lo, hi] with value(lo) > 0 >= value(hi): the end of the final bracket,
         the state there and the crossing."""
         y_ev = piece.at(hi)
@@ -221,7 +232,7 @@ class Loop:
                 side = 1
         return hi, y_ev, k
 
-    def _event(self, st: dict, t: float, y: np.ndarray, k: int, raw: Raw) -> str:
+    def _event(self, st: dict[str, Any], t: float, y: np.ndarray, k: int, raw: Raw) -> str:
         """An armed crossing k of st["mode"] reached zero at (t, y): tip, switch or carry on."""
         mode = st["mode"]
         name = self.spec.modes[mode].name
@@ -254,7 +265,7 @@ class Loop:
         self.enter(st, m_new, t, np.r_[x_new, y[self.nx:]])
         return SWITCHED
 
-    def enter(self, st: dict, mode: int, t: float, y: np.ndarray) -> None:
+    def enter(self, st: dict[str, Any], mode: int, t: float, y: np.ndarray) -> None:
         """Enter a mode at (t, y): its crossings are armed where > 0."""
         name = self.spec.modes[mode].name
         c, _ = self.hy.crossings(name, y[:self.nx], self.u(t, y[:self.nx]), self.p, self.h)
@@ -263,7 +274,7 @@ class Loop:
     # ---- the run --------------------------------------------------------------------
     def run(self, mode: int, y0: np.ndarray, t_end: float) -> Raw:
         raw = Raw()
-        st: dict = {}
+        st: dict[str, Any] = {}
         self.enter(st, mode, 0.0, y0)
         t = 0.0
         raw.sample(t, st["y"].copy(), st["mode"])
@@ -273,6 +284,7 @@ class Loop:
             jump = next((j for j in self.jumps if j > t), math.inf)
             t_stop = min(t_end, jump)
             mode = st["mode"]
+            v_start: float | Callable[[], float]  # a value, or a function that gives it when needed
             v_start, _, _, _ = self._watch(mode, t, st["y"], st["armed"], None)
             event = polled = None
             for item in self.pieces(mode, t, st["y"], t_stop):
@@ -280,7 +292,8 @@ class Loop:
                 s0s, points = self._points(mode, batch, st["armed"], k_grid)
                 for piece, s0, at in zip(batch, s0s, points):
                     # (s0: the slip passage is watched only where a wheel slides)
-                    t_check, v_check = piece.t0, v_start
+                    t_check = piece.t0
+                    v_check: float | Callable[[], float] = v_start
                     for tp, yp, on_grid, v, k, _ in at:
                         if v <= 0 and k >= 0:
                             if callable(v_check):

@@ -17,7 +17,8 @@ from ..torques import TorqueLaw
 from .spec import Mode
 
 
-def rhs_expressions(model: Model, mode: Mode, law: TorqueLaw, gamma: float, t: ca.SX, x: ca.SX, p: ca.SX):
+def rhs_expressions(model: Model, mode: Mode, law: TorqueLaw, gamma: float, t: ca.SX, x: ca.SX,
+                    p: ca.SX) -> tuple[ca.SX, ca.SX]:
     """(xdot with the drift correction, power) at (t, x, p) as SX."""
     u = law.expression(t, x)
     xdot, power = model.function(f"{mode.name}_rhs_power")(x, u, p)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from ..base.errors import InputError
@@ -55,7 +56,7 @@ class Options:
     event_tol: float = 1e-10
     max_switches: int = 200
     gamma: float = 50.0
-    thresholds: dict = field(default_factory=dict)
+    thresholds: dict[str, float] = field(default_factory=dict)
     integrator: str = "auto"
     progress: bool = False
     cvodes: CvodesSettings = field(default_factory=CvodesSettings)
@@ -63,7 +64,7 @@ class Options:
     max_steps: int = 10_000_000  # accepted + rejected steps of the compiled core per run
     max_samples: int = 1_000_000  # output samples of one run, at most (t_end / dt_output + 1)
 
-    def checked(self, threshold_names=()) -> Options:
+    def checked(self, threshold_names: Sequence[str] = ()) -> Options:
         """These options, checked (an InputError naming the first bad one); threshold_names:
         the names ``thresholds`` may override (the hybrid spec's)."""
         for name in ("rtol", "atol", "dt_output", "event_tol"):

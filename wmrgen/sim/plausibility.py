@@ -18,22 +18,28 @@ inputs are wheel torques, the torque over the smallest wheel radius.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..torques import TorqueLaw
+    from .simulator import Simulator
 
 MULTIPLE = 10.0  # how far beyond the whole robot's friction limit an input counts as absurd
 
 
-def peak_inputs(law, x0) -> np.ndarray:
+def peak_inputs(law: TorqueLaw, x0: np.ndarray) -> np.ndarray:
     """An upper bound of |u_i| over the run: a time law's knots plus its sinusoid's amplitude;
     a state-feedback law at the start only."""
     prof = law.profile()
     if prof is None:
-        return np.abs(np.asarray(law(0.0, x0), float).ravel())
+        peaks: np.ndarray = np.abs(np.asarray(law(0.0, x0), float).ravel())
+        return peaks
     return np.array([max(abs(v) for v in w.values) + abs(w.amplitude) for w in prof], float)
 
 
-def absurd_input(sim, law, x0, p) -> str | None:
+def absurd_input(sim: Simulator, law: TorqueLaw, x0: np.ndarray, p: np.ndarray) -> str | None:
     """The warning text when the law's peak inputs are absurd for the model at p, else None."""
     model, spec = sim.model, sim.spec
     peaks = peak_inputs(law, x0)

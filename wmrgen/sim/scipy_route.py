@@ -5,8 +5,10 @@ with the solver's dense output (a cross-check of the C core's own DOP853; any to
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..base.errors import SimulationError
 from ..model import Model
@@ -18,7 +20,7 @@ from .spec import HybridSpec
 
 
 class ScipyRoute:
-    def __init__(self, model: Model, spec: HybridSpec, law: TorqueLaw, options: Options, p):
+    def __init__(self, model: Model, spec: HybridSpec, law: TorqueLaw, options: Options, p: ArrayLike):
         from scipy import integrate  # only this route needs scipy
 
         self.solver_class = getattr(integrate, options.scipy.method)
@@ -48,7 +50,8 @@ class ScipyRoute:
             dense = solver.dense_output()
             tb, yb = solver.t, solver.y.copy()
 
-            def at(tq: float, dense=dense, ta=ta, ya=ya, tb=tb, yb=yb) -> np.ndarray:
+            def at(tq: float, dense: Any = dense, ta: float = ta, ya: np.ndarray = ya, tb: float = tb,
+                   yb: np.ndarray = yb) -> np.ndarray:
                 if tq >= tb:
                     return yb
                 if tq <= ta:

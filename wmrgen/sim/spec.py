@@ -9,6 +9,7 @@ routes read roles and thresholds from here and call the generated functions
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from ..base.errors import GeneratedMismatch
 
@@ -41,7 +42,7 @@ class HybridSpec:
     modes: tuple[Mode, ...]
     order: tuple[str, ...]
     threshold_names: tuple[str, ...]
-    thresholds: dict  # "adaptive" | "fixed_step" -> tuple of values
+    thresholds: dict[str, tuple[float, ...]]  # "adaptive" | "fixed_step" -> tuple of values
     record_fields: tuple[str, ...] = ()  # per-sample fields of a record row, after u
     statuses: tuple[str, ...] = ()  # the compiled core's status names, by code (derive/hybrid/spec.py)
     status_mask: int = 15  # status & status_mask is a code of statuses
@@ -76,7 +77,7 @@ class HybridSpec:
         return next(m.name for m in self.modes if not m.sliding)
 
 
-def load_spec(manifest: dict, where: str = "manifest") -> HybridSpec:
+def load_spec(manifest: dict[str, Any], where: str = "manifest") -> HybridSpec:
     try:
         h = manifest["hybrid"]
         modes = tuple(Mode(m["name"], k, tuple(m["held_rows"]), tuple(s["wheel"] for s in m["sliding"]),
