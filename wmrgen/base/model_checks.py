@@ -21,10 +21,10 @@ import numpy as np
 from .errors import ModelFileError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .model_file import ModelSpec
+    from .model_file import Friction, ModelSpec
 
 
-def magic_shape_faults(friction, p: dict[str, float]) -> list[tuple[str, str, str]]:
+def magic_shape_faults(friction: Friction, p: dict[str, float]) -> list[tuple[str, str, str]]:
     """The violated conditions of a magic-formula law at parameters p, as (field, value, need):
     conditions.MAGIC_CONDITIONS (a peak mu N, no force reversal, a reference speed) and mu >= 0."""
     from .conditions import MAGIC_CONDITIONS, condition_margin, condition_text
@@ -119,9 +119,11 @@ def check_physics(spec: ModelSpec) -> None:
             for key, bad, need in magic_shape_faults(w.friction, p):
                 raise ModelFileError(path, f"wheels[{w.name}].friction.{key}", f"{bad}: need {need}")
     for m in spec.inductive_motors:  # a current state: L di/dt = V - R i - k_e n thetadot needs L > 0
-        if not m.inductance.value(p) > 0:
+        inductance = m.inductance
+        assert inductance is not None, "inductive_motors are those with an inductance"
+        if not inductance.value(p) > 0:
             raise ModelFileError(path, f"motors[{m.name}].inductance",
-                                 f"must be > 0 for the current to be a state, got {m.inductance.value(p):g} "
+                                 f"must be > 0 for the current to be a state, got {inductance.value(p):g} "
                                  f"(leave it out, or write 0, for the quasi-static current)")
     for m in spec.motors:  # a gearbox passes at most the motor's torque times the ratio
         if m.efficiency.value(p) > 1.0:

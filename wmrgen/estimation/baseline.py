@@ -75,6 +75,8 @@ def friction_lower_bound(model: Model, x, u, p, per_wheel: bool = False):
     ``mu_i >= |F_i| / N_i``, and nothing more is known.  Returns the larger of the two (the
     bound on a shared mu), or with per_wheel=True the pair (right, left) (the bounds on mu_r,
     mu_l)."""
+    if model.all_roll is None:
+        raise InputError(f"model {model.name!r} has no mode in which every wheel rolls")
     out = model.outputs(model.all_roll, x, u, p)
     f, N = out["friction"], out["normal_load"]
     pair = (float(f[0] / N[0]), float(f[2] / N[1]))
@@ -155,9 +157,9 @@ class SlipEKF:
     p: np.ndarray
     x0: np.ndarray
     P0x: np.ndarray
-    P0_param: np.ndarray
+    P0_param: np.ndarray | float
     q_state: np.ndarray
-    q_param: np.ndarray
+    q_param: np.ndarray | float
     r: np.ndarray
     estimate: tuple = ("mu",)
     slip_penalty: float = 3.0
@@ -309,7 +311,7 @@ class SlipEKF:
         if self.cap_at_onset and self.mode == self.model.all_roll:
             used = dict(zip(("right", "left"), friction_lower_bound(
                 self.model, self.state, u, self._valid_parameters(self.x[nx:]), per_wheel=True)))
-        for mode in self.modes:
+        for mode in self.modes or ():  # (a tuple once __post_init__ ran)
             try:
                 x_pred, P_pred = self._predict(mode, u, dt, used)
                 p = self._valid_parameters(x_pred[nx:])

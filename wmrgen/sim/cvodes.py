@@ -16,9 +16,11 @@ switches direction there), and a failed call is retried on half the interval dow
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..base.errors import SimulationError
 from ..model import Model
@@ -32,13 +34,13 @@ SLIDING_CHUNK = 20  # output intervals per call at most in a mode with a sliding
 
 
 class CvodesRoute:
-    def __init__(self, model: Model, spec: HybridSpec, law: TorqueLaw, options: Options, p):
+    def __init__(self, model: Model, spec: HybridSpec, law: TorqueLaw, options: Options, p: ArrayLike):
         self.model, self.spec, self.law, self.o = model, spec, law, options
         self.p = np.asarray(p, float)
         self.nx = len(model.state_labels)
-        self._integrators: dict = {}
+        self._integrators: dict[tuple[int, int, int], ca.Function] = {}
         self._slips = model.function("slip_velocities")
-        self.v_stick = None  # set by the simulator (the thresholds of the run)
+        self.v_stick: float | None = None  # set by the simulator (the thresholds of the run)
         self.calls = 0
         self.failures = 0  # integrator calls that failed (and were retried on a shorter interval)
 
@@ -55,7 +57,7 @@ class CvodesRoute:
             # torques, the end of the step must see the torques before it, not after
             t = ca.fmin(t0 + tau * H, t_cap)
             xdot, power = rhs_expressions(m, self.spec.modes[mode], self.law, self.o.gamma, t, x, p)
-            opts = {"abstol": self.o.atol, "reltol": self.o.rtol, "max_num_steps": max_steps,
+            opts: dict[str, Any] = {"abstol": self.o.atol, "reltol": self.o.rtol, "max_num_steps": max_steps,
                     "linear_multistep_method": "adams", "nonlinear_solver_iteration": "newton",
                     "quad_err_con": False, "print_stats": False, "show_eval_warnings": False,
                     "disable_internal_warnings": True}
@@ -65,7 +67,8 @@ class CvodesRoute:
             self._integrators[key] = f
         return f
 
-    def integrate(self, mode: int, t0: float, y0: np.ndarray, H: float, n_out: int, max_steps: int = 3000):
+    def integrate(self, mode: int, t0: float, y0: np.ndarray, H: float, n_out: int,
+                  max_steps: int = 3000) -> np.ndarray | None:
         """y at t0 + H k / n_out, k = 1..n_out, shape (n_out, nx + 2); None if CVODES fails."""
         self.calls += 1
         try:
@@ -81,7 +84,7 @@ class CvodesRoute:
             return None
         return Y
 
-    def _call(self, mode: int, t: float, y: np.ndarray, H: float, n: int):
+    def _call(self, mode: int, t: float, y: np.ndarray, H: float, n: int) -> tuple[float, np.ndarray]:
         """integrate, and on failure retry one interval of half the length, down to event_tol."""
         Y = self.integrate(mode, t, y, H, n)
         if Y is not None:
@@ -106,7 +109,8 @@ class CvodesRoute:
             if tq <= ta:
                 return ya
             _, r = self._call(mode, ta, ya, tq - ta, 1)
-            return r[0]
+            y_at: np.ndarray = r[0]
+            return y_at
         return Piece(ta, ya, tb, yb, at)
 
     def _time_to_land(self, mode: int, t: float, y: np.ndarray) -> float:
@@ -124,16 +128,18 @@ class CvodesRoute:
         s0 = np.array(self._slips(x, self.p)).ravel()
         s1 = np.array(self._slips(x + delta * xdot, self.p)).ravel()
         rows = {r: k for k, r in enumerate(self.spec.rows)}
+        v_stick = self.v_stick
+        assert v_stick is not None, "the simulator sets v_stick before a run"
         best = np.inf
         for w, lat in zip(m.sliding, m.lateral):
             idx = [rows[f"lon_{w}"]] + ([rows[lat]] if lat else [])
             a = float(np.linalg.norm(s0[idx]))
             rate = float(s0[idx] @ (s1[idx] - s0[idx])) / (delta * a) if a > 0 else 0.0  # d|s|/dt
-            if rate < 0 and a > self.v_stick:
-                best = min(best, 0.9 * (a - 0.5 * self.v_stick) / -rate)  # 0.9: the rate may grow
+            if rate < 0 and a > v_stick:
+                best = min(best, 0.9 * (a - 0.5 * v_stick) / -rate)  # 0.9: the rate may grow
         return best
 
-    def pieces(self, mode: int, t: float, y: np.ndarray, t_stop: float) -> Iterator[Piece]:
+    def pieces(self, mode: int, t: float, y: np.ndarray, t_stop: float) -> Iterator[Piece | list[Piece]]:
         dt, o = self.o.dt_output, self.o
         quiet = 0  # chunks without an event since this mode was entered
         # the longest chunk after a failed one: a chunk that fails costs its max_steps internal steps
