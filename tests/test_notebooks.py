@@ -14,8 +14,9 @@ nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
-# what each notebook needs beyond Python (the embedded one builds C, natively and for a Cortex-M4F)
-NEEDS = {"05_embedded_c": [pytest.mark.compiler, pytest.mark.arm]}
+# what each notebook needs beyond Python (the embedded one builds C, natively and for a Cortex-M4F;
+# the URDF one compiles the derived model's C core and its FMU)
+NEEDS = {"05_embedded_c": [pytest.mark.compiler, pytest.mark.arm], "08_urdf_fmu": [pytest.mark.compiler]}
 RUNS = [pytest.param(p, marks=[pytest.mark.slow, *NEEDS.get(p.stem, [])], id=p.stem) for p in NOTEBOOKS]
 # seconds per cell: a guard against a hung kernel, not a timing test (a Monte Carlo cell
 # took over 120 s on a loaded 2-core machine)
