@@ -566,3 +566,14 @@ def test_results_know_the_all_rolling_mode():
     assert res.all_roll == "noslip" and not res.slipped()
     res = wmrgen.Simulator("smooth").run(torques=(1.0, 1.0), t_end=0.05)
     assert res.all_roll is None and res.slipped()  # its wheels always slide
+
+
+def test_friction_ceiling_is_the_generated_load_transfer_bound():
+    """Model.friction_ceiling reads the generated parameter condition: for the paper's robot the
+    load-transfer bound of eq. (26), mu h / b < 1, so the ceiling is 0.99 b / h (by hand)."""
+    m = wmrgen.Model("paper")
+    for h in (0.2, 0.35):
+        p = m.parameters(h=h)
+        d = m.parameter_dict(p)
+        assert abs(m.friction_ceiling("mu", p) - 0.99 * d["b"] / d["h"]) < 1e-12
+    assert wmrgen.Model("smooth").friction_ceiling("mu") > 0

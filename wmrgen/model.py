@@ -348,6 +348,32 @@ class Model:
         (ModelSpec.friction_coefficients), not their names."""
         return list(self._friction)
 
+    def friction_ceiling(self, parameter: str, p: ArrayLike | None = None) -> float:
+        """The largest value of a friction coefficient the model's generated parameter condition
+        (``parameter_check``: for the paper's robot the load-transfer bound mu h / b < 1, eq. 26)
+        allows, the other parameters as in p: 0.99 of where a margin reaches zero, by bisection;
+        1e3 for a model without a condition, or where none binds below 1e3."""
+        if "parameter_check" not in self.manifest["functions"]:
+            return 1e3
+        f = self.function("parameter_check")
+        k = self.parameter_names.index(parameter)
+        base = self.parameters() if p is None else np.array(p, dtype=float)
+
+        def ok(v: float) -> bool:
+            q = base.copy()
+            q[k] = v
+            return bool(np.all(np.array(f(q)).ravel() > 0))
+
+        lo, hi = 0.0, 1.0
+        while ok(hi) and hi < 1e3:
+            lo, hi = hi, 2 * hi
+        if hi >= 1e3:
+            return 1e3
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+        return 0.99 * lo
+
     def friction_wheels(self, parameter: str) -> tuple[str, ...]:
         """The wheels whose friction coefficient a parameter is (empty for another parameter)."""
         return tuple(self._friction.get(parameter, {}).get("wheels", ()))

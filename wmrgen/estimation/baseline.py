@@ -190,6 +190,9 @@ class SlipEKF:
             names += hits
         self.param_names = tuple(names)
         self.param_index = [m.parameter_names.index(n) for n in names]
+        # the friction coefficients' ceilings: the generated parameter condition (tipping before
+        # sliding, eq. 26) at the fixed parameters
+        self.friction_top = {n: m.friction_ceiling(n, self.p) for n in names if m.friction_kind(n) is not None}
         nth = len(names)
         self.x = np.r_[vector(self.x0, "x0", m.state_labels), self.p[self.param_index]]
         P0x = np.asarray(self.P0x, dtype=float)
@@ -231,14 +234,13 @@ class SlipEKF:
 
     def _valid_parameters(self, theta):
         """The parameter vector with theta, friction kept in the model's valid range
-        (mu >= 0, and mu h / b < 1, beyond which the robot would tip before sliding)."""
+        (mu >= 0, and below friction_top: the generated parameter condition, beyond which the
+        robot would tip before sliding)."""
         p = self.p.copy()
         p[self.param_index] = theta
-        d = dict(zip(self.model.parameter_names, p))
-        top = 0.99 * d["b"] / d["h"] if d["h"] > 0 else np.inf
         for k, name in zip(self.param_index, self.param_names):
-            if self.model.friction_kind(name) is not None:
-                p[k] = min(max(p[k], 0.0), top)
+            if name in self.friction_top:
+                p[k] = min(max(p[k], 0.0), self.friction_top[name])
         return self.model.check_parameters(p)
 
     def enter(self, mode, x, u, p):

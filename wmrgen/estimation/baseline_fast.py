@@ -25,21 +25,25 @@ from .baseline import MEASUREMENT_LABELS
 from .gaussian import cholesky, forward_solve, np_to_tri, sym_to_tri, tri_size, tri_to_np, tri_to_sym
 
 
-def _clip_mu(model: Model, p, names, index):
-    """SlipEKF._valid_parameters: mu entries clipped to [0, 0.99 b/h]."""
-    pn = list(model.parameter_names)
-    b, h = p[pn.index("b")], p[pn.index("h")]
-    top = ca.if_else(h > 0, 0.99 * b / h, 1e300)
+def _friction_names(model: Model, names) -> list[str]:
+    """The estimated parameters that are friction coefficients (the manifest's roles)."""
+    return [n for n in names if model.friction_kind(n) is not None]
+
+
+def _clip_mu(model: Model, p, names, index, tops):
+    """SlipEKF._valid_parameters: friction entries clipped to [0, their ceiling] (tops: one per
+    _friction_names entry, SlipEKF.friction_top, an input of the step)."""
     out = ca.SX(p)
+    frict = _friction_names(model, names)
     for k, name in zip(index, names):
-        if name.split("_")[0] == "mu":
-            out[k] = ca.fmin(ca.fmax(p[k], 0.0), top)
+        if name in frict:
+            out[k] = ca.fmin(ca.fmax(p[k], 0.0), tops[frict.index(name)])
     return out
 
 
 def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
     """(x, P, prev_rolling, u, y, dt, p, s) -> (x, P, mode index, scores); s = (Qc diag, R diag,
-    slip_penalty, v_seed, cap_at_onset)."""
+    slip_penalty, v_seed, cap_at_onset, the estimated friction coefficients' ceilings)."""
     if tuple(model.manifest["wheels"]) != ("r", "l"):
         raise InputError(f"the baseline is written for the wheels r and l; model {model.name!r} has "
                          f"{model.manifest['wheels']}")
@@ -51,8 +55,10 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
     xz, Pt = ca.SX.sym("x", n), ca.SX.sym("P", tri_size(n))
     prev_rolling, u, y, dt = ca.SX.sym("prev_rolling"), ca.SX.sym("u", nu), ca.SX.sym("y", ny), ca.SX.sym("dt")
     p = ca.SX.sym("p", npar)
-    s = ca.SX.sym("s", n + ny + 3)
+    n_top = len(_friction_names(model, names))
+    s = ca.SX.sym("s", n + ny + 3 + n_top)
     qc, r, penalty, v_seed, cap = s[:n], s[n:n + ny], s[n + ny], s[n + ny + 1], s[n + ny + 2]
+    tops = s[n + ny + 3:]
     P = tri_to_sym(Pt, n)
     x, th = xz[:nx], xz[nx:]
     sl = {lab: model.state_labels.index(lab) for lab in ("phi", "xdot_c", "ydot_c", *MEASUREMENT_LABELS[:3])}
@@ -63,7 +69,7 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
         q = ca.SX(p)
         for j, k in enumerate(idx):
             q[k] = theta[j]
-        return _clip_mu(model, q, names, idx)
+        return _clip_mu(model, q, names, idx, tops)
 
     pv = with_theta(th)
     o = model.function("noslip_outputs").call({"x": x, "u": u, "p": pv})
@@ -192,7 +198,8 @@ def _function(model: Model, ekf):
 
 
 def settings(ekf) -> np.ndarray:
-    return np.r_[np.diag(ekf.Qc), np.diag(ekf.R), ekf.slip_penalty, ekf.v_seed, float(ekf.cap_at_onset)]
+    tops = [ekf.friction_top[n] for n in _friction_names(ekf.model, ekf.param_names)]
+    return np.r_[np.diag(ekf.Qc), np.diag(ekf.R), ekf.slip_penalty, ekf.v_seed, float(ekf.cap_at_onset), tops]
 
 
 RUN_C = r"""

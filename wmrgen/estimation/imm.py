@@ -75,30 +75,6 @@ from .sensors import SensorData, SensorSpec
 from .tuning import Tuning
 
 
-def friction_ceiling(model: Model, p, name: str) -> float:
-    """The largest value of a friction parameter the model's parameter condition allows
-    (others as in p): 0.99 of where its margin reaches zero, by bisection (inf without one)."""
-    if "parameter_check" not in model.manifest["functions"]:
-        return 1e3
-    f = model.function("parameter_check")
-    k = model.parameter_names.index(name)
-
-    def ok(v):
-        q = np.array(p, dtype=float)
-        q[k] = v
-        return bool(np.all(np.array(f(q)).ravel() > 0))
-
-    lo, hi = 0.0, 1.0
-    while ok(hi) and hi < 1e3:
-        lo, hi = hi, 2 * hi
-    if hi >= 1e3:
-        return 1e3
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return 0.99 * lo
-
-
 class SlipIMM:
     """IMM slip detector and friction estimator (see the module doc).
 
@@ -200,7 +176,7 @@ class SlipIMM:
             else:
                 variances.append(s.accel_noise ** 2)
         r = np.array(variances) * tu.r_scale
-        mu_max = [friction_ceiling(self.model, self.p, f) for f in lay.friction]
+        mu_max = [self.model.friction_ceiling(f, self.p) for f in lay.friction]
         mu0 = [self.p[self.model.parameter_names.index(f)] for f in lay.friction]
         sd0 = [self.prior_std[f] for f in lay.friction]
         return np.r_[q, r, tu.rate_on, tu.rate_off, tu.v_seed, mu_max, mu0, sd0, tu.rate_jump, tu.friction_length,
