@@ -71,7 +71,7 @@ def main(argv=None) -> int:
 
     import wmrgen  # first: importing bench_simulation puts this checkout on the path
     from derive.pipeline import derive_model
-    from wmrgen.base.model_file import load_model
+    from wmrgen.base.reader import load_model
     from wmrgen.torques import Constant
 
     bench_simulation = importlib.import_module("bench_simulation")

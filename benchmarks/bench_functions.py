@@ -85,7 +85,7 @@ from machine import machine_info as base_machine_info  # noqa: E402
 import wmrgen  # noqa: E402
 from derive.pipeline import derive_model  # noqa: E402
 from derive.program import Program, lambdify_program  # noqa: E402
-from wmrgen.base.model_file import load_model  # noqa: E402
+from wmrgen.base.reader import load_model  # noqa: E402
 
 # The targets for the generated C [ns per call].
 TARGET_RHS = 40.0

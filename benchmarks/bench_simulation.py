@@ -49,7 +49,7 @@ from scipy.integrate import solve_ivp  # noqa: E402
 
 from derive.pipeline import derive_model  # noqa: E402
 from derive.program import lambdify_program  # noqa: E402
-from wmrgen.base.model_file import load_model  # noqa: E402
+from wmrgen.base.reader import load_model  # noqa: E402
 from wmrgen.sim import Options, Simulator  # noqa: E402
 from wmrgen.torques import Constant, Sinusoid  # noqa: E402
 

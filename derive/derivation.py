@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from wmrgen.base.errors import ModelFileError
-from wmrgen.base.model_file import ModelSpec
+from wmrgen.base.spec import ModelSpec
 
 from .contacts.conditions import parameter_check_program
 from .contacts.dynamics import implicit_program, mode_program

@@ -9,8 +9,8 @@ import json
 import os
 from pathlib import Path
 
-from wmrgen.base.model_file import ModelSpec
 from wmrgen.base.owned import sha256
+from wmrgen.base.spec import ModelSpec
 from wmrgen.base.version import __version__ as WMRGEN_VERSION
 
 from .contacts.kernels import structured_table

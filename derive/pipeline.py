@@ -18,8 +18,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from wmrgen.base.errors import ModelFileError
-from wmrgen.base.model_file import ModelSpec, load_model, reference_markdown
 from wmrgen.base.owned import sha256
+from wmrgen.base.reader import load_model
+from wmrgen.base.schema import reference_markdown
+from wmrgen.base.spec import ModelSpec
 
 from . import render_cache
 from .backends import casadi as casadi_backend
@@ -261,5 +263,5 @@ REFERENCE = "model_file.md"
 
 
 def reference_file(out_root: Path, files: dict[str, bytes]) -> str:
-    """The model-file reference, written from the schema (wmrgen/base/model_file.py)."""
+    """The model-file reference, written from the schema (wmrgen/base/schema.py)."""
     return INDEX_MARK.replace("the index of this folder", "the model-file reference") + "\n" + reference_markdown()

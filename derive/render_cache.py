@@ -21,8 +21,8 @@ import json
 import sys
 from pathlib import Path
 
-from wmrgen.base.model_file import ModelSpec
 from wmrgen.base.owned import sha256, write_atomic
+from wmrgen.base.spec import ModelSpec
 
 ROOT = Path(__file__).resolve().parent.parent
 SOURCE_DIRS = ("derive", "wmrgen")

@@ -69,7 +69,7 @@ SANITIZED_MODELS = ["paper", "unequal_wheels"]
 @functools.cache
 def derivation(name: str):
     from derive.pipeline import derive_model
-    from wmrgen.base.model_file import load_model
+    from wmrgen.base.reader import load_model
     return derive_model(load_model(MODELS / f"{name}.toml"))
 
 

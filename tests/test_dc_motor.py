@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 import wmrgen
-from wmrgen.base.model_file import load_model
+from wmrgen.base.reader import load_model
 from wmrgen.torques import Constant, TimeSeries
 
 from .conftest import ROOT

@@ -31,7 +31,7 @@ import tomllib
 
 import pytest
 
-from wmrgen.base.model_file import load_model
+from wmrgen.base.reader import load_model
 
 from .conftest import C_HEAVY_MODELS, GENERATED, MODELS, ROOT, STRUCTURES
 

@@ -34,7 +34,7 @@ import pytest
 
 import wmrgen
 from wmrgen.base.errors import InputError, ModelFileError
-from wmrgen.base.model_file import load_model
+from wmrgen.base.reader import load_model
 from wmrgen.torques import Ramp, Sinusoid, TimeSeries
 
 from .conftest import ROOT

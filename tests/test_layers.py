@@ -144,7 +144,7 @@ GRAPH = import_graph()
 def test_the_graph_reads_the_project():
     """The reader finds the layers' known arrows (a reader that saw nothing would pass every rule)."""
     assert len(GRAPH) > 100
-    assert "wmrgen.base.errors" in GRAPH["wmrgen.base.model_file"]
+    assert "wmrgen.base.errors" in GRAPH["wmrgen.base.reader"]
     assert "derive.pipeline" in GRAPH[DERIVE_COMMAND]  # a lazy import inside a function
     assert "wmrgen.sim.simulator" in GRAPH["wmrgen.sim"]
 
@@ -173,7 +173,7 @@ def test_the_runtime_imports_derive_only_in_its_derive_command():
     assert bad == [], "the runtime imports derive/ outside `wmrgen derive`:\n" + "\n".join(bad)
 
 
-@pytest.mark.parametrize("module", ["wmrgen.base.model_file", "wmrgen.base.c_emit", "derive.pipeline"])
+@pytest.mark.parametrize("module", ["wmrgen.base.reader", "wmrgen.base.c_emit", "derive.pipeline"])
 def test_importing_a_lower_layer_loads_nothing_above_it(module):
     """What the rules mean at run time: importing the base (or the generator) executes no runtime module."""
     code = (f"import sys, {module}\n"

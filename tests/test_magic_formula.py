@@ -116,7 +116,7 @@ def test_law_module_in_one_dimension_and_in_each_backend(tmp_path):
     from derive.backends.casadi_program import program_function
     from derive.friction.magic import magic_contact
     from derive.program import Program, lambdify_program
-    from wmrgen.base.model_file import load_model
+    from wmrgen.base.reader import load_model
 
     names = ("mu", "B", "C", "E", "v_low", "roll", "w_lon", "w_lat")
     syms = sp.symbols(names, real=True)

@@ -10,8 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from wmrgen.base.errors import ModelFileError
 from wmrgen.base.model_checks import static_loads
-from wmrgen.base.model_file import SCHEMA, ModelFileError, load_model, reference_markdown
+from wmrgen.base.reader import load_model
+from wmrgen.base.schema import SCHEMA, reference_markdown
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = (ROOT / "models" / "paper.toml").read_text()

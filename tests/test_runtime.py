@@ -545,7 +545,7 @@ def test_errors_share_a_base_class():
 
 # --- roles: the runtime asks the manifest, which the derivation wrote from the model file ----
 def test_roles_in_the_manifest_are_the_model_files():
-    from wmrgen.base.model_file import load_model
+    from wmrgen.base.reader import load_model
 
     from .conftest import MODELS, STRUCTURES
     for name in STRUCTURES:

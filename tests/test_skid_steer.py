@@ -46,7 +46,7 @@ import pytest
 
 import wmrgen
 from wmrgen.base.errors import FallbackWarning, InputError
-from wmrgen.base.model_file import load_model
+from wmrgen.base.reader import load_model
 from wmrgen.torques import Ramp
 
 from .conftest import ROOT

@@ -119,7 +119,7 @@ class Model:
         (default, for an explicit check) accepts them, as parameters are
         run-time inputs; numbers="adopt" (automatic check on load) warns
         (StaleModelWarning) and makes the file's values the defaults."""
-        from .base.model_file import load_model
+        from .base.reader import load_model
         path = Path(path)
         try:
             digest = filecache.digest(path)

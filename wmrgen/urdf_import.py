@@ -23,7 +23,7 @@ mapping, in the root link's frame (REP 103: x forward, y left, z up):
 Every number becomes a named parameter with its unit and a ``source`` naming the URDF
 element.  What cannot be mapped (a mesh-only wheel, a wheel axis across the body, a steered
 wheel, a prismatic or floating joint ...) raises UrdfImportError, one line naming the joint
-or link.  The model file then passes the model-file checks (wmrgen.base.model_file.load_model)
+or link.  The model file then passes the model-file checks (wmrgen.base.reader.load_model)
 before it is written.
 """
 
@@ -624,7 +624,7 @@ def import_urdf(urdf: str | Path, out: str | Path | None = None, *, name: str | 
 
 def _check(text: str, urdf: Path, out, hint: str) -> None:
     """The model-file checks (types, tipping, load balance) on the text, before it is written."""
-    from .base.model_file import load_model
+    from .base.reader import load_model
     fname = Path(out).name if out is not None else "imported.toml"
     with tempfile.TemporaryDirectory(prefix="wmrgen-urdf-") as tmp:
         p = Path(tmp) / fname

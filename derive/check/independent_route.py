@@ -19,7 +19,7 @@ import numpy as np
 import sympy as sp
 from sympy.physics import mechanics as me
 
-from wmrgen.base.model_file import ModelSpec
+from wmrgen.base.spec import ModelSpec
 
 
 def _sym(tree: tuple, par: dict[str, sp.Symbol]) -> sp.Expr:

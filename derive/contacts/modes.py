@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from itertools import combinations
 
-from wmrgen.base.model_file import ModelSpec
+from wmrgen.base.spec import ModelSpec
 
 PAPER_DOC = {
     "slip": "both contacts slide: Coulomb traction at each wheel (paper, Sec. II-D)",

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import sympy as sp
 
-from wmrgen.base.model_file import ModelSpec, Quantity
+from wmrgen.base.expressions import Quantity
+from wmrgen.base.spec import ModelSpec
 
 # LaTeX names of the paper's symbols (others print as they are written).
 LATEX = {

@@ -21,7 +21,7 @@ import numpy as np
 from .errors import ModelFileError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .model_file import Friction, ModelSpec
+    from .spec import Friction, ModelSpec
 
 
 def magic_shape_faults(friction: Friction, p: dict[str, float]) -> list[tuple[str, str, str]]:

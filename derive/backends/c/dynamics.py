@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from wmrgen.base import c_emit as emit_c
-from wmrgen.base.model_file import ModelSpec
+from wmrgen.base.spec import ModelSpec
 from wmrgen.base.version import __version__ as WMRGEN_VERSION
 
 from ...catalogue import C
