@@ -22,6 +22,7 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import ctypes
 import gc
 import os
 import sys
@@ -54,18 +55,52 @@ def rss_mb() -> float:
             return int(f.read().split()[1]) * _PAGE / 2**20
 
 
-def sample() -> tuple[float, int]:
+class _Mallinfo2(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                               "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+
+def _libc():
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallinfo2.restype = _Mallinfo2
+        libc.malloc_trim.argtypes = [ctypes.c_size_t]
+        return libc
+    except (OSError, AttributeError):  # not glibc, or a glibc before 2.33
+        return None
+
+
+_LIBC = _libc()
+
+
+def heap_mb() -> tuple[float, float]:
+    """glibc's mallinfo2 [MB] (nan without it): the bytes malloc has handed out and not had back
+    (uordblks + hblkhd: unlike the RSS, not the freed memory malloc keeps), and the bytes it
+    holds from the system (arena + hblkhd: in use, free, and the holes between)."""
+    if _LIBC is None:
+        return float("nan"), float("nan")
+    m = _LIBC.mallinfo2()
+    return (m.uordblks + m.hblkhd) / 2**20, (m.arena + m.hblkhd) / 2**20
+
+
+def sample(trim: bool) -> tuple[float, tuple[float, float], int]:
     gc.collect()
-    return rss_mb(), len(gc.get_objects())
+    if trim and _LIBC is not None:
+        _LIBC.malloc_trim(0)
+    return rss_mb(), heap_mb(), len(gc.get_objects())
+
+
+def slope_per_1000(x: list[int], y: list[float]) -> float:
+    return float(np.polyfit(np.array(x, float), np.array(y), 1)[0]) * 1000 if len(x) >= 2 else float("nan")
 
 
 def soak(model: str, route: str, runs: int, warmup: int, every: int, t_end: float, fresh: bool,
-         trace: bool) -> list[str]:
+         trace: bool, trim: bool, show: bool) -> list[str]:
     folder = ROOT / "generated" / model
     options = Options(integrator=route)
     sim = Simulator(folder, options)
     statuses: dict[str, int] = {}
-    xs, rss, objs = [], [], []
+    xs, rss, heap, held, objs = [], [], [], [], []
     snap0 = None
     started = time.perf_counter()
     for k in range(runs):
@@ -83,22 +118,29 @@ def soak(model: str, route: str, runs: int, warmup: int, every: int, t_end: floa
             statuses[type(e).__name__] = statuses.get(type(e).__name__, 0) + 1
         del r
         done = k + 1
-        if done >= warmup and (done - warmup) % every == 0 or done == runs:
-            m, n = sample()
+        if (done >= warmup and (done - warmup) % every == 0) or done == runs:
+            m, hp, n = sample(trim)
             xs.append(done)
             rss.append(m)
+            heap.append(hp[0])
+            held.append(hp[1])
             objs.append(n)
+            if show:
+                print(f"    {route} run {done}: RSS {m:.1f} MB, malloc'd {hp[0]:.1f} MB, malloc holds {hp[1]:.1f} MB, "
+                      f"{n:,} Python objects, {time.perf_counter() - started:.0f} s", flush=True)
             if trace and done == warmup:
                 snap0 = tracemalloc.take_snapshot()
     wall = time.perf_counter() - started
-    x, y = np.array(xs, float), np.array(rss)
-    slope = float(np.polyfit(x, y, 1)[0]) * 1000 if len(x) >= 2 else float("nan")
     row = "fresh Simulator per run" if fresh else "one Simulator"
     out = [f"{model} / {route} / {row}: {runs} runs (seeds 0..{runs - 1}, t_end = min(scenario's, {t_end:g} s)) "
            f"in {wall:.0f} s ({wall / runs * 1e3:.1f} ms per run)",
            "  statuses: " + ", ".join(f"{k} {n}" for k, n in sorted(statuses.items())),
            f"  RSS after {xs[0]} runs (warm-up) {rss[0]:.1f} MB, at the end {rss[-1]:.1f} MB, "
-           f"growth {slope:+.2f} MB per 1,000 runs (least squares over {len(xs)} samples), peak {max(rss):.1f} MB",
+           f"growth {slope_per_1000(xs, rss):+.2f} MB per 1,000 runs (least squares over {len(xs)} samples), "
+           f"peak {max(rss):.1f} MB",
+           f"  malloc'd and not freed {heap[0]:.1f} MB after the warm-up, {heap[-1]:.1f} MB at the end, growth "
+           f"{slope_per_1000(xs, heap):+.2f} MB per 1,000 runs; malloc holds {held[0]:.1f} MB, then {held[-1]:.1f} MB "
+           f"({slope_per_1000(xs, held):+.2f} MB per 1,000 runs)",
            f"  live Python objects {objs[0]:,} after the warm-up, {objs[-1]:,} at the end"]
     if trace and snap0 is not None:
         top = tracemalloc.take_snapshot().compare_to(snap0, "lineno")[:8]
@@ -117,6 +159,9 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=None, help="runs between samples (default (runs - warm-up) / 50)")
     ap.add_argument("--fresh", action="store_true", help="also a row with a new Simulator per run")
     ap.add_argument("--tracemalloc", action="store_true", help="trace Python allocations (slow)")
+    ap.add_argument("--trim", action="store_true", help="malloc_trim(0) before each sample (glibc): the RSS "
+                    "without the freed memory malloc keeps")
+    ap.add_argument("--show-samples", action="store_true", help="print every sample as it is taken")
     args = ap.parse_args()
     warmup = args.warmup if args.warmup is not None else max(1, args.runs // 10)
     every = args.every if args.every is not None else max(1, (args.runs - warmup) // 50)
@@ -128,7 +173,8 @@ def main() -> None:
         tracemalloc.start(12)
     for route in args.routes:
         for fresh in (False, True) if args.fresh else (False,):
-            print("\n".join(soak(args.model, route, args.runs, warmup, every, args.t_end, fresh, args.tracemalloc)),
+            print("\n".join(soak(args.model, route, args.runs, warmup, every, args.t_end, fresh, args.tracemalloc,
+                             args.trim, args.show_samples)),
                   flush=True)
     print("load after: load average %.2f %.2f %.2f" % os.getloadavg())
 
