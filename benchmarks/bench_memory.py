@@ -3,7 +3,7 @@
 
 A benchmark script, not a test: it prints and never fails on its numbers.  N seeded random
 scenarios of tests/soak.py (pure functions of the seed) are run through one reused
-Simulator per route (and, with --fresh, through a new Simulator per run as a second row),
+Simulator per route (and, with --rows one fresh, through a new Simulator per run as a second row),
 each with its t_end cut to --t-end so that 10,000 runs fit in minutes.  After a warm-up
 the process's resident set size (RSS, now, not the peak) is sampled every K runs, each
 sample after gc.collect(); per route it prints the RSS at the end of the warm-up and at the
@@ -15,7 +15,7 @@ side; a growth of the RSS alone is native: CasADi, the core, the allocator).  Wi
 
 Usage:
     python3 benchmarks/bench_memory.py                                     # c and cvodes, 10,000 runs each
-    python3 benchmarks/bench_memory.py --routes c --runs 10000 --fresh
+    python3 benchmarks/bench_memory.py --routes c --runs 10000 --rows one fresh
     python3 benchmarks/bench_memory.py --routes cvodes --runs 2000 --t-end 0.2
 """
 
@@ -157,7 +157,8 @@ def main() -> None:
     ap.add_argument("--t-end", type=float, default=0.2, help="each run's t_end cut to this [s] (default 0.2)")
     ap.add_argument("--warmup", type=int, default=None, help="runs before the first sample (default runs / 10)")
     ap.add_argument("--every", type=int, default=None, help="runs between samples (default (runs - warm-up) / 50)")
-    ap.add_argument("--fresh", action="store_true", help="also a row with a new Simulator per run")
+    ap.add_argument("--rows", nargs="+", default=["one"], choices=["one", "fresh"],
+                    help="one: one Simulator for every run (default); fresh: a new Simulator per run")
     ap.add_argument("--tracemalloc", action="store_true", help="trace Python allocations (slow)")
     ap.add_argument("--trim", action="store_true", help="malloc_trim(0) before each sample (glibc): the RSS "
                     "without the freed memory malloc keeps")
@@ -172,7 +173,7 @@ def main() -> None:
     if args.tracemalloc:
         tracemalloc.start(12)
     for route in args.routes:
-        for fresh in (False, True) if args.fresh else (False,):
+        for fresh in (row == "fresh" for row in args.rows):
             print("\n".join(soak(args.model, route, args.runs, warmup, every, args.t_end, fresh, args.tracemalloc,
                              args.trim, args.show_samples)),
                   flush=True)
