@@ -8,8 +8,10 @@ each with its t_end cut to --t-end so that 10,000 runs fit in minutes.  After a 
 the process's resident set size (RSS, now, not the peak) is sampled every K runs, each
 sample after gc.collect(); per route it prints the RSS at the end of the warm-up and at the
 end, the growth per 1,000 runs (the least-squares slope over the samples), the peak RSS
-of the samples, and the live Python objects at both ends (a growth there is on the Python
-side; a growth of the RSS alone is native: CasADi, the core, the allocator).  With
+of the samples, glibc's mallinfo2 (the bytes malloc handed out and did not get back, and the
+bytes it holds: a growth of the first is a leak, of the second alone the heap's high-water mark),
+and the live Python objects at both ends (a growth there is on the Python side; a growth of the
+RSS alone is native: CasADi, the core, the allocator).  With
 --tracemalloc the Python allocations are traced too and the lines that grew most printed
 (slow: for finding a source, not for the figures).
 
