@@ -36,10 +36,11 @@ def _modules() -> dict[str, Path]:
 
 
 def _type_checking_nodes(tree: ast.AST) -> set[int]:
-    """ids of the import nodes inside ``if TYPE_CHECKING:`` blocks."""
+    """ids of the import nodes inside ``if TYPE_CHECKING:`` blocks (exactly that test: not
+    ``if not TYPE_CHECKING:``, whose imports run)."""
     out: set[int] = set()
     for node in ast.walk(tree):
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+        if isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
             for stmt in node.body:
                 out.update(id(n) for n in ast.walk(stmt))
     return out
@@ -159,8 +160,32 @@ def test_cycle_finder_finds_a_cycle():
 
 
 def test_the_base_imports_only_itself():
-    bad = _arrows(GRAPH, lambda a: _in(a, BASE), lambda b: not _in(b, BASE) and b != "wmrgen")
+    """(The package wmrgen itself counts as above: its lazy names load runtime modules.)"""
+    bad = _arrows(GRAPH, lambda a: _in(a, BASE), lambda b: not _in(b, BASE))
     assert bad == [], "the base layer imports from above it:\n" + "\n".join(bad)
+
+
+def test_no_import_by_string_below_the_runtime():
+    """An import the reader cannot see (importlib.import_module, __import__) could cross a layer
+    unseen: the base and the generator have none."""
+    found = []
+    for name, path in _modules().items():
+        if not (_in(name, BASE) or _in(name, "derive")):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Call) and ast.unparse(node.func).split(".")[-1] in ("import_module", "__import__"):
+                found.append(f"{name}:{node.lineno}")
+    assert found == []
+
+
+def test_the_derive_command_imports_derive_only_when_it_runs():
+    """wmrgen/cli/derive.py reaches derive/ inside its functions only, so that every other command
+    (and `import wmrgen.cli`) runs without SymPy."""
+    path = _modules()[DERIVE_COMMAND]
+    tree = ast.parse(path.read_text(), str(path))
+    top = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
+    mods = _modules()
+    assert not [n.lineno for n in top if any(_in(t, "derive") for t in _targets(mods, DERIVE_COMMAND, n))]
 
 
 def test_derive_imports_only_the_base_of_wmrgen():
@@ -182,3 +207,11 @@ def test_importing_a_lower_layer_loads_nothing_above_it(module):
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == []
+
+
+def test_the_command_line_loads_neither_derive_nor_sympy():
+    code = ("import sys, wmrgen.cli\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('derive', 'sympy')))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

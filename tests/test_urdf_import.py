@@ -309,6 +309,18 @@ def test_the_platform_payloads_and_castor_of_the_diff_drive():
     assert [w["name"] for w in data["wheels"]] == ["wheel_right", "wheel_left"]
 
 
+def test_wheels_of_one_axle_are_right_then_left_whatever_rounds_their_x(tmp_path):
+    """Two wheels of one axle whose x differs by far less than the grouping tolerance (rounding, a
+    CAD offset) are one axle, right first: the left wheel a micrometre ahead must not come first."""
+    old = '<origin xyz="0 0.144 0.023" rpy="-1.5708 0 0"/>'
+    assert old in DIFF_TEXT
+    path = tmp_path / "ahead.urdf"
+    path.write_text(DIFF_TEXT.replace(old, '<origin xyz="0.000001 0.144 0.023" rpy="-1.5708 0 0"/>'), encoding="utf-8")
+    data = tomllib.loads(import_urdf(path))
+    assert [w["name"] for w in data["wheels"]] == ["wheel_right", "wheel_left"]
+    assert len(data["axles"]) == 1
+
+
 def test_the_skid_steer_shares_one_drive_per_side_unless_asked():
     data = tomllib.loads(import_urdf(SKID))
     assert {d["name"]: d["wheels"] for d in data["drives"]} == {
@@ -372,6 +384,9 @@ BAD = {
     "wheel mass off its mid-plane": (_in_link(DIFF_TEXT, "wheel_right_link", '<origin xyz="0 0 0" rpy="0 0 0"/>\n'
                                               '      <mass', '<origin xyz="0 0 0.004" rpy="0 0 0"/>\n      <mass'),
                                      ["wheel_right_link", "mid-plane"]),
+    "zero wheel axis": (DIFF_TEXT.replace('<origin xyz="0 0.144 0.023" rpy="-1.5708 0 0"/>\n    <axis xyz="0 0 1"/>',
+                                          '<origin xyz="0 0.144 0.023" rpy="-1.5708 0 0"/>\n    <axis xyz="0 0 0"/>'),
+                        ["wheel_left_joint", "not a direction"]),
     "wheel off the ground": (SKID_TEXT.replace('<origin xyz="-0.256 0.2854 0.03282" rpy="0 0 0"/>',
                                                '<origin xyz="-0.256 0.2854 0.04282" rpy="0 0 0"/>'),
                              ["rear_left_wheel", "ground"]),

@@ -220,7 +220,10 @@ class _Importer:
                 raise self.fail(f"link {below.name}: fixed to the turning link {j.child} of joint {j.name}; only "
                                 f"a single wheel link (or castor sphere) can turn on a joint")
         axis = frame.R @ np.array([float(c) for c in (j.axis or (1.0, 0.0, 0.0))])
-        axis = axis / np.linalg.norm(axis)
+        norm = float(np.linalg.norm(axis))
+        if not (math.isfinite(norm) and norm > TOL):  # a zero axis would make every later test NaN
+            raise self.fail(f"joint {j.name}: its axis {_vec(axis)} is not a direction (zero or not finite)")
+        axis = axis / norm
         geoms = self._geometry(link)
         cylinders = [g for g in geoms if isinstance(g[2], U.Cylinder)]
         balls = [g for g in geoms if isinstance(g[2], U.Sphere)]
@@ -409,13 +412,16 @@ class _Importer:
                       f"URDF link {b.link}/inertial: no inertia given (0)")
             pay_rows.append((pname, m, com, I_b))
         # axles: wheels at one x (right before left in each axle, front axle first)
-        wheels = sorted(wheels, key=lambda w: (-w.centre[0], w.centre[1]))
+        # (grouped by x within TOL first, then each group ordered by y: two wheels of one axle whose x
+        # differs by rounding must not be ordered by that difference)
         groups: list[list[_Wheel]] = []
-        for w in wheels:
+        for w in sorted(wheels, key=lambda w: -w.centre[0]):
             if groups and abs(groups[-1][0].centre[0] - w.centre[0]) <= TOL:
                 groups[-1].append(w)
             else:
                 groups.append([w])
+        groups = [sorted(g, key=lambda w: w.centre[1]) for g in groups]
+        wheels = [w for g in groups for w in g]
         if len(groups) == 1:
             axle_names = ["axle"]
         elif len(groups) == 2:

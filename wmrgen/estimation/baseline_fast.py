@@ -72,7 +72,7 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
         return _clip_mu(model, q, names, idx, tops)
 
     pv = with_theta(th)
-    o = model.function("noslip_outputs").call({"x": x, "u": u, "p": pv})
+    o = model.function(f"{model.all_roll}_outputs").call({"x": x, "u": u, "p": pv})
     fr, N = o["friction"], o["normal_load"]
     used = {"r": fr[0] / N[0], "l": fr[2] / N[1]}
     use_cap = (cap > 0.5) * (prev_rolling > 0.5)
@@ -93,7 +93,7 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
                     theta[j] = ca.if_else(use_cap, ca.fmin(theta[j], top), theta[j])
         pm = with_theta(theta)
         # enter (SlipEKF.enter): the seed direction from the no-slip forces at (x, u, pm)
-        need_m = model.function("noslip_outputs").call({"x": x, "u": u, "p": pm})["contact_force"]
+        need_m = model.function(f"{model.all_roll}_outputs").call({"x": x, "u": u, "p": pm})["contact_force"]
         slip = model.function("slip_velocities").call({"x": x, "p": pm})["slip_velocity"]
         select, target = [ca.SX(0.0)] * 3, [ca.SX(0.0)] * 3
         stick = sticking[mode]

@@ -3,7 +3,7 @@
 ``export_c(model, folder)`` writes, for one filter configuration,
 ``<prefix>_imm{,_f}.{c,h}`` (double and float): the IMM step and (with position
 fixes) the fix update, translated from the same CasADi SX functions the Python
-filter evaluates (``wmrgen.estimation.imm``) by the project's SX-to-C emitter
+filter evaluates (``wmrgen.estimation.imm_functions``) by the project's SX-to-C emitter
 (``wmrgen/base/c_emit.py``: straight-line code, literals and math calls of the
 chosen precision, no heap, no static state), and ``<prefix>_imm_run`` (a loop over a
 record of samples, with the combination of the modes after a fix: what the host
@@ -173,7 +173,7 @@ def c_sources(model: Model, modes=None, estimate=(), fixes: bool = False,
     prefix = model.manifest["c_prefix"]
     base = f"{prefix}_imm{prec.suffix}"
     cfs = [emit.translate(step, "imm_step", "one IMM step: mixing, the mode-matched filters, the mode "
-                          "probabilities, the combination (wmrgen.estimation.imm)", prec)]
+                          "probabilities, the combination (wmrgen.estimation.imm_functions)", prec)]
     if fix is not None:
         cfs.append(emit.translate(fix, "imm_fix", "the update of every mode with a position fix (x_c, y_c) "
                                   "of variance r_fix per axis", prec))

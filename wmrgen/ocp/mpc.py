@@ -226,6 +226,8 @@ class FrictionEstimator:
 
     def __init__(self, model: Model, prior: float, hold: float = 1.0, recovery: float = 2.0,
                  v_detect: float = 1e-4, bounds=(0.01, 2.0), substeps: int = 10):
+        if model.all_roll is None:
+            raise InputError(f"model {model.name!r} has no mode in which every wheel rolls; the estimator needs one")
         self.model = model
         self.prior = scalar(prior, "prior", minimum=0, exclusive=True)
         self.hold = scalar(hold, "hold", minimum=0)
@@ -247,9 +249,10 @@ class FrictionEstimator:
         self._fit: dict = {}
         nx, nu = len(model.state_labels), len(model.input_labels)
         x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
-        o = model.function("noslip_outputs").call({"x": x, "u": u, "p": ca.DM(self.p)})
-        fl = model.labels("noslip_outputs", "friction")
-        nl = model.labels("noslip_outputs", "normal_load")
+        rolling = f"{model.all_roll}_outputs"
+        o = model.function(rolling).call({"x": x, "u": u, "p": ca.DM(self.p)})
+        fl = model.labels(rolling, "friction")
+        nl = model.labels(rolling, "normal_load")
         # friction used per wheel (generated demand over load; smooth enough to evaluate, not to differentiate)
         used = [o["friction"][fl.index(f"demand_{w}")] / o["normal_load"][nl.index(f"N_{w}")]
                 for w in model.manifest["wheels"]]

@@ -72,10 +72,6 @@ class HybridSpec:
             values[self.threshold_names.index(k)] = float(v)
         return values
 
-    @property
-    def all_roll(self) -> str:
-        return next(m.name for m in self.modes if not m.sliding)
-
 
 def load_spec(manifest: dict[str, Any], where: str = "manifest") -> HybridSpec:
     try:
