@@ -92,10 +92,18 @@ autodoc_default_options = {"members": True, "undoc-members": False}
 # the types of other projects (and of the standard library) that signatures name cannot
 # resolve; they are listed here, each one genuinely external.
 nitpicky = True
+# numpy.typing.ArrayLike (the signatures' "anything np.asarray takes") expands into numpy's private
+# protocol classes, which cannot resolve offline
+nitpick_ignore_regex = [("py:class", r"numpy\._typing\..*")]
 nitpick_ignore = [
     ("py:class", "pathlib.Path"),               # standard library (no intersphinx offline)
     ("py:class", "collections.abc.Callable"),   # standard library
     ("py:class", "collections.abc.Mapping"),    # standard library
+    ("py:class", "collections.abc.Sequence"),   # standard library
+    ("py:class", "numpy.dtype"),                # numpy (inside numpy.typing.ArrayLike, which autodoc expands)
+    # a dataclass's generated __init__ keeps its annotations as strings; Sphinx splits the nested
+    # 'dict[str, tuple[float, ...]]' of wmrgen.sim.spec.HybridSpec.thresholds at its comma
+    ("py:class", "dict[str"),
     ("py:class", "numpy.ndarray"),              # numpy
     ("py:class", "numpy.random._generator.Generator"),  # numpy (numpy.random.Generator)
     ("py:class", "casadi.casadi.SX"),           # CasADi's symbolic expression

@@ -67,6 +67,11 @@ ACADOS_FIELDS = ("name", "x", "xdot", "u", "z", "p", "f_expl_expr", "f_impl_expr
 
 @dataclass
 class OcpModel:
+    """One mode's dynamics and friction cones as CasADi SX expressions (``export_model`` builds
+    it): the states x, inputs u, parameters p (default values ``p_default``), the explicit and
+    implicit right-hand sides, the held rows' constraint forces z, the lateral forces lat of the
+    cones, and their labels."""
+
     name: str
     mode: str
     traction: str
