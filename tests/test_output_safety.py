@@ -311,3 +311,14 @@ def test_a_read_only_out_is_refused_before_the_derivation(tmp_path, monkeypatch,
     finally:
         ro.chmod(0o755)
     assert list(ro.iterdir()) == []
+
+
+def test_write_new_never_replaces_a_file_and_leaves_no_temporary(tmp_path):
+    from wmrgen.base.owned import TMP_SUFFIX, write_new
+    target = tmp_path / "out.fmu"
+    write_new(target, b"first")
+    assert target.read_bytes() == b"first"
+    with pytest.raises(FileExistsError):
+        write_new(target, b"second")
+    assert target.read_bytes() == b"first"
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(TMP_SUFFIX)]

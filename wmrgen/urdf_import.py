@@ -618,13 +618,20 @@ def import_urdf(urdf: str | Path, out: str | Path | None = None, *, name: str | 
            " (no castor found in the URDF: a castor is a link with a <sphere> collision whose bottom is on the "
            "wheels' ground)")
     if out is not None:
-        from .base.owned import write_atomic
+        from .base.owned import write_atomic, write_new
         target = Path(out)
+        exists = f"{target} exists: refusing to overwrite it (pass --force, or choose another file)"
         if target.exists() and not force:
-            raise OwnershipError(f"{target} exists: refusing to overwrite it (pass --force, or choose another file)")
+            raise OwnershipError(exists)
         if target.exists() and target.is_dir():
             raise OwnershipError(f"{target} is a folder")
-        write_atomic(target, text.encode("utf-8"))
+        if force:
+            write_atomic(target, text.encode("utf-8"))
+        else:
+            try:  # (a file that appears meanwhile is not replaced either)
+                write_new(target, text.encode("utf-8"))
+            except FileExistsError:
+                raise OwnershipError(exists) from None
     return text
 
 

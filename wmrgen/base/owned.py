@@ -142,6 +142,34 @@ def write_atomic(path: Path, data: bytes) -> None:
                 os.unlink(tmp)
 
 
+def write_new(path: Path, data: bytes) -> None:
+    """Write a file that must not exist yet, atomically and without replacing one that appears
+    meanwhile: a temporary beside it (named as write_atomic names its), hard-linked to the name,
+    which fails if the name exists.  FileExistsError if it does (also on a file system without
+    hard links, where the check and the rename are two steps)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _temporary_name(path)
+    try:
+        with open(tmp, "xb") as fh:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.fchmod(fh.fileno(), 0o666 & ~umask)
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            raise
+        except OSError:  # a file system without hard links: the check, then the rename
+            if path.exists():
+                raise FileExistsError(str(path)) from None
+            os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+
+
 def check_writable(folder: Path, what: str) -> None:
     """Refuse, in one line, an output folder that cannot be written: the folder, or the
     nearest existing folder above it when it does not exist yet.  Tried by creating (and

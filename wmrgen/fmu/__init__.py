@@ -225,7 +225,7 @@ def build_fmu(model, out, force: bool = False, cc: str | None = None) -> Path:
     """Build the FMI 3.0 Co-Simulation FMU of a generated model into out (a .fmu file),
     written atomically; an existing out is replaced only with force.  cc: the C compiler
     (default gcc or cc on the PATH).  Returns out."""
-    from ..base.owned import write_atomic
+    from ..base.owned import write_atomic, write_new
     from ..cbuild import compile_program, host_compiler, sources
     out = Path(out)
     if out.suffix != ".fmu":
@@ -266,34 +266,10 @@ def build_fmu(model, out, force: bool = False, cc: str | None = None) -> Path:
     if force:
         write_atomic(out, buf.getvalue())
     else:
-        _write_new(out, buf.getvalue())
+        try:
+            write_new(out, buf.getvalue())
+        except FileExistsError:
+            raise OwnershipError(f"{out} exists; use --force to replace it") from None
     return out
 
 
-def _write_new(path: Path, data: bytes) -> None:
-    """Write a file that must not exist yet, atomically and without replacing one that appeared
-    meanwhile: a temporary beside it, hard-linked to the name (which fails if the name exists)."""
-    import contextlib
-    import os
-    import secrets
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.wmrgen-tmp"
-    try:
-        with open(tmp, "xb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        try:
-            os.link(tmp, path)
-        except FileExistsError:
-            raise OwnershipError(f"{path} exists; use --force to replace it") from None
-        except OSError:  # a file system without hard links: the check, then the rename
-            if path.exists():
-                raise OwnershipError(f"{path} exists; use --force to replace it") from None
-            os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
