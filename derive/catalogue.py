@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 
-from wmrgen.base.conditions import PARAMETER_CONDITIONS
+from wmrgen.base.conditions import parameter_conditions
 
 from .contacts.kernels import KERNEL_OUTPUTS
 from .derivation import Derivation
@@ -96,7 +96,7 @@ def catalogue(d: Derivation) -> list[Entry]:
     out.append(Entry("parameter_check", d.programs["parameter_check"], ("margin",),
                      "conditions on the parameters, each > 0 when it holds (contacts/conditions.py)",
                      frozenset({CASADI})))
-    for name, (strict, _) in PARAMETER_CONDITIONS.items():  # the other conditions a model has
+    for name, (strict, _) in parameter_conditions().items():  # the other conditions a model has
         if name != "margin" and name in d.programs["parameter_check"].outputs:
             out.append(Entry(name, d.programs["parameter_check"], (name,),
                              d.programs["parameter_check"].output_docs[name]

@@ -9,6 +9,7 @@ import json
 import os
 from pathlib import Path
 
+from wmrgen.base.conditions import parameter_conditions
 from wmrgen.base.owned import sha256
 from wmrgen.base.spec import ModelSpec
 from wmrgen.base.version import __version__ as WMRGEN_VERSION
@@ -44,10 +45,15 @@ def manifest(d: Derivation, files: dict[str, bytes], functions: dict, op_counts:
                            "held_rows": held_rows(spec, m), "lateral_slides": not m.rolling} for m in d.modes},
         "hybrid": hybrid.as_dict() if hybrid is not None else None,
         # what parameters and modes are for, so that no reader parses names: the friction
-        # coefficients (ModelSpec.friction_coefficients) and the mode in which every wheel rolls
-        # (null for a single-mode law, whose wheels always slide)
+        # coefficients (ModelSpec.friction_coefficients), the mode in which every wheel rolls
+        # (null for a single-mode law, whose wheels always slide), and the parameter conditions
+        # the model generates (functions of those names; each a refusal: base/conditions.py, a
+        # friction law's own among them, so the runtime needs no law to check them)
         "roles": {"friction": spec.friction_coefficients(),
-                  "all_roll": next((m.name for m in d.modes if not m.sliding), None)},
+                  "all_roll": next((m.name for m in d.modes if not m.sliding), None),
+                  "conditions": {name: {"strict": strict, "fails": what}
+                                 for name, (strict, what) in parameter_conditions().items()
+                                 if name in d.programs["parameter_check"].outputs}},
         # every mode as data for the structured kernel's numeric solve (contacts/kernels.py)
         "structured": structured_table(d.mech, d.modes, d.programs["kernel"]),
         "functions": functions, "op_counts": op_counts,

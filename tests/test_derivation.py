@@ -151,8 +151,8 @@ def test_sliding_contacts_obey_coulomb(model, mode, rng):
             F = np.array([tr[2 * k], tr[2 * k + 1]])
             mu = wheel.friction.kinetic.value(pv)  # a sliding contact: the kinetic coefficient
             norm = np.linalg.norm(wi)
-            if wheel.friction.smooth:  # the model file's regularized law
-                norm = np.sqrt(norm ** 2 + wheel.friction.eps.value(pv) ** 2)
+            if wheel.friction.law == "smooth":  # the model file's regularized law
+                norm = np.sqrt(norm ** 2 + wheel.friction.shape("eps").value(pv) ** 2)
             expected = -mu * N[k] * wi / norm
             if wheel.friction.law == "magic":  # the magic formula, written out in magic_force
                 shape = {key: wheel.friction.shape(key).value(pv) for key in ("B", "B_lat", "C", "E", "v_low")}
@@ -246,7 +246,8 @@ def test_lagrangian_has_no_rho_zeta(paper):
 def test_smooth_traction_tends_to_coulomb(model, rng):
     """The smooth variant converges to the Coulomb law as eps -> 0 (away from zero slip)."""
     d = derivation(model)
-    if d.spec.single_mode and not d.spec.smooth:
+    smooth = all(w.friction.law == "smooth" for w in d.spec.wheels)
+    if d.spec.single_mode and not smooth:
         # the magic law's model: slip is the magic formula, slip_smooth the regularized Coulomb
         # variant; its traction tends to the Coulomb law -mu N w / |w| as eps -> 0
         for _ in range(5):
@@ -265,11 +266,11 @@ def test_smooth_traction_tends_to_coulomb(model, rng):
             assert errs[2] < errs[1] < errs[0]
             assert errs[2] < 1e-6 * (1 + np.abs(tr).max())
         return
-    if d.spec.smooth:
+    if smooth:
         # the model file's law is the smooth one already: slip_smooth at eps = its eps is slip
         for _ in range(5):
             x, u, p = sample(d, rng, "slip")
-            eps = d.spec.wheels[0].friction.eps.value(dict(zip(d.spec.symbols, p)))
+            eps = d.spec.wheels[0].friction.shape("eps").value(dict(zip(d.spec.symbols, p)))
             ref = evaluate(d, "slip", x, u, p)["xdot"]
             assert np.allclose(evaluate(d, "slip_smooth", x, u, p, eps)["xdot"], ref, rtol=1e-12, atol=1e-12)
         return

@@ -165,17 +165,23 @@ def test_the_base_imports_only_itself():
     assert bad == [], "the base layer imports from above it:\n" + "\n".join(bad)
 
 
+# The one string import allowed below the runtime: the friction-law registry imports the modules
+# of its own package (wmrgen/base/friction/*.py, which the reader sees as modules of the base) and
+# the user's law modules named in WMRGEN_FRICTION_LAWS (outside every layer).
+STRING_IMPORTS = {"wmrgen.base.friction"}
+
+
 def test_no_import_by_string_below_the_runtime():
     """An import the reader cannot see (importlib.import_module, __import__) could cross a layer
-    unseen: the base and the generator have none."""
+    unseen: the base and the generator have none but the friction-law registry's."""
     found = []
     for name, path in _modules().items():
         if not (_in(name, BASE) or _in(name, "derive")):
             continue
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             if isinstance(node, ast.Call) and ast.unparse(node.func).split(".")[-1] in ("import_module", "__import__"):
-                found.append(f"{name}:{node.lineno}")
-    assert found == []
+                found.append(name)
+    assert set(found) == STRING_IMPORTS and len(found) == 1, found
 
 
 def test_the_derive_command_imports_derive_only_when_it_runs():

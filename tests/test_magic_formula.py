@@ -98,8 +98,8 @@ def test_small_slip_stiffness(model, dk):
 
 def test_taylor_form_of_g():
     """g(lam) = sin(C atan(phi(lam))) / lam = C - (C (1 + E) / 3 + C^3 / 6) lam^2 + O(lam^4),
-    the form the law uses at tiny slip (derive/friction/magic.py), by sympy's series."""
-    from derive.friction.magic import g_series
+    the form the law uses at tiny slip (wmrgen/base/friction/magic.py), by sympy's series."""
+    from wmrgen.base.friction.magic import g_series
     lam, c, e = sp.symbols("lam C E", positive=True)
     g = sp.sin(c * sp.atan(lam - e * (lam - sp.atan(lam)))) / lam
     series = sp.series(g, lam, 0, 4).removeO()
@@ -108,14 +108,16 @@ def test_taylor_form_of_g():
 
 
 def test_law_module_in_one_dimension_and_in_each_backend(tmp_path):
-    """derive/friction/magic.py on its own: a contact sliding longitudinally only (w_lat None)
-    feels the 1-D magic formula; the same steps evaluate alike in numpy (lambdify) and CasADi,
-    at zero slip (the Taylor branch) and beyond; and B_lat defaults to B in the model file."""
+    """The law's module (wmrgen/base/friction/magic.py) on its own, evaluated in SymPy: a contact
+    sliding longitudinally only (w_lat None) feels the 1-D magic formula; the same steps evaluate
+    alike in numpy (lambdify) and CasADi, at zero slip (the Taylor branch) and beyond; and B_lat
+    defaults to B in the model file."""
     import casadi as ca
 
     from derive.backends.casadi_program import program_function
-    from derive.friction.magic import magic_contact
+    from derive.friction import law_force
     from derive.program import Program, lambdify_program
+    from wmrgen.base.friction import Contact
     from wmrgen.base.reader import load_model
 
     names = ("mu", "B", "C", "E", "v_low", "roll", "w_lon", "w_lat")
@@ -123,8 +125,8 @@ def test_law_module_in_one_dimension_and_in_each_backend(tmp_path):
     val = dict(zip(names, syms))
     prog = Program("law", "", {"a": list(syms)})
     shape = {"B": val["B"], "B_lat": 0.5 * val["B"], "C": val["C"], "E": val["E"], "v_low": val["v_low"]}
-    one = magic_contact(prog, "one", val["mu"], shape, val["roll"], val["w_lon"], None)
-    two = magic_contact(prog, "two", val["mu"], shape, val["roll"], val["w_lon"], val["w_lat"])
+    one = law_force(prog, "magic", Contact("one", val["mu"], val["w_lon"], None, shape, val["roll"]))
+    two = law_force(prog, "magic", Contact("two", val["mu"], val["w_lon"], val["w_lat"], shape, val["roll"]))
     assert one.dir_lat == 0
     prog.output("dirs", [one.dir_lon, two.dir_lon, two.dir_lat])
     numpy_fn = lambdify_program(prog, ["dirs"])
@@ -348,7 +350,7 @@ LAW = 'friction = { law = "magic", mu = "mu", B = "B_t", B_lat = "B_lat", C = "C
     (('E = "E_t"', 'E = "E_t", D = 1.0'), "wheels[r].friction.D", "unknown field"),
     (('law = "magic", mu = "mu"', 'law = "magic", mu_s = "mu"'), "wheels[r].friction.mu_s", "one coefficient"),
     (('mu = "mu", B', 'mu = "mu", mu_k = "mu", B'), "wheels[r].friction.mu_k", "one coefficient"),
-    (('E = "E_t"', 'E = "E_t", eps = 0.01'), "wheels[r].friction.eps", "no eps"),
+    (('E = "E_t"', 'E = "E_t", eps = 0.01'), "wheels[r].friction.eps", "belong to the smooth law"),
     ((LAW, 'friction = "mu"'), "wheels[l].friction.law", "every wheel"),
     ((LAW, 'friction = { law = "smooth", mu = "mu", eps = "v_low" }'), "wheels[l].friction.law", "mixed"),
 ])
@@ -392,7 +394,7 @@ def test_export_refuses_to_replace_the_tyre_law():
     """export_model's traction='smooth' is regularized Coulomb: on the magic model it would
     silently swap the tyre law, so it is refused in one line; the model's own law exports."""
     from wmrgen.ocp import export_model
-    with pytest.raises(InputError, match="magic-formula tyres") as info:
+    with pytest.raises(InputError, match="has magic friction, which the regularized Coulomb law") as info:
         export_model(MODEL, mode="slip", traction="smooth")
     assert "\n" not in str(info.value)
     om = export_model(MODEL, mode="slip")

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from wmrgen.base.conditions import MAGIC_CONDITIONS, condition_margin, condition_text
+from wmrgen.base.friction import laws
 
 from ..mechanics import Mechanics
 from ..program import Program
@@ -62,16 +62,18 @@ def parameter_check_program(mech: Mechanics) -> Program:
         prog.output("friction_order", [S.expr(w.friction.mu) - S.expr(w.friction.mu_k) for w in order],
                     [f"mu_k_below_mu_s_{w.name}" for w in order],
                     "mu_s - mu_k per wheel: >= 0, the kinetic friction coefficient is at most the static one")
-    magic = [w for w in spec.wheels if w.friction.law == "magic"]
-    if magic:  # the magic formula's shape (friction/magic.py): base.conditions.MAGIC_CONDITIONS, each > 0
+    for law in laws().values():  # each law's conditions on its own fields (friction/<law>.py), each > 0
+        wheels = [w for w in spec.wheels if w.friction.law == law.name]
+        if not (wheels and law.conditions):
+            continue
         values, labels = [], []
-        for w in magic:
-            for label, key, lower, upper, _ in MAGIC_CONDITIONS:
-                values.append(condition_margin(S.expr(w.friction.shape(key)), lower, upper))
-                labels.append(f"{label}_{w.name}")
-        prog.output("magic_shape", values, labels,
-                    "per magic-formula wheel: " + ", ".join(condition_text(k, lo, hi) for _, k, lo, hi, _ in
-                                                            MAGIC_CONDITIONS) + " (each margin > 0 when it holds)")
+        for w in wheels:
+            for c in law.conditions:
+                values.append(c.margin(S.expr(w.friction.shape(c.key))))
+                labels.append(f"{c.label}_{w.name}")
+        prog.output(law.condition_output, values, labels,
+                    f"per {law.name}-law wheel: " + ", ".join(c.text for c in law.conditions)
+                    + " (each margin > 0 when it holds)")
     inductive = spec.inductive_motors
     if inductive:  # a winding with its current as a state: L di/dt = ..., so L > 0
         prog.output("winding_inductance", [S.expr(m.inductance) for m in inductive],

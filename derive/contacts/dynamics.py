@@ -27,8 +27,9 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from ..friction.coulomb import Sliding, sliding_contact
-from ..friction.magic import magic_contact
+from wmrgen.base.friction import Contact, Sliding
+
+from ..friction import law_force
 from ..mechanics import Mechanics
 from ..program import IsZero, Program, solve_small
 from .modes import Mode
@@ -79,28 +80,27 @@ def inverse_entries(prog: Program, Mb: sp.Matrix) -> sp.Matrix:
 
 def wheel_law(prog: Program, mech: Mechanics, name: str, w_lon, w_lat, traction: str,
               tag: str | None = None) -> Sliding:
-    """The friction law of one sliding wheel (the model file's law; traction "smooth" swaps
-    Coulomb for the regularized law), from its contact velocity: w_lat None when the
-    wheel's axle holds its lateral row (the wheel slides longitudinally only)."""
+    """The friction law of one sliding wheel (the model file's law, wmrgen/base/friction/;
+    traction "smooth" swaps it for the regularized Coulomb law with the input eps), from its
+    contact velocity: w_lat None when the wheel's axle holds its lateral row (the wheel
+    slides longitudinally only)."""
     S = mech.S
     wheel = next(wh for wh in S.spec.wheels if wh.name == name)
     fr = wheel.friction
     mu = S.expr(fr.kinetic)  # a sliding contact feels the kinetic coefficient (mu_k; = mu with one mu)
     tag = name if tag is None else tag
-    if fr.smooth and traction == "coulomb":  # the model file's regularized law, eps a parameter
-        return sliding_contact(prog, tag, mu, w_lon, w_lat, "smooth", eps=S.expr(fr.eps))
-    if fr.law == "magic" and traction == "coulomb":  # the model file's magic-formula tyre (friction/magic.py)
-        shape = {key: S.expr(q) for key, q in fr.magic}
-        return magic_contact(prog, tag, mu, shape, S.expr(wheel.radius) * S.theta(name)[1], w_lon, w_lat)
-    return sliding_contact(prog, tag, mu, w_lon, w_lat, traction)
+    if traction == "smooth":  # the optimal-control variant: regularized Coulomb, eps an input
+        return law_force(prog, "smooth", Contact(tag, mu, w_lon, w_lat, {"eps": prog.inputs["eps"][0]}))
+    shape = {key: S.expr(q) for key, q in fr.fields}
+    return law_force(prog, fr.law, Contact(tag, mu, w_lon, w_lat, shape, S.expr(wheel.radius) * S.theta(name)[1]))
 
 
 def castor_laws(prog: Program, mech: Mechanics, w: list, row_index: dict) -> dict[str, Sliding]:
-    """The rolling resistance of every loaded castor: a regularized law (model file:
-    resistance_speed), so that a castor at rest has no direction."""
+    """The rolling resistance of every loaded castor: the regularized law (model file:
+    resistance_speed its eps), so that a castor at rest has no direction."""
     S = mech.S
-    return {c.name: sliding_contact(prog, c.name, S.expr(c.rolling_resistance), w[row_index[f"x_{c.name}"]],
-                                    w[row_index[f"y_{c.name}"]], "smooth", eps=S.expr(c.resistance_speed))
+    return {c.name: law_force(prog, "smooth", Contact(c.name, S.expr(c.rolling_resistance), w[row_index[f"x_{c.name}"]],
+                                                      w[row_index[f"y_{c.name}"]], {"eps": S.expr(c.resistance_speed)}))
             for c in S.spec.loaded_castors}
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from itertools import combinations
 
+from wmrgen.base.friction import law as friction_law
 from wmrgen.base.spec import ModelSpec
 
 PAPER_DOC = {
@@ -64,15 +65,10 @@ def mode_name(spec: ModelSpec, sliding: tuple[str, ...]) -> str:
 def contact_modes(spec: ModelSpec) -> list[Mode]:
     """Every mode, in the order: slip, noslip, then the mixed modes by the number of
     sliding wheels and the wheel order (the paper's robot: slip, noslip, slip_r, slip_l).
-    With the smooth (or magic) law at every wheel: slip only."""
+    With a law without a stick phase at every wheel (smooth, magic): slip only."""
     names = [w.name for w in spec.wheels]
-    if spec.smooth:  # the regularized law never sticks: one mode, every wheel sliding
-        return [Mode("slip", (), tuple(names), (), "every wheel slides with the regularized Coulomb law "
-                                                  "-mu N w / sqrt(|w|^2 + eps^2) (a single-mode model)")]
-    if spec.single_mode:  # the magic-formula law has no stick phase either (friction/magic.py)
-        return [Mode("slip", (), tuple(names), (), "every wheel slips with the magic-formula tyre law "
-                                                  "mu N sin(C atan(lam - E (lam - atan lam))) (a single-mode "
-                                                  "model)")]
+    if spec.single_mode:  # a law without a stick phase (every wheel has it): one mode, every wheel sliding
+        return [Mode("slip", (), tuple(names), (), friction_law(spec.wheels[0].friction.law).mode_doc)]
     subsets = [tuple(names)] + [()] + [c for k in range(1, len(names)) for c in combinations(names, k)]
     out = []
     for sliding in subsets:

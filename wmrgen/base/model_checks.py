@@ -2,8 +2,8 @@
 
 A model file that parses can still describe a robot the planar model cannot hold:
 two axles at one x, coincident contact points, a kinetic friction coefficient above the
-static one, a magic-formula tyre without a peak or whose force reverses (C outside (1, 2),
-E > 1, B, B_lat or v_low not positive), a gearbox efficiency above 1, no driven wheel, normal loads that
+static one, a friction law's fields outside its conditions (friction/: a magic-formula tyre
+without a peak or whose force reverses), a gearbox efficiency above 1, no driven wheel, normal loads that
 the balance equations cannot determine, or a robot that tips over standing still
 (on a slope, at some heading).  Each is refused with the file, the table and the
 field.  ``static_loads`` is also the closed form the tests compare the derivation
@@ -19,20 +19,21 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import ModelFileError
+from .friction import law as friction_law
 
 if TYPE_CHECKING:  # pragma: no cover
     from .spec import Friction, ModelSpec
 
 
-def magic_shape_faults(friction: Friction, p: dict[str, float]) -> list[tuple[str, str, str]]:
-    """The violated conditions of a magic-formula law at parameters p, as (field, value, need):
-    conditions.MAGIC_CONDITIONS (a peak mu N, no force reversal, a reference speed) and mu >= 0."""
-    from .conditions import MAGIC_CONDITIONS, condition_margin, condition_text
+def law_faults(friction: Friction, p: dict[str, float]) -> list[tuple[str, str, str]]:
+    """The violated conditions of a wheel's friction law at parameters p, as (field, value, need):
+    the law's own conditions on its fields (friction/: for the magic formula a peak mu N, no
+    force reversal, a reference speed) and mu >= 0."""
     out = []
-    for _, key, lower, upper, why in MAGIC_CONDITIONS:
-        value = friction.shape(key).value(p)
-        if not condition_margin(value, lower, upper) > 0:
-            out.append((key, f"{key} = {value:g} ({why})", condition_text(key, lower, upper)))
+    for c in friction_law(friction.law).conditions:
+        value = friction.shape(c.key).value(p)
+        if not c.margin(value) > 0:
+            out.append((c.key, f"{c.key} = {value:g} ({c.why})", c.text))
     mu = friction.mu.value(p)
     if not mu >= 0:
         out.append(("mu", f"mu = {mu:g}", "mu >= 0"))
@@ -114,10 +115,9 @@ def check_physics(spec: ModelSpec) -> None:
             raise ModelFileError(path, f"wheels[{w.name}].friction.mu_k",
                                  f"the kinetic coefficient ({w.friction.mu_k.value(p):g}) exceeds the static one "
                                  f"mu_s ({w.friction.mu.value(p):g}): need mu_k <= mu_s")
-    for w in spec.wheels:  # the magic formula (derive/friction/magic.py): a peak, and no force reversal
-        if w.friction.law == "magic":
-            for key, bad, need in magic_shape_faults(w.friction, p):
-                raise ModelFileError(path, f"wheels[{w.name}].friction.{key}", f"{bad}: need {need}")
+    for w in spec.wheels:  # the law's own conditions (friction/; the magic formula: a peak, no force reversal)
+        for key, bad, need in law_faults(w.friction, p):
+            raise ModelFileError(path, f"wheels[{w.name}].friction.{key}", f"{bad}: need {need}")
     for m in spec.inductive_motors:  # a current state: L di/dt = V - R i - k_e n thetadot needs L > 0
         inductance = m.inductance
         assert inductance is not None, "inductive_motors are those with an inductance"

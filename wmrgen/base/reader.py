@@ -28,19 +28,11 @@ from typing import Any
 
 from .errors import ModelFileError
 from .expressions import Quantity, parse_expression, tree_names
-from .schema import (
-    FRICTION_LAWS,
-    MAGIC_FIELDS,
-    NAME,
-    PARAMETER_KEYS,
-    REQUIRED,
-    RULES,
-    SCHEMA,
-    SINGLE_MODE_LAWS,
-    TABLES,
-    FieldSpec,
-    TableSpec,
-)
+from .fields import REQUIRED, FieldSpec
+from .friction import DEFAULT as DEFAULT_LAW
+from .friction import FrictionLaw, laws
+from .friction import law as friction_law
+from .schema import NAME, PARAMETER_KEYS, RULES, SCHEMA, TABLES, TableSpec
 from .spec import Assumptions, Axle, Body, Castor, Drive, Friction, Ground, ModelSpec, Motor, Parameter, Wheel
 
 _STRICT = {"finite": 0, "nonnegative": 1, "positive": 2}  # a declared parameter takes its users' strictest rule
@@ -222,63 +214,52 @@ class _Reader:
             return (comps[0], comps[1], comps[2] if len(comps) == 3 else None)
         if f.kind == "friction":
             if isinstance(raw, dict):
-                law = raw.get("law", "coulomb")
-                if law not in FRICTION_LAWS:
-                    raise self.fail(f"{where}.law", f"must be one of {list(FRICTION_LAWS)}, got {law!r}")
-                if law == "magic":
-                    return self.magic_friction(raw, where, owner, f)
-                unknown = sorted(set(raw) - {"law", "mu", "mu_s", "mu_k", "eps"})
-                if unknown:
-                    key = unknown[0]
-                    hint = " (B, B_lat, C, E and v_low belong to the magic law)" if key in MAGIC_FIELDS else ""
-                    raise self.fail(f"{where}.{key}", f"unknown field (expected law, mu or mu_s and mu_k, "
-                                                      f"eps){hint}")
-                if law == "smooth":
-                    for key in ("mu_s", "mu_k"):
-                        if key in raw:
-                            raise self.fail(f"{where}.{key}", "the smooth law has one coefficient mu (it has no "
-                                                              "stick phase)")
-                    for key in ("mu", "eps"):
-                        if key not in raw:
-                            raise self.fail(f"{where}.{key}", "missing field (law = \"smooth\" needs mu and eps)")
-                    eps_spec = FieldSpec("eps", "quantity", "m/s", "positive", meaning="regularization speed of the "
-                                                                                        "smooth friction law")
-                    return Friction(law, self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f),
-                                    eps=self.quantity(raw["eps"], f"{where}.eps", owner, "eps", eps_spec))
-                if "eps" in raw:
-                    raise self.fail(f"{where}.eps", "only the smooth law (law = \"smooth\") has eps")
-                if "mu" in raw and ("mu_s" in raw or "mu_k" in raw):
-                    key = "mu_s" if "mu_s" in raw else "mu_k"
-                    raise self.fail(f"{where}.{key}", "give either mu (static = kinetic) or mu_s and mu_k, not both")
-                if "mu" in raw:
-                    return Friction(law, self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f))
-                if "mu_s" not in raw:
-                    raise self.fail(f"{where}.mu_s" if "mu_k" in raw else f"{where}.mu", "missing field")
-                mu_s = self.quantity(raw["mu_s"], f"{where}.mu_s", owner, "mu_s", f)
-                mu_k = self.quantity(raw["mu_k"], f"{where}.mu_k", owner, "mu_k", f) if "mu_k" in raw else None
-                return Friction(law, mu_s, mu_k)
-            return Friction("coulomb", self.quantity(raw, where, owner, "mu", f))
+                return self.friction(raw, where, owner, f)
+            return Friction(DEFAULT_LAW, self.quantity(raw, where, owner, "mu", f))
         raise AssertionError(f.kind)  # pragma: no cover
 
-    def magic_friction(self, raw: dict[str, Any], where: str, owner: str, f: FieldSpec) -> Friction:
-        """{ law = "magic", mu, B, C, E, v_low[, B_lat] }: the magic-formula tyre law."""
-        for key in ("mu_s", "mu_k", "eps"):
-            if key in raw:
-                raise self.fail(f"{where}.{key}", "the magic law has one coefficient mu (its peak mu N) and no "
-                                                  "eps (its low-speed reference is v_low)")
-        unknown = sorted(set(raw) - {"law", "mu", *MAGIC_FIELDS})
-        if unknown:
-            raise self.fail(f"{where}.{unknown[0]}", "unknown field (law = \"magic\" takes mu, B, B_lat, C, E, "
-                                                     "v_low)")
-        for key in ("mu", "B", "C", "E", "v_low"):
+    def friction(self, raw: dict[str, Any], where: str, owner: str, f: FieldSpec) -> Friction:
+        """{ law = ..., mu (or mu_s and mu_k), the law's own fields }: its law's fields (friction/)."""
+        name = raw.get("law", DEFAULT_LAW)
+        known = laws()
+        law = known.get(name) if isinstance(name, str) else None
+        if law is None:
+            raise self.fail(f"{where}.law", f"must be one of {list(known)}, got {name!r}")
+        coefficients = ("mu", "mu_s", "mu_k") if law.static_kinetic else ("mu",)
+        takes = "mu" + (" or mu_s and mu_k" if law.static_kinetic else "") + "".join(f", {k}" for k in law.keys)
+        for key in sorted(set(raw) - {"law", *coefficients, *law.keys}):
+            if key in ("mu_s", "mu_k"):
+                raise self.fail(f"{where}.{key}", f"the {law.name} law has one coefficient mu"
+                                + (" (it has no stick phase)" if law.single_mode else ""))
+            owners = [other for other in known.values() if key in other.keys]
+            hint = "".join(f"; the fields {', '.join(o.keys)} belong to the {o.name} law" for o in owners)
+            raise self.fail(f"{where}.{key}", f"unknown field (law = \"{law.name}\" takes {takes}{hint})")
+        if "mu" in raw and ("mu_s" in raw or "mu_k" in raw):
+            key = "mu_s" if "mu_s" in raw else "mu_k"
+            raise self.fail(f"{where}.{key}", "give either mu (static = kinetic) or mu_s and mu_k, not both")
+        needs = ("mu_s" if law.static_kinetic and ("mu_s" in raw or "mu_k" in raw) else "mu",) + law.required
+        for key in needs:
             if key not in raw:
-                raise self.fail(f"{where}.{key}", "missing field (law = \"magic\" needs mu, B, C, E and v_low; "
-                                                  "B_lat is optional)")
-        mu = self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f)
-        shape = {key: self.quantity(raw[key], f"{where}.{key}", owner, key, spec)
-                 for key, spec in MAGIC_FIELDS.items() if key in raw}
-        shape.setdefault("B_lat", shape["B"])
-        return Friction("magic", mu, magic=tuple((key, shape[key]) for key in MAGIC_FIELDS))
+                optional = [k for k in law.keys if k in law.defaults]
+                raise self.fail(f"{where}.{key}", f"missing field (law = \"{law.name}\" needs {_listed(needs)}"
+                                + (f"; {_listed(optional)} optional" if optional else "") + ")")
+        fields = self.law_fields(law, raw, where, owner)
+        if "mu" in raw:
+            return Friction(law.name, self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f), fields=fields)
+        mu_s = self.quantity(raw["mu_s"], f"{where}.mu_s", owner, "mu_s", f)
+        mu_k = self.quantity(raw["mu_k"], f"{where}.mu_k", owner, "mu_k", f) if "mu_k" in raw else None
+        return Friction(law.name, mu_s, mu_k, fields=fields)
+
+    def law_fields(self, law: FrictionLaw, raw: dict[str, Any], where: str,
+                   owner: str) -> tuple[tuple[str, Quantity], ...]:
+        """A law's own fields in its order, an absent optional one copying the field it defaults to."""
+        given = {spec.key: self.quantity(raw[spec.key], f"{where}.{spec.key}", owner, spec.key, spec)
+                 for spec in law.fields if spec.key in raw}
+        return tuple((key, given[key] if key in given else given[law.defaults[key]]) for key in law.keys)
+
+
+def _listed(keys: tuple[str, ...] | list[str]) -> str:
+    return keys[0] if len(keys) == 1 else ", ".join(keys[:-1]) + " and " + keys[-1]
 
 
 def load_model(path: str | Path) -> ModelSpec:
@@ -424,14 +405,14 @@ def _build(path: Path, data: dict[str, Any]) -> ModelSpec:
         if w["axle"] not in axle_names:
             raise ModelFileError(path, f"{w['_where']}.axle", f"unknown axle {w['axle']!r} (axles: "
                                                               f"{', '.join(axle_names)})")
-    laws = [w["friction"].law for w in wheels]
+    wheel_laws = [w["friction"].law for w in wheels]
     single = [w["friction"].single_mode for w in wheels]
-    if any(single) and len(set(laws)) > 1:
-        odd = next(w for w in wheels if w["friction"].law != laws[0])
-        first = next(law for law in laws if law in SINGLE_MODE_LAWS)
+    if any(single) and len(set(wheel_laws)) > 1:
+        odd = next(w for w in wheels if w["friction"].law != wheel_laws[0])
+        first = next(law for law in wheel_laws if friction_law(law).single_mode)
         raise ModelFileError(path, f"{odd['_where']}.friction.law",
                              f"the {first} law gives a single-mode model: every wheel needs it (or none; the laws "
-                             f"cannot be mixed across wheels), got {laws[0]!r} and {odd['friction'].law!r}")
+                             f"cannot be mixed across wheels), got {wheel_laws[0]!r} and {odd['friction'].law!r}")
     for a in axles:
         if not any(w["axle"] == a["name"] for w in wheels):
             raise ModelFileError(path, f"{a['_where']}", "no wheel turns on this axle")

@@ -9,18 +9,9 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import Any
 
-
-@dataclass(frozen=True)
-class FieldSpec:
-    key: str
-    kind: str  # "quantity", "vector2", "vector3", "name", "names", "text", "bool", "choice", "friction"
-    unit: str = ""
-    rule: str = "finite"  # for quantities: "positive", "nonnegative", "finite"
-    default: Any = None  # REQUIRED, or the value when absent (None: absent means "none")
-    meaning: str = ""
-    choices: tuple[str, ...] = ()
+from .fields import REQUIRED, FieldSpec
+from .friction import laws
 
 
 @dataclass(frozen=True)
@@ -35,12 +26,6 @@ class TableSpec:
         return next(f for f in self.fields if f.key == key)
 
 
-class _Required:
-    def __repr__(self) -> str:
-        return "required"
-
-
-REQUIRED: Any = _Required()  # a field's default when it must be given
 SCHEMA: tuple[TableSpec, ...] = (
     TableSpec("model", False, (
         FieldSpec("name", "name", default=REQUIRED,
@@ -114,20 +99,10 @@ SCHEMA: tuple[TableSpec, ...] = (
                   meaning="torque: a motor torque T_<name> acts between the wheel and the platform (an input); "
                           "passive: it turns freely"),
         FieldSpec("friction", "friction", "1", "nonnegative", REQUIRED,
-                  "the wheel-ground friction law: a Coulomb coefficient mu (a number or a parameter; static = "
-                  "kinetic), or { law = \"coulomb\", mu = ... }, or { law = \"coulomb\", mu_s = ..., mu_k = ... } "
-                  "with a static coefficient mu_s (a rolling contact starts to slide when its friction demand "
-                  "exceeds mu_s N; a sliding wheel sticks again only if rolling needs at most mu_s N) and a kinetic "
-                  "one mu_k <= mu_s (a sliding contact feels mu_k N; default mu_s); or { law = \"smooth\", "
-                  "mu = ..., eps = ... }: regularized Coulomb F = -mu N w / sqrt(|w|^2 + eps^2) with eps > 0 a "
-                  "speed [m/s] -- no stick phase, a single-mode model for optimal control (every wheel or none); "
-                  "or { law = \"magic\", mu = ..., B = ..., C = ..., E = ..., v_low = ... } with an optional "
-                  "B_lat (default B): a Pacejka-style magic-formula tyre, combined slip s = (B kappa, B_lat tan "
-                  "alpha), lam = |s|, |F| = mu N sin(C atan(lam - E (lam - atan lam))) along s (peak mu N); the "
-                  "practical slips kappa = -w_lon / V_ref, tan alpha = -w_lat / V_ref with the reference speed "
-                  "V_ref = sqrt(V_x^2 + v_low^2) (V_x the wheel centre's forward speed; below about v_low [m/s] "
-                  "the law is a linear damper, so the robot at rest is well defined); needs B > 0, B_lat > 0, "
-                  "1 < C < 2, E < 1, v_low > 0 -- like the smooth law a single-mode model (every wheel or none)"),
+                  "the wheel-ground friction law (the laws and their fields: Friction laws, below): a bare "
+                  "coefficient is the coulomb law's mu (static = kinetic); a table names its law and gives its "
+                  "coefficient and fields.  A law without a stick phase (smooth, magic) gives a single-mode model: "
+                  "every wheel has it, or none"),
     ), "the wheels: each rolls or slides on the ground (Coulomb friction), driven or passive"),
     TableSpec("castors", True, (
         FieldSpec("name", "name", default=REQUIRED, meaning="an identifier"),
@@ -181,21 +156,6 @@ SCHEMA: tuple[TableSpec, ...] = (
 TABLES = {t.name: t for t in SCHEMA}
 PARAMETER_KEYS = ("value", "unit", "meaning", "source", "rule")
 RULES = ("positive", "nonnegative", "finite")
-FRICTION_LAWS = ("coulomb", "smooth", "magic")
-SINGLE_MODE_LAWS = ("smooth", "magic")  # no stick phase: every wheel always slides, one contact mode
-# the magic law's shape fields (law = "magic"; derive/friction/magic.py); their bounds are
-# conditions.MAGIC_CONDITIONS, checked at the file's numbers (model_checks.py) and at run time (the
-# generated magic_shape, contacts/conditions.py)
-MAGIC_FIELDS = {
-    "B": FieldSpec("B", "quantity", "1", "positive", meaning="stiffness factor of the magic-formula law "
-                                                             "(longitudinal)"),
-    "B_lat": FieldSpec("B_lat", "quantity", "1", "positive", meaning="lateral stiffness factor of the "
-                                                                     "magic-formula law"),
-    "C": FieldSpec("C", "quantity", "1", "positive", meaning="shape factor of the magic-formula law (1 < C < 2)"),
-    "E": FieldSpec("E", "quantity", "1", "finite", meaning="curvature factor of the magic-formula law (E < 1)"),
-    "v_low": FieldSpec("v_low", "quantity", "m/s", "positive", meaning="low-speed reference speed of the "
-                                                                       "magic-formula law"),
-}
 NAME = re.compile(r"[a-z][a-z0-9_]*\Z")
 
 
@@ -210,10 +170,29 @@ _KIND_TEXT = {
     "text": "string",
     "bool": "true / false",
     "choice": "one of",
-    "friction": "number, parameter name or expression; or { law = \"coulomb\", mu = ... }; or "
-                "{ law = \"coulomb\", mu_s = ..., mu_k = ... }; or { law = \"smooth\", mu = ..., eps = ... }; or "
-                "{ law = \"magic\", mu = ..., B = ..., C = ..., E = ..., v_low = ... } (optional B_lat)",
+    "friction": "number, parameter name or expression (the coulomb law's mu), or a table { law = \"...\", ... } "
+                "(Friction laws, below)",
 }
+
+
+def _friction_reference() -> list[str]:
+    """A section per friction law: what it is, its own fields and their conditions (friction/)."""
+    lines = ["## Friction laws", "", "A wheel's `friction` names its law (`law = \"...\"`, default `coulomb`); "
+             "each law is a module of `wmrgen/base/friction/`.", ""]
+    for law in laws().values():
+        form = " or ".join(f"`{x}`" for x in law.forms()) + (f" (optional: {', '.join(law.optional)})"
+                                                              if law.optional else "")
+        lines += [f"### `{law.name}`", "", f"{law.doc[0].upper()}{law.doc[1:]}.  Form: {form}.", ""]
+        if law.fields:
+            lines += ["| field | unit | rule | default | meaning |", "|---|---|---|---|---|"]
+            for f in law.fields:
+                default = f"`{law.defaults[f.key]}`" if f.key in law.defaults else "required"
+                lines.append(f"| `{f.key}` | {f.unit} | {f.rule} | {default} | {f.meaning} |")
+            lines.append("")
+        if law.conditions:
+            lines += ["Conditions (each strict, checked at the file's numbers and at run time): "
+                      + "; ".join(f"{c.text} (else: {c.why})" for c in law.conditions) + ".", ""]
+    return lines
 
 
 def reference_markdown() -> str:
@@ -238,7 +217,8 @@ def reference_markdown() -> str:
             continue
         lines += ["| field | type | unit | default | meaning |", "|---|---|---|---|---|"]
         for f in t.fields:
-            kind = _KIND_TEXT[f.kind] + (": " + ", ".join(f"`{c}`" for c in f.choices if c) if f.choices else "")
+            kind = _KIND_TEXT[f.kind]
+            kind += ": " + ", ".join(f"`{c}`" for c in f.choices if c) if f.choices else ""
             if f.kind in ("quantity", "vector3", "friction") and f.rule != "finite":
                 kind += f" ({'> 0' if f.rule == 'positive' else '>= 0'})"
             if f.default is REQUIRED and f.kind not in ("bool",):
@@ -249,6 +229,7 @@ def reference_markdown() -> str:
                 default = f"`{str(f.default).lower() if isinstance(f.default, bool) else f.default}`"
             lines.append(f"| `{f.key}` | {kind} | {f.unit} | {default} | {f.meaning} |")
         lines.append("")
+    lines += _friction_reference()
     lines += ["## Checks before any derivation", "",
               "Besides the types, units and ranges above, a model file is refused (with the file, the table and the "
               "field) when: a name is used twice, a wheel refers to an unknown axle or an axle has no wheel, two "

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from .expressions import Quantity
-from .schema import SINGLE_MODE_LAWS
+from .friction import law as friction_law
 
 
 @dataclass(frozen=True)
@@ -55,27 +55,23 @@ class Axle:
 
 @dataclass(frozen=True)
 class Friction:
-    """A wheel's Coulomb law: mu the static coefficient (the limit of a rolling contact),
-    mu_k the kinetic one (what a sliding contact feels); None: mu_k = mu (the paper)."""
+    """A wheel's friction: its law (friction/), mu the static coefficient (the limit of a rolling
+    contact), mu_k the kinetic one (what a sliding contact feels; None: mu_k = mu, the paper),
+    and the law's own fields by key (the smooth law's eps, the magic formula's B, C, ...)."""
 
     law: str
     mu: Quantity
     mu_k: Quantity | None = None
-    eps: Quantity | None = None  # law "smooth": the regularization speed
-    magic: tuple[tuple[str, Quantity], ...] = ()  # law "magic": (B, B_lat, C, E, v_low) by name
+    fields: tuple[tuple[str, Quantity], ...] = ()
 
     def shape(self, key: str) -> Quantity:
-        """A magic-law field (B, B_lat, C, E, v_low; derive/friction/magic.py)."""
-        return dict(self.magic)[key]
-
-    @property
-    def smooth(self) -> bool:
-        return self.law == "smooth"
+        """One of the law's own fields (friction/<law>.py)."""
+        return dict(self.fields)[key]
 
     @property
     def single_mode(self) -> bool:
         """A law without a stick phase (smooth, magic): the wheel always slides, no slip-speed guard."""
-        return self.law in SINGLE_MODE_LAWS
+        return friction_law(self.law).single_mode
 
     @property
     def kinetic(self) -> Quantity:
@@ -252,11 +248,6 @@ class ModelSpec:
                 + ("m/s", "m/s", "rad/s") + ("rad/s",) * nw + ("A",) * len(self.currents))
 
     @property
-    def smooth(self) -> bool:
-        """Every wheel has the smooth (regularized) law: a single contact mode, slip."""
-        return all(w.friction.smooth for w in self.wheels)
-
-    @property
     def single_mode(self) -> bool:
         """Every wheel has a law without a stick phase (smooth or magic): one contact mode, slip."""
         return all(w.friction.single_mode for w in self.wheels)
@@ -358,8 +349,6 @@ def _friction_structure(f: Friction) -> dict[str, Any]:
     out = {"law": f.law, "mu": f.mu.text}
     if f.mu_k is not None:  # (absent for mu_s = mu_k: the paper's models keep their structure hash)
         out["mu_k"] = f.mu_k.text
-    if f.eps is not None:
-        out["eps"] = f.eps.text
-    for key, q in f.magic:  # the magic formula's factors (B, B_lat, C, E, v_low) are structure too
+    for key, q in f.fields:  # the law's own fields (eps; the magic formula's B, C, ...) are structure too
         out[key] = q.text
     return out

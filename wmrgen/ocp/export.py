@@ -57,6 +57,8 @@ import casadi as ca
 import numpy as np
 
 from ..base.errors import InputError
+from ..base.friction import DEFAULT as DEFAULT_LAW
+from ..base.friction import laws
 from ..model import TRACTIONS, Model
 from ..validate import scalar
 
@@ -266,12 +268,15 @@ def export_model(model: str | Model = "paper", mode: str | None = None, traction
         raise InputError(f"unknown traction {traction!r}; choose from {', '.join(TRACTIONS)}")
     if traction == "smooth" and mode != "slip":
         raise InputError("the smooth traction law is a variant of the slip mode (mode='slip')")
-    laws = {w.get("friction", {}).get("law", "coulomb") if isinstance(w.get("friction"), dict) else "coulomb"
-            for w in m.manifest["model"].get("structure", {}).get("wheels", [])}
-    if traction == "smooth" and "magic" in laws:  # (slip_smooth regularizes Coulomb: not this model's law)
-        raise InputError(f"model {m.name} has magic-formula tyres, smooth already: export its own law "
-                         f"(mode='slip', traction='coulomb'); traction='smooth' would replace it by regularized "
-                         f"Coulomb friction")
+    if traction == "smooth":  # slip_smooth is regularized Coulomb: refused where that is not the model's law
+        wheel_laws = sorted({w["friction"]["law"] if isinstance(w.get("friction"), dict) else DEFAULT_LAW
+                       for w in m.manifest["model"].get("structure", {}).get("wheels", [])})
+        known = laws()
+        other = [n for n in wheel_laws if n not in known or not known[n].regularized_coulomb]
+        if other:
+            raise InputError(f"model {m.name} has {other[0]} friction, which the regularized Coulomb law of "
+                             f"traction='smooth' would replace: export its own law (mode='slip', "
+                             f"traction='coulomb')")
     p_values = m.parameters(p, **param_overrides)
     eps = scalar(eps, "eps (smoothing speed, m/s)", minimum=0.0, exclusive=True)
     cone_delta = scalar(cone_delta, "cone_delta (smoothing force, N)", minimum=0.0, exclusive=True)

@@ -533,11 +533,9 @@ class Sweep:
         """Every run's inputs, before any run: parameter rules and the model's parameter
         condition (vectorized), torque laws, finite initial states and positive times."""
         m = self.model
-        # the refusing conditions (conditions.PARAMETER_CONDITIONS), as Model.check_parameters reads
-        # them; the diagnostics (the load-transfer bound) refuse nothing
-        from ..base.conditions import PARAMETER_CONDITIONS
-        checks = [(m.function(name), strict) for name, (strict, _) in PARAMETER_CONDITIONS.items()
-                  if name in m.manifest["functions"]]
+        # the refusing conditions (the manifest's roles), as Model.check_parameters reads them; the
+        # diagnostics (the load-transfer bound) refuse nothing
+        checks = [(m.function(name), strict) for name, (strict, _) in m.conditions.items()]
         for lo in range(0, self.n_runs, block):
             hi = min(self.n_runs, lo + block)
             s = self.scenarios(lo, hi)
