@@ -117,7 +117,7 @@ def test_the_toy_law_is_documented_and_its_condition_checked_at_run_time(toy):
     assert "toy_shape" in m.conditions
     p = dict(zip(m.parameter_names, m.parameters()))
     p["k_g"] = 2.5
-    with pytest.raises(InputError, match="k_below_2_r.*the toy friction law needs k < 2"):
+    with pytest.raises(InputError, match=r"k_below_2_r.*the toy friction law needs k < 2"):
         m.check_parameters([p[n] for n in m.parameter_names])
 
 
