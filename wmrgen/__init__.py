@@ -14,8 +14,9 @@ from .base.version import __version__
 
 # public name -> module that defines it
 _ERRORS = ("WmrgenError", "InputError", "ModelFileError", "GeneratedMismatch", "SimulationError", "CBuildError",
-           "OwnershipError", "VersionMismatch", "UrdfImportError", "WmrgenWarning", "SwitchLimitWarning",
-           "ChatteringWarning", "TippingWarning", "StaleModelWarning", "FallbackWarning", "ImplausibleInputWarning")
+           "CodegenError", "OwnershipError", "VersionMismatch", "UrdfImportError", "WmrgenWarning",
+           "SwitchLimitWarning", "ChatteringWarning", "TippingWarning", "StaleModelWarning", "FallbackWarning",
+           "ImplausibleInputWarning")
 _EXPORTS = {
     "Model": "model", "MODES": "model", "available_models": "model",
     "Options": "hybrid", "Simulator": "hybrid", "simulate": "hybrid",
@@ -37,7 +38,7 @@ __all__ = sorted(_EXPORTS)
 def __getattr__(name: str) -> Any:
     module = _EXPORTS.get(name)
     if module is None:
-        raise AttributeError(f"module 'wmrgen' has no attribute {name!r}")
+        raise AttributeError(f"module 'wmrgen' has no attribute {name!r}")  # the protocol of a module __getattr__
     value = getattr(importlib.import_module(f".{module}", __name__), name)
     globals()[name] = value
     return value

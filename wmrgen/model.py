@@ -532,7 +532,7 @@ def _loaded_manifest(path: str) -> _Manifest:
     # the unit of each input (a manifest written before units were recorded: torques)
     units = tuple(manifest.get("input_units", ["N m"] * len(inputs)))
     if not isinstance(manifest["functions"], dict):
-        raise TypeError("'functions' is not a table")
+        raise TypeError("'functions' is not a table")  # Model.__init__ turns it into GeneratedMismatch
     roles = manifest["roles"]
     loaded = _Manifest(digest, manifest, owner, info, tuple(manifest["state"]), inputs, units,
                        tuple(manifest["modes"]), set(), dict(roles["friction"]), roles["all_roll"])

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .base.errors import InputError
 from .cases import CASES, run_case
 from .hybrid import Simulator
 from .results import Results
@@ -22,7 +23,7 @@ def state(**values) -> np.ndarray:
     x = np.zeros(len(labels))
     for k, v in values.items():
         if k not in labels:
-            raise KeyError(f"unknown state entry {k!r}; entries: {', '.join(labels)}")
+            raise InputError(f"state(): unknown state entry {k!r}; entries: {', '.join(labels)}")
         x[labels.index(k)] = v
     return x
 
@@ -37,7 +38,9 @@ def friction_threshold(res: Results) -> float:
     cf, N = res.data["contact_force"], res.data["normal_load"]
     sel = res.mode == res.all_roll
     if not sel.all():
-        raise ValueError("friction_threshold needs a run in which every wheel rolled")
+        where = ("its model has no all-rolling mode" if res.all_roll is None
+                 else f"the run left the all-rolling mode {res.all_roll!r}")
+        raise InputError(f"friction_threshold needs a run in which every wheel rolled: {where}")
     Flo, Fla = np.abs(cf[:, :2]), np.abs(cf[:, 2])
 
     def passes(mu):

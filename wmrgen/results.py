@@ -106,7 +106,7 @@ class Results:
         data = self.__dict__.get("data")
         if data is not None and name in data:
             return data[name]
-        raise AttributeError(name)
+        raise AttributeError(name)  # the protocol of __getattr__ (hasattr, getattr's default, pickle)
 
     @property
     def slip_velocities(self) -> np.ndarray:

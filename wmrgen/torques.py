@@ -134,7 +134,8 @@ class TorqueLaw:
     def expression(self, t: ca.SX, x: ca.SX) -> ca.SX:  # pragma: no cover - interface
         """The torques (T_r, T_l) [N m] as a CasADi SX column (2, 1) of the time t [s] and the
         state x (SX symbols)."""
-        raise NotImplementedError
+        # the idiom of an abstract method: a subclass that does not define it is a programming error
+        raise NotImplementedError(f"{type(self).__name__}.expression: a TorqueLaw defines expression(t, x)")
 
     def profile(self) -> tuple[WheelProfile, WheelProfile] | None:
         """(right, left) as piecewise-linear + sinusoid profiles, or None if the law is
@@ -403,7 +404,7 @@ class Expression(TorqueLaw):
             out = self.fn(t, x)
             n = out.numel() if isinstance(out, (ca.SX, ca.MX, ca.DM)) else len(out)
             if n != 2:
-                raise ValueError(f"returned {n} values")
+                raise ValueError(f"returned {n} values")  # InputError, just below
             return ca.vertcat(*[ca.SX(out[k]) if not isinstance(out[k], ca.SX) else out[k] for k in range(2)])
         except Exception as exc:  # anything a user function can raise on symbols
             raise InputError(f"torque law {self.description!r} must return two torques (T_r, T_l) built from "

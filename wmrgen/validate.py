@@ -15,7 +15,7 @@ def vector(value, name: str, labels, allow_batch: bool = False) -> np.ndarray:
         raw = np.asarray(value)
         # Real numbers only: a cast to float would drop imaginary parts or parse strings.
         if raw.dtype.kind not in "biufO":
-            raise TypeError(raw.dtype)
+            raise TypeError(raw.dtype)  # InputError, just below
         arr = raw.astype(float)
     except (TypeError, ValueError):
         kind = f" of dtype {raw.dtype}" if raw is not None and raw.dtype.kind != "O" else ""

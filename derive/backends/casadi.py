@@ -69,4 +69,5 @@ def runtime_signature(entry: Entry, built: dict[str, Built]) -> dict:
         outs = [{"name": f"df_d{i['name']}", "rows": nx, "cols": i["rows"], "labels": []}
                 for i in ins if i["name"] in entry.jacobian_inputs]
         return {"inputs": ins, "outputs": outs}
+    # a bug: derive/catalogue.py names a recipe kind this function does not build (no model file reaches it)
     raise ValueError(f"{entry.name}: unknown recipe {recipe!r}")

@@ -11,6 +11,8 @@ from __future__ import annotations
 import casadi as ca
 import sympy as sp
 
+from wmrgen.base.errors import CodegenError
+
 from ..program import IsZero, Program, SafeSqrt, Sign
 
 
@@ -40,7 +42,7 @@ class Converter:
     def _convert(self, e):
         if e.is_Symbol:
             if e not in self.env:
-                raise KeyError(f"symbol {e} is neither an input nor an earlier assignment")
+                raise CodegenError(f"the symbol {e} is neither an input nor an earlier assignment")
             return self.env[e]
         if e.is_Number:
             return ca.SX(float(e))
@@ -143,7 +145,7 @@ class Converter:
             return self(e.lhs) <= self(e.rhs)
         if isinstance(e, sp.Equality):
             return self(e.lhs) == self(e.rhs)
-        raise NotImplementedError(f"no CasADi translation for {type(e).__name__}: {e}")
+        raise CodegenError(f"{type(e).__name__} has no CasADi translation: {e}")
 
 
 def program_function(prog: Program, name: str, outputs=None, extra_outputs=None) -> ca.Function:
@@ -160,13 +162,16 @@ def program_function(prog: Program, name: str, outputs=None, extra_outputs=None)
             env[s] = sx_in[k][i]
     conv = Converter(env)
     needed = prog.pruned(outputs) if extra_outputs is None else prog
-    for sym, expr in needed.steps:
-        conv.env[sym] = conv(expr)
     sx_out = {}
-    for o in (list(prog.outputs) if extra_outputs else outputs):
-        mat = prog.outputs[o]
-        sx_out[o] = ca.vertcat(*[ca.horzcat(*[conv(mat[i, j]) for j in range(mat.shape[1])])
-                                 for i in range(mat.shape[0])])
+    try:
+        for sym, expr in needed.steps:
+            conv.env[sym] = conv(expr)
+        for o in (list(prog.outputs) if extra_outputs else outputs):
+            mat = prog.outputs[o]
+            sx_out[o] = ca.vertcat(*[ca.horzcat(*[conv(mat[i, j]) for j in range(mat.shape[1])])
+                                     for i in range(mat.shape[0])])
+    except CodegenError as exc:  # the Converter's message, with the function it was building
+        raise CodegenError(f"{name}: {exc}") from None
     result = {o: sx_out[o] for o in outputs}
     for o, make in (extra_outputs or {}).items():
         result[o] = make(sx_out, sx_in)

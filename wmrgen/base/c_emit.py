@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 
+from .errors import CodegenError
+
 OPS = {getattr(ca, k): k[3:] for k in dir(ca) if k.startswith("OP_")}
 InputRef = Callable[[int, int], str]  # (input index, nonzero) -> the C expression that reads it
 
@@ -33,9 +35,10 @@ class Precision:
     literal_suffix: str
     math_suffix: str  # "" for double, "f" for float
 
-    def lit(self, value: float) -> str:
+    def lit(self, value: float, where: str = "a generated function") -> str:
+        """The C literal of value; where: the function it is for (named by the error)."""
         if value != value or value in (float("inf"), float("-inf")):
-            raise ValueError(f"non-finite constant {value!r} in a generated function")
+            raise CodegenError(f"{where}: a non-finite constant {value!r} (C has no literal for it)")
         if value == int(value) and abs(value) < 1e15:
             text = f"{int(value)}.0"
         else:
@@ -172,11 +175,11 @@ def _share_reciprocals(nodes: list[Node]) -> tuple[list[Node], dict[int, int]]:
 def _check_io(f: ca.Function, name: str) -> list[tuple[int, int]]:
     for i in range(f.n_in()):
         if not f.sparsity_in(i).is_dense() or f.size2_in(i) != 1:
-            raise ValueError(f"{name}: input {f.name_in(i)} must be a dense column vector")
+            raise CodegenError(f"{name}: input {f.name_in(i)} is not a dense column vector")
     shapes = []
     for i in range(f.n_out()):
         if not f.sparsity_out(i).is_dense():
-            raise ValueError(f"{name}: output {f.name_out(i)} must be dense")
+            raise CodegenError(f"{name}: output {f.name_out(i)} is not dense")
         shapes.append((f.size1_out(i), f.size2_out(i)))
     return shapes
 
@@ -191,7 +194,7 @@ def _expression(name: str, n: Node, prec: Precision, input_ref: InputRef) -> tup
     if op == "INPUT":
         return input_ref(a[0], a[1]), False
     if op == "CONST":
-        return prec.lit(n.const), False
+        return prec.lit(n.const, name), False
     if op in BINARY_OP:
         expr = f"{t(a[0])} {BINARY_OP[op]} {t(a[1])}"
     elif op == "NEG":
@@ -220,7 +223,7 @@ def _expression(name: str, n: Node, prec: Precision, input_ref: InputRef) -> tup
         expr = (f"({t(a[0])} > {z}) ? {prec.lit(1.0)} : "
                 f"(({t(a[0])} < {z}) ? {prec.lit(-1.0)} : {z})")
     else:
-        raise NotImplementedError(f"{name}: CasADi operation {op} has no C translation")
+        raise CodegenError(f"{name}: the CasADi operation {op} has no C translation")
     return expr, True
 
 

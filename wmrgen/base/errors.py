@@ -11,14 +11,26 @@ the function), in one line, so the command line can print it as it is.
     |-- VersionMismatch     the installed SymPy/CasADi differ from the pinned ones
     |-- OwnershipError      the pipeline would overwrite a file it does not own
     |-- SimulationError     an integrator failed, or no contact mode is consistent
-    `-- CBuildError         a compiler, linker or built program failed
+    |-- CodegenError        a function or expression has no C or CasADi translation (also NotImplementedError)
+    |-- CBuildError         a compiler, linker or built program failed
+    `-- SweepError          a chunk function failed on a worker
+        |-- ContractError   a chunk function returned what the contract does not allow (also RuntimeError)
+        `-- WorkerMismatch  a worker's wmrgen or model is not the client's (also RuntimeError)
 
     WmrgenWarning (UserWarning)
     |-- SwitchLimitWarning  a run stopped at its switch cap
     |-- TippingWarning      a wheel lost its load: the planar model no longer holds
     |-- StaleModelWarning   a model file's numbers differ from the manifest's defaults
+    |-- ChatteringWarning   a run switched modes many times within a millisecond
     |-- FallbackWarning     a faster route was not available; a slower one was used
-    `-- ImplausibleInputWarning  an input far beyond anything the robot's friction can transmit
+    |-- ImplausibleInputWarning  an input far beyond anything the robot's friction can transmit
+    `-- SweepRepairWarning  a file of a sweep folder is damaged and is being rebuilt
+
+A class also derives from the built-in exception its callers used to catch (InputError is
+a ValueError), so ``except ValueError`` keeps working.  The few built-in exceptions still
+raised (a module's ``__getattr__``'s AttributeError, an OSError of a system call, an
+internal check that only a bug in wmrgen can fail) are listed with their reasons in
+tests/test_errors_tree.py, which reads every ``raise`` of wmrgen/ and derive/.
 """
 
 from __future__ import annotations
@@ -70,8 +82,26 @@ class SimulationError(WmrgenError):
     """The integrator failed or the hybrid logic found no consistent contact mode."""
 
 
+class CodegenError(WmrgenError, NotImplementedError):
+    """The code generator was handed a function or expression it cannot translate (a CasADi
+    operation without a C form, a SymPy node without a CasADi one, a sparse or non-finite
+    value): the message names the function and what it holds."""
+
+
 class CBuildError(WmrgenError):
     """A compiler, the linker or a built program failed (the message carries its output)."""
+
+
+class SweepError(WmrgenError):
+    """A chunk function failed on a worker (not a run: those are recorded)."""
+
+
+class ContractError(SweepError, RuntimeError):
+    """A chunk function returned something other than the contract says (a bug in it)."""
+
+
+class WorkerMismatch(SweepError, RuntimeError):
+    """A worker's wmrgen or model is not the client's."""
 
 
 class WmrgenWarning(UserWarning):
@@ -104,3 +134,8 @@ class ImplausibleInputWarning(WmrgenWarning):
     """An input (torque, voltage) whose wheel force is far beyond the most friction the ground
     can give the whole robot (wmrgen/sim/plausibility.py): the run goes on, but its numbers
     say nothing physical."""
+
+
+class SweepRepairWarning(WmrgenWarning):
+    """A file of a sweep folder failed its recorded SHA-256 or could not be read, and is being
+    rebuilt (its chunks run again, or merged again from the parts)."""

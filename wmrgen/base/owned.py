@@ -98,7 +98,7 @@ def exchange(a: Path, b: Path) -> bool:
     err = ctypes.get_errno()
     if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP):
         return False
-    raise OSError(err, os.strerror(err), str(a), None, str(b))
+    raise OSError(err, os.strerror(err), str(a), None, str(b))  # the system call's own error, as os.rename's
 
 
 TMP_SUFFIX = ".wmrgen-tmp"
@@ -163,7 +163,7 @@ def write_new(path: Path, data: bytes) -> None:
             raise
         except OSError:  # a file system without hard links: the check, then the rename
             if path.exists():
-                raise FileExistsError(str(path)) from None
+                raise FileExistsError(str(path)) from None  # write_new's contract, as os.link's: callers catch it
             os.replace(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):
@@ -238,7 +238,7 @@ def write_owned(folder: Path, files: dict[str, bytes], record: str, writer: str,
             try:
                 data = json.loads(rec_path.read_text(encoding="utf-8"))
                 if data.get("writer") != writer:
-                    raise ValueError
+                    raise ValueError  # not ours: the except just below refuses (OwnershipError)
                 old = {str(k): str(v) for k, v in data["files"].items()}
             except (OSError, ValueError, KeyError, AttributeError):
                 if not force:

@@ -85,7 +85,7 @@ def load_spec(manifest: dict[str, Any], where: str = "manifest") -> HybridSpec:
         thresholds = {k: tuple(float(t[k]) for t in h["thresholds"]) for k in ("adaptive", "fixed_step")}
         statuses = [(int(st["code"]), str(st["name"])) for st in h["statuses"]]
         if [c for c, _ in statuses] != list(range(len(statuses))):
-            raise ValueError("status codes are not 0, 1, ...")
+            raise ValueError("status codes are not 0, 1, ...")  # GeneratedMismatch, just below
         return HybridSpec(tuple(h["rows"]), tuple(h["wheels"]), tuple(h["contacts"]), modes,
                           tuple(h["selection_order"]), names, thresholds, tuple(h["record_fields"]),
                           tuple(n for _, n in statuses), int(h["status_mask"]), int(h["approximate_bit"]))

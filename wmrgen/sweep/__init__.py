@@ -32,7 +32,7 @@ __all__ = sorted(_EXPORTS)
 def __getattr__(name: str) -> Any:
     module = _EXPORTS.get(name)
     if module is None:
-        raise AttributeError(f"module 'wmrgen.sweep' has no attribute {name!r}")
+        raise AttributeError(f"module 'wmrgen.sweep' has no attribute {name!r}")  # a module __getattr__'s protocol
     value = getattr(importlib.import_module(f".{module}", __name__), name)
     globals()[name] = value
     return value

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from ..base.errors import ContractError
+
 # run status codes (ChunkOutput.status holds the index)
 STATUS = ("completed", "tipped", "switch_limit", "failed", "crashed")
 COMPLETED, TIPPED, SWITCH_LIMIT, FAILED, CRASHED = range(5)
@@ -173,10 +175,6 @@ class ChunkOutput:
             want = set(inp.run[inp.trajectory].tolist())
             if set(np.unique(cols["run"]).tolist()) - want:
                 raise ContractError("chunk output trajectories: samples of runs that were not asked for")
-
-
-class ContractError(RuntimeError):
-    """A chunk function returned something other than the contract says (a bug in it)."""
 
 
 def empty_output(inp: ChunkInput, status: int, messages: list[str]) -> ChunkOutput:

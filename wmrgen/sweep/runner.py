@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..base.errors import InputError, WmrgenError
+from ..base.errors import InputError, SweepError
 from .chunk import CRASHED, FAILED, ChunkInput, concat_outputs, empty_output, to_table, trajectory_table
 from .design import Sweep
 from .engines import DaskEngine, InlineEngine, LocalEngine
@@ -36,10 +36,6 @@ from .store import Store, SweepResult, check_folder
 TARGET_CHUNK_SECONDS = 1.0
 MAX_CHUNK = 100_000
 SUSPICION_LIMIT = 2  # local engine: a single run is "crashed" after its worker died this often with it alone
-
-
-class SweepError(WmrgenError):
-    """A chunk function failed on a worker (not a run: those are recorded)."""
 
 
 @dataclass

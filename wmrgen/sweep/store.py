@@ -37,15 +37,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import filecache
-from ..base.errors import InputError, OwnershipError, WmrgenWarning
+from ..base.errors import InputError, OwnershipError, SweepRepairWarning
 from ..base.owned import write_atomic
 
 WRITER = "wmrgen sweep"
-
-
-class SweepRepairWarning(WmrgenWarning):
-    """A file of a sweep folder failed its recorded SHA-256 or could not be read, and is being
-    rebuilt (its chunks run again, or merged again from the parts)."""
 ROW_GROUP = 65536
 
 

@@ -25,6 +25,7 @@ import warnings
 
 import numpy as np
 
+from ..base.errors import WorkerMismatch
 from .chunk import COMPLETED, FAILED, FINAL_POSE, STATUS, SWITCH_LIMIT, TIPPED, ChunkInput, ChunkOutput, empty_output
 from .design import law_from_row
 
@@ -37,10 +38,6 @@ BATCH_SIMULATED_SECONDS_PER_SECOND = 30000.0
 
 _local = threading.local()
 LOADS = {"count": 0, "pid": os.getpid()}  # simulators built in this process (the tests read it)
-
-
-class WorkerMismatch(RuntimeError):
-    """A worker's wmrgen or model is not the client's."""
 
 
 def simulator_for(inp: ChunkInput):

@@ -12,7 +12,7 @@ small local array just before it.
 
 Supported: INPUT, OUTPUT, CONST, CALL, GETNONZEROS, VERTCAT and the elementwise
 operations below, on dense vectors (a scalar operand is broadcast).  Anything else
-raises NotImplementedError naming the operation, so a new construct in the graph
+raises CodegenError (a NotImplementedError) naming the operation, so a new construct in the graph
 cannot be emitted wrongly.
 """
 
@@ -24,6 +24,7 @@ import re
 import casadi as ca
 
 from wmrgen.base.c_emit import CFunction, Precision
+from wmrgen.base.errors import CodegenError
 
 OPS = {getattr(ca, k): k[3:] for k in dir(ca) if k.startswith("OP_")}
 UNARY = {"NEG": "-{a}", "SQ": "{a} * {a}", "TWICE": "{a} + {a}", "INV": "{one} / {a}",
@@ -47,7 +48,7 @@ def translate_mx(f: ca.Function, name: str, doc: str, prec: Precision, prefix: s
     out_names = [f.name_out(i) for i in range(f.n_out())]
     for i in range(f.n_in()):
         if not f.sparsity_in(i).is_dense() or f.size2_in(i) != 1:
-            raise ValueError(f"{name}: input {in_names[i]} must be a dense column vector")
+            raise CodegenError(f"{name}: input {in_names[i]} is not a dense column vector")
 
     def math(text: str) -> str:
         for m in MATH:
@@ -69,8 +70,8 @@ def translate_mx(f: ca.Function, name: str, doc: str, prec: Precision, prefix: s
             body += [f"{out_names[info['ind']]}[{info['offset'] + i}] = {v};" for i, v in enumerate(val[ins[0]])]
         elif op == "CONST":
             if not mx.sparsity().is_dense():
-                raise NotImplementedError(f"{name}: a sparse constant")
-            val[outs[0]] = [prec.lit(float(v)) for v in ca.evalf(mx).nonzeros()]
+                raise CodegenError(f"{name}: a sparse constant (only dense ones have a C translation)")
+            val[outs[0]] = [prec.lit(float(v), name) for v in ca.evalf(mx).nonzeros()]
         elif op == "GETNONZEROS":
             info = mx.info()
             if "slice" in info:
@@ -79,7 +80,7 @@ def translate_mx(f: ca.Function, name: str, doc: str, prec: Precision, prefix: s
             elif "nz" in info:
                 idx = list(info["nz"])
             else:
-                raise NotImplementedError(f"{name}: GETNONZEROS {info}")
+                raise CodegenError(f"{name}: GETNONZEROS with neither a slice nor indices ({info})")
             src = val[ins[0]]
             val[outs[0]] = [src[j] for j in idx]
         elif op == "VERTCAT":
@@ -88,7 +89,7 @@ def translate_mx(f: ca.Function, name: str, doc: str, prec: Precision, prefix: s
             callee = mx.which_function()
             cfn = callees.get(callee.name())
             if cfn is None:
-                raise NotImplementedError(f"{name}: calls {callee.name()}, which has no generated C function")
+                raise CodegenError(f"{name}: calls {callee.name()}, which has no generated C function")
             args = []
             for j in range(callee.n_in()):
                 vals = val[ins[j]]
@@ -111,7 +112,7 @@ def translate_mx(f: ca.Function, name: str, doc: str, prec: Precision, prefix: s
             n_ops += 1
         elif op in UNARY or op in BINARY:
             if not mx.sparsity().is_dense():
-                raise NotImplementedError(f"{name}: {op} on a sparse value")
+                raise CodegenError(f"{name}: {op} on a sparse value (only dense ones have a C translation)")
             n = mx.sparsity().nnz()
             srcs = [val[a] for a in ins]
             tmpl = UNARY.get(op) or BINARY[op]
@@ -130,7 +131,7 @@ def translate_mx(f: ca.Function, name: str, doc: str, prec: Precision, prefix: s
             n_ops += n
             n_temps += n
         else:
-            raise NotImplementedError(f"{name}: CasADi MX operation {op} has no C translation")
+            raise CodegenError(f"{name}: the CasADi MX operation {op} has no C translation")
     body = _drop_unused(body, r)
     text = "\n".join(body)
     body = [f"(void){n};" for n in in_names if f"{n}[" not in text] + body
