@@ -5,9 +5,10 @@ initial conditions" were used: every preset starts at rest at the origin, headin
 along x, unless an initial state is given.  It gives no simulated time span: the
 presets run 10 s.
 
-A case's friction coefficient applies to a model with one friction coefficient
-(``mu``).  A model with a friction coefficient per wheel keeps its own values (they
-are the point of such a model) unless ``mu`` is given, which then sets every wheel.
+A case's friction coefficient applies to a model with one friction coefficient shared by
+every wheel (the paper's ``mu``; which parameter that is, the manifest's roles say).  A model
+with a friction coefficient per wheel keeps its own values (they are the point of such a
+model) unless ``mu`` is given, which then sets every wheel.
 """
 
 from __future__ import annotations
@@ -62,7 +63,8 @@ def scenario_parameters(model: Model, case: Case | None, mu: float | None = None
     """The parameter overrides of a run and the words that describe them.
 
     mu (or an override named mu) sets every friction coefficient; otherwise a case's
-    mu applies to a model with a single mu; other overrides are applied as given."""
+    mu applies to a model with one coefficient shared by every wheel; other overrides are
+    applied as given."""
     overrides = dict(overrides or {})
     if "mu" in overrides:
         if mu is not None:
@@ -71,16 +73,19 @@ def scenario_parameters(model: Model, case: Case | None, mu: float | None = None
     params: dict[str, float] = {}
     words: list[str] = []
     friction = model.friction_parameters()
+    # the one coefficient of every wheel (by the manifest's roles), which a case's mu sets
+    shared = (friction[0] if len(friction) == 1 and model.friction_kind(friction[0]) == "mu"
+              and set(model.friction_wheels(friction[0])) == set(model.manifest["wheels"]) else None)
     if mu is not None:
         params.update({n: mu for n in friction})
-    elif case is not None and friction == ["mu"]:
-        params["mu"] = case.mu
+    elif case is not None and shared is not None:
+        params[shared] = case.mu
     params.update(overrides)
     p = model.parameter_dict(model.parameters(**params))
     def source(n: str) -> str:
         if n in overrides or mu is not None:
             return "given"
-        if case is not None and friction == ["mu"]:
+        if case is not None and n == shared:
             return f"Case {case.name}"
         return f"model {model.name}"
     words.append(", ".join(f"{n} = {p[n]:g} ({source(n)})" for n in friction))

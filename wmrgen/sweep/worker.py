@@ -22,12 +22,16 @@ import math
 import os
 import threading
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..base.errors import WorkerMismatch
 from .chunk import COMPLETED, FAILED, FINAL_POSE, STATUS, SWITCH_LIMIT, TIPPED, ChunkInput, ChunkOutput, empty_output
 from .design import law_from_row
+
+if TYPE_CHECKING:
+    from ..model import Model
 
 # simulated seconds per second of one worker on one core: the runner sizes chunks with it
 # (benchmarks/bench_sweep.py, 10 s Case II runs, mu ~ U(0.05, 0.3), on the shared 2-vCPU Xeon:
@@ -451,6 +455,18 @@ def _rows(inp: ChunkInput, idx: np.ndarray) -> ChunkInput:
 _INFO: dict = {}
 
 
+def rolling_free_parameters(m: Model) -> list[int]:
+    """The columns of the parameters a rolled run does not depend on (batch_chunk's runs that
+    differ only in them share one recorded run), by the manifest's roles: a wheel's one friction
+    coefficient (kind "mu"; a static and kinetic pair keeps its runs apart) used for nothing but
+    friction (one use per wheel it is the coefficient of), in a model with an all-rolling mode."""
+    if m.all_roll is None:
+        return []
+    uses = {i.symbol: len(i.used_in) for i in m.info}
+    return [m.parameter_names.index(n) for n in m.friction_parameters()
+            if m.friction_kind(n) == "mu" and uses[n] == len(m.friction_wheels(n))]
+
+
 def _batch_info(sim) -> dict:
     """What batch_chunk needs of a Simulator, computed once: the summary's numpy dtype, the
     columns of the core's record fields, the friction coefficients' parameter columns, the
@@ -464,10 +480,7 @@ def _batch_info(sim) -> dict:
         k = len(m.labels(f"{spec.modes[0].name}_outputs", name))
         cols[name] = slice(c, c + k)
         c += k
-    # parameters used as wheel friction coefficients and nowhere else
-    friction = [m.parameter_names.index(e["symbol"]) for e in m.manifest.get("parameters", [])
-                if e.get("symbol") in m.parameter_names and e.get("used_in")
-                and all(str(u).endswith(".friction") for u in e["used_in"])]
+    friction = rolling_free_parameters(m)
     labels = list(m.state_labels)
     info = {"sim": sim, "dtype": np.dtype(sim.core.S.Summary), "fric": cols["friction"], "cf": cols["contact_force"],
             "N": cols["normal_load"], "friction": np.array(friction, dtype=np.int64),

@@ -1,0 +1,87 @@
+"""Roles by data, not by names (issue 21): which parameter a paper case's mu sets, and which
+parameters a sweep's rolled runs do not depend on, come from the manifest's roles.
+
+A copy of the paper's generated folder whose friction coefficient is renamed (``k_ground``),
+or whose roles are edited, must be treated as the roles say; the shipped models as before.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+import wmrgen
+from wmrgen.cases import get_case, scenario_parameters
+from wmrgen.locate import generated_dir
+from wmrgen.sweep.worker import rolling_free_parameters
+
+
+def _variant(tmp_path: Path, name: str, edit) -> wmrgen.Model:
+    """The paper's generated folder, its manifest edited by edit(manifest) (the function files
+    are the paper's: the manifest's hashes of them still hold)."""
+    folder = tmp_path / name
+    shutil.copytree(generated_dir() / "paper", folder)
+    path = folder / "manifest.json"
+    manifest = json.loads(path.read_text())
+    edit(manifest)
+    path.write_text(json.dumps(manifest))
+    return wmrgen.Model(folder)
+
+
+def _rename(manifest: dict, new: str = "k_ground") -> None:
+    for entry in manifest["parameters"]:
+        if entry["symbol"] == "mu":
+            entry["symbol"] = new
+    manifest["roles"]["friction"] = {new: manifest["roles"]["friction"].pop("mu")}
+
+
+def test_a_case_sets_the_shared_coefficient_whatever_its_name(tmp_path):
+    case = get_case("II")
+    paper = scenario_parameters(wmrgen.Model("paper"), case)
+    renamed = scenario_parameters(_variant(tmp_path, "renamed", _rename), case)
+    assert paper == ({"mu": case.mu}, [f"mu = {case.mu:g} (Case II)"])
+    assert renamed == ({"k_ground": case.mu}, [f"k_ground = {case.mu:g} (Case II)"])
+
+
+def test_a_case_leaves_a_coefficient_that_is_not_every_wheels_one(tmp_path):
+    case = get_case("II")
+
+    def one_wheel(m):
+        m["roles"]["friction"]["mu"]["wheels"] = ["r"]
+
+    def static(m):
+        m["roles"]["friction"]["mu"]["kind"] = "mu_s"
+    for name, edit in (("one_wheel", one_wheel), ("static", static)):
+        params, words = scenario_parameters(_variant(tmp_path, name, edit), case)
+        assert params == {} and words[0].endswith("(model paper)"), name
+
+
+def test_the_rolling_free_parameters_follow_the_roles(tmp_path):
+    paper = wmrgen.Model("paper")
+    assert rolling_free_parameters(paper) == [paper.parameter_names.index("mu")]
+    renamed = _variant(tmp_path, "renamed", _rename)
+    assert rolling_free_parameters(renamed) == [renamed.parameter_names.index("k_ground")]
+
+    def also_elsewhere(m):  # mu used by one more field than its wheels' friction
+        next(e for e in m["parameters"] if e["symbol"] == "mu")["used_in"].append("body.mass")
+
+    def no_rolling_mode(m):
+        m["roles"]["all_roll"] = None
+
+    def static(m):
+        m["roles"]["friction"]["mu"]["kind"] = "mu_s"
+    for name, edit in (("elsewhere", also_elsewhere), ("no_rolling", no_rolling_mode), ("static", static)):
+        assert rolling_free_parameters(_variant(tmp_path, name, edit)) == [], name
+
+
+@pytest.mark.parametrize("name", wmrgen.available_models())
+def test_the_shipped_models_keep_the_field_rule(name):
+    """What the roles give is what the field paths gave before (the coefficients written as a
+    wheel's plain ``friction`` and nowhere else, in a model with an all-rolling mode)."""
+    m = wmrgen.Model(name)
+    by_fields = [m.parameter_names.index(i.symbol) for i in m.info
+                 if i.used_in and all(u.endswith(".friction") for u in i.used_in)]
+    assert rolling_free_parameters(m) == by_fields
