@@ -17,8 +17,9 @@ import importlib
 from typing import Any
 
 _EXPORTS = {
-    "Sweep": "design", "Uniform": "design", "LogUniform": "design", "Normal": "design", "Choice": "design",
-    "LAW_FIELDS": "design",
+    "Sweep": "design",
+    "Uniform": "distributions", "LogUniform": "distributions", "Normal": "distributions", "Choice": "distributions",
+    "LAW_FIELDS": "laws",
     "ChunkInput": "chunk", "ChunkOutput": "chunk", "STATUS": "chunk", "ContractError": "chunk",
     "simulate_chunk": "worker",
     "run": "runner", "chunk_size_for": "runner", "SweepError": "runner",

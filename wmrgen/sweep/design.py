@@ -14,197 +14,40 @@ and varies *inputs* along *axes*:
 Grid axes are crossed (full factorial, the first axis varying slowest); random axes are
 drawn independently per run, ``samples`` draws per grid point.  Run ``k`` of a sweep is
 the same scenario whatever the chunking, the engine or the number of workers: grid
-indices follow from ``k``; each random axis draws from its own stream, seeded by
-``(seed, crc32(axis name))`` with numpy's PCG64, and transforms the generator's
-uniform doubles itself (so the values do not depend on numpy's distribution code, and
-adding an axis leaves the draws of the others unchanged).
+indices follow from ``k``; each random axis draws from its own stream (``distributions``).
+
+This module holds the ``Sweep`` (its construction, run table and identity); the pieces
+it is built of live in ``values`` (checked numbers and grid ranges), ``distributions``
+(random axes), ``laws`` (torque laws) and ``axes`` (axis names against the model).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import math
 import tomllib
-import zlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..base.errors import InputError, WmrgenError
-from .chunk import column_name, result_columns
+from .axes import check_axes, check_axis_name, parameter_targets, read_axes
+from .distributions import Choice, LogUniform, Normal, Uniform, draw
+from .laws import LAW_FIELDS, law_from_row, law_targets, torque_law
+from .values import count, flatten, number
+
+# (Uniform and the other distributions, LAW_FIELDS and law_from_row are imported from here too)
+__all__ = ["FORMAT", "LAW_FIELDS", "MAX_RUNS", "Choice", "LogUniform", "Normal", "Sweep", "Uniform", "law_from_row"]
 
 FORMAT = 1
 MAX_RUNS = 100_000_000  # beyond this the inputs alone need gigabytes: split the study
-
-# torque law -> the per-run parameter vector of the law (the chunk contract's `torque` columns)
-LAW_FIELDS: dict[str, tuple[str, ...]] = {
-    "constant": ("T_r", "T_l"),
-    "sinusoid": ("amplitude_r", "amplitude_l", "omega", "phase_r", "phase_l", "offset_r", "offset_l"),
-    "step": ("time", "before_r", "before_l", "after_r", "after_l"),
-    "ramp": ("t_start", "t_end", "start_r", "start_l", "end_r", "end_l"),
-}
-# fields given for both wheels at once (name -> name_r, name_l)
-LAW_PAIRS = {"constant": ("T",), "sinusoid": ("amplitude", "phase", "offset"), "step": ("before", "after"),
-             "ramp": ("start", "end")}
-LAW_DEFAULTS = {"sinusoid": {"amplitude_r": 4.0, "amplitude_l": 4.0, "omega": 1.0, "phase_r": 0.0, "phase_l": 0.0,
-                             "offset_r": 0.0, "offset_l": 0.0}}
 NOT_OPTIONS = ("progress",)  # Options fields a sweep does not pass on
-DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice")
 TOP_KEYS = ("model", "t_end", "seed", "samples", "trajectories", "chunk_size", "torque", "parameters", "x0",
             "options", "grid", "random")
-ROLLING_BODY = ("xdot_c", "ydot_c", "phidot")  # with every wheel's thetadot_<w>: what x0.speed sets
 
 
-def rolling_start(state_labels) -> tuple[str, ...]:
-    """The states x0.speed sets: the body's velocities and every wheel's spin rate."""
-    return ROLLING_BODY + tuple(n for n in state_labels if n.startswith("thetadot_"))
-
-
-# --------------------------------------------------------------------------------------
-# Distributions of random axes
-# --------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Uniform:
-    low: float
-    high: float
-
-    def spec(self):
-        return {"uniform": [self.low, self.high]}
-
-
-@dataclass(frozen=True)
-class LogUniform:
-    low: float
-    high: float
-
-    def spec(self):
-        return {"loguniform": [self.low, self.high]}
-
-
-@dataclass(frozen=True)
-class Normal:
-    mean: float
-    sd: float
-
-    def spec(self):
-        return {"normal": [self.mean, self.sd]}
-
-
-@dataclass(frozen=True)
-class Choice:
-    values: tuple
-
-    def spec(self):
-        return {"choice": list(self.values)}
-
-
-def _number(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InputError(f"{where}: expected a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise InputError(f"{where}: {v!r} is not finite")
-    return v
-
-
-def _count(value, where: str, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise InputError(f"{where}: expected a whole number, got {value!r}")
-    v = int(value)
-    if v < 0:
-        raise InputError(f"{where}: a negative count ({v})")
-    if v < minimum:
-        raise InputError(f"{where}: must be at least {minimum}, got {v}")
-    return v
-
-
-def _distribution(spec, where: str) -> dict[str, list[float]]:
-    if hasattr(spec, "spec") and callable(spec.spec):
-        spec = spec.spec()
-    if not isinstance(spec, Mapping) or len(spec) != 1 or next(iter(spec)) not in DISTRIBUTIONS:
-        raise InputError(f"{where}: a random axis is one of {{uniform = [low, high]}}, {{loguniform = [low, high]}}, "
-                         f"{{normal = [mean, sd]}}, {{choice = [v1, v2, ...]}}; got {spec!r}")
-    kind, args = next(iter(spec.items()))
-    if not isinstance(args, (Sequence, np.ndarray)) or isinstance(args, str):
-        raise InputError(f"{where}: {kind} takes a list of numbers, got {args!r}")
-    vals = [_number(a, f"{where}.{kind}") for a in args]
-    if kind == "choice":
-        if not vals:
-            raise InputError(f"{where}: choice from an empty list")
-        return {kind: vals}
-    if len(vals) != 2:
-        raise InputError(f"{where}: {kind} takes 2 numbers, got {len(vals)}")
-    a, b = vals
-    if kind in ("uniform", "loguniform") and not a < b:
-        raise InputError(f"{where}: {kind} [{a:g}, {b:g}] is an empty range (low must be < high)")
-    if kind == "loguniform" and a <= 0:
-        raise InputError(f"{where}: loguniform needs low > 0, got {a:g}")
-    if kind == "normal" and not b > 0:
-        raise InputError(f"{where}: normal needs sd > 0, got {b:g}")
-    return {kind: vals}
-
-
-def _grid_values(spec, where: str) -> list[float]:
-    """A list of numbers, {start, stop, num [, scale = "log"]} or {start, stop, step}."""
-    if isinstance(spec, np.ndarray):
-        spec = spec.tolist()
-    if isinstance(spec, Mapping):
-        keys = set(spec)
-        if keys - {"start", "stop", "num", "step", "scale"} or not {"start", "stop"} <= keys or \
-                ("num" in keys) == ("step" in keys):
-            raise InputError(f"{where}: a range is {{start, stop, num}} (optionally scale = \"log\") or "
-                             f"{{start, stop, step}}; got keys {sorted(keys)}")
-        a, b = _number(spec["start"], f"{where}.start"), _number(spec["stop"], f"{where}.stop")
-        scale = spec.get("scale", "linear")
-        if scale not in ("linear", "log"):
-            raise InputError(f"{where}.scale: 'linear' or 'log', got {scale!r}")
-        if "num" in spec:
-            n = spec["num"]
-            if isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n == 0:
-                raise InputError(f"{where}: an empty range (num = 0)")
-            n = _count(n, f"{where}.num")
-            if n > 1 and a == b:
-                raise InputError(f"{where}: an empty range (start = stop = {a:g}); give a list for one value")
-            if scale == "log":
-                if a <= 0 or b <= 0:
-                    raise InputError(f"{where}: a log range needs start and stop > 0")
-                return np.geomspace(a, b, n).tolist()
-            return np.linspace(a, b, n).tolist()
-        if scale != "linear":
-            raise InputError(f"{where}: scale = \"log\" goes with num, not step")
-        step = _number(spec["step"], f"{where}.step")
-        if step == 0 or (b - a) * step < 0 or a == b:
-            raise InputError(f"{where}: an empty range (from {a:g} to {b:g} in steps of {step:g})")
-        n = math.floor((b - a) / step * (1 + 1e-12) + 1e-9) + 1
-        return [a + k * step for k in range(n)]
-    if isinstance(spec, (Sequence,)) and not isinstance(spec, str):
-        if len(spec) == 0:
-            raise InputError(f"{where}: an empty list of values")
-        return [_number(v, f"{where}[{k}]") for k, v in enumerate(spec)]
-    raise InputError(f"{where}: a grid axis is a list of numbers, {{start, stop, num}} or {{start, stop, step}}; "
-                     f"got {spec!r}")
-
-
-def _flatten(table: Mapping, where: str, prefix: str = "") -> dict[str, Any]:
-    """TOML dotted keys (torque.amplitude = ...) arrive as nested tables; a value that is
-    itself a range or distribution table stays whole."""
-    out: dict[str, Any] = {}
-    for k, v in table.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, Mapping) and k in ("torque", "x0") and not prefix:
-            out.update(_flatten(v, where, f"{name}."))
-        else:
-            out[name] = v
-    return out
-
-
-# --------------------------------------------------------------------------------------
-# The sweep
-# --------------------------------------------------------------------------------------
 class Sweep:
     """A parameter study over one model.
 
@@ -229,19 +72,19 @@ class Sweep:
             raise type(exc)(f"{where}model: {exc}") from None
         m = self.model
         self.model_ref = _model_ref(model, m)
-        self.t_end = _number(t_end, f"{where}t_end")
+        self.t_end = number(t_end, f"{where}t_end")
         if self.t_end <= 0:
             raise InputError(f"{where}t_end must be > 0 s, got {self.t_end:g}")
-        self.seed = _count(seed, f"{where}seed", minimum=0)
-        self.chunk_size = None if chunk_size is None else _count(chunk_size, f"{where}chunk_size")
+        self.seed = count(seed, f"{where}seed", minimum=0)
+        self.chunk_size = None if chunk_size is None else count(chunk_size, f"{where}chunk_size")
 
         # --- the torque law and its fixed values ---
-        self.law, fixed_torque = self._torque(torque, where)
+        self.law, fixed_torque = torque_law(torque, where)
         # --- fixed parameters (validated with the model's own checks) ---
         params = dict(parameters or {})
         for k, v in params.items():
-            self._parameter_targets(k, f"{where}parameters.{k}")
-            _number(v, f"{where}parameters.{k}")
+            parameter_targets(m, k, f"{where}parameters.{k}")
+            number(v, f"{where}parameters.{k}")
         try:
             base_p = m.parameters(**{k: float(v) for k, v in params.items()})
         except InputError as exc:
@@ -250,41 +93,21 @@ class Sweep:
         # --- fixed initial state ---
         self.base_x0 = np.zeros(len(m.state_labels))
         self.base_speed: float | None = None
-        for k, v in _flatten({"x0": dict(x0 or {})}, where).items():
-            self._set_x0(k, _number(v, f"{where}{k}"), where)
+        for k, v in flatten({"x0": dict(x0 or {})}, where).items():
+            self._set_x0(k, number(v, f"{where}{k}"), where)
         self.base_torque = fixed_torque
 
         # --- axes ---
-        self.grid: list[tuple[str, list[float]]] = []
-        self.random: list[tuple[str, dict]] = []
-        seen: set[str] = set()
-        for kind, table in (("grid", grid), ("random", random)):
-            if table is None:
-                continue
-            items = list(table.items()) if isinstance(table, Mapping) else list(table)
-            flat: list[tuple[str, Any]] = []
-            for item in items:
-                if not (isinstance(item, (tuple, list)) and len(item) == 2 and isinstance(item[0], str)):
-                    raise InputError(f"{where}{kind}: expected a table of axis = values, got {item!r}")
-                flat += list(_flatten({item[0]: item[1]}, where).items())
-            for name, spec in flat:
-                w = f"{where}{kind}.{name}"
-                self._check_axis_name(name, w)
-                if name in seen:
-                    raise InputError(f"{w}: the axis {name!r} is given twice")
-                seen.add(name)
-                if kind == "grid":
-                    self.grid.append((name, _grid_values(spec, w)))
-                else:
-                    self.random.append((name, _distribution(spec, w)))
+        self.grid, self.random = read_axes(m, self.law, grid, random, where)
         if not self.grid and not self.random:
             raise InputError(f"{where}the sweep has no axes: give [grid] or [random] axes "
                              f"(`wmrgen simulate` runs one scenario)")
-        self._check_conflicts(where)
+        names = {n for n, _ in self.grid} | {n for n, _ in self.random}
+        self._radius = check_axes(m, self.law, names, self.base_x0, self.base_speed, self.base_torque, where)
         if self.random:
             if samples is None:
                 raise InputError(f"{where}samples: give the number of random draws (per grid point)")
-            self.samples = _count(samples, f"{where}samples")
+            self.samples = count(samples, f"{where}samples")
         else:
             if samples not in (None, 1):
                 raise InputError(f"{where}samples = {samples!r} but no axis is random: the runs would repeat")
@@ -302,111 +125,13 @@ class Sweep:
         self._validate_all(where)
 
     # ---- pieces of the constructor ------------------------------------------------------
-    def _torque(self, torque, where):
-        from ..torques import Constant, Ramp, Sinusoid, Step
-        if isinstance(torque, (Constant, Sinusoid, Step, Ramp)):
-            law = {Constant: "constant", Sinusoid: "sinusoid", Step: "step", Ramp: "ramp"}[type(torque)]
-            prof = {f: getattr(torque, f) for f in torque.__dataclass_fields__}
-            torque = {"law": law, **prof}
-        if isinstance(torque, str):
-            torque = {"law": torque}
-        if not isinstance(torque, Mapping) or "law" not in torque:
-            raise InputError(f"{where}torque: give the law (torque.law = constant | sinusoid | step | ramp) and its "
-                             f"values, got {torque!r}")
-        law = str(torque["law"]).strip().lower()
-        if law not in LAW_FIELDS:
-            raise InputError(f"{where}torque.law: unknown law {torque['law']!r}; laws: {', '.join(LAW_FIELDS)}")
-        values = dict(LAW_DEFAULTS.get(law, {}))
-        for k, v in torque.items():
-            if k == "law":
-                continue
-            w = f"{where}torque.{k}"
-            if isinstance(v, (tuple, list)) and k in LAW_PAIRS[law]:
-                if len(v) != 2:
-                    raise InputError(f"{w}: a pair (right, left), got {len(v)} values")
-                values[f"{k}_r"], values[f"{k}_l"] = _number(v[0], w), _number(v[1], w)
-                continue
-            for f in self._torque_targets(law, k, w):
-                values[f] = _number(v, w)
-        return law, values
-
-    def _torque_targets(self, law: str, key: str, where: str) -> list[str]:
-        if key in LAW_FIELDS[law]:
-            return [key]
-        if key in LAW_PAIRS[law]:
-            return [f"{key}_r", f"{key}_l"]
-        fields = sorted(set(LAW_FIELDS[law]) | set(LAW_PAIRS[law]))
-        raise InputError(f"{where}: the {law} law has no field {key!r}; fields: {', '.join(fields)}")
-
-    def _parameter_targets(self, key: str, where: str) -> list[int]:
-        names = self.model.parameter_names
-        targets = [k for k, n in enumerate(names)
-                   if n == key or (key not in names and n.endswith(("_r", "_l")) and n.rsplit("_", 1)[0] == key)]
-        if not targets:
-            raise InputError(f"{where}: unknown parameter {key!r} for model {self.model.name!r}; parameters: "
-                             f"{', '.join(names)}")
-        return targets
-
     def _set_x0(self, name: str, value: float, where: str):
         label = name.split(".", 1)[1]
-        self._check_axis_name(name, f"{where}{name}")
+        check_axis_name(self.model, self.law, name, f"{where}{name}")
         if label == "speed":
             self.base_speed = value
         else:
             self.base_x0[self.model.state_labels.index(label)] = value
-
-    def _check_axis_name(self, name: str, where: str):
-        labels = self.model.state_labels
-        if name == "t_end":
-            return
-        if name.startswith("x0."):
-            label = name[3:]
-            if label != "speed" and label not in labels:
-                raise InputError(f"{where}: unknown state entry {label!r}; entries: speed, {', '.join(labels)}")
-            return
-        if name.startswith("torque."):
-            self._torque_targets(self.law, name[7:], where)
-            return
-        self._parameter_targets(name, where)
-
-    def _check_conflicts(self, where):
-        names = {n for n, _ in self.grid} | {n for n, _ in self.random}
-        reserved = set(result_columns(self.model.modes))
-        cols: dict[str, str] = {}
-        for n in sorted(names):
-            c = column_name(n)
-            if c in cols or c in reserved:
-                raise InputError(f"{where}the axis {n!r} would share the summary column {c!r} with "
-                                 f"{cols.get(c, 'a result column')!r}")
-            cols[c] = n
-        speed = self.base_speed is not None or "x0.speed" in names
-        if speed:
-            start = rolling_start(self.model.state_labels)
-            clash = sorted({f"x0.{s}" for s in start} & names) + \
-                [f"x0.{s}" for s in start if self.base_x0[self.model.state_labels.index(s)] != 0.0]
-            if clash:
-                raise InputError(f"{where}x0.speed sets a straight rolling start ({', '.join(start)}; phidot = 0); "
-                                 f"do not give {', '.join(sorted(set(clash)))} as well")
-            self._radius = self._wheel_radii(where)
-        missing = [f for f in LAW_FIELDS[self.law] if f not in self.base_torque
-                   and not any(f in self._torque_targets(self.law, n[7:], "")
-                               for n in names if n.startswith("torque."))]
-        if missing:
-            raise InputError(f"{where}torque: the {self.law} law needs {', '.join(missing)} (a fixed value in "
-                             f"[torque] or an axis torque.<field>)")
-
-    def _wheel_radii(self, where) -> dict[str, int]:
-        """wheel -> the index of the parameter that is its radius."""
-        wheels = [n[len("thetadot_"):] for n in self.model.state_labels if n.startswith("thetadot_")]
-        idx = {}
-        for k, info in enumerate(self.model.info):
-            for use in info.used_in:
-                for w in wheels:
-                    if use == f"wheels[{w}].radius":
-                        idx[w] = k
-        if set(idx) != set(wheels):
-            raise InputError(f"{where}x0.speed: model {self.model.name!r} does not name its wheel radii")
-        return idx
 
     def _trajectories(self, spec, where) -> np.ndarray:
         n = self.n_runs
@@ -417,7 +142,7 @@ class Sweep:
                 raise InputError(f"{where}trajectories: a count, a list of run numbers or \"all\", got {spec!r}")
             return np.arange(n, dtype=np.int64)
         if isinstance(spec, (int, np.integer)) and not isinstance(spec, bool):
-            k = _count(spec, f"{where}trajectories", minimum=0)
+            k = count(spec, f"{where}trajectories", minimum=0)
             if k > n:
                 raise InputError(f"{where}trajectories = {k}, but the sweep has only {n} runs")
             return np.unique(np.round(np.linspace(0, n - 1, k)).astype(np.int64)) if k else np.zeros(0, np.int64)
@@ -462,22 +187,7 @@ class Sweep:
 
     def _draw(self, name: str, spec: dict) -> np.ndarray:
         if name not in self._draws:
-            ss = np.random.SeedSequence(self.seed, spawn_key=(zlib.crc32(name.encode()),))
-            u = np.random.Generator(np.random.PCG64(ss)).random(self.n_runs)
-            kind, a = next(iter(spec.items()))
-            if kind == "uniform":
-                v = a[0] + (a[1] - a[0]) * u
-            elif kind == "loguniform":
-                v = np.exp(math.log(a[0]) + (math.log(a[1]) - math.log(a[0])) * u)
-            elif kind == "normal":
-                # Box-Muller with a second stream of the same axis
-                ss2 = np.random.SeedSequence(self.seed, spawn_key=(zlib.crc32(name.encode()), 1))
-                u2 = np.random.Generator(np.random.PCG64(ss2)).random(self.n_runs)
-                v = a[0] + a[1] * np.sqrt(-2.0 * np.log1p(-u)) * np.cos(2.0 * math.pi * u2)
-            else:  # choice
-                vals = np.array(a, dtype=float)
-                v = vals[np.minimum((u * len(vals)).astype(np.int64), len(vals) - 1)]
-            self._draws[name] = v
+            self._draws[name] = draw(self.seed, name, spec, self.n_runs)
         return self._draws[name]
 
     def inputs(self, lo: int = 0, hi: int | None = None) -> dict[str, np.ndarray]:
@@ -513,12 +223,12 @@ class Sweep:
             elif name.startswith("x0."):
                 X[:, labels.index(name[3:])] = v
             elif name.startswith("torque."):
-                for f in self._torque_targets(self.law, name[7:], ""):
+                for f in law_targets(self.law, name[7:], ""):
                     T[:, fields.index(f)] = v
             else:
-                for k in self._parameter_targets(name, ""):
+                for k in parameter_targets(self.model, name, ""):
                     P[:, k] = v
-        if speed is not None:
+        if speed is not None and self._radius is not None:  # (check_axes found the radii)
             phi = X[:, labels.index("phi")]
             X[:, labels.index("xdot_c")] = speed * np.cos(phi)
             X[:, labels.index("ydot_c")] = speed * np.sin(phi)
@@ -667,17 +377,3 @@ def _model_ref(model, m) -> str:
     except OSError:
         pass
     return str(folder)
-
-
-def law_from_row(law: str, row) -> Any:
-    """The torque law of one run from its row of the contract's `torque` array."""
-    from ..torques import Constant, Ramp, Sinusoid, Step
-    v = dict(zip(LAW_FIELDS[law], map(float, row)))
-    if law == "constant":
-        return Constant(v["T_r"], v["T_l"])
-    if law == "sinusoid":
-        return Sinusoid((v["amplitude_r"], v["amplitude_l"]), v["omega"], (v["phase_r"], v["phase_l"]),
-                        (v["offset_r"], v["offset_l"]))
-    if law == "step":
-        return Step(v["time"], (v["before_r"], v["before_l"]), (v["after_r"], v["after_l"]))
-    return Ramp(v["t_start"], v["t_end"], (v["start_r"], v["start_l"]), (v["end_r"], v["end_l"]))
