@@ -68,19 +68,65 @@ def measurement(model: Model, mode: str, x, u, p, jacobians: bool = False):
     return y, Hx, Hp
 
 
+# --------------------------------------------------------------------------------------
+# What rolling and a slip onset prove about the friction: the one rule, used by SlipEKF, its
+# compiled step (baseline_fast) and the MPC's estimator (wmrgen.ocp.friction_estimate)
+# --------------------------------------------------------------------------------------
+#: the kinds of friction coefficient a slip onset bounds: a wheel's one coefficient, or its
+#: static one (the kinetic one is at most the static one, so the bound holds for it too)
+ONSET_KINDS = ("mu", "mu_s")
+
+
+def friction_used(model: Model, outputs) -> dict:
+    """wheel -> the friction it uses per unit normal load, ``|F| / N``, from the all-rolling
+    mode's outputs (``Model.outputs``, numbers, or the generated function called on CasADi
+    symbols): the friction demand ``demand_<w>`` over the normal load ``N_<w>``, by label."""
+    rolling = f"{model.all_roll}_outputs"
+    fl, nl = model.labels(rolling, "friction"), model.labels(rolling, "normal_load")
+    f, N = outputs["friction"], outputs["normal_load"]
+    return {w: f[fl.index(f"demand_{w}")] / N[nl.index(f"N_{w}")] for w in model.manifest["wheels"]}
+
+
 def friction_lower_bound(model: Model, x, u, p, per_wheel: bool = False):
     """What rolling proves about the friction: the friction each wheel uses per unit
     normal load, ``|F_i| / N_i``, of model's no-slip forces at (x, u) with the parameter vector
-    p (u: torques [N m]).  These forces do not depend on mu, so while both wheels roll
-    ``mu_i >= |F_i| / N_i``, and nothing more is known.  Returns the larger of the two (the
-    bound on a shared mu), or with per_wheel=True the pair (right, left) (the bounds on mu_r,
-    mu_l)."""
+    p (u: torques [N m]).  These forces do not depend on mu, so while every wheel rolls
+    ``mu_i >= |F_i| / N_i``, and nothing more is known.  Returns the largest (the bound on a
+    shared mu), or with per_wheel=True one per wheel in the manifest's order (right, left for
+    the paper's robot: the bounds on mu_r, mu_l)."""
     if model.all_roll is None:
         raise InputError(f"model {model.name!r} has no mode in which every wheel rolls")
-    out = model.outputs(model.all_roll, x, u, p)
-    f, N = out["friction"], out["normal_load"]
-    pair = (float(f[0] / N[0]), float(f[2] / N[1]))
-    return pair if per_wheel else max(pair)
+    used = tuple(float(v) for v in friction_used(model, model.outputs(model.all_roll, x, u, p)).values())
+    return used if per_wheel else max(used)
+
+
+def onset_bound(model: Model, mode: str, wheels, used, fmax=max):
+    """What a slip onset into `mode` proves about a friction coefficient acting on `wheels`: a
+    wheel starts to slide because it needs more friction than it has, so the coefficient is at
+    most the largest friction ``used`` (wheel -> |F| / N while rolling, ``friction_used``) of
+    those of its wheels that slide in the mode; None where none of them slides.  fmax: the
+    maximum of two values (casadi.fmax for symbols)."""
+    rolling = model.manifest["modes"][mode]["rolling"]
+    sliding = [w for w in wheels if w not in rolling]
+    if not sliding:
+        return None
+    top = used[sliding[0]]
+    for w in sliding[1:]:
+        top = fmax(top, used[w])
+    return top
+
+
+def onset_bounds(model: Model, mode: str, names, used, fmax=max) -> dict:
+    """index in `names` -> onset_bound of that parameter, for the friction coefficients among
+    `names` a slip onset into `mode` bounds (the manifest's roles: kind ONSET_KINDS, and the
+    wheels it acts on)."""
+    out = {}
+    for j, name in enumerate(names):
+        if model.friction_kind(name) in ONSET_KINDS:
+            top = onset_bound(model, mode, model.friction_wheels(name), used, fmax)
+            if top is not None:
+                out[j] = top
+    return out
 
 
 @dataclass
@@ -133,6 +179,14 @@ class StepInfo:
     innovation: np.ndarray
 
 
+def two_wheels(model: Model) -> None:
+    """The baseline is written for the paper's layout: the wheels r and l on one axle (slip rows
+    delta_r_dot, delta_l_dot, zeta_dot); InputError for another model."""
+    if tuple(model.manifest["wheels"]) != ("r", "l"):
+        raise InputError(f"the baseline is written for the wheels r and l; model {model.name!r} has "
+                         f"{model.manifest['wheels']}")
+
+
 @dataclass
 class SlipEKF:
     """Extended Kalman filter on (x, theta), theta = the estimated parameters.
@@ -174,6 +228,7 @@ class SlipEKF:
         m = self.model
         if m.all_roll is None:
             raise InputError(f"model {m.name!r} has no mode in which every wheel rolls; the estimator needs one")
+        two_wheels(m)
         self.mode = m.all_roll
         nx = len(m.state_labels)
         self.p = m.check_parameters(self.p).copy()
@@ -205,9 +260,7 @@ class SlipEKF:
         self.R = np.diag(np.broadcast_to(np.asarray(self.r, dtype=float), (len(MEASUREMENT_LABELS),)))
         scalar(self.slip_penalty, "slip_penalty")
         scalar(self.v_seed, "v_seed", minimum=0, exclusive=True)
-        # (this filter is written for the paper's two wheels r and l)
-        side = {"r": "right", "l": "left"}
-        self._sticking = {k: tuple(side[w] for w in v["rolling"]) for k, v in m.manifest["modes"].items()}
+        self._sticking = {k: tuple(v["rolling"]) for k, v in m.manifest["modes"].items()}
         reset = m.function("velocity_reset")
         xs, sel, tgt, ps = (ca.SX.sym(n, reset.size1_in(i)) for i, n in enumerate(reset.name_in()))
         x_new = reset(xs, sel, tgt, ps)[0]
@@ -258,7 +311,7 @@ class SlipEKF:
             # slip along the force: F_Lo ~ +delta_dot, F_La ~ -zeta_dot (eqs. 19-21, 25)
             select[k], target[k] = 1.0, sign * self.v_seed * (1.0 if need[k] >= 0 else -1.0)
 
-        for k, wheel in enumerate(("right", "left")):
+        for k, wheel in enumerate(self.model.manifest["wheels"]):
             if wheel in stick:
                 select[k] = 1.0
             elif abs(slip[k]) < self.v_seed:
@@ -275,16 +328,12 @@ class SlipEKF:
     def _onset_cap(self, mode, used, theta):
         """A wheel that starts to slide needs more friction than it has: entering a slip
         hypothesis from rolling, the friction of its sliding wheels is at most what they
-        use rolling (used: |F_i| / N_i of the no-slip forces, per wheel)."""
+        use rolling (used: wheel -> |F_i| / N_i of the no-slip forces, ``onset_bounds``)."""
         if used is None or mode == self.model.all_roll:
             return theta
-        sliding = [w for w in ("right", "left") if w not in self._sticking[mode]]
         theta = theta.copy()
-        for j, name in enumerate(self.param_names):
-            wheels = {"mu": sliding, "mu_r": [w for w in sliding if w == "right"],
-                      "mu_l": [w for w in sliding if w == "left"]}.get(name, [])
-            if wheels:
-                theta[j] = min(theta[j], max(used[w] for w in wheels))
+        for j, top in onset_bounds(self.model, mode, self.param_names, used).items():
+            theta[j] = min(theta[j], top)
         return theta
 
     def _predict(self, mode, u, dt, used=None):
@@ -311,8 +360,8 @@ class SlipEKF:
         dt = scalar(dt, "dt", minimum=0, exclusive=True)
         best, scores, used = None, {}, None
         if self.cap_at_onset and self.mode == self.model.all_roll:
-            used = dict(zip(("right", "left"), friction_lower_bound(
-                self.model, self.state, u, self._valid_parameters(self.x[nx:]), per_wheel=True)))
+            used = friction_used(self.model, self.model.outputs(self.model.all_roll, self.state, u,
+                                                                self._valid_parameters(self.x[nx:])))
         for mode in self.modes or ():  # (a tuple once __post_init__ ran)
             try:
                 x_pred, P_pred = self._predict(mode, u, dt, used)

@@ -1,9 +1,10 @@
 """The baseline SlipEKF's step as one CasADi SX function, for Monte-Carlo speed.
 
 ``SlipEKF`` (``baseline.py``) stays the reference: this module restates its step
-(the onset cap, the entry map with seeds, explicit Euler prediction with every
-mode, the penalised Gaussian scores, hard selection of the best, the Joseph update,
-the friction clip) symbolically, so that it can be evaluated by CasADi or compiled
+(the onset cap -- baseline's own ``friction_used`` and ``onset_bounds``, called on symbols --,
+the entry map with seeds, explicit Euler prediction with every mode, the penalised Gaussian
+scores, hard selection of the best, the Joseph update, the friction clip) symbolically, so
+that it can be evaluated by CasADi or compiled
 with the project's emitter; tests check that both give the same estimates and the
 same mode decisions step by step.  Like the baseline it is written for a model with
 the two wheels r and l.
@@ -21,7 +22,7 @@ import numpy as np
 
 from ..base.errors import InputError
 from ..model import Model
-from .baseline import MEASUREMENT_LABELS
+from .baseline import MEASUREMENT_LABELS, friction_used, onset_bounds, two_wheels
 from .gaussian import cholesky, forward_solve, np_to_tri, sym_to_tri, tri_size, tri_to_np, tri_to_sym
 
 
@@ -44,9 +45,7 @@ def _clip_mu(model: Model, p, names, index, tops):
 def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
     """(x, P, prev_rolling, u, y, dt, p, s) -> (x, P, mode index, scores); s = (Qc diag, R diag,
     slip_penalty, v_seed, cap_at_onset, the estimated friction coefficients' ceilings)."""
-    if tuple(model.manifest["wheels"]) != ("r", "l"):
-        raise InputError(f"the baseline is written for the wheels r and l; model {model.name!r} has "
-                         f"{model.manifest['wheels']}")
+    two_wheels(model)
     nx, nu, npar = len(model.state_labels), len(model.input_labels), len(model.parameter_names)
     idx = list(estimate_index)
     nth = len(idx)
@@ -73,8 +72,7 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
 
     pv = with_theta(th)
     o = model.function(f"{model.all_roll}_outputs").call({"x": x, "u": u, "p": pv})
-    fr, N = o["friction"], o["normal_load"]
-    used = {"r": fr[0] / N[0], "l": fr[2] / N[1]}
+    used = friction_used(model, o)
     use_cap = (cap > 0.5) * (prev_rolling > 0.5)
     reset = model.function("velocity_reset")
     xs_sym = ca.SX.sym("xs", nx)
@@ -82,22 +80,15 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
     for mode in modes:
         theta = ca.SX(th)
         if mode != model.all_roll:
-            sliding = [w for w in ("r", "l") if w not in sticking[mode]]
-            for j, name in enumerate(names):
-                wheels = {"mu": sliding, "mu_r": [w for w in sliding if w == "r"],
-                          "mu_l": [w for w in sliding if w == "l"]}.get(name, [])
-                if wheels:
-                    top = used[wheels[0]]
-                    for w in wheels[1:]:
-                        top = ca.fmax(top, used[w])
-                    theta[j] = ca.if_else(use_cap, ca.fmin(theta[j], top), theta[j])
+            for j, top in onset_bounds(model, mode, names, used, ca.fmax).items():
+                theta[j] = ca.if_else(use_cap, ca.fmin(theta[j], top), theta[j])
         pm = with_theta(theta)
         # enter (SlipEKF.enter): the seed direction from the no-slip forces at (x, u, pm)
         need_m = model.function(f"{model.all_roll}_outputs").call({"x": x, "u": u, "p": pm})["contact_force"]
         slip = model.function("slip_velocities").call({"x": x, "p": pm})["slip_velocity"]
         select, target = [ca.SX(0.0)] * 3, [ca.SX(0.0)] * 3
         stick = sticking[mode]
-        for k, w in enumerate(("r", "l")):
+        for k, w in enumerate(model.manifest["wheels"]):
             if w in stick:
                 select[k] = ca.SX(1.0)
             else:
