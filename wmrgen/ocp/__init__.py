@@ -3,7 +3,8 @@
 - ``export_model``: one mode's dynamics and friction cones as CasADi expressions (acados conventions);
 - ``solve_min_time``: the fast minimum-time point-to-point problem on the no-slip model with cones;
 - ``build_external``: CasADi's own C code of generated/exported functions, compiled for ``casadi.external``;
-- ``wmrgen.ocp.mpc``: closed-loop nonlinear MPC with do-mpc, the hybrid simulator as the plant.
+- ``wmrgen.ocp.mpc``: closed-loop nonlinear MPC with do-mpc, the hybrid simulator as the plant (its parts:
+  ``scenario``, ``friction_estimate``, ``controller``, ``closed_loop``).
 """
 
 from .export import ACADOS_FIELDS, OcpModel, export_model, wheel_axles
