@@ -60,9 +60,7 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
     tops = s[n + ny + 3:]
     P = tri_to_sym(Pt, n)
     x, th = xz[:nx], xz[nx:]
-    sl = {lab: model.state_labels.index(lab) for lab in ("phi", "xdot_c", "ydot_c", *MEASUREMENT_LABELS[:3])}
     modes = tuple(model.manifest["modes"])
-    sticking = {m: tuple(model.manifest["modes"][m]["rolling"]) for m in modes}
 
     def with_theta(theta):
         q = ca.SX(p)
@@ -74,8 +72,6 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
     o = model.function(f"{model.all_roll}_outputs").call({"x": x, "u": u, "p": pv})
     used = friction_used(model, o)
     use_cap = (cap > 0.5) * (prev_rolling > 0.5)
-    reset = model.function("velocity_reset")
-    xs_sym = ca.SX.sym("xs", nx)
     results = []
     for mode in modes:
         theta = ca.SX(th)
@@ -83,31 +79,7 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
             for j, top in onset_bounds(model, mode, names, used, ca.fmax).items():
                 theta[j] = ca.if_else(use_cap, ca.fmin(theta[j], top), theta[j])
         pm = with_theta(theta)
-        # enter (SlipEKF.enter): the seed direction from the no-slip forces at (x, u, pm)
-        need_m = model.function(f"{model.all_roll}_outputs").call({"x": x, "u": u, "p": pm})["contact_force"]
-        slip = model.function("slip_velocities").call({"x": x, "p": pm})["slip_velocity"]
-        select, target = [ca.SX(0.0)] * 3, [ca.SX(0.0)] * 3
-        stick = sticking[mode]
-        for k, w in enumerate(model.manifest["wheels"]):
-            if w in stick:
-                select[k] = ca.SX(1.0)
-            else:
-                seed = ca.fabs(slip[k]) < v_seed
-                select[k] = ca.if_else(seed, 1.0, 0.0)
-                target[k] = ca.if_else(seed, v_seed * ca.if_else(need_m[k] >= 0, 1.0, -1.0), 0.0)
-        if stick:
-            select[2] = ca.SX(1.0)
-        else:
-            seed = ca.fabs(slip[2]) < v_seed
-            select[2] = ca.if_else(seed, 1.0, 0.0)
-            target[2] = ca.if_else(seed, -v_seed * ca.if_else(need_m[2] >= 0, 1.0, -1.0), 0.0)
-        sel, tgt = ca.vertcat(*select), ca.vertcat(*target)
-        xr = reset.call({"x": xs_sym, "select": sel, "slip_target": tgt, "p": pm})["x_new"]
-        any_sel = ca.fmax(ca.fmax(sel[0], sel[1]), sel[2]) > 0.5
-        xs_e = reset.call({"x": x, "select": sel, "slip_target": tgt, "p": pm})["x_new"]
-        J_e = ca.substitute(ca.jacobian(xr, xs_sym), xs_sym, x)
-        xs = ca.if_else(any_sel, xs_e, x)
-        J = ca.if_else(any_sel, J_e, ca.SX.eye(nx))
+        xs, J = _entry(model, mode, x, u, pm, v_seed)
         f = model.function(f"{mode}_rhs").call({"x": xs, "u": u, "p": pm})["xdot"]
         jac = model.function(f"{mode}_jacobian").call({"x": xs, "u": u, "p": pm})
         A, Pp = jac["df_dx"], jac["df_dp"]
@@ -119,26 +91,7 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
         P_pred = F @ P @ F.T + ca.diag(qc) * dt
         p2 = with_theta(x_pred[nx:])
         xp = x_pred[:nx]
-        xd = model.function(f"{mode}_rhs").call({"x": xp, "u": u, "p": p2})["xdot"]
-        jac2 = model.function(f"{mode}_jacobian").call({"x": xp, "u": u, "p": p2})
-        A2, P2 = jac2["df_dx"], jac2["df_dp"]
-        c, si = ca.cos(xp[sl["phi"]]), ca.sin(xp[sl["phi"]])
-        Rt = ca.vertcat(ca.horzcat(c, si), ca.horzcat(-si, c))
-        acc = ca.vertcat(xd[sl["xdot_c"]], xd[sl["ydot_c"]])
-        yh = ca.vertcat(*[xp[sl[lab]] for lab in MEASUREMENT_LABELS[:3]], Rt @ acc)
-        Hx = ca.SX.zeros(ny, nx)
-        for k, lab in enumerate(MEASUREMENT_LABELS[:3]):
-            Hx[k, sl[lab]] = 1.0
-        rows = [sl["xdot_c"], sl["ydot_c"]]
-        Hx[3:5, :] = Rt @ A2[rows, :]
-        dR = ca.vertcat(ca.horzcat(-si, c), ca.horzcat(-c, -si))
-        Hx[3:5, sl["phi"]] = Hx[3:5, sl["phi"]] + dR @ acc
-        if nth:
-            Hp = ca.SX.zeros(ny, nth)
-            Hp[3:5, :] = Rt @ P2[rows, idx]
-            H = ca.horzcat(Hx, Hp)
-        else:
-            H = Hx
+        yh, H = _predicted_sensors(model, mode, xp, u, p2, idx)
         nu_ = y - yh
         S = H @ P_pred @ H.T + ca.diag(r)
         L = cholesky(S)
@@ -149,6 +102,83 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
         ok = (ll == ll) * (ca.fabs(ll) < 1e300)
         ll = ca.if_else(ok, ll, -1e300)
         results.append((ll, x_pred, P_pred, H, nu_, S))
+    best, (x_pred, P_pred, H, nu_, S) = _select(results)
+    K = ca.solve(S, H @ P_pred).T
+    x_new = x_pred + K @ nu_
+    IKH = ca.SX.eye(n) - K @ H
+    P_new = IKH @ P_pred @ IKH.T + K @ ca.diag(r) @ K.T
+    x_new[nx:] = with_theta(x_new[nx:])[idx]
+    return ca.Function("baseline_step", [xz, Pt, prev_rolling, u, y, dt, p, s],
+                       [x_new, sym_to_tri(P_new, n), best, ca.vertcat(*[t[0] for t in results])],
+                       ["x", "P", "prev_rolling", "u", "y", "dt", "p", "s"], ["x_new", "P_new", "mode", "scores"])
+
+
+def _entry(model: Model, mode: str, x, u, pm, v_seed):
+    """SlipEKF.enter on symbols: x mapped into `mode` (rolling rows projected, a sliding wheel
+    below v_seed seeded along the force rolling would need) and the Jacobian of the map."""
+    nx = len(model.state_labels)
+    sticking = {m: tuple(model.manifest["modes"][m]["rolling"]) for m in model.manifest["modes"]}
+    reset = model.function("velocity_reset")
+    xs_sym = ca.SX.sym("xs", nx)
+    # enter (SlipEKF.enter): the seed direction from the no-slip forces at (x, u, pm)
+    need_m = model.function(f"{model.all_roll}_outputs").call({"x": x, "u": u, "p": pm})["contact_force"]
+    slip = model.function("slip_velocities").call({"x": x, "p": pm})["slip_velocity"]
+    select, target = [ca.SX(0.0)] * 3, [ca.SX(0.0)] * 3
+    stick = sticking[mode]
+    for k, w in enumerate(model.manifest["wheels"]):
+        if w in stick:
+            select[k] = ca.SX(1.0)
+        else:
+            seed = ca.fabs(slip[k]) < v_seed
+            select[k] = ca.if_else(seed, 1.0, 0.0)
+            target[k] = ca.if_else(seed, v_seed * ca.if_else(need_m[k] >= 0, 1.0, -1.0), 0.0)
+    if stick:
+        select[2] = ca.SX(1.0)
+    else:
+        seed = ca.fabs(slip[2]) < v_seed
+        select[2] = ca.if_else(seed, 1.0, 0.0)
+        target[2] = ca.if_else(seed, -v_seed * ca.if_else(need_m[2] >= 0, 1.0, -1.0), 0.0)
+    sel, tgt = ca.vertcat(*select), ca.vertcat(*target)
+    xr = reset.call({"x": xs_sym, "select": sel, "slip_target": tgt, "p": pm})["x_new"]
+    any_sel = ca.fmax(ca.fmax(sel[0], sel[1]), sel[2]) > 0.5
+    xs_e = reset.call({"x": x, "select": sel, "slip_target": tgt, "p": pm})["x_new"]
+    J_e = ca.substitute(ca.jacobian(xr, xs_sym), xs_sym, x)
+    xs = ca.if_else(any_sel, xs_e, x)
+    J = ca.if_else(any_sel, J_e, ca.SX.eye(nx))
+    return xs, J
+
+
+def _predicted_sensors(model: Model, mode: str, xp, u, p2, idx):
+    """The sensor values (MEASUREMENT_LABELS) predicted at xp in `mode` and their Jacobian
+    with respect to (x, the estimated parameters idx)."""
+    nx, nth, ny = len(model.state_labels), len(idx), len(MEASUREMENT_LABELS)
+    sl = {lab: model.state_labels.index(lab) for lab in ("phi", "xdot_c", "ydot_c", *MEASUREMENT_LABELS[:3])}
+    xd = model.function(f"{mode}_rhs").call({"x": xp, "u": u, "p": p2})["xdot"]
+    jac2 = model.function(f"{mode}_jacobian").call({"x": xp, "u": u, "p": p2})
+    A2, P2 = jac2["df_dx"], jac2["df_dp"]
+    c, si = ca.cos(xp[sl["phi"]]), ca.sin(xp[sl["phi"]])
+    Rt = ca.vertcat(ca.horzcat(c, si), ca.horzcat(-si, c))
+    acc = ca.vertcat(xd[sl["xdot_c"]], xd[sl["ydot_c"]])
+    yh = ca.vertcat(*[xp[sl[lab]] for lab in MEASUREMENT_LABELS[:3]], Rt @ acc)
+    Hx = ca.SX.zeros(ny, nx)
+    for k, lab in enumerate(MEASUREMENT_LABELS[:3]):
+        Hx[k, sl[lab]] = 1.0
+    rows = [sl["xdot_c"], sl["ydot_c"]]
+    Hx[3:5, :] = Rt @ A2[rows, :]
+    dR = ca.vertcat(ca.horzcat(-si, c), ca.horzcat(-c, -si))
+    Hx[3:5, sl["phi"]] = Hx[3:5, sl["phi"]] + dR @ acc
+    if nth:
+        Hp = ca.SX.zeros(ny, nth)
+        Hp[3:5, :] = Rt @ P2[rows, idx]
+        H = ca.horzcat(Hx, Hp)
+    else:
+        H = Hx
+    return yh, H
+
+
+def _select(results):
+    """Hard selection of the hypotheses (ll, x_pred, P_pred, H, innovation, S): the index of
+    the first best score and the picked (x_pred, P_pred, H, innovation, S)."""
     # hard selection: the first best score (SlipEKF keeps the first of equal scores)
     best = ca.SX(0.0)
     top = results[0][0]
@@ -163,19 +193,7 @@ def baseline_step_function(model: Model, estimate_index, names) -> ca.Function:
             out = ca.if_else(best == j, getter(results[j]), out)
         return out
 
-    x_pred = pick(lambda t: t[1])
-    P_pred = pick(lambda t: t[2])
-    H = pick(lambda t: t[3])
-    nu_ = pick(lambda t: t[4])
-    S = pick(lambda t: t[5])
-    K = ca.solve(S, H @ P_pred).T
-    x_new = x_pred + K @ nu_
-    IKH = ca.SX.eye(n) - K @ H
-    P_new = IKH @ P_pred @ IKH.T + K @ ca.diag(r) @ K.T
-    x_new[nx:] = with_theta(x_new[nx:])[idx]
-    return ca.Function("baseline_step", [xz, Pt, prev_rolling, u, y, dt, p, s],
-                       [x_new, sym_to_tri(P_new, n), best, ca.vertcat(*[t[0] for t in results])],
-                       ["x", "P", "prev_rolling", "u", "y", "dt", "p", "s"], ["x_new", "P_new", "mode", "scores"])
+    return best, tuple(pick(lambda t, i=i: t[i]) for i in range(1, 6))  # x_pred, P_pred, H, nu, S
 
 
 _CACHE: dict = {}
