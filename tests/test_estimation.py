@@ -291,6 +291,27 @@ def test_slipekf_is_still_the_baseline(paper):
     assert wmrgen.SlipEKF is SlipEKF
 
 
+
+def test_onset_bounds_follow_the_roles(paper):
+    """A slip onset bounds each friction coefficient by the friction its own wheels that slide
+    used rolling (the manifest's roles: Model.friction_wheels), and nothing else."""
+    import casadi as ca
+
+    from wmrgen.estimation.baseline import onset_bounds
+    used = {"r": 0.2, "l": 0.3}
+    m = wmrgen.Model("unequal_wheels")
+    names = ("m_p", "mu_l", "mu_r")
+    assert onset_bounds(m, "slip_r", names, used) == {2: 0.2}  # only the right wheel slides
+    assert onset_bounds(m, "slip_l", names, used) == {1: 0.3}
+    assert onset_bounds(m, "slip", names, used) == {1: 0.3, 2: 0.2}
+    assert onset_bounds(m, "noslip", names, used) == {}
+    assert onset_bounds(paper, "slip_l", ("mu",), used) == {0: 0.3}
+    assert onset_bounds(paper, "slip", ("mu",), used) == {0: 0.3}  # a shared mu: the largest
+    sym = {w: ca.SX.sym(w) for w in used}
+    top = onset_bounds(paper, "slip", ("mu",), sym, ca.fmax)[0]
+    assert float(ca.Function("top", list(sym.values()), [top])(0.2, 0.3)) == 0.3
+
+
 # --- the C export ---------------------------------------------------------------------------------
 @pytest.mark.compiler
 def test_c_filter_equals_casadi(paper, sim):

@@ -13,7 +13,16 @@ import wmrgen
 from wmrgen.base.errors import InputError
 
 pytest.importorskip("do_mpc")
-from wmrgen.ocp.mpc import Floor, FrictionEstimator, Patch, Reference, make_controller, run_closed_loop, with_mu
+from wmrgen.ocp.mpc import (
+    Floor,
+    FrictionEstimator,
+    Patch,
+    Reference,
+    friction_top,
+    make_controller,
+    run_closed_loop,
+    with_mu,
+)
 
 
 def test_reference_is_continuous_and_timed():
@@ -72,6 +81,25 @@ def test_with_mu_replaces_every_friction_coefficient():
     for name in ("mu_r", "mu_l"):
         assert q[m.parameter_names.index(name)] == 0.123
     assert np.count_nonzero(q != m.parameters()) == 2
+
+
+
+def test_friction_top_moves_every_coefficient_together():
+    """The estimator's ceiling is Model.friction_ceiling's rule along the direction mu_hat moves:
+    the same number for one coefficient, the joint limit where the condition couples them."""
+    paper = wmrgen.Model("paper")
+    assert friction_top(paper, paper.parameters()) == paper.friction_ceiling("mu")
+    assert FrictionEstimator(paper, prior=0.5).bounds[1] == friction_top(paper, paper.parameters())
+    m = wmrgen.Model("unequal_wheels")
+    p = m.parameters()
+    top = friction_top(m, p)
+
+    def margins(mu):  # the load-transfer margins (a diagnostic: check_parameters does not refuse them)
+        return np.array(m.function("parameter_check")(with_mu(m, p, mu))).ravel()
+
+    assert margins(top).min() > 0 and margins(top / 0.99 * 1.001).min() < 0  # just above the joint limit
+    assert top < 0.9 * min(m.friction_ceiling(n, p) for n in ("mu_r", "mu_l"))  # each alone goes higher
+    assert FrictionEstimator(m, prior=0.5).bounds[1] == top
 
 
 @pytest.fixture(scope="module")
