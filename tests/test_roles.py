@@ -85,3 +85,22 @@ def test_the_shipped_models_keep_the_field_rule(name):
     by_fields = [m.parameter_names.index(i.symbol) for i in m.info
                  if i.used_in and all(u.endswith(".friction") for u in i.used_in)]
     assert rolling_free_parameters(m) == by_fields
+
+
+def _ekf(model: wmrgen.Model, estimate: tuple) -> wmrgen.SlipEKF:
+    import numpy as np
+    nx = len(model.state_labels)
+    return wmrgen.SlipEKF(model, model.parameters(), np.zeros(nx), np.full(nx, 1e-6), 0.2 ** 2, np.full(nx, 1e-6),
+                          1e-4, np.full(5, 1e-4), estimate=estimate)
+
+
+def test_the_estimator_takes_a_kind_of_friction_coefficient_by_the_roles(tmp_path):
+    """SlipEKF's estimate = ("mu",) means every coefficient of kind mu: the renamed paper's
+    k_ground, unequal_wheels's mu_r and mu_l; a parameter is taken by its name; a name that is
+    neither is refused naming both choices."""
+    assert _ekf(_variant(tmp_path, "renamed", _rename), ("mu",)).param_names == ("k_ground",)
+    assert _ekf(wmrgen.Model("unequal_wheels"), ("mu",)).param_names == ("mu_r", "mu_l")
+    assert _ekf(wmrgen.Model("paper"), ("mu", "h")).param_names == ("mu", "h")
+    with pytest.raises(wmrgen.InputError, match=r"cannot estimate 'mu_x': give a parameter \(.*\) or a kind of "
+                                               r"friction coefficient \(mu\)"):
+        _ekf(wmrgen.Model("paper"), ("mu_x",))

@@ -238,10 +238,13 @@ class SlipEKF:
                 raise InputError(f"unknown mode {mode!r}; modes: {', '.join(m.modes)}")
         names = []
         for e in self.estimate:
-            hits = [n for n in m.parameter_names if n == e or (n.rsplit("_", 1)[0] == e and n.endswith(("_r", "_l"))
-                                                              and e not in m.parameter_names)]
+            # a parameter by its name, or a kind of friction coefficient (the manifest's roles:
+            # "mu" is every wheel's one coefficient, shared or per wheel; "mu_s", "mu_k")
+            hits = [e] if e in m.parameter_names else [n for n in m.friction_parameters() if m.friction_kind(n) == e]
             if not hits:
-                raise InputError(f"cannot estimate {e!r}: parameters are {', '.join(m.parameter_names)}")
+                kinds = sorted({str(m.friction_kind(n)) for n in m.friction_parameters()})
+                raise InputError(f"cannot estimate {e!r}: give a parameter ({', '.join(m.parameter_names)}) or a "
+                                 f"kind of friction coefficient ({', '.join(kinds)})")
             names += hits
         self.param_names = tuple(names)
         self.param_index = [m.parameter_names.index(n) for n in names]
