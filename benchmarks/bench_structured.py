@@ -9,18 +9,23 @@ their AD Jacobians (what the generated code carried per mode before the Jacobian
 from the kernel), and the bytes of the generated C dynamics file.
 
 Part 2, speed: per model and mode, ns per call of the generated closed-form
-``<mode>_rhs`` (gcc -O2) against the kernel + the runtime's wm_mode_solve
-(wmrgen/csrc/wm_structured.c), on the same 64 states, best of 7 (the harness is
-benchmarks/harness/structured.c).
+``<mode>_rhs`` (gcc -O2) against the kernel + the runtime's wm_mode_eval
+(wmrgen/csrc/wm_structured.c; the kernel's parameter stage and wm_mode_prepare once,
+outside the loop, as a core does per parameter set), on the same 64 states, best of 7
+(the harness is benchmarks/harness/structured.c).  With ``--callgrind`` also the
+instructions per call (valgrind's callgrind, the difference of two runs of 200 and 1,200
+calls: noise-free where the timings on a shared machine are not).
 
 Usage:
     python3 benchmarks/bench_structured.py                       # paper, castor
-    python3 benchmarks/bench_structured.py --models paper castor payload skid_steer
+    python3 benchmarks/bench_structured.py --models paper castor payload skid_steer --callgrind
 """
 
 from __future__ import annotations
 
 import argparse
+import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -59,7 +64,18 @@ def sizes(name: str) -> str:
             f"C dynamics {c / 1e6:6.2f} MB")
 
 
-def speed(name: str, tmp: Path) -> list[str]:
+def instructions(exe: Path, loop: str, tmp: Path) -> float:
+    """Instructions per call of one of the harness's loops (callgrind, two call counts)."""
+    total = []
+    for calls in (200, 1200):
+        out = tmp / f"{exe.name}.{loop}.{calls}.cg"
+        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), loop, str(calls)],
+                       capture_output=True, text=True, check=True)
+        total.append(int(re.search(r"^summary:\s+(\d+)", out.read_text(), re.M).group(1)))
+    return (total[1] - total[0]) / 1000
+
+
+def speed(name: str, tmp: Path, callgrind: bool = False) -> list[str]:
     m = Model(ROOT / "generated" / name)
     spec = load_spec(m.manifest)
     ks = kernel_sizes(m)
@@ -84,15 +100,23 @@ def speed(name: str, tmp: Path) -> list[str]:
         res = dict(line.split() for line in subprocess.run([str(exe)], capture_output=True, text=True,
                                                            check=True).stdout.splitlines())
         closed, structured, kernel = float(res["closed"]), float(res["structured"]), float(res["kernel"])
-        out.append(f"  {name:14s} {mode:18s} closed {closed:8.1f} ns   structured {structured:8.1f} ns "
-                   f"(kernel {kernel:6.1f})   ratio {structured / closed:5.2f}")
+        line = (f"  {name:14s} {mode:18s} closed {closed:8.1f} ns   structured {structured:8.1f} ns "
+                f"(kernel {kernel:6.1f})   ratio {structured / closed:5.2f}")
+        if callgrind:
+            ic, isx, ik = (instructions(exe, loop, tmp) for loop in ("closed", "structured", "kernel"))
+            line += (f"   instructions: closed {ic:6.0f} structured {isx:6.0f} (kernel {ik:6.0f}, "
+                     f"solve {isx - ik:5.0f}) ratio {isx / ic:5.2f}")
+        out.append(line)
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", nargs="+", default=["paper", "castor"])
+    ap.add_argument("--callgrind", action="store_true", help="also instructions per call (valgrind)")
     args = ap.parse_args()
+    if args.callgrind and not shutil.which("valgrind"):
+        ap.error("--callgrind needs valgrind on the PATH")
     for k, v in machine_info().items():
         print(f"{k}: {v}")
     print("\nsize (CasADi SX instructions; the kernel is shared by every mode):")
@@ -101,7 +125,7 @@ def main() -> None:
     print("\nspeed (gcc -O2; ratio = structured / closed form, same run):")
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.models:
-            for line in speed(name, Path(tmp)):
+            for line in speed(name, Path(tmp), args.callgrind):
                 print(line, flush=True)
     print(f"\n{machine_info()['load']} (after)")
 

@@ -54,8 +54,11 @@ class StructuredC:
         self.sz = Sizes(**self.sizes, force_states=self.force_states.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
         self.fn = self.c.lib.wm_mode_solve
         self.fn.restype = ctypes.c_int
-        self.work = np.zeros(self.c.lib.wm_work_size(ctypes.byref(self.sz)), self.dtype)
-        self.iwork = np.zeros(self.c.lib.wm_iwork_size(ctypes.byref(self.sz)), np.intc)
+        self.work = np.zeros(self.c.lib.wm_solve_work_size(ctypes.byref(self.sz)), self.dtype)
+        self.iwork = np.zeros(self.c.lib.wm_solve_iwork_size(ctypes.byref(self.sz)), np.intc)
+        # one prepared mode (wm_mode_prepare's data, reused by wm_mode_eval at many states)
+        self.data = np.zeros(self.c.lib.wm_mode_data_size(ctypes.byref(self.sz)), self.dtype)
+        self.idata = np.zeros(self.c.lib.wm_mode_idata_size(ctypes.byref(self.sz)), np.intc)
         self.modes = []
         for held, sliding, castors in mode_table(model):
             arrays = [np.array(a if a else [0], np.intc) for a in (held, sliding, castors)]
@@ -65,17 +68,39 @@ class StructuredC:
             self.modes.append((rows, arrays, len(held)))
         self.KernelOut = _kernel_struct(self.real)
 
-    def __call__(self, mode: int, x, u, p) -> dict:
+    def _kernel(self, x, u, p):
         k = self.c._call("kernel", {"x": x, "u": u, "p": p}, raw=True)
         rp = ctypes.POINTER(self.real)
-        ko = self.KernelOut(**{f: (k[f].ctypes.data_as(rp) if f in k else None) for f in KERNEL_FIELDS})
+        return k, self.KernelOut(**{f: (k[f].ctypes.data_as(rp) if f in k else None) for f in KERNEL_FIELDS})
+
+    def prepare(self, mode: int, x, u, p) -> None:
+        """wm_mode_prepare for the parameters p (the kernel's parameter-only outputs)."""
+        _, ko = self._kernel(x, u, p)
+        rp, ip = ctypes.POINTER(self.real), ctypes.POINTER(ctypes.c_int)
+        status = self.c.lib.wm_mode_prepare(ctypes.byref(self.sz), ctypes.byref(ko), ctypes.byref(self.modes[mode][0]),
+                                            self.data.ctypes.data_as(rp), self.idata.ctypes.data_as(ip),
+                                            self.work.ctypes.data_as(rp), self.iwork.ctypes.data_as(ip))
+        assert status == 0
+
+    def __call__(self, mode: int, x, u, p, prepared: bool = False, xdot_only: bool = False) -> dict:
+        """wm_mode_solve (prepare and eval in one call), or with prepared=True wm_mode_eval
+        on the data of the last prepare; xdot_only: the other outputs NULL and xdot the kernel's
+        own xdot_free, completed in place (as a core asks)."""
+        k, ko = self._kernel(x, u, p)
+        rp, ip = ctypes.POINTER(self.real), ctypes.POINTER(ctypes.c_int)
         rows, _, nh = self.modes[mode]
         s = self.sizes
         out = {"xdot": np.zeros(s["nx"], self.dtype), "normal_load": np.zeros(s["n_contacts"], self.dtype),
                "contact_force": np.zeros(s["n_rows"], self.dtype), "constraint_force": np.zeros(max(nh, 1), self.dtype)}
-        status = self.fn(ctypes.byref(self.sz), ctypes.byref(ko), ctypes.byref(rows),
-                         *(out[key].ctypes.data_as(rp) for key in out),
-                         self.work.ctypes.data_as(rp), self.iwork.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
+        if xdot_only:
+            out["xdot"] = k["xdot_free"]
+        outs = [out[key].ctypes.data_as(rp) if key == "xdot" or not xdot_only else None for key in out]
+        work = (self.work.ctypes.data_as(rp), self.iwork.ctypes.data_as(ip))
+        if prepared:
+            status = self.c.lib.wm_mode_eval(ctypes.byref(self.sz), ctypes.byref(ko), self.data.ctypes.data_as(rp),
+                                             self.idata.ctypes.data_as(ip), *outs, *work)
+        else:
+            status = self.fn(ctypes.byref(self.sz), ctypes.byref(ko), ctypes.byref(rows), *outs, *work)
         assert status == 0
         out["constraint_force"] = out["constraint_force"][:nh]
         return {key: v.astype(np.float64) for key, v in out.items()}
@@ -100,13 +125,24 @@ def test_c_mode_solve_equals_the_closed_forms(structured):
     tol = 1e-11 if precision == "double" else 2e-4
     for k, mode in enumerate(spec.names):
         rhs, outs = model.function(f"{mode}_rhs"), model.function(f"{mode}_outputs")
-        for _ in range(30):
+        p_prepared = None
+        for point in range(30):
             x = rng.normal(size=len(model.state_labels))
             u = rng.normal(size=len(model.input_labels)) * 3.0
             p = p0 * rng.uniform(0.9, 1.1, size=len(p0))
             if precision == "float":  # the float build sees the inputs rounded to float
                 x, u, p = (np.float32(v).astype(np.float64) for v in (x, u, p))
-            got = sc(k, x, u, p)
+            # even points: prepare and eval in one call at their own p; odd points: eval only,
+            # on the data prepared once at the first odd point's p
+            prepared = point % 2 == 1
+            if prepared:
+                if p_prepared is None:
+                    p_prepared = p
+                    sc.prepare(k, x, u, p)
+                p = p_prepared
+            got = sc(k, x, u, p, prepared=prepared)
+            alone = sc(k, x, u, p, prepared=prepared, xdot_only=True)["xdot"]
+            assert np.array_equal(alone, got["xdot"]), (name, precision, mode)
             ref = outs(x=x, u=u, p=p)
             want = {"xdot": rhs(x, u, p), "normal_load": ref["normal_load"], "contact_force": ref["contact_force"]}
             if spec.mode(mode).held:

@@ -3,10 +3,9 @@
  * Part of the runtime (wmrgen/csrc/), compiled once, not generated per model.  A model's
  * generated kernel function (wmrgen_<model>_kernel: derive/contacts/kernels.py) gives the
  * pieces every contact mode shares; a mode is data (wm_mode_rows: its held rows and its
- * sliding contacts: the manifest's "structured" table).  wm_mode_solve eliminates the
- * row forces' system.  The kernel has already eliminated the body-frame accelerations
- * (nu_dot = M_b^-1 (f + A_b^T Lambda), once for every mode), so a mode's system is, in the
- * loads' unknowns beta (N = W beta) and the held rows' forces lambda,
+ * sliding contacts: the manifest's "structured" table).  The kernel has already eliminated
+ * the body-frame accelerations (nu_dot = M_b^-1 (f + A_b^T Lambda), once for every mode), so a
+ * mode's system is, in the loads' unknowns beta (N = W beta) and the held rows' forces lambda,
  *
  *     [ I - R_eff D W        -R_eff P    ] [ beta ]   [ b_free    ]
  *     [ delassus_H D W       delassus_HH ] [lambda] = [ -a_free_H ]
@@ -14,11 +13,27 @@
  * with D the sliding contacts' friction directions in their rows and P the held rows'
  * selection; then Lambda = D W beta + P lambda, N = W beta and xdot = xdot_free, with X_A Lambda
  * added to the rates of the force states (the velocity rates: the others do not feel Lambda).
- * Dense LU with partial pivoting (ties: the first row) of the (n_eq + held) system; the
- * products skip the rows no contact force acts in.  The kernel's matrices are row-major,
- * as every generated C function writes them.
  *
- * C99; no heap, no static state; reentrant.  wm_real is double, or float with
+ * delassus, R_eff and W depend on the parameters only, so the solve is split in two:
+ *
+ *   wm_mode_prepare (once per mode and parameter set): lambda eliminated by its Schur
+ *     complement, lambda = -K^-1 (a_free_H + delassus_HS Lambda_S) with K = delassus_HH
+ *     (A_H M_b^-1 A_H^T, symmetric positive definite: LU with partial pivoting), leaving
+ *
+ *         (I - Q_S D_S W) beta = b_free - q a_free_H,
+ *         Q_S = R_eff_S - R_eff_H K^-1 delassus_HS,   q = R_eff_H K^-1,
+ *
+ *     with S the rows a friction force acts in (found once here, not per state).  The
+ *     equations whose row of Q_S is zero (the vertical balance, and every one when no
+ *     contact slides) are decoupled: beta_i is their right-hand side.
+ *   wm_mode_eval (per state): the coupled equations (at most n_eq, one for the paper model)
+ *     assembled from the friction directions and solved by LU with partial pivoting, then
+ *     N, Lambda on the held and sliding rows and xdot; the rows neither held nor sliding
+ *     carry no force and are skipped.
+ *
+ * Pivoting: largest |pivot| in its column, the first row on a tie; -1 on a zero pivot or a
+ * non-finite result.  The kernel's matrices are row-major, as every generated C function
+ * writes them.  C99; no heap, no static state; reentrant.  wm_real is double, or float with
  * -DWM_REAL_FLOAT (one source for both precisions). */
 
 #ifndef WM_STRUCTURED_H
@@ -48,21 +63,48 @@ typedef struct {
     const int *castors;   /* per loaded castor: contact, x row, y row, castor index */
 } wm_mode_rows;
 
-/* The kernel's outputs (matrices row-major). */
+/* The kernel's outputs (matrices row-major).  wm_mode_prepare reads delassus, R_eff and W
+ * only (the parameters' part); wm_mode_eval reads the rest and W. */
 typedef struct {
     const wm_real *w, *dir2, *dir1, *dir_castor, *b_free, *a_free, *xdot_free, *delassus, *R_eff, *X_A, *W;
 } wm_kernel_out;
 
-/* Work space (wm_real entries, and int entries) wm_mode_solve needs for these sizes. */
+/* A prepared mode: MODE_DATA wm_real entries and MODE_IDATA int entries (at most; by the
+ * model's sizes, for any of its modes). */
+#define WM_MODE_DATA_SIZE(n_eq, n_rows, n_contacts) \
+    ((n_eq) * (n_rows) + (n_rows) * (n_rows) + (2 * (n_contacts) + 1) * (n_eq) * (n_eq))
+#define WM_MODE_IDATA_SIZE(n_eq, n_rows, n_contacts) (5 + (n_rows) + 2 * (n_eq) + 10 * (n_contacts))
+/* Work space (wm_real entries, and int entries) of wm_mode_prepare and wm_mode_eval. */
 #define WM_WORK_SIZE(n_eq, n_rows, n_contacts) \
-    ((n_rows) * (n_eq) + ((n_eq) + (n_rows)) * ((n_eq) + (n_rows)) + ((n_eq) + (n_rows)) + (n_rows))
-#define WM_IWORK_SIZE(n_eq, n_rows) ((n_eq) + 2 * (n_rows))
+    ((n_rows) * (n_rows) + (n_eq) * ((n_rows) + 2 * (n_eq) + 2) + 2 * (n_contacts) + 2 * (n_rows))
+#define WM_IWORK_SIZE(n_eq, n_rows) ((n_eq) + (n_rows))
 
 int wm_work_size(const wm_sizes *sz);
 int wm_iwork_size(const wm_sizes *sz);
+int wm_mode_data_size(const wm_sizes *sz);
+int wm_mode_idata_size(const wm_sizes *sz);
 
-/* xdot (nx), normal_load (n_contacts), contact_force (n_rows), constraint_force (n_held);
- * any output may be NULL.  Returns 0, or -1 where a pivot is zero or a result is not finite. */
+/* A mode's parameter-only data (data, idata) from the kernel's delassus, R_eff and W.
+ * Returns 0, or -1 where a pivot is zero or a result is not finite. */
+int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_rows *mode, wm_real *data,
+                    int *idata, wm_real *work, int *iwork);
+
+/* A prepared mode at a state: xdot (nx), normal_load (n_contacts), contact_force (n_rows),
+ * constraint_force (n_held, in the mode's held order); any output may be NULL.  k must come
+ * from the parameters data was prepared with.  Returns 0, or -1 where a pivot is zero or a
+ * result is not finite. */
+int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data, const int *idata, wm_real *xdot,
+                 wm_real *normal_load, wm_real *contact_force, wm_real *constraint_force, wm_real *work,
+                 int *iwork);
+
+/* wm_mode_prepare then wm_mode_eval, in one call (data and idata in the caller's work:
+ * WM_SOLVE_WORK_SIZE and WM_SOLVE_IWORK_SIZE entries). */
+#define WM_SOLVE_WORK_SIZE(n_eq, n_rows, n_contacts) \
+    (WM_WORK_SIZE(n_eq, n_rows, n_contacts) + WM_MODE_DATA_SIZE(n_eq, n_rows, n_contacts))
+#define WM_SOLVE_IWORK_SIZE(n_eq, n_rows, n_contacts) \
+    (WM_IWORK_SIZE(n_eq, n_rows) + WM_MODE_IDATA_SIZE(n_eq, n_rows, n_contacts))
+int wm_solve_work_size(const wm_sizes *sz);
+int wm_solve_iwork_size(const wm_sizes *sz);
 int wm_mode_solve(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_rows *mode, wm_real *xdot,
                   wm_real *normal_load, wm_real *contact_force, wm_real *constraint_force, wm_real *work,
                   int *iwork);
