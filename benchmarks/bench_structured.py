@@ -9,12 +9,14 @@ their AD Jacobians (what the generated code carried per mode before the Jacobian
 from the kernel), and the bytes of the generated C dynamics file.
 
 Part 2, speed: per model and mode, ns per call of the generated closed-form
-``<mode>_rhs`` (gcc -O2) against the kernel + the runtime's wm_mode_eval
+``<mode>_rhs`` against the kernel + the runtime's wm_mode_eval
 (wmrgen/csrc/wm_structured.c; the kernel's parameter stage and wm_mode_prepare once,
 outside the loop, as a core does per parameter set), on the same 64 states, best of 7
-(the harness is benchmarks/harness/structured.c).  With ``--callgrind`` also the
-instructions per call (valgrind's callgrind, the difference of two runs of 200 and 1,200
-calls: noise-free where the timings on a shared machine are not).
+(the harness is benchmarks/harness/structured.c), every source compiled with the compiled
+core's flags (``--flags`` to change them) and wm_structured.c with the model's sizes fixed
+at compile time (-DWM_N_EQ=...; ``--runtime-sizes``: read from wm_sizes).  With
+``--callgrind`` also the instructions per call (valgrind's callgrind, inclusive per function
+over 1,000 calls: noise-free where the timings on a shared machine are not).
 
 Usage:
     python3 benchmarks/bench_structured.py                       # paper, castor
@@ -41,10 +43,12 @@ from machine import machine_info  # noqa: E402
 import wmrgen  # noqa: E402
 from wmrgen.cbuild import compile_program  # noqa: E402
 from wmrgen.model import Model  # noqa: E402
+from wmrgen.sim.core import FLAGS as CORE_FLAGS  # noqa: E402
 from wmrgen.sim.spec import load_spec  # noqa: E402
 from wmrgen.structured import kernel_sizes, mode_table, structured_table  # noqa: E402
 
 HARNESS = Path(__file__).resolve().parent / "harness" / "structured.c"
+CG_CALLS = 1000
 CSRC = Path(wmrgen.__file__).parent / "csrc"
 
 
@@ -64,18 +68,27 @@ def sizes(name: str) -> str:
             f"C dynamics {c / 1e6:6.2f} MB")
 
 
-def instructions(exe: Path, loop: str, tmp: Path) -> float:
-    """Instructions per call of one of the harness's loops (callgrind, two call counts)."""
-    total = []
-    for calls in (200, 1200):
-        out = tmp / f"{exe.name}.{loop}.{calls}.cg"
-        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), loop, str(calls)],
-                       capture_output=True, text=True, check=True)
-        total.append(int(re.search(r"^summary:\s+(\d+)", out.read_text(), re.M).group(1)))
-    return (total[1] - total[0]) / 1000
+def instructions(exe: Path, name: str, mode: str, tmp: Path) -> dict[str, float]:
+    """Instructions per call (callgrind, one run of the harness's three loops, CG_CALLS calls
+    each): of the closed form, of the kernel's per-state stage and of wm_mode_eval, each with
+    what it calls (sin, cos, sqrt)."""
+    out = tmp / f"{exe.name}.cg"
+    subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), "all", str(CG_CALLS)],
+                   capture_output=True, text=True, check=True)
+    ann = subprocess.run(["callgrind_annotate", "--inclusive=yes", str(out)], capture_output=True, text=True,
+                         check=True).stdout
+
+    def inclusive(fn: str) -> int:
+        m = re.search(r"^\s*([\d,]+) \(.*?\)\s+\S*:" + fn + r"\b", ann, re.M)
+        return int(m.group(1).replace(",", "")) if m else 0
+
+    return {"closed": inclusive(f"wmrgen_{name}_{mode}_rhs") / CG_CALLS,
+            "kernel": inclusive(f"wmrgen_{name}_kernel_eval") / (2 * CG_CALLS),  # (it runs in two loops)
+            "solve": inclusive("wm_mode_eval") / CG_CALLS}
 
 
-def speed(name: str, tmp: Path, callgrind: bool = False) -> list[str]:
+def speed(name: str, tmp: Path, callgrind: bool = False, flags: tuple[str, ...] = ("-O2",),
+          fixed_sizes: bool = True) -> list[str]:
     m = Model(ROOT / "generated" / name)
     spec = load_spec(m.manifest)
     ks = kernel_sizes(m)
@@ -94,18 +107,22 @@ def speed(name: str, tmp: Path, callgrind: bool = False) -> list[str]:
                 "N_HELD": len(held), "HELD": ",".join(map(str, held or (0,))),
                 "N_SLIDING": len(sliding) // 4, "SLIDING": ",".join(map(str, sliding or (0,))),
                 "N_CASTORS": len(castors) // 4, "CASTORS": ",".join(map(str, castors or (0,)))}
-        flags = ["-O2", "-std=c99", "-I", str(CSRC), *(f"-D{k}={v}" for k, v in defs.items())]
+        if fixed_sizes:  # the model's sizes at compile time, as the model's core build passes them
+            defs.update({"WM_N_EQ": ks["n_eq"], "WM_N_ROWS": ks["n_rows"], "WM_N_CONTACTS": ks["n_contacts"],
+                         "WM_NX": ks["nx"], "WM_N_FORCE": ks["n_force"]})
+        cflags = [*flags, "-std=c99", "-I", str(CSRC), *(f"-D{k}={v}" for k, v in defs.items())]
         compile_program([HARNESS, m.folder / "c" / f"wmrgen_{name}.c", CSRC / "wm_structured.c"], exe,
-                        flags=tuple(flags))
+                        flags=tuple(cflags))
         res = dict(line.split() for line in subprocess.run([str(exe)], capture_output=True, text=True,
                                                            check=True).stdout.splitlines())
         closed, structured, kernel = float(res["closed"]), float(res["structured"]), float(res["kernel"])
         line = (f"  {name:14s} {mode:18s} closed {closed:8.1f} ns   structured {structured:8.1f} ns "
                 f"(kernel {kernel:6.1f})   ratio {structured / closed:5.2f}")
         if callgrind:
-            ic, isx, ik = (instructions(exe, loop, tmp) for loop in ("closed", "structured", "kernel"))
-            line += (f"   instructions: closed {ic:6.0f} structured {isx:6.0f} (kernel {ik:6.0f}, "
-                     f"solve {isx - ik:5.0f}) ratio {isx / ic:5.2f}")
+            n = instructions(exe, name, mode, tmp)
+            line += (f"   instructions: closed {n['closed']:5.0f} structured {n['kernel'] + n['solve']:5.0f} "
+                     f"(kernel {n['kernel']:4.0f}, solve {n['solve']:4.0f}) "
+                     f"ratio {(n['kernel'] + n['solve']) / n['closed']:5.2f}")
         out.append(line)
     return out
 
@@ -114,6 +131,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", nargs="+", default=["paper", "castor"])
     ap.add_argument("--callgrind", action="store_true", help="also instructions per call (valgrind)")
+    ap.add_argument("--flags", default=" ".join(CORE_FLAGS),
+                    help="compiler flags of every source (default: the compiled core's, wmrgen/sim/core.py)")
+    ap.add_argument("--runtime-sizes", action="store_true",
+                    help="wm_structured.c without the model's sizes at compile time (read from wm_sizes)")
     args = ap.parse_args()
     if args.callgrind and not shutil.which("valgrind"):
         ap.error("--callgrind needs valgrind on the PATH")
@@ -122,10 +143,13 @@ def main() -> None:
     print("\nsize (CasADi SX instructions; the kernel is shared by every mode):")
     for name in args.models:
         print(sizes(name))
-    print("\nspeed (gcc -O2; ratio = structured / closed form, same run):")
+    flags = tuple(args.flags.split())
+    sizes_note = "sizes from wm_sizes" if args.runtime_sizes else "the model's sizes at compile time"
+    print(f"\nspeed (gcc {' '.join(flags)}; wm_structured.c with {sizes_note}; "
+          f"ratio = structured / closed form, same run):")
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.models:
-            for line in speed(name, Path(tmp), args.callgrind):
+            for line in speed(name, Path(tmp), args.callgrind, flags, not args.runtime_sizes):
                 print(line, flush=True)
     print(f"\n{machine_info()['load']} (after)")
 

@@ -106,14 +106,25 @@ class StructuredC:
         return {key: v.astype(np.float64) for key, v in out.items()}
 
 
-@pytest.fixture(scope="module", params=[(m, prec) for m in C_HEAVY_MODELS for prec in ("double", "float")],
-                ids=lambda v: f"{v[0]}-{v[1]}")
+def fixed_sizes(model: Model) -> tuple[str, ...]:
+    """The model's sizes at compile time (as the model's core build passes them)."""
+    ks = kernel_sizes(model)
+    return tuple(f"-D{macro}={ks[key]}" for macro, key in (("WM_N_EQ", "n_eq"), ("WM_N_ROWS", "n_rows"),
+                 ("WM_N_CONTACTS", "n_contacts"), ("WM_NX", "nx"), ("WM_N_FORCE", "n_force")))
+
+
+# the solve with the sizes from wm_sizes, and with the model's sizes fixed at compile time
+# (its other code path: local arrays, unrolled loops), in both precisions
+@pytest.fixture(scope="module", params=[(m, prec, sizes) for m in C_HEAVY_MODELS for prec in ("double", "float")
+                                        for sizes in ("runtime", "fixed")],
+                ids=lambda v: f"{v[0]}-{v[1]}-{v[2]}")
 def structured(request, tmp_path_factory):
-    name, precision = request.param
-    out = tmp_path_factory.mktemp(f"structured_{name}_{precision}")
-    flags = ("-O1", "-I", str(CSRC)) + (("-DWM_REAL_FLOAT",) if precision == "float" else ())
-    lib = shared_library(name, precision, out, extra_sources=[CSRC / "wm_structured.c"], flags=flags)
+    name, precision, sizes = request.param
+    out = tmp_path_factory.mktemp(f"structured_{name}_{precision}_{sizes}")
     model = Model(GENERATED / name)
+    flags = ("-O1", "-I", str(CSRC)) + (("-DWM_REAL_FLOAT",) if precision == "float" else ()) + \
+        (fixed_sizes(model) if sizes == "fixed" else ())
+    lib = shared_library(name, precision, out, extra_sources=[CSRC / "wm_structured.c"], flags=flags)
     return name, precision, model, StructuredC(lib, model, precision)
 
 
@@ -153,8 +164,23 @@ def test_c_mode_solve_equals_the_closed_forms(structured):
                 assert err < tol, (name, precision, mode, key, err)
 
 
+def test_fixed_sizes_refuse_another_model(tmp_path):
+    """Built with one model's sizes, the solve refuses (-1) the sizes of another."""
+    paper, castor = Model(GENERATED / "paper"), Model(GENERATED / "castor")
+    lib = shared_library("castor", "double", tmp_path, extra_sources=[CSRC / "wm_structured.c"],
+                         flags=("-O1", "-I", str(CSRC), *fixed_sizes(paper)))
+    sc = StructuredC(lib, castor, "double")
+    rp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+    _, ko = sc._kernel(np.zeros(len(castor.state_labels)), np.zeros(len(castor.input_labels)), castor.parameters())
+    status = sc.c.lib.wm_mode_prepare(ctypes.byref(sc.sz), ctypes.byref(ko), ctypes.byref(sc.modes[0][0]),
+                                      sc.data.ctypes.data_as(rp), sc.idata.ctypes.data_as(ip),
+                                      sc.work.ctypes.data_as(rp), sc.iwork.ctypes.data_as(ip))
+    assert status == -1
+
+
 def test_the_solve_builds_strictly_in_both_precisions(tmp_path):
     from .c_support import HOST_CC, run
-    for extra in ((), ("-DWM_REAL_FLOAT",)):
+    paper = fixed_sizes(Model(GENERATED / "paper"))
+    for extra in ((), ("-DWM_REAL_FLOAT",), paper, ("-DWM_REAL_FLOAT", *paper)):
         run([HOST_CC, *STRICT, "-Wconversion", "-Wdouble-promotion", "-Wshadow", *extra, "-O2", "-c",
              str(CSRC / "wm_structured.c"), "-o", str(tmp_path / "ws.o")])

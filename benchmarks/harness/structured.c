@@ -6,8 +6,8 @@
  *   -DPREFIX=wmrgen_<model> -DHEADER="wmrgen_<model>.h" -DMODE=<mode> -DHAS_CASTOR=0|1
  *   -DNK_*=sizes, -DN_HELD, -DHELD=..., -DN_SLIDING, -DSLIDING=..., -DN_CASTORS, -DCASTORS=...
  * Prints "closed <ns per call>", "structured <ns per call>" and "kernel <ns per call>" (the kernel
- * alone; best of REPEATS).  With arguments "closed|structured|kernel N" it runs that loop once,
- * N calls, and prints nothing else (for callgrind: instructions per call from two N). */
+ * alone; best of REPEATS).  With arguments "closed|structured|kernel|all N" it runs that loop (or
+ * the three) once, N calls, and prints nothing (for callgrind). */
 
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
@@ -56,7 +56,8 @@ int main(int argc, char **argv)
     int i, j, r, c, only = -1, calls = CALLS, repeats = REPEATS;
 
     if (argc == 3) {
-        only = strcmp(argv[1], "closed") == 0 ? 0 : strcmp(argv[1], "structured") == 0 ? 1 : 2;
+        only = strcmp(argv[1], "closed") == 0 ? 0 : strcmp(argv[1], "structured") == 0 ? 1 :
+               strcmp(argv[1], "kernel") == 0 ? 2 : 3; /* 3: all three */
         calls = atoi(argv[2]);
         repeats = 1;
     }
@@ -80,12 +81,12 @@ int main(int argc, char **argv)
     }
     for (r = 0; r < repeats; ++r) {
         double t0 = now();
-        for (c = 0; c < (only < 0 || only == 0 ? calls : 0); ++c) {
+        for (c = 0; c < (only < 0 || only == 0 || only == 3 ? calls : 0); ++c) {
             RHS(x[c % NPOINTS], u[c % NPOINTS], p, xdot);
             sink += xdot[NK_NX - 1];
         }
         double t1 = now();
-        for (c = 0; c < (only < 0 || only == 1 ? calls : 0); ++c) {
+        for (c = 0; c < (only < 0 || only == 1 || only == 3 ? calls : 0); ++c) {
 #if HAS_CASTOR
             KERNEL(x[c % NPOINTS], u[c % NPOINTS], kc, w, dir2, dir1, dirc, b_free, a_free, xdot, delassus, R_eff, X_A, W);
 #else
@@ -95,7 +96,7 @@ int main(int argc, char **argv)
             sink += xdot[NK_NX - 1];
         }
         double t2 = now();
-        for (c = 0; c < (only < 0 || only == 2 ? calls : 0); ++c) {
+        for (c = 0; c < (only < 0 || only == 2 || only == 3 ? calls : 0); ++c) {
 #if HAS_CASTOR
             KERNEL(x[c % NPOINTS], u[c % NPOINTS], kc, w, dir2, dir1, dirc, b_free, a_free, xdot_free, delassus, R_eff, X_A, W);
 #else

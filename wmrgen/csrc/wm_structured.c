@@ -2,24 +2,53 @@
 
 #include "wm_structured.h"
 
+/* The model's sizes: fixed at compile time where WM_N_EQ is given (with WM_N_ROWS,
+ * WM_N_CONTACTS, WM_NX and WM_N_FORCE: then the loops of the
+ * per-state evaluation have known trip counts, the compiler unrolls them and keeps the
+ * temporaries in registers; a call with other sizes returns -1), else read from wm_sizes. */
+#ifdef WM_N_EQ
+#define SZ_EQ(sz) WM_N_EQ
+#define SZ_ROWS(sz) WM_N_ROWS
+#define SZ_CONTACTS(sz) WM_N_CONTACTS
+#define SZ_NX(sz) WM_NX
+#define SZ_FORCE(sz) WM_N_FORCE
+#define SIZES_DIFFER(sz) \
+    ((sz)->n_eq != WM_N_EQ || (sz)->n_rows != WM_N_ROWS || (sz)->n_contacts != WM_N_CONTACTS || \
+     (sz)->nx != WM_NX || (sz)->n_force != WM_N_FORCE)
+#else
+#define SZ_EQ(sz) ((sz)->n_eq)
+#define SZ_ROWS(sz) ((sz)->n_rows)
+#define SZ_CONTACTS(sz) ((sz)->n_contacts)
+#define SZ_NX(sz) ((sz)->nx)
+#define SZ_FORCE(sz) ((sz)->n_force)
+#define SIZES_DIFFER(sz) 0
+#endif
+
 #define WM_ABS(v) ((v) < 0 ? -(v) : (v))
 #define WM_FINITE(v) ((v) - (v) == 0) /* false for NaN and +-Inf */
 
-/* idata: a header, then arrays at offsets fixed by the model's sizes. */
-#define ID_NS 0     /* sliding rows (the rows a friction force acts in) */
-#define ID_NH 1     /* held rows */
-#define ID_NCO 2    /* coupled balance equations */
-#define ID_NK 3     /* friction contributions (a contact's direction in one row) */
-#define ID_NA 4     /* active rows: ns + nh */
-#define ID_ACTIVE 5 /* n_rows: the active rows, sliding ones first, then the held ones in the mode's order;
-                     then the inactive rows */
-#define ID_EQ(nr) (ID_ACTIVE + (nr))            /* n_eq: the coupled equations, then the others */
-#define ID_POS(nr, ne) (ID_EQ(nr) + (ne))       /* n_eq: an equation's place among the coupled, or -1 */
-#define ID_CONTRIB(nr, ne) (ID_POS(nr, ne) + (ne)) /* CONTRIB per contribution: slot, contact, kind, index, first */
-#define CONTRIB 5
+/* A friction direction's source: dir2, dir1, dir_castor (none: the contact does not slide in
+ * this place). */
 #define KIND_DIR2 0
 #define KIND_DIR1 1
 #define KIND_CASTOR 2
+#define KIND_NONE 3
+
+/* idata: the held rows (n_rows places), the places a friction force acts in (contact c's
+ * direction j = 0, 1: place 2 c + j) while preparing, then the ones that do (np of them),
+ * PLACE entries each: its direction's kind and index, its row, its contact. */
+#define ID_NH 0
+#define ID_NP 1
+#define ID_HELD 2
+#define ID_PLACES(nr) (ID_HELD + (nr))
+#define PLACE 4
+
+/* data: q (nh x n_eq: q^T, q = R_H K^-1), pw (per place that slides, n_eq x n_eq:
+ * Q_S[:, its row] W[c, :]), kh (n_rows x n_rows: -K^-1 [delassus_HS | I] in the held rows),
+ * hmask (n_rows: 1 in the held rows). */
+#define D_PW(ne, nr) ((ne) * (nr))
+#define D_KH(ne, nr, nc) (D_PW(ne, nr) + 2 * (nc) * (ne) * (ne))
+#define D_HMASK(ne, nr, nc) (D_KH(ne, nr, nc) + (nr) * (nr))
 
 /* In-place LU with partial pivoting of the m x m column-major a: the largest |pivot|,
  * the first row on a tie.  -1 on a zero or non-finite pivot. */
@@ -77,6 +106,50 @@ static void lu_solve(const wm_real *a, int m, const int *piv, wm_real *b, int in
     }
 }
 
+/* x := a^-1 x for the m x m column-major a, LU with partial pivoting as lu_factor (the same
+ * rule), a's factors not kept: the per-state solve (a function of its own, called once, so
+ * that the compiler inlines it and, with the sizes fixed, unrolls it). */
+static int lu_solve_once(wm_real *a, int m, wm_real *x)
+{
+    int i, j, k;
+    for (k = 0; k < m; ++k) {
+        int p = k;
+        wm_real best = WM_ABS(a[k + k * m]);
+        for (i = k + 1; i < m; ++i) {
+            wm_real v = WM_ABS(a[i + k * m]);
+            if (v > best) {
+                best = v;
+                p = i;
+            }
+        }
+        if (!(best > 0) || !WM_FINITE(best))
+            return -1;
+        if (p != k) {
+            wm_real t;
+            for (j = k; j < m; ++j) {
+                t = a[k + j * m];
+                a[k + j * m] = a[p + j * m];
+                a[p + j * m] = t;
+            }
+            t = x[k];
+            x[k] = x[p];
+            x[p] = t;
+        }
+        for (i = k + 1; i < m; ++i) {
+            wm_real l = a[i + k * m] / a[k + k * m];
+            for (j = k + 1; j < m; ++j)
+                a[i + j * m] -= l * a[k + j * m];
+            x[i] -= l * x[k];
+        }
+    }
+    for (i = m - 1; i >= 0; --i) {
+        for (j = i + 1; j < m; ++j)
+            x[i] -= a[i + j * m] * x[j];
+        x[i] /= a[i + i * m];
+    }
+    return 0;
+}
+
 int wm_work_size(const wm_sizes *sz)
 {
     return WM_WORK_SIZE(sz->n_eq, sz->n_rows, sz->n_contacts);
@@ -107,79 +180,80 @@ int wm_solve_iwork_size(const wm_sizes *sz)
     return WM_SOLVE_IWORK_SIZE(sz->n_eq, sz->n_rows, sz->n_contacts);
 }
 
-/* A contact's friction direction in one row: its slot among the sliding rows (the row
- * added once: two wheels of one axle share its lateral row).  -1 past the sizes. */
-static int add_contribution(const wm_sizes *sz, int *idata, int row, int contact, int kind, int index)
+/* A contact's friction direction j in a row.  -1 past the sizes or where the place is taken. */
+static int put_place(const wm_sizes *sz, int *idata, int contact, int j, int row, int kind, int index)
 {
-    const int nr = sz->n_rows, ne = sz->n_eq;
-    int *active = idata + ID_ACTIVE, *contrib = idata + ID_CONTRIB(nr, ne) + CONTRIB * idata[ID_NK];
-    int s;
-    if (row < 0 || row >= nr || contact < 0 || contact >= sz->n_contacts || idata[ID_NK] >= 2 * sz->n_contacts)
+    const int nr = sz->n_rows, nc = sz->n_contacts;
+    int *p = idata + ID_PLACES(nr) + PLACE * (2 * contact + j);
+    if (row < 0 || row >= nr || contact < 0 || contact >= nc || p[0] != KIND_NONE)
         return -1;
-    for (s = 0; s < idata[ID_NS] && active[s] != row; ++s)
-        ;
-    contrib[4] = s == idata[ID_NS]; /* the slot's first contribution */
-    if (s == idata[ID_NS])
-        active[idata[ID_NS]++] = row;
-    contrib[0] = s;
-    contrib[1] = contact;
-    contrib[2] = kind;
-    contrib[3] = index;
-    idata[ID_NK]++;
+    p[0] = kind;
+    p[1] = index;
+    p[2] = row;
+    p[3] = contact;
     return 0;
 }
 
 int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_rows *mode, wm_real *data,
                     int *idata, wm_real *work, int *iwork)
 {
-    const int ne = sz->n_eq, nr = sz->n_rows, nh = mode->n_held;
-    int *active = idata + ID_ACTIVE, *eq = idata + ID_EQ(nr), *pos = idata + ID_POS(nr, ne);
-    const int *contrib = idata + ID_CONTRIB(nr, ne);
-    int ns, na, nk, nco = 0, i, j, a, g, status = 0;
-    wm_real *q, *km, *pw, *kk = work, *ra = work + nr * nr, total = 0;
+    const int ne = sz->n_eq, nr = sz->n_rows, nc = sz->n_contacts, nh = mode->n_held;
+    int *places = idata + ID_PLACES(nr), *held = idata + ID_HELD;
+    int *active = iwork, *piv = iwork + nr, *slot_of = iwork + 2 * nr; /* slot_of: n_rows + 1 */
+    wm_real *qh = data, *pw = data + D_PW(ne, nr), *kh = data + D_KH(ne, nr, nc), *hmask = data + D_HMASK(ne, nr, nc);
+    wm_real *kk = work, *km = kk + nr * nr, *ra = km + nr * nr, total = 0;
+    int ns = 0, na, np = 0, i, j, a, g, c, status = 0;
 
-    idata[ID_NS] = idata[ID_NK] = 0;
+    if (SIZES_DIFFER(sz) || nh < 0 || nh > nr)
+        return -1;
+    for (i = 0; i < 2 * nc; ++i)
+        places[PLACE * i] = KIND_NONE;
     for (i = 0; i < mode->n_sliding; ++i) {
         const int *s = mode->sliding + 4 * i;
         if (s[2] >= 0) {
-            status |= add_contribution(sz, idata, s[1], s[0], KIND_DIR2, 2 * s[3]);
-            status |= add_contribution(sz, idata, s[2], s[0], KIND_DIR2, 2 * s[3] + 1);
+            status |= put_place(sz, idata, s[0], 0, s[1], KIND_DIR2, 2 * s[3]);
+            status |= put_place(sz, idata, s[0], 1, s[2], KIND_DIR2, 2 * s[3] + 1);
         } else {
-            status |= add_contribution(sz, idata, s[1], s[0], KIND_DIR1, s[3]);
+            status |= put_place(sz, idata, s[0], 0, s[1], KIND_DIR1, s[3]);
         }
     }
     for (i = 0; i < mode->n_castors; ++i) {
         const int *s = mode->castors + 4 * i;
-        status |= add_contribution(sz, idata, s[1], s[0], KIND_CASTOR, 2 * s[3]);
-        status |= add_contribution(sz, idata, s[2], s[0], KIND_CASTOR, 2 * s[3] + 1);
+        status |= put_place(sz, idata, s[0], 0, s[1], KIND_CASTOR, 2 * s[3]);
+        status |= put_place(sz, idata, s[0], 1, s[2], KIND_CASTOR, 2 * s[3] + 1);
     }
-    ns = idata[ID_NS];
-    nk = idata[ID_NK];
-    na = ns + nh;
-    if (status != 0 || na > nr)
+    if (status != 0)
         return -1;
+    for (i = 0; i < 2 * nc; ++i) /* the places that slide, in order, to the front */
+        if (places[PLACE * i] != KIND_NONE) {
+            for (j = 0; j < PLACE; ++j)
+                places[PLACE * np + j] = places[PLACE * i + j];
+            ++np;
+        }
+    idata[ID_NP] = np;
+    /* the active rows: the sliding ones (once each: two wheels of one axle share its lateral
+     * row), then the held ones in the mode's order */
+    for (i = 0; i <= nr; ++i)
+        slot_of[i] = -1;
+    for (i = 0; i < np; ++i) {
+        const int r = places[PLACE * i + 2];
+        if (slot_of[r] < 0) {
+            slot_of[r] = ns;
+            active[ns++] = r;
+        }
+    }
     for (i = 0; i < nh; ++i) {
-        if (mode->held[i] < 0 || mode->held[i] >= nr)
+        const int h = mode->held[i];
+        if (h < 0 || h >= nr || slot_of[h] >= 0 || ns + i >= nr) /* a row is held once, and never slides */
             return -1;
-        for (a = 0; a < ns + i; ++a) /* a row is held once, and never slides */
-            if (active[a] == mode->held[i])
-                return -1;
-        active[ns + i] = mode->held[i];
+        slot_of[h] = ns + i;
+        active[ns + i] = h;
+        held[i] = h;
     }
-    for (i = 0, j = na; i < nr; ++i) { /* the inactive rows after the active ones */
-        for (a = 0; a < na && active[a] != i; ++a)
-            ;
-        if (a == na)
-            active[j++] = i;
-    }
+    na = ns + nh;
     idata[ID_NH] = nh;
-    idata[ID_NA] = na;
-    q = data;            /* n_eq x nh: q = R_H K^-1 */
-    km = q + ne * nh;    /* nh x na: -K^-1 [delassus_HS | I] */
-    pw = km + nh * na;   /* nco x n_eq: the coupled rows of I; then per contribution, nco x n_eq:
-                            Q[coupled, slot] W[contact, :] */
 
-    /* km = -K^-1 [delassus_HS | I]: K's LU (column-major, in work), then na solves */
+    /* km = -K^-1 [delassus_HS | I] (nh x na): K = delassus_HH's LU (column-major), then na solves */
     if (nh > 0) {
         for (j = 0; j < nh; ++j)
             for (i = 0; i < nh; ++i)
@@ -187,12 +261,12 @@ int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_ro
         for (i = 0; i < nh; ++i)
             for (a = 0; a < na; ++a)
                 km[i * na + a] = a < ns ? -k->delassus[active[ns + i] * nr + active[a]] : (wm_real)(a == ns + i ? -1 : 0);
-        if (lu_factor(kk, nh, iwork) != 0)
+        if (lu_factor(kk, nh, piv) != 0)
             return -1;
         for (a = 0; a < na; ++a)
-            lu_solve(kk, nh, iwork, km + a, na);
+            lu_solve(kk, nh, piv, km + a, na);
     }
-    /* ra = [Q_S | q] (n_eq x na, in work): Q_S = R_S + R_H km_S, q = -R_H km_H */
+    /* ra = [Q_S | q] (n_eq x na): Q_S = R_S + R_H km_S, q = -R_H km_H */
     for (i = 0; i < ne; ++i) {
         const wm_real *r = k->R_eff + i * nr;
         for (a = 0; a < na; ++a) {
@@ -200,164 +274,142 @@ int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_ro
             for (g = 0; g < nh; ++g)
                 s += r[active[ns + g]] * km[g * na + a];
             ra[i * na + a] = a < ns ? s : -s;
-            total += s * 0;
         }
-        for (g = 0; g < nh; ++g)
-            q[i * nh + g] = ra[i * na + ns + g];
     }
-    for (i = 0; i < nh * na; ++i)
-        total += km[i] * 0;
-    for (i = 0; i < sz->n_contacts * ne; ++i)
-        total += k->W[i] * 0;
-    if (!WM_FINITE(total))
-        return -1;
-    /* the coupled equations: a nonzero in their row of Q_S; the others read beta_i = rhs_i */
-    for (i = 0; i < ne; ++i) {
-        int coupled = 0;
-        for (a = 0; a < ns; ++a)
-            coupled |= ra[i * na + a] != 0;
-        pos[i] = coupled ? nco : -1;
-        if (coupled)
-            eq[nco++] = i;
+    /* the dense, zero-padded forms the per-state evaluation reads */
+    for (i = 0; i < D_KH(ne, nr, nc); ++i)
+        qh[i] = 0;
+    for (i = 0; i < nr * nr; ++i)
+        kh[i] = 0;
+    for (i = 0; i < nr; ++i)
+        hmask[i] = 0;
+    for (g = 0; g < nh; ++g) {
+        for (i = 0; i < ne; ++i)
+            qh[g * ne + i] = ra[i * na + ns + g];
+        for (a = 0; a < na; ++a)
+            kh[active[ns + g] * nr + active[a]] = km[g * na + a];
+        hmask[active[ns + g]] = 1;
     }
-    for (i = 0, j = nco; i < ne; ++i)
-        if (pos[i] < 0)
-            eq[j++] = i;
-    idata[ID_NCO] = nco;
-    /* (I - Q_S D_S W) = I + sum over contributions of d Q[:, slot] W[contact, :] */
-    for (i = 0; i < nco; ++i)
-        for (j = 0; j < ne; ++j)
-            pw[i * ne + j] = (wm_real)(eq[i] == j ? 1 : 0);
-    for (g = 0; g < nk; ++g) {
-        const int *t = contrib + CONTRIB * g;
-        for (i = 0; i < nco; ++i)
+    for (c = 0; c < np; ++c) { /* (I - Q_S D_S W) = I + sum over places of d Q_S[:, row] W[contact, :] */
+        const int *t = places + PLACE * c, s = slot_of[t[2]];
+        wm_real *p = pw + c * ne * ne;
+        for (i = 0; i < ne; ++i)
             for (j = 0; j < ne; ++j)
-                pw[((g + 1) * nco + i) * ne + j] = ra[eq[i] * na + t[0]] * k->W[t[1] * ne + j];
+                p[i * ne + j] = ra[i * na + s] * k->W[t[3] * ne + j];
     }
-    return 0;
-}
-
-static wm_real direction(const wm_kernel_out *k, const int *c)
-{
-    return c[2] == KIND_DIR2 ? k->dir2[c[3]] : c[2] == KIND_DIR1 ? k->dir1[c[3]] : k->dir_castor[c[3]];
+    for (i = 0; i < D_HMASK(ne, nr, nc) + nr; ++i) /* (the unused entries zero) */
+        total += data[i] * 0;
+    for (i = 0; i < nc * ne; ++i)
+        total += k->W[i] * 0;
+    return WM_FINITE(total) ? 0 : -1;
 }
 
 int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data, const int *idata, wm_real *xdot,
                  wm_real *normal_load, wm_real *contact_force, wm_real *constraint_force, wm_real *work,
                  int *iwork)
 {
-    const int ne = sz->n_eq, nr = sz->n_rows, nc = sz->n_contacts, nf = sz->n_force;
-    const int ns = idata[ID_NS], nh = idata[ID_NH], nco = idata[ID_NCO], nk = idata[ID_NK], na = idata[ID_NA];
-    const int *active = idata + ID_ACTIVE, *eq = idata + ID_EQ(nr), *pos = idata + ID_POS(nr, ne);
-    const int *contrib = idata + ID_CONTRIB(nr, ne);
-    const wm_real *q = data, *km = q + ne * nh, *pw = km + nh * na, *W = k->W, *a_free = k->a_free;
-    wm_real *beta = work;      /* n_eq: the right-hand side, then beta */
-    wm_real *v = beta + ne;    /* na: [Lambda_S, a_free_H] */
-    wm_real *lam = v + nr;     /* n_rows: Lambda */
-    wm_real *d = lam + nr;     /* nk: the contributions' directions */
-    wm_real *b = d + 2 * nc;   /* nco x n_eq: the coupled equations */
-    wm_real *z = b + ne * ne;  /* nco x nco column-major, then nco: the coupled system */
-    wm_real total = 0;         /* non-finite when any result is (one test, not one per entry) */
-    int i, j, g, a;
+    const int ne = SZ_EQ(sz), nr = SZ_ROWS(sz), nc = SZ_CONTACTS(sz), nf = SZ_FORCE(sz), nx = SZ_NX(sz);
+    const int nh = idata[ID_NH], np = idata[ID_NP], *held = idata + ID_HELD, *places = idata + ID_PLACES(nr);
+    const wm_real *qh = data, *pw = data + D_PW(ne, nr), *kh = data + D_KH(ne, nr, nc);
+    const wm_real *hmask = data + D_HMASK(ne, nr, nc), *W = k->W, *a_free = k->a_free;
+    const wm_real *source[3];
+#ifdef WM_N_EQ /* the temporaries in local arrays of fixed size: registers, once unrolled */
+    wm_real beta[WM_N_EQ], d[2 * WM_N_CONTACTS], b[WM_N_EQ * WM_N_EQ], n[WM_N_CONTACTS], ls[WM_N_ROWS],
+        v[WM_N_ROWS], lam[WM_N_ROWS], f[WM_N_FORCE];
+#else
+    wm_real *beta = work;     /* n_eq: the right-hand side, then beta */
+    wm_real *d = beta + ne;   /* 2 n_contacts: the places' directions */
+    wm_real *b = d + 2 * nc;  /* n_eq x n_eq, column-major: I - Q_S D_S W */
+    wm_real *n = b + ne * ne; /* n_contacts: N = W beta */
+    wm_real *ls = n + nc;     /* n_rows: Lambda_S */
+    wm_real *v = ls + nr;     /* n_rows: [Lambda_S, a_free_H] by row */
+    wm_real *lam = v + nr;    /* n_rows: Lambda */
+#endif
+    wm_real total = 0;        /* non-finite when a result is (one test, not one per entry) */
+    int i, j, c, g;
 
-    for (a = ns; a < na; ++a)
-        v[a] = a_free[active[a]];
-    for (i = 0; i < ne; ++i) { /* b_free - q a_free_H */
-        const wm_real *qi = q + i * nh, *va = v + ns;
-        wm_real s = k->b_free[i];
-        for (g = 0; g < nh; ++g)
-            s -= qi[g] * va[g];
-        beta[i] = s;
+    (void)iwork; /* (kept in the signature: the same work space as wm_mode_prepare's) */
+#ifdef WM_N_EQ
+    (void)work;
+#endif
+    if (SIZES_DIFFER(sz))
+        return -1;
+    source[KIND_DIR2] = k->dir2;
+    source[KIND_DIR1] = k->dir1;
+    source[KIND_CASTOR] = k->dir_castor;
+    for (i = 0; i < ne; ++i) /* b_free - q a_free_H */
+        beta[i] = k->b_free[i];
+    for (g = 0; g < nh; ++g) {
+        const wm_real ag = a_free[held[g]], *qg = qh + g * ne;
+        for (i = 0; i < ne; ++i)
+            beta[i] -= qg[i] * ag;
     }
-    for (g = 0; g < nk; ++g)
-        d[g] = direction(k, contrib + CONTRIB * g);
-    if (nco > 0) {
-        /* the coupled rows of I + sum d Q[:, slot] W[contact, :]; the decoupled betas (their
-         * right-hand sides) moved right */
-        const int m = nco * ne;
-        for (i = 0; i < m; ++i) {
-            wm_real s = pw[i];
-            for (g = 0; g < nk; ++g)
-                s += d[g] * pw[(g + 1) * m + i];
-            b[i] = s;
-        }
-        if (nco == 1) { /* the usual case: one coupled equation (the paper model's pitch) */
-            const int e = eq[0];
-            wm_real r = beta[e];
+    for (c = 0; c < np; ++c) {
+        const int *t = places + PLACE * c;
+        d[c] = source[t[0]][t[1]];
+    }
+    for (i = 0; i < ne * ne; ++i) /* I + sum over the places of d pw, column-major */
+        b[i] = (wm_real)(i % (ne + 1) == 0 ? 1 : 0);
+    for (c = 0; c < np; ++c) {
+        const wm_real dc = d[c], *p = pw + c * ne * ne;
+        for (i = 0; i < ne; ++i)
             for (j = 0; j < ne; ++j)
-                if (j != e)
-                    r -= b[j] * beta[j];
-            if (!(WM_ABS(b[e]) > 0))
-                return -1;
-            beta[e] = r / b[e];
-        } else {
-            wm_real *rz = z + nco * nco;
-            for (i = 0; i < nco; ++i) {
-                wm_real r = beta[eq[i]];
-                for (j = 0; j < ne; ++j) {
-                    if (pos[j] >= 0)
-                        z[i + pos[j] * nco] = b[i * ne + j];
-                    else
-                        r -= b[i * ne + j] * beta[j];
-                }
-                rz[i] = r;
-            }
-            if (lu_factor(z, nco, iwork) != 0)
-                return -1;
-            lu_solve(z, nco, iwork, rz, 1);
-            for (i = 0; i < nco; ++i)
-                beta[eq[i]] = rz[i];
-        }
+                b[i + j * ne] += dc * p[i * ne + j];
     }
+    if (lu_solve_once(b, ne, beta) != 0)
+        return -1;
     for (i = 0; i < ne; ++i)
         total += beta[i] * 0;
-    if (normal_load) {
-        for (g = 0; g < nc; ++g) {
-            wm_real s = 0;
-            for (j = 0; j < ne; ++j)
-                s += W[g * ne + j] * beta[j];
-            normal_load[g] = s;
-            total += s * 0;
-        }
-    }
-    /* Lambda_S = -d N at the sliding contacts, then lambda = -K^-1 (delassus_HS Lambda_S + a_free_H) */
-    for (g = 0; g < nk; ++g) {
-        const int *t = contrib + CONTRIB * g;
-        const wm_real *wc = W + t[1] * ne;
+    for (c = 0; c < nc; ++c) {
         wm_real s = 0;
         for (j = 0; j < ne; ++j)
-            s += wc[j] * beta[j];
-        v[t[0]] = (t[4] ? 0 : v[t[0]]) - d[g] * s;
+            s += W[c * ne + j] * beta[j];
+        n[c] = s;
+        total += s * 0;
     }
-    /* Lambda by row (zero in the rows neither held nor sliding) */
-    for (a = na; a < nr; ++a)
-        lam[active[a]] = 0;
-    for (a = 0; a < ns; ++a) {
-        lam[active[a]] = v[a];
-        total += v[a] * 0;
+    if (normal_load)
+        for (c = 0; c < nc; ++c)
+            normal_load[c] = n[c];
+    /* Lambda_S = -d N, then Lambda = Lambda_S + (in the held rows) -K^-1 (delassus_HS Lambda_S + a_free_H) */
+    for (i = 0; i < nr; ++i)
+        ls[i] = 0;
+    for (c = 0; c < np; ++c) {
+        const int *t = places + PLACE * c;
+        ls[t[2]] -= d[c] * n[t[3]];
     }
-    for (i = 0; i < nh; ++i) {
-        const wm_real *ki = km + i * na;
-        wm_real s = 0;
-        for (a = 0; a < na; ++a)
-            s += ki[a] * v[a];
-        lam[active[ns + i]] = s;
+    for (i = 0; i < nr; ++i)
+        v[i] = ls[i] + hmask[i] * a_free[i];
+    for (i = 0; i < nr; ++i) { /* (kh is zero but in the held rows) */
+        wm_real s = ls[i];
+        for (j = 0; j < nr; ++j)
+            s += kh[i * nr + j] * v[j];
+        lam[i] = s;
         total += s * 0;
     }
     if (xdot) {
         const wm_real *xa = k->X_A;
         wm_real sum = 0; /* non-finite when an entry is (or where their sum overflows: no dynamics) */
         if (xdot != k->xdot_free) /* (the kernel may have written xdot_free into xdot) */
-            for (i = 0; i < sz->nx; ++i)
+            for (i = 0; i < nx; ++i)
                 xdot[i] = k->xdot_free[i];
-        for (i = 0; i < nf; ++i) { /* the force states: X_A Lambda */
-            const wm_real *xi = xa + i * nr;
+#ifdef WM_N_EQ
+        for (i = 0; i < nf; ++i) { /* the force states: X_A Lambda (all read before xdot is written) */
             wm_real s = 0;
             for (j = 0; j < nr; ++j)
-                s += xi[j] * lam[j];
+                s += xa[i * nr + j] * lam[j];
+            f[i] = s;
+        }
+        for (i = 0; i < nf; ++i)
+            xdot[sz->force_states[i]] += f[i];
+#else
+        for (i = 0; i < nf; ++i) { /* the force states: X_A Lambda */
+            wm_real s = 0;
+            for (j = 0; j < nr; ++j)
+                s += xa[i * nr + j] * lam[j];
             xdot[sz->force_states[i]] += s;
         }
-        for (i = 0; i < sz->nx; ++i)
+#endif
+        for (i = 0; i < nx; ++i)
             sum += xdot[i];
         total += sum * 0;
     }
@@ -368,7 +420,7 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
             contact_force[i] = lam[i];
     if (constraint_force)
         for (i = 0; i < nh; ++i)
-            constraint_force[i] = lam[active[ns + i]];
+            constraint_force[i] = lam[held[i]];
     return 0;
 }
 

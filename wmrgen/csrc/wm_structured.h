@@ -69,15 +69,15 @@ typedef struct {
     const wm_real *w, *dir2, *dir1, *dir_castor, *b_free, *a_free, *xdot_free, *delassus, *R_eff, *X_A, *W;
 } wm_kernel_out;
 
-/* A prepared mode: MODE_DATA wm_real entries and MODE_IDATA int entries (at most; by the
- * model's sizes, for any of its modes). */
+/* A prepared mode: MODE_DATA wm_real entries and MODE_IDATA int entries (by the model's sizes,
+ * for any of its modes). */
 #define WM_MODE_DATA_SIZE(n_eq, n_rows, n_contacts) \
-    ((n_eq) * (n_rows) + (n_rows) * (n_rows) + (2 * (n_contacts) + 1) * (n_eq) * (n_eq))
-#define WM_MODE_IDATA_SIZE(n_eq, n_rows, n_contacts) (5 + (n_rows) + 2 * (n_eq) + 10 * (n_contacts))
+    ((n_eq) * (n_rows) + 2 * (n_contacts) * (n_eq) * (n_eq) + (n_rows) * (n_rows) + (n_rows))
+#define WM_MODE_IDATA_SIZE(n_eq, n_rows, n_contacts) (2 + (n_rows) + 8 * (n_contacts))
 /* Work space (wm_real entries, and int entries) of wm_mode_prepare and wm_mode_eval. */
 #define WM_WORK_SIZE(n_eq, n_rows, n_contacts) \
-    ((n_rows) * (n_rows) + (n_eq) * ((n_rows) + 2 * (n_eq) + 2) + 2 * (n_contacts) + 2 * (n_rows))
-#define WM_IWORK_SIZE(n_eq, n_rows) ((n_eq) + (n_rows))
+    (2 * (n_rows) * (n_rows) + (n_eq) * ((n_rows) + (n_eq) + 1) + 3 * (n_contacts) + 3 * (n_rows) + 1)
+#define WM_IWORK_SIZE(n_eq, n_rows) (3 * (n_rows) + 1 + (n_eq))
 
 int wm_work_size(const wm_sizes *sz);
 int wm_iwork_size(const wm_sizes *sz);
