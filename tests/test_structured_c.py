@@ -164,6 +164,20 @@ def test_c_mode_solve_equals_the_closed_forms(structured):
                 assert err < tol, (name, precision, mode, key, err)
 
 
+def test_a_non_finite_state_is_refused(structured):
+    """A NaN in the velocities reaches the kernel's outputs: the solve returns -1, in every mode."""
+    name, precision, model, sc = structured
+    rp, ip = ctypes.POINTER(sc.real), ctypes.POINTER(ctypes.c_int)
+    x = np.ones(len(model.state_labels))
+    x[list(sc.force_states)] = np.nan
+    _, ko = sc._kernel(x, np.ones(len(model.input_labels)), model.parameters())
+    for rows, _, nh in sc.modes:
+        out = np.zeros(len(model.state_labels), sc.dtype)
+        status = sc.fn(ctypes.byref(sc.sz), ctypes.byref(ko), ctypes.byref(rows), out.ctypes.data_as(rp), None, None,
+                       None, sc.work.ctypes.data_as(rp), sc.iwork.ctypes.data_as(ip))
+        assert status == -1, (name, precision, nh)
+
+
 def test_fixed_sizes_refuse_another_model(tmp_path):
     """Built with one model's sizes, the solve refuses (-1) the sizes of another."""
     paper, castor = Model(GENERATED / "paper"), Model(GENERATED / "castor")

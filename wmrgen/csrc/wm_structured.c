@@ -348,16 +348,18 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
         const int *t = places + PLACE * c;
         d[c] = source[t[0]][t[1]];
     }
-    for (i = 0; i < ne * ne; ++i) /* I + sum over the places of d pw, column-major */
-        b[i] = (wm_real)(i % (ne + 1) == 0 ? 1 : 0);
-    for (c = 0; c < np; ++c) {
-        const wm_real dc = d[c], *p = pw + c * ne * ne;
-        for (i = 0; i < ne; ++i)
-            for (j = 0; j < ne; ++j)
-                b[i + j * ne] += dc * p[i * ne + j];
+    if (np > 0) { /* (no contact slides: the system is I, beta its right-hand side) */
+        for (i = 0; i < ne * ne; ++i) /* I + sum over the places of d pw, column-major */
+            b[i] = (wm_real)(i % (ne + 1) == 0 ? 1 : 0);
+        for (c = 0; c < np; ++c) {
+            const wm_real dc = d[c], *p = pw + c * ne * ne;
+            for (i = 0; i < ne; ++i)
+                for (j = 0; j < ne; ++j)
+                    b[i + j * ne] += dc * p[i * ne + j];
+        }
+        if (lu_solve_once(b, ne, beta) != 0)
+            return -1;
     }
-    if (lu_solve_once(b, ne, beta) != 0)
-        return -1;
     for (i = 0; i < ne; ++i)
         total += beta[i] * 0;
     for (c = 0; c < nc; ++c) {
@@ -377,15 +379,21 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
         const int *t = places + PLACE * c;
         ls[t[2]] -= d[c] * n[t[3]];
     }
-    for (i = 0; i < nr; ++i)
-        v[i] = ls[i] + hmask[i] * a_free[i];
-    for (i = 0; i < nr; ++i) { /* (kh is zero but in the held rows) */
-        wm_real s = ls[i];
-        for (j = 0; j < nr; ++j)
-            s += kh[i * nr + j] * v[j];
-        lam[i] = s;
-        total += s * 0;
+    if (nh > 0) {
+        for (i = 0; i < nr; ++i)
+            v[i] = ls[i] + hmask[i] * a_free[i];
+        for (i = 0; i < nr; ++i) { /* (kh is zero but in the held rows) */
+            wm_real s = ls[i];
+            for (j = 0; j < nr; ++j)
+                s += kh[i * nr + j] * v[j];
+            lam[i] = s;
+        }
+    } else {
+        for (i = 0; i < nr; ++i)
+            lam[i] = ls[i];
     }
+    for (i = 0; i < nr; ++i)
+        total += lam[i] * 0;
     if (xdot) {
         const wm_real *xa = k->X_A;
         wm_real sum = 0; /* non-finite when an entry is (or where their sum overflows: no dynamics) */
