@@ -18,23 +18,29 @@
  *
  *   wm_mode_prepare (once per mode and parameter set): lambda eliminated by its Schur
  *     complement, lambda = -K^-1 (a_free_H + delassus_HS Lambda_S) with K = delassus_HH
- *     (A_H M_b^-1 A_H^T, symmetric positive definite: LU with partial pivoting), leaving
+ *     (A_H M_b^-1 A_H^T, symmetric positive definite; LU with partial pivoting), leaving
  *
  *         (I - Q_S D_S W) beta = b_free - q a_free_H,
  *         Q_S = R_eff_S - R_eff_H K^-1 delassus_HS,   q = R_eff_H K^-1,
  *
- *     with S the rows a friction force acts in (found once here, not per state).  The
- *     equations whose row of Q_S is zero (the vertical balance, and every one when no
- *     contact slides) are decoupled: beta_i is their right-hand side.
- *   wm_mode_eval (per state): the coupled equations (at most n_eq, one for the paper model)
- *     assembled from the friction directions and solved by LU with partial pivoting, then
- *     N, Lambda on the held and sliding rows and xdot; the rows neither held nor sliding
- *     carry no force and are skipped.
+ *     with S the rows a friction force acts in (found once here, not per state).  It stores
+ *     the mode as dense, zero-padded blocks over the model's sizes: q, per sliding place
+ *     (a contact's direction in one row) Q_S[:, row] W[contact, :], -K^-1 [delassus_HS | I]
+ *     in the held rows, and the held rows' mask.
+ *   wm_mode_eval (per state): I + sum over the sliding places of dir Q_S[:, row] W[contact, :]
+ *     (n_eq x n_eq) solved by LU with partial pivoting (skipped where nothing slides: the
+ *     system is I), then N, Lambda and xdot.  Its loops run over the model's sizes; compiled
+ *     with them fixed (-DWM_N_EQ=n_eq -DWM_N_ROWS -DWM_N_CONTACTS -DWM_NX -DWM_N_FORCE, as a
+ *     model's core build passes them) they unroll and the temporaries are local arrays (a call
+ *     with other sizes returns -1); without, the sizes come from wm_sizes and the temporaries
+ *     from work.
  *
  * Pivoting: largest |pivot| in its column, the first row on a tie; -1 on a zero pivot or a
- * non-finite result.  The kernel's matrices are row-major, as every generated C function
- * writes them.  C99; no heap, no static state; reentrant.  wm_real is double, or float with
- * -DWM_REAL_FLOAT (one source for both precisions). */
+ * non-finite result (xdot is tested through the sum of its entries, so an overflowing sum of
+ * finite rates, |xdot| ~ 1e308 or 3e38 in float, counts too).  The kernel's matrices are
+ * row-major, as every generated C function writes them.  C99; no heap, no static state;
+ * reentrant.  wm_real is double, or float with -DWM_REAL_FLOAT (one source for both
+ * precisions). */
 
 #ifndef WM_STRUCTURED_H
 #define WM_STRUCTURED_H
@@ -70,7 +76,7 @@ typedef struct {
 } wm_kernel_out;
 
 /* A prepared mode: MODE_DATA wm_real entries and MODE_IDATA int entries (by the model's sizes,
- * for any of its modes). */
+ * for any of its modes: the data of every mode of a model can be prepared once and kept). */
 #define WM_MODE_DATA_SIZE(n_eq, n_rows, n_contacts) \
     ((n_eq) * (n_rows) + 2 * (n_contacts) * (n_eq) * (n_eq) + (n_rows) * (n_rows) + (n_rows))
 #define WM_MODE_IDATA_SIZE(n_eq, n_rows, n_contacts) (2 + (n_rows) + 8 * (n_contacts))
@@ -91,7 +97,8 @@ int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_ro
 
 /* A prepared mode at a state: xdot (nx), normal_load (n_contacts), contact_force (n_rows),
  * constraint_force (n_held, in the mode's held order); any output may be NULL.  k must come
- * from the parameters data was prepared with.  Returns 0, or -1 where a pivot is zero or a
+ * from the parameters data was prepared with; xdot may be k->xdot_free (the kernel writing
+ * into xdot, completed in place: no copy).  Returns 0, or -1 where a pivot is zero or a
  * result is not finite. */
 int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data, const int *idata, wm_real *xdot,
                  wm_real *normal_load, wm_real *contact_force, wm_real *constraint_force, wm_real *work,
