@@ -198,3 +198,61 @@ def test_the_solve_builds_strictly_in_both_precisions(tmp_path):
     for extra in ((), ("-DWM_REAL_FLOAT",), paper, ("-DWM_REAL_FLOAT", *paper)):
         run([HOST_CC, *STRICT, "-Wconversion", "-Wdouble-promotion", "-Wshadow", *extra, "-O2", "-c",
              str(CSRC / "wm_structured.c"), "-o", str(tmp_path / "ws.o")])
+
+
+def test_the_solve_equals_a_dense_solve_of_the_whole_system(tmp_path):
+    """wm_mode_solve on made-up kernel outputs (every balance equation coupled to the friction
+    forces, unlike the shipped models, whose vertical balance is free of them) against numpy's
+    solve of the whole (n_eq + held) system, with the sizes from wm_sizes and fixed at compile time."""
+    ne, nr, nc, nx = 3, 5, 3, 6
+    force_states = np.array([3, 5], np.intc)
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(nr, nr))
+    k = {"w": rng.normal(size=nr), "dir2": rng.normal(size=4), "dir1": rng.normal(size=2),
+         "dir_castor": rng.normal(size=2), "b_free": rng.normal(size=ne), "a_free": rng.normal(size=nr),
+         "xdot_free": rng.normal(size=nx), "delassus": a @ a.T + np.eye(nr), "R_eff": rng.normal(size=(ne, nr)),
+         "X_A": rng.normal(size=(len(force_states), nr)), "W": rng.normal(size=(nc, ne)) + 2 * np.eye(nc, ne)}
+    # (held rows, sliding wheels (contact, lon row, lat row, wheel), castors (contact, x row, y row, castor))
+    modes = [((1,), ((0, 0, 2, 0),), ((2, 3, 4, 0),)), ((0, 1, 2), (), ((2, 3, 4, 0),)),
+             ((2,), ((0, 0, -1, 0), (1, 1, -1, 1)), ((2, 3, 4, 0),))]
+    sized = ("-DWM_N_EQ=3", "-DWM_N_ROWS=5", "-DWM_N_CONTACTS=3", "-DWM_NX=6", "-DWM_N_FORCE=2")
+    from .c_support import HOST_CC, run
+    for variant, extra in (("runtime", ()), ("fixed", sized)):
+        lib = tmp_path / f"libws_{variant}.so"
+        run([HOST_CC, *STRICT, "-O2", "-fPIC", "-shared", *extra, str(CSRC / "wm_structured.c"), "-o", str(lib)])
+        c = ctypes.CDLL(str(lib))
+        dp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+        sz = Sizes(ne, nr, nc, nx, len(force_states), force_states.ctypes.data_as(ip))
+        arrays = {f: np.ascontiguousarray(k[f], np.float64).ravel() for f in KERNEL_FIELDS}
+        ko = _kernel_struct(ctypes.c_double)(**{f: arrays[f].ctypes.data_as(dp) for f in KERNEL_FIELDS})
+        work = np.zeros(c.wm_solve_work_size(ctypes.byref(sz)))
+        iwork = np.zeros(c.wm_solve_iwork_size(ctypes.byref(sz)), np.intc)
+        for held, wheels, castors in modes:
+            ints = [np.array([v for t in group for v in t] or [0], np.intc) for group in ((held,), wheels, castors)]
+            rows = ModeRows(len(held), ints[0].ctypes.data_as(ip), len(wheels), ints[1].ctypes.data_as(ip),
+                            len(castors), ints[2].ctypes.data_as(ip))
+            out = [np.zeros(nx), np.zeros(nc), np.zeros(nr), np.zeros(len(held))]
+            status = c.wm_mode_solve(ctypes.byref(sz), ctypes.byref(ko), ctypes.byref(rows),
+                                     *(o.ctypes.data_as(dp) for o in out), work.ctypes.data_as(dp),
+                                     iwork.ctypes.data_as(ip))
+            assert status == 0, (variant, held)
+            # the reference: the whole system in (beta, lambda), dense
+            D = np.zeros((nr, nc))
+            for contact, lon, lat, i in wheels:
+                if lat >= 0:
+                    D[lon, contact], D[lat, contact] = -k["dir2"][2 * i], -k["dir2"][2 * i + 1]
+                else:
+                    D[lon, contact] = -k["dir1"][i]
+            for contact, xr, yr, i in castors:
+                D[xr, contact], D[yr, contact] = -k["dir_castor"][2 * i], -k["dir_castor"][2 * i + 1]
+            H = list(held)
+            P = np.eye(nr)[:, H]
+            K, R, W = k["delassus"], k["R_eff"], k["W"]
+            A = np.block([[np.eye(ne) - R @ D @ W, -R @ P], [K[H, :] @ D @ W, K[np.ix_(H, H)]]])
+            z = np.linalg.solve(A, np.concatenate([k["b_free"], -k["a_free"][H]]))
+            beta, lam = z[:ne], z[ne:]
+            Lam = D @ W @ beta + P @ lam
+            xdot = k["xdot_free"].copy()
+            xdot[force_states] += k["X_A"] @ Lam
+            for got, want in zip(out, (xdot, W @ beta, Lam, lam)):
+                assert np.max(np.abs(got - want)) < 1e-12 * max(1.0, np.max(np.abs(want))), (variant, held)

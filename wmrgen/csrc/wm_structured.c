@@ -39,7 +39,8 @@
  * PLACE entries each: its direction's kind and index, its row, its contact. */
 #define ID_NH 0
 #define ID_NP 1
-#define ID_HELD 2
+#define ID_FREE0 2 /* 1: the first balance equation (the vertical one) does not feel the friction forces */
+#define ID_HELD 3
 #define ID_PLACES(nr) (ID_HELD + (nr))
 #define PLACE 4
 
@@ -106,17 +107,17 @@ static void lu_solve(const wm_real *a, int m, const int *piv, wm_real *b, int in
     }
 }
 
-/* x := a^-1 x for the m x m column-major a, LU with partial pivoting as lu_factor (the same
- * rule), a's factors not kept: the per-state solve (a function of its own, called once, so
- * that the compiler inlines it and, with the sizes fixed, unrolls it). */
-static int lu_solve_once(wm_real *a, int m, wm_real *x)
+/* x := a^-1 x for the m x m column-major a (leading dimension lda), LU with partial pivoting
+ * as lu_factor (the same rule), a's factors not kept: the per-state solve (a function of its
+ * own, that the compiler inlines and, with the sizes fixed, unrolls). */
+static int lu_solve_once(wm_real *a, int m, int lda, wm_real *x)
 {
     int i, j, k;
     for (k = 0; k < m; ++k) {
         int p = k;
-        wm_real best = WM_ABS(a[k + k * m]);
+        wm_real best = WM_ABS(a[k + k * lda]);
         for (i = k + 1; i < m; ++i) {
-            wm_real v = WM_ABS(a[i + k * m]);
+            wm_real v = WM_ABS(a[i + k * lda]);
             if (v > best) {
                 best = v;
                 p = i;
@@ -127,25 +128,25 @@ static int lu_solve_once(wm_real *a, int m, wm_real *x)
         if (p != k) {
             wm_real t;
             for (j = k; j < m; ++j) {
-                t = a[k + j * m];
-                a[k + j * m] = a[p + j * m];
-                a[p + j * m] = t;
+                t = a[k + j * lda];
+                a[k + j * lda] = a[p + j * lda];
+                a[p + j * lda] = t;
             }
             t = x[k];
             x[k] = x[p];
             x[p] = t;
         }
         for (i = k + 1; i < m; ++i) {
-            wm_real l = a[i + k * m] / a[k + k * m];
+            wm_real l = a[i + k * lda] / a[k + k * lda];
             for (j = k + 1; j < m; ++j)
-                a[i + j * m] -= l * a[k + j * m];
+                a[i + j * lda] -= l * a[k + j * lda];
             x[i] -= l * x[k];
         }
     }
     for (i = m - 1; i >= 0; --i) {
         for (j = i + 1; j < m; ++j)
-            x[i] -= a[i + j * m] * x[j];
-        x[i] /= a[i + i * m];
+            x[i] -= a[i + j * lda] * x[j];
+        x[i] /= a[i + i * lda];
     }
     return 0;
 }
@@ -231,6 +232,7 @@ int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_ro
             ++np;
         }
     idata[ID_NP] = np;
+    idata[ID_FREE0] = 0;
     /* the active rows: the sliding ones (once each: two wheels of one axle share its lateral
      * row), then the held ones in the mode's order */
     for (i = 0; i <= nr; ++i)
@@ -297,6 +299,12 @@ int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_ro
             for (j = 0; j < ne; ++j)
                 p[i * ne + j] = ra[i * na + s] * k->W[t[3] * ne + j];
     }
+    /* the first equation free of the friction forces (its row of I - Q_S D_S W is e_0 in every
+     * state): beta_0 is its right-hand side, and the others form the system */
+    idata[ID_FREE0] = 1;
+    for (c = 0; c < np; ++c)
+        for (j = 0; j < ne; ++j)
+            idata[ID_FREE0] &= pw[c * ne * ne + j] == 0;
     for (i = 0; i < D_HMASK(ne, nr, nc) + nr; ++i) /* (the unused entries zero) */
         total += data[i] * 0;
     for (i = 0; i < nc * ne; ++i)
@@ -357,8 +365,14 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
                 for (j = 0; j < ne; ++j)
                     b[i + j * ne] += dc * p[i * ne + j];
         }
-        if (lu_solve_once(b, ne, beta) != 0)
+        if (idata[ID_FREE0]) {
+            for (i = 1; i < ne; ++i)
+                beta[i] -= b[i] * beta[0];
+            if (lu_solve_once(b + 1 + ne, ne - 1, ne, beta + 1) != 0)
+                return -1;
+        } else if (lu_solve_once(b, ne, ne, beta) != 0) {
             return -1;
+        }
     }
     for (i = 0; i < ne; ++i)
         total += beta[i] * 0;
