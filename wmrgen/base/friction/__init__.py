@@ -10,7 +10,7 @@ contacts/dynamics.py: the force; derive/contacts/conditions.py: the conditions a
 and the optimal-control export (wmrgen/ocp/export.py).
 
 The force is written once, over a small math namespace (:class:`LawOps`) that the caller
-supplies: the derivation passes SymPy's (derive/friction.py), so the law's module imports no
+supplies: the derivation passes SymPy's (derive/friction/__init__.py), so the law's module imports no
 SymPy and the runtime can read the rest of it.
 
 Adding a law: a module in this folder that defines ``LAW = FrictionLaw(...)`` (found by its
