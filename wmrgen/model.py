@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -347,15 +348,18 @@ class Model:
         (ModelSpec.friction_coefficients), not their names."""
         return list(self._friction)
 
-    def friction_ceiling(self, parameter: str, p: ArrayLike | None = None) -> float:
+    def friction_ceiling(self, parameter: str | Sequence[str], p: ArrayLike | None = None) -> float:
         """The largest value of a friction coefficient the model's generated parameter condition
         (``parameter_check``: for the paper's robot the load-transfer bound mu h / b < 1, eq. 26)
         allows, the other parameters as in p: 0.99 of where a margin reaches zero, by bisection;
-        1e3 for a model without a condition, or where none binds below 1e3."""
+        1e3 for a model without a condition, or where none binds below 1e3.  Several names: the
+        largest value they may share (all moved together; where the condition couples the
+        wheels, below each one's own ceiling)."""
         if "parameter_check" not in self.manifest["functions"]:
             return 1e3
         f = self.function("parameter_check")
-        k = self.parameter_names.index(parameter)
+        names = [parameter] if isinstance(parameter, str) else list(parameter)
+        k = [self.parameter_names.index(n) for n in names]
         base = self.parameters() if p is None else np.array(p, dtype=float)
 
         def ok(v: float) -> bool:

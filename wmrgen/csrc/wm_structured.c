@@ -51,21 +51,31 @@
 #define D_KH(ne, nr, nc) (D_PW(ne, nr) + 2 * (nc) * (ne) * (ne))
 #define D_HMASK(ne, nr, nc) (D_KH(ne, nr, nc) + (nr) * (nr))
 
+/* The pivot row of column k of the column-major a (leading dimension lda) below row k: the
+ * largest |entry|, the first row on a tie (the one rule of both factorizations).  best: its
+ * magnitude. */
+static int pivot_row(const wm_real *a, int m, int lda, int k, wm_real *best)
+{
+    int i, p = k;
+    *best = WM_ABS(a[k + k * lda]);
+    for (i = k + 1; i < m; ++i) {
+        wm_real v = WM_ABS(a[i + k * lda]);
+        if (v > *best) {
+            *best = v;
+            p = i;
+        }
+    }
+    return p;
+}
+
 /* In-place LU with partial pivoting of the m x m column-major a: the largest |pivot|,
  * the first row on a tie.  -1 on a zero or non-finite pivot. */
 static int lu_factor(wm_real *a, int m, int *piv)
 {
     int i, j, k;
     for (k = 0; k < m; ++k) {
-        int p = k;
-        wm_real best = WM_ABS(a[k + k * m]);
-        for (i = k + 1; i < m; ++i) {
-            wm_real v = WM_ABS(a[i + k * m]);
-            if (v > best) {
-                best = v;
-                p = i;
-            }
-        }
+        wm_real best;
+        const int p = pivot_row(a, m, m, k, &best);
         piv[k] = p;
         if (!(best > 0) || !WM_FINITE(best))
             return -1;
@@ -114,15 +124,8 @@ static int lu_solve_once(wm_real *a, int m, int lda, wm_real *x)
 {
     int i, j, k;
     for (k = 0; k < m; ++k) {
-        int p = k;
-        wm_real best = WM_ABS(a[k + k * lda]);
-        for (i = k + 1; i < m; ++i) {
-            wm_real v = WM_ABS(a[i + k * lda]);
-            if (v > best) {
-                best = v;
-                p = i;
-            }
-        }
+        wm_real best;
+        const int p = pivot_row(a, m, lda, k, &best);
         if (!(best > 0) || !WM_FINITE(best))
             return -1;
         if (p != k) {

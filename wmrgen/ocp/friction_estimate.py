@@ -42,32 +42,12 @@ def friction_symbols(m: Model) -> list[str]:
 
 def friction_top(m: Model, p) -> float:
     """The largest mu_hat the model's generated parameter condition admits at p (eq. 26 for the
-    paper's load transfer), by ``Model.friction_ceiling``'s rule: 0.99 of where a margin of
-    ``parameter_check`` reaches zero, found by bisection; 1e3 without a condition or where none
-    binds below 1e3.
-
-    The one difference is the direction: the ceiling moves one coefficient with the others at
-    their values in p, while mu_hat stands for every coefficient at once (``with_mu``), so here
-    they move together.  For a model with one coefficient the two are the same number; where the
-    condition couples the wheels' coefficients they are not (``unequal_wheels``: mu_r alone may
-    reach 1.36 and mu_l alone 1.55, both together only 1.02), and the fit's predictions with a
-    shared mu above the joint limit are singular.  (Only ``parameter_check``, as the ceiling.)"""
-    if "parameter_check" not in m.manifest["functions"]:
-        return 1e3
-    f = m.function("parameter_check")
-
-    def ok(v: float) -> bool:
-        return bool(np.all(np.array(f(with_mu(m, p, v))).ravel() > 0))
-
-    lo, hi = 0.0, 1.0
-    while ok(hi) and hi < 1e3:
-        lo, hi = hi, 2 * hi
-    if hi >= 1e3:
-        return 1e3
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return 0.99 * lo
+    paper's load transfer): ``Model.friction_ceiling`` of every coefficient mu_hat stands for
+    (``with_mu``), moved together: where the condition couples the wheels' coefficients this is
+    below each one's own ceiling (``unequal_wheels``: mu_r alone may reach 1.36 and mu_l alone
+    1.55, both together only 1.02), and the fit's predictions with a shared mu above the joint
+    limit are singular."""
+    return m.friction_ceiling(friction_symbols(m), np.asarray(p, dtype=float))
 
 
 def with_mu(m: Model, p, mu):
