@@ -104,3 +104,20 @@ def test_the_estimator_takes_a_kind_of_friction_coefficient_by_the_roles(tmp_pat
     with pytest.raises(wmrgen.InputError, match=r"cannot estimate 'mu_x': give a parameter \(.*\) or a kind of "
                                                r"friction coefficient \(mu\)"):
         _ekf(wmrgen.Model("paper"), ("mu_x",))
+
+
+def test_a_name_sets_the_parameters_the_roles_and_the_wheels_say(tmp_path):
+    """Model.parameters(mu=...) and a sweep's axis take the same targets (Model.parameter_targets):
+    the renamed coefficient by its kind, unequal_wheels's per-wheel radii by the model's wheel
+    names; a name that is none of these is refused."""
+    from wmrgen.sweep.axes import parameter_targets
+    renamed = _variant(tmp_path, "renamed", _rename)
+    k = renamed.parameter_names.index("k_ground")
+    assert renamed.parameters(mu=0.25)[k] == 0.25
+    assert parameter_targets(renamed, "mu", "axes") == [k]
+    unequal = wmrgen.Model("unequal_wheels")
+    p = unequal.parameters(r=0.11)
+    assert [p[unequal.parameter_names.index(n)] for n in ("r_r", "r_l")] == [0.11, 0.11]
+    assert [unequal.parameter_names[i] for i in unequal.parameter_targets("mu")] == ["mu_r", "mu_l"]
+    with pytest.raises(wmrgen.InputError, match="unknown parameter 'radius'"):
+        unequal.parameters(radius=0.1)

@@ -285,16 +285,14 @@ class Model:
         """The parameter vector p: values (a whole vector, checked), else the defaults from the
         model file; then the overrides by name, in the parameters' own units (``info``).
 
-        A per-wheel parameter can be set for both wheels with its base name
-        (``mu=0.3`` sets mu_r and mu_l in a per-wheel model)."""
+        A name that is not a parameter sets several (``parameter_targets``): ``mu=0.3`` sets every
+        wheel's friction coefficient, ``r=0.1`` the per-wheel radii r_r and r_l."""
         if values is not None:
             p = vector(values, "p", self.parameter_names).copy()
         else:
             p = np.array([i.value for i in self.info])
         for key, val in overrides.items():
-            targets = [k for k, n in enumerate(self.parameter_names)
-                       if n == key or (n.rsplit("_", 1)[0] == key and n.endswith(("_r", "_l"))
-                                       and key not in self.parameter_names)]
+            targets = self.parameter_targets(key)
             if not targets:
                 raise InputError(f"unknown parameter {key!r} for model {self.name!r}; "
                                  f"parameters: {', '.join(self.parameter_names)}")
@@ -347,6 +345,19 @@ class Model:
         kinetic ones ``mu_s``, ``mu_k``), in parameter order: the manifest's roles
         (ModelSpec.friction_coefficients), not their names."""
         return list(self._friction)
+
+    def parameter_targets(self, name: str) -> list[int]:
+        """The indices of the parameters a name stands for: the parameter of that name; else the
+        friction coefficients of that kind (the manifest's roles: "mu" is every wheel's one
+        coefficient, whatever it is called; "mu_s", "mu_k"); else the per-wheel parameters
+        <name>_<wheel> for the model's wheels (r_r and r_l for r).  Empty: none."""
+        names = self.parameter_names
+        if name in names:
+            return [names.index(name)]
+        kind = [names.index(n) for n in self._friction if self.friction_kind(n) == name]
+        if kind:
+            return kind
+        return [names.index(f"{name}_{w}") for w in self.manifest["wheels"] if f"{name}_{w}" in names]
 
     def friction_ceiling(self, parameter: str | Sequence[str], p: ArrayLike | None = None) -> float:
         """The largest value of a friction coefficient the model's generated parameter condition

@@ -238,9 +238,9 @@ class SlipEKF:
                 raise InputError(f"unknown mode {mode!r}; modes: {', '.join(m.modes)}")
         names = []
         for e in self.estimate:
-            # a parameter by its name, or a kind of friction coefficient (the manifest's roles:
-            # "mu" is every wheel's one coefficient, shared or per wheel; "mu_s", "mu_k")
-            hits = [e] if e in m.parameter_names else [n for n in m.friction_parameters() if m.friction_kind(n) == e]
+            # a parameter by its name, a kind of friction coefficient (the manifest's roles: "mu" is
+            # every wheel's one coefficient, shared or per wheel), or per-wheel <e>_<wheel>
+            hits = [m.parameter_names[k] for k in m.parameter_targets(e)]
             if not hits:
                 kinds = sorted({str(m.friction_kind(n)) for n in m.friction_parameters()})
                 raise InputError(f"cannot estimate {e!r}: give a parameter ({', '.join(m.parameter_names)}) or a "

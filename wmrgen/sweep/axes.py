@@ -25,11 +25,10 @@ def rolling_start(state_labels) -> tuple[str, ...]:
 
 
 def parameter_targets(model, key: str, where: str) -> list[int]:
-    """The indices of the parameters a name sets: the parameter itself, or on a model with
-    per-wheel parameters <key>_r and <key>_l (and no <key>) both of them."""
+    """The indices of the parameters a name sets (Model.parameter_targets: the parameter itself,
+    the friction coefficients of that kind, or the per-wheel <key>_<wheel>)."""
     names = model.parameter_names
-    targets = [k for k, n in enumerate(names)
-               if n == key or (key not in names and n.endswith(("_r", "_l")) and n.rsplit("_", 1)[0] == key)]
+    targets = model.parameter_targets(key)
     if not targets:
         raise InputError(f"{where}: unknown parameter {key!r} for model {model.name!r}; parameters: "
                          f"{', '.join(names)}")
