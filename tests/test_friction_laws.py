@@ -237,6 +237,11 @@ def _refused_in_one_line(tmp_path, text: str, field: str, words: str) -> None:
     (('mu_s = "mu_s", mu_k = "mu_k" }', 'mu_k = "mu_k" }'), "wheels[r].friction.mu_s", "missing"),
     (('mu_s = "mu_s", mu_k = "mu_k" }', 'mu_s = "mu_s", mu_d = "mu_k" }'), "wheels[r].friction.mu_d",
      "unknown field"),
+    # an expression negative at the file's numbers, named where it is written
+    (('mu_s = "mu_s", mu_k = "mu_k" }', 'mu_s = "mu_s", mu_k = "mu_k - 0.3" }'), "wheels[r].friction.mu_k",
+     "mu_k = -0.08 at the file's numbers: need >= 0"),
+    (('{ law = "coulomb", mu_s = "mu_s", mu_k = "mu_k" }', '"mu_s - 0.5"'), "wheels[r].friction",
+     "mu = -0.22 at the file's numbers: need >= 0"),
 ])
 def test_bad_friction_coefficients(tmp_path, edit, field, words):
     text = TEXT.replace(*edit, 1)

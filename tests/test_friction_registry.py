@@ -134,8 +134,23 @@ def test_the_toy_law_is_refused_where_its_condition_fails_or_it_is_unknown(tmp_p
     assert "Traceback" not in bad.stderr + unknown.stderr and not (tmp_path / "out").exists()
 
 
-def test_a_law_name_is_registered_once():
+def test_a_law_is_checked_when_registered_and_its_name_is_registered_once():
+    """register() refuses a law whose data does not hang together (one line naming the fault),
+    and a second law under a known name; an unknown name is refused naming the known ones."""
+    from wmrgen.base.fields import FieldSpec
     law = friction.law("smooth")
+    eps = FieldSpec("eps", "quantity", "m/s", "positive")
+    for bad, words in [
+        (friction.FrictionLaw("toy_a", "", law.force, fields=(eps,), defaults={"v": "eps"}), "default 'v'"),
+        (friction.FrictionLaw("toy_b", "", law.force, fields=(FieldSpec("mu", "quantity"),)), "field 'mu'"),
+        (friction.FrictionLaw("toy_c", "", law.force, single_mode=True), "mode_doc"),
+        (friction.FrictionLaw("toy_d", "", law.force, conditions=(friction.Condition("x", "v", 0.0, None, ""),)),
+         "condition 'x'"),
+        (friction.FrictionLaw("Toy", "", law.force), "lower-case identifier"),
+    ]:
+        with pytest.raises(InputError, match=words):
+            friction.register(bad)
+        assert bad.name not in friction.laws()
     assert friction.register(law) is law  # the same law again: no change
     clash = friction.FrictionLaw("smooth", "another", law.force)
     with pytest.raises(InputError, match="registered already"):

@@ -350,7 +350,7 @@ LAW = 'friction = { law = "magic", mu = "mu", B = "B_t", B_lat = "B_lat", C = "C
     (('E = "E_t"', 'E = "E_t", D = 1.0'), "wheels[r].friction.D", "unknown field"),
     (('law = "magic", mu = "mu"', 'law = "magic", mu_s = "mu"'), "wheels[r].friction.mu_s", "one coefficient"),
     (('mu = "mu", B', 'mu = "mu", mu_k = "mu", B'), "wheels[r].friction.mu_k", "one coefficient"),
-    (('E = "E_t"', 'E = "E_t", eps = 0.01'), "wheels[r].friction.eps", "belong to the smooth law"),
+    (('E = "E_t"', 'E = "E_t", eps = 0.01'), "wheels[r].friction.eps", "eps belongs to the smooth law"),
     ((LAW, 'friction = "mu"'), "wheels[l].friction.law", "every wheel"),
     ((LAW, 'friction = { law = "smooth", mu = "mu", eps = "v_low" }'), "wheels[l].friction.law", "mixed"),
 ])

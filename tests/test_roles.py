@@ -121,3 +121,18 @@ def test_a_name_sets_the_parameters_the_roles_and_the_wheels_say(tmp_path):
     assert [unequal.parameter_names[i] for i in unequal.parameter_targets("mu")] == ["mu_r", "mu_l"]
     with pytest.raises(wmrgen.InputError, match="unknown parameter 'radius'"):
         unequal.parameters(radius=0.1)
+
+
+def test_the_friction_ceiling_respects_the_refusing_conditions():
+    """coulomb_static's kinetic coefficient stops below its static one (the generated condition
+    friction_order, which check_parameters refuses), not at the load-transfer bound alone."""
+    m = wmrgen.Model("coulomb_static")
+    mu_s = m.parameter_dict()["mu_s"]
+    top = m.friction_ceiling("mu_k")
+    assert top == pytest.approx(0.99 * mu_s, rel=1e-9)
+    p = m.parameters()
+    p[m.parameter_names.index("mu_k")] = top
+    m.check_parameters(p)  # accepted just below, refused just above
+    p[m.parameter_names.index("mu_k")] = 1.01 * mu_s
+    with pytest.raises(wmrgen.InputError, match="mu_k_below_mu_s"):
+        m.check_parameters(p)

@@ -363,12 +363,15 @@ class Model:
         """The largest value of a friction coefficient the model's generated parameter condition
         (``parameter_check``: for the paper's robot the load-transfer bound mu h / b < 1, eq. 26)
         allows, the other parameters as in p: 0.99 of where a margin reaches zero, by bisection;
-        1e3 for a model without a condition, or where none binds below 1e3.  Several names: the
-        largest value they may share (all moved together; where the condition couples the
-        wheels, below each one's own ceiling)."""
-        if "parameter_check" not in self.manifest["functions"]:
+        1e3 for a model without a condition, or where none binds below 1e3; the refusing
+        conditions (``conditions``: mu_k <= mu_s) bind too.  Several names: the largest value
+        they may share (all moved together; where the condition couples the wheels, below each
+        one's own ceiling)."""
+        checks = [(self.function(n), strict) for n, (strict, _) in self.conditions.items()]
+        if "parameter_check" in self.manifest["functions"]:
+            checks.append((self.function("parameter_check"), True))
+        if not checks:
             return 1e3
-        f = self.function("parameter_check")
         names = [parameter] if isinstance(parameter, str) else list(parameter)
         k = [self.parameter_names.index(n) for n in names]
         base = self.parameters() if p is None else np.array(p, dtype=float)
@@ -376,7 +379,8 @@ class Model:
         def ok(v: float) -> bool:
             q = base.copy()
             q[k] = v
-            return bool(np.all(np.array(f(q)).ravel() > 0))
+            return all(bool(np.all(np.array(f(q)).ravel() > 0 if strict else np.array(f(q)).ravel() >= 0))
+                       for f, strict in checks)
 
         lo, hi = 0.0, 1.0
         while ok(hi) and hi < 1e3:

@@ -26,8 +26,10 @@ the function), in one line, so the command line can print it as it is.
     |-- ImplausibleInputWarning  an input far beyond anything the robot's friction can transmit
     `-- SweepRepairWarning  a file of a sweep folder is damaged and is being rebuilt
 
-A class also derives from the built-in exception its callers used to catch (InputError is
-a ValueError), so ``except ValueError`` keeps working.  The few built-in exceptions still
+A class also derives from the built-in exception of its kind (InputError is a ValueError,
+CodegenError a NotImplementedError), so ``except ValueError`` keeps working for bad input.
+(Since 0.2.0 a few raises changed kind: ``reproduce.state`` raises InputError, not KeyError,
+and the C and CasADi translators CodegenError, not ValueError or KeyError.)  The few built-in exceptions still
 raised (a module's ``__getattr__``'s AttributeError, an OSError of a system call, an
 internal check that only a bug in wmrgen can fail) are listed with their reasons in
 tests/test_errors_tree.py, which reads every ``raise`` of wmrgen/ and derive/.

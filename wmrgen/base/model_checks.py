@@ -28,15 +28,12 @@ if TYPE_CHECKING:  # pragma: no cover
 def law_faults(friction: Friction, p: dict[str, float]) -> list[tuple[str, str, str]]:
     """The violated conditions of a wheel's friction law at parameters p, as (field, value, need):
     the law's own conditions on its fields (friction/: for the magic formula a peak mu N, no
-    force reversal, a reference speed) and mu >= 0."""
+    force reversal, a reference speed)."""
     out = []
     for c in friction_law(friction.law).conditions:
         value = friction.shape(c.key).value(p)
         if not c.margin(value) > 0:
             out.append((c.key, f"{c.key} = {value:g} ({c.why})", c.text))
-    mu = friction.mu.value(p)
-    if not mu >= 0:
-        out.append(("mu", f"mu = {mu:g}", "mu >= 0"))
     return out
 
 
@@ -115,6 +112,12 @@ def check_physics(spec: ModelSpec) -> None:
             raise ModelFileError(path, f"wheels[{w.name}].friction.mu_k",
                                  f"the kinetic coefficient ({w.friction.mu_k.value(p):g}) exceeds the static one "
                                  f"mu_s ({w.friction.mu.value(p):g}): need mu_k <= mu_s")
+    for w in spec.wheels:  # a friction coefficient is >= 0 (an expression can be negative at the file's numbers)
+        for key, q in zip(w.friction.coefficient_keys, (w.friction.mu, w.friction.mu_k)):
+            if q is not None and not q.value(p) >= 0:
+                raise ModelFileError(path, f"wheels[{w.name}].friction" + (f".{key}" if key else ""),
+                                     f"the friction coefficient {key or 'mu'} = {q.value(p):g} at the file's numbers: "
+                                     f"need >= 0")
     for w in spec.wheels:  # the law's own conditions (friction/; the magic formula: a peak, no force reversal)
         for key, bad, need in law_faults(w.friction, p):
             raise ModelFileError(path, f"wheels[{w.name}].friction.{key}", f"{bad}: need {need}")

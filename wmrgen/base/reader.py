@@ -30,7 +30,7 @@ from .errors import ModelFileError
 from .expressions import Quantity, parse_expression, tree_names
 from .fields import REQUIRED, FieldSpec
 from .friction import DEFAULT as DEFAULT_LAW
-from .friction import FrictionLaw, laws
+from .friction import PLUGINS, FrictionLaw, laws
 from .friction import law as friction_law
 from .schema import NAME, PARAMETER_KEYS, RULES, SCHEMA, TABLES, TableSpec
 from .spec import Assumptions, Axle, Body, Castor, Drive, Friction, Ground, ModelSpec, Motor, Parameter, Wheel
@@ -215,7 +215,7 @@ class _Reader:
         if f.kind == "friction":
             if isinstance(raw, dict):
                 return self.friction(raw, where, owner, f)
-            return Friction(DEFAULT_LAW, self.quantity(raw, where, owner, "mu", f))
+            return Friction(DEFAULT_LAW, self.quantity(raw, where, owner, "mu", f), coefficient_keys=("",))
         raise AssertionError(f.kind)  # pragma: no cover
 
     def friction(self, raw: dict[str, Any], where: str, owner: str, f: FieldSpec) -> Friction:
@@ -224,7 +224,8 @@ class _Reader:
         known = laws()
         law = known.get(name) if isinstance(name, str) else None
         if law is None:
-            raise self.fail(f"{where}.law", f"must be one of {list(known)}, got {name!r}")
+            raise self.fail(f"{where}.law", f"must be one of {list(known)} (a law of your own: name its module in "
+                                            f"{PLUGINS}), got {name!r}")
         coefficients = ("mu", "mu_s", "mu_k") if law.static_kinetic else ("mu",)
         takes = "mu" + (" or mu_s and mu_k" if law.static_kinetic else "") + "".join(f", {k}" for k in law.keys)
         for key in sorted(set(raw) - {"law", *coefficients, *law.keys}):
@@ -232,7 +233,8 @@ class _Reader:
                 raise self.fail(f"{where}.{key}", f"the {law.name} law has one coefficient mu"
                                 + (" (it has no stick phase)" if law.single_mode else ""))
             owners = [other for other in known.values() if key in other.keys]
-            hint = "".join(f"; the fields {', '.join(o.keys)} belong to the {o.name} law" for o in owners)
+            hint = "".join(f"; {_listed(o.keys)} {'belong' if len(o.keys) > 1 else 'belongs'} to the {o.name} law"
+                           for o in owners)
             raise self.fail(f"{where}.{key}", f"unknown field (law = \"{law.name}\" takes {takes}{hint})")
         if "mu" in raw and ("mu_s" in raw or "mu_k" in raw):
             key = "mu_s" if "mu_s" in raw else "mu_k"
@@ -248,7 +250,7 @@ class _Reader:
             return Friction(law.name, self.quantity(raw["mu"], f"{where}.mu", owner, "mu", f), fields=fields)
         mu_s = self.quantity(raw["mu_s"], f"{where}.mu_s", owner, "mu_s", f)
         mu_k = self.quantity(raw["mu_k"], f"{where}.mu_k", owner, "mu_k", f) if "mu_k" in raw else None
-        return Friction(law.name, mu_s, mu_k, fields=fields)
+        return Friction(law.name, mu_s, mu_k, fields=fields, coefficient_keys=("mu_s", "mu_k"))
 
     def law_fields(self, law: FrictionLaw, raw: dict[str, Any], where: str,
                    owner: str) -> tuple[tuple[str, Quantity], ...]:

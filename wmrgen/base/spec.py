@@ -63,6 +63,8 @@ class Friction:
     mu: Quantity
     mu_k: Quantity | None = None
     fields: tuple[tuple[str, Quantity], ...] = ()
+    # the file's keys of mu and mu_k ("": a bare coefficient, friction = "mu"), for messages
+    coefficient_keys: tuple[str, ...] = ("mu",)
 
     def shape(self, key: str) -> Quantity:
         """One of the law's own fields (friction/<law>.py)."""

@@ -371,7 +371,8 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
         if (idata[ID_FREE0]) {
             for (i = 1; i < ne; ++i)
                 beta[i] -= b[i] * beta[0];
-            if (lu_solve_once(b + 1 + ne, ne - 1, ne, beta + 1) != 0)
+            /* (ne > 1: with one balance equation nothing is left, and b + 1 + ne is out of bounds) */
+            if (ne > 1 && lu_solve_once(b + 1 + ne, ne - 1, ne, beta + 1) != 0)
                 return -1;
         } else if (lu_solve_once(b, ne, ne, beta) != 0) {
             return -1;

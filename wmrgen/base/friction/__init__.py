@@ -128,7 +128,7 @@ class FrictionLaw:
 
     def forms(self) -> list[str]:
         """Its model-file forms (the reference)."""
-        coefficients = ["mu = ..."] + (["mu_s = ..., mu_k = ..."] if self.static_kinetic else [])
+        coefficients = ["mu = ..."] + (["mu_s = ...[, mu_k = ...]"] if self.static_kinetic else [])
         rest = "".join(f", {k} = ..." for k in self.required)
         return [f"{{ law = \"{self.name}\", {c}{rest} }}" for c in coefficients]
 
@@ -141,10 +141,31 @@ PLUGINS = "WMRGEN_FRICTION_LAWS"  # environment: modules (comma-separated) that 
 _plugins_loaded = False
 
 
-def register(law: FrictionLaw) -> FrictionLaw:
-    """Make a law known by its name (a module of this package is registered when found)."""
+def _check(law: FrictionLaw) -> None:
+    """A law's data must hang together: a fault here would surface later, as a KeyError while a
+    model file is read."""
+    def bad(what: str) -> InputError:
+        return InputError(f"friction law {law.name!r}: {what}")
     if not law.name.isidentifier() or law.name != law.name.lower():
         raise InputError(f"a friction law's name is a lower-case identifier, got {law.name!r}")
+    keys = law.keys
+    for f in law.fields:
+        if f.kind != "quantity" or f.key in ("law", "mu", "mu_s", "mu_k") or keys.count(f.key) > 1:
+            raise bad(f"field {f.key!r} must be a quantity with a name of its own (not law, mu, mu_s, mu_k)")
+    for key, source in law.defaults.items():
+        if key not in keys or source not in law.required:
+            raise bad(f"default {key!r} -> {source!r} must name one of its fields and a required one")
+    for c in law.conditions:
+        if c.key not in keys or (c.lower is None) == (c.upper is None):
+            raise bad(f"condition {c.label!r} must bound one of its fields from one side")
+    if law.single_mode and (law.static_kinetic or not law.mode_doc):
+        raise bad("a law without a stick phase takes one coefficient and says what its one mode is (mode_doc)")
+
+
+def register(law: FrictionLaw) -> FrictionLaw:
+    """Make a law known by its name (a module of this package is registered when found); its
+    data is checked first (an InputError naming what does not fit)."""
+    _check(law)
     known = _LAWS.get(law.name)
     if known is not None and known is not law:
         raise InputError(f"friction law {law.name!r} is registered already")
@@ -153,9 +174,12 @@ def register(law: FrictionLaw) -> FrictionLaw:
 
 
 def _register_module(module: str) -> None:
+    before = len(_LAWS)
     law = getattr(importlib.import_module(module), "LAW", None)
     if isinstance(law, FrictionLaw):
         register(law)
+    elif len(_LAWS) == before:
+        raise InputError(f"the friction-law module {module!r} defines no LAW and registers no law")
 
 
 def _discover() -> None:
@@ -172,14 +196,17 @@ def laws() -> dict[str, FrictionLaw]:
     outside the package, known to every process a derivation starts)."""
     global _plugins_loaded
     if not _plugins_loaded:
-        _plugins_loaded = True
         for module in (m.strip() for m in os.environ.get(PLUGINS, "").split(",")):
             if not module:
                 continue
             try:
                 _register_module(module)
-            except ImportError as exc:
-                raise InputError(f"{PLUGINS} names the module {module!r}, which cannot be imported ({exc})") from None
+            except InputError:
+                raise
+            except Exception as exc:  # (any fault of the user's module: said in one line, every time)
+                raise InputError(f"{PLUGINS} names the module {module!r}, which cannot be loaded "
+                                 f"({type(exc).__name__}: {exc})") from None
+        _plugins_loaded = True
     return _LAWS
 
 
