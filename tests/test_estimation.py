@@ -286,10 +286,11 @@ def test_compiled_baseline_equals_slipekf(paper, sim):
 
 
 def test_slipekf_is_still_the_baseline(paper):
-    assert issubclass(SlipEKF, object)
-    from wmrgen.estimation import MEASUREMENT_LABELS, friction_lower_bound, measurement  # noqa: F401
+    """The baseline's public names stay where users import them from."""
+    from wmrgen.estimation import MEASUREMENT_LABELS, friction_lower_bound, measurement
     assert wmrgen.SlipEKF is SlipEKF
-
+    assert MEASUREMENT_LABELS == ("thetadot_r", "thetadot_l", "phidot", "a_lon", "a_lat")
+    assert callable(friction_lower_bound) and callable(measurement)
 
 
 def test_onset_bounds_follow_the_roles(paper):

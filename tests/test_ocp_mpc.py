@@ -83,7 +83,6 @@ def test_with_mu_replaces_every_friction_coefficient():
     assert np.count_nonzero(q != m.parameters()) == 2
 
 
-
 def test_friction_top_moves_every_coefficient_together():
     """The estimator's ceiling is Model.friction_ceiling's rule along the direction mu_hat moves:
     the same number for one coefficient, the joint limit where the condition couples them."""
