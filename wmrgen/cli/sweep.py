@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -63,6 +66,31 @@ def _seconds(text):
     if not (math.isfinite(v) and v > 0):
         raise argparse.ArgumentTypeError(f"--dask-timeout must be > 0 s, got {text!r}")
     return v
+
+
+@contextlib.contextmanager
+def _one_interrupt():
+    """Ctrl-C stops the sweep once: the first SIGINT raises KeyboardInterrupt (the runner stops
+    the workers, the finished chunks stay); a further one while that clean stop runs is
+    ignored, so that it cannot cut the stop short or end the process by a traceback.  Only
+    where Python's own Ctrl-C handler is in place: a SIGINT the parent process set to be
+    ignored (a background job of a non-interactive shell) stays ignored, as POSIX asks."""
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield
+        return
+    stopping = []
+
+    def handler(signum, frame):
+        if not stopping:
+            stopping.append(signum)
+            raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def add_parser(sub) -> None:
@@ -129,14 +157,15 @@ def run(args: argparse.Namespace) -> int:
     from ..sweep.runner import run as run_sweep
     from ..sweep.store import SweepResult
     started = time.perf_counter()
-    try:
-        res = run_sweep(sweep, out, dask=args.dask, workers=args.workers, chunk_size=args.chunk_size,
-                        progress=progress, dask_timeout=args.dask_timeout)
-    except KeyboardInterrupt:
-        saved = len(list((out / "parts").glob("summary-*.parquet"))) if (out / "parts").is_dir() else 0
-        print(f"\ninterrupted: {saved} finished chunk{'s' if saved != 1 else ''} kept in {out}; run the same "
-              f"command again to resume", file=sys.stderr)
-        return 130
+    with _one_interrupt():
+        try:
+            res = run_sweep(sweep, out, dask=args.dask, workers=args.workers, chunk_size=args.chunk_size,
+                            progress=progress, dask_timeout=args.dask_timeout)
+        except KeyboardInterrupt:
+            saved = len(list((out / "parts").glob("summary-*.parquet"))) if (out / "parts").is_dir() else 0
+            print(f"\ninterrupted: {saved} finished chunk{'s' if saved != 1 else ''} kept in {out}; run the "
+                  f"same command again to resume", file=sys.stderr)
+            return 130
     counts = res.counts()
     slipped = counts.pop("slipped")
     words = ", ".join(f"{v} {k}" for k, v in counts.items())

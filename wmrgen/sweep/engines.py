@@ -99,13 +99,19 @@ class LocalEngine:
 
     @staticmethod
     def _stop(pool):
-        procs = list(getattr(pool, "_processes", {}).values())  # (no public handle on the workers)
+        procs = list((getattr(pool, "_processes", None) or {}).values())  # (no public handle on the workers)
+        manager = getattr(pool, "_executor_manager_thread", None)
         pool.shutdown(wait=False, cancel_futures=True)
         for p in procs:
             if p.is_alive():
                 p.terminate()
         for p in procs:
             p.join(timeout=5)
+        # The pool's manager thread ends once it sees its workers gone; joined here, so that
+        # nothing of the pool is left for the interpreter's exit to wait for (concurrent.futures
+        # joins it at exit, where a second Ctrl-C ends the process by the signal, not with 130).
+        if manager is not None and manager is not threading.current_thread():
+            manager.join(timeout=5)
 
     def close(self, cancel: bool = False):
         if cancel:
