@@ -249,7 +249,12 @@ def test_dask_isolates_a_run_that_kills_its_workers(tmp_path, monkeypatch, refer
     assert status[5] == "crashed" and status.count("completed") == N_RUNS - 1
 
 
-CLI = ("import sys, wmrgen.cli as c\nfrom wmrgen.cli import sweep\n"
+# The sweep starts with Python's own Ctrl-C handler, as in a terminal, however pytest was started:
+# a process inherits an ignored SIGINT (a background job of a non-interactive shell, `pytest &`,
+# ignores it), Python then installs no handler, and every Ctrl-C this test sends is ignored (the
+# sweep ran to its end with exit 0 in such a run)
+CLI = ("import signal, sys, wmrgen.cli as c\nfrom wmrgen.cli import sweep\n"
+       "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
        "c.COMMANDS = c.COMMANDS if sweep in c.COMMANDS else (*c.COMMANDS, sweep)\nsys.exit(c.main(sys.argv[1:]))\n")
 
 
@@ -275,14 +280,40 @@ def _children(pid: int) -> list[int]:
     return [c.pid for c in psutil.Process(pid).children(recursive=True)]
 
 
+@pytest.mark.skipif(threading.current_thread() is not threading.main_thread(), reason="signals: main thread only")
+def test_a_second_ctrl_c_does_not_cut_the_clean_stop_short():
+    from wmrgen.cli.sweep import _one_interrupt
+    before = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        stopped = []
+        with _one_interrupt():
+            try:
+                signal.raise_signal(signal.SIGINT)
+                stopped.append("not interrupted")
+            except KeyboardInterrupt:
+                signal.raise_signal(signal.SIGINT)  # pressed again during the clean stop: nothing happens
+                signal.raise_signal(signal.SIGINT)
+                stopped.append("stopped")
+        assert stopped == ["stopped"]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+        # an ignored SIGINT (the parent's choice) stays ignored
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        with _one_interrupt():
+            signal.raise_signal(signal.SIGINT)
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 def test_interrupted_and_killed_sweeps_resume_without_redoing_chunks(tmp_path):
     import psutil
     spec = tmp_path / "s.toml"
-    # 3,600 chunks: at the batch route's speed (3,000 runs/s and more) a sweep of a few thousand
-    # runs can finish before the signal arrives -- or, when the first Ctrl-C is lost, before the
-    # second one 5 s later (a fresh-clone run of the 6,000-run version ended with exit 0); the
-    # engine's cost per chunk (~13 ms) keeps this one running for well over 5 s
-    n, size = 18000, 5
+    # 1,200 chunks: the Ctrl-C is sent once two are on disk, and the sweep cannot end without its
+    # parent (which handles the signal) handing out the other 1,198
+    n, size = 6000, 5
     spec.write_text(f"t_end = 10.0\nseed = 2\nsamples = {n}\n[torque]\nlaw = 'sinusoid'\n"
                     f"[random]\nmu = {{uniform = [0.05, 0.3]}}\n")
     out = tmp_path / "out"
@@ -290,16 +321,8 @@ def test_interrupted_and_killed_sweeps_resume_without_redoing_chunks(tmp_path):
     # 1. Ctrl-C: a clean stop, the finished chunks kept, exit 130
     proc = _start(args)
     _wait_for_parts(out, proc, 2)
-    # (a Ctrl-C can be lost while a library holds the signal -- seen once in a fresh-clone run:
-    # the sweep ran to its end; a user presses again, and so does this test, after 5 s)
-    deadline = time.monotonic() + 60
-    while proc.poll() is None and time.monotonic() < deadline:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            pass
-    _, err = proc.communicate(timeout=60)
+    proc.send_signal(signal.SIGINT)  # once: a Ctrl-C is never lost
+    _, err = proc.communicate(timeout=120)  # (a hang guard)
     assert proc.returncode == 130, err
     assert "interrupted:" in err and "run the same command again to resume" in err and "Traceback" not in err
     kept = {p.name: p.stat().st_mtime_ns for p in _parts(out)}
