@@ -50,6 +50,9 @@ ALLOWED: dict[tuple[str, str, str], tuple[int, str]] = {
         (1, "control flow: the except just below it turns it into InputError"),
     ("wmrgen/torques.py", "TorqueLaw.expression", "NotImplementedError"):
         (1, "an abstract method: only a subclass that forgets to define it reaches it"),
+    ("wmrgen/cli/sweep.py", "_one_interrupt.handler", "KeyboardInterrupt"):
+        (1, "a SIGINT handler standing in for Python's own: the first Ctrl-C is KeyboardInterrupt, caught by "
+            "the CLI's clean stop"),
     ("wmrgen/base/reader.py", "_Reader.value", "AssertionError"):
         (1, "unreachable: every friction field kind is handled above it (a bug if reached)"),
     ("derive/backends/casadi.py", "runtime_signature", "ValueError"):
