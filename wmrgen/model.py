@@ -8,6 +8,7 @@ an out-of-date derivation, are refused with a clear error.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from collections.abc import Sequence
@@ -22,6 +23,7 @@ from numpy.typing import ArrayLike
 from . import filecache
 from .base.conditions import PARAMETER_DIAGNOSTICS
 from .base.errors import GeneratedMismatch, InputError
+from .base.spec import Parameter
 from .locate import generated_dir, models_dir
 from .validate import finite_outputs, scalar, vector
 
@@ -30,17 +32,8 @@ MODES = ("slip", "noslip", "slip_r", "slip_l")  # the paper model's modes (a mod
 TRACTIONS = ("coulomb", "smooth")  # the traction variants of the generated right-hand sides (slip_smooth_*)
 
 
-@dataclass(frozen=True)
-class ParameterInfo:
-    symbol: str
-    value: float
-    unit: str
-    rule: str
-    source: str
-    meaning: str
-    field: str
-    wheel: str | None
-    used_in: tuple[str, ...] = ()
+# a parameter's record (the manifest's "parameters" entries): the base's, as the model file reader makes it
+ParameterInfo = Parameter
 
 
 class Model:
@@ -153,8 +146,7 @@ class Model:
                           f"the defaults (run `wmrgen derive --model {path} --out {out}` to update the manifest and "
                           f"the C defaults)",
                           StaleModelWarning, stacklevel=3)
-            self.info = [ParameterInfo(i.symbol, float(new[i.symbol]), i.unit, i.rule, i.source, i.meaning,
-                                       i.field, i.wheel, i.used_in) for i in self.info]
+            self.info = [dataclasses.replace(i, value=float(new[i.symbol])) for i in self.info]
 
     def function(self, name: str) -> ca.Function:
         """The generated CasADi function called name (``manifest["functions"]``), verified
@@ -546,7 +538,7 @@ def _loaded_manifest(path: str) -> _Manifest:
     manifest = json.loads(data.decode())
     owner = manifest["model"]["name"]
     info = tuple(ParameterInfo(p["symbol"], float(p["value"]), p["unit"], p["rule"], p["source"], p["meaning"],
-                               p["field"], p["wheel"], tuple(p.get("used_in", ()))) for p in manifest["parameters"])
+                               p["field"], tuple(p.get("used_in", ()))) for p in manifest["parameters"])
     inputs = tuple(manifest["input"])
     # the unit of each input (a manifest written before units were recorded: torques)
     units = tuple(manifest.get("input_units", ["N m"] * len(inputs)))

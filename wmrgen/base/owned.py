@@ -108,6 +108,25 @@ def _temporary_name(path: Path) -> Path:
     return path.parent / f".{path.name}.{secrets.token_hex(6)}{TMP_SUFFIX}"
 
 
+def _write_temporary(tmp: Path, data: bytes) -> None:
+    """Create tmp with data, the permissions of a new file (0666 less the umask), synced to disk
+    before it is renamed or linked into place.  FileExistsError if the name is taken (then it is
+    not ours and stays); on any other failure the temporary is removed."""
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)  # taken: FileExistsError, nothing created
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.fchmod(fh.fileno(), 0o666 & ~umask)
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except BaseException:  # (a full disk, Ctrl-C): the half-written temporary is ours to remove
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
 def write_atomic(path: Path, data: bytes) -> None:
     """Write bytes to a temporary file beside `path`, then rename it over `path`.  The file
     gets the permissions a plain open() would give it (0666 less the umask).
@@ -121,17 +140,10 @@ def write_atomic(path: Path, data: bytes) -> None:
     done = False
     try:
         try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            _write_temporary(tmp, data)
         except FileExistsError:  # not ours (a name clash): leave it
             done = True
             raise
-        with os.fdopen(fd, "wb") as fh:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.fchmod(fh.fileno(), 0o666 & ~umask)
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
         fault_point("temporary-written")
         os.replace(tmp, path)
         done = True
@@ -149,14 +161,8 @@ def write_new(path: Path, data: bytes) -> None:
     hard links, where the check and the rename are two steps)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _temporary_name(path)
+    _write_temporary(tmp, data)  # (a name clash raises before anything of ours exists)
     try:
-        with open(tmp, "xb") as fh:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.fchmod(fh.fileno(), 0o666 & ~umask)
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
         try:
             os.link(tmp, path)
         except FileExistsError:
