@@ -90,7 +90,11 @@ def catalogue(d: Derivation) -> list[Entry]:
     kern = d.programs["kernel"]
     out.append(Entry("kernel", kern, tuple(o for o in KERNEL_OUTPUTS if o in kern.outputs),
                      "the structured kernel every mode shares: forces, balance, row velocities, friction directions "
-                     "and the constant matrices of the mode's linear system (contacts/kernels.py)"))
+                     "and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py)"))
+    consts = d.programs["kernel_constants"]
+    out.append(Entry("kernel_constants", consts, tuple(o for o in KERNEL_OUTPUTS if o in consts.outputs),
+                     "the structured kernel's matrices that depend on the parameters only, once per parameter set "
+                     "(contacts/kernels.py)"))
     out.append(Entry("velocity_reset", d.programs["velocity_reset"], ("x_new", "impulse"),
                      "mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity"))
     out.append(Entry("parameter_check", d.programs["parameter_check"], ("margin",),

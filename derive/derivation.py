@@ -13,7 +13,7 @@ from wmrgen.base.spec import ModelSpec
 
 from .contacts.conditions import parameter_check_program
 from .contacts.dynamics import implicit_program, mode_program
-from .contacts.kernels import kernel_program
+from .contacts.kernels import kernel_programs
 from .contacts.modes import Mode, contact_modes
 from .contacts.resets import energy_program, kinematics_program, potential_energy_program, velocity_reset_program
 from .mechanics import Mechanics, derive_mechanics
@@ -32,7 +32,8 @@ class Derivation:
     S: Symbols
     mech: Mechanics
     modes: list[Mode]
-    programs: dict[str, Program]  # <mode>, slip_smooth, energy, kinematics, velocity_reset, parameter_check, kernel
+    # <mode>, slip_smooth, energy, kinematics, velocity_reset, parameter_check, kernel, kernel_constants
+    programs: dict[str, Program]
     implicit: dict[str, Program]
     descriptors: dict[str, Program]
     check: CheckResult | None  # for the paper's robot
@@ -79,7 +80,7 @@ def derive_model(spec: ModelSpec, with_check: bool = True) -> Derivation:
     programs["kinematics"] = kinematics_program(mech)
     programs["velocity_reset"] = velocity_reset_program(mech)
     programs["parameter_check"] = parameter_check_program(mech)
-    programs["kernel"] = kernel_program(mech)
+    programs["kernel"], programs["kernel_constants"] = kernel_programs(mech)
     implicit = {m.name: implicit_program(mech, m) for m in modes}
     implicit["slip_smooth"] = implicit_program(mech, slide, traction="smooth")
     t["modes"] = time.perf_counter() - t0

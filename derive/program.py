@@ -143,6 +143,14 @@ class Program:
             out.output_docs[n] = self.output_docs.get(n, "")
         return out
 
+    def inputs_of(self, name: str) -> set[str]:
+        """The inputs (by name) an output depends on, through the steps (no expansion); a
+        symbol that is neither an input nor a step counts by its own name."""
+        of = {s: {k} for k, syms in self.inputs.items() for s in syms}
+        for sym, expr in self.steps:
+            of[sym] = set().union(*(of.get(s, {s.name}) for s in expr.free_symbols))
+        return set().union(*(of.get(s, {s.name}) for s in self.outputs[name].free_symbols))
+
     def substitution(self) -> dict:
         """Map each intermediate symbol to its full expression in the inputs."""
         full: dict = {}

@@ -33,7 +33,10 @@ forces only:
     X_A (force states x rows): X M_b^-1 A_b^T on the states whose rate depends on the row
         forces (the velocity rates; the structured table lists them as force_states)
     W (contacts x n_eq): normal loads N = W beta
-delassus, R_eff and W depend on the parameters only.  A mode then reads
+delassus, R_eff and W depend on the parameters only: kernel_programs moves every output that
+depends on p alone into a program of its own, kernel_constants(p), evaluated once per parameter
+set (wm_mode_prepare), so that kernel(x, u, p) computes per state only what depends on the state.
+A mode then reads
 
     beta - R_eff Lambda = b_free,   delassus_H Lambda = -a_free_H,   Lambda = D W beta + P lambda,
     xdot = xdot_free, then xdot[force_states] += X_A Lambda.
@@ -43,12 +46,40 @@ from __future__ import annotations
 
 import sympy as sp
 
+from wmrgen.base.errors import CodegenError
+
 from ..mechanics import Mechanics
 from ..program import Program
 from .dynamics import _let, balance_rhs, body_forces, contact_model, inverse_entries, mode_inputs, wheel_law
 from .modes import Mode
 
+# every output of the kernel, in order (kernel_programs: the parameter-only ones go to kernel_constants)
 KERNEL_OUTPUTS = ("w", "dir2", "dir1", "dir_castor", "b_free", "a_free", "xdot_free", "delassus", "R_eff", "X_A", "W")
+CONSTANT_OUTPUTS = ("delassus", "R_eff", "W")  # parameter-only in every model (M_b, A_b, R, G constant)
+EITHER_OUTPUTS = ("b_free", "a_free")  # parameter-only where no force depends on the state (paper: b_free)
+
+
+def kernel_programs(mech: Mechanics) -> tuple[Program, Program]:
+    """The kernel in two programs: ``kernel`` (x, u, p), the outputs that depend on the
+    state or the inputs, and ``kernel_constants`` (p), those that depend on the parameters
+    only (delassus, R_eff, W: found by their inputs, not listed here), evaluated once per
+    parameter set (wm_mode_prepare) rather than per state."""
+    full = kernel_program(mech)
+    constant = [o for o in full.outputs if full.inputs_of(o) <= {"p"}]
+    # the C solve (wmrgen/csrc/wm_structured.h) takes these from the constants always, b_free and
+    # a_free from either program, and the others from the per-state one
+    wrong = [o for o in CONSTANT_OUTPUTS if o not in constant]
+    wrong += [o for o in constant if o not in (*CONSTANT_OUTPUTS, *EITHER_OUTPUTS)]
+    if wrong:
+        raise CodegenError(f"model {mech.S.spec.name}: the structured kernel's output(s) {', '.join(wrong)} "
+                           f"do not split into parameter-only and per-state as the C solve takes them")
+    kernel = full.pruned([o for o in full.outputs if o not in constant])
+    constants = full.pruned(constant)
+    constants.name = "kernel_constants"
+    constants.doc = "the structured kernel's parameter-only matrices (contacts/kernels.py)"
+    constants.inputs = {"p": full.inputs["p"]}
+    constants.meta = {}
+    return kernel, constants
 
 
 def kernel_program(mech: Mechanics) -> Program:

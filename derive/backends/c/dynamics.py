@@ -32,7 +32,7 @@ def preamble(spec: ModelSpec, what: str, precision: str, by: str = "wmrgen/base/
 # Functions also emitted in two stages, <name>_prepare(p, c) and <name>_eval(x, u, c, ...):
 # the work that depends on p only is done once per parameter set.  The Jacobian blocks
 # listed here (of every mode), the rhs_cf functions and the functions named here (the
-# structured kernel: its delassus, R_eff and W are parameters only).
+# structured kernel: the parts of its per-state outputs that depend on p only).
 C_STAGED_BLOCKS = ("p",)
 C_STAGED_RHS_CF = True
 C_STAGED_FUNCTIONS = ("kernel",)
