@@ -13,7 +13,7 @@
 #define WMRGEN_COMBINED_SLIP_R_RHS_CF_NC 92 /* length of c in wmrgen_combined_slip_r_rhs_cf_prepare/_eval */
 #define WMRGEN_COMBINED_SLIP_L_RHS_CF_NC 92 /* length of c in wmrgen_combined_slip_l_rhs_cf_prepare/_eval */
 #define WMRGEN_COMBINED_SLIP_SMOOTH_JAC_P_NC 200 /* length of c in wmrgen_combined_slip_smooth_jac_p_prepare/_eval */
-#define WMRGEN_COMBINED_KERNEL_NC 108 /* length of c in wmrgen_combined_kernel_prepare/_eval */
+#define WMRGEN_COMBINED_KERNEL_NC 75 /* length of c in wmrgen_combined_kernel_prepare/_eval */
 
 /* State x (index: name): 0: x_c, 1: y_c, 2: phi, 3: theta_r, 4: theta_l, 5: rho_r, 6: rho_l, 7: zeta, 8: xdot_c, 9: ydot_c, 10: phidot, 11: thetadot_r, 12: thetadot_l. */
 /* Input u: 0: T_r, 1: T_l (wheel torques, N m). */
@@ -256,23 +256,29 @@ int wmrgen_combined_potential_energy_f(const float x[13], const float p[21], flo
 int wmrgen_combined_kinematics(const double x[13], const double p[21], double mass_matrix[25], double contact_jacobian[15]);
 int wmrgen_combined_kinematics_f(const float x[13], const float p[21], float mass_matrix[25], float contact_jacobian[15]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
- * inputs: x[13], u[2], p[21]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], delassus[5x5], R_eff[3x5], X_A[5x5], W[3x3] (matrices dense, row-major).
- * Work arrays: none; 841 double/float temporaries on the stack, 802 operations.  Returns 0. */
-int wmrgen_combined_kernel(const double x[13], const double u[2], const double p[21], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double delassus[25], double R_eff[15], double X_A[25], double W[9]);
-int wmrgen_combined_kernel_f(const float x[13], const float u[2], const float p[21], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float delassus[25], float R_eff[15], float X_A[25], float W[9]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py)
+ * inputs: x[13], u[2], p[21]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5] (matrices dense, row-major).
+ * Work arrays: none; 582 double/float temporaries on the stack, 545 operations.  Returns 0. */
+int wmrgen_combined_kernel(const double x[13], const double u[2], const double p[21], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25]);
+int wmrgen_combined_kernel_f(const float x[13], const float u[2], const float p[21], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_COMBINED_KERNEL_NC = 108 values
- * inputs: p[21]; outputs: c[108] (matrices dense, row-major).
- * Work arrays: none; 503 double/float temporaries on the stack, 476 operations.  Returns 0. */
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_COMBINED_KERNEL_NC = 75 values
+ * inputs: p[21]; outputs: c[75] (matrices dense, row-major).
+ * Work arrays: none; 244 double/float temporaries on the stack, 219 operations.  Returns 0. */
 int wmrgen_combined_kernel_prepare(const double p[21], double c[WMRGEN_COMBINED_KERNEL_NC]);
 int wmrgen_combined_kernel_prepare_f(const float p[21], float c[WMRGEN_COMBINED_KERNEL_NC]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 326 of the 802 operations; equals kernel with the same p)
- * inputs: x[13], u[2], c[108]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], delassus[5x5], R_eff[3x5], X_A[5x5], W[3x3] (matrices dense, row-major).
- * Work arrays: none; 449 double/float temporaries on the stack, 326 operations.  Returns 0. */
-int wmrgen_combined_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_COMBINED_KERNEL_NC], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double delassus[25], double R_eff[15], double X_A[25], double W[9]);
-int wmrgen_combined_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_COMBINED_KERNEL_NC], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float delassus[25], float R_eff[15], float X_A[25], float W[9]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 326 of the 545 operations; equals kernel with the same p)
+ * inputs: x[13], u[2], c[75]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5] (matrices dense, row-major).
+ * Work arrays: none; 416 double/float temporaries on the stack, 326 operations.  Returns 0. */
+int wmrgen_combined_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_COMBINED_KERNEL_NC], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25]);
+int wmrgen_combined_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_COMBINED_KERNEL_NC], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25]);
+
+/* the structured kernel's matrices that depend on the parameters only, once per parameter set (contacts/kernels.py)
+ * inputs: p[21]; outputs: delassus[5x5], R_eff[3x5], W[3x3] (matrices dense, row-major).
+ * Work arrays: none; 401 double/float temporaries on the stack, 381 operations.  Returns 0. */
+int wmrgen_combined_kernel_constants(const double p[21], double delassus[25], double R_eff[15], double W[9]);
+int wmrgen_combined_kernel_constants_f(const float p[21], float delassus[25], float R_eff[15], float W[9]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[21]; outputs: x_new[13], impulse[3] (matrices dense, row-major).

@@ -13,7 +13,7 @@
 #define WMRGEN_PAPER_SLIP_R_RHS_CF_NC 23 /* length of c in wmrgen_paper_slip_r_rhs_cf_prepare/_eval */
 #define WMRGEN_PAPER_SLIP_L_RHS_CF_NC 23 /* length of c in wmrgen_paper_slip_l_rhs_cf_prepare/_eval */
 #define WMRGEN_PAPER_SLIP_SMOOTH_JAC_P_NC 48 /* length of c in wmrgen_paper_slip_smooth_jac_p_prepare/_eval */
-#define WMRGEN_PAPER_KERNEL_NC 30 /* length of c in wmrgen_paper_kernel_prepare/_eval */
+#define WMRGEN_PAPER_KERNEL_NC 19 /* length of c in wmrgen_paper_kernel_prepare/_eval */
 
 /* State x (index: name): 0: x_c, 1: y_c, 2: phi, 3: theta_r, 4: theta_l, 5: rho_r, 6: rho_l, 7: zeta, 8: xdot_c, 9: ydot_c, 10: phidot, 11: thetadot_r, 12: thetadot_l. */
 /* Input u: 0: T_r, 1: T_l (wheel torques, N m). */
@@ -256,23 +256,29 @@ int wmrgen_paper_potential_energy_f(const float x[13], const float p[12], float 
 int wmrgen_paper_kinematics(const double x[13], const double p[12], double mass_matrix[25], double contact_jacobian[15]);
 int wmrgen_paper_kinematics_f(const float x[13], const float p[12], float mass_matrix[25], float contact_jacobian[15]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
- * inputs: x[13], u[2], p[12]; outputs: w[3], dir2[4], dir1[2], b_free[2], a_free[3], xdot_free[13], delassus[3x3], R_eff[2x3], X_A[5x3], W[2x2] (matrices dense, row-major).
- * Work arrays: none; 175 double/float temporaries on the stack, 151 operations.  Returns 0. */
-int wmrgen_paper_kernel(const double x[13], const double u[2], const double p[12], double w[3], double dir2[4], double dir1[2], double b_free[2], double a_free[3], double xdot_free[13], double delassus[9], double R_eff[6], double X_A[15], double W[4]);
-int wmrgen_paper_kernel_f(const float x[13], const float u[2], const float p[12], float w[3], float dir2[4], float dir1[2], float b_free[2], float a_free[3], float xdot_free[13], float delassus[9], float R_eff[6], float X_A[15], float W[4]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py)
+ * inputs: x[13], u[2], p[12]; outputs: w[3], dir2[4], dir1[2], a_free[3], xdot_free[13], X_A[5x3] (matrices dense, row-major).
+ * Work arrays: none; 150 double/float temporaries on the stack, 130 operations.  Returns 0. */
+int wmrgen_paper_kernel(const double x[13], const double u[2], const double p[12], double w[3], double dir2[4], double dir1[2], double a_free[3], double xdot_free[13], double X_A[15]);
+int wmrgen_paper_kernel_f(const float x[13], const float u[2], const float p[12], float w[3], float dir2[4], float dir1[2], float a_free[3], float xdot_free[13], float X_A[15]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_PAPER_KERNEL_NC = 30 values
- * inputs: p[12]; outputs: c[30] (matrices dense, row-major).
- * Work arrays: none; 78 double/float temporaries on the stack, 63 operations.  Returns 0. */
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_PAPER_KERNEL_NC = 19 values
+ * inputs: p[12]; outputs: c[19] (matrices dense, row-major).
+ * Work arrays: none; 53 double/float temporaries on the stack, 42 operations.  Returns 0. */
 int wmrgen_paper_kernel_prepare(const double p[12], double c[WMRGEN_PAPER_KERNEL_NC]);
 int wmrgen_paper_kernel_prepare_f(const float p[12], float c[WMRGEN_PAPER_KERNEL_NC]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 88 of the 151 operations; equals kernel with the same p)
- * inputs: x[13], u[2], c[30]; outputs: w[3], dir2[4], dir1[2], b_free[2], a_free[3], xdot_free[13], delassus[3x3], R_eff[2x3], X_A[5x3], W[2x2] (matrices dense, row-major).
- * Work arrays: none; 128 double/float temporaries on the stack, 88 operations.  Returns 0. */
-int wmrgen_paper_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_PAPER_KERNEL_NC], double w[3], double dir2[4], double dir1[2], double b_free[2], double a_free[3], double xdot_free[13], double delassus[9], double R_eff[6], double X_A[15], double W[4]);
-int wmrgen_paper_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_PAPER_KERNEL_NC], float w[3], float dir2[4], float dir1[2], float b_free[2], float a_free[3], float xdot_free[13], float delassus[9], float R_eff[6], float X_A[15], float W[4]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 88 of the 130 operations; equals kernel with the same p)
+ * inputs: x[13], u[2], c[19]; outputs: w[3], dir2[4], dir1[2], a_free[3], xdot_free[13], X_A[5x3] (matrices dense, row-major).
+ * Work arrays: none; 116 double/float temporaries on the stack, 88 operations.  Returns 0. */
+int wmrgen_paper_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_PAPER_KERNEL_NC], double w[3], double dir2[4], double dir1[2], double a_free[3], double xdot_free[13], double X_A[15]);
+int wmrgen_paper_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_PAPER_KERNEL_NC], float w[3], float dir2[4], float dir1[2], float a_free[3], float xdot_free[13], float X_A[15]);
+
+/* the structured kernel's matrices that depend on the parameters only, once per parameter set (contacts/kernels.py)
+ * inputs: p[12]; outputs: b_free[2], delassus[3x3], R_eff[2x3], W[2x2] (matrices dense, row-major).
+ * Work arrays: none; 69 double/float temporaries on the stack, 54 operations.  Returns 0. */
+int wmrgen_paper_kernel_constants(const double p[12], double b_free[2], double delassus[9], double R_eff[6], double W[4]);
+int wmrgen_paper_kernel_constants_f(const float p[12], float b_free[2], float delassus[9], float R_eff[6], float W[4]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[12]; outputs: x_new[13], impulse[3] (matrices dense, row-major).

@@ -25,7 +25,7 @@
 #define WMRGEN_SKID_STEER_SLIP_FR_RR_RL_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fr_rr_rl_rhs_cf_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_FL_RR_RL_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fl_rr_rl_rhs_cf_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_SMOOTH_JAC_P_NC 33 /* length of c in wmrgen_skid_steer_slip_smooth_jac_p_prepare/_eval */
-#define WMRGEN_SKID_STEER_KERNEL_NC 33 /* length of c in wmrgen_skid_steer_kernel_prepare/_eval */
+#define WMRGEN_SKID_STEER_KERNEL_NC 18 /* length of c in wmrgen_skid_steer_kernel_prepare/_eval */
 
 /* State x (index: name): 0: x_c, 1: y_c, 2: phi, 3: theta_fr, 4: theta_fl, 5: theta_rr, 6: theta_rl, 7: rho_fr, 8: rho_fl, 9: rho_rr, 10: rho_rl, 11: zeta_front, 12: zeta_rear, 13: xdot_c, 14: ydot_c, 15: phidot, 16: thetadot_fr, 17: thetadot_fl, 18: thetadot_rr, 19: thetadot_rl. */
 /* Input u: 0: T_right, 1: T_left (wheel torques, N m). */
@@ -772,23 +772,29 @@ int wmrgen_skid_steer_potential_energy_f(const float x[20], const float p[11], f
 int wmrgen_skid_steer_kinematics(const double x[20], const double p[11], double mass_matrix[49], double contact_jacobian[42]);
 int wmrgen_skid_steer_kinematics_f(const float x[20], const float p[11], float mass_matrix[49], float contact_jacobian[42]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
- * inputs: x[20], u[2], p[11]; outputs: w[6], dir2[8], dir1[4], b_free[3], a_free[6], xdot_free[20], delassus[6x6], R_eff[3x6], X_A[7x6], W[4x3] (matrices dense, row-major).
- * Work arrays: none; 225 double/float temporaries on the stack, 198 operations.  Returns 0. */
-int wmrgen_skid_steer_kernel(const double x[20], const double u[2], const double p[11], double w[6], double dir2[8], double dir1[4], double b_free[3], double a_free[6], double xdot_free[20], double delassus[36], double R_eff[18], double X_A[42], double W[12]);
-int wmrgen_skid_steer_kernel_f(const float x[20], const float u[2], const float p[11], float w[6], float dir2[8], float dir1[4], float b_free[3], float a_free[6], float xdot_free[20], float delassus[36], float R_eff[18], float X_A[42], float W[12]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py)
+ * inputs: x[20], u[2], p[11]; outputs: w[6], dir2[8], dir1[4], b_free[3], a_free[6], xdot_free[20], X_A[7x6] (matrices dense, row-major).
+ * Work arrays: none; 191 double/float temporaries on the stack, 167 operations.  Returns 0. */
+int wmrgen_skid_steer_kernel(const double x[20], const double u[2], const double p[11], double w[6], double dir2[8], double dir1[4], double b_free[3], double a_free[6], double xdot_free[20], double X_A[42]);
+int wmrgen_skid_steer_kernel_f(const float x[20], const float u[2], const float p[11], float w[6], float dir2[8], float dir1[4], float b_free[3], float a_free[6], float xdot_free[20], float X_A[42]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_SKID_STEER_KERNEL_NC = 33 values
- * inputs: p[11]; outputs: c[33] (matrices dense, row-major).
- * Work arrays: none; 79 double/float temporaries on the stack, 64 operations.  Returns 0. */
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_SKID_STEER_KERNEL_NC = 18 values
+ * inputs: p[11]; outputs: c[18] (matrices dense, row-major).
+ * Work arrays: none; 45 double/float temporaries on the stack, 33 operations.  Returns 0. */
 int wmrgen_skid_steer_kernel_prepare(const double p[11], double c[WMRGEN_SKID_STEER_KERNEL_NC]);
 int wmrgen_skid_steer_kernel_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_KERNEL_NC]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 134 of the 198 operations; equals kernel with the same p)
- * inputs: x[20], u[2], c[33]; outputs: w[6], dir2[8], dir1[4], b_free[3], a_free[6], xdot_free[20], delassus[6x6], R_eff[3x6], X_A[7x6], W[4x3] (matrices dense, row-major).
- * Work arrays: none; 181 double/float temporaries on the stack, 134 operations.  Returns 0. */
-int wmrgen_skid_steer_kernel_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_KERNEL_NC], double w[6], double dir2[8], double dir1[4], double b_free[3], double a_free[6], double xdot_free[20], double delassus[36], double R_eff[18], double X_A[42], double W[12]);
-int wmrgen_skid_steer_kernel_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_KERNEL_NC], float w[6], float dir2[8], float dir1[4], float b_free[3], float a_free[6], float xdot_free[20], float delassus[36], float R_eff[18], float X_A[42], float W[12]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 134 of the 167 operations; equals kernel with the same p)
+ * inputs: x[20], u[2], c[18]; outputs: w[6], dir2[8], dir1[4], b_free[3], a_free[6], xdot_free[20], X_A[7x6] (matrices dense, row-major).
+ * Work arrays: none; 165 double/float temporaries on the stack, 134 operations.  Returns 0. */
+int wmrgen_skid_steer_kernel_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_KERNEL_NC], double w[6], double dir2[8], double dir1[4], double b_free[3], double a_free[6], double xdot_free[20], double X_A[42]);
+int wmrgen_skid_steer_kernel_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_KERNEL_NC], float w[6], float dir2[8], float dir1[4], float b_free[3], float a_free[6], float xdot_free[20], float X_A[42]);
+
+/* the structured kernel's matrices that depend on the parameters only, once per parameter set (contacts/kernels.py)
+ * inputs: p[11]; outputs: delassus[6x6], R_eff[3x6], W[4x3] (matrices dense, row-major).
+ * Work arrays: none; 61 double/float temporaries on the stack, 48 operations.  Returns 0. */
+int wmrgen_skid_steer_kernel_constants(const double p[11], double delassus[36], double R_eff[18], double W[12]);
+int wmrgen_skid_steer_kernel_constants_f(const float p[11], float delassus[36], float R_eff[18], float W[12]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[20], select[6], slip_target[6], p[11]; outputs: x_new[20], impulse[6] (matrices dense, row-major).

@@ -10,7 +10,7 @@
 #define WMRGEN_SMOOTH_NU 2
 #define WMRGEN_SMOOTH_NP 15
 #define WMRGEN_SMOOTH_SLIP_SMOOTH_JAC_P_NC 134 /* length of c in wmrgen_smooth_slip_smooth_jac_p_prepare/_eval */
-#define WMRGEN_SMOOTH_KERNEL_NC 65 /* length of c in wmrgen_smooth_kernel_prepare/_eval */
+#define WMRGEN_SMOOTH_KERNEL_NC 38 /* length of c in wmrgen_smooth_kernel_prepare/_eval */
 
 /* State x (index: name): 0: x_c, 1: y_c, 2: phi, 3: theta_r, 4: theta_l, 5: rho_r, 6: rho_l, 7: zeta, 8: xdot_c, 9: ydot_c, 10: phidot, 11: thetadot_r, 12: thetadot_l. */
 /* Input u: 0: T_r, 1: T_l (wheel torques, N m). */
@@ -127,23 +127,29 @@ int wmrgen_smooth_potential_energy_f(const float x[13], const float p[15], float
 int wmrgen_smooth_kinematics(const double x[13], const double p[15], double mass_matrix[25], double contact_jacobian[15]);
 int wmrgen_smooth_kinematics_f(const float x[13], const float p[15], float mass_matrix[25], float contact_jacobian[15]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py)
- * inputs: x[13], u[2], p[15]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], delassus[5x5], R_eff[3x5], X_A[5x5], W[3x3] (matrices dense, row-major).
- * Work arrays: none; 378 double/float temporaries on the stack, 349 operations.  Returns 0. */
-int wmrgen_smooth_kernel(const double x[13], const double u[2], const double p[15], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double delassus[25], double R_eff[15], double X_A[25], double W[9]);
-int wmrgen_smooth_kernel_f(const float x[13], const float u[2], const float p[15], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float delassus[25], float R_eff[15], float X_A[25], float W[9]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py)
+ * inputs: x[13], u[2], p[15]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5] (matrices dense, row-major).
+ * Work arrays: none; 271 double/float temporaries on the stack, 244 operations.  Returns 0. */
+int wmrgen_smooth_kernel(const double x[13], const double u[2], const double p[15], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25]);
+int wmrgen_smooth_kernel_f(const float x[13], const float u[2], const float p[15], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_SMOOTH_KERNEL_NC = 65 values
- * inputs: p[15]; outputs: c[65] (matrices dense, row-major).
- * Work arrays: none; 220 double/float temporaries on the stack, 201 operations.  Returns 0. */
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_SMOOTH_KERNEL_NC = 38 values
+ * inputs: p[15]; outputs: c[38] (matrices dense, row-major).
+ * Work arrays: none; 113 double/float temporaries on the stack, 96 operations.  Returns 0. */
 int wmrgen_smooth_kernel_prepare(const double p[15], double c[WMRGEN_SMOOTH_KERNEL_NC]);
 int wmrgen_smooth_kernel_prepare_f(const float p[15], float c[WMRGEN_SMOOTH_KERNEL_NC]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the constant matrices of the mode's linear system (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 148 of the 349 operations; equals kernel with the same p)
- * inputs: x[13], u[2], c[65]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], delassus[5x5], R_eff[3x5], X_A[5x5], W[3x3] (matrices dense, row-major).
- * Work arrays: none; 224 double/float temporaries on the stack, 148 operations.  Returns 0. */
-int wmrgen_smooth_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_SMOOTH_KERNEL_NC], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double delassus[25], double R_eff[15], double X_A[25], double W[9]);
-int wmrgen_smooth_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_SMOOTH_KERNEL_NC], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float delassus[25], float R_eff[15], float X_A[25], float W[9]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 148 of the 244 operations; equals kernel with the same p)
+ * inputs: x[13], u[2], c[38]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5] (matrices dense, row-major).
+ * Work arrays: none; 197 double/float temporaries on the stack, 148 operations.  Returns 0. */
+int wmrgen_smooth_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_SMOOTH_KERNEL_NC], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25]);
+int wmrgen_smooth_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_SMOOTH_KERNEL_NC], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25]);
+
+/* the structured kernel's matrices that depend on the parameters only, once per parameter set (contacts/kernels.py)
+ * inputs: p[15]; outputs: delassus[5x5], R_eff[3x5], W[3x3] (matrices dense, row-major).
+ * Work arrays: none; 158 double/float temporaries on the stack, 143 operations.  Returns 0. */
+int wmrgen_smooth_kernel_constants(const double p[15], double delassus[25], double R_eff[15], double W[9]);
+int wmrgen_smooth_kernel_constants_f(const float p[15], float delassus[25], float R_eff[15], float W[9]);
 
 /* mass-metric velocity reset at a mode switch: selected contact rows get the target slip velocity
  * inputs: x[13], select[3], slip_target[3], p[15]; outputs: x_new[13], impulse[3] (matrices dense, row-major).
