@@ -10,8 +10,8 @@ from the kernel), and the bytes of the generated C dynamics file.
 
 Part 2, speed: per model and mode, ns per call of the generated closed-form
 ``<mode>_rhs`` against the kernel + the runtime's wm_mode_eval
-(wmrgen/csrc/wm_structured.c; the kernel's parameter stage and wm_mode_prepare once,
-outside the loop, as a core does per parameter set), on the same 64 states, best of 7
+(wmrgen/csrc/wm_structured.c; the kernel's parameter stage, kernel_constants and
+wm_mode_prepare once, outside the loop, as a core does per parameter set), on the same 64 states, best of 7
 (the harness is benchmarks/harness/structured.c), every source compiled with the compiled
 core's flags (``--flags`` to change them) and wm_structured.c with the model's sizes fixed
 at compile time (-DWM_N_EQ=...; ``--runtime-sizes``: read from wm_sizes).  With
@@ -95,6 +95,9 @@ def speed(name: str, tmp: Path, callgrind: bool = False, flags: tuple[str, ...] 
     nw = len(spec.wheels)
     ncastor = len(spec.contacts) - nw
     p = ",".join(repr(float(v)) for v in m.parameters())
+    kern, consts = m.function("kernel"), m.function("kernel_constants")
+    k_outs = [kern.name_out(i) for i in range(kern.n_out())]
+    kc_outs = [consts.name_out(i) for i in range(consts.n_out())]
     out = []
     for mode, (held, sliding, castors) in zip(spec.names, mode_table(m)):
         exe = tmp / f"{name}_{mode}"
@@ -106,7 +109,9 @@ def speed(name: str, tmp: Path, callgrind: bool = False, flags: tuple[str, ...] 
                 "NK_NP": len(m.parameters()), "NK_NW": nw, "NK_NCASTOR": ncastor, "P_DEFAULT": p,
                 "N_HELD": len(held), "HELD": ",".join(map(str, held or (0,))),
                 "N_SLIDING": len(sliding) // 4, "SLIDING": ",".join(map(str, sliding or (0,))),
-                "N_CASTORS": len(castors) // 4, "CASTORS": ",".join(map(str, castors or (0,)))}
+                "N_CASTORS": len(castors) // 4, "CASTORS": ",".join(map(str, castors or (0,))),
+                "KC_OUTS": ",".join(kc_outs), "K_OUTS(xd)": ",".join("xd" if o == "xdot_free" else o for o in k_outs),
+                "B_FREE_CONST": int("b_free" in kc_outs), "A_FREE_CONST": int("a_free" in kc_outs)}
         if fixed_sizes:  # the model's sizes at compile time, as the model's core build passes them
             defs.update({"WM_N_EQ": ks["n_eq"], "WM_N_ROWS": ks["n_rows"], "WM_N_CONTACTS": ks["n_contacts"],
                          "WM_NX": ks["nx"], "WM_N_FORCE": ks["n_force"]})

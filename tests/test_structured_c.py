@@ -5,6 +5,7 @@ float (one source, -DWM_REAL_FLOAT), built with the strict flags."""
 from __future__ import annotations
 
 import ctypes
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,10 @@ from .conftest import C_HEAVY_MODELS, GENERATED
 pytestmark = pytest.mark.compiler
 
 CSRC = Path(wmrgen.__file__).parent / "csrc"
-KERNEL_FIELDS = ("w", "dir2", "dir1", "dir_castor", "b_free", "a_free", "xdot_free", "delassus", "R_eff", "X_A", "W")
+# wm_kernel_out (the per-state kernel's outputs) and wm_kernel_constants (kernel_constants'),
+# b_free and a_free in whichever of the two the model's derivation put them
+KERNEL_FIELDS = ("w", "dir2", "dir1", "dir_castor", "b_free", "a_free", "xdot_free", "X_A")
+CONSTANT_FIELDS = ("delassus", "R_eff", "W", "b_free", "a_free")
 
 
 class Sizes(ctypes.Structure):
@@ -36,9 +40,9 @@ class ModeRows(ctypes.Structure):
                 ("n_castors", ctypes.c_int), ("castors", ctypes.POINTER(ctypes.c_int))]
 
 
-def _kernel_struct(real):
+def _kernel_struct(real, fields=KERNEL_FIELDS):
     class KernelOut(ctypes.Structure):
-        _fields_ = [(k, ctypes.POINTER(real)) for k in KERNEL_FIELDS]
+        _fields_ = [(k, ctypes.POINTER(real)) for k in fields]
     return KernelOut
 
 
@@ -67,17 +71,24 @@ class StructuredC:
                             len(castors) // 4, arrays[2].ctypes.data_as(ip))
             self.modes.append((rows, arrays, len(held)))
         self.KernelOut = _kernel_struct(self.real)
+        self.KernelConstants = _kernel_struct(self.real, CONSTANT_FIELDS)
 
     def _kernel(self, x, u, p):
         k = self.c._call("kernel", {"x": x, "u": u, "p": p}, raw=True)
         rp = ctypes.POINTER(self.real)
         return k, self.KernelOut(**{f: (k[f].ctypes.data_as(rp) if f in k else None) for f in KERNEL_FIELDS})
 
-    def prepare(self, mode: int, x, u, p) -> None:
+    def _constants(self, p):
+        kc = self.c._call("kernel_constants", {"p": p}, raw=True)
+        rp = ctypes.POINTER(self.real)
+        return kc, self.KernelConstants(**{f: (kc[f].ctypes.data_as(rp) if f in kc else None)
+                                           for f in CONSTANT_FIELDS})
+
+    def prepare(self, mode: int, p) -> None:
         """wm_mode_prepare for the parameters p (the kernel's parameter-only outputs)."""
-        _, ko = self._kernel(x, u, p)
+        karrays, kc = self._constants(p)  # (the arrays kept alive through the call)
         rp, ip = ctypes.POINTER(self.real), ctypes.POINTER(ctypes.c_int)
-        status = self.c.lib.wm_mode_prepare(ctypes.byref(self.sz), ctypes.byref(ko), ctypes.byref(self.modes[mode][0]),
+        status = self.c.lib.wm_mode_prepare(ctypes.byref(self.sz), ctypes.byref(kc), ctypes.byref(self.modes[mode][0]),
                                             self.data.ctypes.data_as(rp), self.idata.ctypes.data_as(ip),
                                             self.work.ctypes.data_as(rp), self.iwork.ctypes.data_as(ip))
         assert status == 0
@@ -87,6 +98,7 @@ class StructuredC:
         on the data of the last prepare; xdot_only: the other outputs NULL and xdot the kernel's
         own xdot_free, completed in place (as a core asks)."""
         k, ko = self._kernel(x, u, p)
+        karrays, kc = self._constants(p)  # (the arrays kept alive through the call)
         rp, ip = ctypes.POINTER(self.real), ctypes.POINTER(ctypes.c_int)
         rows, _, nh = self.modes[mode]
         s = self.sizes
@@ -100,7 +112,8 @@ class StructuredC:
             status = self.c.lib.wm_mode_eval(ctypes.byref(self.sz), ctypes.byref(ko), self.data.ctypes.data_as(rp),
                                              self.idata.ctypes.data_as(ip), *outs, *work)
         else:
-            status = self.fn(ctypes.byref(self.sz), ctypes.byref(ko), ctypes.byref(rows), *outs, *work)
+            status = self.fn(ctypes.byref(self.sz), ctypes.byref(kc), ctypes.byref(ko), ctypes.byref(rows), *outs,
+                             *work)
         assert status == 0
         out["constraint_force"] = out["constraint_force"][:nh]
         return {key: v.astype(np.float64) for key, v in out.items()}
@@ -149,7 +162,7 @@ def test_c_mode_solve_equals_the_closed_forms(structured):
             if prepared:
                 if p_prepared is None:
                     p_prepared = p
-                    sc.prepare(k, x, u, p)
+                    sc.prepare(k, p)
                 p = p_prepared
             got = sc(k, x, u, p, prepared=prepared)
             alone = sc(k, x, u, p, prepared=prepared, xdot_only=True)["xdot"]
@@ -171,10 +184,12 @@ def test_a_non_finite_state_is_refused(structured):
     x = np.ones(len(model.state_labels))
     x[list(sc.force_states)] = np.nan
     _, ko = sc._kernel(x, np.ones(len(model.input_labels)), model.parameters())
+    karrays, kc = sc._constants(model.parameters())
     for rows, _, nh in sc.modes:
         out = np.zeros(len(model.state_labels), sc.dtype)
-        status = sc.fn(ctypes.byref(sc.sz), ctypes.byref(ko), ctypes.byref(rows), out.ctypes.data_as(rp), None, None,
-                       None, sc.work.ctypes.data_as(rp), sc.iwork.ctypes.data_as(ip))
+        status = sc.fn(ctypes.byref(sc.sz), ctypes.byref(kc), ctypes.byref(ko), ctypes.byref(rows),
+                       out.ctypes.data_as(rp), None, None, None, sc.work.ctypes.data_as(rp),
+                       sc.iwork.ctypes.data_as(ip))
         assert status == -1, (name, precision, nh)
 
 
@@ -185,8 +200,8 @@ def test_fixed_sizes_refuse_another_model(tmp_path):
                          flags=("-O1", "-I", str(CSRC), *fixed_sizes(paper)))
     sc = StructuredC(lib, castor, "double")
     rp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
-    _, ko = sc._kernel(np.zeros(len(castor.state_labels)), np.zeros(len(castor.input_labels)), castor.parameters())
-    status = sc.c.lib.wm_mode_prepare(ctypes.byref(sc.sz), ctypes.byref(ko), ctypes.byref(sc.modes[0][0]),
+    karrays, kc = sc._constants(castor.parameters())
+    status = sc.c.lib.wm_mode_prepare(ctypes.byref(sc.sz), ctypes.byref(kc), ctypes.byref(sc.modes[0][0]),
                                       sc.data.ctypes.data_as(rp), sc.idata.ctypes.data_as(ip),
                                       sc.work.ctypes.data_as(rp), sc.iwork.ctypes.data_as(ip))
     assert status == -1
@@ -223,16 +238,21 @@ def test_the_solve_equals_a_dense_solve_of_the_whole_system(tmp_path):
         c = ctypes.CDLL(str(lib))
         dp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
         sz = Sizes(ne, nr, nc, nx, len(force_states), force_states.ctypes.data_as(ip))
-        arrays = {f: np.ascontiguousarray(k[f], np.float64).ravel() for f in KERNEL_FIELDS}
-        ko = _kernel_struct(ctypes.c_double)(**{f: arrays[f].ctypes.data_as(dp) for f in KERNEL_FIELDS})
+        arrays = {f: np.ascontiguousarray(k[f], np.float64).ravel() for f in k}
         work = np.zeros(c.wm_solve_work_size(ctypes.byref(sz)))
         iwork = np.zeros(c.wm_solve_iwork_size(ctypes.byref(sz)), np.intc)
-        for held, wheels, castors in modes:
+        # b_free and a_free may each be a constant or per state: both ways round
+        for (held, wheels, castors), constant in itertools.product(modes, ("b_free", "a_free")):
+            ko = _kernel_struct(ctypes.c_double)(**{f: arrays[f].ctypes.data_as(dp) for f in KERNEL_FIELDS
+                                                    if f != constant})
+            kc = _kernel_struct(ctypes.c_double, CONSTANT_FIELDS)(
+                **{f: arrays[f].ctypes.data_as(dp) for f in CONSTANT_FIELDS if f not in ("b_free", "a_free")
+                   or f == constant})
             ints = [np.array([v for t in group for v in t] or [0], np.intc) for group in ((held,), wheels, castors)]
             rows = ModeRows(len(held), ints[0].ctypes.data_as(ip), len(wheels), ints[1].ctypes.data_as(ip),
                             len(castors), ints[2].ctypes.data_as(ip))
             out = [np.zeros(nx), np.zeros(nc), np.zeros(nr), np.zeros(len(held))]
-            status = c.wm_mode_solve(ctypes.byref(sz), ctypes.byref(ko), ctypes.byref(rows),
+            status = c.wm_mode_solve(ctypes.byref(sz), ctypes.byref(kc), ctypes.byref(ko), ctypes.byref(rows),
                                      *(o.ctypes.data_as(dp) for o in out), work.ctypes.data_as(dp),
                                      iwork.ctypes.data_as(ip))
             assert status == 0, (variant, held)

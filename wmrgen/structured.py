@@ -1,7 +1,8 @@
 """A contact mode's dynamics from the structured kernel: the mode is data, the solve numeric.
 
 The generated ``kernel`` function (derive/contacts/kernels.py) gives the pieces every mode
-shares; a mode is its held rows and its sliding contacts (the manifest's "structured" table,
+shares that depend on the state, ``kernel_constants`` those that depend on the parameters
+only; a mode is its held rows and its sliding contacts (the manifest's "structured" table,
 written by the derivation too).
 The mode's linear system in (nu_dot, beta, lambda) is
 
@@ -153,7 +154,7 @@ def mode_function(model: Model, mode: str) -> ca.Function:
         raise InputError(f"unknown mode {mode!r} of model {model.name}; modes: {', '.join(table.modes)}")
     kern = model.function("kernel")
     x, u, p = (ca.SX.sym(kern.name_in(i), kern.size1_in(i)) for i in range(3))
-    k = kern.call({"x": x, "u": u, "p": p})
+    k = {**kern.call({"x": x, "u": u, "p": p}), **model.function("kernel_constants").call({"p": p})}
     sol = solve_mode(k, table.modes[mode], table)
     xdot = sol["xdot"]
     return ca.Function(f"{mode}_structured", [x, u, p],
@@ -162,10 +163,10 @@ def mode_function(model: Model, mode: str) -> ca.Function:
 
 
 def kernel_sizes(model: Model) -> dict:
-    """The sizes wm_mode_solve (wmrgen/csrc/wm_structured.h) takes, from the kernel's signature
-    (the force states themselves: structured_table)."""
-    kern = model.function("kernel")
-    size = {kern.name_out(i): (kern.size1_out(i), kern.size2_out(i)) for i in range(kern.n_out())}
+    """The sizes wm_mode_solve (wmrgen/csrc/wm_structured.h) takes, from the signatures of the
+    kernel and its constants (the force states themselves: structured_table)."""
+    size = {f.name_out(i): (f.size1_out(i), f.size2_out(i))
+            for f in (model.function("kernel"), model.function("kernel_constants")) for i in range(f.n_out())}
     return {"n_eq": size["W"][1], "n_rows": size["delassus"][0], "n_contacts": size["W"][0],
             "nx": size["xdot_free"][0], "n_force": size["X_A"][0]}
 

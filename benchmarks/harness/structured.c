@@ -4,7 +4,10 @@
  * (kernel_prepare, wm_mode_prepare), as a core that used it would: the compiled hybrid core
  * still calls the closed forms), on the same states.  Compiled by the script with
  *   -DPREFIX=wmrgen_<model> -DHEADER="wmrgen_<model>.h" -DMODE=<mode> -DHAS_CASTOR=0|1
- *   -DNK_*=sizes, -DN_HELD, -DHELD=..., -DN_SLIDING, -DSLIDING=..., -DN_CASTORS, -DCASTORS=...
+ *   -DNK_*=sizes, -DN_HELD, -DHELD=..., -DN_SLIDING, -DSLIDING=..., -DN_CASTORS, -DCASTORS=...,
+ *   -DKC_OUTS=... (the outputs of kernel_constants, named as the arrays below), -D'K_OUTS(xd)=...'
+ *   (those of the kernel, xdot_free written into xd), -DB_FREE_CONST=0|1, -DA_FREE_CONST=0|1
+ *   (whether b_free, a_free are among the constants: the model's derivation decides)
  * Prints "closed <ns per call>", "structured <ns per call>" and "kernel <ns per call>" (the kernel
  * alone; best of REPEATS).  With arguments "closed|structured|kernel|all N" it runs that loop (or
  * the three) once, N calls, and prints nothing (for callgrind). */
@@ -23,6 +26,7 @@
 #define RHS CAT(CAT(CAT(PREFIX, _), MODE), _rhs)
 #define KERNEL CAT(PREFIX, _kernel_eval)
 #define KERNEL_PREPARE CAT(PREFIX, _kernel_prepare)
+#define KERNEL_CONSTANTS CAT(PREFIX, _kernel_constants)
 
 #define NPOINTS 64
 #define CALLS 20000
@@ -39,7 +43,7 @@ int main(int argc, char **argv)
 {
     static double x[NPOINTS][NK_NX], u[NPOINTS][NK_NU], p[NK_NP], xdot[NK_NX];
     static const double p_default[NK_NP] = {P_DEFAULT};
-    static double w[NK_NR], dir2[2 * NK_NW], dir1[NK_NW], dirc[2 * NK_NCASTOR + 1], b_free[NK_NEQ],
+    static double w[NK_NR], dir2[2 * NK_NW], dir1[NK_NW], dir_castor[2 * NK_NCASTOR + 1], b_free[NK_NEQ],
         a_free[NK_NR], xdot_free[NK_NX], delassus[NK_NR * NK_NR], R_eff[NK_NEQ * NK_NR], X_A[NK_NF * NK_NR],
         W[NK_NC * NK_NEQ];
     static double work[WM_WORK_SIZE(NK_NEQ, NK_NR, NK_NC)], data[WM_MODE_DATA_SIZE(NK_NEQ, NK_NR, NK_NC)];
@@ -50,7 +54,9 @@ int main(int argc, char **argv)
     const wm_sizes sz = {NK_NEQ, NK_NR, NK_NC, NK_NX, NK_NF, force_states};
     const wm_mode_rows mode = {N_HELD, held, N_SLIDING, sliding, N_CASTORS, castors};
     /* the kernel writes xdot_free into xdot, which wm_mode_eval completes in place */
-    const wm_kernel_out k = {w, dir2, dir1, dirc, b_free, a_free, xdot, delassus, R_eff, X_A, W};
+    const wm_kernel_constants kcon = {delassus, R_eff, W, B_FREE_CONST ? b_free : 0, A_FREE_CONST ? a_free : 0};
+    const wm_kernel_out k = {w, dir2, dir1, HAS_CASTOR ? dir_castor : 0, B_FREE_CONST ? 0 : b_free,
+                             A_FREE_CONST ? 0 : a_free, xdot, X_A};
     double best_closed = 1e30, best_structured = 1e30, best_kernel = 1e30, sink = 0;
     unsigned seed = 12345u;
     int i, j, r, c, only = -1, calls = CALLS, repeats = REPEATS;
@@ -64,12 +70,8 @@ int main(int argc, char **argv)
     for (i = 0; i < NK_NP; ++i)
         p[i] = p_default[i];
     KERNEL_PREPARE(p, kc); /* once per parameter set */
-#if HAS_CASTOR
-    KERNEL(x[0], u[0], kc, w, dir2, dir1, dirc, b_free, a_free, xdot_free, delassus, R_eff, X_A, W);
-#else
-    KERNEL(x[0], u[0], kc, w, dir2, dir1, b_free, a_free, xdot_free, delassus, R_eff, X_A, W);
-#endif
-    if (wm_mode_prepare(&sz, &k, &mode, data, idata, work, iwork) != 0) /* once per mode and parameter set */
+    KERNEL_CONSTANTS(p, KC_OUTS);
+    if (wm_mode_prepare(&sz, &kcon, &mode, data, idata, work, iwork) != 0) /* once per mode and parameter set */
         return 1;
     for (i = 0; i < NPOINTS; ++i) {
         for (j = 0; j < NK_NX; ++j) {
@@ -87,21 +89,13 @@ int main(int argc, char **argv)
         }
         double t1 = now();
         for (c = 0; c < (only < 0 || only == 1 || only == 3 ? calls : 0); ++c) {
-#if HAS_CASTOR
-            KERNEL(x[c % NPOINTS], u[c % NPOINTS], kc, w, dir2, dir1, dirc, b_free, a_free, xdot, delassus, R_eff, X_A, W);
-#else
-            KERNEL(x[c % NPOINTS], u[c % NPOINTS], kc, w, dir2, dir1, b_free, a_free, xdot, delassus, R_eff, X_A, W);
-#endif
+            KERNEL(x[c % NPOINTS], u[c % NPOINTS], kc, K_OUTS(xdot));
             wm_mode_eval(&sz, &k, data, idata, xdot, 0, 0, 0, work, iwork);
             sink += xdot[NK_NX - 1];
         }
         double t2 = now();
         for (c = 0; c < (only < 0 || only == 2 || only == 3 ? calls : 0); ++c) {
-#if HAS_CASTOR
-            KERNEL(x[c % NPOINTS], u[c % NPOINTS], kc, w, dir2, dir1, dirc, b_free, a_free, xdot_free, delassus, R_eff, X_A, W);
-#else
-            KERNEL(x[c % NPOINTS], u[c % NPOINTS], kc, w, dir2, dir1, b_free, a_free, xdot_free, delassus, R_eff, X_A, W);
-#endif
+            KERNEL(x[c % NPOINTS], u[c % NPOINTS], kc, K_OUTS(xdot_free));
             sink += xdot_free[NK_NX - 1];
         }
         double t3 = now();

@@ -46,10 +46,15 @@
 
 /* data: q (nh x n_eq: q^T, q = R_H K^-1), pw (per place that slides, n_eq x n_eq:
  * Q_S[:, its row] W[c, :]), kh (n_rows x n_rows: -K^-1 [delassus_HS | I] in the held rows),
- * hmask (n_rows: 1 in the held rows). */
+ * hmask (n_rows: 1 in the held rows), then copies of the constants the per-state evaluation
+ * reads: W, b_free and a_free (zero where they depend on the state). */
 #define D_PW(ne, nr) ((ne) * (nr))
 #define D_KH(ne, nr, nc) (D_PW(ne, nr) + 2 * (nc) * (ne) * (ne))
 #define D_HMASK(ne, nr, nc) (D_KH(ne, nr, nc) + (nr) * (nr))
+#define D_W(ne, nr, nc) (D_HMASK(ne, nr, nc) + (nr))       /* W (n_contacts x n_eq) */
+#define D_BFREE(ne, nr, nc) (D_W(ne, nr, nc) + (nc) * (ne)) /* b_free (n_eq), where it is constant */
+#define D_AFREE(ne, nr, nc) (D_BFREE(ne, nr, nc) + (ne))    /* a_free (n_rows), where it is constant */
+#define D_END(ne, nr, nc) (D_AFREE(ne, nr, nc) + (nr))
 
 /* In-place LU with partial pivoting of the m x m column-major a: the largest |pivot|,
  * the first row on a tie.  -1 on a zero or non-finite pivot. */
@@ -195,7 +200,7 @@ static int put_place(const wm_sizes *sz, int *idata, int contact, int j, int row
     return 0;
 }
 
-int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_rows *mode, wm_real *data,
+int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_constants *k, const wm_mode_rows *mode, wm_real *data,
                     int *idata, wm_real *work, int *iwork)
 {
     const int ne = sz->n_eq, nr = sz->n_rows, nc = sz->n_contacts, nh = mode->n_held;
@@ -305,10 +310,14 @@ int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_ro
     for (c = 0; c < np; ++c)
         for (j = 0; j < ne; ++j)
             idata[ID_FREE0] &= pw[c * ne * ne + j] == 0;
-    for (i = 0; i < D_HMASK(ne, nr, nc) + nr; ++i) /* (the unused entries zero) */
-        total += data[i] * 0;
     for (i = 0; i < nc * ne; ++i)
-        total += k->W[i] * 0;
+        data[D_W(ne, nr, nc) + i] = k->W[i];
+    for (i = 0; i < ne; ++i)
+        data[D_BFREE(ne, nr, nc) + i] = k->b_free ? k->b_free[i] : 0;
+    for (i = 0; i < nr; ++i)
+        data[D_AFREE(ne, nr, nc) + i] = k->a_free ? k->a_free[i] : 0;
+    for (i = 0; i < D_END(ne, nr, nc); ++i) /* (the unused entries zero) */
+        total += data[i] * 0;
     return WM_FINITE(total) ? 0 : -1;
 }
 
@@ -319,7 +328,10 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
     const int ne = SZ_EQ(sz), nr = SZ_ROWS(sz), nc = SZ_CONTACTS(sz), nf = SZ_FORCE(sz), nx = SZ_NX(sz);
     const int nh = idata[ID_NH], np = idata[ID_NP], *held = idata + ID_HELD, *places = idata + ID_PLACES(nr);
     const wm_real *qh = data, *pw = data + D_PW(ne, nr), *kh = data + D_KH(ne, nr, nc);
-    const wm_real *hmask = data + D_HMASK(ne, nr, nc), *W = k->W, *a_free = k->a_free;
+    const wm_real *hmask = data + D_HMASK(ne, nr, nc), *W = data + D_W(ne, nr, nc);
+    const wm_real *a_free = k->a_free ? k->a_free : data + D_AFREE(ne, nr, nc);
+    const wm_real *b_free = k->b_free ? k->b_free : data + D_BFREE(ne, nr, nc);
+    const int r0 = idata[ID_FREE0]; /* the first row of the load system that feels friction */
     const wm_real *source[3];
 #ifdef WM_N_EQ /* the temporaries in local arrays of fixed size: registers, once unrolled */
     wm_real beta[WM_N_EQ], d[2 * WM_N_CONTACTS], b[WM_N_EQ * WM_N_EQ], n[WM_N_CONTACTS], ls[WM_N_ROWS],
@@ -346,7 +358,7 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
     source[KIND_DIR1] = k->dir1;
     source[KIND_CASTOR] = k->dir_castor;
     for (i = 0; i < ne; ++i) /* b_free - q a_free_H */
-        beta[i] = k->b_free[i];
+        beta[i] = b_free[i];
     for (g = 0; g < nh; ++g) {
         const wm_real ag = a_free[held[g]], *qg = qh + g * ne;
         for (i = 0; i < ne; ++i)
@@ -359,13 +371,13 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
     if (np > 0) { /* (no contact slides: the system is I, beta its right-hand side) */
         for (i = 0; i < ne * ne; ++i) /* I + sum over the places of d pw, column-major */
             b[i] = (wm_real)(i % (ne + 1) == 0 ? 1 : 0);
-        for (c = 0; c < np; ++c) {
+        for (c = 0; c < np; ++c) { /* (the first row is e_0 where it is free of friction: not summed) */
             const wm_real dc = d[c], *p = pw + c * ne * ne;
             for (i = 0; i < ne; ++i)
                 for (j = 0; j < ne; ++j)
                     b[i + j * ne] += dc * p[i * ne + j];
         }
-        if (idata[ID_FREE0]) {
+        if (r0) {
             for (i = 1; i < ne; ++i)
                 beta[i] -= b[i] * beta[0];
             if (lu_solve_once(b + 1 + ne, ne - 1, ne, beta + 1) != 0)
@@ -446,13 +458,13 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
     return 0;
 }
 
-int wm_mode_solve(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_rows *mode, wm_real *xdot,
-                  wm_real *normal_load, wm_real *contact_force, wm_real *constraint_force, wm_real *work,
-                  int *iwork)
+int wm_mode_solve(const wm_sizes *sz, const wm_kernel_constants *kc, const wm_kernel_out *k,
+                  const wm_mode_rows *mode, wm_real *xdot, wm_real *normal_load, wm_real *contact_force,
+                  wm_real *constraint_force, wm_real *work, int *iwork)
 {
     wm_real *data = work + wm_work_size(sz);
     int *idata = iwork + wm_iwork_size(sz);
-    if (wm_mode_prepare(sz, k, mode, data, idata, work, iwork) != 0)
+    if (wm_mode_prepare(sz, kc, mode, data, idata, work, iwork) != 0)
         return -1;
     return wm_mode_eval(sz, k, data, idata, xdot, normal_load, contact_force, constraint_force, work, iwork);
 }

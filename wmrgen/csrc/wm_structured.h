@@ -14,7 +14,9 @@
  * selection; then Lambda = D W beta + P lambda, N = W beta and xdot = xdot_free, with X_A Lambda
  * added to the rates of the force states (the velocity rates: the others do not feel Lambda).
  *
- * delassus, R_eff and W depend on the parameters only, so the solve is split in two:
+ * delassus, R_eff and W depend on the parameters only (and b_free, a_free in some models): the
+ * generated kernel_constants(p) gives them, the per-state kernel(x, u, p) the rest, and the solve
+ * is split in two:
  *
  *   wm_mode_prepare (once per mode and parameter set): lambda eliminated by its Schur
  *     complement, lambda = -K^-1 (a_free_H + delassus_HS Lambda_S) with K = delassus_HH
@@ -26,7 +28,8 @@
  *     with S the rows a friction force acts in (found once here, not per state).  It stores
  *     the mode as dense, zero-padded blocks over the model's sizes: q, per sliding place
  *     (a contact's direction in one row) Q_S[:, row] W[contact, :], -K^-1 [delassus_HS | I]
- *     in the held rows, and the held rows' mask.
+ *     in the held rows, the held rows' mask, and W (and b_free, a_free where they are constants):
+ *     the constants need not be kept after it.
  *   wm_mode_eval (per state): I + sum over the sliding places of dir Q_S[:, row] W[contact, :]
  *     (n_eq x n_eq) solved by LU with partial pivoting (skipped where nothing slides: the
  *     system is I), then N, Lambda and xdot.  Its loops run over the model's sizes; compiled
@@ -69,16 +72,27 @@ typedef struct {
     const int *castors;   /* per loaded castor: contact, x row, y row, castor index */
 } wm_mode_rows;
 
-/* The kernel's outputs (matrices row-major).  wm_mode_prepare reads delassus, R_eff and W
- * only (the parameters' part); wm_mode_eval reads the rest and W. */
+/* The kernel's parameter-only outputs (the generated wmrgen_<model>_kernel_constants(p, ...):
+ * matrices row-major), read by wm_mode_prepare only, once per parameter set.  b_free and a_free
+ * are constants in some models (the derivation decides, by what they depend on): NULL here where
+ * they depend on the state (then they are in wm_kernel_out). */
 typedef struct {
-    const wm_real *w, *dir2, *dir1, *dir_castor, *b_free, *a_free, *xdot_free, *delassus, *R_eff, *X_A, *W;
+    const wm_real *delassus, *R_eff, *W, *b_free, *a_free;
+} wm_kernel_constants;
+
+/* The kernel's per-state outputs (the generated wmrgen_<model>_kernel(x, u, p, ...) or its
+ * two-stage _kernel_eval), read by wm_mode_eval; b_free and a_free NULL where they are in
+ * wm_kernel_constants; dir_castor NULL without loaded castors. */
+typedef struct {
+    const wm_real *w, *dir2, *dir1, *dir_castor, *b_free, *a_free, *xdot_free, *X_A;
 } wm_kernel_out;
 
 /* A prepared mode: MODE_DATA wm_real entries and MODE_IDATA int entries (by the model's sizes,
- * for any of its modes: the data of every mode of a model can be prepared once and kept). */
+ * for any of its modes: the data of every mode of a model can be prepared once and kept; it
+ * holds what wm_mode_eval needs of the constants, which need not be kept). */
 #define WM_MODE_DATA_SIZE(n_eq, n_rows, n_contacts) \
-    ((n_eq) * (n_rows) + 2 * (n_contacts) * (n_eq) * (n_eq) + (n_rows) * (n_rows) + (n_rows))
+    ((n_eq) * (n_rows) + 2 * (n_contacts) * (n_eq) * (n_eq) + (n_rows) * (n_rows) + (n_rows) + \
+     (n_contacts) * (n_eq) + (n_eq) + (n_rows))
 #define WM_MODE_IDATA_SIZE(n_eq, n_rows, n_contacts) (3 + (n_rows) + 8 * (n_contacts))
 /* Work space (wm_real entries, and int entries) of wm_mode_prepare and wm_mode_eval. */
 #define WM_WORK_SIZE(n_eq, n_rows, n_contacts) \
@@ -90,9 +104,9 @@ int wm_iwork_size(const wm_sizes *sz);
 int wm_mode_data_size(const wm_sizes *sz);
 int wm_mode_idata_size(const wm_sizes *sz);
 
-/* A mode's parameter-only data (data, idata) from the kernel's delassus, R_eff and W.
+/* A mode's parameter-only data (data, idata) from the kernel's constants.
  * Returns 0, or -1 where a pivot is zero or a result is not finite. */
-int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_rows *mode, wm_real *data,
+int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_constants *kc, const wm_mode_rows *mode, wm_real *data,
                     int *idata, wm_real *work, int *iwork);
 
 /* A prepared mode at a state: xdot (nx), normal_load (n_contacts), contact_force (n_rows),
@@ -112,7 +126,8 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
     (WM_IWORK_SIZE(n_eq, n_rows) + WM_MODE_IDATA_SIZE(n_eq, n_rows, n_contacts))
 int wm_solve_work_size(const wm_sizes *sz);
 int wm_solve_iwork_size(const wm_sizes *sz);
-int wm_mode_solve(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_rows *mode, wm_real *xdot,
+int wm_mode_solve(const wm_sizes *sz, const wm_kernel_constants *kc, const wm_kernel_out *k,
+                  const wm_mode_rows *mode, wm_real *xdot,
                   wm_real *normal_load, wm_real *contact_force, wm_real *constraint_force, wm_real *work,
                   int *iwork);
 
