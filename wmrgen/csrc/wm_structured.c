@@ -40,7 +40,8 @@
 #define ID_NH 0
 #define ID_NP 1
 #define ID_FREE0 2 /* 1: the first balance equation (the vertical one) does not feel the friction forces */
-#define ID_HELD 3
+#define ID_F0 3 /* the first force state where they are contiguous, else -1 */
+#define ID_HELD 4
 #define ID_PLACES(nr) (ID_HELD + (nr))
 #define PLACE 4
 
@@ -238,6 +239,10 @@ int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_constants *k, const wm_m
         }
     idata[ID_NP] = np;
     idata[ID_FREE0] = 0;
+    idata[ID_F0] = sz->n_force > 0 ? sz->force_states[0] : -1;
+    for (i = 1; i < sz->n_force; ++i)
+        if (sz->force_states[i] != sz->force_states[0] + i)
+            idata[ID_F0] = -1;
     /* the active rows: the sliding ones (once each: two wheels of one axle share its lateral
      * row), then the held ones in the mode's order */
     for (i = 0; i <= nr; ++i)
@@ -331,7 +336,8 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
     const wm_real *hmask = data + D_HMASK(ne, nr, nc), *W = data + D_W(ne, nr, nc);
     const wm_real *a_free = k->a_free ? k->a_free : data + D_AFREE(ne, nr, nc);
     const wm_real *b_free = k->b_free ? k->b_free : data + D_BFREE(ne, nr, nc);
-    const int r0 = idata[ID_FREE0]; /* the first row of the load system that feels friction */
+    const int r0 = idata[ID_FREE0]; /* 1: the first row of the load system is free of friction */
+    const int f0 = idata[ID_F0];
     const wm_real *source[3];
 #ifdef WM_N_EQ /* the temporaries in local arrays of fixed size: registers, once unrolled */
     wm_real beta[WM_N_EQ], d[2 * WM_N_CONTACTS], b[WM_N_EQ * WM_N_EQ], n[WM_N_CONTACTS], ls[WM_N_ROWS],
@@ -371,12 +377,18 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
     if (np > 0) { /* (no contact slides: the system is I, beta its right-hand side) */
         for (i = 0; i < ne * ne; ++i) /* I + sum over the places of d pw, column-major */
             b[i] = (wm_real)(i % (ne + 1) == 0 ? 1 : 0);
-        for (c = 0; c < np; ++c) { /* (the first row is e_0 where it is free of friction: not summed) */
+        /* rows 1.., then row 0 only where it feels friction (else it is e_0: not summed); the
+         * loops keep fixed trip counts */
+        for (c = 0; c < np; ++c) {
             const wm_real dc = d[c], *p = pw + c * ne * ne;
-            for (i = 0; i < ne; ++i)
+            for (i = 1; i < ne; ++i)
                 for (j = 0; j < ne; ++j)
                     b[i + j * ne] += dc * p[i * ne + j];
         }
+        if (!r0)
+            for (c = 0; c < np; ++c)
+                for (j = 0; j < ne; ++j)
+                    b[j * ne] += d[c] * pw[c * ne * ne + j];
         if (r0) {
             for (i = 1; i < ne; ++i)
                 beta[i] -= b[i] * beta[0];
@@ -386,15 +398,15 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
             return -1;
         }
     }
-    for (i = 0; i < ne; ++i)
-        total += beta[i] * 0;
     for (c = 0; c < nc; ++c) {
         wm_real s = 0;
         for (j = 0; j < ne; ++j)
             s += W[c * ne + j] * beta[j];
         n[c] = s;
-        total += s * 0;
     }
+    if (normal_load || !xdot) /* (the finite tests: of the results asked for) */
+        for (c = 0; c < nc; ++c)
+            total += n[c] * 0;
     if (normal_load)
         for (c = 0; c < nc; ++c)
             normal_load[c] = n[c];
@@ -418,8 +430,9 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
         for (i = 0; i < nr; ++i)
             lam[i] = ls[i];
     }
-    for (i = 0; i < nr; ++i)
-        total += lam[i] * 0;
+    if (contact_force || constraint_force || !xdot)
+        for (i = 0; i < nr; ++i)
+            total += lam[i] * 0;
     if (xdot) {
         const wm_real *xa = k->X_A;
         wm_real sum = 0; /* non-finite when an entry is (or where their sum overflows: no dynamics) */
@@ -433,14 +446,18 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
                 s += xa[i * nr + j] * lam[j];
             f[i] = s;
         }
-        for (i = 0; i < nf; ++i)
-            xdot[sz->force_states[i]] += f[i];
+        if (f0 >= 0) /* (contiguous force states: no index to load) */
+            for (i = 0; i < nf; ++i)
+                xdot[f0 + i] += f[i];
+        else
+            for (i = 0; i < nf; ++i)
+                xdot[sz->force_states[i]] += f[i];
 #else
         for (i = 0; i < nf; ++i) { /* the force states: X_A Lambda */
             wm_real s = 0;
             for (j = 0; j < nr; ++j)
                 s += xa[i * nr + j] * lam[j];
-            xdot[sz->force_states[i]] += s;
+            xdot[f0 >= 0 ? f0 + i : sz->force_states[i]] += s;
         }
 #endif
         for (i = 0; i < nx; ++i)

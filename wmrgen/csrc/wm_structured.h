@@ -93,7 +93,7 @@ typedef struct {
 #define WM_MODE_DATA_SIZE(n_eq, n_rows, n_contacts) \
     ((n_eq) * (n_rows) + 2 * (n_contacts) * (n_eq) * (n_eq) + (n_rows) * (n_rows) + (n_rows) + \
      (n_contacts) * (n_eq) + (n_eq) + (n_rows))
-#define WM_MODE_IDATA_SIZE(n_eq, n_rows, n_contacts) (3 + (n_rows) + 8 * (n_contacts))
+#define WM_MODE_IDATA_SIZE(n_eq, n_rows, n_contacts) (4 + (n_rows) + 8 * (n_contacts))
 /* Work space (wm_real entries, and int entries) of wm_mode_prepare and wm_mode_eval. */
 #define WM_WORK_SIZE(n_eq, n_rows, n_contacts) \
     (2 * (n_rows) * (n_rows) + (n_eq) * ((n_rows) + (n_eq) + 1) + 3 * (n_contacts) + 3 * (n_rows) + 1)
