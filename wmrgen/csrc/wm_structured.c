@@ -370,17 +370,15 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
         for (i = 0; i < ne; ++i)
             beta[i] -= qg[i] * ag;
     }
-    for (c = 0; c < np; ++c) {
-        const int *t = places + PLACE * c;
-        d[c] = source[t[0]][t[1]];
-    }
     if (np > 0) { /* (no contact slides: the system is I, beta its right-hand side) */
         for (i = 0; i < ne * ne; ++i) /* I + sum over the places of d pw, column-major */
             b[i] = (wm_real)(i % (ne + 1) == 0 ? 1 : 0);
         /* rows 1.., then row 0 only where it feels friction (else it is e_0: not summed); the
-         * loops keep fixed trip counts */
+         * loops keep fixed trip counts.  The places' directions gathered on the way. */
         for (c = 0; c < np; ++c) {
-            const wm_real dc = d[c], *p = pw + c * ne * ne;
+            const int *t = places + PLACE * c;
+            const wm_real dc = source[t[0]][t[1]], *p = pw + c * ne * ne;
+            d[c] = dc;
             for (i = 1; i < ne; ++i)
                 for (j = 0; j < ne; ++j)
                     b[i + j * ne] += dc * p[i * ne + j];
