@@ -17,9 +17,9 @@ once per model -- its size grows with the number of wheels, not with the 2^wheel
 modes -- and a mode becomes data (its held rows and sliding wheels, from the hybrid
 spec): a fixed numeric solve assembles and solves the system above per mode.
 
-Outputs (inputs x, u, p).  nu_dot = M_b^-1 (f + A_b^T Lambda) is eliminated here, once for
-every mode (M_b and A_b are constant), so that what is left per mode is a system in the row
-forces only:
+Outputs (inputs x, u, p; kernel_programs splits them into kernel and kernel_constants).
+nu_dot = M_b^-1 (f + A_b^T Lambda) is eliminated here, once for every mode (M_b and A_b are
+constant), so that what is left per mode is a system in the row forces only:
     w (rows): the row velocities w = A_b nu
     dir2 (2 per wheel), dir1 (1 per wheel), dir_castor (2 per loaded castor, only with
         loaded castors): mu times the friction direction of a sliding wheel in 2-D / 1-D
