@@ -40,16 +40,22 @@
 #define ID_NH 0
 #define ID_NP 1
 #define ID_FREE0 2 /* 1: the first balance equation (the vertical one) does not feel the friction forces */
-#define ID_HELD 3
+#define ID_F0 3 /* the first force state where they are contiguous, else -1 */
+#define ID_HELD 4
 #define ID_PLACES(nr) (ID_HELD + (nr))
 #define PLACE 4
 
 /* data: q (nh x n_eq: q^T, q = R_H K^-1), pw (per place that slides, n_eq x n_eq:
  * Q_S[:, its row] W[c, :]), kh (n_rows x n_rows: -K^-1 [delassus_HS | I] in the held rows),
- * hmask (n_rows: 1 in the held rows). */
+ * hmask (n_rows: 1 in the held rows), then copies of the constants the per-state evaluation
+ * reads: W, b_free and a_free (zero where they depend on the state). */
 #define D_PW(ne, nr) ((ne) * (nr))
 #define D_KH(ne, nr, nc) (D_PW(ne, nr) + 2 * (nc) * (ne) * (ne))
 #define D_HMASK(ne, nr, nc) (D_KH(ne, nr, nc) + (nr) * (nr))
+#define D_W(ne, nr, nc) (D_HMASK(ne, nr, nc) + (nr))       /* W (n_contacts x n_eq) */
+#define D_BFREE(ne, nr, nc) (D_W(ne, nr, nc) + (nc) * (ne)) /* b_free (n_eq), where it is constant */
+#define D_AFREE(ne, nr, nc) (D_BFREE(ne, nr, nc) + (ne))    /* a_free (n_rows), where it is constant */
+#define D_END(ne, nr, nc) (D_AFREE(ne, nr, nc) + (nr))
 
 /* The pivot row of column k of the column-major a (leading dimension lda) below row k: the
  * largest |entry|, the first row on a tie (the one rule of both factorizations).  best: its
@@ -198,7 +204,7 @@ static int put_place(const wm_sizes *sz, int *idata, int contact, int j, int row
     return 0;
 }
 
-int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_rows *mode, wm_real *data,
+int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_constants *k, const wm_mode_rows *mode, wm_real *data,
                     int *idata, wm_real *work, int *iwork)
 {
     const int ne = sz->n_eq, nr = sz->n_rows, nc = sz->n_contacts, nh = mode->n_held;
@@ -236,6 +242,10 @@ int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_ro
         }
     idata[ID_NP] = np;
     idata[ID_FREE0] = 0;
+    idata[ID_F0] = sz->n_force > 0 ? sz->force_states[0] : -1;
+    for (i = 1; i < sz->n_force; ++i)
+        if (sz->force_states[i] != sz->force_states[0] + i)
+            idata[ID_F0] = -1;
     /* the active rows: the sliding ones (once each: two wheels of one axle share its lateral
      * row), then the held ones in the mode's order */
     for (i = 0; i <= nr; ++i)
@@ -308,10 +318,14 @@ int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_ro
     for (c = 0; c < np; ++c)
         for (j = 0; j < ne; ++j)
             idata[ID_FREE0] &= pw[c * ne * ne + j] == 0;
-    for (i = 0; i < D_HMASK(ne, nr, nc) + nr; ++i) /* (the unused entries zero) */
-        total += data[i] * 0;
     for (i = 0; i < nc * ne; ++i)
-        total += k->W[i] * 0;
+        data[D_W(ne, nr, nc) + i] = k->W[i];
+    for (i = 0; i < ne; ++i)
+        data[D_BFREE(ne, nr, nc) + i] = k->b_free ? k->b_free[i] : 0;
+    for (i = 0; i < nr; ++i)
+        data[D_AFREE(ne, nr, nc) + i] = k->a_free ? k->a_free[i] : 0;
+    for (i = 0; i < D_END(ne, nr, nc); ++i) /* (the unused entries zero) */
+        total += data[i] * 0;
     return WM_FINITE(total) ? 0 : -1;
 }
 
@@ -322,7 +336,11 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
     const int ne = SZ_EQ(sz), nr = SZ_ROWS(sz), nc = SZ_CONTACTS(sz), nf = SZ_FORCE(sz), nx = SZ_NX(sz);
     const int nh = idata[ID_NH], np = idata[ID_NP], *held = idata + ID_HELD, *places = idata + ID_PLACES(nr);
     const wm_real *qh = data, *pw = data + D_PW(ne, nr), *kh = data + D_KH(ne, nr, nc);
-    const wm_real *hmask = data + D_HMASK(ne, nr, nc), *W = k->W, *a_free = k->a_free;
+    const wm_real *hmask = data + D_HMASK(ne, nr, nc), *W = data + D_W(ne, nr, nc);
+    const wm_real *a_free = k->a_free ? k->a_free : data + D_AFREE(ne, nr, nc);
+    const wm_real *b_free = k->b_free ? k->b_free : data + D_BFREE(ne, nr, nc);
+    const int r0 = idata[ID_FREE0]; /* 1: the first row of the load system is free of friction */
+    const int f0 = idata[ID_F0];
     const wm_real *source[3];
 #ifdef WM_N_EQ /* the temporaries in local arrays of fixed size: registers, once unrolled */
     wm_real beta[WM_N_EQ], d[2 * WM_N_CONTACTS], b[WM_N_EQ * WM_N_EQ], n[WM_N_CONTACTS], ls[WM_N_ROWS],
@@ -349,26 +367,30 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
     source[KIND_DIR1] = k->dir1;
     source[KIND_CASTOR] = k->dir_castor;
     for (i = 0; i < ne; ++i) /* b_free - q a_free_H */
-        beta[i] = k->b_free[i];
+        beta[i] = b_free[i];
     for (g = 0; g < nh; ++g) {
         const wm_real ag = a_free[held[g]], *qg = qh + g * ne;
         for (i = 0; i < ne; ++i)
             beta[i] -= qg[i] * ag;
     }
-    for (c = 0; c < np; ++c) {
-        const int *t = places + PLACE * c;
-        d[c] = source[t[0]][t[1]];
-    }
     if (np > 0) { /* (no contact slides: the system is I, beta its right-hand side) */
         for (i = 0; i < ne * ne; ++i) /* I + sum over the places of d pw, column-major */
             b[i] = (wm_real)(i % (ne + 1) == 0 ? 1 : 0);
+        /* rows 1.., then row 0 only where it feels friction (else it is e_0: not summed); the
+         * loops keep fixed trip counts.  The places' directions gathered on the way. */
         for (c = 0; c < np; ++c) {
-            const wm_real dc = d[c], *p = pw + c * ne * ne;
-            for (i = 0; i < ne; ++i)
+            const int *t = places + PLACE * c;
+            const wm_real dc = source[t[0]][t[1]], *p = pw + c * ne * ne;
+            d[c] = dc;
+            for (i = 1; i < ne; ++i)
                 for (j = 0; j < ne; ++j)
                     b[i + j * ne] += dc * p[i * ne + j];
         }
-        if (idata[ID_FREE0]) {
+        if (!r0)
+            for (c = 0; c < np; ++c)
+                for (j = 0; j < ne; ++j)
+                    b[j * ne] += d[c] * pw[c * ne * ne + j];
+        if (r0) {
             for (i = 1; i < ne; ++i)
                 beta[i] -= b[i] * beta[0];
             /* (ne > 1: with one balance equation nothing is left, and b + 1 + ne is out of bounds) */
@@ -378,15 +400,15 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
             return -1;
         }
     }
-    for (i = 0; i < ne; ++i)
-        total += beta[i] * 0;
     for (c = 0; c < nc; ++c) {
         wm_real s = 0;
         for (j = 0; j < ne; ++j)
             s += W[c * ne + j] * beta[j];
         n[c] = s;
-        total += s * 0;
     }
+    if (normal_load || !xdot) /* (the finite tests: of the results asked for) */
+        for (c = 0; c < nc; ++c)
+            total += n[c] * 0;
     if (normal_load)
         for (c = 0; c < nc; ++c)
             normal_load[c] = n[c];
@@ -410,8 +432,9 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
         for (i = 0; i < nr; ++i)
             lam[i] = ls[i];
     }
-    for (i = 0; i < nr; ++i)
-        total += lam[i] * 0;
+    if (contact_force || constraint_force || !xdot)
+        for (i = 0; i < nr; ++i)
+            total += lam[i] * 0;
     if (xdot) {
         const wm_real *xa = k->X_A;
         wm_real sum = 0; /* non-finite when an entry is (or where their sum overflows: no dynamics) */
@@ -425,14 +448,18 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
                 s += xa[i * nr + j] * lam[j];
             f[i] = s;
         }
-        for (i = 0; i < nf; ++i)
-            xdot[sz->force_states[i]] += f[i];
+        if (f0 >= 0) /* (contiguous force states: no index to load) */
+            for (i = 0; i < nf; ++i)
+                xdot[f0 + i] += f[i];
+        else
+            for (i = 0; i < nf; ++i)
+                xdot[sz->force_states[i]] += f[i];
 #else
         for (i = 0; i < nf; ++i) { /* the force states: X_A Lambda */
             wm_real s = 0;
             for (j = 0; j < nr; ++j)
                 s += xa[i * nr + j] * lam[j];
-            xdot[sz->force_states[i]] += s;
+            xdot[f0 >= 0 ? f0 + i : sz->force_states[i]] += s;
         }
 #endif
         for (i = 0; i < nx; ++i)
@@ -450,13 +477,13 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
     return 0;
 }
 
-int wm_mode_solve(const wm_sizes *sz, const wm_kernel_out *k, const wm_mode_rows *mode, wm_real *xdot,
-                  wm_real *normal_load, wm_real *contact_force, wm_real *constraint_force, wm_real *work,
-                  int *iwork)
+int wm_mode_solve(const wm_sizes *sz, const wm_kernel_constants *kc, const wm_kernel_out *k,
+                  const wm_mode_rows *mode, wm_real *xdot, wm_real *normal_load, wm_real *contact_force,
+                  wm_real *constraint_force, wm_real *work, int *iwork)
 {
     wm_real *data = work + wm_work_size(sz);
     int *idata = iwork + wm_iwork_size(sz);
-    if (wm_mode_prepare(sz, k, mode, data, idata, work, iwork) != 0)
+    if (wm_mode_prepare(sz, kc, mode, data, idata, work, iwork) != 0)
         return -1;
     return wm_mode_eval(sz, k, data, idata, xdot, normal_load, contact_force, constraint_force, work, iwork);
 }
