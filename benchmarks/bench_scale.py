@@ -49,8 +49,9 @@ def measure(tree: Path, model: str, tmp: Path) -> dict:
     c = out / model / "c"
     srcs = [c / f"wmrgen_{model}_hybrid.c", c / f"wmrgen_{model}.c"]
     t0 = time.perf_counter()
-    subprocess.run(["gcc", *FLAGS, "-I", str(c), *map(str, srcs), "-o", str(tmp / f"{tree.name}_{model}.so"), "-lm"],
-                   check=True, capture_output=True)
+    runtime = tree / "wmrgen" / "csrc"  # (the structured mode solve; older trees have none)
+    subprocess.run(["gcc", *FLAGS, "-I", str(c), "-I", str(runtime), *map(str, srcs), "-o",
+                    str(tmp / f"{tree.name}_{model}.so"), "-lm"], check=True, capture_output=True)
     compile_s = time.perf_counter() - t0
     return {"derive": derive_s, "compile": compile_s, "bytes": folder_bytes(out / model),
             "c_bytes": srcs[1].stat().st_size}

@@ -40,6 +40,8 @@ COUNT_CALLS ?=
 
 HERE  := $(patsubst %/,%,$(dir $(abspath $(lastword $(MAKEFILE_LIST)))))
 GEN   ?= $(abspath $(HERE)/../generated/$(MODEL)/c)
+# the runtime's C (the structured mode solve the hybrid core includes)
+CSRC  ?= $(abspath $(HERE)/../wmrgen/csrc)
 BUILD ?= $(HERE)/build/$(MODEL)-$(PRECISION)
 
 CC      := $(CROSS)gcc
@@ -70,11 +72,11 @@ CFLAGS   := -std=c99 $(CPU_FLAGS) $(OPT) $(MATH_FLAGS) -ffunction-sections -fdat
 CFLAGS   += -fstack-usage -fcallgraph-info=su
 LDFLAGS  := $(CPU_FLAGS) $(SPECS) -nostartfiles -T $(LDSCRIPT) -Wl,--gc-sections
 LDLIBS   := -lm -lc -lgcc
-INC      := -I$(GEN) -I$(HERE)/support
+INC      := -I$(GEN) -I$(CSRC) -I$(HERE)/support
 
 FW_SRCS  := $(HERE)/example/main.c $(HERE)/support/report.c $(HERE)/qemu/startup.c $(HERE)/qemu/board_qemu.c
 ifeq ($(COUNT_CALLS),1)
-WRAPPED  := $(foreach m,slip noslip slip_r slip_l,$(m)_rhs $(m)_crossing) first_crossing velocity_reset \
+WRAPPED  := kernel_eval $(foreach m,slip noslip slip_r slip_l,$(m)_crossing) first_crossing velocity_reset \
             slip_velocities select
 FW_SRCS  += $(HERE)/support/count_calls.c
 FW_WRAP  := $(foreach f,$(WRAPPED),-Wl,--wrap=$(PREFIX)_$(f)$(SFX))
@@ -116,7 +118,7 @@ check-gen:
 
 $(BUILD)/lib/%.o: $(GEN)/%.c | check-gen
 	@mkdir -p $(dir $@)
-	$(CC) $(CFLAGS) -I$(GEN) -c $< -o $@
+	$(CC) $(CFLAGS) -I$(GEN) -I$(CSRC) -c $< -o $@
 
 $(LIB): $(LIB_OBJS)
 	rm -f $@

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wmrgen.cbuild import CLibrary
+from wmrgen.cbuild import RUNTIME_C, CLibrary
 
 from .conftest import GENERATED
 
@@ -38,8 +38,8 @@ def shared_library(model: str, precision: str, out_dir: Path, extra_sources=(), 
     """The generated C of a model compiled with the strict flags into a shared library."""
     lib = out_dir / f"lib_{model}_{precision}.so"
     srcs = [str(source(model, precision)), *map(str, extra_sources)]
-    run([HOST_CC, *STRICT, *flags, "-fPIC", "-shared", "-I", str(GENERATED / model / "c"), *srcs, "-o", str(lib),
-         "-lm"])
+    run([HOST_CC, *STRICT, *flags, "-fPIC", "-shared", "-I", str(GENERATED / model / "c"), "-I", str(RUNTIME_C), *srcs,
+         "-o", str(lib), "-lm"])
     return lib
 
 

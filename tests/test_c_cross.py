@@ -12,7 +12,7 @@ import subprocess
 
 import pytest
 
-from .c_support import manifest, source
+from .c_support import RUNTIME_C, manifest, source
 from .conftest import C_HEAVY_MODELS, GENERATED
 
 ARM_CC = "arm-none-eabi-gcc"
@@ -151,8 +151,8 @@ def core_source(model: str, precision: str):
 def compile_core(model: str, precision: str, out_dir, extra=()) -> object:
     obj = out_dir / f"{model}_hybrid_{precision}.o"
     flags = ["-Wdouble-promotion", "-Wfloat-conversion"] if precision == "float" else []
-    run([tool(ARM_CC), *FLAGS, *flags, *extra, "-I", GENERATED / model / "c", "-c", core_source(model, precision),
-         "-o", obj])
+    run([tool(ARM_CC), *FLAGS, *flags, *extra, "-I", GENERATED / model / "c", "-I", RUNTIME_C, "-c",
+         core_source(model, precision), "-o", obj])
     return obj
 
 
@@ -213,7 +213,8 @@ def test_float_stepper_links_without_double_arithmetic(tmp_path):
     (tmp_path / "main.c").write_text(main)
     elf = tmp_path / "firmware.elf"
     run([tool(ARM_CC), *FLAGS, "-Wdouble-promotion", "-Wfloat-conversion", "-ffunction-sections", "-fdata-sections",
-         "-I", GENERATED / model / "c", tmp_path / "main.c", core_source(model, "float"), source(model, "float"),
+         "-I", GENERATED / model / "c", "-I", RUNTIME_C, tmp_path / "main.c", core_source(model, "float"),
+         source(model, "float"),
          "--specs=nosys.specs", "-Wl,--gc-sections", "-lm", "-o", elf])
     linked = symbols(elf, "--defined-only")
     helpers = {s for s in linked if DOUBLE_HELPER.match(s)} | (linked & DOUBLE_LIBM)

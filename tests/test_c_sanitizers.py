@@ -16,7 +16,7 @@ import pytest
 
 import wmrgen
 
-from .c_support import HOST_CC, STRICT, manifest, source
+from .c_support import HOST_CC, RUNTIME_C, STRICT, manifest, source
 from .conftest import C_HEAVY_MODELS, GENERATED, SANITIZED_MODELS
 
 pytestmark = [pytest.mark.compiler, pytest.mark.slow]
@@ -332,8 +332,8 @@ def test_hybrid_core_is_clean_under_sanitizers(objects, model_name, tmp_path):
         sfx = "_f" if precision == "float" else ""
         exe = tmp_path / f"example{sfx}"
         srcs = [c_dir / f"example_{model_name}.c", c_dir / f"{prefix}_hybrid{sfx}.c", dynamics(precision)]
-        build = subprocess.run([HOST_CC, *STRICT, *SANITIZE, *define, "-I", str(c_dir), *map(str, srcs),
-                                "-o", str(exe), "-lm"], capture_output=True, text=True)
+        build = subprocess.run([HOST_CC, *STRICT, *SANITIZE, *define, "-I", str(c_dir), "-I", str(RUNTIME_C),
+                                *map(str, srcs), "-o", str(exe), "-lm"], capture_output=True, text=True)
         assert build.returncode == 0 and build.stderr == "", build.stderr[-3000:]
         runs.append(subprocess.run([str(exe)], capture_output=True, text=True, timeout=600,
                                    env={**os.environ, **SAN_ENV}))
@@ -341,7 +341,7 @@ def test_hybrid_core_is_clean_under_sanitizers(objects, model_name, tmp_path):
         driver = tmp_path / "run_driver.c"
         driver.write_text(RUN_DRIVER.replace("@P@", prefix).replace("@PU@", prefix.upper()))
         exe = tmp_path / "run_driver"
-        build = subprocess.run([HOST_CC, *STRICT, *SANITIZE, "-I", str(c_dir), str(driver),
+        build = subprocess.run([HOST_CC, *STRICT, *SANITIZE, "-I", str(c_dir), "-I", str(RUNTIME_C), str(driver),
                                 str(c_dir / f"{prefix}_hybrid.c"), str(dynamics("double")), "-o", str(exe),
                                 "-lm"], capture_output=True, text=True)
         assert build.returncode == 0 and build.stderr == "", build.stderr[-3000:]

@@ -32,6 +32,7 @@ import tomllib
 import pytest
 
 from wmrgen.base.reader import load_model
+from wmrgen.cbuild import RUNTIME_C
 
 from .conftest import C_HEAVY_MODELS, GENERATED, MODELS, ROOT, STRUCTURES
 
@@ -120,7 +121,7 @@ def test_cppcheck_clean_on_generated_c(model):
     d = c_dir(model)
     found = []
     for f, flags in model_units(model, dynamics=model in LINT_DYNAMICS):
-        out = cppcheck([d / f], f"-I{d}", *flags)
+        out = cppcheck([d / f], f"-I{d}", f"-I{RUNTIME_C}", *flags)
         if out:
             found.append(f"{f} {' '.join(flags)}:\n{out}")
     assert not found, "\n".join(found)
@@ -152,7 +153,7 @@ def test_clang_weverything_clean(model, precision):
     units = [(f"wmrgen_{model}{sfx}.c", []), (f"wmrgen_{model}_hybrid{sfx}.c", []),
              (f"example_{model}.c", ["-DWMRGEN_EXAMPLE_FLOAT"] if precision == "float" else [])]
     for f, extra in units:
-        proc = run(["clang", *clang_flags(precision), *extra, f"-I{d}", str(d / f)])
+        proc = run(["clang", *clang_flags(precision), *extra, f"-I{d}", f"-I{RUNTIME_C}", str(d / f)])
         if proc.returncode != 0 or "warning" in proc.stderr:
             found.append(f"{f}:\n{proc.stderr[-4000:]}")
     assert not found, "\n".join(found)

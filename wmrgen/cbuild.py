@@ -33,6 +33,10 @@ from .base.errors import CBuildError, InputError
 from .model import Model
 
 PRECISIONS = {"double": ("", np.float64), "float": ("_f", np.float32)}
+# The runtime's C (the structured mode solve every model's hybrid core includes, with the model's
+# sizes): on the include path of every build here.
+RUNTIME_C = Path(__file__).resolve().parent / "csrc"
+RUNTIME_SOURCES = (RUNTIME_C / "wm_structured.c", RUNTIME_C / "wm_structured.h")
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-pedantic")
 CORTEX_M4F = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16")
 
@@ -176,11 +180,12 @@ def _run(cmd, what: str, **kw) -> subprocess.CompletedProcess:
 def compile_program(srcs, output, cc: str | None = None, flags=("-O2",), include=(), libs=("-lm",),
                     shared: bool = False) -> Path:
     """Compile and link C sources into a program (or, with shared=True, a shared library).
-    The folders of the sources are on the include path; warnings are errors."""
+    The folders of the sources and the runtime's (RUNTIME_C) are on the include path; warnings are
+    errors."""
     srcs = [Path(s) for s in srcs]
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    inc = sorted({str(s.parent) for s in srcs} | {str(i) for i in include})
+    inc = [*sorted({str(s.parent) for s in srcs} | {str(i) for i in include}), str(RUNTIME_C)]
     cmd = [cc or host_compiler(), *STRICT, "-Werror", *flags, *(["-fPIC", "-shared"] if shared else []),
            *[f"-I{i}" for i in inc], *srcs, "-o", output, *libs]
     _run(cmd, "compiling " + ", ".join(s.name for s in srcs))
@@ -235,7 +240,7 @@ def cross_size(srcs, cc: str = "arm-none-eabi-gcc", size_tool: str = "arm-none-e
         folder = Path(out_dir) if out_dir is not None else Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
         result = {}
-        inc = sorted({str(s.parent) for s in srcs})
+        inc = [*sorted({str(s.parent) for s in srcs}), str(RUNTIME_C)]
         for s in srcs:
             obj = folder / (s.stem + ".o")
             proc = _run([cc, *STRICT, *flags, *[f"-I{i}" for i in inc], "-c", s, "-o", obj],
@@ -255,7 +260,7 @@ def cross_link(srcs, output, cc: str = "arm-none-eabi-gcc", size_tool: str = "ar
     srcs = [Path(s) for s in srcs]
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    inc = sorted({str(s.parent) for s in srcs})
+    inc = [*sorted({str(s.parent) for s in srcs}), str(RUNTIME_C)]
     proc = _run([cc, *STRICT, *flags, *ldflags, *[f"-I{i}" for i in inc], *srcs, "-o", output, "-lm"],
                 "cross-linking " + ", ".join(s.name for s in srcs))
     return _measure(size_tool, output, proc)

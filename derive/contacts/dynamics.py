@@ -177,6 +177,13 @@ def body_forces(prog: Program, mech: Mechanics, cm: ContactModel) -> sp.Matrix:
     return f.applyfunc(_let(prog, "f"))
 
 
+def torque_power(mech: Mechanics) -> sp.Expr:
+    """The power of the wheel torques, sum T_i thetadot_i (a motor's: its torque at the wheel)."""
+    S = mech.S
+    p_torque = sum((S.torque[wh.name] * S.theta(wh.name)[1] for wh in S.spec.wheels), sp.Integer(0))
+    return p_torque.xreplace(S.drive_torque)
+
+
 def balance_rhs(mech: Mechanics, cm: ContactModel) -> sp.Matrix:
     """b0(nu, phi) of the load balance b = b0 + R_lam Lambda + G_nu nu_dot (mechanics/body_frame.py)."""
     trig = {sp.cos(mech.S.phi): cm.cphi, sp.sin(mech.S.phi): cm.sphi}
@@ -344,8 +351,7 @@ def mode_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> Prog
                 "for a normal load (a slip speed's scale is a threshold of the hybrid spec; 1 here)")
     prog.meta["guards"] = [{"label": g.label, "role": g.role, "contact": g.contact} for g in guards]
     # Power: torques T_i thetadot_i; ground forces Lambda . w (<= 0 when sliding).
-    p_torque = sum((S.torque[wh.name] * S.theta(wh.name)[1] for wh in spec.wheels), sp.Integer(0))
-    p_torque = p_torque.xreplace(S.drive_torque)  # (a motor's: its torque at the wheel)
+    p_torque = torque_power(mech)
     p_friction = sum((Lam[k] * cm.w[k] for k in range(len(bf.rows))), sp.Integer(0))
     prog.output("power", [p_torque, p_friction], ["P_torque", "P_friction"],
                 "power of the motor torques and of the ground forces [W]")

@@ -33,6 +33,7 @@ constant), so that what is left per mode is a system in the row forces only:
     X_A (force states x rows): X M_b^-1 A_b^T on the states whose rate depends on the row
         forces (the velocity rates; the structured table lists them as force_states)
     W (contacts x n_eq): normal loads N = W beta
+    power_torque (1): the power of the wheel torques (the ground forces': Lambda . w)
 delassus, R_eff and W depend on the parameters only: kernel_programs moves every output that
 depends on p alone into a program of its own, kernel_constants(p), evaluated once per parameter
 set (wm_mode_prepare), so that kernel(x, u, p) computes per state only what depends on the state.
@@ -50,11 +51,21 @@ from wmrgen.base.errors import CodegenError
 
 from ..mechanics import Mechanics
 from ..program import Program
-from .dynamics import _let, balance_rhs, body_forces, contact_model, inverse_entries, mode_inputs, wheel_law
+from .dynamics import (
+    _let,
+    balance_rhs,
+    body_forces,
+    contact_model,
+    inverse_entries,
+    mode_inputs,
+    torque_power,
+    wheel_law,
+)
 from .modes import Mode
 
 # every output of the kernel, in order (kernel_programs: the parameter-only ones go to kernel_constants)
-KERNEL_OUTPUTS = ("w", "dir2", "dir1", "dir_castor", "b_free", "a_free", "xdot_free", "delassus", "R_eff", "X_A", "W")
+KERNEL_OUTPUTS = ("w", "dir2", "dir1", "dir_castor", "b_free", "a_free", "xdot_free", "delassus", "R_eff", "X_A", "W",
+                  "power_torque")
 CONSTANT_OUTPUTS = ("delassus", "R_eff", "W")  # parameter-only in every model (M_b, A_b, R, G constant)
 EITHER_OUTPUTS = ("b_free", "a_free")  # parameter-only where no force depends on the state (paper: b_free)
 
@@ -157,6 +168,8 @@ def kernel_program(mech: Mechanics) -> Program:
                 "the rates of the force states per unit row force, X M_b^-1 A_b^T on those rows: "
                 "xdot[force_states] += X_A Lambda")
     prog.output("W", mech.loads.W, None, "normal loads N = W beta")
+    # (the ground forces' power is Lambda . w: the solve's row forces times the row velocities)
+    prog.output("power_torque", [torque_power(mech)], ["P_torque"], "power of the wheel torques [W]")
     return prog
 
 

@@ -160,6 +160,7 @@ static int lu_solve_once(wm_real *a, int m, int lda, wm_real *x)
     return 0;
 }
 
+#ifndef WM_STATIC /* (the size queries: not in a core that includes this file) */
 int wm_work_size(const wm_sizes *sz)
 {
     return WM_WORK_SIZE(sz->n_eq, sz->n_rows, sz->n_contacts);
@@ -189,6 +190,7 @@ int wm_solve_iwork_size(const wm_sizes *sz)
 {
     return WM_SOLVE_IWORK_SIZE(sz->n_eq, sz->n_rows, sz->n_contacts);
 }
+#endif
 
 /* A contact's friction direction j in a row.  -1 past the sizes or where the place is taken. */
 static int put_place(const wm_sizes *sz, int *idata, int contact, int j, int row, int kind, int index)
@@ -204,7 +206,7 @@ static int put_place(const wm_sizes *sz, int *idata, int contact, int j, int row
     return 0;
 }
 
-int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_constants *k, const wm_mode_rows *mode, wm_real *data,
+WM_API int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_constants *k, const wm_mode_rows *mode, wm_real *data,
                     int *idata, wm_real *work, int *iwork)
 {
     const int ne = sz->n_eq, nr = sz->n_rows, nc = sz->n_contacts, nh = mode->n_held;
@@ -329,7 +331,7 @@ int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_constants *k, const wm_m
     return WM_FINITE(total) ? 0 : -1;
 }
 
-int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data, const int *idata, wm_real *xdot,
+WM_API int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data, const int *idata, wm_real *xdot,
                  wm_real *normal_load, wm_real *contact_force, wm_real *constraint_force, wm_real *work,
                  int *iwork)
 {
@@ -477,6 +479,7 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
     return 0;
 }
 
+#ifndef WM_STATIC
 int wm_mode_solve(const wm_sizes *sz, const wm_kernel_constants *kc, const wm_kernel_out *k,
                   const wm_mode_rows *mode, wm_real *xdot, wm_real *normal_load, wm_real *contact_force,
                   wm_real *constraint_force, wm_real *work, int *iwork)
@@ -487,3 +490,4 @@ int wm_mode_solve(const wm_sizes *sz, const wm_kernel_constants *kc, const wm_ke
         return -1;
     return wm_mode_eval(sz, k, data, idata, xdot, normal_load, contact_force, constraint_force, work, iwork);
 }
+#endif

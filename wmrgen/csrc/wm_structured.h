@@ -48,6 +48,16 @@
 #ifndef WM_STRUCTURED_H
 #define WM_STRUCTURED_H
 
+/* WM_STATIC: the solve included into one translation unit (a model's hybrid core does
+ * #include "wm_structured.c" with its sizes fixed): wm_mode_prepare and wm_mode_eval become
+ * static there (so two models, or both precisions, link together), and the size queries and
+ * wm_mode_solve, which a core does not call, are left out.  Without it: a library of its own. */
+#ifdef WM_STATIC
+#define WM_API static
+#else
+#define WM_API
+#endif
+
 #ifdef WM_REAL_FLOAT
 typedef float wm_real;
 #else
@@ -99,14 +109,16 @@ typedef struct {
     (2 * (n_rows) * (n_rows) + (n_eq) * ((n_rows) + (n_eq) + 1) + 3 * (n_contacts) + 3 * (n_rows) + 1)
 #define WM_IWORK_SIZE(n_eq, n_rows) (3 * (n_rows) + 1 + (n_eq))
 
+#ifndef WM_STATIC
 int wm_work_size(const wm_sizes *sz);
 int wm_iwork_size(const wm_sizes *sz);
 int wm_mode_data_size(const wm_sizes *sz);
 int wm_mode_idata_size(const wm_sizes *sz);
+#endif
 
 /* A mode's parameter-only data (data, idata) from the kernel's constants.
  * Returns 0, or -1 where a pivot is zero or a result is not finite. */
-int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_constants *kc, const wm_mode_rows *mode, wm_real *data,
+WM_API int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_constants *kc, const wm_mode_rows *mode, wm_real *data,
                     int *idata, wm_real *work, int *iwork);
 
 /* A prepared mode at a state: xdot (nx), normal_load (n_contacts), contact_force (n_rows),
@@ -114,7 +126,7 @@ int wm_mode_prepare(const wm_sizes *sz, const wm_kernel_constants *kc, const wm_
  * from the parameters data was prepared with; xdot may be k->xdot_free (the kernel writing
  * into xdot, completed in place: no copy).  Returns 0, or -1 where a pivot is zero or a
  * result is not finite. */
-int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data, const int *idata, wm_real *xdot,
+WM_API int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data, const int *idata, wm_real *xdot,
                  wm_real *normal_load, wm_real *contact_force, wm_real *constraint_force, wm_real *work,
                  int *iwork);
 
@@ -124,11 +136,13 @@ int wm_mode_eval(const wm_sizes *sz, const wm_kernel_out *k, const wm_real *data
     (WM_WORK_SIZE(n_eq, n_rows, n_contacts) + WM_MODE_DATA_SIZE(n_eq, n_rows, n_contacts))
 #define WM_SOLVE_IWORK_SIZE(n_eq, n_rows, n_contacts) \
     (WM_IWORK_SIZE(n_eq, n_rows) + WM_MODE_IDATA_SIZE(n_eq, n_rows, n_contacts))
+#ifndef WM_STATIC
 int wm_solve_work_size(const wm_sizes *sz);
 int wm_solve_iwork_size(const wm_sizes *sz);
 int wm_mode_solve(const wm_sizes *sz, const wm_kernel_constants *kc, const wm_kernel_out *k,
                   const wm_mode_rows *mode, wm_real *xdot,
                   wm_real *normal_load, wm_real *contact_force, wm_real *constraint_force, wm_real *work,
                   int *iwork);
+#endif
 
 #endif

@@ -226,7 +226,7 @@ def build_fmu(model, out, force: bool = False, cc: str | None = None) -> Path:
     written atomically; an existing out is replaced only with force.  cc: the C compiler
     (default gcc or cc on the PATH).  Returns out."""
     from ..base.owned import write_atomic, write_new
-    from ..cbuild import compile_program, host_compiler, sources
+    from ..cbuild import RUNTIME_SOURCES, compile_program, host_compiler, sources
     out = Path(out)
     if out.suffix != ".fmu":
         raise InputError(f"{out}: an FMU's file name ends in .fmu")
@@ -261,7 +261,7 @@ def build_fmu(model, out, force: bool = False, cc: str | None = None) -> Path:
             # the sources, to build the binary for another platform (docs/site/guides/fmu.md)
             z.writestr("sources/buildDescription.xml", build_description(itf, [src.name, dyn.name]))
             z.writestr(f"sources/{src.name}", wrapper)
-            for f in (dyn, dyn.with_suffix(".h"), hybrid, hybrid.with_suffix(".h")):
+            for f in (dyn, dyn.with_suffix(".h"), hybrid, hybrid.with_suffix(".h"), *RUNTIME_SOURCES):
                 z.write(f, f"sources/{f.name}")
     if force:
         write_atomic(out, buf.getvalue())

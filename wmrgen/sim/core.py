@@ -36,7 +36,7 @@ import numpy as np
 from .. import filecache
 from ..base.cache import cache_dir_str
 from ..base.errors import CBuildError, GeneratedMismatch, InputError, SimulationError
-from ..cbuild import compile_program, host_compiler, remove_stale_temporaries, temp_name
+from ..cbuild import RUNTIME_SOURCES, compile_program, host_compiler, remove_stale_temporaries, temp_name
 from ..model import Model
 from .loop import no_mode_message
 from .spec import HybridSpec, load_spec
@@ -60,7 +60,10 @@ i_p = ctypes.POINTER(ctypes.c_int)
 class Structs:
     """ctypes mirrors of the generated structs for one model's sizes."""
 
-    def __init__(self, nx: int, nu: int, np_: int, nh: int, nm: int, nw: int, maxc: int, real=ctypes.c_double):
+    def __init__(self, nx: int, nu: int, np_: int, nh: int, nm: int, nw: int, maxc: int, real=ctypes.c_double,
+                 state_size: int = 0):
+        """state_size: sizeof the C state (its <prefix>_state_size): the part after work_max, the
+        prepared mode solve, is private to the core and only sized here."""
         D, I, L, R = ctypes.c_double, ctypes.c_int, ctypes.c_long, real
 
         class Config(ctypes.Structure):
@@ -70,11 +73,19 @@ class Structs:
         class Switch(ctypes.Structure):
             _fields_ = [("t", R), ("from_", I), ("to", I), ("crossing", I)]
 
+        public = [("t", R), ("t_lo", R), ("x", R * nx), ("mode", I), ("armed", ctypes.c_ubyte * maxc),
+                  ("steps", L), ("switches", L), ("rhs_evaluations", L), ("substeps", L),
+                  ("step_switches", I), ("switch_log", Switch * SWITCH_LOG), ("last_crossing", I), ("work_max", I)]
+
+        class Public(ctypes.Structure):
+            _fields_ = public
+        private = state_size - ctypes.sizeof(Public)
+        if private < 0:
+            raise GeneratedMismatch(f"the compiled core's state ({state_size} bytes) is smaller than its public "
+                                    f"part ({ctypes.sizeof(Public)}); run `wmrgen derive`")
+
         class State(ctypes.Structure):
-            _fields_ = [("t", R), ("t_lo", R), ("x", R * nx), ("mode", I), ("armed", ctypes.c_ubyte * maxc),
-                        ("steps", L), ("switches", L), ("rhs_evaluations", L), ("substeps", L),
-                        ("step_switches", I), ("switch_log", Switch * SWITCH_LOG), ("last_crossing", I),
-                        ("work_max", I)]
+            _fields_ = public + [("private", ctypes.c_ubyte * private)]
 
         class Law(ctypes.Structure):
             _fields_ = [("n_knots", I * nu), ("knot_t", d_p * nu), ("knot_v", d_p * nu), ("amp", D * nu),
@@ -98,6 +109,13 @@ class Structs:
 
         self.Config, self.Switch, self.State, self.Law = Config, Switch, State, Law
         self.RunOptions, self.Record, self.Summary = RunOptions, Record, Summary
+
+
+def _state_size(lib, prefix: str, suffix: str) -> int:
+    """sizeof the core's state struct, as the library was compiled."""
+    fn = getattr(lib, f"{prefix}_state_size{suffix}")
+    fn.argtypes, fn.restype = [], ctypes.c_int
+    return int(fn())
 
 
 @dataclass
@@ -144,8 +162,9 @@ class Core:
         self.nm, self.nw = len(self.spec.modes), len(self.spec.wheels)
         self.nh = len(self.spec.threshold_names)
         self.maxc = max(len(m.crossings) for m in self.spec.modes)
-        self.S = Structs(self.nx, self.nu, self.np, self.nh, self.nm, self.nw, self.maxc)
         lib = self.lib = ctypes.CDLL(str(self.path))
+        self.S = Structs(self.nx, self.nu, self.np, self.nh, self.nm, self.nw, self.maxc,
+                         state_size=_state_size(lib, man["c_prefix"], ""))
         S, P = self.S, self.prefix
         self._init = getattr(lib, f"{P}_init")
         self._init.argtypes = [ctypes.POINTER(S.Config), ctypes.POINTER(S.State), d_p, d_p]
@@ -322,10 +341,10 @@ class Stepper:
         self.dtype = np.float32 if precision == "float" else np.float64
         self.nx, self.nu, self.np = len(man["state"]), len(man["input"]), len(model.parameter_names)
         maxc = max(len(m.crossings) for m in self.spec.modes)
-        self.S = Structs(self.nx, self.nu, self.np, len(self.spec.threshold_names), len(self.spec.modes),
-                         len(self.spec.wheels), maxc, self.real)
         lib = self.lib = ctypes.CDLL(str(path))
         sfx = "_f" if precision == "float" else ""
+        self.S = Structs(self.nx, self.nu, self.np, len(self.spec.threshold_names), len(self.spec.modes),
+                         len(self.spec.wheels), maxc, self.real, _state_size(lib, man["c_prefix"], sfx))
         P, S, r_p = man["c_prefix"], self.S, ctypes.POINTER(self.real)
         self._default = getattr(lib, f"{P}_config_default{sfx}")
         self._default.argtypes, self._default.restype = [ctypes.POINTER(S.Config)], None
@@ -410,6 +429,8 @@ def build(model: Model, flags=None, precision: str = "double", progress: bool | 
             tmp.mkdir()
             for s, data in zip(files, _verified_bytes(model, files, digests)):
                 (tmp / s.name).write_bytes(data)
+            for s in RUNTIME_SOURCES:  # (beside the model's: the ones found first on the include path)
+                shutil.copyfile(s, tmp / s.name)
             out = tmp / lib.name
             compile_program([tmp / s.name for s in srcs], out, flags=flags, shared=True)
             os.replace(out, lib)
@@ -430,12 +451,15 @@ def _library(model: Model, flags: tuple, precision: str) -> tuple[str, list[str]
         prefix = model.manifest["c_prefix"]
         names += [f"c/{prefix}.c", f"c/{prefix}.h"]
     digests = tuple(model.check_file(n, missing=CBuildError) for n in names)  # by their stat while unchanged
-    key = (digests, flags)
+    runtime = tuple((s.stat().st_mtime_ns, s.stat().st_size) for s in RUNTIME_SOURCES)
+    key = (digests, runtime, flags)
     name_hash = _LIB_HASHES.get(key)
-    if name_hash is None:  # the library's name hashes the sources' bytes and the flags
+    if name_hash is None:  # the library's name hashes the sources' bytes (the runtime's too) and the flags
         h = hashlib.sha256()
         for data in _verified_bytes(model, [model.folder / n for n in names], digests):
             h.update(data)
+        for s in RUNTIME_SOURCES:
+            h.update(s.read_bytes())
         h.update(repr(flags).encode())
         name_hash = _LIB_HASHES[key] = h.hexdigest()[:20]
     sfx = "_f" if precision == "float" else ""

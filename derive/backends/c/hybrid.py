@@ -15,6 +15,7 @@ from pathlib import Path
 from wmrgen.base import c_emit as emit_c
 from wmrgen.base.errors import ModelFileError
 
+from ...contacts.kernels import structured_table
 from ...derivation import Derivation
 from ...hybrid.spec import APPROXIMATE, CORE_STATUSES, RECORD_FIELDS, ROLE_CODE, STATUS_MASK, THRESHOLDS, HybridSpec
 from ..casadi import Built
@@ -152,31 +153,122 @@ def _record_dispatch(prefix: str, hs: HybridSpec, c_signatures: dict) -> str:
     return "\n".join(out)
 
 
-def _power_dispatch(prefix: str, hs: HybridSpec) -> str:
-    """mode_rhs_power(mode, x, u, p, xdot, power): the run's right-hand side with the work rates."""
-    out = ["static void mode_rhs_power(int mode, const double x[NX], const double u[NU], const double p[NP], "
-           "double xdot[NX],", "                           double power[2])", "{", "    switch (mode) {"]
-    for m in hs.modes:
-        out += [f"    case {m.index}:", f"        (void){prefix}_{m.name}_rhs_power(x, u, p, xdot, power);",
-                "        break;"]
-    out += ["    default:", "        break;", "    }", "}"]
-    return "\n".join(out)
+def _structured_sizes(d: Derivation, c_signatures: dict) -> dict[str, int]:
+    """The sizes of the mode solve, from the kernel's signatures (as wmrgen/structured.py reads them)."""
+    kern = {n: r * c for n, r, c in c_signatures["kernel"]["outputs"]}
+    W_cols = {n: c for n, _, c in c_signatures["kernel_constants"]["outputs"]}["W"]
+    table = structured_table(d.mech, d.modes, d.programs["kernel"])
+    return {"N_EQ": W_cols, "N_ROWS": kern["w"], "N_CONTACTS": len(table["contacts"]), "NX": kern["xdot_free"],
+            "N_FORCE": len(table["force_states"])}
+
+
+def _structured_defines(d: Derivation, c_signatures: dict, prec: emit_c.Precision) -> str:
+    """Before the core's first include: the runtime's mode solve (wmrgen/csrc/wm_structured.c,
+    included by _structured) static to this file, in the core's precision, with the model's
+    sizes fixed (its loops unroll, its temporaries are local arrays)."""
+    sizes = _structured_sizes(d, c_signatures)
+    return "\n".join(["#define WM_STATIC", *(["#define WM_REAL_FLOAT"] if prec.name == "float" else []),
+                      *(f"#define WM_{k} {v}" for k, v in sizes.items())])
+
+
+def _flat(v: list[int]) -> str:
+    return "{" + ", ".join(str(i) for i in v) + "}" if v else "{0}"
+
+
+def _structured(d: Derivation, c_signatures: dict, prec: emit_c.Precision) -> str:
+    """The mode solve of the runtime over the generated kernel: the tables (each mode's held rows,
+    sliding contacts and castors: the manifest's "structured" table), mode_prepare (a mode's data
+    for a parameter set, and the kernel's own parameter stage) and mode_solve (xdot, and the power
+    where asked, at a state)."""
+    P, S, R = f"wmrgen_{d.spec.name}", prec.suffix, prec.ctype
+    table = structured_table(d.mech, d.modes, d.programs["kernel"])
+    kern = {n: r * c for n, r, c in c_signatures["kernel"]["outputs"]}
+    consts = [(n, r * c) for n, r, c in c_signatures["kernel_constants"]["outputs"]]
+    lines = [
+        "/* The runtime's mode solve (wmrgen/csrc/wm_structured.c: compile with -I on that folder; the",
+        " * defines before the first include fix its sizes and precision and make it static here). */",
+        '#include "wm_structured.c"',
+        f"#define KERNEL_NC {P.upper()}_KERNEL_NC",
+        f"#define MODE_DATA {P.upper()}_MODE_DATA",
+        f"#define MODE_IDATA {P.upper()}_MODE_IDATA",
+        "",
+        "/* Each mode as data (the manifest's \"structured\" table): its held rows; per sliding wheel its",
+        " * contact, longitudinal row, lateral row (-1: it slides longitudinally only) and wheel; per",
+        " * loaded castor its contact, rows and index. */",
+    ]
+    castors = [v for c in table["castors"] for v in (c["contact"], c["x_row"], c["y_row"], c["castor"])]
+    lines.append(f"static const int CASTOR_ROWS[] = {_flat(castors)};")
+    rows = []
+    for k, m in enumerate(table["modes"]):
+        sliding = [v for s in m["sliding"] for v in (s["contact"], s["lon_row"], s["lat_row"], s["wheel"])]
+        lines.append(f"static const int HELD_ROWS_{k}[] = {_flat(m['held'])}, "
+                     f"SLIDING_{k}[] = {_flat(sliding)}; /* {m['name']} */")
+        rows.append(f"{{{len(m['held'])}, HELD_ROWS_{k}, {len(m['sliding'])}, SLIDING_{k}, {len(table['castors'])}, "
+                    f"CASTOR_ROWS}}")
+    lines += ["static const wm_mode_rows MODE_ROWS[NM] = {\n    " + ",\n    ".join(rows) + "\n};",
+              f"static const int FORCE_STATES[] = {_flat(table['force_states'])};",
+              "static const wm_sizes SIZES = {WM_N_EQ, WM_N_ROWS, WM_N_CONTACTS, WM_NX, WM_N_FORCE, FORCE_STATES};"]
+    kc_args = ", ".join(n for n, _ in consts)
+    kc_decl = " ".join(f"{R} {n}[{k}];" for n, k in consts)
+    kc_fields = "\n".join(f"    kc.{f} = {f if f in dict(consts) else 'NULL'};"
+                          for f in ("delassus", "R_eff", "W", "b_free", "a_free"))
+    lines += [f"""
+/* A mode's data for the parameters p (wm_mode_prepare over the kernel's constants) and kernel_c, the
+ * kernel's own parameter stage ({P}_kernel_prepare).  0, or -1 (a zero pivot, a non-finite entry). */
+static int mode_prepare(int mode, const {R} p[NP], {R} data[MODE_DATA], int idata[MODE_IDATA],
+                        {R} kernel_c[KERNEL_NC])
+{{
+    {kc_decl}
+    {R} work[WM_WORK_SIZE(WM_N_EQ, WM_N_ROWS, WM_N_CONTACTS)];
+    int iwork[WM_IWORK_SIZE(WM_N_EQ, WM_N_ROWS)];
+    wm_kernel_constants kc;
+    (void){P}_kernel_constants{S}(p, {kc_args});
+    (void){P}_kernel_prepare{S}(p, kernel_c);
+{kc_fields}
+    return wm_mode_prepare(&SIZES, &kc, &MODE_ROWS[mode], data, idata, work, iwork);
+}}
+"""]
+    outs = [n for n, _, _ in c_signatures["kernel_eval"]["outputs"]]
+    decl = " ".join(f"{R} {n}[{kern[n]}];" for n in outs if n != "xdot_free")
+    args = ", ".join("xdot" if n == "xdot_free" else n for n in outs)
+    fields = "\n".join(f"    k.{f} = {('xdot' if f == 'xdot_free' else f) if f in kern else 'NULL'};"
+                       for f in ("w", "dir2", "dir1", "dir_castor", "b_free", "a_free", "xdot_free", "X_A"))
+    lines += [f"""/* xdot of the prepared mode (data, idata; kernel_c its kernel stage) at (x, u), the kernel writing
+ * xdot_free into xdot and the solve completing it; where power is not NULL also the power of the
+ * torques and of the ground forces (Lambda . w).  0, or -1 (a zero pivot, a non-finite result). */
+static int mode_solve(const {R} kernel_c[KERNEL_NC], const {R} data[MODE_DATA], const int idata[MODE_IDATA],
+                      const {R} x[NX], const {R} u[NU], {R} xdot[NX], {R} *power)
+{{
+    {decl}
+    {R} lam[WM_N_ROWS], s = {prec.lit(0.0)};
+    wm_kernel_out k;
+    int i, status;
+    (void){P}_kernel_eval{S}(x, u, kernel_c, {args});
+{fields}
+    if (power == NULL) {{
+        return wm_mode_eval(&SIZES, &k, data, idata, xdot, NULL, NULL, NULL, NULL, NULL);
+    }}
+    status = wm_mode_eval(&SIZES, &k, data, idata, xdot, NULL, lam, NULL, NULL, NULL);
+    for (i = 0; i < WM_N_ROWS; ++i) {{
+        s += lam[i] * w[i];
+    }}
+    power[0] = power_torque[0];
+    power[1] = s;
+    return status;
+}}"""]
+    return "\n".join(lines)
 
 
 def _dispatch(prefix: str, hs: HybridSpec, prec: emit_c.Precision) -> str:
     P, S, R = prefix, prec.suffix, prec.ctype
-    rhs = [f"static void mode_rhs(int mode, const {R} x[NX], const {R} u[NU], const {R} p[NP], {R} xdot[NX])",
-           "{", "    switch (mode) {"]
     cross = [f"static void mode_crossing(int mode, const {R} x[NX], const {R} u[NU], const {R} p[NP], "
              f"const {R} h[NH],", f"                          {R} c[MAXC], {R} force[2 * NW])", "{",
              "    switch (mode) {"]
     for m in hs.modes:
-        rhs += [f"    case {m.index}:", f"        (void){P}_{m.name}_rhs{S}(x, u, p, xdot);", "        break;"]
         cross += [f"    case {m.index}:", f"        (void){P}_{m.name}_crossing{S}(x, u, p, h, c, force);",
                   "        break;"]
-    rhs += ["    default:", "        break;", "    }", "}"]
     cross += ["    default:", "        break;", "    }", "}"]
-    return "\n".join(rhs + [""] + cross)
+    return "\n".join(cross)
 
 
 RUN_DECLS = """
@@ -282,7 +374,6 @@ def hybrid_files(d: Derivation, hs: HybridSpec, built: dict[str, Built], c_signa
             layout = record_layout(c_signatures, hs)
             run = fill((TEMPLATES / "run.c.in").read_text(),
                        {"P": prefix, "PU": U, "RECORD_DISPATCH": _record_dispatch(prefix, hs, c_signatures),
-                        "POWER_DISPATCH": _power_dispatch(prefix, hs),
                         "NF": str(sum(n for _, n in layout))}, prec)
         values = {
             "PREAMBLE": pre.rstrip("\n"), "GUARD": f"{base.upper()}_H", "DYN_HEADER": f"{prefix}{prec.suffix}.h",
@@ -299,6 +390,10 @@ def hybrid_files(d: Derivation, hs: HybridSpec, built: dict[str, Built], c_signa
             "INPUT_KIND": spec.input_kind,
             "STATUS_ENUM": status_enum, "STATUS_NAMES": status_names,
             "TABLES": _tables(d, hs, prec), "DISPATCH": _dispatch(prefix, hs, prec),
+            "STRUCTURED_DEFINES": _structured_defines(d, c_signatures, prec),
+            "STRUCTURED": _structured(d, c_signatures, prec),
+            **{k: str(v) for k, v in _structured_sizes(d, c_signatures).items()
+               if k in ("N_EQ", "N_ROWS", "N_CONTACTS")},
             "RUN": run, "RUN_DECLS": fill(RUN_DECLS, {"P": prefix, "PU": U, "NF": str(sum(
                 n for _, n in record_layout(c_signatures, hs)))}, prec) if prec.name == "double" else "",
         }
