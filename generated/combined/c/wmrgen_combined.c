@@ -35781,8 +35781,8 @@ int WM_NAME(kinematics)(const WM_REAL x[13], const WM_REAL p[21], WM_REAL mass_m
     return 0;
 }
 
-/* kernel: 545 operations, 582 temporaries */
-int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[21], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25])
+/* kernel: 548 operations, 585 temporaries */
+int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[21], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -36366,6 +36366,9 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[21]
     const WM_REAL t579 = t577 + t578;
     const WM_REAL t580 = t201 * t26;
     const WM_REAL t581 = t580 - t168;
+    const WM_REAL t582 = t388 * t17;
+    const WM_REAL t583 = t376 * t12;
+    const WM_REAL t584 = t582 + t583;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -36425,6 +36428,7 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[21]
     X_A[14] = t581;
     X_A[19] = t33;
     X_A[24] = t33;
+    power_torque[0] = t584;
     return 0;
 }
 
@@ -36753,8 +36757,8 @@ int WM_NAME(kernel_prepare)(const WM_REAL p[21], WM_REAL c[WMRGEN_COMBINED_KERNE
     return 0;
 }
 
-/* kernel_eval: 326 operations, 416 temporaries */
-int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_COMBINED_KERNEL_NC], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25])
+/* kernel_eval: 329 operations, 419 temporaries */
+int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_COMBINED_KERNEL_NC], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -37172,6 +37176,9 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     const WM_REAL t578 = t574 * t1;
     const WM_REAL t579 = t577 + t578;
     const WM_REAL t581 = c[74];
+    const WM_REAL t582 = t388 * t17;
+    const WM_REAL t583 = t376 * t12;
+    const WM_REAL t584 = t582 + t583;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -37231,6 +37238,7 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     X_A[14] = t581;
     X_A[19] = t33;
     X_A[24] = t33;
+    power_torque[0] = t584;
     return 0;
 }
 

@@ -18207,8 +18207,8 @@ int WM_NAME(kinematics)(const WM_REAL x[13], const WM_REAL p[15], WM_REAL mass_m
     return 0;
 }
 
-/* kernel: 241 operations, 267 temporaries */
-int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25])
+/* kernel: 244 operations, 270 temporaries */
+int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -18477,6 +18477,9 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15]
     const WM_REAL t264 = t261 * t1;
     const WM_REAL t265 = t100 * t26;
     const WM_REAL t266 = t265 - t96;
+    const WM_REAL t267 = t159 * t17;
+    const WM_REAL t268 = t149 * t12;
+    const WM_REAL t269 = t267 + t268;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -18536,6 +18539,7 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15]
     X_A[14] = t266;
     X_A[19] = t33;
     X_A[24] = t33;
+    power_torque[0] = t269;
     return 0;
 }
 
@@ -18693,8 +18697,8 @@ int WM_NAME(kernel_prepare)(const WM_REAL p[15], WM_REAL c[WMRGEN_COULOMB_STATIC
     return 0;
 }
 
-/* kernel_eval: 146 operations, 194 temporaries */
-int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_COULOMB_STATIC_KERNEL_NC], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25])
+/* kernel_eval: 149 operations, 197 temporaries */
+int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_COULOMB_STATIC_KERNEL_NC], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -18890,6 +18894,9 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     const WM_REAL t263 = -t262;
     const WM_REAL t264 = t261 * t1;
     const WM_REAL t266 = c[36];
+    const WM_REAL t267 = t159 * t17;
+    const WM_REAL t268 = t149 * t12;
+    const WM_REAL t269 = t267 + t268;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -18949,6 +18956,7 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     X_A[14] = t266;
     X_A[19] = t33;
     X_A[24] = t33;
+    power_torque[0] = t269;
     return 0;
 }
 

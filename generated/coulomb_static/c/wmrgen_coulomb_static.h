@@ -257,10 +257,10 @@ int wmrgen_coulomb_static_kinematics(const double x[13], const double p[15], dou
 int wmrgen_coulomb_static_kinematics_f(const float x[13], const float p[15], float mass_matrix[25], float contact_jacobian[15]);
 
 /* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py)
- * inputs: x[13], u[2], p[15]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5] (matrices dense, row-major).
- * Work arrays: none; 267 double/float temporaries on the stack, 241 operations.  Returns 0. */
-int wmrgen_coulomb_static_kernel(const double x[13], const double u[2], const double p[15], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25]);
-int wmrgen_coulomb_static_kernel_f(const float x[13], const float u[2], const float p[15], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25]);
+ * inputs: x[13], u[2], p[15]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5], power_torque[1] (matrices dense, row-major).
+ * Work arrays: none; 270 double/float temporaries on the stack, 244 operations.  Returns 0. */
+int wmrgen_coulomb_static_kernel(const double x[13], const double u[2], const double p[15], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25], double power_torque[1]);
+int wmrgen_coulomb_static_kernel_f(const float x[13], const float u[2], const float p[15], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25], float power_torque[1]);
 
 /* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_COULOMB_STATIC_KERNEL_NC = 37 values
  * inputs: p[15]; outputs: c[37] (matrices dense, row-major).
@@ -268,11 +268,11 @@ int wmrgen_coulomb_static_kernel_f(const float x[13], const float u[2], const fl
 int wmrgen_coulomb_static_kernel_prepare(const double p[15], double c[WMRGEN_COULOMB_STATIC_KERNEL_NC]);
 int wmrgen_coulomb_static_kernel_prepare_f(const float p[15], float c[WMRGEN_COULOMB_STATIC_KERNEL_NC]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 146 of the 241 operations; equals kernel with the same p)
- * inputs: x[13], u[2], c[37]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5] (matrices dense, row-major).
- * Work arrays: none; 194 double/float temporaries on the stack, 146 operations.  Returns 0. */
-int wmrgen_coulomb_static_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_COULOMB_STATIC_KERNEL_NC], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25]);
-int wmrgen_coulomb_static_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_COULOMB_STATIC_KERNEL_NC], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 149 of the 244 operations; equals kernel with the same p)
+ * inputs: x[13], u[2], c[37]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5], power_torque[1] (matrices dense, row-major).
+ * Work arrays: none; 197 double/float temporaries on the stack, 149 operations.  Returns 0. */
+int wmrgen_coulomb_static_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_COULOMB_STATIC_KERNEL_NC], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25], double power_torque[1]);
+int wmrgen_coulomb_static_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_COULOMB_STATIC_KERNEL_NC], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25], float power_torque[1]);
 
 /* the structured kernel's matrices that depend on the parameters only, once per parameter set (contacts/kernels.py)
  * inputs: p[15]; outputs: delassus[5x5], R_eff[3x5], W[3x3] (matrices dense, row-major).

@@ -6,11 +6,14 @@
  * origin) for 10 s with the fixed-step hybrid core of wmrgen_dc_motor_hybrid.c (h = 1 ms).  Prints
  * t, x, y, phi and the mode every 0.5 s, every mode switch, and the work per step.
  *
- * Build and run (in this folder):
- *   gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 example_dc_motor.c wmrgen_dc_motor_hybrid.c wmrgen_dc_motor.c -lm -o example
+ * Build and run (in this folder; -I names the runtime's C, wmrgen/csrc in the repository or in
+ * the installed package: python3 -c "import wmrgen.cbuild as b; print(b.RUNTIME_C)"):
+ *   gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 -I ../../../wmrgen/csrc example_dc_motor.c wmrgen_dc_motor_hybrid.c wmrgen_dc_motor.c -lm \
+ *       -o example
  *   ./example
  * Single precision (the _f files):
- *   gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 -DWMRGEN_EXAMPLE_FLOAT example_dc_motor.c wmrgen_dc_motor_hybrid_f.c wmrgen_dc_motor_f.c -lm */
+ *   gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 -I ../../../wmrgen/csrc -DWMRGEN_EXAMPLE_FLOAT example_dc_motor.c \
+ *       wmrgen_dc_motor_hybrid_f.c wmrgen_dc_motor_f.c -lm */
 
 #include <stdio.h>
 

@@ -13,7 +13,7 @@
 #define WMRGEN_DC_MOTOR_SLIP_R_RHS_CF_NC 54 /* length of c in wmrgen_dc_motor_slip_r_rhs_cf_prepare/_eval */
 #define WMRGEN_DC_MOTOR_SLIP_L_RHS_CF_NC 54 /* length of c in wmrgen_dc_motor_slip_l_rhs_cf_prepare/_eval */
 #define WMRGEN_DC_MOTOR_SLIP_SMOOTH_JAC_P_NC 108 /* length of c in wmrgen_dc_motor_slip_smooth_jac_p_prepare/_eval */
-#define WMRGEN_DC_MOTOR_KERNEL_NC 41 /* length of c in wmrgen_dc_motor_kernel_prepare/_eval */
+#define WMRGEN_DC_MOTOR_KERNEL_NC 44 /* length of c in wmrgen_dc_motor_kernel_prepare/_eval */
 
 /* State x (index: name): 0: x_c, 1: y_c, 2: phi, 3: theta_r, 4: theta_l, 5: rho_r, 6: rho_l, 7: zeta, 8: xdot_c, 9: ydot_c, 10: phidot, 11: thetadot_r, 12: thetadot_l. */
 /* Input u: 0: V_r, 1: V_l (motor voltages [V]). */
@@ -257,22 +257,22 @@ int wmrgen_dc_motor_kinematics(const double x[13], const double p[20], double ma
 int wmrgen_dc_motor_kinematics_f(const float x[13], const float p[20], float mass_matrix[25], float contact_jacobian[15]);
 
 /* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py)
- * inputs: x[13], u[2], p[20]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5] (matrices dense, row-major).
- * Work arrays: none; 316 double/float temporaries on the stack, 284 operations.  Returns 0. */
-int wmrgen_dc_motor_kernel(const double x[13], const double u[2], const double p[20], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25]);
-int wmrgen_dc_motor_kernel_f(const float x[13], const float u[2], const float p[20], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25]);
+ * inputs: x[13], u[2], p[20]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5], power_torque[1] (matrices dense, row-major).
+ * Work arrays: none; 328 double/float temporaries on the stack, 296 operations.  Returns 0. */
+int wmrgen_dc_motor_kernel(const double x[13], const double u[2], const double p[20], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25], double power_torque[1]);
+int wmrgen_dc_motor_kernel_f(const float x[13], const float u[2], const float p[20], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25], float power_torque[1]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_DC_MOTOR_KERNEL_NC = 41 values
- * inputs: p[20]; outputs: c[41] (matrices dense, row-major).
- * Work arrays: none; 132 double/float temporaries on the stack, 110 operations.  Returns 0. */
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_DC_MOTOR_KERNEL_NC = 44 values
+ * inputs: p[20]; outputs: c[44] (matrices dense, row-major).
+ * Work arrays: none; 133 double/float temporaries on the stack, 111 operations.  Returns 0. */
 int wmrgen_dc_motor_kernel_prepare(const double p[20], double c[WMRGEN_DC_MOTOR_KERNEL_NC]);
 int wmrgen_dc_motor_kernel_prepare_f(const float p[20], float c[WMRGEN_DC_MOTOR_KERNEL_NC]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 174 of the 284 operations; equals kernel with the same p)
- * inputs: x[13], u[2], c[41]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5] (matrices dense, row-major).
- * Work arrays: none; 226 double/float temporaries on the stack, 174 operations.  Returns 0. */
-int wmrgen_dc_motor_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_DC_MOTOR_KERNEL_NC], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25]);
-int wmrgen_dc_motor_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_DC_MOTOR_KERNEL_NC], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 185 of the 296 operations; equals kernel with the same p)
+ * inputs: x[13], u[2], c[44]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5], power_torque[1] (matrices dense, row-major).
+ * Work arrays: none; 240 double/float temporaries on the stack, 185 operations.  Returns 0. */
+int wmrgen_dc_motor_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_DC_MOTOR_KERNEL_NC], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25], double power_torque[1]);
+int wmrgen_dc_motor_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_DC_MOTOR_KERNEL_NC], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25], float power_torque[1]);
 
 /* the structured kernel's matrices that depend on the parameters only, once per parameter set (contacts/kernels.py)
  * inputs: p[20]; outputs: delassus[5x5], R_eff[3x5], W[3x3] (matrices dense, row-major).

@@ -2,6 +2,12 @@
  * The hybrid core (contact-mode switching) of the Castor model driven by two DC gearmotors (voltage inputs).
  * Model: dc_motor (models/dc_motor.toml), structure 7b5721970b23c6f2.
  * wmrgen 0.2.0, SymPy 1.14.0, CasADi 3.8.2; precision: double.  C99, no dynamic allocation, no static state. */
+#define WM_STATIC
+#define WM_N_EQ 3
+#define WM_N_ROWS 5
+#define WM_N_CONTACTS 3
+#define WM_NX 13
+#define WM_N_FORCE 5
 #include "wmrgen_dc_motor_hybrid.h"
 
 #include <math.h>
@@ -94,23 +100,119 @@ static const int SLIDE_WHEEL[NM][2] = {
     {1, -1}
 };
 
-static void mode_rhs(int mode, const double x[NX], const double u[NU], const double p[NP], double xdot[NX])
+/* The runtime's mode solve (wmrgen/csrc/wm_structured.c: compile with -I on that folder; the
+ * defines before the first include fix its sizes and precision and make it static here). */
+#include "wm_structured.c"
+#define KERNEL_NC WMRGEN_DC_MOTOR_KERNEL_NC
+#define MODE_DATA WMRGEN_DC_MOTOR_MODE_DATA
+#define MODE_IDATA WMRGEN_DC_MOTOR_MODE_IDATA
+
+/* Each mode as data (the manifest's "structured" table): its held rows; per sliding wheel its
+ * contact, longitudinal row, lateral row (-1: it slides longitudinally only) and wheel; per
+ * loaded castor its contact, rows and index. */
+static const int CASTOR_ROWS[] = {2, 3, 4, 0};
+static const int HELD_ROWS_0[] = {0}, SLIDING_0[] = {0, 0, 2, 0, 1, 1, 2, 1}; /* slip */
+static const int HELD_ROWS_1[] = {0, 1, 2}, SLIDING_1[] = {0}; /* noslip */
+static const int HELD_ROWS_2[] = {1, 2}, SLIDING_2[] = {0, 0, -1, 0}; /* slip_r */
+static const int HELD_ROWS_3[] = {0, 2}, SLIDING_3[] = {1, 1, -1, 1}; /* slip_l */
+static const wm_mode_rows MODE_ROWS[NM] = {
+    {0, HELD_ROWS_0, 2, SLIDING_0, 1, CASTOR_ROWS},
+    {3, HELD_ROWS_1, 0, SLIDING_1, 1, CASTOR_ROWS},
+    {2, HELD_ROWS_2, 1, SLIDING_2, 1, CASTOR_ROWS},
+    {2, HELD_ROWS_3, 1, SLIDING_3, 1, CASTOR_ROWS}
+};
+static const int FORCE_STATES[] = {8, 9, 10, 11, 12};
+static const wm_sizes SIZES = {WM_N_EQ, WM_N_ROWS, WM_N_CONTACTS, WM_NX, WM_N_FORCE, FORCE_STATES};
+
+/* A mode's data for the parameters p (wm_mode_prepare over the kernel's constants) and kernel_c, the
+ * kernel's own parameter stage (wmrgen_dc_motor_kernel_prepare).  0, or -1 (a zero pivot, a non-finite entry). */
+static int mode_prepare(int mode, const double p[NP], double data[MODE_DATA], int idata[MODE_IDATA],
+                        double kernel_c[KERNEL_NC])
 {
-    switch (mode) {
-    case 0:
-        (void)wmrgen_dc_motor_slip_rhs(x, u, p, xdot);
-        break;
-    case 1:
-        (void)wmrgen_dc_motor_noslip_rhs(x, u, p, xdot);
-        break;
-    case 2:
-        (void)wmrgen_dc_motor_slip_r_rhs(x, u, p, xdot);
-        break;
-    case 3:
-        (void)wmrgen_dc_motor_slip_l_rhs(x, u, p, xdot);
-        break;
-    default:
-        break;
+    double delassus[25]; double R_eff[15]; double W[9];
+    double work[WM_WORK_SIZE(WM_N_EQ, WM_N_ROWS, WM_N_CONTACTS)];
+    int iwork[WM_IWORK_SIZE(WM_N_EQ, WM_N_ROWS)];
+    wm_kernel_constants kc;
+    (void)wmrgen_dc_motor_kernel_constants(p, delassus, R_eff, W);
+    (void)wmrgen_dc_motor_kernel_prepare(p, kernel_c);
+    kc.delassus = delassus;
+    kc.R_eff = R_eff;
+    kc.W = W;
+    kc.b_free = NULL;
+    kc.a_free = NULL;
+    return wm_mode_prepare(&SIZES, &kc, &MODE_ROWS[mode], data, idata, work, iwork);
+}
+
+/* xdot of the prepared mode (data, idata; kernel_c its kernel stage) at (x, u), the kernel writing
+ * xdot_free into xdot and the solve completing it; where power is not NULL also the power of the
+ * torques and of the ground forces (Lambda . w).  0, or -1 (a zero pivot, a non-finite result). */
+static int mode_solve(const double kernel_c[KERNEL_NC], const double data[MODE_DATA], const int idata[MODE_IDATA],
+                      const double x[NX], const double u[NU], double xdot[NX], double *power)
+{
+    double w[5]; double dir2[4]; double dir1[2]; double dir_castor[2]; double b_free[3]; double a_free[5]; double X_A[25]; double power_torque[1];
+    double lam[WM_N_ROWS], s = 0.0;
+    wm_kernel_out k;
+    int i, status;
+    (void)wmrgen_dc_motor_kernel_eval(x, u, kernel_c, w, dir2, dir1, dir_castor, b_free, a_free, xdot, X_A, power_torque);
+    k.w = w;
+    k.dir2 = dir2;
+    k.dir1 = dir1;
+    k.dir_castor = dir_castor;
+    k.b_free = b_free;
+    k.a_free = a_free;
+    k.xdot_free = xdot;
+    k.X_A = X_A;
+    if (power == NULL) {
+        return wm_mode_eval(&SIZES, &k, data, idata, xdot, NULL, NULL, NULL, NULL, NULL);
+    }
+    status = wm_mode_eval(&SIZES, &k, data, idata, xdot, NULL, lam, NULL, NULL, NULL);
+    for (i = 0; i < WM_N_ROWS; ++i) {
+        s += lam[i] * w[i];
+    }
+    power[0] = power_torque[0];
+    power[1] = s;
+    return status;
+}
+
+/* st's solve prepared for its mode at cfg->p (again where the mode or the parameters changed
+ * since): 0, or -1 where the mode's system is singular there (st->prepared_mode is then -1). */
+static int prepare(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_state *st)
+{
+    int k, same = st->prepared_mode == st->mode;
+    for (k = 0; same && k < NP; ++k) {
+        same = st->prepared_p[k] == cfg->p[k];
+    }
+    if (same) {
+        return 0;
+    }
+    st->prepared_mode = -1;
+    if (st->mode < 0 || st->mode >= NM
+        || mode_prepare(st->mode, cfg->p, st->mode_data, st->mode_idata, st->kernel_c) != 0) {
+        return -1;
+    }
+    for (k = 0; k < NP; ++k) {
+        st->prepared_p[k] = cfg->p[k];
+    }
+    st->prepared_mode = st->mode;
+    return 0;
+}
+
+/* xdot of mode (st's mode, prepared) at (x, u), and the power of the torques and of the ground
+ * forces where power is not NULL; NaN where the solve fails or the mode is not the one
+ * prepared (the callers' finite tests then stop). */
+static void mode_rhs(const wmrgen_dc_motor_state *st, int mode, const real x[NX], const real u[NU], real xdot[NX],
+                     real *power)
+{
+    int i;
+    if (mode == st->prepared_mode
+        && mode_solve(st->kernel_c, st->mode_data, st->mode_idata, x, u, xdot, power) == 0) {
+        return;
+    }
+    for (i = 0; i < NX; ++i) {
+        xdot[i] = (real)NAN;
+    }
+    if (power != NULL) {
+        power[0] = power[1] = (real)NAN;
     }
 }
 
@@ -242,6 +344,7 @@ static void enter(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_state *st, 
     for (k = 0; k < MAXC; ++k) {
         st->armed[k] = 0;
     }
+    (void)prepare(cfg, st); /* (a failure leaves prepared_mode -1: the right-hand side is NaN, the step stops) */
     mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     arm(st, c);
 }
@@ -342,19 +445,19 @@ static int rk4(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_state *st, int
     real k1[NX], k2[NX], k3[NX], k4[NX], y[NX];
     const real h2 = 0.5 * h, h6 = h / 6.0;
     int i;
-    mode_rhs(mode, x, u, cfg->p, k1);
+    mode_rhs(st, mode, x, u, k1, NULL);
     for (i = 0; i < NX; ++i) {
         y[i] = x[i] + h2 * k1[i];
     }
-    mode_rhs(mode, y, u, cfg->p, k2);
+    mode_rhs(st, mode, y, u, k2, NULL);
     for (i = 0; i < NX; ++i) {
         y[i] = x[i] + h2 * k2[i];
     }
-    mode_rhs(mode, y, u, cfg->p, k3);
+    mode_rhs(st, mode, y, u, k3, NULL);
     for (i = 0; i < NX; ++i) {
         y[i] = x[i] + h * k3[i];
     }
-    mode_rhs(mode, y, u, cfg->p, k4);
+    mode_rhs(st, mode, y, u, k4, NULL);
     for (i = 0; i < NX; ++i) {
         out[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
     }
@@ -405,7 +508,7 @@ static real stick_ahead(const wmrgen_dc_motor_config *cfg, const wmrgen_dc_motor
     if (N_SLIDING[mode] == 0) {
         return hs;
     }
-    mode_rhs(mode, st->x, u, cfg->p, k1);
+    mode_rhs(st, mode, st->x, u, k1, NULL);
     for (i = 0; i < NX; ++i) {
         xp[i] = st->x[i] + hs * k1[i];
     }
@@ -457,7 +560,7 @@ int wmrgen_dc_motor_step(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_stat
     int status = WMRGEN_DC_MOTOR_OK, approx = 0, work = 0, selections = 0;
     st->step_switches = 0;
     if (!(h > 0.0) || !isfinite(h) || !finite_vector(u, NU) || !finite_vector(cfg->p, NP)
-        || !finite_vector(st->x, NX) || st->mode < 0 || st->mode >= NM) {
+        || !finite_vector(st->x, NX) || st->mode < 0 || st->mode >= NM || prepare(cfg, st) != 0) {
         return WMRGEN_DC_MOTOR_BAD_INPUT;
     }
     while (tau < h) {
@@ -594,6 +697,7 @@ int wmrgen_dc_motor_init(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_stat
     memset(st, 0, sizeof *st);
     st->mode = 0;
     st->last_crossing = -1;
+    st->prepared_mode = -1;
     for (k = 0; k < NX; ++k) {
         st->x[k] = x0[k];
     }
@@ -614,6 +718,11 @@ int wmrgen_dc_motor_init(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_stat
     }
     enter(cfg, st, m, x_new, u);
     return WMRGEN_DC_MOTOR_OK;
+}
+
+int wmrgen_dc_motor_state_size(void)
+{
+    return (int)sizeof(wmrgen_dc_motor_state);
 }
 
 const char *wmrgen_dc_motor_mode_name(int mode)
@@ -650,7 +759,7 @@ int wmrgen_dc_motor_n_crossings(int mode)
 /* Dormand-Prince 8(5,3) (DOP853, Hairer, Norsett & Wanner; coefficients and step-size  */
 /* control as in scipy.integrate.solve_ivp's DOP853) with its 7th-order dense output,   */
 /* on the mode's right-hand side plus the work of the torques and of the ground forces  */
-/* (<mode>_rhs_power), which take no part in the error test.                           */
+/* (the mode's structured solve: mode_rhs), which take no part in the error test.     */
 /* Crossings are watched at every accepted step's end and at the output-grid samples    */
 /* inside it (dense output), plus the chord test of a slip passing zero (passage());    */
 /* one is located by the Illinois method on the dense output to event_tol.  The torque  */
@@ -752,38 +861,19 @@ static double law_next_jump(const wmrgen_dc_motor_law *law, double t)
 
 typedef struct {
     const wmrgen_dc_motor_config *cfg;
+    const wmrgen_dc_motor_state *st; /* (its prepared solve: that of mode) */
     const wmrgen_dc_motor_law *law;
     int mode;
     long nfev;
     double t_cap; /* the law is read at t <= t_cap: a step ending at a jump sees the torques before it */
 } run_ctx;
 
-static void mode_rhs_power(int mode, const double x[NX], const double u[NU], const double p[NP], double xdot[NX],
-                           double power[2])
-{
-    switch (mode) {
-    case 0:
-        (void)wmrgen_dc_motor_slip_rhs_power(x, u, p, xdot, power);
-        break;
-    case 1:
-        (void)wmrgen_dc_motor_noslip_rhs_power(x, u, p, xdot, power);
-        break;
-    case 2:
-        (void)wmrgen_dc_motor_slip_r_rhs_power(x, u, p, xdot, power);
-        break;
-    case 3:
-        (void)wmrgen_dc_motor_slip_l_rhs_power(x, u, p, xdot, power);
-        break;
-    default:
-        break;
-    }
-}
 
 static void run_rhs(run_ctx *c, double t, const double y[NY], double dy[NY])
 {
     double u[NU];
     law_eval(c->law, t < c->t_cap ? t : c->t_cap, u);
-    mode_rhs_power(c->mode, y, u, c->cfg->p, dy, dy + NX);
+    mode_rhs(c->st, c->mode, y, u, dy, dy + NX);
     c->nfev++;
 }
 
@@ -1032,11 +1122,13 @@ int wmrgen_dc_motor_run(const wmrgen_dc_motor_config *cfg, wmrgen_dc_motor_state
     memset(sum, 0, sizeof *sum);
     sum->fail_index = -1;
     sum->first_slip = st->mode == MODE_ALL_ROLL ? -1.0 : st->t;
-    if (!(t_end > t) || !(o->rtol > 0) || !(o->atol > 0) || !(o->dt_output > 0) || st->mode < 0 || st->mode >= NM) {
+    if (!(t_end > t) || !(o->rtol > 0) || !(o->atol > 0) || !(o->dt_output > 0) || st->mode < 0 || st->mode >= NM
+        || prepare(cfg, st) != 0) {
         sum->status = WMRGEN_DC_MOTOR_BAD_INPUT;
         return WMRGEN_DC_MOTOR_BAD_INPUT;
     }
     c.cfg = cfg;
+    c.st = st;
     c.law = law;
     c.mode = st->mode;
     c.nfev = 0;

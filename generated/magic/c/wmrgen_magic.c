@@ -11060,8 +11060,8 @@ int WM_NAME(kinematics)(const WM_REAL x[13], const WM_REAL p[19], WM_REAL mass_m
     return 0;
 }
 
-/* kernel: 332 operations, 367 temporaries */
-int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25])
+/* kernel: 335 operations, 370 temporaries */
+int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -11430,6 +11430,9 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19]
     const WM_REAL t364 = t361 * t1;
     const WM_REAL t365 = t199 * t26;
     const WM_REAL t366 = t365 - t195;
+    const WM_REAL t367 = t258 * t17;
+    const WM_REAL t368 = t248 * t12;
+    const WM_REAL t369 = t367 + t368;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -11489,6 +11492,7 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19]
     X_A[14] = t366;
     X_A[19] = t348;
     X_A[24] = t348;
+    power_torque[0] = t369;
     return 0;
 }
 
@@ -11668,8 +11672,8 @@ int WM_NAME(kernel_prepare)(const WM_REAL p[19], WM_REAL c[WMRGEN_MAGIC_KERNEL_N
     return 0;
 }
 
-/* kernel_eval: 229 operations, 284 temporaries */
-int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_MAGIC_KERNEL_NC], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25])
+/* kernel_eval: 232 operations, 287 temporaries */
+int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_MAGIC_KERNEL_NC], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -11955,6 +11959,9 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     const WM_REAL t363 = -t362;
     const WM_REAL t364 = t361 * t1;
     const WM_REAL t366 = c[42];
+    const WM_REAL t367 = t258 * t17;
+    const WM_REAL t368 = t248 * t12;
+    const WM_REAL t369 = t367 + t368;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -12014,6 +12021,7 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     X_A[14] = t366;
     X_A[19] = t348;
     X_A[24] = t348;
+    power_torque[0] = t369;
     return 0;
 }
 

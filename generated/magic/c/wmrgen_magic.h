@@ -128,10 +128,10 @@ int wmrgen_magic_kinematics(const double x[13], const double p[19], double mass_
 int wmrgen_magic_kinematics_f(const float x[13], const float p[19], float mass_matrix[25], float contact_jacobian[15]);
 
 /* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py)
- * inputs: x[13], u[2], p[19]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5] (matrices dense, row-major).
- * Work arrays: none; 367 double/float temporaries on the stack, 332 operations.  Returns 0. */
-int wmrgen_magic_kernel(const double x[13], const double u[2], const double p[19], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25]);
-int wmrgen_magic_kernel_f(const float x[13], const float u[2], const float p[19], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25]);
+ * inputs: x[13], u[2], p[19]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5], power_torque[1] (matrices dense, row-major).
+ * Work arrays: none; 370 double/float temporaries on the stack, 335 operations.  Returns 0. */
+int wmrgen_magic_kernel(const double x[13], const double u[2], const double p[19], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25], double power_torque[1]);
+int wmrgen_magic_kernel_f(const float x[13], const float u[2], const float p[19], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25], float power_torque[1]);
 
 /* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_MAGIC_KERNEL_NC = 43 values
  * inputs: p[19]; outputs: c[43] (matrices dense, row-major).
@@ -139,11 +139,11 @@ int wmrgen_magic_kernel_f(const float x[13], const float u[2], const float p[19]
 int wmrgen_magic_kernel_prepare(const double p[19], double c[WMRGEN_MAGIC_KERNEL_NC]);
 int wmrgen_magic_kernel_prepare_f(const float p[19], float c[WMRGEN_MAGIC_KERNEL_NC]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 229 of the 332 operations; equals kernel with the same p)
- * inputs: x[13], u[2], c[43]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5] (matrices dense, row-major).
- * Work arrays: none; 284 double/float temporaries on the stack, 229 operations.  Returns 0. */
-int wmrgen_magic_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_MAGIC_KERNEL_NC], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25]);
-int wmrgen_magic_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_MAGIC_KERNEL_NC], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 232 of the 335 operations; equals kernel with the same p)
+ * inputs: x[13], u[2], c[43]; outputs: w[5], dir2[4], dir1[2], dir_castor[2], b_free[3], a_free[5], xdot_free[13], X_A[5x5], power_torque[1] (matrices dense, row-major).
+ * Work arrays: none; 287 double/float temporaries on the stack, 232 operations.  Returns 0. */
+int wmrgen_magic_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_MAGIC_KERNEL_NC], double w[5], double dir2[4], double dir1[2], double dir_castor[2], double b_free[3], double a_free[5], double xdot_free[13], double X_A[25], double power_torque[1]);
+int wmrgen_magic_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_MAGIC_KERNEL_NC], float w[5], float dir2[4], float dir1[2], float dir_castor[2], float b_free[3], float a_free[5], float xdot_free[13], float X_A[25], float power_torque[1]);
 
 /* the structured kernel's matrices that depend on the parameters only, once per parameter set (contacts/kernels.py)
  * inputs: p[19]; outputs: delassus[5x5], R_eff[3x5], W[3x3] (matrices dense, row-major).

@@ -8440,8 +8440,8 @@ int WM_NAME(kinematics)(const WM_REAL x[13], const WM_REAL p[12], WM_REAL mass_m
     return 0;
 }
 
-/* kernel: 130 operations, 150 temporaries */
-int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[12], WM_REAL w[3], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL a_free[3], WM_REAL xdot_free[13], WM_REAL X_A[15])
+/* kernel: 133 operations, 153 temporaries */
+int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[12], WM_REAL w[3], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL a_free[3], WM_REAL xdot_free[13], WM_REAL X_A[15], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -8593,6 +8593,9 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[12]
     const WM_REAL t147 = t82 * t23;
     const WM_REAL t148 = t78 + t147;
     const WM_REAL t149 = -t148;
+    const WM_REAL t150 = t107 * t17;
+    const WM_REAL t151 = t100 * t12;
+    const WM_REAL t152 = t150 + t151;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -8633,6 +8636,7 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[12]
     X_A[8] = t149;
     X_A[11] = t30;
     X_A[14] = t30;
+    power_torque[0] = t152;
     return 0;
 }
 
@@ -8714,8 +8718,8 @@ int WM_NAME(kernel_prepare)(const WM_REAL p[12], WM_REAL c[WMRGEN_PAPER_KERNEL_N
     return 0;
 }
 
-/* kernel_eval: 88 operations, 116 temporaries */
-int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_PAPER_KERNEL_NC], WM_REAL w[3], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL a_free[3], WM_REAL xdot_free[13], WM_REAL X_A[15])
+/* kernel_eval: 91 operations, 119 temporaries */
+int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_PAPER_KERNEL_NC], WM_REAL w[3], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL a_free[3], WM_REAL xdot_free[13], WM_REAL X_A[15], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -8833,6 +8837,9 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     const WM_REAL t145 = -t144;
     const WM_REAL t146 = t143 * t1;
     const WM_REAL t149 = c[18];
+    const WM_REAL t150 = t107 * t17;
+    const WM_REAL t151 = t100 * t12;
+    const WM_REAL t152 = t150 + t151;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -8873,6 +8880,7 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     X_A[8] = t149;
     X_A[11] = t30;
     X_A[14] = t30;
+    power_torque[0] = t152;
     return 0;
 }
 

@@ -257,10 +257,10 @@ int wmrgen_paper_kinematics(const double x[13], const double p[12], double mass_
 int wmrgen_paper_kinematics_f(const float x[13], const float p[12], float mass_matrix[25], float contact_jacobian[15]);
 
 /* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py)
- * inputs: x[13], u[2], p[12]; outputs: w[3], dir2[4], dir1[2], a_free[3], xdot_free[13], X_A[5x3] (matrices dense, row-major).
- * Work arrays: none; 150 double/float temporaries on the stack, 130 operations.  Returns 0. */
-int wmrgen_paper_kernel(const double x[13], const double u[2], const double p[12], double w[3], double dir2[4], double dir1[2], double a_free[3], double xdot_free[13], double X_A[15]);
-int wmrgen_paper_kernel_f(const float x[13], const float u[2], const float p[12], float w[3], float dir2[4], float dir1[2], float a_free[3], float xdot_free[13], float X_A[15]);
+ * inputs: x[13], u[2], p[12]; outputs: w[3], dir2[4], dir1[2], a_free[3], xdot_free[13], X_A[5x3], power_torque[1] (matrices dense, row-major).
+ * Work arrays: none; 153 double/float temporaries on the stack, 133 operations.  Returns 0. */
+int wmrgen_paper_kernel(const double x[13], const double u[2], const double p[12], double w[3], double dir2[4], double dir1[2], double a_free[3], double xdot_free[13], double X_A[15], double power_torque[1]);
+int wmrgen_paper_kernel_f(const float x[13], const float u[2], const float p[12], float w[3], float dir2[4], float dir1[2], float a_free[3], float xdot_free[13], float X_A[15], float power_torque[1]);
 
 /* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_PAPER_KERNEL_NC = 19 values
  * inputs: p[12]; outputs: c[19] (matrices dense, row-major).
@@ -268,11 +268,11 @@ int wmrgen_paper_kernel_f(const float x[13], const float u[2], const float p[12]
 int wmrgen_paper_kernel_prepare(const double p[12], double c[WMRGEN_PAPER_KERNEL_NC]);
 int wmrgen_paper_kernel_prepare_f(const float p[12], float c[WMRGEN_PAPER_KERNEL_NC]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 88 of the 130 operations; equals kernel with the same p)
- * inputs: x[13], u[2], c[19]; outputs: w[3], dir2[4], dir1[2], a_free[3], xdot_free[13], X_A[5x3] (matrices dense, row-major).
- * Work arrays: none; 116 double/float temporaries on the stack, 88 operations.  Returns 0. */
-int wmrgen_paper_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_PAPER_KERNEL_NC], double w[3], double dir2[4], double dir1[2], double a_free[3], double xdot_free[13], double X_A[15]);
-int wmrgen_paper_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_PAPER_KERNEL_NC], float w[3], float dir2[4], float dir1[2], float a_free[3], float xdot_free[13], float X_A[15]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 91 of the 133 operations; equals kernel with the same p)
+ * inputs: x[13], u[2], c[19]; outputs: w[3], dir2[4], dir1[2], a_free[3], xdot_free[13], X_A[5x3], power_torque[1] (matrices dense, row-major).
+ * Work arrays: none; 119 double/float temporaries on the stack, 91 operations.  Returns 0. */
+int wmrgen_paper_kernel_eval(const double x[13], const double u[2], const double c[WMRGEN_PAPER_KERNEL_NC], double w[3], double dir2[4], double dir1[2], double a_free[3], double xdot_free[13], double X_A[15], double power_torque[1]);
+int wmrgen_paper_kernel_eval_f(const float x[13], const float u[2], const float c[WMRGEN_PAPER_KERNEL_NC], float w[3], float dir2[4], float dir1[2], float a_free[3], float xdot_free[13], float X_A[15], float power_torque[1]);
 
 /* the structured kernel's matrices that depend on the parameters only, once per parameter set (contacts/kernels.py)
  * inputs: p[12]; outputs: b_free[2], delassus[3x3], R_eff[2x3], W[2x2] (matrices dense, row-major).

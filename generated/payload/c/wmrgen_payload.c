@@ -30314,8 +30314,8 @@ int WM_NAME(kinematics)(const WM_REAL x[13], const WM_REAL p[19], WM_REAL mass_m
     return 0;
 }
 
-/* kernel: 450 operations, 481 temporaries */
-int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25])
+/* kernel: 453 operations, 484 temporaries */
+int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -30798,6 +30798,9 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19]
     const WM_REAL t478 = t476 + t477;
     const WM_REAL t479 = t138 * t26;
     const WM_REAL t480 = t479 - t119;
+    const WM_REAL t481 = t297 * t17;
+    const WM_REAL t482 = t283 * t12;
+    const WM_REAL t483 = t481 + t482;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -30857,6 +30860,7 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19]
     X_A[14] = t480;
     X_A[19] = t33;
     X_A[24] = t33;
+    power_torque[0] = t483;
     return 0;
 }
 
@@ -31174,8 +31178,8 @@ int WM_NAME(kernel_prepare)(const WM_REAL p[19], WM_REAL c[WMRGEN_PAYLOAD_KERNEL
     return 0;
 }
 
-/* kernel_eval: 231 operations, 310 temporaries */
-int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_PAYLOAD_KERNEL_NC], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25])
+/* kernel_eval: 234 operations, 313 temporaries */
+int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_PAYLOAD_KERNEL_NC], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -31487,6 +31491,9 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     const WM_REAL t477 = t473 * t1;
     const WM_REAL t478 = t476 + t477;
     const WM_REAL t480 = c[67];
+    const WM_REAL t481 = t297 * t17;
+    const WM_REAL t482 = t283 * t12;
+    const WM_REAL t483 = t481 + t482;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -31546,6 +31553,7 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     X_A[14] = t480;
     X_A[19] = t33;
     X_A[24] = t33;
+    power_torque[0] = t483;
     return 0;
 }
 

@@ -773,10 +773,10 @@ int wmrgen_skid_steer_kinematics(const double x[20], const double p[11], double 
 int wmrgen_skid_steer_kinematics_f(const float x[20], const float p[11], float mass_matrix[49], float contact_jacobian[42]);
 
 /* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py)
- * inputs: x[20], u[2], p[11]; outputs: w[6], dir2[8], dir1[4], b_free[3], a_free[6], xdot_free[20], X_A[7x6] (matrices dense, row-major).
- * Work arrays: none; 191 double/float temporaries on the stack, 167 operations.  Returns 0. */
-int wmrgen_skid_steer_kernel(const double x[20], const double u[2], const double p[11], double w[6], double dir2[8], double dir1[4], double b_free[3], double a_free[6], double xdot_free[20], double X_A[42]);
-int wmrgen_skid_steer_kernel_f(const float x[20], const float u[2], const float p[11], float w[6], float dir2[8], float dir1[4], float b_free[3], float a_free[6], float xdot_free[20], float X_A[42]);
+ * inputs: x[20], u[2], p[11]; outputs: w[6], dir2[8], dir1[4], b_free[3], a_free[6], xdot_free[20], X_A[7x6], power_torque[1] (matrices dense, row-major).
+ * Work arrays: none; 202 double/float temporaries on the stack, 178 operations.  Returns 0. */
+int wmrgen_skid_steer_kernel(const double x[20], const double u[2], const double p[11], double w[6], double dir2[8], double dir1[4], double b_free[3], double a_free[6], double xdot_free[20], double X_A[42], double power_torque[1]);
+int wmrgen_skid_steer_kernel_f(const float x[20], const float u[2], const float p[11], float w[6], float dir2[8], float dir1[4], float b_free[3], float a_free[6], float xdot_free[20], float X_A[42], float power_torque[1]);
 
 /* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to kernel_eval.  c holds WMRGEN_SKID_STEER_KERNEL_NC = 18 values
  * inputs: p[11]; outputs: c[18] (matrices dense, row-major).
@@ -784,11 +784,11 @@ int wmrgen_skid_steer_kernel_f(const float x[20], const float u[2], const float 
 int wmrgen_skid_steer_kernel_prepare(const double p[11], double c[WMRGEN_SKID_STEER_KERNEL_NC]);
 int wmrgen_skid_steer_kernel_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_KERNEL_NC]);
 
-/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 134 of the 167 operations; equals kernel with the same p)
- * inputs: x[20], u[2], c[18]; outputs: w[6], dir2[8], dir1[4], b_free[3], a_free[6], xdot_free[20], X_A[7x6] (matrices dense, row-major).
- * Work arrays: none; 165 double/float temporaries on the stack, 134 operations.  Returns 0. */
-int wmrgen_skid_steer_kernel_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_KERNEL_NC], double w[6], double dir2[8], double dir1[4], double b_free[3], double a_free[6], double xdot_free[20], double X_A[42]);
-int wmrgen_skid_steer_kernel_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_KERNEL_NC], float w[6], float dir2[8], float dir1[4], float b_free[3], float a_free[6], float xdot_free[20], float X_A[42]);
+/* the structured kernel every mode shares: forces, balance, row velocities, friction directions and the other pieces of the mode's linear system that depend on the state (contacts/kernels.py): stage 2 of 2, from c = kernel_prepare(p) and the other inputs (per state: 145 of the 178 operations; equals kernel with the same p)
+ * inputs: x[20], u[2], c[18]; outputs: w[6], dir2[8], dir1[4], b_free[3], a_free[6], xdot_free[20], X_A[7x6], power_torque[1] (matrices dense, row-major).
+ * Work arrays: none; 176 double/float temporaries on the stack, 145 operations.  Returns 0. */
+int wmrgen_skid_steer_kernel_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_KERNEL_NC], double w[6], double dir2[8], double dir1[4], double b_free[3], double a_free[6], double xdot_free[20], double X_A[42], double power_torque[1]);
+int wmrgen_skid_steer_kernel_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_KERNEL_NC], float w[6], float dir2[8], float dir1[4], float b_free[3], float a_free[6], float xdot_free[20], float X_A[42], float power_torque[1]);
 
 /* the structured kernel's matrices that depend on the parameters only, once per parameter set (contacts/kernels.py)
  * inputs: p[11]; outputs: delassus[6x6], R_eff[3x6], W[4x3] (matrices dense, row-major).

@@ -6,6 +6,7 @@
 #define WMRGEN_SKID_STEER_HYBRID_H
 
 #include "wmrgen_skid_steer.h"
+#include "wm_structured.h" /* the runtime's mode solve (wmrgen/csrc/): its sizes */
 
 /* The hybrid core of the model: contact-mode switching over the generated dynamics,
  * with a fixed-step integrator for embedded use (this file) and, in double precision,
@@ -89,6 +90,10 @@ typedef enum {
 #define WMRGEN_SKID_STEER_NW 4          /* wheels */
 #define WMRGEN_SKID_STEER_MAXC 10      /* crossing values of a mode, at most */
 #define WMRGEN_SKID_STEER_SWITCH_LOG 16   /* switches of one step kept in st.switch_log */
+/* the prepared mode solve kept in st (wm_structured.h: the model's balance equations, contact rows,
+ * load-carrying contacts) */
+#define WMRGEN_SKID_STEER_MODE_DATA WM_MODE_DATA_SIZE(3, 6, 4)
+#define WMRGEN_SKID_STEER_MODE_IDATA WM_MODE_IDATA_SIZE(3, 6, 4)
 
 /* Roles of the crossing values (wmrgen_skid_steer_crossing_role). */
 #define WMRGEN_SKID_STEER_ROLE_STICK_MARGIN 1 /* a rolling contact's friction margin */
@@ -175,6 +180,14 @@ typedef struct {
     wmrgen_skid_steer_switch switch_log[WMRGEN_SKID_STEER_SWITCH_LOG];
     int last_crossing;      /* the crossing of the last event (TIPPED: the load that vanished), else -1 */
     int work_max;           /* the most sub-steps one _step needed so far */
+    /* private (set by _init, _step and _run): the mode's dynamics prepared for the parameters
+     * prepared_p -- the kernel's parameter stage and the mode's solve (wm_mode_prepare);
+     * prepared again where the mode or cfg.p changes */
+    int prepared_mode;      /* -1: none */
+    double prepared_p[WMRGEN_SKID_STEER_NP];
+    double kernel_c[WMRGEN_SKID_STEER_KERNEL_NC];
+    double mode_data[WMRGEN_SKID_STEER_MODE_DATA];
+    int mode_idata[WMRGEN_SKID_STEER_MODE_IDATA];
 } wmrgen_skid_steer_state;
 
 /* cfg := the parameter values of models/skid_steer.toml, the spec's thresholds (double precision) and the
@@ -189,6 +202,9 @@ int wmrgen_skid_steer_init(const wmrgen_skid_steer_config *cfg, wmrgen_skid_stee
 
 /* Advance st by h with u held (fixed-step RK4, bounded; see the header). */
 int wmrgen_skid_steer_step(const wmrgen_skid_steer_config *cfg, wmrgen_skid_steer_state *st, const double u[WMRGEN_SKID_STEER_NU], double h);
+
+/* sizeof(wmrgen_skid_steer_state) (for bindings that do not read the private part). */
+int wmrgen_skid_steer_state_size(void);
 
 const char *wmrgen_skid_steer_mode_name(int mode);
 const char *wmrgen_skid_steer_status_name(int status);

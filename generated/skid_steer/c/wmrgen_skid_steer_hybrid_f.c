@@ -2,6 +2,13 @@
  * The hybrid core (contact-mode switching) of the Four-wheel skid-steer robot: two axles, one shared drive per side, equal-stiffness loads.
  * Model: skid_steer (models/skid_steer.toml), structure 50743b7c24a86410.
  * wmrgen 0.2.0, SymPy 1.14.0, CasADi 3.8.2; precision: float.  C99, no dynamic allocation, no static state. */
+#define WM_STATIC
+#define WM_REAL_FLOAT
+#define WM_N_EQ 3
+#define WM_N_ROWS 6
+#define WM_N_CONTACTS 4
+#define WM_NX 20
+#define WM_N_FORCE 7
 #include "wmrgen_skid_steer_hybrid_f.h"
 
 #include <math.h>
@@ -150,59 +157,143 @@ static const char *const MODE_NAMES[NM] = {"slip", "noslip", "slip_fr", "slip_fl
 static const float P_DEFAULT[NP] = {40.0F, 2.4667F, 2.0F, 0.0272F, 0.0136F, 0.165F, 0.7F, 0.256F, 0.28F, 0.25F, 9.8F};
 static const float H_DEFAULT[NH] = {0.0001F, 0.001F, 3.0F, 2.0F, 0.0001F, 1e-06F};
 
-static void mode_rhs(int mode, const float x[NX], const float u[NU], const float p[NP], float xdot[NX])
+/* The runtime's mode solve (wmrgen/csrc/wm_structured.c: compile with -I on that folder; the
+ * defines before the first include fix its sizes and precision and make it static here). */
+#include "wm_structured.c"
+#define KERNEL_NC WMRGEN_SKID_STEER_KERNEL_NC
+#define MODE_DATA WMRGEN_SKID_STEER_MODE_DATA
+#define MODE_IDATA WMRGEN_SKID_STEER_MODE_IDATA
+
+/* Each mode as data (the manifest's "structured" table): its held rows; per sliding wheel its
+ * contact, longitudinal row, lateral row (-1: it slides longitudinally only) and wheel; per
+ * loaded castor its contact, rows and index. */
+static const int CASTOR_ROWS[] = {0};
+static const int HELD_ROWS_0[] = {0}, SLIDING_0[] = {0, 0, 4, 0, 1, 1, 4, 1, 2, 2, 5, 2, 3, 3, 5, 3}; /* slip */
+static const int HELD_ROWS_1[] = {0, 1, 2, 3, 4, 5}, SLIDING_1[] = {0}; /* noslip */
+static const int HELD_ROWS_2[] = {1, 2, 3, 4, 5}, SLIDING_2[] = {0, 0, -1, 0}; /* slip_fr */
+static const int HELD_ROWS_3[] = {0, 2, 3, 4, 5}, SLIDING_3[] = {1, 1, -1, 1}; /* slip_fl */
+static const int HELD_ROWS_4[] = {0, 1, 3, 4, 5}, SLIDING_4[] = {2, 2, -1, 2}; /* slip_rr */
+static const int HELD_ROWS_5[] = {0, 1, 2, 4, 5}, SLIDING_5[] = {3, 3, -1, 3}; /* slip_rl */
+static const int HELD_ROWS_6[] = {2, 3, 5}, SLIDING_6[] = {0, 0, 4, 0, 1, 1, 4, 1}; /* slip_fr_fl */
+static const int HELD_ROWS_7[] = {1, 3, 4, 5}, SLIDING_7[] = {0, 0, -1, 0, 2, 2, -1, 2}; /* slip_fr_rr */
+static const int HELD_ROWS_8[] = {1, 2, 4, 5}, SLIDING_8[] = {0, 0, -1, 0, 3, 3, -1, 3}; /* slip_fr_rl */
+static const int HELD_ROWS_9[] = {0, 3, 4, 5}, SLIDING_9[] = {1, 1, -1, 1, 2, 2, -1, 2}; /* slip_fl_rr */
+static const int HELD_ROWS_10[] = {0, 2, 4, 5}, SLIDING_10[] = {1, 1, -1, 1, 3, 3, -1, 3}; /* slip_fl_rl */
+static const int HELD_ROWS_11[] = {0, 1, 4}, SLIDING_11[] = {2, 2, 5, 2, 3, 3, 5, 3}; /* slip_rr_rl */
+static const int HELD_ROWS_12[] = {3, 5}, SLIDING_12[] = {0, 0, 4, 0, 1, 1, 4, 1, 2, 2, -1, 2}; /* slip_fr_fl_rr */
+static const int HELD_ROWS_13[] = {2, 5}, SLIDING_13[] = {0, 0, 4, 0, 1, 1, 4, 1, 3, 3, -1, 3}; /* slip_fr_fl_rl */
+static const int HELD_ROWS_14[] = {1, 4}, SLIDING_14[] = {0, 0, -1, 0, 2, 2, 5, 2, 3, 3, 5, 3}; /* slip_fr_rr_rl */
+static const int HELD_ROWS_15[] = {0, 4}, SLIDING_15[] = {1, 1, -1, 1, 2, 2, 5, 2, 3, 3, 5, 3}; /* slip_fl_rr_rl */
+static const wm_mode_rows MODE_ROWS[NM] = {
+    {0, HELD_ROWS_0, 4, SLIDING_0, 0, CASTOR_ROWS},
+    {6, HELD_ROWS_1, 0, SLIDING_1, 0, CASTOR_ROWS},
+    {5, HELD_ROWS_2, 1, SLIDING_2, 0, CASTOR_ROWS},
+    {5, HELD_ROWS_3, 1, SLIDING_3, 0, CASTOR_ROWS},
+    {5, HELD_ROWS_4, 1, SLIDING_4, 0, CASTOR_ROWS},
+    {5, HELD_ROWS_5, 1, SLIDING_5, 0, CASTOR_ROWS},
+    {3, HELD_ROWS_6, 2, SLIDING_6, 0, CASTOR_ROWS},
+    {4, HELD_ROWS_7, 2, SLIDING_7, 0, CASTOR_ROWS},
+    {4, HELD_ROWS_8, 2, SLIDING_8, 0, CASTOR_ROWS},
+    {4, HELD_ROWS_9, 2, SLIDING_9, 0, CASTOR_ROWS},
+    {4, HELD_ROWS_10, 2, SLIDING_10, 0, CASTOR_ROWS},
+    {3, HELD_ROWS_11, 2, SLIDING_11, 0, CASTOR_ROWS},
+    {2, HELD_ROWS_12, 3, SLIDING_12, 0, CASTOR_ROWS},
+    {2, HELD_ROWS_13, 3, SLIDING_13, 0, CASTOR_ROWS},
+    {2, HELD_ROWS_14, 3, SLIDING_14, 0, CASTOR_ROWS},
+    {2, HELD_ROWS_15, 3, SLIDING_15, 0, CASTOR_ROWS}
+};
+static const int FORCE_STATES[] = {13, 14, 15, 16, 17, 18, 19};
+static const wm_sizes SIZES = {WM_N_EQ, WM_N_ROWS, WM_N_CONTACTS, WM_NX, WM_N_FORCE, FORCE_STATES};
+
+/* A mode's data for the parameters p (wm_mode_prepare over the kernel's constants) and kernel_c, the
+ * kernel's own parameter stage (wmrgen_skid_steer_kernel_prepare).  0, or -1 (a zero pivot, a non-finite entry). */
+static int mode_prepare(int mode, const float p[NP], float data[MODE_DATA], int idata[MODE_IDATA],
+                        float kernel_c[KERNEL_NC])
 {
-    switch (mode) {
-    case 0:
-        (void)wmrgen_skid_steer_slip_rhs_f(x, u, p, xdot);
-        break;
-    case 1:
-        (void)wmrgen_skid_steer_noslip_rhs_f(x, u, p, xdot);
-        break;
-    case 2:
-        (void)wmrgen_skid_steer_slip_fr_rhs_f(x, u, p, xdot);
-        break;
-    case 3:
-        (void)wmrgen_skid_steer_slip_fl_rhs_f(x, u, p, xdot);
-        break;
-    case 4:
-        (void)wmrgen_skid_steer_slip_rr_rhs_f(x, u, p, xdot);
-        break;
-    case 5:
-        (void)wmrgen_skid_steer_slip_rl_rhs_f(x, u, p, xdot);
-        break;
-    case 6:
-        (void)wmrgen_skid_steer_slip_fr_fl_rhs_f(x, u, p, xdot);
-        break;
-    case 7:
-        (void)wmrgen_skid_steer_slip_fr_rr_rhs_f(x, u, p, xdot);
-        break;
-    case 8:
-        (void)wmrgen_skid_steer_slip_fr_rl_rhs_f(x, u, p, xdot);
-        break;
-    case 9:
-        (void)wmrgen_skid_steer_slip_fl_rr_rhs_f(x, u, p, xdot);
-        break;
-    case 10:
-        (void)wmrgen_skid_steer_slip_fl_rl_rhs_f(x, u, p, xdot);
-        break;
-    case 11:
-        (void)wmrgen_skid_steer_slip_rr_rl_rhs_f(x, u, p, xdot);
-        break;
-    case 12:
-        (void)wmrgen_skid_steer_slip_fr_fl_rr_rhs_f(x, u, p, xdot);
-        break;
-    case 13:
-        (void)wmrgen_skid_steer_slip_fr_fl_rl_rhs_f(x, u, p, xdot);
-        break;
-    case 14:
-        (void)wmrgen_skid_steer_slip_fr_rr_rl_rhs_f(x, u, p, xdot);
-        break;
-    case 15:
-        (void)wmrgen_skid_steer_slip_fl_rr_rl_rhs_f(x, u, p, xdot);
-        break;
-    default:
-        break;
+    float delassus[36]; float R_eff[18]; float W[12];
+    float work[WM_WORK_SIZE(WM_N_EQ, WM_N_ROWS, WM_N_CONTACTS)];
+    int iwork[WM_IWORK_SIZE(WM_N_EQ, WM_N_ROWS)];
+    wm_kernel_constants kc;
+    (void)wmrgen_skid_steer_kernel_constants_f(p, delassus, R_eff, W);
+    (void)wmrgen_skid_steer_kernel_prepare_f(p, kernel_c);
+    kc.delassus = delassus;
+    kc.R_eff = R_eff;
+    kc.W = W;
+    kc.b_free = NULL;
+    kc.a_free = NULL;
+    return wm_mode_prepare(&SIZES, &kc, &MODE_ROWS[mode], data, idata, work, iwork);
+}
+
+/* xdot of the prepared mode (data, idata; kernel_c its kernel stage) at (x, u), the kernel writing
+ * xdot_free into xdot and the solve completing it; where power is not NULL also the power of the
+ * torques and of the ground forces (Lambda . w).  0, or -1 (a zero pivot, a non-finite result). */
+static int mode_solve(const float kernel_c[KERNEL_NC], const float data[MODE_DATA], const int idata[MODE_IDATA],
+                      const float x[NX], const float u[NU], float xdot[NX], float *power)
+{
+    float w[6]; float dir2[8]; float dir1[4]; float b_free[3]; float a_free[6]; float X_A[42]; float power_torque[1];
+    float lam[WM_N_ROWS], s = 0.0F;
+    wm_kernel_out k;
+    int i, status;
+    (void)wmrgen_skid_steer_kernel_eval_f(x, u, kernel_c, w, dir2, dir1, b_free, a_free, xdot, X_A, power_torque);
+    k.w = w;
+    k.dir2 = dir2;
+    k.dir1 = dir1;
+    k.dir_castor = NULL;
+    k.b_free = b_free;
+    k.a_free = a_free;
+    k.xdot_free = xdot;
+    k.X_A = X_A;
+    if (power == NULL) {
+        return wm_mode_eval(&SIZES, &k, data, idata, xdot, NULL, NULL, NULL, NULL, NULL);
+    }
+    status = wm_mode_eval(&SIZES, &k, data, idata, xdot, NULL, lam, NULL, NULL, NULL);
+    for (i = 0; i < WM_N_ROWS; ++i) {
+        s += lam[i] * w[i];
+    }
+    power[0] = power_torque[0];
+    power[1] = s;
+    return status;
+}
+
+/* st's solve prepared for its mode at cfg->p (again where the mode or the parameters changed
+ * since): 0, or -1 where the mode's system is singular there (st->prepared_mode is then -1). */
+static int prepare(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_steer_state_f *st)
+{
+    int k, same = st->prepared_mode == st->mode;
+    for (k = 0; same && k < NP; ++k) {
+        same = st->prepared_p[k] == cfg->p[k];
+    }
+    if (same) {
+        return 0;
+    }
+    st->prepared_mode = -1;
+    if (st->mode < 0 || st->mode >= NM
+        || mode_prepare(st->mode, cfg->p, st->mode_data, st->mode_idata, st->kernel_c) != 0) {
+        return -1;
+    }
+    for (k = 0; k < NP; ++k) {
+        st->prepared_p[k] = cfg->p[k];
+    }
+    st->prepared_mode = st->mode;
+    return 0;
+}
+
+/* xdot of mode (st's mode, prepared) at (x, u), and the power of the torques and of the ground
+ * forces where power is not NULL; NaN where the solve fails or the mode is not the one
+ * prepared (the callers' finite tests then stop). */
+static void mode_rhs(const wmrgen_skid_steer_state_f *st, int mode, const real x[NX], const real u[NU], real xdot[NX],
+                     real *power)
+{
+    int i;
+    if (mode == st->prepared_mode
+        && mode_solve(st->kernel_c, st->mode_data, st->mode_idata, x, u, xdot, power) == 0) {
+        return;
+    }
+    for (i = 0; i < NX; ++i) {
+        xdot[i] = (real)NAN;
+    }
+    if (power != NULL) {
+        power[0] = power[1] = (real)NAN;
     }
 }
 
@@ -370,6 +461,7 @@ static void enter(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_steer_state
     for (k = 0; k < MAXC; ++k) {
         st->armed[k] = 0;
     }
+    (void)prepare(cfg, st); /* (a failure leaves prepared_mode -1: the right-hand side is NaN, the step stops) */
     mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     arm(st, c);
 }
@@ -470,19 +562,19 @@ static int rk4(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_steer_state_f 
     real k1[NX], k2[NX], k3[NX], k4[NX], y[NX];
     const real h2 = 0.5F * h, h6 = h / 6.0F;
     int i;
-    mode_rhs(mode, x, u, cfg->p, k1);
+    mode_rhs(st, mode, x, u, k1, NULL);
     for (i = 0; i < NX; ++i) {
         y[i] = x[i] + h2 * k1[i];
     }
-    mode_rhs(mode, y, u, cfg->p, k2);
+    mode_rhs(st, mode, y, u, k2, NULL);
     for (i = 0; i < NX; ++i) {
         y[i] = x[i] + h2 * k2[i];
     }
-    mode_rhs(mode, y, u, cfg->p, k3);
+    mode_rhs(st, mode, y, u, k3, NULL);
     for (i = 0; i < NX; ++i) {
         y[i] = x[i] + h * k3[i];
     }
-    mode_rhs(mode, y, u, cfg->p, k4);
+    mode_rhs(st, mode, y, u, k4, NULL);
     for (i = 0; i < NX; ++i) {
         out[i] = x[i] + h6 * (k1[i] + 2.0F * (k2[i] + k3[i]) + k4[i]);
     }
@@ -533,7 +625,7 @@ static real stick_ahead(const wmrgen_skid_steer_config_f *cfg, const wmrgen_skid
     if (N_SLIDING[mode] == 0) {
         return hs;
     }
-    mode_rhs(mode, st->x, u, cfg->p, k1);
+    mode_rhs(st, mode, st->x, u, k1, NULL);
     for (i = 0; i < NX; ++i) {
         xp[i] = st->x[i] + hs * k1[i];
     }
@@ -585,7 +677,7 @@ int wmrgen_skid_steer_step_f(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_
     int status = WMRGEN_SKID_STEER_OK, approx = 0, work = 0, selections = 0;
     st->step_switches = 0;
     if (!(h > 0.0F) || !isfinite(h) || !finite_vector(u, NU) || !finite_vector(cfg->p, NP)
-        || !finite_vector(st->x, NX) || st->mode < 0 || st->mode >= NM) {
+        || !finite_vector(st->x, NX) || st->mode < 0 || st->mode >= NM || prepare(cfg, st) != 0) {
         return WMRGEN_SKID_STEER_BAD_INPUT;
     }
     while (tau < h) {
@@ -722,6 +814,7 @@ int wmrgen_skid_steer_init_f(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_
     memset(st, 0, sizeof *st);
     st->mode = 0;
     st->last_crossing = -1;
+    st->prepared_mode = -1;
     for (k = 0; k < NX; ++k) {
         st->x[k] = x0[k];
     }
@@ -742,6 +835,11 @@ int wmrgen_skid_steer_init_f(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_
     }
     enter(cfg, st, m, x_new, u);
     return WMRGEN_SKID_STEER_OK;
+}
+
+int wmrgen_skid_steer_state_size_f(void)
+{
+    return (int)sizeof(wmrgen_skid_steer_state_f);
 }
 
 const char *wmrgen_skid_steer_mode_name_f(int mode)

@@ -20495,8 +20495,8 @@ int WM_NAME(kinematics)(const WM_REAL x[13], const WM_REAL p[15], WM_REAL mass_m
     return 0;
 }
 
-/* kernel: 273 operations, 300 temporaries */
-int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25])
+/* kernel: 276 operations, 303 temporaries */
+int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -20798,6 +20798,9 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15]
     const WM_REAL t297 = t294 * t1;
     const WM_REAL t298 = t100 * t26;
     const WM_REAL t299 = t298 - t116;
+    const WM_REAL t300 = t182 * t17;
+    const WM_REAL t301 = t173 * t12;
+    const WM_REAL t302 = t300 + t301;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -20857,6 +20860,7 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15]
     X_A[14] = t299;
     X_A[19] = t33;
     X_A[24] = t33;
+    power_torque[0] = t302;
     return 0;
 }
 
@@ -21024,8 +21028,8 @@ int WM_NAME(kernel_prepare)(const WM_REAL p[15], WM_REAL c[WMRGEN_SLOPE_KERNEL_N
     return 0;
 }
 
-/* kernel_eval: 172 operations, 223 temporaries */
-int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_SLOPE_KERNEL_NC], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25])
+/* kernel_eval: 175 operations, 226 temporaries */
+int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_SLOPE_KERNEL_NC], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -21250,6 +21254,9 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     const WM_REAL t296 = -t295;
     const WM_REAL t297 = t294 * t1;
     const WM_REAL t299 = c[39];
+    const WM_REAL t300 = t182 * t17;
+    const WM_REAL t301 = t173 * t12;
+    const WM_REAL t302 = t300 + t301;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -21309,6 +21316,7 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     X_A[14] = t299;
     X_A[19] = t33;
     X_A[24] = t33;
+    power_torque[0] = t302;
     return 0;
 }
 

@@ -10704,8 +10704,8 @@ int WM_NAME(kinematics)(const WM_REAL x[13], const WM_REAL p[15], WM_REAL mass_m
     return 0;
 }
 
-/* kernel: 244 operations, 271 temporaries */
-int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25])
+/* kernel: 247 operations, 274 temporaries */
+int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -10978,6 +10978,9 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15]
     const WM_REAL t268 = t265 * t1;
     const WM_REAL t269 = t103 * t26;
     const WM_REAL t270 = t269 - t99;
+    const WM_REAL t271 = t162 * t17;
+    const WM_REAL t272 = t152 * t12;
+    const WM_REAL t273 = t271 + t272;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -11037,6 +11040,7 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15]
     X_A[14] = t270;
     X_A[19] = t252;
     X_A[24] = t252;
+    power_torque[0] = t273;
     return 0;
 }
 
@@ -11197,8 +11201,8 @@ int WM_NAME(kernel_prepare)(const WM_REAL p[15], WM_REAL c[WMRGEN_SMOOTH_KERNEL_
     return 0;
 }
 
-/* kernel_eval: 148 operations, 197 temporaries */
-int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_SMOOTH_KERNEL_NC], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25])
+/* kernel_eval: 151 operations, 200 temporaries */
+int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_SMOOTH_KERNEL_NC], WM_REAL w[5], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL dir_castor[2], WM_REAL b_free[3], WM_REAL a_free[5], WM_REAL xdot_free[13], WM_REAL X_A[25], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -11397,6 +11401,9 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     const WM_REAL t267 = -t266;
     const WM_REAL t268 = t265 * t1;
     const WM_REAL t270 = c[37];
+    const WM_REAL t271 = t162 * t17;
+    const WM_REAL t272 = t152 * t12;
+    const WM_REAL t273 = t271 + t272;
     w[0] = t15;
     w[1] = t19;
     w[2] = t25;
@@ -11456,6 +11463,7 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     X_A[14] = t270;
     X_A[19] = t252;
     X_A[24] = t252;
+    power_torque[0] = t273;
     return 0;
 }
 

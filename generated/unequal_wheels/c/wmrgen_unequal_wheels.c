@@ -8707,8 +8707,8 @@ int WM_NAME(kinematics)(const WM_REAL x[13], const WM_REAL p[14], WM_REAL mass_m
     return 0;
 }
 
-/* kernel: 132 operations, 154 temporaries */
-int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[14], WM_REAL w[3], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL a_free[3], WM_REAL xdot_free[13], WM_REAL X_A[15])
+/* kernel: 135 operations, 157 temporaries */
+int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[14], WM_REAL w[3], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL a_free[3], WM_REAL xdot_free[13], WM_REAL X_A[15], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -8864,6 +8864,9 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[14]
     const WM_REAL t151 = t84 * t24;
     const WM_REAL t152 = t80 + t151;
     const WM_REAL t153 = -t152;
+    const WM_REAL t154 = t109 * t17;
+    const WM_REAL t155 = t102 * t12;
+    const WM_REAL t156 = t154 + t155;
     w[0] = t15;
     w[1] = t20;
     w[2] = t26;
@@ -8904,6 +8907,7 @@ int WM_NAME(kernel)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[14]
     X_A[8] = t153;
     X_A[11] = t31;
     X_A[14] = t31;
+    power_torque[0] = t156;
     return 0;
 }
 
@@ -8992,8 +8996,8 @@ int WM_NAME(kernel_prepare)(const WM_REAL p[14], WM_REAL c[WMRGEN_UNEQUAL_WHEELS
     return 0;
 }
 
-/* kernel_eval: 88 operations, 119 temporaries */
-int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_UNEQUAL_WHEELS_KERNEL_NC], WM_REAL w[3], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL a_free[3], WM_REAL xdot_free[13], WM_REAL X_A[15])
+/* kernel_eval: 91 operations, 122 temporaries */
+int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL c[WMRGEN_UNEQUAL_WHEELS_KERNEL_NC], WM_REAL w[3], WM_REAL dir2[4], WM_REAL dir1[2], WM_REAL a_free[3], WM_REAL xdot_free[13], WM_REAL X_A[15], WM_REAL power_torque[1])
 {
     const WM_REAL t0 = x[2];
     const WM_REAL t1 = WM_MATH(cos)(t0);
@@ -9114,6 +9118,9 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     const WM_REAL t149 = -t148;
     const WM_REAL t150 = t147 * t1;
     const WM_REAL t153 = c[21];
+    const WM_REAL t154 = t109 * t17;
+    const WM_REAL t155 = t102 * t12;
+    const WM_REAL t156 = t154 + t155;
     w[0] = t15;
     w[1] = t20;
     w[2] = t26;
@@ -9154,6 +9161,7 @@ int WM_NAME(kernel_eval)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL 
     X_A[8] = t153;
     X_A[11] = t31;
     X_A[14] = t31;
+    power_torque[0] = t156;
     return 0;
 }
 
