@@ -9,7 +9,9 @@ their AD Jacobians (what the generated code carried per mode before the Jacobian
 from the kernel), and the bytes of the generated C dynamics file.
 
 Part 2, speed: per model and mode, ns per call of the generated closed-form
-``<mode>_rhs`` against the kernel + the runtime's wm_mode_eval
+``<mode>_rhs`` (its C as generated at ``--baseline``, default CLOSED_FORM_REV: the C no
+longer carries the closed forms; they are CasADi functions only) against the kernel + the
+runtime's wm_mode_eval
 (wmrgen/csrc/wm_structured.c; the kernel's parameter stage, kernel_constants and
 wm_mode_prepare once, outside the loop, as a core does per parameter set), on the same 64 states, best of 7
 (the harness is benchmarks/harness/structured.c), every source compiled with the compiled
@@ -48,6 +50,9 @@ from wmrgen.sim.spec import load_spec  # noqa: E402
 from wmrgen.structured import kernel_sizes, mode_table, structured_table  # noqa: E402
 
 HARNESS = Path(__file__).resolve().parent / "harness" / "structured.c"
+# the last commit whose generated C holds every mode's closed-form right-hand side (and the same
+# kernel as since: the benchmark says where the current kernel differs)
+CLOSED_FORM_REV = "6a58f11"
 CG_CALLS = 1000
 CSRC = Path(wmrgen.__file__).parent / "csrc"
 
@@ -87,9 +92,28 @@ def instructions(exe: Path, name: str, mode: str, tmp: Path) -> dict[str, float]
             "solve": inclusive("wm_mode_eval") / CG_CALLS}
 
 
+def baseline_source(name: str, rev: str, tmp: Path) -> tuple[Path, bool]:
+    """The model's C dynamics (source and header) as generated at rev, written into tmp; and
+    whether its kernel equals the current one (the harness takes both halves from that file)."""
+    folder = tmp / rev / name
+    folder.mkdir(parents=True, exist_ok=True)
+    for ext in ("c", "h"):
+        rel = f"generated/{name}/c/wmrgen_{name}.{ext}"
+        text = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{rel}"], capture_output=True, text=True,
+                              check=True).stdout
+        (folder / f"wmrgen_{name}.{ext}").write_text(text)
+
+    def kernel(text: str) -> str:
+        start = text.index("/* kernel_eval:")
+        return text[start:text.index("\n}\n", start)]
+    now = (ROOT / "generated" / name / "c" / f"wmrgen_{name}.c").read_text()
+    return folder / f"wmrgen_{name}.c", kernel(now) == kernel((folder / f"wmrgen_{name}.c").read_text())
+
+
 def speed(name: str, tmp: Path, callgrind: bool = False, flags: tuple[str, ...] = ("-O2",),
-          fixed_sizes: bool = True) -> list[str]:
+          fixed_sizes: bool = True, rev: str = CLOSED_FORM_REV) -> list[str]:
     m = Model(ROOT / "generated" / name)
+    source, same_kernel = baseline_source(name, rev, tmp)
     spec = load_spec(m.manifest)
     ks = kernel_sizes(m)
     nw = len(spec.wheels)
@@ -98,7 +122,7 @@ def speed(name: str, tmp: Path, callgrind: bool = False, flags: tuple[str, ...] 
     kern, consts = m.function("kernel"), m.function("kernel_constants")
     k_outs = [kern.name_out(i) for i in range(kern.n_out())]
     kc_outs = [consts.name_out(i) for i in range(consts.n_out())]
-    out = []
+    out = [] if same_kernel else [f"  {name}: the kernel differs from {rev}'s; the timing uses {rev}'s kernel"]
     for mode, (held, sliding, castors) in zip(spec.names, mode_table(m)):
         exe = tmp / f"{name}_{mode}"
         defs = {"PREFIX": f"wmrgen_{name}", "HEADER": f'"wmrgen_{name}.h"', "MODE": mode,
@@ -116,7 +140,7 @@ def speed(name: str, tmp: Path, callgrind: bool = False, flags: tuple[str, ...] 
             defs.update({"WM_N_EQ": ks["n_eq"], "WM_N_ROWS": ks["n_rows"], "WM_N_CONTACTS": ks["n_contacts"],
                          "WM_NX": ks["nx"], "WM_N_FORCE": ks["n_force"]})
         cflags = [*flags, "-std=c99", "-I", str(CSRC), *(f"-D{k}={v}" for k, v in defs.items())]
-        compile_program([HARNESS, m.folder / "c" / f"wmrgen_{name}.c", CSRC / "wm_structured.c"], exe,
+        compile_program([HARNESS, source, CSRC / "wm_structured.c"], exe,
                         flags=tuple(cflags))
         res = dict(line.split() for line in subprocess.run([str(exe)], capture_output=True, text=True,
                                                            check=True).stdout.splitlines())
@@ -140,6 +164,8 @@ def main() -> None:
                     help="compiler flags of every source (default: the compiled core's, wmrgen/sim/core.py)")
     ap.add_argument("--runtime-sizes", action="store_true",
                     help="wm_structured.c without the model's sizes at compile time (read from wm_sizes)")
+    ap.add_argument("--baseline", default=CLOSED_FORM_REV,
+                    help="the commit whose generated C gives the closed forms (default %(default)s)")
     args = ap.parse_args()
     if args.callgrind and not shutil.which("valgrind"):
         ap.error("--callgrind needs valgrind on the PATH")
@@ -151,10 +177,10 @@ def main() -> None:
     flags = tuple(args.flags.split())
     sizes_note = "sizes from wm_sizes" if args.runtime_sizes else "the model's sizes at compile time"
     print(f"\nspeed (gcc {' '.join(flags)}; wm_structured.c with {sizes_note}; "
-          f"ratio = structured / closed form, same run):")
+          f"ratio = structured / closed form at {args.baseline}, same run):")
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.models:
-            for line in speed(name, Path(tmp), args.callgrind, flags, not args.runtime_sizes):
+            for line in speed(name, Path(tmp), args.callgrind, flags, not args.runtime_sizes, args.baseline):
                 print(line, flush=True)
     print(f"\n{machine_info()['load']} (after)")
 

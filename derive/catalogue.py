@@ -41,6 +41,21 @@ class Entry:
     recipe: dict | None = None  # target RUNTIME: how the runtime builds it (see RUNTIME)
 
 
+# How the C core evaluates a contact mode's right-hand side (derive/backends/c/hybrid.py), the one
+# rule: by the mode's closed form while a model has at most CLOSED_FORM_CORE_MODES modes (a
+# two-wheel robot's four: smaller and faster than the generic solve -- on the Cortex-M4F at -Os the
+# paper model's four closed forms are 2.8 KB of code, the kernel and the solve 4.3 KB, and on the
+# host the solve takes 1.1-1.7x a closed form's time); beyond, "structured": the kernel and the
+# runtime's solve (wmrgen/csrc/wm_structured.c), and the modes' closed forms are CasADi functions
+# only (the routes in Python and the test oracle), so the C no longer grows with 2^wheels.
+CLOSED_FORM_CORE_MODES = 4
+
+
+def core_rhs(d: Derivation) -> str:
+    """"closed_form" or "structured" (see CLOSED_FORM_CORE_MODES)."""
+    return "closed_form" if len(d.mode_names) <= CLOSED_FORM_CORE_MODES else "structured"
+
+
 def catalogue(d: Derivation) -> list[Entry]:
     out: list[Entry] = []
     for m in [*d.mode_names, "slip_smooth"]:
@@ -48,11 +63,15 @@ def catalogue(d: Derivation) -> list[Entry]:
         doc = d.programs[m].doc
         smooth = m == "slip_smooth"
         jac_inputs = ("x", "u", "p", "eps") if smooth else ("x", "u", "p")
-        out.append(Entry(f"{m}_rhs", prog, ("xdot",), f"explicit ODE xdot = f(x, u, p) of mode {m}: {doc}"))
+        # (a structured core's modes: their closed forms in CasADi only; the smooth variant, one
+        # mode for optimal control and embedded use, keeps its C)
+        per_mode = frozenset({CASADI, C}) if smooth or core_rhs(d) == "closed_form" else frozenset({CASADI})
+        out.append(Entry(f"{m}_rhs", prog, ("xdot",), f"explicit ODE xdot = f(x, u, p) of mode {m}: {doc}",
+                         per_mode))
         if not smooth:
             out.append(Entry(f"{m}_rhs_power", prog, ("xdot", "power"),
                              f"xdot of mode {m} with the power of the torques and of the ground forces (the work "
-                             f"integrals of a simulation)"))
+                             f"integrals of a simulation)", per_mode))
         if smooth:
             out.append(Entry(f"{m}_jacobian", prog, (), f"Jacobians of {m}_rhs by CasADi automatic differentiation",
                              jacobian_of="xdot", jacobian_inputs=jac_inputs))
@@ -66,7 +85,7 @@ def catalogue(d: Derivation) -> list[Entry]:
         imp = d.implicit[m]
         z = ", z" if "z" in imp.inputs else ""
         out.append(Entry(f"{m}_implicit", imp, ("residual",),
-                         f"implicit residual of mode {m}: residual(xdot, x, u{z}, p) = 0"))
+                         f"implicit residual of mode {m}: residual(xdot, x, u{z}, p) = 0", per_mode))
         if smooth:
             continue
         views = [("traction", ("traction", "contact_force"), "ground forces"), ("normal_loads", ("normal_load",),

@@ -14,6 +14,7 @@ from wmrgen.base.owned import sha256
 from wmrgen.base.spec import ModelSpec
 from wmrgen.base.version import __version__ as WMRGEN_VERSION
 
+from .catalogue import core_rhs
 from .contacts.kernels import structured_table
 from .contacts.modes import held_rows, wheel_rows
 from .derivation import Derivation
@@ -55,7 +56,8 @@ def manifest(d: Derivation, files: dict[str, bytes], functions: dict, op_counts:
                                  for name, (strict, what) in parameter_conditions().items()
                                  if name in d.programs["parameter_check"].outputs}},
         # every mode as data for the structured kernel's numeric solve (contacts/kernels.py)
-        "structured": structured_table(d.mech, d.modes, d.programs["kernel"]),
+        # and how the C core evaluates a mode's right-hand side (catalogue.core_rhs)
+        "structured": {**structured_table(d.mech, d.modes, d.programs["kernel"]), "core_rhs": core_rhs(d)},
         "functions": functions, "op_counts": op_counts,
         "c_files": sorted(k for k in files if k.startswith("c/")),
         "c_prefix": f"wmrgen_{spec.name}", "c_functions": c_signatures,

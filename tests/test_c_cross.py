@@ -139,7 +139,7 @@ def test_float_build_links_without_double_arithmetic(tmp_path):
 # --- the hybrid core (wmrgen_<model>_hybrid{,_f}.c): the embedded stepper ----------------
 
 CORE_API = ("config_default", "init", "step", "mode_name", "status_name", "crossing_label", "crossing_role",
-            "n_crossings")
+            "state_size", "n_crossings")
 RUN_API = ("config_adaptive", "run", "run_batch", "record_fields")  # the double build's adaptive run
 
 

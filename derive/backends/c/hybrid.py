@@ -15,6 +15,7 @@ from pathlib import Path
 from wmrgen.base import c_emit as emit_c
 from wmrgen.base.errors import ModelFileError
 
+from ...catalogue import core_rhs
 from ...contacts.kernels import structured_table
 from ...derivation import Derivation
 from ...hybrid.spec import APPROXIMATE, CORE_STATUSES, RECORD_FIELDS, ROLE_CODE, STATUS_MASK, THRESHOLDS, HybridSpec
@@ -259,6 +260,55 @@ static int mode_solve(const {R} kernel_c[KERNEL_NC], const {R} data[MODE_DATA], 
     return "\n".join(lines)
 
 
+def _closed_dispatch(prefix: str, hs: HybridSpec, prec: emit_c.Precision) -> str:
+    """mode_rhs_closed and mode_rhs_power: a mode's closed forms (a closed-form core)."""
+    P, S, R = prefix, prec.suffix, prec.ctype
+    rhs = [f"static void mode_rhs_closed(int mode, const {R} x[NX], const {R} u[NU], const {R} p[NP], {R} xdot[NX])",
+           "{", "    switch (mode) {"]
+    power = [f"static void mode_rhs_power(int mode, const {R} x[NX], const {R} u[NU], const {R} p[NP], {R} xdot[NX],",
+             f"                           {R} power[2])", "{", "    switch (mode) {"]
+    for m in hs.modes:
+        rhs += [f"    case {m.index}:", f"        (void){P}_{m.name}_rhs{S}(x, u, p, xdot);", "        break;"]
+        power += [f"    case {m.index}:", f"        (void){P}_{m.name}_rhs_power{S}(x, u, p, xdot, power);",
+                  "        break;"]
+    end = ["    default:", "        break;", "    }", "}"]
+    return "\n".join(rhs + end + [""] + power + end)
+
+
+def _core_rhs(d: Derivation, hs: HybridSpec, c_signatures: dict, prec: emit_c.Precision) -> dict[str, str]:
+    """The placeholders of the core's right-hand side, by the model's core_rhs (derive/catalogue.py):
+    the structured solve (templates/rhs_structured.c.in) or the closed forms (rhs_closed.c.in)."""
+    U = f"wmrgen_{d.spec.name}".upper()
+    if core_rhs(d) == "closed_form":
+        return {"STRUCTURED_DEFINES": "", "STRUCTURED_INCLUDE": "", "STRUCTURED_SIZES": "", "PRIVATE_STATE": "",
+                "CORE_RHS": fill((TEMPLATES / "rhs_closed.c.in").read_text(), {
+                    "P": f"wmrgen_{d.spec.name}", "S": prec.suffix,
+                    "CLOSED_DISPATCH": _closed_dispatch(f"wmrgen_{d.spec.name}", hs, prec)}, prec)}
+    sz = _structured_sizes(d, c_signatures)
+    R = prec.ctype
+    dims = f"{sz['N_EQ']}, {sz['N_ROWS']}, {sz['N_CONTACTS']}"
+    return {
+        "STRUCTURED_DEFINES": _structured_defines(d, c_signatures, prec),
+        "STRUCTURED_INCLUDE": '#include "wm_structured.h" /* the runtime\'s mode solve (wmrgen/csrc/): its sizes */\n',
+        "STRUCTURED_SIZES": (f"/* the prepared mode solve kept in st (wm_structured.h: the model's balance equations, "
+                             f"contact rows,\n * load-carrying contacts) */\n"
+                             f"#define {U}_MODE_DATA WM_MODE_DATA_SIZE({dims})\n"
+                             f"#define {U}_MODE_IDATA WM_MODE_IDATA_SIZE({dims})\n"),
+        "PRIVATE_STATE": ("    /* private (set by _init, _step and _run): the mode's dynamics prepared for the\n"
+                          "     * parameters"
+                          " prepared_p -- the kernel's parameter stage and the mode's solve\n"
+                          "     * (wm_mode_prepare);"
+                          " prepared again where the mode or cfg.p changes */\n"
+                          "    int prepared_mode;      /* -1: none */\n"
+                          f"    {R} prepared_p[{U}_NP];\n"
+                          f"    {R} kernel_c[{U}_KERNEL_NC];\n"
+                          f"    {R} mode_data[{U}_MODE_DATA];\n"
+                          f"    int mode_idata[{U}_MODE_IDATA];\n"),
+        "CORE_RHS": fill((TEMPLATES / "rhs_structured.c.in").read_text(), {
+            "P": f"wmrgen_{d.spec.name}", "S": prec.suffix, "STRUCTURED": _structured(d, c_signatures, prec)}, prec),
+    }
+
+
 def _dispatch(prefix: str, hs: HybridSpec, prec: emit_c.Precision) -> str:
     P, S, R = prefix, prec.suffix, prec.ctype
     cross = [f"static void mode_crossing(int mode, const {R} x[NX], const {R} u[NU], const {R} p[NP], "
@@ -390,10 +440,7 @@ def hybrid_files(d: Derivation, hs: HybridSpec, built: dict[str, Built], c_signa
             "INPUT_KIND": spec.input_kind,
             "STATUS_ENUM": status_enum, "STATUS_NAMES": status_names,
             "TABLES": _tables(d, hs, prec), "DISPATCH": _dispatch(prefix, hs, prec),
-            "STRUCTURED_DEFINES": _structured_defines(d, c_signatures, prec),
-            "STRUCTURED": _structured(d, c_signatures, prec),
-            **{k: str(v) for k, v in _structured_sizes(d, c_signatures).items()
-               if k in ("N_EQ", "N_ROWS", "N_CONTACTS")},
+            **_core_rhs(d, hs, c_signatures, prec),
             "RUN": run, "RUN_DECLS": fill(RUN_DECLS, {"P": prefix, "PU": U, "NF": str(sum(
                 n for _, n in record_layout(c_signatures, hs)))}, prec) if prec.name == "double" else "",
         }
