@@ -6,7 +6,6 @@
 #define WMRGEN_MAGIC_HYBRID_H
 
 #include "wmrgen_magic.h"
-#include "wm_structured.h" /* the runtime's mode solve (wmrgen/csrc/): its sizes */
 
 /* The hybrid core of the model: contact-mode switching over the generated dynamics,
  * with a fixed-step integrator for embedded use (this file) and, in double precision,
@@ -75,10 +74,6 @@ typedef enum {
 #define WMRGEN_MAGIC_NW 2          /* wheels */
 #define WMRGEN_MAGIC_MAXC 3      /* crossing values of a mode, at most */
 #define WMRGEN_MAGIC_SWITCH_LOG 16   /* switches of one step kept in st.switch_log */
-/* the prepared mode solve kept in st (wm_structured.h: the model's balance equations, contact rows,
- * load-carrying contacts) */
-#define WMRGEN_MAGIC_MODE_DATA WM_MODE_DATA_SIZE(3, 5, 3)
-#define WMRGEN_MAGIC_MODE_IDATA WM_MODE_IDATA_SIZE(3, 5, 3)
 
 /* Roles of the crossing values (wmrgen_magic_crossing_role). */
 #define WMRGEN_MAGIC_ROLE_STICK_MARGIN 1 /* a rolling contact's friction margin */
@@ -172,14 +167,6 @@ typedef struct {
     wmrgen_magic_switch switch_log[WMRGEN_MAGIC_SWITCH_LOG];
     int last_crossing;      /* the crossing of the last event (TIPPED: the load that vanished), else -1 */
     int work_max;           /* the most sub-steps one _step needed so far */
-    /* private (set by _init, _step and _run): the mode's dynamics prepared for the parameters
-     * prepared_p -- the kernel's parameter stage and the mode's solve (wm_mode_prepare);
-     * prepared again where the mode or cfg.p changes */
-    int prepared_mode;      /* -1: none */
-    double prepared_p[WMRGEN_MAGIC_NP];
-    double kernel_c[WMRGEN_MAGIC_KERNEL_NC];
-    double mode_data[WMRGEN_MAGIC_MODE_DATA];
-    int mode_idata[WMRGEN_MAGIC_MODE_IDATA];
 } wmrgen_magic_state;
 
 /* cfg := the parameter values of models/magic.toml, the spec's thresholds (double precision) and the

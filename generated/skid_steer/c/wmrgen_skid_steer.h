@@ -9,21 +9,6 @@
 #define WMRGEN_SKID_STEER_NX 20
 #define WMRGEN_SKID_STEER_NU 2
 #define WMRGEN_SKID_STEER_NP 11
-#define WMRGEN_SKID_STEER_NOSLIP_RHS_CF_NC 38 /* length of c in wmrgen_skid_steer_noslip_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_RHS_CF_NC 24 /* length of c in wmrgen_skid_steer_slip_fr_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FL_RHS_CF_NC 24 /* length of c in wmrgen_skid_steer_slip_fl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_RR_RHS_CF_NC 24 /* length of c in wmrgen_skid_steer_slip_rr_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_RL_RHS_CF_NC 24 /* length of c in wmrgen_skid_steer_slip_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_FL_RHS_CF_NC 25 /* length of c in wmrgen_skid_steer_slip_fr_fl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_RR_RHS_CF_NC 25 /* length of c in wmrgen_skid_steer_slip_fr_rr_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_RL_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fr_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FL_RR_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fl_rr_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FL_RL_RHS_CF_NC 25 /* length of c in wmrgen_skid_steer_slip_fl_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_RR_RL_RHS_CF_NC 25 /* length of c in wmrgen_skid_steer_slip_rr_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_FL_RR_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fr_fl_rr_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_FL_RL_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fr_fl_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FR_RR_RL_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fr_rr_rl_rhs_cf_prepare/_eval */
-#define WMRGEN_SKID_STEER_SLIP_FL_RR_RL_RHS_CF_NC 26 /* length of c in wmrgen_skid_steer_slip_fl_rr_rl_rhs_cf_prepare/_eval */
 #define WMRGEN_SKID_STEER_SLIP_SMOOTH_JAC_P_NC 33 /* length of c in wmrgen_skid_steer_slip_smooth_jac_p_prepare/_eval */
 #define WMRGEN_SKID_STEER_KERNEL_NC 18 /* length of c in wmrgen_skid_steer_kernel_prepare/_eval */
 
@@ -40,59 +25,11 @@
 extern "C" {
 #endif
 
-/* explicit ODE xdot = f(x, u, p) of mode slip: every wheel slides (Coulomb traction)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 308 double/float temporaries on the stack, 280 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* xdot of mode slip with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 330 double/float temporaries on the stack, 302 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip
  * inputs: x[20], u[2], p[11]; outputs: slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
  * Work arrays: none; 327 double/float temporaries on the stack, 301 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_outputs(const double x[20], const double u[2], const double p[11], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[8], double guard_scale[8], double power[2]);
 int wmrgen_skid_steer_slip_outputs_f(const float x[20], const float u[2], const float p[11], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[8], float guard_scale[8], float power[2]);
-
-/* implicit residual of mode slip: residual(xdot, x, u, p) = 0
- * inputs: xdot[20], x[20], u[2], p[11]; outputs: residual[20] (matrices dense, row-major).
- * Work arrays: none; 370 double/float temporaries on the stack, 322 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_implicit(const double xdot[20], const double x[20], const double u[2], const double p[11], double residual[20]);
-int wmrgen_skid_steer_slip_implicit_f(const float xdot[20], const float x[20], const float u[2], const float p[11], float residual[20]);
-
-/* explicit ODE xdot = f(x, u, p) of mode noslip: every wheel rolls
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 272 double/float temporaries on the stack, 251 operations.  Returns 0. */
-int wmrgen_skid_steer_noslip_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_noslip_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode noslip together with the constraint forces of its sticking contacts, in one pass (every wheel rolls)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[6] (matrices dense, row-major).
- * Work arrays: none; 272 double/float temporaries on the stack, 251 operations.  Returns 0. */
-int wmrgen_skid_steer_noslip_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[6]);
-int wmrgen_skid_steer_noslip_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[6]);
-
-/* explicit ODE of mode noslip together with the constraint forces of its sticking contacts, in one pass (every wheel rolls): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to noslip_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_NOSLIP_RHS_CF_NC = 38 values
- * inputs: p[11]; outputs: c[38] (matrices dense, row-major).
- * Work arrays: none; 129 double/float temporaries on the stack, 119 operations.  Returns 0. */
-int wmrgen_skid_steer_noslip_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_NOSLIP_RHS_CF_NC]);
-int wmrgen_skid_steer_noslip_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_NOSLIP_RHS_CF_NC]);
-
-/* explicit ODE of mode noslip together with the constraint forces of its sticking contacts, in one pass (every wheel rolls): stage 2 of 2, from c = noslip_rhs_cf_prepare(p) and the other inputs (per state: 132 of the 251 operations; equals noslip_rhs_cf with the same p)
- * inputs: x[20], u[2], c[38]; outputs: xdot[20], constraint_force[6] (matrices dense, row-major).
- * Work arrays: none; 181 double/float temporaries on the stack, 132 operations.  Returns 0. */
-int wmrgen_skid_steer_noslip_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_NOSLIP_RHS_CF_NC], double xdot[20], double constraint_force[6]);
-int wmrgen_skid_steer_noslip_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_NOSLIP_RHS_CF_NC], float xdot[20], float constraint_force[6]);
-
-/* xdot of mode noslip with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 302 double/float temporaries on the stack, 281 operations.  Returns 0. */
-int wmrgen_skid_steer_noslip_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_noslip_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
 /* forces, loads, slip velocities, switching functions and power in mode noslip
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[6], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[11], guard_scale[11], power[2] (matrices dense, row-major).
@@ -100,83 +37,11 @@ int wmrgen_skid_steer_noslip_rhs_power_f(const float x[20], const float u[2], co
 int wmrgen_skid_steer_noslip_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[6], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[11], double guard_scale[11], double power[2]);
 int wmrgen_skid_steer_noslip_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[6], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[11], float guard_scale[11], float power[2]);
 
-/* implicit residual of mode noslip: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[6], p[11]; outputs: residual[26] (matrices dense, row-major).
- * Work arrays: none; 193 double/float temporaries on the stack, 147 operations.  Returns 0. */
-int wmrgen_skid_steer_noslip_implicit(const double xdot[20], const double x[20], const double u[2], const double z[6], const double p[11], double residual[26]);
-int wmrgen_skid_steer_noslip_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[6], const float p[11], float residual[26]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_fr: wheels fr slide, fl, rr, rl roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 404 double/float temporaries on the stack, 378 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_fr_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_fr together with the constraint forces of its sticking contacts, in one pass (wheels fr slide, fl, rr, rl roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[5] (matrices dense, row-major).
- * Work arrays: none; 404 double/float temporaries on the stack, 378 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[5]);
-int wmrgen_skid_steer_slip_fr_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[5]);
-
-/* explicit ODE of mode slip_fr together with the constraint forces of its sticking contacts, in one pass (wheels fr slide, fl, rr, rl roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_RHS_CF_NC = 24 values
- * inputs: p[11]; outputs: c[24] (matrices dense, row-major).
- * Work arrays: none; 56 double/float temporaries on the stack, 42 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_FR_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_fr_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_fr together with the constraint forces of its sticking contacts, in one pass (wheels fr slide, fl, rr, rl roll): stage 2 of 2, from c = slip_fr_rhs_cf_prepare(p) and the other inputs (per state: 336 of the 378 operations; equals slip_fr_rhs_cf with the same p)
- * inputs: x[20], u[2], c[24]; outputs: xdot[20], constraint_force[5] (matrices dense, row-major).
- * Work arrays: none; 374 double/float temporaries on the stack, 336 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_FR_RHS_CF_NC], double xdot[20], double constraint_force[5]);
-int wmrgen_skid_steer_slip_fr_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_RHS_CF_NC], float xdot[20], float constraint_force[5]);
-
-/* xdot of mode slip_fr with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 432 double/float temporaries on the stack, 406 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_fr_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[5], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[9], guard_scale[9], power[2] (matrices dense, row-major).
  * Work arrays: none; 469 double/float temporaries on the stack, 441 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[5], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[9], double guard_scale[9], double power[2]);
 int wmrgen_skid_steer_slip_fr_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[5], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[9], float guard_scale[9], float power[2]);
-
-/* implicit residual of mode slip_fr: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[5], p[11]; outputs: residual[25] (matrices dense, row-major).
- * Work arrays: none; 281 double/float temporaries on the stack, 230 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_implicit(const double xdot[20], const double x[20], const double u[2], const double z[5], const double p[11], double residual[25]);
-int wmrgen_skid_steer_slip_fr_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[5], const float p[11], float residual[25]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_fl: wheels fl slide, fr, rr, rl roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 405 double/float temporaries on the stack, 378 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_fl_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_fl together with the constraint forces of its sticking contacts, in one pass (wheels fl slide, fr, rr, rl roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[5] (matrices dense, row-major).
- * Work arrays: none; 405 double/float temporaries on the stack, 378 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[5]);
-int wmrgen_skid_steer_slip_fl_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[5]);
-
-/* explicit ODE of mode slip_fl together with the constraint forces of its sticking contacts, in one pass (wheels fl slide, fr, rr, rl roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fl_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_FL_RHS_CF_NC = 24 values
- * inputs: p[11]; outputs: c[24] (matrices dense, row-major).
- * Work arrays: none; 57 double/float temporaries on the stack, 42 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_FL_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_fl_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FL_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_fl together with the constraint forces of its sticking contacts, in one pass (wheels fl slide, fr, rr, rl roll): stage 2 of 2, from c = slip_fl_rhs_cf_prepare(p) and the other inputs (per state: 336 of the 378 operations; equals slip_fl_rhs_cf with the same p)
- * inputs: x[20], u[2], c[24]; outputs: xdot[20], constraint_force[5] (matrices dense, row-major).
- * Work arrays: none; 374 double/float temporaries on the stack, 336 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_FL_RHS_CF_NC], double xdot[20], double constraint_force[5]);
-int wmrgen_skid_steer_slip_fl_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FL_RHS_CF_NC], float xdot[20], float constraint_force[5]);
-
-/* xdot of mode slip_fl with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 433 double/float temporaries on the stack, 406 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_fl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_fl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[5], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[9], guard_scale[9], power[2] (matrices dense, row-major).
@@ -184,83 +49,11 @@ int wmrgen_skid_steer_slip_fl_rhs_power_f(const float x[20], const float u[2], c
 int wmrgen_skid_steer_slip_fl_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[5], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[9], double guard_scale[9], double power[2]);
 int wmrgen_skid_steer_slip_fl_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[5], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[9], float guard_scale[9], float power[2]);
 
-/* implicit residual of mode slip_fl: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[5], p[11]; outputs: residual[25] (matrices dense, row-major).
- * Work arrays: none; 282 double/float temporaries on the stack, 230 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_implicit(const double xdot[20], const double x[20], const double u[2], const double z[5], const double p[11], double residual[25]);
-int wmrgen_skid_steer_slip_fl_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[5], const float p[11], float residual[25]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_rr: wheels rr slide, fr, fl, rl roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 384 double/float temporaries on the stack, 357 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_rr_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_rr together with the constraint forces of its sticking contacts, in one pass (wheels rr slide, fr, fl, rl roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[5] (matrices dense, row-major).
- * Work arrays: none; 384 double/float temporaries on the stack, 357 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[5]);
-int wmrgen_skid_steer_slip_rr_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[5]);
-
-/* explicit ODE of mode slip_rr together with the constraint forces of its sticking contacts, in one pass (wheels rr slide, fr, fl, rl roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_rr_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_RR_RHS_CF_NC = 24 values
- * inputs: p[11]; outputs: c[24] (matrices dense, row-major).
- * Work arrays: none; 57 double/float temporaries on the stack, 42 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_RR_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_rr_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_RR_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_rr together with the constraint forces of its sticking contacts, in one pass (wheels rr slide, fr, fl, rl roll): stage 2 of 2, from c = slip_rr_rhs_cf_prepare(p) and the other inputs (per state: 315 of the 357 operations; equals slip_rr_rhs_cf with the same p)
- * inputs: x[20], u[2], c[24]; outputs: xdot[20], constraint_force[5] (matrices dense, row-major).
- * Work arrays: none; 353 double/float temporaries on the stack, 315 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_RR_RHS_CF_NC], double xdot[20], double constraint_force[5]);
-int wmrgen_skid_steer_slip_rr_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_RR_RHS_CF_NC], float xdot[20], float constraint_force[5]);
-
-/* xdot of mode slip_rr with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 412 double/float temporaries on the stack, 385 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_rr_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_rr
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[5], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[9], guard_scale[9], power[2] (matrices dense, row-major).
  * Work arrays: none; 447 double/float temporaries on the stack, 419 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_rr_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[5], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[9], double guard_scale[9], double power[2]);
 int wmrgen_skid_steer_slip_rr_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[5], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[9], float guard_scale[9], float power[2]);
-
-/* implicit residual of mode slip_rr: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[5], p[11]; outputs: residual[25] (matrices dense, row-major).
- * Work arrays: none; 282 double/float temporaries on the stack, 230 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_implicit(const double xdot[20], const double x[20], const double u[2], const double z[5], const double p[11], double residual[25]);
-int wmrgen_skid_steer_slip_rr_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[5], const float p[11], float residual[25]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_rl: wheels rl slide, fr, fl, rr roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 405 double/float temporaries on the stack, 378 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rl_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_rl_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_rl together with the constraint forces of its sticking contacts, in one pass (wheels rl slide, fr, fl, rr roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[5] (matrices dense, row-major).
- * Work arrays: none; 405 double/float temporaries on the stack, 378 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rl_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[5]);
-int wmrgen_skid_steer_slip_rl_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[5]);
-
-/* explicit ODE of mode slip_rl together with the constraint forces of its sticking contacts, in one pass (wheels rl slide, fr, fl, rr roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_rl_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_RL_RHS_CF_NC = 24 values
- * inputs: p[11]; outputs: c[24] (matrices dense, row-major).
- * Work arrays: none; 56 double/float temporaries on the stack, 42 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rl_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_RL_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_rl_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_RL_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_rl together with the constraint forces of its sticking contacts, in one pass (wheels rl slide, fr, fl, rr roll): stage 2 of 2, from c = slip_rl_rhs_cf_prepare(p) and the other inputs (per state: 336 of the 378 operations; equals slip_rl_rhs_cf with the same p)
- * inputs: x[20], u[2], c[24]; outputs: xdot[20], constraint_force[5] (matrices dense, row-major).
- * Work arrays: none; 374 double/float temporaries on the stack, 336 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rl_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_RL_RHS_CF_NC], double xdot[20], double constraint_force[5]);
-int wmrgen_skid_steer_slip_rl_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_RL_RHS_CF_NC], float xdot[20], float constraint_force[5]);
-
-/* xdot of mode slip_rl with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 433 double/float temporaries on the stack, 406 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rl_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[5], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[9], guard_scale[9], power[2] (matrices dense, row-major).
@@ -268,83 +61,11 @@ int wmrgen_skid_steer_slip_rl_rhs_power_f(const float x[20], const float u[2], c
 int wmrgen_skid_steer_slip_rl_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[5], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[9], double guard_scale[9], double power[2]);
 int wmrgen_skid_steer_slip_rl_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[5], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[9], float guard_scale[9], float power[2]);
 
-/* implicit residual of mode slip_rl: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[5], p[11]; outputs: residual[25] (matrices dense, row-major).
- * Work arrays: none; 282 double/float temporaries on the stack, 230 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rl_implicit(const double xdot[20], const double x[20], const double u[2], const double z[5], const double p[11], double residual[25]);
-int wmrgen_skid_steer_slip_rl_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[5], const float p[11], float residual[25]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_fr_fl: wheels fr, fl slide, rr, rl roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 410 double/float temporaries on the stack, 382 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_fr_fl_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_fr_fl together with the constraint forces of its sticking contacts, in one pass (wheels fr, fl slide, rr, rl roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[3] (matrices dense, row-major).
- * Work arrays: none; 410 double/float temporaries on the stack, 382 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[3]);
-int wmrgen_skid_steer_slip_fr_fl_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[3]);
-
-/* explicit ODE of mode slip_fr_fl together with the constraint forces of its sticking contacts, in one pass (wheels fr, fl slide, rr, rl roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_fl_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_FL_RHS_CF_NC = 25 values
- * inputs: p[11]; outputs: c[25] (matrices dense, row-major).
- * Work arrays: none; 59 double/float temporaries on the stack, 44 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_FR_FL_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_fr_fl_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_FL_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_fr_fl together with the constraint forces of its sticking contacts, in one pass (wheels fr, fl slide, rr, rl roll): stage 2 of 2, from c = slip_fr_fl_rhs_cf_prepare(p) and the other inputs (per state: 338 of the 382 operations; equals slip_fr_fl_rhs_cf with the same p)
- * inputs: x[20], u[2], c[25]; outputs: xdot[20], constraint_force[3] (matrices dense, row-major).
- * Work arrays: none; 378 double/float temporaries on the stack, 338 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_FR_FL_RHS_CF_NC], double xdot[20], double constraint_force[3]);
-int wmrgen_skid_steer_slip_fr_fl_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_FL_RHS_CF_NC], float xdot[20], float constraint_force[3]);
-
-/* xdot of mode slip_fr_fl with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 436 double/float temporaries on the stack, 408 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_fr_fl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr_fl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[3], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[9], guard_scale[9], power[2] (matrices dense, row-major).
  * Work arrays: none; 473 double/float temporaries on the stack, 445 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_fl_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[3], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[9], double guard_scale[9], double power[2]);
 int wmrgen_skid_steer_slip_fr_fl_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[3], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[9], float guard_scale[9], float power[2]);
-
-/* implicit residual of mode slip_fr_fl: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[3], p[11]; outputs: residual[23] (matrices dense, row-major).
- * Work arrays: none; 334 double/float temporaries on the stack, 283 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_implicit(const double xdot[20], const double x[20], const double u[2], const double z[3], const double p[11], double residual[23]);
-int wmrgen_skid_steer_slip_fr_fl_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[3], const float p[11], float residual[23]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_fr_rr: wheels fr, rr slide, fl, rl roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 363 double/float temporaries on the stack, 336 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_fr_rr_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_fr_rr together with the constraint forces of its sticking contacts, in one pass (wheels fr, rr slide, fl, rl roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[4] (matrices dense, row-major).
- * Work arrays: none; 363 double/float temporaries on the stack, 336 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[4]);
-int wmrgen_skid_steer_slip_fr_rr_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[4]);
-
-/* explicit ODE of mode slip_fr_rr together with the constraint forces of its sticking contacts, in one pass (wheels fr, rr slide, fl, rl roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_rr_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_RR_RHS_CF_NC = 25 values
- * inputs: p[11]; outputs: c[25] (matrices dense, row-major).
- * Work arrays: none; 59 double/float temporaries on the stack, 44 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_FR_RR_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_fr_rr_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_RR_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_fr_rr together with the constraint forces of its sticking contacts, in one pass (wheels fr, rr slide, fl, rl roll): stage 2 of 2, from c = slip_fr_rr_rhs_cf_prepare(p) and the other inputs (per state: 292 of the 336 operations; equals slip_fr_rr_rhs_cf with the same p)
- * inputs: x[20], u[2], c[25]; outputs: xdot[20], constraint_force[4] (matrices dense, row-major).
- * Work arrays: none; 331 double/float temporaries on the stack, 292 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_FR_RR_RHS_CF_NC], double xdot[20], double constraint_force[4]);
-int wmrgen_skid_steer_slip_fr_rr_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_RR_RHS_CF_NC], float xdot[20], float constraint_force[4]);
-
-/* xdot of mode slip_fr_rr with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 389 double/float temporaries on the stack, 362 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_fr_rr_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr_rr
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[4], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
@@ -352,83 +73,11 @@ int wmrgen_skid_steer_slip_fr_rr_rhs_power_f(const float x[20], const float u[2]
 int wmrgen_skid_steer_slip_fr_rr_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[4], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[8], double guard_scale[8], double power[2]);
 int wmrgen_skid_steer_slip_fr_rr_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[4], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[8], float guard_scale[8], float power[2]);
 
-/* implicit residual of mode slip_fr_rr: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[4], p[11]; outputs: residual[24] (matrices dense, row-major).
- * Work arrays: none; 294 double/float temporaries on the stack, 243 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_implicit(const double xdot[20], const double x[20], const double u[2], const double z[4], const double p[11], double residual[24]);
-int wmrgen_skid_steer_slip_fr_rr_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[4], const float p[11], float residual[24]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_fr_rl: wheels fr, rl slide, fl, rr roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 405 double/float temporaries on the stack, 378 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rl_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_fr_rl_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_fr_rl together with the constraint forces of its sticking contacts, in one pass (wheels fr, rl slide, fl, rr roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[4] (matrices dense, row-major).
- * Work arrays: none; 405 double/float temporaries on the stack, 378 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rl_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[4]);
-int wmrgen_skid_steer_slip_fr_rl_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[4]);
-
-/* explicit ODE of mode slip_fr_rl together with the constraint forces of its sticking contacts, in one pass (wheels fr, rl slide, fl, rr roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_rl_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_RL_RHS_CF_NC = 26 values
- * inputs: p[11]; outputs: c[26] (matrices dense, row-major).
- * Work arrays: none; 61 double/float temporaries on the stack, 46 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rl_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_FR_RL_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_fr_rl_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_RL_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_fr_rl together with the constraint forces of its sticking contacts, in one pass (wheels fr, rl slide, fl, rr roll): stage 2 of 2, from c = slip_fr_rl_rhs_cf_prepare(p) and the other inputs (per state: 332 of the 378 operations; equals slip_fr_rl_rhs_cf with the same p)
- * inputs: x[20], u[2], c[26]; outputs: xdot[20], constraint_force[4] (matrices dense, row-major).
- * Work arrays: none; 372 double/float temporaries on the stack, 332 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rl_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_FR_RL_RHS_CF_NC], double xdot[20], double constraint_force[4]);
-int wmrgen_skid_steer_slip_fr_rl_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_RL_RHS_CF_NC], float xdot[20], float constraint_force[4]);
-
-/* xdot of mode slip_fr_rl with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 431 double/float temporaries on the stack, 404 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rl_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_fr_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[4], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
  * Work arrays: none; 442 double/float temporaries on the stack, 414 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_rl_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[4], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[8], double guard_scale[8], double power[2]);
 int wmrgen_skid_steer_slip_fr_rl_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[4], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[8], float guard_scale[8], float power[2]);
-
-/* implicit residual of mode slip_fr_rl: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[4], p[11]; outputs: residual[24] (matrices dense, row-major).
- * Work arrays: none; 298 double/float temporaries on the stack, 247 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rl_implicit(const double xdot[20], const double x[20], const double u[2], const double z[4], const double p[11], double residual[24]);
-int wmrgen_skid_steer_slip_fr_rl_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[4], const float p[11], float residual[24]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_fl_rr: wheels fl, rr slide, fr, rl roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 405 double/float temporaries on the stack, 378 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_fl_rr_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_fl_rr together with the constraint forces of its sticking contacts, in one pass (wheels fl, rr slide, fr, rl roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[4] (matrices dense, row-major).
- * Work arrays: none; 405 double/float temporaries on the stack, 378 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[4]);
-int wmrgen_skid_steer_slip_fl_rr_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[4]);
-
-/* explicit ODE of mode slip_fl_rr together with the constraint forces of its sticking contacts, in one pass (wheels fl, rr slide, fr, rl roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fl_rr_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_FL_RR_RHS_CF_NC = 26 values
- * inputs: p[11]; outputs: c[26] (matrices dense, row-major).
- * Work arrays: none; 61 double/float temporaries on the stack, 46 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_FL_RR_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_fl_rr_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FL_RR_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_fl_rr together with the constraint forces of its sticking contacts, in one pass (wheels fl, rr slide, fr, rl roll): stage 2 of 2, from c = slip_fl_rr_rhs_cf_prepare(p) and the other inputs (per state: 332 of the 378 operations; equals slip_fl_rr_rhs_cf with the same p)
- * inputs: x[20], u[2], c[26]; outputs: xdot[20], constraint_force[4] (matrices dense, row-major).
- * Work arrays: none; 372 double/float temporaries on the stack, 332 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_FL_RR_RHS_CF_NC], double xdot[20], double constraint_force[4]);
-int wmrgen_skid_steer_slip_fl_rr_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FL_RR_RHS_CF_NC], float xdot[20], float constraint_force[4]);
-
-/* xdot of mode slip_fl_rr with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 431 double/float temporaries on the stack, 404 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_fl_rr_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_fl_rr
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[4], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
@@ -436,83 +85,11 @@ int wmrgen_skid_steer_slip_fl_rr_rhs_power_f(const float x[20], const float u[2]
 int wmrgen_skid_steer_slip_fl_rr_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[4], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[8], double guard_scale[8], double power[2]);
 int wmrgen_skid_steer_slip_fl_rr_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[4], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[8], float guard_scale[8], float power[2]);
 
-/* implicit residual of mode slip_fl_rr: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[4], p[11]; outputs: residual[24] (matrices dense, row-major).
- * Work arrays: none; 298 double/float temporaries on the stack, 247 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_implicit(const double xdot[20], const double x[20], const double u[2], const double z[4], const double p[11], double residual[24]);
-int wmrgen_skid_steer_slip_fl_rr_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[4], const float p[11], float residual[24]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_fl_rl: wheels fl, rl slide, fr, rr roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 363 double/float temporaries on the stack, 336 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rl_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_fl_rl_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_fl_rl together with the constraint forces of its sticking contacts, in one pass (wheels fl, rl slide, fr, rr roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[4] (matrices dense, row-major).
- * Work arrays: none; 363 double/float temporaries on the stack, 336 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rl_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[4]);
-int wmrgen_skid_steer_slip_fl_rl_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[4]);
-
-/* explicit ODE of mode slip_fl_rl together with the constraint forces of its sticking contacts, in one pass (wheels fl, rl slide, fr, rr roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fl_rl_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_FL_RL_RHS_CF_NC = 25 values
- * inputs: p[11]; outputs: c[25] (matrices dense, row-major).
- * Work arrays: none; 59 double/float temporaries on the stack, 44 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rl_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_FL_RL_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_fl_rl_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FL_RL_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_fl_rl together with the constraint forces of its sticking contacts, in one pass (wheels fl, rl slide, fr, rr roll): stage 2 of 2, from c = slip_fl_rl_rhs_cf_prepare(p) and the other inputs (per state: 292 of the 336 operations; equals slip_fl_rl_rhs_cf with the same p)
- * inputs: x[20], u[2], c[25]; outputs: xdot[20], constraint_force[4] (matrices dense, row-major).
- * Work arrays: none; 331 double/float temporaries on the stack, 292 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rl_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_FL_RL_RHS_CF_NC], double xdot[20], double constraint_force[4]);
-int wmrgen_skid_steer_slip_fl_rl_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FL_RL_RHS_CF_NC], float xdot[20], float constraint_force[4]);
-
-/* xdot of mode slip_fl_rl with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 389 double/float temporaries on the stack, 362 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rl_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_fl_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_fl_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[4], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
  * Work arrays: none; 402 double/float temporaries on the stack, 374 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fl_rl_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[4], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[8], double guard_scale[8], double power[2]);
 int wmrgen_skid_steer_slip_fl_rl_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[4], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[8], float guard_scale[8], float power[2]);
-
-/* implicit residual of mode slip_fl_rl: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[4], p[11]; outputs: residual[24] (matrices dense, row-major).
- * Work arrays: none; 294 double/float temporaries on the stack, 243 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rl_implicit(const double xdot[20], const double x[20], const double u[2], const double z[4], const double p[11], double residual[24]);
-int wmrgen_skid_steer_slip_fl_rl_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[4], const float p[11], float residual[24]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_rr_rl: wheels rr, rl slide, fr, fl roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 410 double/float temporaries on the stack, 382 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rl_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_rr_rl_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_rr_rl together with the constraint forces of its sticking contacts, in one pass (wheels rr, rl slide, fr, fl roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[3] (matrices dense, row-major).
- * Work arrays: none; 410 double/float temporaries on the stack, 382 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rl_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[3]);
-int wmrgen_skid_steer_slip_rr_rl_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[3]);
-
-/* explicit ODE of mode slip_rr_rl together with the constraint forces of its sticking contacts, in one pass (wheels rr, rl slide, fr, fl roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_rr_rl_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_RR_RL_RHS_CF_NC = 25 values
- * inputs: p[11]; outputs: c[25] (matrices dense, row-major).
- * Work arrays: none; 59 double/float temporaries on the stack, 44 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rl_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_RR_RL_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_rr_rl_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_RR_RL_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_rr_rl together with the constraint forces of its sticking contacts, in one pass (wheels rr, rl slide, fr, fl roll): stage 2 of 2, from c = slip_rr_rl_rhs_cf_prepare(p) and the other inputs (per state: 338 of the 382 operations; equals slip_rr_rl_rhs_cf with the same p)
- * inputs: x[20], u[2], c[25]; outputs: xdot[20], constraint_force[3] (matrices dense, row-major).
- * Work arrays: none; 378 double/float temporaries on the stack, 338 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rl_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_RR_RL_RHS_CF_NC], double xdot[20], double constraint_force[3]);
-int wmrgen_skid_steer_slip_rr_rl_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_RR_RL_RHS_CF_NC], float xdot[20], float constraint_force[3]);
-
-/* xdot of mode slip_rr_rl with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 436 double/float temporaries on the stack, 408 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rl_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_rr_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_rr_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[3], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[9], guard_scale[9], power[2] (matrices dense, row-major).
@@ -520,83 +97,11 @@ int wmrgen_skid_steer_slip_rr_rl_rhs_power_f(const float x[20], const float u[2]
 int wmrgen_skid_steer_slip_rr_rl_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[3], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[9], double guard_scale[9], double power[2]);
 int wmrgen_skid_steer_slip_rr_rl_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[3], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[9], float guard_scale[9], float power[2]);
 
-/* implicit residual of mode slip_rr_rl: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[3], p[11]; outputs: residual[23] (matrices dense, row-major).
- * Work arrays: none; 334 double/float temporaries on the stack, 283 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_rr_rl_implicit(const double xdot[20], const double x[20], const double u[2], const double z[3], const double p[11], double residual[23]);
-int wmrgen_skid_steer_slip_rr_rl_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[3], const float p[11], float residual[23]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_fr_fl_rr: wheels fr, fl, rr slide, rl roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 392 double/float temporaries on the stack, 364 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rr_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_fr_fl_rr_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_fr_fl_rr together with the constraint forces of its sticking contacts, in one pass (wheels fr, fl, rr slide, rl roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[2] (matrices dense, row-major).
- * Work arrays: none; 392 double/float temporaries on the stack, 364 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rr_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[2]);
-int wmrgen_skid_steer_slip_fr_fl_rr_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[2]);
-
-/* explicit ODE of mode slip_fr_fl_rr together with the constraint forces of its sticking contacts, in one pass (wheels fr, fl, rr slide, rl roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_fl_rr_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_FL_RR_RHS_CF_NC = 26 values
- * inputs: p[11]; outputs: c[26] (matrices dense, row-major).
- * Work arrays: none; 61 double/float temporaries on the stack, 46 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rr_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_FR_FL_RR_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_fr_fl_rr_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_FL_RR_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_fr_fl_rr together with the constraint forces of its sticking contacts, in one pass (wheels fr, fl, rr slide, rl roll): stage 2 of 2, from c = slip_fr_fl_rr_rhs_cf_prepare(p) and the other inputs (per state: 318 of the 364 operations; equals slip_fr_fl_rr_rhs_cf with the same p)
- * inputs: x[20], u[2], c[26]; outputs: xdot[20], constraint_force[2] (matrices dense, row-major).
- * Work arrays: none; 359 double/float temporaries on the stack, 318 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rr_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_FR_FL_RR_RHS_CF_NC], double xdot[20], double constraint_force[2]);
-int wmrgen_skid_steer_slip_fr_fl_rr_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_FL_RR_RHS_CF_NC], float xdot[20], float constraint_force[2]);
-
-/* xdot of mode slip_fr_fl_rr with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 416 double/float temporaries on the stack, 388 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rr_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_fr_fl_rr_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr_fl_rr
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[2], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
  * Work arrays: none; 429 double/float temporaries on the stack, 401 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_fl_rr_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[2], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[8], double guard_scale[8], double power[2]);
 int wmrgen_skid_steer_slip_fr_fl_rr_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[2], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[8], float guard_scale[8], float power[2]);
-
-/* implicit residual of mode slip_fr_fl_rr: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[2], p[11]; outputs: residual[22] (matrices dense, row-major).
- * Work arrays: none; 346 double/float temporaries on the stack, 296 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rr_implicit(const double xdot[20], const double x[20], const double u[2], const double z[2], const double p[11], double residual[22]);
-int wmrgen_skid_steer_slip_fr_fl_rr_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[2], const float p[11], float residual[22]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_fr_fl_rl: wheels fr, fl, rl slide, rr roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 392 double/float temporaries on the stack, 364 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rl_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_fr_fl_rl_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_fr_fl_rl together with the constraint forces of its sticking contacts, in one pass (wheels fr, fl, rl slide, rr roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[2] (matrices dense, row-major).
- * Work arrays: none; 392 double/float temporaries on the stack, 364 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rl_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[2]);
-int wmrgen_skid_steer_slip_fr_fl_rl_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[2]);
-
-/* explicit ODE of mode slip_fr_fl_rl together with the constraint forces of its sticking contacts, in one pass (wheels fr, fl, rl slide, rr roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_fl_rl_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_FL_RL_RHS_CF_NC = 26 values
- * inputs: p[11]; outputs: c[26] (matrices dense, row-major).
- * Work arrays: none; 61 double/float temporaries on the stack, 46 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rl_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_FR_FL_RL_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_fr_fl_rl_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_FL_RL_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_fr_fl_rl together with the constraint forces of its sticking contacts, in one pass (wheels fr, fl, rl slide, rr roll): stage 2 of 2, from c = slip_fr_fl_rl_rhs_cf_prepare(p) and the other inputs (per state: 318 of the 364 operations; equals slip_fr_fl_rl_rhs_cf with the same p)
- * inputs: x[20], u[2], c[26]; outputs: xdot[20], constraint_force[2] (matrices dense, row-major).
- * Work arrays: none; 359 double/float temporaries on the stack, 318 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rl_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_FR_FL_RL_RHS_CF_NC], double xdot[20], double constraint_force[2]);
-int wmrgen_skid_steer_slip_fr_fl_rl_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_FL_RL_RHS_CF_NC], float xdot[20], float constraint_force[2]);
-
-/* xdot of mode slip_fr_fl_rl with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 416 double/float temporaries on the stack, 388 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rl_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_fr_fl_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
 
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr_fl_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[2], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
@@ -604,95 +109,17 @@ int wmrgen_skid_steer_slip_fr_fl_rl_rhs_power_f(const float x[20], const float u
 int wmrgen_skid_steer_slip_fr_fl_rl_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[2], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[8], double guard_scale[8], double power[2]);
 int wmrgen_skid_steer_slip_fr_fl_rl_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[2], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[8], float guard_scale[8], float power[2]);
 
-/* implicit residual of mode slip_fr_fl_rl: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[2], p[11]; outputs: residual[22] (matrices dense, row-major).
- * Work arrays: none; 346 double/float temporaries on the stack, 296 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_fl_rl_implicit(const double xdot[20], const double x[20], const double u[2], const double z[2], const double p[11], double residual[22]);
-int wmrgen_skid_steer_slip_fr_fl_rl_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[2], const float p[11], float residual[22]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_fr_rr_rl: wheels fr, rr, rl slide, fl roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 392 double/float temporaries on the stack, 364 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rl_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_fr_rr_rl_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_fr_rr_rl together with the constraint forces of its sticking contacts, in one pass (wheels fr, rr, rl slide, fl roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[2] (matrices dense, row-major).
- * Work arrays: none; 392 double/float temporaries on the stack, 364 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rl_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[2]);
-int wmrgen_skid_steer_slip_fr_rr_rl_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[2]);
-
-/* explicit ODE of mode slip_fr_rr_rl together with the constraint forces of its sticking contacts, in one pass (wheels fr, rr, rl slide, fl roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fr_rr_rl_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_FR_RR_RL_RHS_CF_NC = 26 values
- * inputs: p[11]; outputs: c[26] (matrices dense, row-major).
- * Work arrays: none; 61 double/float temporaries on the stack, 46 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rl_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_FR_RR_RL_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_fr_rr_rl_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FR_RR_RL_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_fr_rr_rl together with the constraint forces of its sticking contacts, in one pass (wheels fr, rr, rl slide, fl roll): stage 2 of 2, from c = slip_fr_rr_rl_rhs_cf_prepare(p) and the other inputs (per state: 318 of the 364 operations; equals slip_fr_rr_rl_rhs_cf with the same p)
- * inputs: x[20], u[2], c[26]; outputs: xdot[20], constraint_force[2] (matrices dense, row-major).
- * Work arrays: none; 359 double/float temporaries on the stack, 318 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rl_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_FR_RR_RL_RHS_CF_NC], double xdot[20], double constraint_force[2]);
-int wmrgen_skid_steer_slip_fr_rr_rl_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FR_RR_RL_RHS_CF_NC], float xdot[20], float constraint_force[2]);
-
-/* xdot of mode slip_fr_rr_rl with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 416 double/float temporaries on the stack, 388 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rl_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_fr_rr_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_fr_rr_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[2], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
  * Work arrays: none; 429 double/float temporaries on the stack, 401 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_rr_rl_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[2], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[8], double guard_scale[8], double power[2]);
 int wmrgen_skid_steer_slip_fr_rr_rl_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[2], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[8], float guard_scale[8], float power[2]);
 
-/* implicit residual of mode slip_fr_rr_rl: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[2], p[11]; outputs: residual[22] (matrices dense, row-major).
- * Work arrays: none; 346 double/float temporaries on the stack, 296 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fr_rr_rl_implicit(const double xdot[20], const double x[20], const double u[2], const double z[2], const double p[11], double residual[22]);
-int wmrgen_skid_steer_slip_fr_rr_rl_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[2], const float p[11], float residual[22]);
-
-/* explicit ODE xdot = f(x, u, p) of mode slip_fl_rr_rl: wheels fl, rr, rl slide, fr roll
- * inputs: x[20], u[2], p[11]; outputs: xdot[20] (matrices dense, row-major).
- * Work arrays: none; 392 double/float temporaries on the stack, 364 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rl_rhs(const double x[20], const double u[2], const double p[11], double xdot[20]);
-int wmrgen_skid_steer_slip_fl_rr_rl_rhs_f(const float x[20], const float u[2], const float p[11], float xdot[20]);
-
-/* explicit ODE of mode slip_fl_rr_rl together with the constraint forces of its sticking contacts, in one pass (wheels fl, rr, rl slide, fr roll)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], constraint_force[2] (matrices dense, row-major).
- * Work arrays: none; 392 double/float temporaries on the stack, 364 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rl_rhs_cf(const double x[20], const double u[2], const double p[11], double xdot[20], double constraint_force[2]);
-int wmrgen_skid_steer_slip_fl_rr_rl_rhs_cf_f(const float x[20], const float u[2], const float p[11], float xdot[20], float constraint_force[2]);
-
-/* explicit ODE of mode slip_fl_rr_rl together with the constraint forces of its sticking contacts, in one pass (wheels fl, rr, rl slide, fr roll): stage 1 of 2, the part that depends on p only.  Call once per parameter set; pass c to slip_fl_rr_rl_rhs_cf_eval.  c holds WMRGEN_SKID_STEER_SLIP_FL_RR_RL_RHS_CF_NC = 26 values
- * inputs: p[11]; outputs: c[26] (matrices dense, row-major).
- * Work arrays: none; 61 double/float temporaries on the stack, 46 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rl_rhs_cf_prepare(const double p[11], double c[WMRGEN_SKID_STEER_SLIP_FL_RR_RL_RHS_CF_NC]);
-int wmrgen_skid_steer_slip_fl_rr_rl_rhs_cf_prepare_f(const float p[11], float c[WMRGEN_SKID_STEER_SLIP_FL_RR_RL_RHS_CF_NC]);
-
-/* explicit ODE of mode slip_fl_rr_rl together with the constraint forces of its sticking contacts, in one pass (wheels fl, rr, rl slide, fr roll): stage 2 of 2, from c = slip_fl_rr_rl_rhs_cf_prepare(p) and the other inputs (per state: 318 of the 364 operations; equals slip_fl_rr_rl_rhs_cf with the same p)
- * inputs: x[20], u[2], c[26]; outputs: xdot[20], constraint_force[2] (matrices dense, row-major).
- * Work arrays: none; 359 double/float temporaries on the stack, 318 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rl_rhs_cf_eval(const double x[20], const double u[2], const double c[WMRGEN_SKID_STEER_SLIP_FL_RR_RL_RHS_CF_NC], double xdot[20], double constraint_force[2]);
-int wmrgen_skid_steer_slip_fl_rr_rl_rhs_cf_eval_f(const float x[20], const float u[2], const float c[WMRGEN_SKID_STEER_SLIP_FL_RR_RL_RHS_CF_NC], float xdot[20], float constraint_force[2]);
-
-/* xdot of mode slip_fl_rr_rl with the power of the torques and of the ground forces (the work integrals of a simulation)
- * inputs: x[20], u[2], p[11]; outputs: xdot[20], power[2] (matrices dense, row-major).
- * Work arrays: none; 416 double/float temporaries on the stack, 388 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rl_rhs_power(const double x[20], const double u[2], const double p[11], double xdot[20], double power[2]);
-int wmrgen_skid_steer_slip_fl_rr_rl_rhs_power_f(const float x[20], const float u[2], const float p[11], float xdot[20], float power[2]);
-
 /* forces, loads, slip velocities, switching functions and power in mode slip_fl_rr_rl
  * inputs: x[20], u[2], p[11]; outputs: constraint_force[2], slip_velocity[6], normal_load[4], traction[8], contact_force[6], friction[10], guard[8], guard_scale[8], power[2] (matrices dense, row-major).
  * Work arrays: none; 429 double/float temporaries on the stack, 401 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fl_rr_rl_outputs(const double x[20], const double u[2], const double p[11], double constraint_force[2], double slip_velocity[6], double normal_load[4], double traction[8], double contact_force[6], double friction[10], double guard[8], double guard_scale[8], double power[2]);
 int wmrgen_skid_steer_slip_fl_rr_rl_outputs_f(const float x[20], const float u[2], const float p[11], float constraint_force[2], float slip_velocity[6], float normal_load[4], float traction[8], float contact_force[6], float friction[10], float guard[8], float guard_scale[8], float power[2]);
-
-/* implicit residual of mode slip_fl_rr_rl: residual(xdot, x, u, z, p) = 0
- * inputs: xdot[20], x[20], u[2], z[2], p[11]; outputs: residual[22] (matrices dense, row-major).
- * Work arrays: none; 346 double/float temporaries on the stack, 296 operations.  Returns 0. */
-int wmrgen_skid_steer_slip_fl_rr_rl_implicit(const double xdot[20], const double x[20], const double u[2], const double z[2], const double p[11], double residual[22]);
-int wmrgen_skid_steer_slip_fl_rr_rl_implicit_f(const float xdot[20], const float x[20], const float u[2], const float z[2], const float p[11], float residual[22]);
 
 /* explicit ODE xdot = f(x, u, p) of mode slip_smooth: every wheel slides (Coulomb traction) -- smooth traction w/sqrt(|w|^2+eps^2)
  * inputs: x[20], u[2], p[11], eps[1]; outputs: xdot[20] (matrices dense, row-major).

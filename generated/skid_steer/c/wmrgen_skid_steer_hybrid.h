@@ -180,9 +180,9 @@ typedef struct {
     wmrgen_skid_steer_switch switch_log[WMRGEN_SKID_STEER_SWITCH_LOG];
     int last_crossing;      /* the crossing of the last event (TIPPED: the load that vanished), else -1 */
     int work_max;           /* the most sub-steps one _step needed so far */
-    /* private (set by _init, _step and _run): the mode's dynamics prepared for the parameters
-     * prepared_p -- the kernel's parameter stage and the mode's solve (wm_mode_prepare);
-     * prepared again where the mode or cfg.p changes */
+    /* private (set by _init, _step and _run): the mode's dynamics prepared for the
+     * parameters prepared_p -- the kernel's parameter stage and the mode's solve
+     * (wm_mode_prepare); prepared again where the mode or cfg.p changes */
     int prepared_mode;      /* -1: none */
     double prepared_p[WMRGEN_SKID_STEER_NP];
     double kernel_c[WMRGEN_SKID_STEER_KERNEL_NC];

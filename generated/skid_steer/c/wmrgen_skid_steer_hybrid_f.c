@@ -157,6 +157,65 @@ static const char *const MODE_NAMES[NM] = {"slip", "noslip", "slip_fr", "slip_fl
 static const float P_DEFAULT[NP] = {40.0F, 2.4667F, 2.0F, 0.0272F, 0.0136F, 0.165F, 0.7F, 0.256F, 0.28F, 0.25F, 9.8F};
 static const float H_DEFAULT[NH] = {0.0001F, 0.001F, 3.0F, 2.0F, 0.0001F, 1e-06F};
 
+static void mode_crossing(int mode, const float x[NX], const float u[NU], const float p[NP], const float h[NH],
+                          float c[MAXC], float force[2 * NW])
+{
+    switch (mode) {
+    case 0:
+        (void)wmrgen_skid_steer_slip_crossing_f(x, u, p, h, c, force);
+        break;
+    case 1:
+        (void)wmrgen_skid_steer_noslip_crossing_f(x, u, p, h, c, force);
+        break;
+    case 2:
+        (void)wmrgen_skid_steer_slip_fr_crossing_f(x, u, p, h, c, force);
+        break;
+    case 3:
+        (void)wmrgen_skid_steer_slip_fl_crossing_f(x, u, p, h, c, force);
+        break;
+    case 4:
+        (void)wmrgen_skid_steer_slip_rr_crossing_f(x, u, p, h, c, force);
+        break;
+    case 5:
+        (void)wmrgen_skid_steer_slip_rl_crossing_f(x, u, p, h, c, force);
+        break;
+    case 6:
+        (void)wmrgen_skid_steer_slip_fr_fl_crossing_f(x, u, p, h, c, force);
+        break;
+    case 7:
+        (void)wmrgen_skid_steer_slip_fr_rr_crossing_f(x, u, p, h, c, force);
+        break;
+    case 8:
+        (void)wmrgen_skid_steer_slip_fr_rl_crossing_f(x, u, p, h, c, force);
+        break;
+    case 9:
+        (void)wmrgen_skid_steer_slip_fl_rr_crossing_f(x, u, p, h, c, force);
+        break;
+    case 10:
+        (void)wmrgen_skid_steer_slip_fl_rl_crossing_f(x, u, p, h, c, force);
+        break;
+    case 11:
+        (void)wmrgen_skid_steer_slip_rr_rl_crossing_f(x, u, p, h, c, force);
+        break;
+    case 12:
+        (void)wmrgen_skid_steer_slip_fr_fl_rr_crossing_f(x, u, p, h, c, force);
+        break;
+    case 13:
+        (void)wmrgen_skid_steer_slip_fr_fl_rl_crossing_f(x, u, p, h, c, force);
+        break;
+    case 14:
+        (void)wmrgen_skid_steer_slip_fr_rr_rl_crossing_f(x, u, p, h, c, force);
+        break;
+    case 15:
+        (void)wmrgen_skid_steer_slip_fl_rr_rl_crossing_f(x, u, p, h, c, force);
+        break;
+    default:
+        break;
+    }
+}
+
+/* Template: derive/backends/c/templates/rhs_structured.c.in -- a mode's right-hand side by the
+ * structured kernel and the runtime's solve (the model's core_rhs "structured": derive/catalogue.py). */
 /* The runtime's mode solve (wmrgen/csrc/wm_structured.c: compile with -I on that folder; the
  * defines before the first include fix its sizes and precision and make it static here). */
 #include "wm_structured.c"
@@ -255,6 +314,12 @@ static int mode_solve(const float kernel_c[KERNEL_NC], const float data[MODE_DAT
     return status;
 }
 
+/* Nothing prepared in st. */
+static void unprepare(wmrgen_skid_steer_state_f *st)
+{
+    st->prepared_mode = -1;
+}
+
 /* st's solve prepared for its mode at cfg->p (again where the mode or the parameters changed
  * since): 0, or -1 where the mode's system is singular there (st->prepared_mode is then -1). */
 static int prepare(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_steer_state_f *st)
@@ -281,10 +346,11 @@ static int prepare(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_steer_stat
 /* xdot of mode (st's mode, prepared) at (x, u), and the power of the torques and of the ground
  * forces where power is not NULL; NaN where the solve fails or the mode is not the one
  * prepared (the callers' finite tests then stop). */
-static void mode_rhs(const wmrgen_skid_steer_state_f *st, int mode, const real x[NX], const real u[NU], real xdot[NX],
-                     real *power)
+static void mode_rhs(const wmrgen_skid_steer_config_f *cfg, const wmrgen_skid_steer_state_f *st, int mode, const real x[NX], const real u[NU],
+                     real xdot[NX], real *power)
 {
     int i;
+    (void)cfg;
     if (mode == st->prepared_mode
         && mode_solve(st->kernel_c, st->mode_data, st->mode_idata, x, u, xdot, power) == 0) {
         return;
@@ -297,62 +363,6 @@ static void mode_rhs(const wmrgen_skid_steer_state_f *st, int mode, const real x
     }
 }
 
-static void mode_crossing(int mode, const float x[NX], const float u[NU], const float p[NP], const float h[NH],
-                          float c[MAXC], float force[2 * NW])
-{
-    switch (mode) {
-    case 0:
-        (void)wmrgen_skid_steer_slip_crossing_f(x, u, p, h, c, force);
-        break;
-    case 1:
-        (void)wmrgen_skid_steer_noslip_crossing_f(x, u, p, h, c, force);
-        break;
-    case 2:
-        (void)wmrgen_skid_steer_slip_fr_crossing_f(x, u, p, h, c, force);
-        break;
-    case 3:
-        (void)wmrgen_skid_steer_slip_fl_crossing_f(x, u, p, h, c, force);
-        break;
-    case 4:
-        (void)wmrgen_skid_steer_slip_rr_crossing_f(x, u, p, h, c, force);
-        break;
-    case 5:
-        (void)wmrgen_skid_steer_slip_rl_crossing_f(x, u, p, h, c, force);
-        break;
-    case 6:
-        (void)wmrgen_skid_steer_slip_fr_fl_crossing_f(x, u, p, h, c, force);
-        break;
-    case 7:
-        (void)wmrgen_skid_steer_slip_fr_rr_crossing_f(x, u, p, h, c, force);
-        break;
-    case 8:
-        (void)wmrgen_skid_steer_slip_fr_rl_crossing_f(x, u, p, h, c, force);
-        break;
-    case 9:
-        (void)wmrgen_skid_steer_slip_fl_rr_crossing_f(x, u, p, h, c, force);
-        break;
-    case 10:
-        (void)wmrgen_skid_steer_slip_fl_rl_crossing_f(x, u, p, h, c, force);
-        break;
-    case 11:
-        (void)wmrgen_skid_steer_slip_rr_rl_crossing_f(x, u, p, h, c, force);
-        break;
-    case 12:
-        (void)wmrgen_skid_steer_slip_fr_fl_rr_crossing_f(x, u, p, h, c, force);
-        break;
-    case 13:
-        (void)wmrgen_skid_steer_slip_fr_fl_rl_crossing_f(x, u, p, h, c, force);
-        break;
-    case 14:
-        (void)wmrgen_skid_steer_slip_fr_rr_rl_crossing_f(x, u, p, h, c, force);
-        break;
-    case 15:
-        (void)wmrgen_skid_steer_slip_fl_rr_rl_crossing_f(x, u, p, h, c, force);
-        break;
-    default:
-        break;
-    }
-}
 
 /* ------------------------------------------------------------------------------------ */
 /* The core: evaluation, drift correction, crossing watch, events                        */
@@ -461,7 +471,7 @@ static void enter(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_steer_state
     for (k = 0; k < MAXC; ++k) {
         st->armed[k] = 0;
     }
-    (void)prepare(cfg, st); /* (a failure leaves prepared_mode -1: the right-hand side is NaN, the step stops) */
+    (void)prepare(cfg, st); /* (a failure leaves nothing prepared: the right-hand side is NaN, the step stops) */
     mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     arm(st, c);
 }
@@ -562,19 +572,19 @@ static int rk4(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_steer_state_f 
     real k1[NX], k2[NX], k3[NX], k4[NX], y[NX];
     const real h2 = 0.5F * h, h6 = h / 6.0F;
     int i;
-    mode_rhs(st, mode, x, u, k1, NULL);
+    mode_rhs(cfg, st, mode, x, u, k1, NULL);
     for (i = 0; i < NX; ++i) {
         y[i] = x[i] + h2 * k1[i];
     }
-    mode_rhs(st, mode, y, u, k2, NULL);
+    mode_rhs(cfg, st, mode, y, u, k2, NULL);
     for (i = 0; i < NX; ++i) {
         y[i] = x[i] + h2 * k2[i];
     }
-    mode_rhs(st, mode, y, u, k3, NULL);
+    mode_rhs(cfg, st, mode, y, u, k3, NULL);
     for (i = 0; i < NX; ++i) {
         y[i] = x[i] + h * k3[i];
     }
-    mode_rhs(st, mode, y, u, k4, NULL);
+    mode_rhs(cfg, st, mode, y, u, k4, NULL);
     for (i = 0; i < NX; ++i) {
         out[i] = x[i] + h6 * (k1[i] + 2.0F * (k2[i] + k3[i]) + k4[i]);
     }
@@ -625,7 +635,7 @@ static real stick_ahead(const wmrgen_skid_steer_config_f *cfg, const wmrgen_skid
     if (N_SLIDING[mode] == 0) {
         return hs;
     }
-    mode_rhs(st, mode, st->x, u, k1, NULL);
+    mode_rhs(cfg, st, mode, st->x, u, k1, NULL);
     for (i = 0; i < NX; ++i) {
         xp[i] = st->x[i] + hs * k1[i];
     }
@@ -814,7 +824,7 @@ int wmrgen_skid_steer_init_f(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_
     memset(st, 0, sizeof *st);
     st->mode = 0;
     st->last_crossing = -1;
-    st->prepared_mode = -1;
+    unprepare(st);
     for (k = 0; k < NX; ++k) {
         st->x[k] = x0[k];
     }

@@ -6,7 +6,6 @@
 #define WMRGEN_SLOPE_HYBRID_F_H
 
 #include "wmrgen_slope_f.h"
-#include "wm_structured.h" /* the runtime's mode solve (wmrgen/csrc/): its sizes */
 
 /* The hybrid core of the model: contact-mode switching over the generated dynamics,
  * with a fixed-step integrator for embedded use (this file) and, in double precision,
@@ -78,10 +77,6 @@ typedef enum {
 #define WMRGEN_SLOPE_NW 2          /* wheels */
 #define WMRGEN_SLOPE_MAXC 6      /* crossing values of a mode, at most */
 #define WMRGEN_SLOPE_SWITCH_LOG 16   /* switches of one step kept in st.switch_log */
-/* the prepared mode solve kept in st (wm_structured.h: the model's balance equations, contact rows,
- * load-carrying contacts) */
-#define WMRGEN_SLOPE_MODE_DATA WM_MODE_DATA_SIZE(3, 5, 3)
-#define WMRGEN_SLOPE_MODE_IDATA WM_MODE_IDATA_SIZE(3, 5, 3)
 
 /* Roles of the crossing values (wmrgen_slope_crossing_role_f). */
 #define WMRGEN_SLOPE_ROLE_STICK_MARGIN 1 /* a rolling contact's friction margin */
@@ -171,14 +166,6 @@ typedef struct {
     wmrgen_slope_switch_f switch_log[WMRGEN_SLOPE_SWITCH_LOG];
     int last_crossing;      /* the crossing of the last event (TIPPED: the load that vanished), else -1 */
     int work_max;           /* the most sub-steps one _step needed so far */
-    /* private (set by _init, _step and _run): the mode's dynamics prepared for the parameters
-     * prepared_p -- the kernel's parameter stage and the mode's solve (wm_mode_prepare);
-     * prepared again where the mode or cfg.p changes */
-    int prepared_mode;      /* -1: none */
-    float prepared_p[WMRGEN_SLOPE_NP];
-    float kernel_c[WMRGEN_SLOPE_KERNEL_NC];
-    float mode_data[WMRGEN_SLOPE_MODE_DATA];
-    int mode_idata[WMRGEN_SLOPE_MODE_IDATA];
 } wmrgen_slope_state_f;
 
 /* cfg := the parameter values of models/slope.toml, the spec's thresholds (float precision) and the

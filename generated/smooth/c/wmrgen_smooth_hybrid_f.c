@@ -2,13 +2,7 @@
  * The hybrid core (contact-mode switching) of the Castor model with regularized (smooth) Coulomb friction at the wheels: one mode.
  * Model: smooth (models/smooth.toml), structure 3c4f610376abbaeb.
  * wmrgen 0.2.0, SymPy 1.14.0, CasADi 3.8.2; precision: float.  C99, no dynamic allocation, no static state. */
-#define WM_STATIC
-#define WM_REAL_FLOAT
-#define WM_N_EQ 3
-#define WM_N_ROWS 5
-#define WM_N_CONTACTS 3
-#define WM_NX 13
-#define WM_N_FORCE 5
+
 #include "wmrgen_smooth_hybrid_f.h"
 
 #include <math.h>
@@ -67,116 +61,6 @@ static const char *const MODE_NAMES[NM] = {"slip"};
 static const float P_DEFAULT[NP] = {34.648F, 5.45611964F, 0.02F, 1.556F, 0.0708F, 0.0354F, 0.096F, 0.7F, 0.01F, 0.207F, 0.116F, 0.20934F, 9.8F, 0.234F, 0.02F};
 static const float H_DEFAULT[NH] = {0.0001F, 0.001F, 3.0F, 2.0F, 0.0001F, 1e-06F};
 
-/* The runtime's mode solve (wmrgen/csrc/wm_structured.c: compile with -I on that folder; the
- * defines before the first include fix its sizes and precision and make it static here). */
-#include "wm_structured.c"
-#define KERNEL_NC WMRGEN_SMOOTH_KERNEL_NC
-#define MODE_DATA WMRGEN_SMOOTH_MODE_DATA
-#define MODE_IDATA WMRGEN_SMOOTH_MODE_IDATA
-
-/* Each mode as data (the manifest's "structured" table): its held rows; per sliding wheel its
- * contact, longitudinal row, lateral row (-1: it slides longitudinally only) and wheel; per
- * loaded castor its contact, rows and index. */
-static const int CASTOR_ROWS[] = {2, 3, 4, 0};
-static const int HELD_ROWS_0[] = {0}, SLIDING_0[] = {0, 0, 2, 0, 1, 1, 2, 1}; /* slip */
-static const wm_mode_rows MODE_ROWS[NM] = {
-    {0, HELD_ROWS_0, 2, SLIDING_0, 1, CASTOR_ROWS}
-};
-static const int FORCE_STATES[] = {8, 9, 10, 11, 12};
-static const wm_sizes SIZES = {WM_N_EQ, WM_N_ROWS, WM_N_CONTACTS, WM_NX, WM_N_FORCE, FORCE_STATES};
-
-/* A mode's data for the parameters p (wm_mode_prepare over the kernel's constants) and kernel_c, the
- * kernel's own parameter stage (wmrgen_smooth_kernel_prepare).  0, or -1 (a zero pivot, a non-finite entry). */
-static int mode_prepare(int mode, const float p[NP], float data[MODE_DATA], int idata[MODE_IDATA],
-                        float kernel_c[KERNEL_NC])
-{
-    float delassus[25]; float R_eff[15]; float W[9];
-    float work[WM_WORK_SIZE(WM_N_EQ, WM_N_ROWS, WM_N_CONTACTS)];
-    int iwork[WM_IWORK_SIZE(WM_N_EQ, WM_N_ROWS)];
-    wm_kernel_constants kc;
-    (void)wmrgen_smooth_kernel_constants_f(p, delassus, R_eff, W);
-    (void)wmrgen_smooth_kernel_prepare_f(p, kernel_c);
-    kc.delassus = delassus;
-    kc.R_eff = R_eff;
-    kc.W = W;
-    kc.b_free = NULL;
-    kc.a_free = NULL;
-    return wm_mode_prepare(&SIZES, &kc, &MODE_ROWS[mode], data, idata, work, iwork);
-}
-
-/* xdot of the prepared mode (data, idata; kernel_c its kernel stage) at (x, u), the kernel writing
- * xdot_free into xdot and the solve completing it; where power is not NULL also the power of the
- * torques and of the ground forces (Lambda . w).  0, or -1 (a zero pivot, a non-finite result). */
-static int mode_solve(const float kernel_c[KERNEL_NC], const float data[MODE_DATA], const int idata[MODE_IDATA],
-                      const float x[NX], const float u[NU], float xdot[NX], float *power)
-{
-    float w[5]; float dir2[4]; float dir1[2]; float dir_castor[2]; float b_free[3]; float a_free[5]; float X_A[25]; float power_torque[1];
-    float lam[WM_N_ROWS], s = 0.0F;
-    wm_kernel_out k;
-    int i, status;
-    (void)wmrgen_smooth_kernel_eval_f(x, u, kernel_c, w, dir2, dir1, dir_castor, b_free, a_free, xdot, X_A, power_torque);
-    k.w = w;
-    k.dir2 = dir2;
-    k.dir1 = dir1;
-    k.dir_castor = dir_castor;
-    k.b_free = b_free;
-    k.a_free = a_free;
-    k.xdot_free = xdot;
-    k.X_A = X_A;
-    if (power == NULL) {
-        return wm_mode_eval(&SIZES, &k, data, idata, xdot, NULL, NULL, NULL, NULL, NULL);
-    }
-    status = wm_mode_eval(&SIZES, &k, data, idata, xdot, NULL, lam, NULL, NULL, NULL);
-    for (i = 0; i < WM_N_ROWS; ++i) {
-        s += lam[i] * w[i];
-    }
-    power[0] = power_torque[0];
-    power[1] = s;
-    return status;
-}
-
-/* st's solve prepared for its mode at cfg->p (again where the mode or the parameters changed
- * since): 0, or -1 where the mode's system is singular there (st->prepared_mode is then -1). */
-static int prepare(const wmrgen_smooth_config_f *cfg, wmrgen_smooth_state_f *st)
-{
-    int k, same = st->prepared_mode == st->mode;
-    for (k = 0; same && k < NP; ++k) {
-        same = st->prepared_p[k] == cfg->p[k];
-    }
-    if (same) {
-        return 0;
-    }
-    st->prepared_mode = -1;
-    if (st->mode < 0 || st->mode >= NM
-        || mode_prepare(st->mode, cfg->p, st->mode_data, st->mode_idata, st->kernel_c) != 0) {
-        return -1;
-    }
-    for (k = 0; k < NP; ++k) {
-        st->prepared_p[k] = cfg->p[k];
-    }
-    st->prepared_mode = st->mode;
-    return 0;
-}
-
-/* xdot of mode (st's mode, prepared) at (x, u), and the power of the torques and of the ground
- * forces where power is not NULL; NaN where the solve fails or the mode is not the one
- * prepared (the callers' finite tests then stop). */
-static void mode_rhs(const wmrgen_smooth_state_f *st, int mode, const real x[NX], const real u[NU], real xdot[NX],
-                     real *power)
-{
-    int i;
-    if (mode == st->prepared_mode
-        && mode_solve(st->kernel_c, st->mode_data, st->mode_idata, x, u, xdot, power) == 0) {
-        return;
-    }
-    for (i = 0; i < NX; ++i) {
-        xdot[i] = (real)NAN;
-    }
-    if (power != NULL) {
-        power[0] = power[1] = (real)NAN;
-    }
-}
-
 static void mode_crossing(int mode, const float x[NX], const float u[NU], const float p[NP], const float h[NH],
                           float c[MAXC], float force[2 * NW])
 {
@@ -188,6 +72,60 @@ static void mode_crossing(int mode, const float x[NX], const float u[NU], const 
         break;
     }
 }
+
+/* Template: derive/backends/c/templates/rhs_closed.c.in -- a mode's right-hand side by its generated
+ * closed form (the model's core_rhs "closed_form": derive/catalogue.py). */
+
+static void mode_rhs_closed(int mode, const float x[NX], const float u[NU], const float p[NP], float xdot[NX])
+{
+    switch (mode) {
+    case 0:
+        (void)wmrgen_smooth_slip_rhs_f(x, u, p, xdot);
+        break;
+    default:
+        break;
+    }
+}
+
+static void mode_rhs_power(int mode, const float x[NX], const float u[NU], const float p[NP], float xdot[NX],
+                           float power[2])
+{
+    switch (mode) {
+    case 0:
+        (void)wmrgen_smooth_slip_rhs_power_f(x, u, p, xdot, power);
+        break;
+    default:
+        break;
+    }
+}
+
+/* Nothing to prepare for the closed forms. */
+static void unprepare(wmrgen_smooth_state_f *st)
+{
+    (void)st;
+}
+
+/* Nothing to prepare for the closed forms: 0. */
+static int prepare(const wmrgen_smooth_config_f *cfg, wmrgen_smooth_state_f *st)
+{
+    (void)cfg;
+    (void)st;
+    return 0;
+}
+
+/* xdot of mode at (x, u) by its closed form, and the power of the torques and of the ground
+ * forces where power is not NULL. */
+static void mode_rhs(const wmrgen_smooth_config_f *cfg, const wmrgen_smooth_state_f *st, int mode, const real x[NX], const real u[NU],
+                     real xdot[NX], real *power)
+{
+    (void)st;
+    if (power != NULL) {
+        mode_rhs_power(mode, x, u, cfg->p, xdot, power);
+    } else {
+        mode_rhs_closed(mode, x, u, cfg->p, xdot);
+    }
+}
+
 
 /* ------------------------------------------------------------------------------------ */
 /* The core: evaluation, drift correction, crossing watch, events                        */
@@ -296,7 +234,7 @@ static void enter(const wmrgen_smooth_config_f *cfg, wmrgen_smooth_state_f *st, 
     for (k = 0; k < MAXC; ++k) {
         st->armed[k] = 0;
     }
-    (void)prepare(cfg, st); /* (a failure leaves prepared_mode -1: the right-hand side is NaN, the step stops) */
+    (void)prepare(cfg, st); /* (a failure leaves nothing prepared: the right-hand side is NaN, the step stops) */
     mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     arm(st, c);
 }
@@ -397,19 +335,19 @@ static int rk4(const wmrgen_smooth_config_f *cfg, wmrgen_smooth_state_f *st, int
     real k1[NX], k2[NX], k3[NX], k4[NX], y[NX];
     const real h2 = 0.5F * h, h6 = h / 6.0F;
     int i;
-    mode_rhs(st, mode, x, u, k1, NULL);
+    mode_rhs(cfg, st, mode, x, u, k1, NULL);
     for (i = 0; i < NX; ++i) {
         y[i] = x[i] + h2 * k1[i];
     }
-    mode_rhs(st, mode, y, u, k2, NULL);
+    mode_rhs(cfg, st, mode, y, u, k2, NULL);
     for (i = 0; i < NX; ++i) {
         y[i] = x[i] + h2 * k2[i];
     }
-    mode_rhs(st, mode, y, u, k3, NULL);
+    mode_rhs(cfg, st, mode, y, u, k3, NULL);
     for (i = 0; i < NX; ++i) {
         y[i] = x[i] + h * k3[i];
     }
-    mode_rhs(st, mode, y, u, k4, NULL);
+    mode_rhs(cfg, st, mode, y, u, k4, NULL);
     for (i = 0; i < NX; ++i) {
         out[i] = x[i] + h6 * (k1[i] + 2.0F * (k2[i] + k3[i]) + k4[i]);
     }
@@ -460,7 +398,7 @@ static real stick_ahead(const wmrgen_smooth_config_f *cfg, const wmrgen_smooth_s
     if (N_SLIDING[mode] == 0) {
         return hs;
     }
-    mode_rhs(st, mode, st->x, u, k1, NULL);
+    mode_rhs(cfg, st, mode, st->x, u, k1, NULL);
     for (i = 0; i < NX; ++i) {
         xp[i] = st->x[i] + hs * k1[i];
     }
@@ -649,7 +587,7 @@ int wmrgen_smooth_init_f(const wmrgen_smooth_config_f *cfg, wmrgen_smooth_state_
     memset(st, 0, sizeof *st);
     st->mode = 0;
     st->last_crossing = -1;
-    st->prepared_mode = -1;
+    unprepare(st);
     for (k = 0; k < NX; ++k) {
         st->x[k] = x0[k];
     }

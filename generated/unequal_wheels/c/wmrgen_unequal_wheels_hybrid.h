@@ -6,7 +6,6 @@
 #define WMRGEN_UNEQUAL_WHEELS_HYBRID_H
 
 #include "wmrgen_unequal_wheels.h"
-#include "wm_structured.h" /* the runtime's mode solve (wmrgen/csrc/): its sizes */
 
 /* The hybrid core of the model: contact-mode switching over the generated dynamics,
  * with a fixed-step integrator for embedded use (this file) and, in double precision,
@@ -78,10 +77,6 @@ typedef enum {
 #define WMRGEN_UNEQUAL_WHEELS_NW 2          /* wheels */
 #define WMRGEN_UNEQUAL_WHEELS_MAXC 5      /* crossing values of a mode, at most */
 #define WMRGEN_UNEQUAL_WHEELS_SWITCH_LOG 16   /* switches of one step kept in st.switch_log */
-/* the prepared mode solve kept in st (wm_structured.h: the model's balance equations, contact rows,
- * load-carrying contacts) */
-#define WMRGEN_UNEQUAL_WHEELS_MODE_DATA WM_MODE_DATA_SIZE(2, 3, 2)
-#define WMRGEN_UNEQUAL_WHEELS_MODE_IDATA WM_MODE_IDATA_SIZE(2, 3, 2)
 
 /* Roles of the crossing values (wmrgen_unequal_wheels_crossing_role). */
 #define WMRGEN_UNEQUAL_WHEELS_ROLE_STICK_MARGIN 1 /* a rolling contact's friction margin */
@@ -171,14 +166,6 @@ typedef struct {
     wmrgen_unequal_wheels_switch switch_log[WMRGEN_UNEQUAL_WHEELS_SWITCH_LOG];
     int last_crossing;      /* the crossing of the last event (TIPPED: the load that vanished), else -1 */
     int work_max;           /* the most sub-steps one _step needed so far */
-    /* private (set by _init, _step and _run): the mode's dynamics prepared for the parameters
-     * prepared_p -- the kernel's parameter stage and the mode's solve (wm_mode_prepare);
-     * prepared again where the mode or cfg.p changes */
-    int prepared_mode;      /* -1: none */
-    double prepared_p[WMRGEN_UNEQUAL_WHEELS_NP];
-    double kernel_c[WMRGEN_UNEQUAL_WHEELS_KERNEL_NC];
-    double mode_data[WMRGEN_UNEQUAL_WHEELS_MODE_DATA];
-    int mode_idata[WMRGEN_UNEQUAL_WHEELS_MODE_IDATA];
 } wmrgen_unequal_wheels_state;
 
 /* cfg := the parameter values of models/unequal_wheels.toml, the spec's thresholds (double precision) and the
