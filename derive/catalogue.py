@@ -114,6 +114,9 @@ def catalogue(d: Derivation) -> list[Entry]:
 HYBRID_DOC = {
     "crossing": "dimensionless crossing values of the exit and tip guards of mode {m} (derive/hybrid/spec.py), "
                 "positive while the mode holds",
+    "crossing_post": "the crossing values and wheel forces of {m}_crossing from the mode's normal loads N (per "
+                     "contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and "
+                     "contact_force, wmrgen/structured.py) given as inputs instead of solved",
 }
 
 
@@ -123,12 +126,13 @@ def hybrid_entries(d: Derivation, hs, built: dict) -> list[Entry]:
     from .hybrid.functions import crossing_functions, first_crossing_function, select_function
     cross = crossing_functions(d, hs)
     out = []
-    for name, f in cross.items():
-        mode, kind = name[:-len("_crossing")], "crossing"
-        labels = {f.name_out(0): [c.label for c in next(m for m in hs.modes if m.name == mode).crossings],
-                  f.name_out(1): [f"F_{k}{w}" for w in hs.wheels for k in ("Lo", "La")]}
-        out.append(Entry(name, None, (f.name_out(0), f.name_out(1)), HYBRID_DOC[kind].format(m=mode), labels=labels,
-                         function=f))
+    for m in hs.modes:
+        for kind in ("crossing", "crossing_post"):
+            f = cross[f"{m.name}_{kind}"]
+            labels = {f.name_out(0): [c.label for c in m.crossings],
+                      f.name_out(1): [f"F_{k}{w}" for w in hs.wheels for k in ("Lo", "La")]}
+            out.append(Entry(f.name(), None, (f.name_out(0), f.name_out(1)), HYBRID_DOC[kind].format(m=m.name),
+                             labels=labels, function=f))
     first = first_crossing_function(hs)
     out.append(Entry("first_crossing", None, ("value", "index"),
                      "the smallest armed crossing value of a mode (or a slip's passage near zero) and its index "

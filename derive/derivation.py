@@ -12,7 +12,7 @@ from wmrgen.base.errors import ModelFileError
 from wmrgen.base.spec import ModelSpec
 
 from .contacts.conditions import parameter_check_program
-from .contacts.dynamics import implicit_program, mode_program
+from .contacts.dynamics import crossing_post_program, implicit_program, mode_program
 from .contacts.kernels import kernel_programs
 from .contacts.modes import Mode, contact_modes
 from .contacts.resets import energy_program, kinematics_program, potential_energy_program, velocity_reset_program
@@ -35,6 +35,8 @@ class Derivation:
     # <mode>, slip_smooth, energy, kinematics, velocity_reset, parameter_check, kernel, kernel_constants
     programs: dict[str, Program]
     implicit: dict[str, Program]
+    # <mode>: its guards, their scales and the ground forces from a given N and Lambda (crossing_post_program)
+    post: dict[str, Program]
     descriptors: dict[str, Program]
     check: CheckResult | None  # for the paper's robot
     timings: dict[str, float] = field(default_factory=dict)
@@ -83,6 +85,7 @@ def derive_model(spec: ModelSpec, with_check: bool = True) -> Derivation:
     programs["kernel"], programs["kernel_constants"] = kernel_programs(mech)
     implicit = {m.name: implicit_program(mech, m) for m in modes}
     implicit["slip_smooth"] = implicit_program(mech, slide, traction="smooth")
+    post = {m.name: crossing_post_program(mech, m) for m in modes}
     t["modes"] = time.perf_counter() - t0
     descriptors: dict[str, Program] = {}
     check = None
@@ -97,4 +100,4 @@ def derive_model(spec: ModelSpec, with_check: bool = True) -> Derivation:
         for m in ("slip", "noslip"):
             descriptors[f"paper_{m}"] = paper_descriptor_program(mech, paper, m)
         t["paper_check"] = time.perf_counter() - t0
-    return Derivation(spec, S, mech, modes, programs, implicit, descriptors, check, t)
+    return Derivation(spec, S, mech, modes, programs, implicit, post, descriptors, check, t)

@@ -279,13 +279,74 @@ def mode_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> Prog
     contacts = mech.loads.contacts
     Nvec = (cm.W * beta).applyfunc(_let(prog, "N"))
     N = dict(zip(contacts, Nvec))
+    ct = contact_terms(prog, mech, cm, N, Lam)
     row_index = {r: k for k, r in enumerate(row_names)}
+
+    slip_vel = [-cm.w[row_index[f"lon_{wh.name}"]] for wh in spec.wheels] + \
+               [cm.w[row_index[f"lat_{a.name}"]] for a in spec.axles]
+    prog.output("slip_velocity", slip_vel, slip_labels(mech),
+                "slip velocities (eqs. 19-21): delta_dot = r theta_dot - rho_dot, zeta_dot lateral")
+    prog.output("normal_load", [N[j] for j in contacts], [f"N_{j}" for j in contacts],
+                "normal loads from the balance of vertical force, roll and pitch moments (mechanics/loads.py)")
+    prog.output("traction", ct.traction, ct.traction_labels, "ground forces on the wheels (and castors), body frame")
+    prog.output("contact_force", list(Lam), row_labels(mech), "the row forces Lambda that enter the dynamics")
+    fric, fric_labels = [], []
+    for wh in spec.wheels:
+        fric += [ct.demand[wh.name], ct.limit[wh.name]]
+        fric_labels += [f"demand_{wh.name}", f"limit_{wh.name}"]
+    prog.output("friction", fric + [ct.demand_veh, ct.limit_veh], fric_labels + ["demand_vehicle", "limit_vehicle"],
+                "friction demand |F| against its limit mu N, per wheel and whole vehicle")
+    guard_outputs(prog, ct)
+    # Power: torques T_i thetadot_i; ground forces Lambda . w (<= 0 when sliding).
+    p_torque = sum((S.torque[wh.name] * S.theta(wh.name)[1] for wh in spec.wheels), sp.Integer(0))
+    p_torque = p_torque.xreplace(S.drive_torque)  # (a motor's: its torque at the wheel)
+    p_friction = sum((Lam[k] * cm.w[k] for k in range(len(bf.rows))), sp.Integer(0))
+    prog.output("power", [p_torque, p_friction], ["P_torque", "P_friction"],
+                "power of the motor torques and of the ground forces [W]")
+    return prog
+
+
+@dataclass
+class Guard:
+    label: str
+    value: sp.Expr
+    role: str  # "stick_margin" (a rolling contact's friction margin), "slip_speed", "load", "report"
+    contact: str  # the wheel, axle or load-carrying contact it belongs to
+    scale: sp.Expr | None  # the force it is measured against (None: the weight; 1 for speeds)
+
+
+@dataclass
+class ContactTerms:
+    """What a mode's loads N and row forces Lambda give at a state: the wheels' ground
+    forces, their friction demand and limit, and the switching functions."""
+
+    F_lo: dict  # wheel -> longitudinal ground force
+    F_la: dict  # wheel -> lateral ground force
+    limit: dict  # wheel -> mu_s N
+    demand: dict  # wheel -> |F|
+    demand_veh: sp.Expr
+    limit_veh: sp.Expr
+    traction: list  # F_Lo, F_La per wheel, then F_x, F_y per loaded castor
+    traction_labels: list[str]
+    guards: list[Guard]
+    weight: sp.Expr  # the robot's weight (the scale of a load guard)
+
+
+def contact_terms(prog: Program, mech: Mechanics, cm: ContactModel, N: dict, Lam: sp.Matrix) -> ContactTerms:
+    """The ground forces, friction use and switching functions of mode cm.mode from its
+    normal loads N (contact -> load) and row forces Lambda (in the order of mech.bf.rows):
+    the one construction behind a mode's closed form (mode_program, N and Lambda solved in
+    it) and its crossing_post_program (N and Lambda its inputs)."""
+    S, spec, mode = mech.S, mech.S.spec, cm.mode
+    row_index = {r.name: k for k, r in enumerate(mech.bf.rows)}
     F_lo, F_la = {}, {}
     # the limit a rolling contact's demand is held against: the static coefficient (mu_s)
     limit = {wh.name: prog.let(f"limit_{wh.name}", S.expr(wh.friction.mu) * N[wh.name]) for wh in spec.wheels}
     caps = {}
     for wh in spec.wheels:
         F_lo[wh.name] = Lam[row_index[f"lon_{wh.name}"]]
+    # a sliding wheel's lateral force is its friction law's, not its axle row's (two sliding
+    # wheels on one axle share that row)
     for name, sl in cm.sliding.items():
         F_la[name] = prog.let(f"F_la_{name}", -sl.dir_lat * N[name]) if sl.dir_lat != 0 else sp.Integer(0)
     for a in spec.axles:
@@ -310,64 +371,40 @@ def mode_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> Prog
     demand = {n: prog.let(f"demand_{n}", sp.sqrt(F_lo[n] ** 2 + F_la[n] ** 2)) for n in F_lo}
     demand_veh = prog.let("demand_vehicle", sp.sqrt(sum(F_lo.values()) ** 2 + sum(F_la.values()) ** 2))
     limit_veh = prog.let("limit_vehicle", sum(limit.values()))
-
-    slip_vel = [-cm.w[row_index[f"lon_{wh.name}"]] for wh in spec.wheels] + \
-               [cm.w[row_index[f"lat_{a.name}"]] for a in spec.axles]
-    prog.output("slip_velocity", slip_vel, slip_labels(mech),
-                "slip velocities (eqs. 19-21): delta_dot = r theta_dot - rho_dot, zeta_dot lateral")
-    prog.output("normal_load", [N[j] for j in contacts], [f"N_{j}" for j in contacts],
-                "normal loads from the balance of vertical force, roll and pitch moments (mechanics/loads.py)")
-    traction_out, traction_labels = [], []
+    traction, traction_labels = [], []
     for wh in spec.wheels:
-        traction_out += [F_lo[wh.name], F_la[wh.name]]
+        traction += [F_lo[wh.name], F_la[wh.name]]
         traction_labels += [f"F_Lo{wh.name.upper()}", f"F_La{wh.name.upper()}"]
     for c in spec.loaded_castors:
-        traction_out += [Lam[row_index[f"x_{c.name}"]], Lam[row_index[f"y_{c.name}"]]]
+        traction += [Lam[row_index[f"x_{c.name}"]], Lam[row_index[f"y_{c.name}"]]]
         traction_labels += [f"F_x{c.name}", f"F_y{c.name}"]
-    prog.output("traction", traction_out, traction_labels, "ground forces on the wheels (and castors), body frame")
-    prog.output("contact_force", list(Lam), row_labels(mech), "the row forces Lambda that enter the dynamics")
-    fric, fric_labels = [], []
-    for wh in spec.wheels:
-        fric += [demand[wh.name], limit[wh.name]]
-        fric_labels += [f"demand_{wh.name}", f"limit_{wh.name}"]
-    prog.output("friction", fric + [demand_veh, limit_veh], fric_labels + ["demand_vehicle", "limit_vehicle"],
-                "friction demand |F| against its limit mu N, per wheel and whole vehicle")
+    guards = guard_values(mech, cm, N, Lam, F_lo, limit, demand, caps, limit_veh, demand_veh)
+    weight = prog.const("weight", mech.total_mass * -sp.expand(mech.geometry_gravity_normal()))
+    return ContactTerms(F_lo, F_la, limit, demand, demand_veh, limit_veh, traction, traction_labels, guards, weight)
 
-    guards = guard_values(mech, mode, F_lo, limit, demand, caps, Lam, row_index, N, limit_veh, demand_veh, cm)
+
+def guard_outputs(prog: Program, ct: ContactTerms) -> None:
+    """The outputs guard and guard_scale (and the guards' roles in prog.meta)."""
+    guards = ct.guards
     prog.output("guard", [g.value for g in guards], [g.label for g in guards],
                 "switching functions, positive while the mode is valid: friction margins [N], "
                 "slip speeds [m/s] (compared with the stick threshold), normal loads [N]")
-    weight = prog.const("weight", mech.total_mass * -sp.expand(mech.geometry_gravity_normal()))
-    prog.output("guard_scale", [g.scale if g.scale is not None else weight for g in guards],
+    prog.output("guard_scale", [g.scale if g.scale is not None else ct.weight for g in guards],
                 [g.label for g in guards],
                 "the force each guard is measured against [N]: the friction limit of a margin, the robot's weight "
                 "for a normal load (a slip speed's scale is a threshold of the hybrid spec; 1 here)")
     prog.meta["guards"] = [{"label": g.label, "role": g.role, "contact": g.contact} for g in guards]
-    # Power: torques T_i thetadot_i; ground forces Lambda . w (<= 0 when sliding).
-    p_torque = sum((S.torque[wh.name] * S.theta(wh.name)[1] for wh in spec.wheels), sp.Integer(0))
-    p_torque = p_torque.xreplace(S.drive_torque)  # (a motor's: its torque at the wheel)
-    p_friction = sum((Lam[k] * cm.w[k] for k in range(len(bf.rows))), sp.Integer(0))
-    prog.output("power", [p_torque, p_friction], ["P_torque", "P_friction"],
-                "power of the motor torques and of the ground forces [W]")
-    return prog
 
 
-@dataclass
-class Guard:
-    label: str
-    value: sp.Expr
-    role: str  # "stick_margin" (a rolling contact's friction margin), "slip_speed", "load", "report"
-    contact: str  # the wheel, axle or load-carrying contact it belongs to
-    scale: sp.Expr | None  # the force it is measured against (None: the weight; 1 for speeds)
-
-
-def guard_values(mech, mode, F_lo, limit, demand, caps, Lam, row_index, N, limit_veh, demand_veh, cm) -> list[Guard]:
+def guard_values(mech: Mechanics, cm: ContactModel, N: dict, Lam: sp.Matrix, F_lo: dict, limit: dict, demand: dict,
+                 caps: dict, limit_veh, demand_veh) -> list[Guard]:
     """The switching functions of a mode, in the order: per axle the friction margins of
     its rolling wheels (one rolling wheel: mu N - |F|; several: mu N - |F_Lo| each and the
     axle's lateral capacity left), the whole-vehicle margin (reported only, when every
     wheel rolls: the paper's test), the slip speed of every sliding wheel, every normal
     load.  Each with its role; no role is ever decoded from a label."""
-    spec = mech.S.spec
+    spec, mode = mech.S.spec, cm.mode
+    row_index = {r.name: k for k, r in enumerate(mech.bf.rows)}
     guards: list[Guard] = []
     for a in spec.axles:
         rolling = [wh.name for wh in spec.wheels if wh.axle == a.name and wh.name in mode.rolling]
@@ -390,6 +427,28 @@ def guard_values(mech, mode, F_lo, limit, demand, caps, Lam, row_index, N, limit
     for j in mech.loads.contacts:
         guards.append(Guard(f"N_{j}", N[j], "load", j, None))
     return guards
+
+
+POST_OUTPUTS = ("guard", "guard_scale", "traction")
+
+
+def crossing_post_program(mech: Mechanics, mode: Mode) -> Program:
+    """The guards, their scales and the ground forces of one mode as a function of the
+    state and of the mode's normal loads and row forces, given as inputs (from any solve
+    of the mode: the structured kernel's numeric one) instead of solved here: inputs x, u,
+    p, normal_load (per contact, in the order of mech.loads.contacts) and contact_force
+    (per row, in the order of mech.bf.rows).  With a mode's own N and Lambda its outputs
+    are those of the mode's closed form (mode_program: the same contact_terms)."""
+    inputs = mode_inputs(mech, "coulomb")
+    contacts, rows = list(mech.loads.contacts), mech.bf.rows
+    inputs["normal_load"] = [sp.Symbol(f"_in_N_{j}", real=True) for j in contacts]
+    inputs["contact_force"] = [sp.Symbol(f"_in_Lambda_{r.name}", real=True) for r in rows]
+    prog = Program(f"{mode.name}_post", f"guards of mode {mode.name} from its normal loads and row forces", inputs)
+    cm = contact_model(prog, mech, mode, "coulomb")
+    ct = contact_terms(prog, mech, cm, dict(zip(contacts, inputs["normal_load"])), sp.Matrix(inputs["contact_force"]))
+    guard_outputs(prog, ct)
+    prog.output("traction", ct.traction, ct.traction_labels, "ground forces on the wheels (and castors), body frame")
+    return prog
 
 
 def implicit_program(mech: Mechanics, mode: Mode, traction: str = "coulomb") -> Program:

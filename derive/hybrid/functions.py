@@ -3,6 +3,9 @@
 * ``<mode>_crossing(x, u, p, h)``: the dimensionless crossing values of the mode's exit
   and tip guards (spec.py), positive while the mode holds, and the ground force of every
   wheel (F_Lo, F_La per wheel: what select needs to seed a wheel that starts to slide);
+* ``<mode>_crossing_post(x, u, p, h, normal_load, contact_force)``: the same two outputs from
+  the mode's normal loads N and row forces Lambda given as inputs (any solve of the mode, e.g.
+  the structured kernel's numeric one, wmrgen/structured.py): small, as it holds no solve;
 * ``select(x, u, p, h, f_prev, prev_mode)``: the mode to continue in at a switching
   point and the state after the reset, by the rules below.
 
@@ -47,31 +50,52 @@ from __future__ import annotations
 import casadi as ca
 
 from ..backends.casadi_program import program_function
+from ..contacts.dynamics import POST_OUTPUTS
 from ..derivation import Derivation
-from .spec import H_NAMES, HybridSpec, h_index
+from .spec import H_NAMES, HybridMode, HybridSpec, h_index
+
+
+def crossing_values(m: HybridMode, g, s, h):
+    """The dimensionless crossing values of mode m from its guards g and their scales s (the
+    mode program's guard and guard_scale outputs) and the thresholds h: a friction margin over
+    its limit plus floor times the weight, a slip speed's excess over v_stick in units of
+    v_seed, a load over the weight."""
+    weight = next(s[c.guard] for c in m.crossings if c.role == "load")
+    vals = []
+    for c in m.crossings:
+        if c.role == "stick_margin":
+            vals.append(g[c.guard] / (s[c.guard] + h[h_index("floor")] * weight))
+        elif c.role == "slip_speed":
+            vals.append((g[c.guard] - h[h_index("v_stick")]) / h[h_index("v_seed")])
+        else:
+            vals.append(g[c.guard] / s[c.guard])
+    return ca.vertcat(*vals)
 
 
 def crossing_functions(d: Derivation, hs: HybridSpec) -> dict[str, ca.Function]:
+    """Per mode ``<mode>_crossing(x, u, p, h)``, from the mode's closed form, and
+    ``<mode>_crossing_post(x, u, p, h, normal_load, contact_force)``, the same values from
+    the mode's normal loads and row forces given as inputs (from the structured solve,
+    wmrgen/structured.py): the same guards (contacts/dynamics.py contact_terms) and the same
+    scaling (crossing_values), without the mode's solve."""
     nx, nu, npar = len(d.spec.state_labels), len(d.spec.input_labels), len(d.spec.parameters)
-    nh = len(H_NAMES)
+    nh, nw = len(H_NAMES), len(spec_wheels(d))
     out = {}
     for m in hs.modes:
         gfun = program_function(d.programs[m.name], f"{m.name}_guards", ["guard", "guard_scale", "traction"])
         x, u, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", npar), ca.SX.sym("h", nh)
         g, s, traction = gfun(x, u, p)
-        weight = next(s[c.guard] for c in m.crossings if c.role == "load")
-        vals = []
-        for c in m.crossings:
-            if c.role == "stick_margin":
-                vals.append(g[c.guard] / (s[c.guard] + h[h_index("floor")] * weight))
-            elif c.role == "slip_speed":
-                vals.append((g[c.guard] - h[h_index("v_stick")]) / h[h_index("v_seed")])
-            else:
-                vals.append(g[c.guard] / s[c.guard])
-        c_expr = ca.vertcat(*vals)
-        force = traction[:2 * len(spec_wheels(d))]
-        out[f"{m.name}_crossing"] = ca.Function(f"{m.name}_crossing", [x, u, p, h], [c_expr, force],
+        out[f"{m.name}_crossing"] = ca.Function(f"{m.name}_crossing", [x, u, p, h],
+                                                [crossing_values(m, g, s, h), traction[:2 * nw]],
                                                 ["x", "u", "p", "h"], ["crossing", "wheel_force"], {"cse": True})
+        post = d.post[m.name]
+        pfun = program_function(post, f"{m.name}_post", list(POST_OUTPUTS))
+        N, Lam = ca.SX.sym("normal_load", len(post.inputs["normal_load"])), \
+            ca.SX.sym("contact_force", len(post.inputs["contact_force"]))
+        g, s, traction = pfun(x, u, p, N, Lam)
+        out[f"{m.name}_crossing_post"] = ca.Function(
+            f"{m.name}_crossing_post", [x, u, p, h, N, Lam], [crossing_values(m, g, s, h), traction[:2 * nw]],
+            ["x", "u", "p", "h", "normal_load", "contact_force"], ["crossing", "wheel_force"], {"cse": True})
     return out
 
 
