@@ -99,6 +99,18 @@ def hybrid_inputs(model, sig: dict, rng, at_rest: bool = False) -> dict:
     return out
 
 
+def mode_solution(model, sig: dict, x, u, p) -> dict:
+    """The loads and row forces a <mode>_crossing_post takes (inputs normal_load and
+    contact_force): the mode's own at (x, u, p), from its closed form <mode>_outputs (which the
+    structured solve equals, tests/test_structured.py)."""
+    if "normal_load" not in dict(sig["inputs"]):
+        return {}
+    spec = load_spec(model.manifest)
+    mode = next(m for m in spec.names if sig["casadi"] == f"{m}_crossing_post")
+    ref = model.function(f"{mode}_outputs")(x=x, u=u, p=p)
+    return {k: np.array(ref[k]).ravel() for k in ("normal_load", "contact_force")}
+
+
 def _compare(libs, model_name, precision, rng, tol):
     """Every C function against its CasADi reference (the manifest's "reference" map:
     the saved CasADi function and output each C output reproduces) at N_POINTS random
@@ -119,7 +131,7 @@ def _compare(libs, model_name, precision, rng, tol):
                 continue  # a _prepare stage, checked through its _eval
             args = {"x": x, "u": u, "p": p, "eps": eps, "xdot": xdot,
                     "select": rng.integers(0, 2, size=3).astype(float), "slip_target": rng.normal(size=3),
-                    **hybrid_inputs(model, sig, rng)}
+                    **hybrid_inputs(model, sig, rng), **mode_solution(model, sig, x, u, p)}
             zsize = dict(sig["inputs"]).get("z")
             for file, _ in sig["reference"].values():
                 f = model.function(file)
@@ -171,7 +183,8 @@ def test_c_is_finite_at_zero_slip(libs):
     for cname, sig in c.meta.items():
         args = {"x": x, "u": [1.0, -2.0], "p": p, "eps": 0.01, "xdot": np.zeros(13), "z": np.zeros(3),
                 "select": np.ones(3), "slip_target": np.zeros(3),
-                **hybrid_inputs(wmrgen.Model("paper"), sig, np.random.default_rng(0), at_rest=True)}
+                **hybrid_inputs(wmrgen.Model("paper"), sig, np.random.default_rng(0), at_rest=True),
+                **mode_solution(wmrgen.Model("paper"), sig, x, [1.0, -2.0], p)}
         out = c(cname, **{k: (args[k][:size] if k == "z" else args[k]) for k, size in sig["inputs"]
                    if not (k == "c" and "prepare" in sig)},
                 **({"p": p} if "prepare" in sig else {}))
