@@ -19733,6 +19733,91 @@ int WM_NAME(slip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REA
     return 0;
 }
 
+/* slip_crossing_post: 48 operations, 69 temporaries */
+int WM_NAME(slip_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[14], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[5], WM_REAL wheel_force[4])
+{
+    (void)u;
+    const WM_REAL t0 = x[2];
+    const WM_REAL t1 = WM_MATH(cos)(t0);
+    const WM_REAL t2 = x[8];
+    const WM_REAL t3 = t1 * t2;
+    const WM_REAL t4 = WM_MATH(sin)(t0);
+    const WM_REAL t5 = x[9];
+    const WM_REAL t6 = t4 * t5;
+    const WM_REAL t7 = t3 + t6;
+    const WM_REAL t8 = x[10];
+    const WM_REAL t9 = p[8];
+    const WM_REAL t10 = t8 * t9;
+    const WM_REAL t11 = t7 + t10;
+    const WM_REAL t12 = x[11];
+    const WM_REAL t13 = p[6];
+    const WM_REAL t14 = t12 * t13;
+    const WM_REAL t15 = t11 - t14;
+    const WM_REAL t16 = t15 * t15;
+    const WM_REAL t17 = t1 * t5;
+    const WM_REAL t18 = t4 * t2;
+    const WM_REAL t19 = t17 - t18;
+    const WM_REAL t20 = p[9];
+    const WM_REAL t21 = t20 * t8;
+    const WM_REAL t22 = t19 - t21;
+    const WM_REAL t23 = t22 * t22;
+    const WM_REAL t24 = t16 + t23;
+    const WM_REAL t25 = WM_LIT(0.0);
+    const WM_REAL t26 = (WM_REAL)(t24 == t25);
+    const WM_REAL t27 = t24 + t26;
+    const WM_REAL t28 = WM_MATH(sqrt)(t27);
+    const WM_REAL t29 = h[0];
+    const WM_REAL t30 = t28 - t29;
+    const WM_REAL t31 = h[1];
+    const WM_REAL t32 = WM_LIT(1.0) / t31;
+    const WM_REAL t33 = t30 * t32;
+    const WM_REAL t34 = t7 - t10;
+    const WM_REAL t35 = x[12];
+    const WM_REAL t36 = t35 * t13;
+    const WM_REAL t37 = t34 - t36;
+    const WM_REAL t38 = t37 * t37;
+    const WM_REAL t39 = t38 + t23;
+    const WM_REAL t40 = (WM_REAL)(t39 == t25);
+    const WM_REAL t41 = t39 + t40;
+    const WM_REAL t42 = WM_MATH(sqrt)(t41);
+    const WM_REAL t43 = t42 - t29;
+    const WM_REAL t44 = t43 * t32;
+    const WM_REAL t45 = normal_load[0];
+    const WM_REAL t46 = p[11];
+    const WM_REAL t47 = p[0];
+    const WM_REAL t48 = p[3];
+    const WM_REAL t49 = t48 + t48;
+    const WM_REAL t50 = t47 + t49;
+    const WM_REAL t51 = t46 * t50;
+    const WM_REAL t52 = WM_LIT(1.0) / t51;
+    const WM_REAL t53 = t45 * t52;
+    const WM_REAL t54 = normal_load[1];
+    const WM_REAL t55 = t54 * t52;
+    const WM_REAL t56 = normal_load[2];
+    const WM_REAL t57 = t56 * t52;
+    const WM_REAL t58 = contact_force[0];
+    const WM_REAL t59 = p[7];
+    const WM_REAL t60 = t59 / t28;
+    const WM_REAL t61 = t60 * t22;
+    const WM_REAL t62 = t45 * t61;
+    const WM_REAL t63 = -t62;
+    const WM_REAL t64 = contact_force[1];
+    const WM_REAL t65 = t59 / t42;
+    const WM_REAL t66 = t65 * t22;
+    const WM_REAL t67 = t54 * t66;
+    const WM_REAL t68 = -t67;
+    crossing[0] = t33;
+    crossing[1] = t44;
+    crossing[2] = t53;
+    crossing[3] = t55;
+    crossing[4] = t57;
+    wheel_force[0] = t58;
+    wheel_force[1] = t63;
+    wheel_force[2] = t64;
+    wheel_force[3] = t68;
+    return 0;
+}
+
 /* noslip_crossing: 348 operations, 378 temporaries */
 int WM_NAME(noslip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[14], const WM_REAL h[6], WM_REAL crossing[6], WM_REAL wheel_force[4])
 {
@@ -20124,6 +20209,78 @@ int WM_NAME(noslip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_R
     wheel_force[1] = t376;
     wheel_force[2] = t304;
     wheel_force[3] = t377;
+    return 0;
+}
+
+/* noslip_crossing_post: 41 operations, 54 temporaries */
+int WM_NAME(noslip_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[14], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[6], WM_REAL wheel_force[4])
+{
+    (void)x;
+    (void)u;
+    const WM_REAL t0 = normal_load[0];
+    const WM_REAL t1 = p[7];
+    const WM_REAL t2 = t0 * t1;
+    const WM_REAL t3 = contact_force[0];
+    const WM_REAL t4 = WM_MATH(fabs)(t3);
+    const WM_REAL t5 = t2 - t4;
+    const WM_REAL t6 = h[5];
+    const WM_REAL t7 = p[11];
+    const WM_REAL t8 = p[0];
+    const WM_REAL t9 = p[3];
+    const WM_REAL t10 = t9 + t9;
+    const WM_REAL t11 = t8 + t10;
+    const WM_REAL t12 = t7 * t11;
+    const WM_REAL t13 = t6 * t12;
+    const WM_REAL t14 = t2 + t13;
+    const WM_REAL t15 = t5 / t14;
+    const WM_REAL t16 = normal_load[1];
+    const WM_REAL t17 = t16 * t1;
+    const WM_REAL t18 = contact_force[1];
+    const WM_REAL t19 = WM_MATH(fabs)(t18);
+    const WM_REAL t20 = t17 - t19;
+    const WM_REAL t21 = t17 + t13;
+    const WM_REAL t22 = t20 / t21;
+    const WM_REAL t23 = WM_LIT(0.0);
+    const WM_REAL t24 = t17 * t17;
+    const WM_REAL t25 = t18 * t18;
+    const WM_REAL t26 = t24 - t25;
+    const WM_REAL t27 = WM_MATH(fmax)(t23, t26);
+    const WM_REAL t28 = WM_MATH(sqrt)(t27);
+    const WM_REAL t29 = t2 * t2;
+    const WM_REAL t30 = t3 * t3;
+    const WM_REAL t31 = t29 - t30;
+    const WM_REAL t32 = WM_MATH(fmax)(t23, t31);
+    const WM_REAL t33 = WM_MATH(sqrt)(t32);
+    const WM_REAL t34 = t28 + t33;
+    const WM_REAL t35 = contact_force[2];
+    const WM_REAL t36 = WM_MATH(fabs)(t35);
+    const WM_REAL t37 = t34 - t36;
+    const WM_REAL t38 = t17 + t2;
+    const WM_REAL t39 = t38 + t13;
+    const WM_REAL t40 = t37 / t39;
+    const WM_REAL t41 = WM_LIT(1.0) / t12;
+    const WM_REAL t42 = t0 * t41;
+    const WM_REAL t43 = t16 * t41;
+    const WM_REAL t44 = normal_load[2];
+    const WM_REAL t45 = t44 * t41;
+    const WM_REAL t46 = WM_LIT(0.5);
+    const WM_REAL t47 = (WM_REAL)(t34 == t23);
+    const WM_REAL t48 = t46 * t47;
+    const WM_REAL t49 = t33 + t48;
+    const WM_REAL t50 = t34 + t47;
+    const WM_REAL t51 = t49 / t50;
+    const WM_REAL t52 = t35 * t51;
+    const WM_REAL t53 = t35 - t52;
+    crossing[0] = t15;
+    crossing[1] = t22;
+    crossing[2] = t40;
+    crossing[3] = t42;
+    crossing[4] = t43;
+    crossing[5] = t45;
+    wheel_force[0] = t3;
+    wheel_force[1] = t52;
+    wheel_force[2] = t18;
+    wheel_force[3] = t53;
     return 0;
 }
 
@@ -20536,6 +20693,74 @@ int WM_NAME(slip_r_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_R
     return 0;
 }
 
+/* slip_r_crossing_post: 31 operations, 52 temporaries */
+int WM_NAME(slip_r_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[14], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[5], WM_REAL wheel_force[4])
+{
+    (void)u;
+    const WM_REAL t0 = normal_load[1];
+    const WM_REAL t1 = p[7];
+    const WM_REAL t2 = t0 * t1;
+    const WM_REAL t3 = contact_force[2];
+    const WM_REAL t4 = t3 * t3;
+    const WM_REAL t5 = contact_force[1];
+    const WM_REAL t6 = t5 * t5;
+    const WM_REAL t7 = t4 + t6;
+    const WM_REAL t8 = WM_MATH(sqrt)(t7);
+    const WM_REAL t9 = t2 - t8;
+    const WM_REAL t10 = h[5];
+    const WM_REAL t11 = p[11];
+    const WM_REAL t12 = p[0];
+    const WM_REAL t13 = p[3];
+    const WM_REAL t14 = t13 + t13;
+    const WM_REAL t15 = t12 + t14;
+    const WM_REAL t16 = t11 * t15;
+    const WM_REAL t17 = t10 * t16;
+    const WM_REAL t18 = t2 + t17;
+    const WM_REAL t19 = t9 / t18;
+    const WM_REAL t20 = x[2];
+    const WM_REAL t21 = WM_MATH(cos)(t20);
+    const WM_REAL t22 = x[8];
+    const WM_REAL t23 = t21 * t22;
+    const WM_REAL t24 = WM_MATH(sin)(t20);
+    const WM_REAL t25 = x[9];
+    const WM_REAL t26 = t24 * t25;
+    const WM_REAL t27 = t23 + t26;
+    const WM_REAL t28 = x[10];
+    const WM_REAL t29 = p[8];
+    const WM_REAL t30 = t28 * t29;
+    const WM_REAL t31 = t27 + t30;
+    const WM_REAL t32 = x[11];
+    const WM_REAL t33 = p[6];
+    const WM_REAL t34 = t32 * t33;
+    const WM_REAL t35 = t31 - t34;
+    const WM_REAL t36 = t35 * t35;
+    const WM_REAL t37 = WM_LIT(0.0);
+    const WM_REAL t38 = (WM_REAL)(t36 == t37);
+    const WM_REAL t39 = t36 + t38;
+    const WM_REAL t40 = WM_MATH(sqrt)(t39);
+    const WM_REAL t41 = h[0];
+    const WM_REAL t42 = t40 - t41;
+    const WM_REAL t43 = h[1];
+    const WM_REAL t44 = t42 / t43;
+    const WM_REAL t45 = normal_load[0];
+    const WM_REAL t46 = WM_LIT(1.0) / t16;
+    const WM_REAL t47 = t45 * t46;
+    const WM_REAL t48 = t0 * t46;
+    const WM_REAL t49 = normal_load[2];
+    const WM_REAL t50 = t49 * t46;
+    const WM_REAL t51 = contact_force[0];
+    crossing[0] = t19;
+    crossing[1] = t44;
+    crossing[2] = t47;
+    crossing[3] = t48;
+    crossing[4] = t50;
+    wheel_force[0] = t51;
+    wheel_force[1] = t37;
+    wheel_force[2] = t5;
+    wheel_force[3] = t3;
+    return 0;
+}
+
 /* slip_l_crossing: 362 operations, 394 temporaries */
 int WM_NAME(slip_l_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[14], const WM_REAL h[6], WM_REAL crossing[5], WM_REAL wheel_force[4])
 {
@@ -20942,6 +21167,74 @@ int WM_NAME(slip_l_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_R
     wheel_force[1] = t338;
     wheel_force[2] = t393;
     wheel_force[3] = t370;
+    return 0;
+}
+
+/* slip_l_crossing_post: 31 operations, 52 temporaries */
+int WM_NAME(slip_l_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[14], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[5], WM_REAL wheel_force[4])
+{
+    (void)u;
+    const WM_REAL t0 = normal_load[0];
+    const WM_REAL t1 = p[7];
+    const WM_REAL t2 = t0 * t1;
+    const WM_REAL t3 = contact_force[2];
+    const WM_REAL t4 = t3 * t3;
+    const WM_REAL t5 = contact_force[0];
+    const WM_REAL t6 = t5 * t5;
+    const WM_REAL t7 = t4 + t6;
+    const WM_REAL t8 = WM_MATH(sqrt)(t7);
+    const WM_REAL t9 = t2 - t8;
+    const WM_REAL t10 = h[5];
+    const WM_REAL t11 = p[11];
+    const WM_REAL t12 = p[0];
+    const WM_REAL t13 = p[3];
+    const WM_REAL t14 = t13 + t13;
+    const WM_REAL t15 = t12 + t14;
+    const WM_REAL t16 = t11 * t15;
+    const WM_REAL t17 = t10 * t16;
+    const WM_REAL t18 = t2 + t17;
+    const WM_REAL t19 = t9 / t18;
+    const WM_REAL t20 = x[2];
+    const WM_REAL t21 = WM_MATH(cos)(t20);
+    const WM_REAL t22 = x[8];
+    const WM_REAL t23 = t21 * t22;
+    const WM_REAL t24 = WM_MATH(sin)(t20);
+    const WM_REAL t25 = x[9];
+    const WM_REAL t26 = t24 * t25;
+    const WM_REAL t27 = t23 + t26;
+    const WM_REAL t28 = x[10];
+    const WM_REAL t29 = p[8];
+    const WM_REAL t30 = t28 * t29;
+    const WM_REAL t31 = t27 - t30;
+    const WM_REAL t32 = x[12];
+    const WM_REAL t33 = p[6];
+    const WM_REAL t34 = t32 * t33;
+    const WM_REAL t35 = t31 - t34;
+    const WM_REAL t36 = t35 * t35;
+    const WM_REAL t37 = WM_LIT(0.0);
+    const WM_REAL t38 = (WM_REAL)(t36 == t37);
+    const WM_REAL t39 = t36 + t38;
+    const WM_REAL t40 = WM_MATH(sqrt)(t39);
+    const WM_REAL t41 = h[0];
+    const WM_REAL t42 = t40 - t41;
+    const WM_REAL t43 = h[1];
+    const WM_REAL t44 = t42 / t43;
+    const WM_REAL t45 = WM_LIT(1.0) / t16;
+    const WM_REAL t46 = t0 * t45;
+    const WM_REAL t47 = normal_load[1];
+    const WM_REAL t48 = t47 * t45;
+    const WM_REAL t49 = normal_load[2];
+    const WM_REAL t50 = t49 * t45;
+    const WM_REAL t51 = contact_force[1];
+    crossing[0] = t19;
+    crossing[1] = t44;
+    crossing[2] = t46;
+    crossing[3] = t48;
+    crossing[4] = t50;
+    wheel_force[0] = t5;
+    wheel_force[1] = t3;
+    wheel_force[2] = t51;
+    wheel_force[3] = t37;
     return 0;
 }
 

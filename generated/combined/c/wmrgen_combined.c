@@ -38661,6 +38661,97 @@ int WM_NAME(slip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REA
     return 0;
 }
 
+/* slip_crossing_post: 51 operations, 75 temporaries */
+int WM_NAME(slip_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[21], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[5], WM_REAL wheel_force[4])
+{
+    (void)u;
+    const WM_REAL t0 = x[2];
+    const WM_REAL t1 = WM_MATH(cos)(t0);
+    const WM_REAL t2 = x[8];
+    const WM_REAL t3 = t1 * t2;
+    const WM_REAL t4 = WM_MATH(sin)(t0);
+    const WM_REAL t5 = x[9];
+    const WM_REAL t6 = t4 * t5;
+    const WM_REAL t7 = t3 + t6;
+    const WM_REAL t8 = x[10];
+    const WM_REAL t9 = p[9];
+    const WM_REAL t10 = t8 * t9;
+    const WM_REAL t11 = t7 + t10;
+    const WM_REAL t12 = x[11];
+    const WM_REAL t13 = p[6];
+    const WM_REAL t14 = t12 * t13;
+    const WM_REAL t15 = t11 - t14;
+    const WM_REAL t16 = t15 * t15;
+    const WM_REAL t17 = t1 * t5;
+    const WM_REAL t18 = t4 * t2;
+    const WM_REAL t19 = t17 - t18;
+    const WM_REAL t20 = p[10];
+    const WM_REAL t21 = t20 * t8;
+    const WM_REAL t22 = t19 - t21;
+    const WM_REAL t23 = t22 * t22;
+    const WM_REAL t24 = t16 + t23;
+    const WM_REAL t25 = WM_LIT(0.0);
+    const WM_REAL t26 = (WM_REAL)(t24 == t25);
+    const WM_REAL t27 = t24 + t26;
+    const WM_REAL t28 = WM_MATH(sqrt)(t27);
+    const WM_REAL t29 = h[0];
+    const WM_REAL t30 = t28 - t29;
+    const WM_REAL t31 = h[1];
+    const WM_REAL t32 = WM_LIT(1.0) / t31;
+    const WM_REAL t33 = t30 * t32;
+    const WM_REAL t34 = t7 - t10;
+    const WM_REAL t35 = x[12];
+    const WM_REAL t36 = t35 * t13;
+    const WM_REAL t37 = t34 - t36;
+    const WM_REAL t38 = t37 * t37;
+    const WM_REAL t39 = t38 + t23;
+    const WM_REAL t40 = (WM_REAL)(t39 == t25);
+    const WM_REAL t41 = t39 + t40;
+    const WM_REAL t42 = WM_MATH(sqrt)(t41);
+    const WM_REAL t43 = t42 - t29;
+    const WM_REAL t44 = t43 * t32;
+    const WM_REAL t45 = normal_load[0];
+    const WM_REAL t46 = p[12];
+    const WM_REAL t47 = p[14];
+    const WM_REAL t48 = p[0];
+    const WM_REAL t49 = t47 + t48;
+    const WM_REAL t50 = p[3];
+    const WM_REAL t51 = t50 + t50;
+    const WM_REAL t52 = t49 + t51;
+    const WM_REAL t53 = t46 * t52;
+    const WM_REAL t54 = p[19];
+    const WM_REAL t55 = WM_MATH(cos)(t54);
+    const WM_REAL t56 = t53 * t55;
+    const WM_REAL t57 = WM_LIT(1.0) / t56;
+    const WM_REAL t58 = t45 * t57;
+    const WM_REAL t59 = normal_load[1];
+    const WM_REAL t60 = t59 * t57;
+    const WM_REAL t61 = normal_load[2];
+    const WM_REAL t62 = t61 * t57;
+    const WM_REAL t63 = contact_force[0];
+    const WM_REAL t64 = p[7];
+    const WM_REAL t65 = t64 / t28;
+    const WM_REAL t66 = t65 * t22;
+    const WM_REAL t67 = t45 * t66;
+    const WM_REAL t68 = -t67;
+    const WM_REAL t69 = contact_force[1];
+    const WM_REAL t70 = p[8];
+    const WM_REAL t71 = t70 / t42;
+    const WM_REAL t72 = t71 * t22;
+    const WM_REAL t73 = t59 * t72;
+    const WM_REAL t74 = -t73;
+    crossing[0] = t33;
+    crossing[1] = t44;
+    crossing[2] = t58;
+    crossing[3] = t60;
+    crossing[4] = t62;
+    wheel_force[0] = t63;
+    wheel_force[1] = t68;
+    wheel_force[2] = t69;
+    wheel_force[3] = t74;
+    return 0;
+}
+
 /* noslip_crossing: 698 operations, 739 temporaries */
 int WM_NAME(noslip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[21], const WM_REAL h[6], WM_REAL crossing[6], WM_REAL wheel_force[4])
 {
@@ -39416,6 +39507,84 @@ int WM_NAME(noslip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_R
     return 0;
 }
 
+/* noslip_crossing_post: 44 operations, 60 temporaries */
+int WM_NAME(noslip_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[21], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[6], WM_REAL wheel_force[4])
+{
+    (void)x;
+    (void)u;
+    const WM_REAL t0 = normal_load[0];
+    const WM_REAL t1 = p[7];
+    const WM_REAL t2 = t0 * t1;
+    const WM_REAL t3 = contact_force[0];
+    const WM_REAL t4 = WM_MATH(fabs)(t3);
+    const WM_REAL t5 = t2 - t4;
+    const WM_REAL t6 = h[5];
+    const WM_REAL t7 = p[12];
+    const WM_REAL t8 = p[14];
+    const WM_REAL t9 = p[0];
+    const WM_REAL t10 = t8 + t9;
+    const WM_REAL t11 = p[3];
+    const WM_REAL t12 = t11 + t11;
+    const WM_REAL t13 = t10 + t12;
+    const WM_REAL t14 = t7 * t13;
+    const WM_REAL t15 = p[19];
+    const WM_REAL t16 = WM_MATH(cos)(t15);
+    const WM_REAL t17 = t14 * t16;
+    const WM_REAL t18 = t6 * t17;
+    const WM_REAL t19 = t2 + t18;
+    const WM_REAL t20 = t5 / t19;
+    const WM_REAL t21 = normal_load[1];
+    const WM_REAL t22 = p[8];
+    const WM_REAL t23 = t21 * t22;
+    const WM_REAL t24 = contact_force[1];
+    const WM_REAL t25 = WM_MATH(fabs)(t24);
+    const WM_REAL t26 = t23 - t25;
+    const WM_REAL t27 = t23 + t18;
+    const WM_REAL t28 = t26 / t27;
+    const WM_REAL t29 = WM_LIT(0.0);
+    const WM_REAL t30 = t23 * t23;
+    const WM_REAL t31 = t24 * t24;
+    const WM_REAL t32 = t30 - t31;
+    const WM_REAL t33 = WM_MATH(fmax)(t29, t32);
+    const WM_REAL t34 = WM_MATH(sqrt)(t33);
+    const WM_REAL t35 = t2 * t2;
+    const WM_REAL t36 = t3 * t3;
+    const WM_REAL t37 = t35 - t36;
+    const WM_REAL t38 = WM_MATH(fmax)(t29, t37);
+    const WM_REAL t39 = WM_MATH(sqrt)(t38);
+    const WM_REAL t40 = t34 + t39;
+    const WM_REAL t41 = contact_force[2];
+    const WM_REAL t42 = WM_MATH(fabs)(t41);
+    const WM_REAL t43 = t40 - t42;
+    const WM_REAL t44 = t23 + t2;
+    const WM_REAL t45 = t44 + t18;
+    const WM_REAL t46 = t43 / t45;
+    const WM_REAL t47 = WM_LIT(1.0) / t17;
+    const WM_REAL t48 = t0 * t47;
+    const WM_REAL t49 = t21 * t47;
+    const WM_REAL t50 = normal_load[2];
+    const WM_REAL t51 = t50 * t47;
+    const WM_REAL t52 = WM_LIT(0.5);
+    const WM_REAL t53 = (WM_REAL)(t40 == t29);
+    const WM_REAL t54 = t52 * t53;
+    const WM_REAL t55 = t39 + t54;
+    const WM_REAL t56 = t40 + t53;
+    const WM_REAL t57 = t55 / t56;
+    const WM_REAL t58 = t41 * t57;
+    const WM_REAL t59 = t41 - t58;
+    crossing[0] = t20;
+    crossing[1] = t28;
+    crossing[2] = t46;
+    crossing[3] = t48;
+    crossing[4] = t49;
+    crossing[5] = t51;
+    wheel_force[0] = t3;
+    wheel_force[1] = t58;
+    wheel_force[2] = t24;
+    wheel_force[3] = t59;
+    return 0;
+}
+
 /* slip_r_crossing: 680 operations, 723 temporaries */
 int WM_NAME(slip_r_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[21], const WM_REAL h[6], WM_REAL crossing[5], WM_REAL wheel_force[4])
 {
@@ -40154,6 +40323,79 @@ int WM_NAME(slip_r_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_R
     return 0;
 }
 
+/* slip_r_crossing_post: 34 operations, 57 temporaries */
+int WM_NAME(slip_r_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[21], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[5], WM_REAL wheel_force[4])
+{
+    (void)u;
+    const WM_REAL t0 = normal_load[1];
+    const WM_REAL t1 = p[8];
+    const WM_REAL t2 = t0 * t1;
+    const WM_REAL t3 = contact_force[2];
+    const WM_REAL t4 = t3 * t3;
+    const WM_REAL t5 = contact_force[1];
+    const WM_REAL t6 = t5 * t5;
+    const WM_REAL t7 = t4 + t6;
+    const WM_REAL t8 = WM_MATH(sqrt)(t7);
+    const WM_REAL t9 = t2 - t8;
+    const WM_REAL t10 = h[5];
+    const WM_REAL t11 = p[12];
+    const WM_REAL t12 = p[14];
+    const WM_REAL t13 = p[0];
+    const WM_REAL t14 = t12 + t13;
+    const WM_REAL t15 = p[3];
+    const WM_REAL t16 = t15 + t15;
+    const WM_REAL t17 = t14 + t16;
+    const WM_REAL t18 = t11 * t17;
+    const WM_REAL t19 = p[19];
+    const WM_REAL t20 = WM_MATH(cos)(t19);
+    const WM_REAL t21 = t18 * t20;
+    const WM_REAL t22 = t10 * t21;
+    const WM_REAL t23 = t2 + t22;
+    const WM_REAL t24 = t9 / t23;
+    const WM_REAL t25 = x[2];
+    const WM_REAL t26 = WM_MATH(cos)(t25);
+    const WM_REAL t27 = x[8];
+    const WM_REAL t28 = t26 * t27;
+    const WM_REAL t29 = WM_MATH(sin)(t25);
+    const WM_REAL t30 = x[9];
+    const WM_REAL t31 = t29 * t30;
+    const WM_REAL t32 = t28 + t31;
+    const WM_REAL t33 = x[10];
+    const WM_REAL t34 = p[9];
+    const WM_REAL t35 = t33 * t34;
+    const WM_REAL t36 = t32 + t35;
+    const WM_REAL t37 = x[11];
+    const WM_REAL t38 = p[6];
+    const WM_REAL t39 = t37 * t38;
+    const WM_REAL t40 = t36 - t39;
+    const WM_REAL t41 = t40 * t40;
+    const WM_REAL t42 = WM_LIT(0.0);
+    const WM_REAL t43 = (WM_REAL)(t41 == t42);
+    const WM_REAL t44 = t41 + t43;
+    const WM_REAL t45 = WM_MATH(sqrt)(t44);
+    const WM_REAL t46 = h[0];
+    const WM_REAL t47 = t45 - t46;
+    const WM_REAL t48 = h[1];
+    const WM_REAL t49 = t47 / t48;
+    const WM_REAL t50 = normal_load[0];
+    const WM_REAL t51 = WM_LIT(1.0) / t21;
+    const WM_REAL t52 = t50 * t51;
+    const WM_REAL t53 = t0 * t51;
+    const WM_REAL t54 = normal_load[2];
+    const WM_REAL t55 = t54 * t51;
+    const WM_REAL t56 = contact_force[0];
+    crossing[0] = t24;
+    crossing[1] = t49;
+    crossing[2] = t52;
+    crossing[3] = t53;
+    crossing[4] = t55;
+    wheel_force[0] = t56;
+    wheel_force[1] = t42;
+    wheel_force[2] = t5;
+    wheel_force[3] = t3;
+    return 0;
+}
+
 /* slip_l_crossing: 677 operations, 720 temporaries */
 int WM_NAME(slip_l_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[21], const WM_REAL h[6], WM_REAL crossing[5], WM_REAL wheel_force[4])
 {
@@ -40886,6 +41128,79 @@ int WM_NAME(slip_l_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_R
     wheel_force[1] = t662;
     wheel_force[2] = t719;
     wheel_force[3] = t696;
+    return 0;
+}
+
+/* slip_l_crossing_post: 34 operations, 57 temporaries */
+int WM_NAME(slip_l_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[21], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[5], WM_REAL wheel_force[4])
+{
+    (void)u;
+    const WM_REAL t0 = normal_load[0];
+    const WM_REAL t1 = p[7];
+    const WM_REAL t2 = t0 * t1;
+    const WM_REAL t3 = contact_force[2];
+    const WM_REAL t4 = t3 * t3;
+    const WM_REAL t5 = contact_force[0];
+    const WM_REAL t6 = t5 * t5;
+    const WM_REAL t7 = t4 + t6;
+    const WM_REAL t8 = WM_MATH(sqrt)(t7);
+    const WM_REAL t9 = t2 - t8;
+    const WM_REAL t10 = h[5];
+    const WM_REAL t11 = p[12];
+    const WM_REAL t12 = p[14];
+    const WM_REAL t13 = p[0];
+    const WM_REAL t14 = t12 + t13;
+    const WM_REAL t15 = p[3];
+    const WM_REAL t16 = t15 + t15;
+    const WM_REAL t17 = t14 + t16;
+    const WM_REAL t18 = t11 * t17;
+    const WM_REAL t19 = p[19];
+    const WM_REAL t20 = WM_MATH(cos)(t19);
+    const WM_REAL t21 = t18 * t20;
+    const WM_REAL t22 = t10 * t21;
+    const WM_REAL t23 = t2 + t22;
+    const WM_REAL t24 = t9 / t23;
+    const WM_REAL t25 = x[2];
+    const WM_REAL t26 = WM_MATH(cos)(t25);
+    const WM_REAL t27 = x[8];
+    const WM_REAL t28 = t26 * t27;
+    const WM_REAL t29 = WM_MATH(sin)(t25);
+    const WM_REAL t30 = x[9];
+    const WM_REAL t31 = t29 * t30;
+    const WM_REAL t32 = t28 + t31;
+    const WM_REAL t33 = x[10];
+    const WM_REAL t34 = p[9];
+    const WM_REAL t35 = t33 * t34;
+    const WM_REAL t36 = t32 - t35;
+    const WM_REAL t37 = x[12];
+    const WM_REAL t38 = p[6];
+    const WM_REAL t39 = t37 * t38;
+    const WM_REAL t40 = t36 - t39;
+    const WM_REAL t41 = t40 * t40;
+    const WM_REAL t42 = WM_LIT(0.0);
+    const WM_REAL t43 = (WM_REAL)(t41 == t42);
+    const WM_REAL t44 = t41 + t43;
+    const WM_REAL t45 = WM_MATH(sqrt)(t44);
+    const WM_REAL t46 = h[0];
+    const WM_REAL t47 = t45 - t46;
+    const WM_REAL t48 = h[1];
+    const WM_REAL t49 = t47 / t48;
+    const WM_REAL t50 = WM_LIT(1.0) / t21;
+    const WM_REAL t51 = t0 * t50;
+    const WM_REAL t52 = normal_load[1];
+    const WM_REAL t53 = t52 * t50;
+    const WM_REAL t54 = normal_load[2];
+    const WM_REAL t55 = t54 * t50;
+    const WM_REAL t56 = contact_force[1];
+    crossing[0] = t24;
+    crossing[1] = t49;
+    crossing[2] = t51;
+    crossing[3] = t53;
+    crossing[4] = t55;
+    wheel_force[0] = t5;
+    wheel_force[1] = t3;
+    wheel_force[2] = t56;
+    wheel_force[3] = t42;
     return 0;
 }
 

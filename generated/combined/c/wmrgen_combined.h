@@ -292,11 +292,23 @@ int wmrgen_combined_velocity_reset_f(const float x[13], const float select[3], c
 int wmrgen_combined_slip_crossing(const double x[13], const double u[2], const double p[21], const double h[6], double crossing[5], double wheel_force[4]);
 int wmrgen_combined_slip_crossing_f(const float x[13], const float u[2], const float p[21], const float h[6], float crossing[5], float wheel_force[4]);
 
+/* the crossing values and wheel forces of slip_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[13], u[2], p[21], h[6], normal_load[3], contact_force[5]; outputs: crossing[5], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 75 double/float temporaries on the stack, 51 operations.  Returns 0. */
+int wmrgen_combined_slip_crossing_post(const double x[13], const double u[2], const double p[21], const double h[6], const double normal_load[3], const double contact_force[5], double crossing[5], double wheel_force[4]);
+int wmrgen_combined_slip_crossing_post_f(const float x[13], const float u[2], const float p[21], const float h[6], const float normal_load[3], const float contact_force[5], float crossing[5], float wheel_force[4]);
+
 /* dimensionless crossing values of the exit and tip guards of mode noslip (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[13], u[2], p[21], h[6]; outputs: crossing[6], wheel_force[4] (matrices dense, row-major).
  * Work arrays: none; 739 double/float temporaries on the stack, 698 operations.  Returns 0. */
 int wmrgen_combined_noslip_crossing(const double x[13], const double u[2], const double p[21], const double h[6], double crossing[6], double wheel_force[4]);
 int wmrgen_combined_noslip_crossing_f(const float x[13], const float u[2], const float p[21], const float h[6], float crossing[6], float wheel_force[4]);
+
+/* the crossing values and wheel forces of noslip_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[13], u[2], p[21], h[6], normal_load[3], contact_force[5]; outputs: crossing[6], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 60 double/float temporaries on the stack, 44 operations.  Returns 0. */
+int wmrgen_combined_noslip_crossing_post(const double x[13], const double u[2], const double p[21], const double h[6], const double normal_load[3], const double contact_force[5], double crossing[6], double wheel_force[4]);
+int wmrgen_combined_noslip_crossing_post_f(const float x[13], const float u[2], const float p[21], const float h[6], const float normal_load[3], const float contact_force[5], float crossing[6], float wheel_force[4]);
 
 /* dimensionless crossing values of the exit and tip guards of mode slip_r (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[13], u[2], p[21], h[6]; outputs: crossing[5], wheel_force[4] (matrices dense, row-major).
@@ -304,11 +316,23 @@ int wmrgen_combined_noslip_crossing_f(const float x[13], const float u[2], const
 int wmrgen_combined_slip_r_crossing(const double x[13], const double u[2], const double p[21], const double h[6], double crossing[5], double wheel_force[4]);
 int wmrgen_combined_slip_r_crossing_f(const float x[13], const float u[2], const float p[21], const float h[6], float crossing[5], float wheel_force[4]);
 
+/* the crossing values and wheel forces of slip_r_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[13], u[2], p[21], h[6], normal_load[3], contact_force[5]; outputs: crossing[5], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 57 double/float temporaries on the stack, 34 operations.  Returns 0. */
+int wmrgen_combined_slip_r_crossing_post(const double x[13], const double u[2], const double p[21], const double h[6], const double normal_load[3], const double contact_force[5], double crossing[5], double wheel_force[4]);
+int wmrgen_combined_slip_r_crossing_post_f(const float x[13], const float u[2], const float p[21], const float h[6], const float normal_load[3], const float contact_force[5], float crossing[5], float wheel_force[4]);
+
 /* dimensionless crossing values of the exit and tip guards of mode slip_l (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[13], u[2], p[21], h[6]; outputs: crossing[5], wheel_force[4] (matrices dense, row-major).
  * Work arrays: none; 720 double/float temporaries on the stack, 677 operations.  Returns 0. */
 int wmrgen_combined_slip_l_crossing(const double x[13], const double u[2], const double p[21], const double h[6], double crossing[5], double wheel_force[4]);
 int wmrgen_combined_slip_l_crossing_f(const float x[13], const float u[2], const float p[21], const float h[6], float crossing[5], float wheel_force[4]);
+
+/* the crossing values and wheel forces of slip_l_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[13], u[2], p[21], h[6], normal_load[3], contact_force[5]; outputs: crossing[5], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 57 double/float temporaries on the stack, 34 operations.  Returns 0. */
+int wmrgen_combined_slip_l_crossing_post(const double x[13], const double u[2], const double p[21], const double h[6], const double normal_load[3], const double contact_force[5], double crossing[5], double wheel_force[4]);
+int wmrgen_combined_slip_l_crossing_post_f(const float x[13], const float u[2], const float p[21], const float h[6], const float normal_load[3], const float contact_force[5], float crossing[5], float wheel_force[4]);
 
 /* the smallest armed crossing value of a mode (or a slip's passage near zero) and its index (values within tie of it: the first in the mode's order); index -1: none armed
  * inputs: c[6], armed[6], passage[6], h[6]; outputs: value[1], index[1] (matrices dense, row-major).

@@ -292,11 +292,23 @@ int wmrgen_paper_velocity_reset_f(const float x[13], const float select[3], cons
 int wmrgen_paper_slip_crossing(const double x[13], const double u[2], const double p[12], const double h[6], double crossing[4], double wheel_force[4]);
 int wmrgen_paper_slip_crossing_f(const float x[13], const float u[2], const float p[12], const float h[6], float crossing[4], float wheel_force[4]);
 
+/* the crossing values and wheel forces of slip_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[13], u[2], p[12], h[6], normal_load[2], contact_force[3]; outputs: crossing[4], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 67 double/float temporaries on the stack, 47 operations.  Returns 0. */
+int wmrgen_paper_slip_crossing_post(const double x[13], const double u[2], const double p[12], const double h[6], const double normal_load[2], const double contact_force[3], double crossing[4], double wheel_force[4]);
+int wmrgen_paper_slip_crossing_post_f(const float x[13], const float u[2], const float p[12], const float h[6], const float normal_load[2], const float contact_force[3], float crossing[4], float wheel_force[4]);
+
 /* dimensionless crossing values of the exit and tip guards of mode noslip (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[13], u[2], p[12], h[6]; outputs: crossing[5], wheel_force[4] (matrices dense, row-major).
  * Work arrays: none; 187 double/float temporaries on the stack, 164 operations.  Returns 0. */
 int wmrgen_paper_noslip_crossing(const double x[13], const double u[2], const double p[12], const double h[6], double crossing[5], double wheel_force[4]);
 int wmrgen_paper_noslip_crossing_f(const float x[13], const float u[2], const float p[12], const float h[6], float crossing[5], float wheel_force[4]);
+
+/* the crossing values and wheel forces of noslip_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[13], u[2], p[12], h[6], normal_load[2], contact_force[3]; outputs: crossing[5], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 52 double/float temporaries on the stack, 40 operations.  Returns 0. */
+int wmrgen_paper_noslip_crossing_post(const double x[13], const double u[2], const double p[12], const double h[6], const double normal_load[2], const double contact_force[3], double crossing[5], double wheel_force[4]);
+int wmrgen_paper_noslip_crossing_post_f(const float x[13], const float u[2], const float p[12], const float h[6], const float normal_load[2], const float contact_force[3], float crossing[5], float wheel_force[4]);
 
 /* dimensionless crossing values of the exit and tip guards of mode slip_r (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[13], u[2], p[12], h[6]; outputs: crossing[4], wheel_force[4] (matrices dense, row-major).
@@ -304,11 +316,23 @@ int wmrgen_paper_noslip_crossing_f(const float x[13], const float u[2], const fl
 int wmrgen_paper_slip_r_crossing(const double x[13], const double u[2], const double p[12], const double h[6], double crossing[4], double wheel_force[4]);
 int wmrgen_paper_slip_r_crossing_f(const float x[13], const float u[2], const float p[12], const float h[6], float crossing[4], float wheel_force[4]);
 
+/* the crossing values and wheel forces of slip_r_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[13], u[2], p[12], h[6], normal_load[2], contact_force[3]; outputs: crossing[4], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 50 double/float temporaries on the stack, 30 operations.  Returns 0. */
+int wmrgen_paper_slip_r_crossing_post(const double x[13], const double u[2], const double p[12], const double h[6], const double normal_load[2], const double contact_force[3], double crossing[4], double wheel_force[4]);
+int wmrgen_paper_slip_r_crossing_post_f(const float x[13], const float u[2], const float p[12], const float h[6], const float normal_load[2], const float contact_force[3], float crossing[4], float wheel_force[4]);
+
 /* dimensionless crossing values of the exit and tip guards of mode slip_l (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[13], u[2], p[12], h[6]; outputs: crossing[4], wheel_force[4] (matrices dense, row-major).
  * Work arrays: none; 170 double/float temporaries on the stack, 145 operations.  Returns 0. */
 int wmrgen_paper_slip_l_crossing(const double x[13], const double u[2], const double p[12], const double h[6], double crossing[4], double wheel_force[4]);
 int wmrgen_paper_slip_l_crossing_f(const float x[13], const float u[2], const float p[12], const float h[6], float crossing[4], float wheel_force[4]);
+
+/* the crossing values and wheel forces of slip_l_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[13], u[2], p[12], h[6], normal_load[2], contact_force[3]; outputs: crossing[4], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 50 double/float temporaries on the stack, 30 operations.  Returns 0. */
+int wmrgen_paper_slip_l_crossing_post(const double x[13], const double u[2], const double p[12], const double h[6], const double normal_load[2], const double contact_force[3], double crossing[4], double wheel_force[4]);
+int wmrgen_paper_slip_l_crossing_post_f(const float x[13], const float u[2], const float p[12], const float h[6], const float normal_load[2], const float contact_force[3], float crossing[4], float wheel_force[4]);
 
 /* the smallest armed crossing value of a mode (or a slip's passage near zero) and its index (values within tie of it: the first in the mode's order); index -1: none armed
  * inputs: c[5], armed[5], passage[5], h[6]; outputs: value[1], index[1] (matrices dense, row-major).

@@ -32858,6 +32858,93 @@ int WM_NAME(slip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REA
     return 0;
 }
 
+/* slip_crossing_post: 49 operations, 71 temporaries */
+int WM_NAME(slip_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[5], WM_REAL wheel_force[4])
+{
+    (void)u;
+    const WM_REAL t0 = x[2];
+    const WM_REAL t1 = WM_MATH(cos)(t0);
+    const WM_REAL t2 = x[8];
+    const WM_REAL t3 = t1 * t2;
+    const WM_REAL t4 = WM_MATH(sin)(t0);
+    const WM_REAL t5 = x[9];
+    const WM_REAL t6 = t4 * t5;
+    const WM_REAL t7 = t3 + t6;
+    const WM_REAL t8 = x[10];
+    const WM_REAL t9 = p[8];
+    const WM_REAL t10 = t8 * t9;
+    const WM_REAL t11 = t7 + t10;
+    const WM_REAL t12 = x[11];
+    const WM_REAL t13 = p[6];
+    const WM_REAL t14 = t12 * t13;
+    const WM_REAL t15 = t11 - t14;
+    const WM_REAL t16 = t15 * t15;
+    const WM_REAL t17 = t1 * t5;
+    const WM_REAL t18 = t4 * t2;
+    const WM_REAL t19 = t17 - t18;
+    const WM_REAL t20 = p[9];
+    const WM_REAL t21 = t20 * t8;
+    const WM_REAL t22 = t19 - t21;
+    const WM_REAL t23 = t22 * t22;
+    const WM_REAL t24 = t16 + t23;
+    const WM_REAL t25 = WM_LIT(0.0);
+    const WM_REAL t26 = (WM_REAL)(t24 == t25);
+    const WM_REAL t27 = t24 + t26;
+    const WM_REAL t28 = WM_MATH(sqrt)(t27);
+    const WM_REAL t29 = h[0];
+    const WM_REAL t30 = t28 - t29;
+    const WM_REAL t31 = h[1];
+    const WM_REAL t32 = WM_LIT(1.0) / t31;
+    const WM_REAL t33 = t30 * t32;
+    const WM_REAL t34 = t7 - t10;
+    const WM_REAL t35 = x[12];
+    const WM_REAL t36 = t35 * t13;
+    const WM_REAL t37 = t34 - t36;
+    const WM_REAL t38 = t37 * t37;
+    const WM_REAL t39 = t38 + t23;
+    const WM_REAL t40 = (WM_REAL)(t39 == t25);
+    const WM_REAL t41 = t39 + t40;
+    const WM_REAL t42 = WM_MATH(sqrt)(t41);
+    const WM_REAL t43 = t42 - t29;
+    const WM_REAL t44 = t43 * t32;
+    const WM_REAL t45 = normal_load[0];
+    const WM_REAL t46 = p[11];
+    const WM_REAL t47 = p[13];
+    const WM_REAL t48 = p[0];
+    const WM_REAL t49 = t47 + t48;
+    const WM_REAL t50 = p[3];
+    const WM_REAL t51 = t50 + t50;
+    const WM_REAL t52 = t49 + t51;
+    const WM_REAL t53 = t46 * t52;
+    const WM_REAL t54 = WM_LIT(1.0) / t53;
+    const WM_REAL t55 = t45 * t54;
+    const WM_REAL t56 = normal_load[1];
+    const WM_REAL t57 = t56 * t54;
+    const WM_REAL t58 = normal_load[2];
+    const WM_REAL t59 = t58 * t54;
+    const WM_REAL t60 = contact_force[0];
+    const WM_REAL t61 = p[7];
+    const WM_REAL t62 = t61 / t28;
+    const WM_REAL t63 = t62 * t22;
+    const WM_REAL t64 = t45 * t63;
+    const WM_REAL t65 = -t64;
+    const WM_REAL t66 = contact_force[1];
+    const WM_REAL t67 = t61 / t42;
+    const WM_REAL t68 = t67 * t22;
+    const WM_REAL t69 = t56 * t68;
+    const WM_REAL t70 = -t69;
+    crossing[0] = t33;
+    crossing[1] = t44;
+    crossing[2] = t55;
+    crossing[3] = t57;
+    crossing[4] = t59;
+    wheel_force[0] = t60;
+    wheel_force[1] = t65;
+    wheel_force[2] = t66;
+    wheel_force[3] = t70;
+    return 0;
+}
+
 /* noslip_crossing: 586 operations, 621 temporaries */
 int WM_NAME(noslip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19], const WM_REAL h[6], WM_REAL crossing[6], WM_REAL wheel_force[4])
 {
@@ -33495,6 +33582,80 @@ int WM_NAME(noslip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_R
     return 0;
 }
 
+/* noslip_crossing_post: 42 operations, 56 temporaries */
+int WM_NAME(noslip_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[6], WM_REAL wheel_force[4])
+{
+    (void)x;
+    (void)u;
+    const WM_REAL t0 = normal_load[0];
+    const WM_REAL t1 = p[7];
+    const WM_REAL t2 = t0 * t1;
+    const WM_REAL t3 = contact_force[0];
+    const WM_REAL t4 = WM_MATH(fabs)(t3);
+    const WM_REAL t5 = t2 - t4;
+    const WM_REAL t6 = h[5];
+    const WM_REAL t7 = p[11];
+    const WM_REAL t8 = p[13];
+    const WM_REAL t9 = p[0];
+    const WM_REAL t10 = t8 + t9;
+    const WM_REAL t11 = p[3];
+    const WM_REAL t12 = t11 + t11;
+    const WM_REAL t13 = t10 + t12;
+    const WM_REAL t14 = t7 * t13;
+    const WM_REAL t15 = t6 * t14;
+    const WM_REAL t16 = t2 + t15;
+    const WM_REAL t17 = t5 / t16;
+    const WM_REAL t18 = normal_load[1];
+    const WM_REAL t19 = t18 * t1;
+    const WM_REAL t20 = contact_force[1];
+    const WM_REAL t21 = WM_MATH(fabs)(t20);
+    const WM_REAL t22 = t19 - t21;
+    const WM_REAL t23 = t19 + t15;
+    const WM_REAL t24 = t22 / t23;
+    const WM_REAL t25 = WM_LIT(0.0);
+    const WM_REAL t26 = t19 * t19;
+    const WM_REAL t27 = t20 * t20;
+    const WM_REAL t28 = t26 - t27;
+    const WM_REAL t29 = WM_MATH(fmax)(t25, t28);
+    const WM_REAL t30 = WM_MATH(sqrt)(t29);
+    const WM_REAL t31 = t2 * t2;
+    const WM_REAL t32 = t3 * t3;
+    const WM_REAL t33 = t31 - t32;
+    const WM_REAL t34 = WM_MATH(fmax)(t25, t33);
+    const WM_REAL t35 = WM_MATH(sqrt)(t34);
+    const WM_REAL t36 = t30 + t35;
+    const WM_REAL t37 = contact_force[2];
+    const WM_REAL t38 = WM_MATH(fabs)(t37);
+    const WM_REAL t39 = t36 - t38;
+    const WM_REAL t40 = t19 + t2;
+    const WM_REAL t41 = t40 + t15;
+    const WM_REAL t42 = t39 / t41;
+    const WM_REAL t43 = WM_LIT(1.0) / t14;
+    const WM_REAL t44 = t0 * t43;
+    const WM_REAL t45 = t18 * t43;
+    const WM_REAL t46 = normal_load[2];
+    const WM_REAL t47 = t46 * t43;
+    const WM_REAL t48 = WM_LIT(0.5);
+    const WM_REAL t49 = (WM_REAL)(t36 == t25);
+    const WM_REAL t50 = t48 * t49;
+    const WM_REAL t51 = t35 + t50;
+    const WM_REAL t52 = t36 + t49;
+    const WM_REAL t53 = t51 / t52;
+    const WM_REAL t54 = t37 * t53;
+    const WM_REAL t55 = t37 - t54;
+    crossing[0] = t17;
+    crossing[1] = t24;
+    crossing[2] = t42;
+    crossing[3] = t44;
+    crossing[4] = t45;
+    crossing[5] = t47;
+    wheel_force[0] = t3;
+    wheel_force[1] = t54;
+    wheel_force[2] = t20;
+    wheel_force[3] = t55;
+    return 0;
+}
+
 /* slip_r_crossing: 568 operations, 605 temporaries */
 int WM_NAME(slip_r_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19], const WM_REAL h[6], WM_REAL crossing[5], WM_REAL wheel_force[4])
 {
@@ -34115,6 +34276,76 @@ int WM_NAME(slip_r_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_R
     return 0;
 }
 
+/* slip_r_crossing_post: 32 operations, 54 temporaries */
+int WM_NAME(slip_r_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[5], WM_REAL wheel_force[4])
+{
+    (void)u;
+    const WM_REAL t0 = normal_load[1];
+    const WM_REAL t1 = p[7];
+    const WM_REAL t2 = t0 * t1;
+    const WM_REAL t3 = contact_force[2];
+    const WM_REAL t4 = t3 * t3;
+    const WM_REAL t5 = contact_force[1];
+    const WM_REAL t6 = t5 * t5;
+    const WM_REAL t7 = t4 + t6;
+    const WM_REAL t8 = WM_MATH(sqrt)(t7);
+    const WM_REAL t9 = t2 - t8;
+    const WM_REAL t10 = h[5];
+    const WM_REAL t11 = p[11];
+    const WM_REAL t12 = p[13];
+    const WM_REAL t13 = p[0];
+    const WM_REAL t14 = t12 + t13;
+    const WM_REAL t15 = p[3];
+    const WM_REAL t16 = t15 + t15;
+    const WM_REAL t17 = t14 + t16;
+    const WM_REAL t18 = t11 * t17;
+    const WM_REAL t19 = t10 * t18;
+    const WM_REAL t20 = t2 + t19;
+    const WM_REAL t21 = t9 / t20;
+    const WM_REAL t22 = x[2];
+    const WM_REAL t23 = WM_MATH(cos)(t22);
+    const WM_REAL t24 = x[8];
+    const WM_REAL t25 = t23 * t24;
+    const WM_REAL t26 = WM_MATH(sin)(t22);
+    const WM_REAL t27 = x[9];
+    const WM_REAL t28 = t26 * t27;
+    const WM_REAL t29 = t25 + t28;
+    const WM_REAL t30 = x[10];
+    const WM_REAL t31 = p[8];
+    const WM_REAL t32 = t30 * t31;
+    const WM_REAL t33 = t29 + t32;
+    const WM_REAL t34 = x[11];
+    const WM_REAL t35 = p[6];
+    const WM_REAL t36 = t34 * t35;
+    const WM_REAL t37 = t33 - t36;
+    const WM_REAL t38 = t37 * t37;
+    const WM_REAL t39 = WM_LIT(0.0);
+    const WM_REAL t40 = (WM_REAL)(t38 == t39);
+    const WM_REAL t41 = t38 + t40;
+    const WM_REAL t42 = WM_MATH(sqrt)(t41);
+    const WM_REAL t43 = h[0];
+    const WM_REAL t44 = t42 - t43;
+    const WM_REAL t45 = h[1];
+    const WM_REAL t46 = t44 / t45;
+    const WM_REAL t47 = normal_load[0];
+    const WM_REAL t48 = WM_LIT(1.0) / t18;
+    const WM_REAL t49 = t47 * t48;
+    const WM_REAL t50 = t0 * t48;
+    const WM_REAL t51 = normal_load[2];
+    const WM_REAL t52 = t51 * t48;
+    const WM_REAL t53 = contact_force[0];
+    crossing[0] = t21;
+    crossing[1] = t46;
+    crossing[2] = t49;
+    crossing[3] = t50;
+    crossing[4] = t52;
+    wheel_force[0] = t53;
+    wheel_force[1] = t39;
+    wheel_force[2] = t5;
+    wheel_force[3] = t3;
+    return 0;
+}
+
 /* slip_l_crossing: 565 operations, 602 temporaries */
 int WM_NAME(slip_l_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19], const WM_REAL h[6], WM_REAL crossing[5], WM_REAL wheel_force[4])
 {
@@ -34729,6 +34960,76 @@ int WM_NAME(slip_l_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_R
     wheel_force[1] = t546;
     wheel_force[2] = t601;
     wheel_force[3] = t578;
+    return 0;
+}
+
+/* slip_l_crossing_post: 32 operations, 54 temporaries */
+int WM_NAME(slip_l_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[19], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[5], WM_REAL wheel_force[4])
+{
+    (void)u;
+    const WM_REAL t0 = normal_load[0];
+    const WM_REAL t1 = p[7];
+    const WM_REAL t2 = t0 * t1;
+    const WM_REAL t3 = contact_force[2];
+    const WM_REAL t4 = t3 * t3;
+    const WM_REAL t5 = contact_force[0];
+    const WM_REAL t6 = t5 * t5;
+    const WM_REAL t7 = t4 + t6;
+    const WM_REAL t8 = WM_MATH(sqrt)(t7);
+    const WM_REAL t9 = t2 - t8;
+    const WM_REAL t10 = h[5];
+    const WM_REAL t11 = p[11];
+    const WM_REAL t12 = p[13];
+    const WM_REAL t13 = p[0];
+    const WM_REAL t14 = t12 + t13;
+    const WM_REAL t15 = p[3];
+    const WM_REAL t16 = t15 + t15;
+    const WM_REAL t17 = t14 + t16;
+    const WM_REAL t18 = t11 * t17;
+    const WM_REAL t19 = t10 * t18;
+    const WM_REAL t20 = t2 + t19;
+    const WM_REAL t21 = t9 / t20;
+    const WM_REAL t22 = x[2];
+    const WM_REAL t23 = WM_MATH(cos)(t22);
+    const WM_REAL t24 = x[8];
+    const WM_REAL t25 = t23 * t24;
+    const WM_REAL t26 = WM_MATH(sin)(t22);
+    const WM_REAL t27 = x[9];
+    const WM_REAL t28 = t26 * t27;
+    const WM_REAL t29 = t25 + t28;
+    const WM_REAL t30 = x[10];
+    const WM_REAL t31 = p[8];
+    const WM_REAL t32 = t30 * t31;
+    const WM_REAL t33 = t29 - t32;
+    const WM_REAL t34 = x[12];
+    const WM_REAL t35 = p[6];
+    const WM_REAL t36 = t34 * t35;
+    const WM_REAL t37 = t33 - t36;
+    const WM_REAL t38 = t37 * t37;
+    const WM_REAL t39 = WM_LIT(0.0);
+    const WM_REAL t40 = (WM_REAL)(t38 == t39);
+    const WM_REAL t41 = t38 + t40;
+    const WM_REAL t42 = WM_MATH(sqrt)(t41);
+    const WM_REAL t43 = h[0];
+    const WM_REAL t44 = t42 - t43;
+    const WM_REAL t45 = h[1];
+    const WM_REAL t46 = t44 / t45;
+    const WM_REAL t47 = WM_LIT(1.0) / t18;
+    const WM_REAL t48 = t0 * t47;
+    const WM_REAL t49 = normal_load[1];
+    const WM_REAL t50 = t49 * t47;
+    const WM_REAL t51 = normal_load[2];
+    const WM_REAL t52 = t51 * t47;
+    const WM_REAL t53 = contact_force[1];
+    crossing[0] = t21;
+    crossing[1] = t46;
+    crossing[2] = t48;
+    crossing[3] = t50;
+    crossing[4] = t52;
+    wheel_force[0] = t5;
+    wheel_force[1] = t3;
+    wheel_force[2] = t53;
+    wheel_force[3] = t39;
     return 0;
 }
 

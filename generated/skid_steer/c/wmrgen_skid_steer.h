@@ -808,11 +808,23 @@ int wmrgen_skid_steer_velocity_reset_f(const float x[20], const float select[6],
 int wmrgen_skid_steer_slip_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
 
+/* the crossing values and wheel forces of slip_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 104 double/float temporaries on the stack, 77 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
+
 /* dimensionless crossing values of the exit and tip guards of mode noslip (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[10], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 382 double/float temporaries on the stack, 354 operations.  Returns 0. */
 int wmrgen_skid_steer_noslip_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[10], double wheel_force[8]);
 int wmrgen_skid_steer_noslip_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[10], float wheel_force[8]);
+
+/* the crossing values and wheel forces of noslip_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[10], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 93 double/float temporaries on the stack, 75 operations.  Returns 0. */
+int wmrgen_skid_steer_noslip_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[10], double wheel_force[8]);
+int wmrgen_skid_steer_noslip_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[10], float wheel_force[8]);
 
 /* dimensionless crossing values of the exit and tip guards of mode slip_fr (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
@@ -820,11 +832,23 @@ int wmrgen_skid_steer_noslip_crossing_f(const float x[20], const float u[2], con
 int wmrgen_skid_steer_slip_fr_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[9], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[9], float wheel_force[8]);
 
+/* the crossing values and wheel forces of slip_fr_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 92 double/float temporaries on the stack, 65 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[9], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[9], float wheel_force[8]);
+
 /* dimensionless crossing values of the exit and tip guards of mode slip_fl (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 433 double/float temporaries on the stack, 402 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[9], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[9], float wheel_force[8]);
+
+/* the crossing values and wheel forces of slip_fl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 92 double/float temporaries on the stack, 65 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[9], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[9], float wheel_force[8]);
 
 /* dimensionless crossing values of the exit and tip guards of mode slip_rr (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
@@ -832,11 +856,23 @@ int wmrgen_skid_steer_slip_fl_crossing_f(const float x[20], const float u[2], co
 int wmrgen_skid_steer_slip_rr_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[9], double wheel_force[8]);
 int wmrgen_skid_steer_slip_rr_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[9], float wheel_force[8]);
 
+/* the crossing values and wheel forces of slip_rr_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 92 double/float temporaries on the stack, 65 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_rr_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[9], double wheel_force[8]);
+int wmrgen_skid_steer_slip_rr_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[9], float wheel_force[8]);
+
 /* dimensionless crossing values of the exit and tip guards of mode slip_rl (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 433 double/float temporaries on the stack, 402 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[9], double wheel_force[8]);
 int wmrgen_skid_steer_slip_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[9], float wheel_force[8]);
+
+/* the crossing values and wheel forces of slip_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 92 double/float temporaries on the stack, 65 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[9], double wheel_force[8]);
+int wmrgen_skid_steer_slip_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[9], float wheel_force[8]);
 
 /* dimensionless crossing values of the exit and tip guards of mode slip_fr_fl (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
@@ -844,11 +880,23 @@ int wmrgen_skid_steer_slip_rl_crossing_f(const float x[20], const float u[2], co
 int wmrgen_skid_steer_slip_fr_fl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[9], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_fl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[9], float wheel_force[8]);
 
+/* the crossing values and wheel forces of slip_fr_fl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 111 double/float temporaries on the stack, 83 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_fl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[9], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_fl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[9], float wheel_force[8]);
+
 /* dimensionless crossing values of the exit and tip guards of mode slip_fr_rr (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 371 double/float temporaries on the stack, 340 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_rr_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_rr_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
+
+/* the crossing values and wheel forces of slip_fr_rr_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 76 double/float temporaries on the stack, 49 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_rr_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_rr_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
 
 /* dimensionless crossing values of the exit and tip guards of mode slip_fr_rl (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
@@ -856,11 +904,23 @@ int wmrgen_skid_steer_slip_fr_rr_crossing_f(const float x[20], const float u[2],
 int wmrgen_skid_steer_slip_fr_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
 
+/* the crossing values and wheel forces of slip_fr_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 77 double/float temporaries on the stack, 50 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
+
 /* dimensionless crossing values of the exit and tip guards of mode slip_fl_rr (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 412 double/float temporaries on the stack, 381 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fl_rr_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fl_rr_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
+
+/* the crossing values and wheel forces of slip_fl_rr_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 77 double/float temporaries on the stack, 50 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fl_rr_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fl_rr_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
 
 /* dimensionless crossing values of the exit and tip guards of mode slip_fl_rl (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
@@ -868,11 +928,23 @@ int wmrgen_skid_steer_slip_fl_rr_crossing_f(const float x[20], const float u[2],
 int wmrgen_skid_steer_slip_fl_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fl_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
 
+/* the crossing values and wheel forces of slip_fl_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 76 double/float temporaries on the stack, 49 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fl_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fl_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
+
 /* dimensionless crossing values of the exit and tip guards of mode slip_rr_rl (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 428 double/float temporaries on the stack, 397 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_rr_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[9], double wheel_force[8]);
 int wmrgen_skid_steer_slip_rr_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[9], float wheel_force[8]);
+
+/* the crossing values and wheel forces of slip_rr_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 111 double/float temporaries on the stack, 83 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_rr_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[9], double wheel_force[8]);
+int wmrgen_skid_steer_slip_rr_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[9], float wheel_force[8]);
 
 /* dimensionless crossing values of the exit and tip guards of mode slip_fr_fl_rr (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
@@ -880,11 +952,23 @@ int wmrgen_skid_steer_slip_rr_rl_crossing_f(const float x[20], const float u[2],
 int wmrgen_skid_steer_slip_fr_fl_rr_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_fl_rr_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
 
+/* the crossing values and wheel forces of slip_fr_fl_rr_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 94 double/float temporaries on the stack, 66 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_fl_rr_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_fl_rr_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
+
 /* dimensionless crossing values of the exit and tip guards of mode slip_fr_fl_rl (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 389 double/float temporaries on the stack, 358 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_fl_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_fl_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
+
+/* the crossing values and wheel forces of slip_fr_fl_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 94 double/float temporaries on the stack, 66 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_fl_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_fl_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
 
 /* dimensionless crossing values of the exit and tip guards of mode slip_fr_rr_rl (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
@@ -892,11 +976,23 @@ int wmrgen_skid_steer_slip_fr_fl_rl_crossing_f(const float x[20], const float u[
 int wmrgen_skid_steer_slip_fr_rr_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_rr_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
 
+/* the crossing values and wheel forces of slip_fr_rr_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 94 double/float temporaries on the stack, 66 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_rr_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_rr_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
+
 /* dimensionless crossing values of the exit and tip guards of mode slip_fl_rr_rl (derive/hybrid/spec.py), positive while the mode holds
  * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 389 double/float temporaries on the stack, 358 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fl_rr_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fl_rr_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
+
+/* the crossing values and wheel forces of slip_fl_rr_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 94 double/float temporaries on the stack, 66 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fl_rr_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fl_rr_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
 
 /* the smallest armed crossing value of a mode (or a slip's passage near zero) and its index (values within tie of it: the first in the mode's order); index -1: none armed
  * inputs: c[10], armed[10], passage[10], h[6]; outputs: value[1], index[1] (matrices dense, row-major).

@@ -22152,6 +22152,94 @@ int WM_NAME(slip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REA
     return 0;
 }
 
+/* slip_crossing_post: 50 operations, 72 temporaries */
+int WM_NAME(slip_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[5], WM_REAL wheel_force[4])
+{
+    (void)u;
+    const WM_REAL t0 = x[2];
+    const WM_REAL t1 = WM_MATH(cos)(t0);
+    const WM_REAL t2 = x[8];
+    const WM_REAL t3 = t1 * t2;
+    const WM_REAL t4 = WM_MATH(sin)(t0);
+    const WM_REAL t5 = x[9];
+    const WM_REAL t6 = t4 * t5;
+    const WM_REAL t7 = t3 + t6;
+    const WM_REAL t8 = x[10];
+    const WM_REAL t9 = p[8];
+    const WM_REAL t10 = t8 * t9;
+    const WM_REAL t11 = t7 + t10;
+    const WM_REAL t12 = x[11];
+    const WM_REAL t13 = p[6];
+    const WM_REAL t14 = t12 * t13;
+    const WM_REAL t15 = t11 - t14;
+    const WM_REAL t16 = t15 * t15;
+    const WM_REAL t17 = t1 * t5;
+    const WM_REAL t18 = t4 * t2;
+    const WM_REAL t19 = t17 - t18;
+    const WM_REAL t20 = p[9];
+    const WM_REAL t21 = t20 * t8;
+    const WM_REAL t22 = t19 - t21;
+    const WM_REAL t23 = t22 * t22;
+    const WM_REAL t24 = t16 + t23;
+    const WM_REAL t25 = WM_LIT(0.0);
+    const WM_REAL t26 = (WM_REAL)(t24 == t25);
+    const WM_REAL t27 = t24 + t26;
+    const WM_REAL t28 = WM_MATH(sqrt)(t27);
+    const WM_REAL t29 = h[0];
+    const WM_REAL t30 = t28 - t29;
+    const WM_REAL t31 = h[1];
+    const WM_REAL t32 = WM_LIT(1.0) / t31;
+    const WM_REAL t33 = t30 * t32;
+    const WM_REAL t34 = t7 - t10;
+    const WM_REAL t35 = x[12];
+    const WM_REAL t36 = t35 * t13;
+    const WM_REAL t37 = t34 - t36;
+    const WM_REAL t38 = t37 * t37;
+    const WM_REAL t39 = t38 + t23;
+    const WM_REAL t40 = (WM_REAL)(t39 == t25);
+    const WM_REAL t41 = t39 + t40;
+    const WM_REAL t42 = WM_MATH(sqrt)(t41);
+    const WM_REAL t43 = t42 - t29;
+    const WM_REAL t44 = t43 * t32;
+    const WM_REAL t45 = normal_load[0];
+    const WM_REAL t46 = p[11];
+    const WM_REAL t47 = p[0];
+    const WM_REAL t48 = p[3];
+    const WM_REAL t49 = t48 + t48;
+    const WM_REAL t50 = t47 + t49;
+    const WM_REAL t51 = t46 * t50;
+    const WM_REAL t52 = p[13];
+    const WM_REAL t53 = WM_MATH(cos)(t52);
+    const WM_REAL t54 = t51 * t53;
+    const WM_REAL t55 = WM_LIT(1.0) / t54;
+    const WM_REAL t56 = t45 * t55;
+    const WM_REAL t57 = normal_load[1];
+    const WM_REAL t58 = t57 * t55;
+    const WM_REAL t59 = normal_load[2];
+    const WM_REAL t60 = t59 * t55;
+    const WM_REAL t61 = contact_force[0];
+    const WM_REAL t62 = p[7];
+    const WM_REAL t63 = t62 / t28;
+    const WM_REAL t64 = t63 * t22;
+    const WM_REAL t65 = t45 * t64;
+    const WM_REAL t66 = -t65;
+    const WM_REAL t67 = contact_force[1];
+    const WM_REAL t68 = t62 / t42;
+    const WM_REAL t69 = t68 * t22;
+    const WM_REAL t70 = t57 * t69;
+    const WM_REAL t71 = -t70;
+    crossing[0] = t33;
+    crossing[1] = t44;
+    crossing[2] = t56;
+    crossing[3] = t58;
+    crossing[4] = t60;
+    wheel_force[0] = t61;
+    wheel_force[1] = t66;
+    wheel_force[2] = t67;
+    wheel_force[3] = t71;
+    return 0;
+}
+
 /* noslip_crossing: 384 operations, 415 temporaries */
 int WM_NAME(noslip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], const WM_REAL h[6], WM_REAL crossing[6], WM_REAL wheel_force[4])
 {
@@ -22580,6 +22668,81 @@ int WM_NAME(noslip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_R
     wheel_force[1] = t413;
     wheel_force[2] = t340;
     wheel_force[3] = t414;
+    return 0;
+}
+
+/* noslip_crossing_post: 43 operations, 57 temporaries */
+int WM_NAME(noslip_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[6], WM_REAL wheel_force[4])
+{
+    (void)x;
+    (void)u;
+    const WM_REAL t0 = normal_load[0];
+    const WM_REAL t1 = p[7];
+    const WM_REAL t2 = t0 * t1;
+    const WM_REAL t3 = contact_force[0];
+    const WM_REAL t4 = WM_MATH(fabs)(t3);
+    const WM_REAL t5 = t2 - t4;
+    const WM_REAL t6 = h[5];
+    const WM_REAL t7 = p[11];
+    const WM_REAL t8 = p[0];
+    const WM_REAL t9 = p[3];
+    const WM_REAL t10 = t9 + t9;
+    const WM_REAL t11 = t8 + t10;
+    const WM_REAL t12 = t7 * t11;
+    const WM_REAL t13 = p[13];
+    const WM_REAL t14 = WM_MATH(cos)(t13);
+    const WM_REAL t15 = t12 * t14;
+    const WM_REAL t16 = t6 * t15;
+    const WM_REAL t17 = t2 + t16;
+    const WM_REAL t18 = t5 / t17;
+    const WM_REAL t19 = normal_load[1];
+    const WM_REAL t20 = t19 * t1;
+    const WM_REAL t21 = contact_force[1];
+    const WM_REAL t22 = WM_MATH(fabs)(t21);
+    const WM_REAL t23 = t20 - t22;
+    const WM_REAL t24 = t20 + t16;
+    const WM_REAL t25 = t23 / t24;
+    const WM_REAL t26 = WM_LIT(0.0);
+    const WM_REAL t27 = t20 * t20;
+    const WM_REAL t28 = t21 * t21;
+    const WM_REAL t29 = t27 - t28;
+    const WM_REAL t30 = WM_MATH(fmax)(t26, t29);
+    const WM_REAL t31 = WM_MATH(sqrt)(t30);
+    const WM_REAL t32 = t2 * t2;
+    const WM_REAL t33 = t3 * t3;
+    const WM_REAL t34 = t32 - t33;
+    const WM_REAL t35 = WM_MATH(fmax)(t26, t34);
+    const WM_REAL t36 = WM_MATH(sqrt)(t35);
+    const WM_REAL t37 = t31 + t36;
+    const WM_REAL t38 = contact_force[2];
+    const WM_REAL t39 = WM_MATH(fabs)(t38);
+    const WM_REAL t40 = t37 - t39;
+    const WM_REAL t41 = t20 + t2;
+    const WM_REAL t42 = t41 + t16;
+    const WM_REAL t43 = t40 / t42;
+    const WM_REAL t44 = WM_LIT(1.0) / t15;
+    const WM_REAL t45 = t0 * t44;
+    const WM_REAL t46 = t19 * t44;
+    const WM_REAL t47 = normal_load[2];
+    const WM_REAL t48 = t47 * t44;
+    const WM_REAL t49 = WM_LIT(0.5);
+    const WM_REAL t50 = (WM_REAL)(t37 == t26);
+    const WM_REAL t51 = t49 * t50;
+    const WM_REAL t52 = t36 + t51;
+    const WM_REAL t53 = t37 + t50;
+    const WM_REAL t54 = t52 / t53;
+    const WM_REAL t55 = t38 * t54;
+    const WM_REAL t56 = t38 - t55;
+    crossing[0] = t18;
+    crossing[1] = t25;
+    crossing[2] = t43;
+    crossing[3] = t45;
+    crossing[4] = t46;
+    crossing[5] = t48;
+    wheel_force[0] = t3;
+    wheel_force[1] = t55;
+    wheel_force[2] = t21;
+    wheel_force[3] = t56;
     return 0;
 }
 
@@ -23029,6 +23192,77 @@ int WM_NAME(slip_r_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_R
     return 0;
 }
 
+/* slip_r_crossing_post: 33 operations, 55 temporaries */
+int WM_NAME(slip_r_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[5], WM_REAL wheel_force[4])
+{
+    (void)u;
+    const WM_REAL t0 = normal_load[1];
+    const WM_REAL t1 = p[7];
+    const WM_REAL t2 = t0 * t1;
+    const WM_REAL t3 = contact_force[2];
+    const WM_REAL t4 = t3 * t3;
+    const WM_REAL t5 = contact_force[1];
+    const WM_REAL t6 = t5 * t5;
+    const WM_REAL t7 = t4 + t6;
+    const WM_REAL t8 = WM_MATH(sqrt)(t7);
+    const WM_REAL t9 = t2 - t8;
+    const WM_REAL t10 = h[5];
+    const WM_REAL t11 = p[11];
+    const WM_REAL t12 = p[0];
+    const WM_REAL t13 = p[3];
+    const WM_REAL t14 = t13 + t13;
+    const WM_REAL t15 = t12 + t14;
+    const WM_REAL t16 = t11 * t15;
+    const WM_REAL t17 = p[13];
+    const WM_REAL t18 = WM_MATH(cos)(t17);
+    const WM_REAL t19 = t16 * t18;
+    const WM_REAL t20 = t10 * t19;
+    const WM_REAL t21 = t2 + t20;
+    const WM_REAL t22 = t9 / t21;
+    const WM_REAL t23 = x[2];
+    const WM_REAL t24 = WM_MATH(cos)(t23);
+    const WM_REAL t25 = x[8];
+    const WM_REAL t26 = t24 * t25;
+    const WM_REAL t27 = WM_MATH(sin)(t23);
+    const WM_REAL t28 = x[9];
+    const WM_REAL t29 = t27 * t28;
+    const WM_REAL t30 = t26 + t29;
+    const WM_REAL t31 = x[10];
+    const WM_REAL t32 = p[8];
+    const WM_REAL t33 = t31 * t32;
+    const WM_REAL t34 = t30 + t33;
+    const WM_REAL t35 = x[11];
+    const WM_REAL t36 = p[6];
+    const WM_REAL t37 = t35 * t36;
+    const WM_REAL t38 = t34 - t37;
+    const WM_REAL t39 = t38 * t38;
+    const WM_REAL t40 = WM_LIT(0.0);
+    const WM_REAL t41 = (WM_REAL)(t39 == t40);
+    const WM_REAL t42 = t39 + t41;
+    const WM_REAL t43 = WM_MATH(sqrt)(t42);
+    const WM_REAL t44 = h[0];
+    const WM_REAL t45 = t43 - t44;
+    const WM_REAL t46 = h[1];
+    const WM_REAL t47 = t45 / t46;
+    const WM_REAL t48 = normal_load[0];
+    const WM_REAL t49 = WM_LIT(1.0) / t19;
+    const WM_REAL t50 = t48 * t49;
+    const WM_REAL t51 = t0 * t49;
+    const WM_REAL t52 = normal_load[2];
+    const WM_REAL t53 = t52 * t49;
+    const WM_REAL t54 = contact_force[0];
+    crossing[0] = t22;
+    crossing[1] = t47;
+    crossing[2] = t50;
+    crossing[3] = t51;
+    crossing[4] = t53;
+    wheel_force[0] = t54;
+    wheel_force[1] = t40;
+    wheel_force[2] = t5;
+    wheel_force[3] = t3;
+    return 0;
+}
+
 /* slip_l_crossing: 398 operations, 431 temporaries */
 int WM_NAME(slip_l_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], const WM_REAL h[6], WM_REAL crossing[5], WM_REAL wheel_force[4])
 {
@@ -23472,6 +23706,77 @@ int WM_NAME(slip_l_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_R
     wheel_force[1] = t374;
     wheel_force[2] = t430;
     wheel_force[3] = t407;
+    return 0;
+}
+
+/* slip_l_crossing_post: 33 operations, 55 temporaries */
+int WM_NAME(slip_l_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[5], WM_REAL wheel_force[4])
+{
+    (void)u;
+    const WM_REAL t0 = normal_load[0];
+    const WM_REAL t1 = p[7];
+    const WM_REAL t2 = t0 * t1;
+    const WM_REAL t3 = contact_force[2];
+    const WM_REAL t4 = t3 * t3;
+    const WM_REAL t5 = contact_force[0];
+    const WM_REAL t6 = t5 * t5;
+    const WM_REAL t7 = t4 + t6;
+    const WM_REAL t8 = WM_MATH(sqrt)(t7);
+    const WM_REAL t9 = t2 - t8;
+    const WM_REAL t10 = h[5];
+    const WM_REAL t11 = p[11];
+    const WM_REAL t12 = p[0];
+    const WM_REAL t13 = p[3];
+    const WM_REAL t14 = t13 + t13;
+    const WM_REAL t15 = t12 + t14;
+    const WM_REAL t16 = t11 * t15;
+    const WM_REAL t17 = p[13];
+    const WM_REAL t18 = WM_MATH(cos)(t17);
+    const WM_REAL t19 = t16 * t18;
+    const WM_REAL t20 = t10 * t19;
+    const WM_REAL t21 = t2 + t20;
+    const WM_REAL t22 = t9 / t21;
+    const WM_REAL t23 = x[2];
+    const WM_REAL t24 = WM_MATH(cos)(t23);
+    const WM_REAL t25 = x[8];
+    const WM_REAL t26 = t24 * t25;
+    const WM_REAL t27 = WM_MATH(sin)(t23);
+    const WM_REAL t28 = x[9];
+    const WM_REAL t29 = t27 * t28;
+    const WM_REAL t30 = t26 + t29;
+    const WM_REAL t31 = x[10];
+    const WM_REAL t32 = p[8];
+    const WM_REAL t33 = t31 * t32;
+    const WM_REAL t34 = t30 - t33;
+    const WM_REAL t35 = x[12];
+    const WM_REAL t36 = p[6];
+    const WM_REAL t37 = t35 * t36;
+    const WM_REAL t38 = t34 - t37;
+    const WM_REAL t39 = t38 * t38;
+    const WM_REAL t40 = WM_LIT(0.0);
+    const WM_REAL t41 = (WM_REAL)(t39 == t40);
+    const WM_REAL t42 = t39 + t41;
+    const WM_REAL t43 = WM_MATH(sqrt)(t42);
+    const WM_REAL t44 = h[0];
+    const WM_REAL t45 = t43 - t44;
+    const WM_REAL t46 = h[1];
+    const WM_REAL t47 = t45 / t46;
+    const WM_REAL t48 = WM_LIT(1.0) / t19;
+    const WM_REAL t49 = t0 * t48;
+    const WM_REAL t50 = normal_load[1];
+    const WM_REAL t51 = t50 * t48;
+    const WM_REAL t52 = normal_load[2];
+    const WM_REAL t53 = t52 * t48;
+    const WM_REAL t54 = contact_force[1];
+    crossing[0] = t22;
+    crossing[1] = t47;
+    crossing[2] = t49;
+    crossing[3] = t51;
+    crossing[4] = t53;
+    wheel_force[0] = t5;
+    wheel_force[1] = t3;
+    wheel_force[2] = t54;
+    wheel_force[3] = t40;
     return 0;
 }
 

@@ -12261,6 +12261,82 @@ int WM_NAME(slip_crossing)(const WM_REAL x[13], const WM_REAL u[2], const WM_REA
     return 0;
 }
 
+/* slip_crossing_post: 42 operations, 61 temporaries */
+int WM_NAME(slip_crossing_post)(const WM_REAL x[13], const WM_REAL u[2], const WM_REAL p[15], const WM_REAL h[6], const WM_REAL normal_load[3], const WM_REAL contact_force[5], WM_REAL crossing[3], WM_REAL wheel_force[4])
+{
+    (void)u;
+    (void)h;
+    const WM_REAL t0 = normal_load[0];
+    const WM_REAL t1 = p[12];
+    const WM_REAL t2 = p[0];
+    const WM_REAL t3 = p[3];
+    const WM_REAL t4 = t3 + t3;
+    const WM_REAL t5 = t2 + t4;
+    const WM_REAL t6 = t1 * t5;
+    const WM_REAL t7 = WM_LIT(1.0) / t6;
+    const WM_REAL t8 = t0 * t7;
+    const WM_REAL t9 = normal_load[1];
+    const WM_REAL t10 = t9 * t7;
+    const WM_REAL t11 = normal_load[2];
+    const WM_REAL t12 = t11 * t7;
+    const WM_REAL t13 = contact_force[0];
+    const WM_REAL t14 = p[7];
+    const WM_REAL t15 = x[2];
+    const WM_REAL t16 = WM_MATH(cos)(t15);
+    const WM_REAL t17 = x[8];
+    const WM_REAL t18 = t16 * t17;
+    const WM_REAL t19 = WM_MATH(sin)(t15);
+    const WM_REAL t20 = x[9];
+    const WM_REAL t21 = t19 * t20;
+    const WM_REAL t22 = t18 + t21;
+    const WM_REAL t23 = x[10];
+    const WM_REAL t24 = p[9];
+    const WM_REAL t25 = t23 * t24;
+    const WM_REAL t26 = t22 + t25;
+    const WM_REAL t27 = x[11];
+    const WM_REAL t28 = p[6];
+    const WM_REAL t29 = t27 * t28;
+    const WM_REAL t30 = t26 - t29;
+    const WM_REAL t31 = t30 * t30;
+    const WM_REAL t32 = t16 * t20;
+    const WM_REAL t33 = t19 * t17;
+    const WM_REAL t34 = t32 - t33;
+    const WM_REAL t35 = p[10];
+    const WM_REAL t36 = t35 * t23;
+    const WM_REAL t37 = t34 - t36;
+    const WM_REAL t38 = t37 * t37;
+    const WM_REAL t39 = t31 + t38;
+    const WM_REAL t40 = p[8];
+    const WM_REAL t41 = t40 * t40;
+    const WM_REAL t42 = t39 + t41;
+    const WM_REAL t43 = WM_MATH(sqrt)(t42);
+    const WM_REAL t44 = t14 / t43;
+    const WM_REAL t45 = t44 * t37;
+    const WM_REAL t46 = t0 * t45;
+    const WM_REAL t47 = -t46;
+    const WM_REAL t48 = contact_force[1];
+    const WM_REAL t49 = t22 - t25;
+    const WM_REAL t50 = x[12];
+    const WM_REAL t51 = t50 * t28;
+    const WM_REAL t52 = t49 - t51;
+    const WM_REAL t53 = t52 * t52;
+    const WM_REAL t54 = t53 + t38;
+    const WM_REAL t55 = t54 + t41;
+    const WM_REAL t56 = WM_MATH(sqrt)(t55);
+    const WM_REAL t57 = t14 / t56;
+    const WM_REAL t58 = t57 * t37;
+    const WM_REAL t59 = t9 * t58;
+    const WM_REAL t60 = -t59;
+    crossing[0] = t8;
+    crossing[1] = t10;
+    crossing[2] = t12;
+    wheel_force[0] = t13;
+    wheel_force[1] = t47;
+    wheel_force[2] = t48;
+    wheel_force[3] = t60;
+    return 0;
+}
+
 /* first_crossing: 37 operations, 52 temporaries */
 int WM_NAME(first_crossing)(const WM_REAL c[3], const WM_REAL armed[3], const WM_REAL passage[3], const WM_REAL h[6], WM_REAL value[1], WM_REAL index[1])
 {

@@ -163,6 +163,12 @@ int wmrgen_smooth_velocity_reset_f(const float x[13], const float select[3], con
 int wmrgen_smooth_slip_crossing(const double x[13], const double u[2], const double p[15], const double h[6], double crossing[3], double wheel_force[4]);
 int wmrgen_smooth_slip_crossing_f(const float x[13], const float u[2], const float p[15], const float h[6], float crossing[3], float wheel_force[4]);
 
+/* the crossing values and wheel forces of slip_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
+ * inputs: x[13], u[2], p[15], h[6], normal_load[3], contact_force[5]; outputs: crossing[3], wheel_force[4] (matrices dense, row-major).
+ * Work arrays: none; 61 double/float temporaries on the stack, 42 operations.  Returns 0. */
+int wmrgen_smooth_slip_crossing_post(const double x[13], const double u[2], const double p[15], const double h[6], const double normal_load[3], const double contact_force[5], double crossing[3], double wheel_force[4]);
+int wmrgen_smooth_slip_crossing_post_f(const float x[13], const float u[2], const float p[15], const float h[6], const float normal_load[3], const float contact_force[5], float crossing[3], float wheel_force[4]);
+
 /* the smallest armed crossing value of a mode (or a slip's passage near zero) and its index (values within tie of it: the first in the mode's order); index -1: none armed
  * inputs: c[3], armed[3], passage[3], h[6]; outputs: value[1], index[1] (matrices dense, row-major).
  * Work arrays: none; 52 double/float temporaries on the stack, 37 operations.  Returns 0. */
