@@ -124,14 +124,14 @@ functions and names are the macros `WM_REAL`, `WM_LIT`, `WM_MATH`, `WM_NAME` at 
 
 | file | what |
 |---|---|
-| `wmrgen_<model>.{{c,h}}` (double and float), `wmrgen_<model>_f.{{c,h}}` (the float build's wrappers) | the dynamics: per mode `_rhs`, `_rhs_cf` (xdot and the constraint forces in one pass), `_outputs`, `_implicit`; the structured `kernel` every mode shares and its parameter-only part `kernel_constants` (with the runtime's `wmrgen/csrc/wm_structured.c` they give any mode's dynamics); the smooth variant's Jacobian blocks `slip_smooth_jac_x`, `_jac_u`, `_jac_p`; `slip_velocities`, `energy`, `kinematics`, `velocity_reset` |
-| `wmrgen_<model>_hybrid.{{c,h}}`, `wmrgen_<model>_hybrid_f.{{c,h}}` | the hybrid core: contact-mode switching by the generated spec (crossing values, `select`, resets), a fixed-step stepper with a bounded work per step (`_config_default`, `_init`, `_step`), and in double the adaptive run and the batch the Python simulator uses |
+| `wmrgen_<model>.{{c,h}}` (double and float), `wmrgen_<model>_f.{{c,h}}` (the float build's wrappers) | the dynamics: per mode `_outputs` and `_crossing_post` (the crossing values from the mode's loads and row forces), and where the core takes the closed forms (`structured.core_rhs` in the manifest: a model of at most four modes) also `_rhs`, `_rhs_cf` (xdot and the constraint forces in one pass), `_implicit`, `_crossing` and `select`; the structured `kernel` every mode shares and its parameter-only part `kernel_constants` (with the runtime's `wmrgen/csrc/wm_structured.c` they give any mode's dynamics); the smooth variant's Jacobian blocks `slip_smooth_jac_x`, `_jac_u`, `_jac_p`; `slip_velocities`, `energy`, `kinematics`, `velocity_reset` |
+| `wmrgen_<model>_hybrid.{{c,h}}`, `wmrgen_<model>_hybrid_f.{{c,h}}` | the hybrid core: contact-mode switching by the generated spec (crossing values, `select`, resets; a structured core solves each mode by the kernel and the runtime's solve, which it includes: compile with `-I` on `wmrgen/csrc`), a fixed-step stepper with a bounded work per step (`_config_default`, `_init`, `_step`), and in double the adaptive run and the batch the Python simulator uses |
 | `example_<model>.c` | example program: the paper's Case III for 10 s on the fixed-step stepper |
 
 Signatures, sizes and operation counts of the dynamics functions are in the headers and in
 `manifest.json` (`c_functions`).  Arrays are dense, matrices row-major; all functions return 0.
 
-**Two-stage functions.**  `slip_smooth_jac_p`, `<mode>_rhs_cf` and `kernel` also come as
+**Two-stage functions.**  `slip_smooth_jac_p`, `<mode>_rhs_cf` (a closed-form core's) and `kernel` also come as
 `<name>_prepare(p, c)` and `<name>_eval(x, u, c, ...)`: `_prepare` computes the values that
 depend on the parameters only (`c`, of length `{U}_<NAME>_NC`), once per parameter set;
 `_eval` then gives the same result as `<name>(x, u, p, ...)` at a lower cost per state.
