@@ -95,6 +95,27 @@ static const int SLIDE_WHEEL[NM][2] = {
     {1, -1}
 };
 
+static void mode_crossing(int mode, const double x[NX], const double u[NU], const double p[NP], const double h[NH],
+                          double c[MAXC], double force[2 * NW])
+{
+    switch (mode) {
+    case 0:
+        (void)wmrgen_combined_slip_crossing(x, u, p, h, c, force);
+        break;
+    case 1:
+        (void)wmrgen_combined_noslip_crossing(x, u, p, h, c, force);
+        break;
+    case 2:
+        (void)wmrgen_combined_slip_r_crossing(x, u, p, h, c, force);
+        break;
+    case 3:
+        (void)wmrgen_combined_slip_l_crossing(x, u, p, h, c, force);
+        break;
+    default:
+        break;
+    }
+}
+
 /* Template: derive/backends/c/templates/rhs_closed.c.in -- a mode's right-hand side by its generated
  * closed form (the model's core_rhs "closed_form": derive/catalogue.py). */
 
@@ -139,27 +160,6 @@ static void mode_rhs_power(int mode, const double x[NX], const double u[NU], con
     }
 }
 
-static void mode_crossing(int mode, const double x[NX], const double u[NU], const double p[NP], const double h[NH],
-                          double c[MAXC], double force[2 * NW])
-{
-    switch (mode) {
-    case 0:
-        (void)wmrgen_combined_slip_crossing(x, u, p, h, c, force);
-        break;
-    case 1:
-        (void)wmrgen_combined_noslip_crossing(x, u, p, h, c, force);
-        break;
-    case 2:
-        (void)wmrgen_combined_slip_r_crossing(x, u, p, h, c, force);
-        break;
-    case 3:
-        (void)wmrgen_combined_slip_l_crossing(x, u, p, h, c, force);
-        break;
-    default:
-        break;
-    }
-}
-
 /* Nothing to prepare for the closed forms. */
 static void unprepare(wmrgen_combined_state *st)
 {
@@ -185,14 +185,6 @@ static void mode_rhs(const wmrgen_combined_config *cfg, const wmrgen_combined_st
     } else {
         mode_rhs_closed(mode, x, u, cfg->p, xdot);
     }
-}
-
-/* The crossing values (and wheel forces) of mode at (x, u): its closed form. */
-static void crossing(const wmrgen_combined_config *cfg, const wmrgen_combined_state *st, int mode, const real x[NX], const real u[NU],
-                     real c[MAXC], real force[2 * NW])
-{
-    (void)st;
-    mode_crossing(mode, x, u, cfg->p, cfg->h, c, force);
 }
 
 
@@ -236,7 +228,7 @@ static real watch(const wmrgen_combined_config *cfg, const wmrgen_combined_state
 {
     real armed[MAXC], pv[MAXC], best, index;
     int k;
-    crossing(cfg, st, mode, x, u, c, force);
+    mode_crossing(mode, x, u, cfg->p, cfg->h, c, force);
     for (k = 0; k < MAXC; ++k) {
         armed[k] = (k < N_CROSS[mode] && st->armed[k] == ARMED) ? 1.0 : 0.0;
         pv[k] = pass != NULL ? pass[k] : 1e+30;
@@ -304,7 +296,7 @@ static void enter(const wmrgen_combined_config *cfg, wmrgen_combined_state *st, 
         st->armed[k] = 0;
     }
     (void)prepare(cfg, st); /* (a failure leaves nothing prepared: the right-hand side is NaN, the step stops) */
-    crossing(cfg, st, m, x, u, c, force);
+    mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     arm(st, c);
 }
 
@@ -319,7 +311,7 @@ static int tip_mode(const wmrgen_combined_config *cfg, wmrgen_combined_state *st
     if (m < 0 || m >= NM) {
         return 0;
     }
-    crossing(cfg, st, m, x, u, c, force);
+    mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     for (k = 0; k < N_CROSS[m]; ++k) {
         if (ROLE[m][k] == WMRGEN_COMBINED_ROLE_LOAD && (lost < 0 || c[k] < c[lost])) {
             lost = k;
@@ -347,7 +339,7 @@ static int event(const wmrgen_combined_config *cfg, wmrgen_combined_state *st, r
     if (ROLE[st->mode][k] == WMRGEN_COMBINED_ROLE_LOAD) {
         return WMRGEN_COMBINED_TIPPED;
     }
-    crossing(cfg, st, st->mode, x, u, c, force);
+    mode_crossing(st->mode, x, u, cfg->p, cfg->h, c, force);
     prev = (real)st->mode;
     (void)wmrgen_combined_select(x, u, cfg->p, cfg->h, force, &prev, &mode_d, x_new, &score, &tip);
     m_new = (int)mode_d;

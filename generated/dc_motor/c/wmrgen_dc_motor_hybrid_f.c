@@ -79,6 +79,27 @@ static const char *const MODE_NAMES[NM] = {"slip", "noslip", "slip_r", "slip_l"}
 static const float P_DEFAULT[NP] = {34.648F, 5.45611964F, 0.02F, 1.556F, 0.0708F, 0.0354F, 0.096F, 0.7F, 0.207F, 0.116F, 0.20934F, 9.8F, 0.234F, 0.02F, 0.05F, 0.05F, 0.5F, 20.0F, 0.9F, 1e-05F};
 static const float H_DEFAULT[NH] = {0.0001F, 0.001F, 3.0F, 2.0F, 0.0001F, 1e-06F};
 
+static void mode_crossing(int mode, const float x[NX], const float u[NU], const float p[NP], const float h[NH],
+                          float c[MAXC], float force[2 * NW])
+{
+    switch (mode) {
+    case 0:
+        (void)wmrgen_dc_motor_slip_crossing_f(x, u, p, h, c, force);
+        break;
+    case 1:
+        (void)wmrgen_dc_motor_noslip_crossing_f(x, u, p, h, c, force);
+        break;
+    case 2:
+        (void)wmrgen_dc_motor_slip_r_crossing_f(x, u, p, h, c, force);
+        break;
+    case 3:
+        (void)wmrgen_dc_motor_slip_l_crossing_f(x, u, p, h, c, force);
+        break;
+    default:
+        break;
+    }
+}
+
 /* Template: derive/backends/c/templates/rhs_closed.c.in -- a mode's right-hand side by its generated
  * closed form (the model's core_rhs "closed_form": derive/catalogue.py). */
 
@@ -123,27 +144,6 @@ static void mode_rhs_power(int mode, const float x[NX], const float u[NU], const
     }
 }
 
-static void mode_crossing(int mode, const float x[NX], const float u[NU], const float p[NP], const float h[NH],
-                          float c[MAXC], float force[2 * NW])
-{
-    switch (mode) {
-    case 0:
-        (void)wmrgen_dc_motor_slip_crossing_f(x, u, p, h, c, force);
-        break;
-    case 1:
-        (void)wmrgen_dc_motor_noslip_crossing_f(x, u, p, h, c, force);
-        break;
-    case 2:
-        (void)wmrgen_dc_motor_slip_r_crossing_f(x, u, p, h, c, force);
-        break;
-    case 3:
-        (void)wmrgen_dc_motor_slip_l_crossing_f(x, u, p, h, c, force);
-        break;
-    default:
-        break;
-    }
-}
-
 /* Nothing to prepare for the closed forms. */
 static void unprepare(wmrgen_dc_motor_state_f *st)
 {
@@ -169,14 +169,6 @@ static void mode_rhs(const wmrgen_dc_motor_config_f *cfg, const wmrgen_dc_motor_
     } else {
         mode_rhs_closed(mode, x, u, cfg->p, xdot);
     }
-}
-
-/* The crossing values (and wheel forces) of mode at (x, u): its closed form. */
-static void crossing(const wmrgen_dc_motor_config_f *cfg, const wmrgen_dc_motor_state_f *st, int mode, const real x[NX], const real u[NU],
-                     real c[MAXC], real force[2 * NW])
-{
-    (void)st;
-    mode_crossing(mode, x, u, cfg->p, cfg->h, c, force);
 }
 
 
@@ -220,7 +212,7 @@ static real watch(const wmrgen_dc_motor_config_f *cfg, const wmrgen_dc_motor_sta
 {
     real armed[MAXC], pv[MAXC], best, index;
     int k;
-    crossing(cfg, st, mode, x, u, c, force);
+    mode_crossing(mode, x, u, cfg->p, cfg->h, c, force);
     for (k = 0; k < MAXC; ++k) {
         armed[k] = (k < N_CROSS[mode] && st->armed[k] == ARMED) ? 1.0F : 0.0F;
         pv[k] = pass != NULL ? pass[k] : 1e+30F;
@@ -288,7 +280,7 @@ static void enter(const wmrgen_dc_motor_config_f *cfg, wmrgen_dc_motor_state_f *
         st->armed[k] = 0;
     }
     (void)prepare(cfg, st); /* (a failure leaves nothing prepared: the right-hand side is NaN, the step stops) */
-    crossing(cfg, st, m, x, u, c, force);
+    mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     arm(st, c);
 }
 
@@ -303,7 +295,7 @@ static int tip_mode(const wmrgen_dc_motor_config_f *cfg, wmrgen_dc_motor_state_f
     if (m < 0 || m >= NM) {
         return 0;
     }
-    crossing(cfg, st, m, x, u, c, force);
+    mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     for (k = 0; k < N_CROSS[m]; ++k) {
         if (ROLE[m][k] == WMRGEN_DC_MOTOR_ROLE_LOAD && (lost < 0 || c[k] < c[lost])) {
             lost = k;
@@ -331,7 +323,7 @@ static int event(const wmrgen_dc_motor_config_f *cfg, wmrgen_dc_motor_state_f *s
     if (ROLE[st->mode][k] == WMRGEN_DC_MOTOR_ROLE_LOAD) {
         return WMRGEN_DC_MOTOR_TIPPED;
     }
-    crossing(cfg, st, st->mode, x, u, c, force);
+    mode_crossing(st->mode, x, u, cfg->p, cfg->h, c, force);
     prev = (real)st->mode;
     (void)wmrgen_dc_motor_select_f(x, u, cfg->p, cfg->h, force, &prev, &mode_d, x_new, &score, &tip);
     m_new = (int)mode_d;

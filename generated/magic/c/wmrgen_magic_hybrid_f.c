@@ -61,6 +61,18 @@ static const char *const MODE_NAMES[NM] = {"slip"};
 static const float P_DEFAULT[NP] = {34.648F, 5.45611964F, 0.02F, 1.556F, 0.0708F, 0.0354F, 0.096F, 0.7F, 15.0F, 10.0F, 1.6F, 0.3F, 0.05F, 0.207F, 0.116F, 0.20934F, 9.8F, 0.234F, 0.02F};
 static const float H_DEFAULT[NH] = {0.0001F, 0.001F, 3.0F, 2.0F, 0.0001F, 1e-06F};
 
+static void mode_crossing(int mode, const float x[NX], const float u[NU], const float p[NP], const float h[NH],
+                          float c[MAXC], float force[2 * NW])
+{
+    switch (mode) {
+    case 0:
+        (void)wmrgen_magic_slip_crossing_f(x, u, p, h, c, force);
+        break;
+    default:
+        break;
+    }
+}
+
 /* Template: derive/backends/c/templates/rhs_closed.c.in -- a mode's right-hand side by its generated
  * closed form (the model's core_rhs "closed_form": derive/catalogue.py). */
 
@@ -81,18 +93,6 @@ static void mode_rhs_power(int mode, const float x[NX], const float u[NU], const
     switch (mode) {
     case 0:
         (void)wmrgen_magic_slip_rhs_power_f(x, u, p, xdot, power);
-        break;
-    default:
-        break;
-    }
-}
-
-static void mode_crossing(int mode, const float x[NX], const float u[NU], const float p[NP], const float h[NH],
-                          float c[MAXC], float force[2 * NW])
-{
-    switch (mode) {
-    case 0:
-        (void)wmrgen_magic_slip_crossing_f(x, u, p, h, c, force);
         break;
     default:
         break;
@@ -124,14 +124,6 @@ static void mode_rhs(const wmrgen_magic_config_f *cfg, const wmrgen_magic_state_
     } else {
         mode_rhs_closed(mode, x, u, cfg->p, xdot);
     }
-}
-
-/* The crossing values (and wheel forces) of mode at (x, u): its closed form. */
-static void crossing(const wmrgen_magic_config_f *cfg, const wmrgen_magic_state_f *st, int mode, const real x[NX], const real u[NU],
-                     real c[MAXC], real force[2 * NW])
-{
-    (void)st;
-    mode_crossing(mode, x, u, cfg->p, cfg->h, c, force);
 }
 
 
@@ -175,7 +167,7 @@ static real watch(const wmrgen_magic_config_f *cfg, const wmrgen_magic_state_f *
 {
     real armed[MAXC], pv[MAXC], best, index;
     int k;
-    crossing(cfg, st, mode, x, u, c, force);
+    mode_crossing(mode, x, u, cfg->p, cfg->h, c, force);
     for (k = 0; k < MAXC; ++k) {
         armed[k] = (k < N_CROSS[mode] && st->armed[k] == ARMED) ? 1.0F : 0.0F;
         pv[k] = pass != NULL ? pass[k] : 1e+30F;
@@ -243,7 +235,7 @@ static void enter(const wmrgen_magic_config_f *cfg, wmrgen_magic_state_f *st, in
         st->armed[k] = 0;
     }
     (void)prepare(cfg, st); /* (a failure leaves nothing prepared: the right-hand side is NaN, the step stops) */
-    crossing(cfg, st, m, x, u, c, force);
+    mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     arm(st, c);
 }
 
@@ -258,7 +250,7 @@ static int tip_mode(const wmrgen_magic_config_f *cfg, wmrgen_magic_state_f *st, 
     if (m < 0 || m >= NM) {
         return 0;
     }
-    crossing(cfg, st, m, x, u, c, force);
+    mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     for (k = 0; k < N_CROSS[m]; ++k) {
         if (ROLE[m][k] == WMRGEN_MAGIC_ROLE_LOAD && (lost < 0 || c[k] < c[lost])) {
             lost = k;
@@ -286,7 +278,7 @@ static int event(const wmrgen_magic_config_f *cfg, wmrgen_magic_state_f *st, rea
     if (ROLE[st->mode][k] == WMRGEN_MAGIC_ROLE_LOAD) {
         return WMRGEN_MAGIC_TIPPED;
     }
-    crossing(cfg, st, st->mode, x, u, c, force);
+    mode_crossing(st->mode, x, u, cfg->p, cfg->h, c, force);
     prev = (real)st->mode;
     (void)wmrgen_magic_select_f(x, u, cfg->p, cfg->h, force, &prev, &mode_d, x_new, &score, &tip);
     m_new = (int)mode_d;

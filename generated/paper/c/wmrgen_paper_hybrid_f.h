@@ -12,10 +12,9 @@
  * an adaptive one for simulation (wmrgen_paper_run, wmrgen_paper_run_batch).
  *
  * Every switching rule comes from the generated spec (derive/hybrid/): each mode's
- * crossing values (dimensionless, > 0 while the mode holds; roles in WMRGEN_PAPER_ROLE_*), and
- * the mode selection (the stick test, the seeds, the mass-metric reset, the ties) --
- * by the generated closed forms of each mode's dynamics (wmrgen_paper_<mode>_rhs_f, _crossing_f)
- * and wmrgen_paper_select_f.  This core only integrates, watches the
+ * crossing values (wmrgen_paper_<mode>_crossing_f: dimensionless, > 0 while the mode holds;
+ * roles in WMRGEN_PAPER_ROLE_*), and the mode selection wmrgen_paper_select_f (the stick test, the
+ * seeds, the mass-metric reset, the ties).  This core only integrates, watches the
  * crossing values, locates where one goes from > 0 to <= 0 (a value that is <= 0 when
  * a mode is entered is armed only once it has been > 0), and then calls select:
  *   - a load crossing (role LOAD): a wheel lost its load, the robot tips: TIPPED;

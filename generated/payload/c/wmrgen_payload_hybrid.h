@@ -12,10 +12,9 @@
  * an adaptive one for simulation (wmrgen_payload_run, wmrgen_payload_run_batch).
  *
  * Every switching rule comes from the generated spec (derive/hybrid/): each mode's
- * crossing values (dimensionless, > 0 while the mode holds; roles in WMRGEN_PAYLOAD_ROLE_*), and
- * the mode selection (the stick test, the seeds, the mass-metric reset, the ties) --
- * by the generated closed forms of each mode's dynamics (wmrgen_payload_<mode>_rhs, _crossing) and
- * wmrgen_payload_select.  This core only integrates, watches the
+ * crossing values (wmrgen_payload_<mode>_crossing: dimensionless, > 0 while the mode holds;
+ * roles in WMRGEN_PAYLOAD_ROLE_*), and the mode selection wmrgen_payload_select (the stick test, the
+ * seeds, the mass-metric reset, the ties).  This core only integrates, watches the
  * crossing values, locates where one goes from > 0 to <= 0 (a value that is <= 0 when
  * a mode is entered is armed only once it has been > 0), and then calls select:
  *   - a load crossing (role LOAD): a wheel lost its load, the robot tips: TIPPED;

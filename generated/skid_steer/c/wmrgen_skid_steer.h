@@ -229,11 +229,23 @@ int wmrgen_skid_steer_kernel_constants_f(const float p[11], float delassus[36], 
 int wmrgen_skid_steer_velocity_reset(const double x[20], const double select[6], const double slip_target[6], const double p[11], double x_new[20], double impulse[6]);
 int wmrgen_skid_steer_velocity_reset_f(const float x[20], const float select[6], const float slip_target[6], const float p[11], float x_new[20], float impulse[6]);
 
+/* dimensionless crossing values of the exit and tip guards of mode slip (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 274 double/float temporaries on the stack, 246 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
+
 /* the crossing values and wheel forces of slip_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 104 double/float temporaries on the stack, 77 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
+
+/* dimensionless crossing values of the exit and tip guards of mode noslip (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[10], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 382 double/float temporaries on the stack, 354 operations.  Returns 0. */
+int wmrgen_skid_steer_noslip_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[10], double wheel_force[8]);
+int wmrgen_skid_steer_noslip_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[10], float wheel_force[8]);
 
 /* the crossing values and wheel forces of noslip_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[10], wheel_force[8] (matrices dense, row-major).
@@ -241,11 +253,23 @@ int wmrgen_skid_steer_slip_crossing_post_f(const float x[20], const float u[2], 
 int wmrgen_skid_steer_noslip_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[10], double wheel_force[8]);
 int wmrgen_skid_steer_noslip_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[10], float wheel_force[8]);
 
+/* dimensionless crossing values of the exit and tip guards of mode slip_fr (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 433 double/float temporaries on the stack, 402 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[9], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[9], float wheel_force[8]);
+
 /* the crossing values and wheel forces of slip_fr_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 92 double/float temporaries on the stack, 65 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[9], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[9], float wheel_force[8]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip_fl (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 433 double/float temporaries on the stack, 402 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[9], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[9], float wheel_force[8]);
 
 /* the crossing values and wheel forces of slip_fl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
@@ -253,11 +277,23 @@ int wmrgen_skid_steer_slip_fr_crossing_post_f(const float x[20], const float u[2
 int wmrgen_skid_steer_slip_fl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[9], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[9], float wheel_force[8]);
 
+/* dimensionless crossing values of the exit and tip guards of mode slip_rr (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 412 double/float temporaries on the stack, 381 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_rr_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[9], double wheel_force[8]);
+int wmrgen_skid_steer_slip_rr_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[9], float wheel_force[8]);
+
 /* the crossing values and wheel forces of slip_rr_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 92 double/float temporaries on the stack, 65 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_rr_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[9], double wheel_force[8]);
 int wmrgen_skid_steer_slip_rr_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[9], float wheel_force[8]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip_rl (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 433 double/float temporaries on the stack, 402 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[9], double wheel_force[8]);
+int wmrgen_skid_steer_slip_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[9], float wheel_force[8]);
 
 /* the crossing values and wheel forces of slip_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
@@ -265,11 +301,23 @@ int wmrgen_skid_steer_slip_rr_crossing_post_f(const float x[20], const float u[2
 int wmrgen_skid_steer_slip_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[9], double wheel_force[8]);
 int wmrgen_skid_steer_slip_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[9], float wheel_force[8]);
 
+/* dimensionless crossing values of the exit and tip guards of mode slip_fr_fl (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 428 double/float temporaries on the stack, 397 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_fl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[9], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_fl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[9], float wheel_force[8]);
+
 /* the crossing values and wheel forces of slip_fr_fl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 111 double/float temporaries on the stack, 83 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_fl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[9], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_fl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[9], float wheel_force[8]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip_fr_rr (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 371 double/float temporaries on the stack, 340 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_rr_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_rr_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
 
 /* the crossing values and wheel forces of slip_fr_rr_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
@@ -277,11 +325,23 @@ int wmrgen_skid_steer_slip_fr_fl_crossing_post_f(const float x[20], const float 
 int wmrgen_skid_steer_slip_fr_rr_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_rr_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
 
+/* dimensionless crossing values of the exit and tip guards of mode slip_fr_rl (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 412 double/float temporaries on the stack, 381 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
+
 /* the crossing values and wheel forces of slip_fr_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 77 double/float temporaries on the stack, 50 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip_fl_rr (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 412 double/float temporaries on the stack, 381 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fl_rr_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fl_rr_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
 
 /* the crossing values and wheel forces of slip_fl_rr_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
@@ -289,11 +349,23 @@ int wmrgen_skid_steer_slip_fr_rl_crossing_post_f(const float x[20], const float 
 int wmrgen_skid_steer_slip_fl_rr_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fl_rr_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
 
+/* dimensionless crossing values of the exit and tip guards of mode slip_fl_rl (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 371 double/float temporaries on the stack, 340 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fl_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fl_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
+
 /* the crossing values and wheel forces of slip_fl_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 76 double/float temporaries on the stack, 49 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fl_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fl_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip_rr_rl (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 428 double/float temporaries on the stack, 397 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_rr_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[9], double wheel_force[8]);
+int wmrgen_skid_steer_slip_rr_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[9], float wheel_force[8]);
 
 /* the crossing values and wheel forces of slip_rr_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[9], wheel_force[8] (matrices dense, row-major).
@@ -301,11 +373,23 @@ int wmrgen_skid_steer_slip_fl_rl_crossing_post_f(const float x[20], const float 
 int wmrgen_skid_steer_slip_rr_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[9], double wheel_force[8]);
 int wmrgen_skid_steer_slip_rr_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[9], float wheel_force[8]);
 
+/* dimensionless crossing values of the exit and tip guards of mode slip_fr_fl_rr (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 389 double/float temporaries on the stack, 358 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_fl_rr_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_fl_rr_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
+
 /* the crossing values and wheel forces of slip_fr_fl_rr_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 94 double/float temporaries on the stack, 66 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_fl_rr_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_fl_rr_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip_fr_fl_rl (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 389 double/float temporaries on the stack, 358 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_fl_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_fl_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
 
 /* the crossing values and wheel forces of slip_fr_fl_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
@@ -313,11 +397,23 @@ int wmrgen_skid_steer_slip_fr_fl_rr_crossing_post_f(const float x[20], const flo
 int wmrgen_skid_steer_slip_fr_fl_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_fl_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
 
+/* dimensionless crossing values of the exit and tip guards of mode slip_fr_rr_rl (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 389 double/float temporaries on the stack, 358 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fr_rr_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fr_rr_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
+
 /* the crossing values and wheel forces of slip_fr_rr_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
  * Work arrays: none; 94 double/float temporaries on the stack, 66 operations.  Returns 0. */
 int wmrgen_skid_steer_slip_fr_rr_rl_crossing_post(const double x[20], const double u[2], const double p[11], const double h[6], const double normal_load[4], const double contact_force[6], double crossing[8], double wheel_force[8]);
 int wmrgen_skid_steer_slip_fr_rr_rl_crossing_post_f(const float x[20], const float u[2], const float p[11], const float h[6], const float normal_load[4], const float contact_force[6], float crossing[8], float wheel_force[8]);
+
+/* dimensionless crossing values of the exit and tip guards of mode slip_fl_rr_rl (derive/hybrid/spec.py), positive while the mode holds
+ * inputs: x[20], u[2], p[11], h[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
+ * Work arrays: none; 389 double/float temporaries on the stack, 358 operations.  Returns 0. */
+int wmrgen_skid_steer_slip_fl_rr_rl_crossing(const double x[20], const double u[2], const double p[11], const double h[6], double crossing[8], double wheel_force[8]);
+int wmrgen_skid_steer_slip_fl_rr_rl_crossing_f(const float x[20], const float u[2], const float p[11], const float h[6], float crossing[8], float wheel_force[8]);
 
 /* the crossing values and wheel forces of slip_fl_rr_rl_crossing from the mode's normal loads N (per contact) and row forces Lambda (per row, held and free: the structured solve's normal_load and contact_force, wmrgen/structured.py) given as inputs instead of solved
  * inputs: x[20], u[2], p[11], h[6], normal_load[4], contact_force[6]; outputs: crossing[8], wheel_force[8] (matrices dense, row-major).
@@ -330,6 +426,12 @@ int wmrgen_skid_steer_slip_fl_rr_rl_crossing_post_f(const float x[20], const flo
  * Work arrays: none; 171 double/float temporaries on the stack, 128 operations.  Returns 0. */
 int wmrgen_skid_steer_first_crossing(const double c[10], const double armed[10], const double passage[10], const double h[6], double value[1], double index[1]);
 int wmrgen_skid_steer_first_crossing_f(const float c[10], const float armed[10], const float passage[10], const float h[6], float value[1], float index[1]);
+
+/* the contact mode to continue in at a switching point and the state after its reset (derive/hybrid/functions.py); mode -1: no mode is consistent, and then tip = the mode it would take if its loads were not required (the robot tips there), else -1
+ * inputs: x[20], u[2], p[11], h[6], f_prev[8], prev_mode[1]; outputs: mode[1], x_new[20], score[1], tip[1] (matrices dense, row-major).
+ * Work arrays: none; 3777 double/float temporaries on the stack, 3057 operations.  Returns 0. */
+int wmrgen_skid_steer_select(const double x[20], const double u[2], const double p[11], const double h[6], const double f_prev[8], const double prev_mode[1], double mode[1], double x_new[20], double score[1], double tip[1]);
+int wmrgen_skid_steer_select_f(const float x[20], const float u[2], const float p[11], const float h[6], const float f_prev[8], const float prev_mode[1], float mode[1], float x_new[20], float score[1], float tip[1]);
 
 #ifdef __cplusplus
 }

@@ -13,12 +13,9 @@
  * an adaptive one for simulation (wmrgen_skid_steer_run, wmrgen_skid_steer_run_batch).
  *
  * Every switching rule comes from the generated spec (derive/hybrid/): each mode's
- * crossing values (dimensionless, > 0 while the mode holds; roles in WMRGEN_SKID_STEER_ROLE_*), and
- * the mode selection (the stick test, the seeds, the mass-metric reset, the ties) --
- * each mode's dynamics by the structured kernel (wmrgen_skid_steer_kernel_eval) and the runtime's
- * solve (wmrgen/csrc/wm_structured.c, compiled into this core: -I on that folder), its crossing
- * values by wmrgen_skid_steer_<mode>_crossing_post over the solved loads and row forces, the
- * selection by the generated select's rules over them (select_solved, in this file).  This core only integrates, watches the
+ * crossing values (wmrgen_skid_steer_<mode>_crossing: dimensionless, > 0 while the mode holds;
+ * roles in WMRGEN_SKID_STEER_ROLE_*), and the mode selection wmrgen_skid_steer_select (the stick test, the
+ * seeds, the mass-metric reset, the ties).  This core only integrates, watches the
  * crossing values, locates where one goes from > 0 to <= 0 (a value that is <= 0 when
  * a mode is entered is armed only once it has been > 0), and then calls select:
  *   - a load crossing (role LOAD): a wheel lost its load, the robot tips: TIPPED;
