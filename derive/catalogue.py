@@ -145,16 +145,13 @@ def hybrid_entries(d: Derivation, hs, built: dict) -> list[Entry]:
     from .hybrid.functions import crossing_functions, first_crossing_function, select_function
     cross = crossing_functions(d, hs)
     out = []
-    # (a structured core solves its modes' crossing values, and selects over them, in its own file:
-    # the closed-form crossing values and select are CasADi functions only there)
-    closed = frozenset({CASADI, C}) if core_rhs(d) == "closed_form" else frozenset({CASADI})
     for m in hs.modes:
         for kind in ("crossing", "crossing_post"):
             f = cross[f"{m.name}_{kind}"]
             labels = {f.name_out(0): [c.label for c in m.crossings],
                       f.name_out(1): [f"F_{k}{w}" for w in hs.wheels for k in ("Lo", "La")]}
             out.append(Entry(f.name(), None, (f.name_out(0), f.name_out(1)), HYBRID_DOC[kind].format(m=m.name),
-                             closed if kind == "crossing" else frozenset({CASADI, C}), labels=labels, function=f))
+                             labels=labels, function=f))
     first = first_crossing_function(hs)
     out.append(Entry("first_crossing", None, ("value", "index"),
                      "the smallest armed crossing value of a mode (or a slip's passage near zero) and its index "
@@ -167,7 +164,7 @@ def hybrid_entries(d: Derivation, hs, built: dict) -> list[Entry]:
                      "the contact mode to continue in at a switching point and the state after its reset "
                      "(derive/hybrid/functions.py); mode -1: no mode is consistent, and then tip = the mode it "
                      "would take if its loads were not required (the robot tips there), else -1",
-                     closed, labels={"mode": ["mode index"], "x_new": list(d.spec.state_labels), "score": ["score"],
-                                     "tip": ["tip mode"]},
+                     labels={"mode": ["mode index"], "x_new": list(d.spec.state_labels), "score": ["score"],
+                             "tip": ["tip mode"]},
                      function=sel))
     return out

@@ -249,23 +249,3 @@ def test_two_stages_equal_the_plain_function_exactly(model, tmp_path, rng):
                 two = c(name, **args)
                 for out, v in plain.items():
                     assert np.array_equal(v, two[out]), (precision, name, out)
-
-
-@pytest.mark.parametrize("model", sorted(p.name for p in GENERATED.iterdir() if (p / "manifest.json").is_file()))
-def test_a_structured_core_carries_no_closed_forms_of_its_modes(model):
-    """The core's right-hand side (manifest structured.core_rhs, derive/catalogue.py): a structured
-    core's C holds no mode's closed-form dynamics, crossing values or select (the kernel, the
-    crossing_post functions and the runtime's solve instead; the closed forms stay CasADi functions),
-    a closed-form core's C holds them all; the hybrid core includes the runtime's solve only where
-    it is structured."""
-    man = manifest(model)
-    core, cf = man["structured"]["core_rhs"], man["c_functions"]
-    assert core in ("closed_form", "structured")
-    closed_names = [f"{m}_{k}" for m in man["modes"] for k in ("rhs", "rhs_power", "implicit", "crossing")]
-    assert all(n in man["functions"] for n in closed_names)  # (the CasADi oracle, either way)
-    present = [n for n in closed_names + ["select"] if n in cf]
-    assert present == ([] if core == "structured" else closed_names + ["select"]), present
-    assert all(f"{m}_crossing_post" in cf for m in man["modes"]) and "kernel_eval" in cf
-    hybrid = (GENERATED / model / "c" / f"{man['c_prefix']}_hybrid.c").read_text()
-    assert ('#include "wm_structured.c"' in hybrid) == (core == "structured")
-    assert (f"{man['c_prefix']}_select_solved(" in hybrid) == (core == "structured")

@@ -44,8 +44,8 @@ def test_crossing_post_equals_the_closed_form(name):
 @pytest.mark.parametrize("name", STRUCTURES)
 def test_crossing_post_takes_the_solves_outputs(name):
     """Its loads and row forces are the structured solve's outputs (the sizes of
-    <mode>_outputs' normal_load and contact_force), it goes to C, and it holds no solve: it
-    does a fraction of the closed form's instructions."""
+    <mode>_outputs' normal_load and contact_force), it goes to C, and it holds no solve: its C
+    does a fraction of the closed form's operations."""
     model = Model(GENERATED / name)
     man = model.manifest
     spec = load_spec(man)
@@ -55,12 +55,11 @@ def test_crossing_post_takes_the_solves_outputs(name):
         assert post.name_in() == ["x", "u", "p", "h", "normal_load", "contact_force"]
         for o in ("normal_load", "contact_force"):
             assert post.size1_in(post.index_in(o)) == outs.size1_out(outs.index_out(o)), (mode, o)
-        # (the closed form is a C function too where the core takes the closed forms: core_rhs)
-        sig, closed = man["c_functions"][f"{mode}_crossing_post"], model.function(f"{mode}_crossing")
+        sig, closed = man["c_functions"][f"{mode}_crossing_post"], man["c_functions"][f"{mode}_crossing"]
         assert sig["reference"] == {o: [f"{mode}_crossing_post", o] for o in ("crossing", "wheel_force")}
-        assert [o for o, _, _ in sig["outputs"]] == closed.name_out()
+        assert [o for o, _, _ in sig["outputs"]] == [o for o, _, _ in closed["outputs"]]
         labels = {o["name"]: o["labels"] for o in man["functions"][f"{mode}_crossing_post"]["outputs"]}
         assert labels == {o["name"]: o["labels"] for o in man["functions"][f"{mode}_crossing"]["outputs"]}
-        ops_closed += closed.n_instructions()
-        ops_post += post.n_instructions()
+        ops_closed += closed["operations_double"]
+        ops_post += sig["operations_double"]
     assert ops_post < ops_closed / 2, (ops_post, ops_closed)

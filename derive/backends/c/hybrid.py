@@ -21,7 +21,6 @@ from ...derivation import Derivation
 from ...hybrid.spec import APPROXIMATE, CORE_STATUSES, RECORD_FIELDS, ROLE_CODE, STATUS_MASK, THRESHOLDS, HybridSpec
 from ..casadi import Built
 from .dynamics import preamble
-from .emit_mx import translate_mx
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 MAX_SUBSTEPS = 64  # the embedded step's work bound (sub-steps per step); see hybrid.h.in
@@ -257,30 +256,7 @@ static int mode_solve(const {R} kernel_c[KERNEL_NC], const {R} data[MODE_DATA], 
     power[0] = power_torque[0];
     power[1] = s;
     return status;
-}}
-
-/* The normal loads and the row forces of a prepared mode at (x, u).  0, or -1 (as mode_solve). */
-static int mode_forces(const {R} kernel_c[KERNEL_NC], const {R} data[MODE_DATA], const int idata[MODE_IDATA],
-                       const {R} x[NX], const {R} u[NU], {R} normal_load[WM_N_CONTACTS],
-                       {R} contact_force[WM_N_ROWS])
-{{
-    {decl}
-    {R} xdot[NX];
-    wm_kernel_out k;
-    (void){P}_kernel_eval{S}(x, u, kernel_c, {args});
-{fields}
-    return wm_mode_eval(&SIZES, &k, data, idata, NULL, normal_load, contact_force, NULL, NULL, NULL);
 }}"""]
-    post = ["/* A mode's crossing values from its loads and row forces (the generated <mode>_crossing_post). */",
-            f"static void mode_crossing_post(int mode, const {R} x[NX], const {R} u[NU], const {R} p[NP], "
-            f"const {R} h[NH],", f"                               const {R} *load, const {R} *row_force, {R} *c, "
-            f"{R} *force)", "{", "    switch (mode) {"]
-    for k, m in enumerate(table["modes"]):
-        post += [f"    case {k}:",
-                 f"        (void){P}_{m['name']}_crossing_post{S}(x, u, p, h, load, row_force, c, force);",
-                 "        break;"]
-    post += ["    default:", "        break;", "    }", "}"]
-    lines.append("\n".join(post))
     return "\n".join(lines)
 
 
@@ -299,20 +275,15 @@ def _closed_dispatch(prefix: str, hs: HybridSpec, prec: emit_c.Precision) -> str
     return "\n".join(rhs + end + [""] + power + end)
 
 
-def _core_rhs(d: Derivation, hs: HybridSpec, built: dict[str, Built], c_signatures: dict,
-              prec: emit_c.Precision) -> dict[str, str]:
+def _core_rhs(d: Derivation, hs: HybridSpec, c_signatures: dict, prec: emit_c.Precision) -> dict[str, str]:
     """The placeholders of the core's right-hand side, by the model's core_rhs (derive/catalogue.py):
     the structured solve (templates/rhs_structured.c.in) or the closed forms (rhs_closed.c.in)."""
     U = f"wmrgen_{d.spec.name}".upper()
     if core_rhs(d) == "closed_form":
         return {"STRUCTURED_DEFINES": "", "STRUCTURED_INCLUDE": "", "STRUCTURED_SIZES": "", "PRIVATE_STATE": "",
                 "CORE_RHS": fill((TEMPLATES / "rhs_closed.c.in").read_text(), {
-                    "P": f"wmrgen_{d.spec.name}", "S": prec.suffix, "R": prec.ctype,
-                    "CLOSED_DISPATCH": _closed_dispatch(f"wmrgen_{d.spec.name}", hs, prec),
-                    "DISPATCH": _dispatch(f"wmrgen_{d.spec.name}", hs, prec)}, prec),
-                "SELECT": f"wmrgen_{d.spec.name}_select{prec.suffix}",
-                "CORE_DOC": f"by the generated closed forms of each mode's dynamics (wmrgen_{d.spec.name}_<mode>_rhs"
-                            f"{prec.suffix}, _crossing{prec.suffix}) and wmrgen_{d.spec.name}_select{prec.suffix}"}
+                    "P": f"wmrgen_{d.spec.name}", "S": prec.suffix,
+                    "CLOSED_DISPATCH": _closed_dispatch(f"wmrgen_{d.spec.name}", hs, prec)}, prec)}
     sz = _structured_sizes(d, c_signatures)
     R = prec.ctype
     dims = f"{sz['N_EQ']}, {sz['N_ROWS']}, {sz['N_CONTACTS']}"
@@ -334,61 +305,8 @@ def _core_rhs(d: Derivation, hs: HybridSpec, built: dict[str, Built], c_signatur
                           f"    {R} mode_data[{U}_MODE_DATA];\n"
                           f"    int mode_idata[{U}_MODE_IDATA];\n"),
         "CORE_RHS": fill((TEMPLATES / "rhs_structured.c.in").read_text(), {
-            "P": f"wmrgen_{d.spec.name}", "S": prec.suffix, "STRUCTURED": _structured(d, c_signatures, prec),
-            "SOLVED_CROSSINGS": _solved_crossings(d, hs, prec), "SELECT_SOLVED": _select_solved(d, hs, built, prec)},
-            prec),
-        "SELECT": f"wmrgen_{d.spec.name}_select_solved{prec.suffix}",
-        "CORE_DOC": f"each mode's dynamics by the structured kernel (wmrgen_{d.spec.name}_kernel_eval{prec.suffix}) "
-                    f"and the runtime's solve (wmrgen/csrc/wm_structured.c, compiled into this core: -I on that "
-                    f"folder), its crossing values by wmrgen_{d.spec.name}_<mode>_crossing_post{prec.suffix} over the "
-                    f"solved loads and row forces, the selection by the generated select's rules over them "
-                    f"(select_solved, in this file)",
+            "P": f"wmrgen_{d.spec.name}", "S": prec.suffix, "STRUCTURED": _structured(d, c_signatures, prec)}, prec),
     }
-
-
-def _wrapped_doc(values: dict[str, str]) -> dict[str, str]:
-    """CORE_DOC wrapped as the lines of the header's comment."""
-    import textwrap
-    return {**values, "CORE_DOC": "\n * ".join(textwrap.wrap(values["CORE_DOC"], 96))}
-
-
-def _solved_crossings(d: Derivation, hs: HybridSpec, prec: emit_c.Precision) -> str:
-    """Per mode <prefix>_<mode>_crossing_solved: its crossing values by the solve (crossing_solved),
-    with the signature of its generated <mode>_crossing, for the core's select (_select_solved)."""
-    P, S, R = f"wmrgen_{d.spec.name}", prec.suffix, prec.ctype
-    out = []
-    for m in hs.modes:
-        out += [f"static int {P}_{m.name}_crossing_solved{S}(const {R} x[NX], const {R} u[NU], const {R} p[NP], "
-                f"const {R} h[NH], {R} c[{len(m.crossings)}],",
-                f"    {R} force[2 * NW])", "{", f"    crossing_solved({m.index}, x, u, p, h, c, force);",
-                "    return 0;", "}", ""]
-    return "\n".join(out)
-
-
-def _select_solved(d: Derivation, hs: HybridSpec, built: dict[str, Built], prec: emit_c.Precision) -> str:
-    """The mode selection (derive/hybrid/functions.py: the one set of rules) with every mode's
-    crossing values by the solve: the same MX graph as the generated select, its crossing calls
-    naming the <mode>_crossing_solved functions, static to the core."""
-    import casadi as ca
-
-    from ...hybrid.functions import select_function
-    P = f"wmrgen_{d.spec.name}"
-    fns = {k: b.function for k, b in built.items()}
-    callees = {}
-    for m in hs.modes:
-        f = fns[f"{m.name}_crossing"]
-        args = f.sx_in()
-        fns[f"{m.name}_crossing"] = ca.Function(f"{m.name}_crossing_solved", args, f.call(args),
-                                                 f.name_in(), f.name_out())
-        callees[f"{m.name}_crossing_solved"] = emit_c.CFunction(f"{m.name}_crossing_solved", "", [], [], [], 0, 0)
-    for name in ("slip_velocities", "velocity_reset"):
-        callees[name] = emit_c.CFunction(name, "", [], [], [], 0, 0)
-    sel = select_function(d, hs, fns)
-    fn = translate_mx(sel, "select_solved", "the mode selection over the solved crossings", prec, P, callees)
-    body = "\n".join(f"    {line}" for line in fn.body)
-    return (f"/* select_solved: the generated select's rules (derive/hybrid/functions.py) over the modes' crossing\n"
-            f" * values by the solve; {fn.n_operations} operations. */\n"
-            f"static {emit_c.signature(P, fn, prec)}\n{{\n{body}\n    return 0;\n}}")
 
 
 def _dispatch(prefix: str, hs: HybridSpec, prec: emit_c.Precision) -> str:
@@ -521,8 +439,8 @@ def hybrid_files(d: Derivation, hs: HybridSpec, built: dict[str, Built], c_signa
             "INPUT_DOC": ", ".join(f"{i}: {n}" for i, n in enumerate(spec.input_labels)),
             "INPUT_KIND": spec.input_kind,
             "STATUS_ENUM": status_enum, "STATUS_NAMES": status_names,
-            "TABLES": _tables(d, hs, prec),
-            **_wrapped_doc(_core_rhs(d, hs, built, c_signatures, prec)),
+            "TABLES": _tables(d, hs, prec), "DISPATCH": _dispatch(prefix, hs, prec),
+            **_core_rhs(d, hs, c_signatures, prec),
             "RUN": run, "RUN_DECLS": fill(RUN_DECLS, {"P": prefix, "PU": U, "NF": str(sum(
                 n for _, n in record_layout(c_signatures, hs)))}, prec) if prec.name == "double" else "",
         }
