@@ -249,3 +249,22 @@ def test_two_stages_equal_the_plain_function_exactly(model, tmp_path, rng):
                 two = c(name, **args)
                 for out, v in plain.items():
                     assert np.array_equal(v, two[out]), (precision, name, out)
+
+
+@pytest.mark.parametrize("model", sorted(p.name for p in GENERATED.iterdir() if (p / "manifest.json").is_file()))
+def test_a_structured_core_carries_no_closed_form_dynamics(model):
+    """The core's right-hand side (manifest structured.core_rhs, derive/catalogue.py): a structured
+    core's C holds no mode's closed-form dynamics (the kernel and the runtime's solve instead; the
+    closed forms stay CasADi functions), a closed-form core's holds them all; the hybrid core
+    includes the runtime's solve only where it is structured; crossings and select in C either way."""
+    man = manifest(model)
+    core, cf = man["structured"]["core_rhs"], man["c_functions"]
+    assert core in ("closed_form", "structured")
+    dynamics = [f"{m}_{k}" for m in man["modes"] for k in ("rhs", "rhs_power", "implicit")]
+    assert all(n in man["functions"] for n in dynamics)  # (the CasADi oracle, either way)
+    present = [n for n in dynamics if n in cf]
+    assert present == ([] if core == "structured" else dynamics), present
+    assert all(f"{m}_crossing" in cf and f"{m}_crossing_post" in cf for m in man["modes"])
+    assert "select" in cf and "kernel_eval" in cf
+    hybrid = (GENERATED / model / "c" / f"{man['c_prefix']}_hybrid.c").read_text()
+    assert ('#include "wm_structured.c"' in hybrid) == (core == "structured")
