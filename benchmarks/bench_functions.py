@@ -1,30 +1,32 @@
 #!/usr/bin/env python3
 """Time per call of the generated dynamics: C vs. SymPy lambdify vs. CasADi from Python.
 
-A benchmark script, not a test: it prints numbers and never fails on them.
+A benchmark script, not a test: it prints numbers and asserts nothing about them.  It
+exits non-zero where its output would be stale against the generated code: a row's C
+function missing from the manifest (exit 2, before any timing), or an implementation
+that disagrees with CasADi (exit 1, after the table).
 
-For one model (default: paper) it times, side by side in one run,
+For one model (default: paper) it times, side by side in one run, the rows of
+benchmarks/function_table.py (build_rows, from the model's manifest):
 
-  * the slip-mode right-hand side            <prefix>_slip_rhs
-  * the no-slip right-hand side              <prefix>_noslip_rhs
-  * the no-slip outputs                      <prefix>_noslip_outputs
-    (forces, loads, slip velocities, switching functions, power, and the
-    constraint forces)
-  * "no-slip with its constraint forces"     <prefix>_noslip_rhs_cf (xdot and the
-                                             constraint forces in one pass), and the
-                                             old route <prefix>_noslip_rhs followed by
-                                             <prefix>_noslip_outputs, in one loop;
-                                             also <prefix>_slip_{r,l}_rhs_cf
-  * the two stages of rhs_cf and jac_p       <prefix>_<name>_prepare(p, c) (once per
-                                             parameter set) and <prefix>_<name>_eval
-                                             (per state, c prepared in advance), and
-                                             both in one loop (p changing every call)
-  * every Jacobian block                     <prefix>_<mode>_jac_{x,u,p} of the modes that
-                                             still emit them in C (none since the Jacobians
-                                             come from the structured kernel: see
-                                             bench_structured.py)
-  * (extra rows) all three Jacobian blocks   jac_x + jac_u + jac_p, as
-                                             wmrgen.Model.linearize needs them
+  * each mode's outputs                      <prefix>_{slip,noslip}_outputs (forces, loads,
+                                             slip velocities, switching functions, power;
+                                             noslip's also the constraint forces)
+  * where the core takes the closed forms    <prefix>_{slip,noslip}_rhs; "no-slip with its
+    (manifest structured.core_rhs)           constraint forces" <prefix>_<mode>_rhs_cf of
+                                             each sticking mode (xdot and the constraint
+                                             forces in one pass), the old route
+                                             <prefix>_noslip_rhs followed by
+                                             <prefix>_noslip_outputs in one loop, and the
+                                             two stages of rhs_cf: _prepare(p, c) (once per
+                                             parameter set) and _eval (per state)
+  * the smooth variant                       <prefix>_slip_smooth_rhs and its Jacobian blocks
+                                             <prefix>_slip_smooth_jac_{x,u,p,eps}, the only
+                                             Jacobians in C (a mode's come from the
+                                             structured kernel at run time: see
+                                             bench_structured.py); jac_p in two stages;
+                                             jac_x + jac_u + jac_p as Model.linearize needs
+                                             them
 
 in these implementations:
 
@@ -34,24 +36,29 @@ in these implementations:
          harness (benchmarks/harness/functions.c.in) written to a temporary directory.
   (a)    numpy code from sympy.lambdify of the same straight-line programs, via
          derive.program.lambdify_program (the path the tests use), called once
-         per evaluation with 27 Python-float scalars, as a user would call it.
+         per evaluation with Python-float scalars (27 for x, u, p; 28 with the
+         smooth variant's eps), as a user would call it.
          An extra column uses the same code with the `math` module instead of
          numpy.  There is no lambdify path for Jacobians in derive/, so this
          script differentiates the program step by step (forward-mode chain
          rule in SymPy, see jacobian_program) and lambdifies the result.
   (b)    the CasADi Function loaded from generated/<model>/casadi/*.casadi (via
          wmrgen.Model.function, which checks it against the manifest), called
-         from Python with numpy arrays: f(x, u, p).  For one Jacobian block the
-         function is built from <mode>_jacobian.casadi exactly as derive/
-         builds the C function of that block (one output, cse=True); for an
-         rhs_cf, one function combining <mode>_rhs and <mode>_constraint_forces
+         from Python with numpy arrays: f(x, u, p) (and eps).  For one Jacobian
+         block the function is cut out of slip_smooth_jacobian.casadi exactly as
+         derive/ builds the C function of that block (one output, cse=True); for
+         an rhs_cf, one function combining <mode>_rhs and <mode>_constraint_forces
          (cse=True).  An extra column passes casadi.DM arguments converted
-         beforehand: on this CasADi, converting the three numpy arrays costs more
+         beforehand: on this CasADi, converting the numpy arrays costs more
          than the call.  The two-stage functions exist in C only: '-' in (a), (b).
 
 Before timing, every implementation is evaluated at a few of the benchmark
 inputs and compared with CasADi, so a stale generated/ (derive/ changed since
-`wmrgen derive`) or a wrongly wired harness shows up as a warning.
+`wmrgen derive`) or a wrongly wired harness shows up (and the exit status is 1).
+
+The table is printed in the format tests/test_benchmark_tables.py reads back from
+benchmarks/README.md (benchmarks/function_table.py): the model, date and machine
+lines, then the table.
 
 Usage:
     python3 benchmarks/bench_functions.py            # full run (about 4.5 minutes, one core)
@@ -71,7 +78,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -80,6 +87,7 @@ sys.path.insert(0, str(ROOT))  # run from a source checkout without installing
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 import sympy as sp  # noqa: E402
+from function_table import Row, build_rows, header_lines, report  # noqa: E402
 from machine import machine_info as base_machine_info  # noqa: E402
 
 import wmrgen  # noqa: E402
@@ -87,103 +95,18 @@ from derive.pipeline import derive_model  # noqa: E402
 from derive.program import Program, lambdify_program  # noqa: E402
 from wmrgen.base.reader import load_model  # noqa: E402
 
-# The issue's targets for the generated C [ns per call].
-TARGET_RHS = 40.0
-TARGET_JAC = 150.0
-
 RING = 64  # distinct random inputs cycled through by every timing loop (power of 2)
 N_CHECK = 8  # of which this many are used to cross-check the implementations
 
 
-# --- the functions to time ----------------------------------------------------
-
-@dataclass
-class Part:
-    """One call inside a timed row, in all three implementations."""
-    c_name: str  # C function without prefix/suffix, a key of manifest["c_functions"]
-    mode: str  # derived Program it comes from: "slip", "noslip", "slip_r", "slip_l"
-    outputs: list[str]  # program outputs the call returns (order of the C/CasADi outputs)
-    jacobian: bool = False  # outputs are Jacobian blocks ("df_dx", ...) of xdot
-    # CasADi reference: (function file without .casadi, output) per output, from the
-    # manifest's "reference" map; blocks and combinations are cut out of those files.
-    refs: tuple = ()
-    stage: str = ""  # "prepare" / "eval" for the two-stage Jacobians (C only), else ""
-
-
-@dataclass
-class Row:
-    label: str
-    parts: list[Part]
-    target: float | None = None  # ns per call of the C (gcc -O2, double), or None
-    target_text: str = ""
-    # Optional: one fused call replacing the parts in (a) and (b) (CasADi file, program outputs).
-    fused: tuple[str, list[str]] | None = None
-    timings: dict[str, float] = field(default_factory=dict)  # column -> ns per call
-
-    @property
-    def c_only(self) -> bool:
-        """Rows with a two-stage function have no (a)/(b) counterpart: their Python columns are '-'."""
-        return any(p.stage for p in self.parts)
-
-
-OUTPUT_ORDER = {}  # filled from the manifest: C function -> its output names, in order
-MODES = ("slip", "noslip", "slip_r", "slip_l")
-STICK_MODES = ("noslip", "slip_r", "slip_l")
-
-
-def build_rows(manifest: dict) -> list[Row]:
-    cf = manifest["c_functions"]
-    for name, sig in cf.items():
-        OUTPUT_ORDER[name] = [o[0] for o in sig["outputs"]]
-
-    def part(c_name, mode):
-        sig = cf[c_name]
-        refs = tuple((sig["reference"][o][0], sig["reference"][o][1]) for o in OUTPUT_ORDER[c_name]
-                     if o in sig["reference"])
-        jac = any(o.startswith("df_d") for o in OUTPUT_ORDER[c_name])
-        return Part(c_name, mode, OUTPUT_ORDER[c_name], jac, refs, sig.get("stage", ""))
-
-    no_cf = "no-slip with its constraint forces"
-    rows = [
-        Row("slip rhs", [part("slip_rhs", "slip")], TARGET_RHS, "slip rhs"),
-        Row("noslip rhs", [part("noslip_rhs", "noslip")]),
-        Row("noslip outputs (incl. constraint forces)", [part("noslip_outputs", "noslip")]),
-        Row("noslip rhs + outputs (separate calls)", [part("noslip_rhs", "noslip"), part("noslip_outputs", "noslip")],
-            TARGET_RHS, no_cf + ", two calls"),
-        Row("noslip rhs_cf", [part("noslip_rhs_cf", "noslip")], TARGET_RHS, no_cf),
-        Row("slip_r rhs_cf", [part("slip_r_rhs_cf", "slip_r")], TARGET_RHS, "same, slip_r"),
-        Row("slip_l rhs_cf", [part("slip_l_rhs_cf", "slip_l")], TARGET_RHS, "same, slip_l"),
-    ]
-    for mode in STICK_MODES:
-        rows.append(Row(f"{mode} rhs_cf_eval (per state)", [part(f"{mode}_rhs_cf_eval", mode)], TARGET_RHS,
-                        ("same, " + mode if mode != "noslip" else no_cf) + ", per state"))
-    rows.append(Row("noslip rhs_cf_prepare (per p)", [part("noslip_rhs_cf_prepare", "noslip")]))
-    # Jacobian blocks in C exist for the smooth variant only (a mode's Jacobians come from the
-    # structured kernel at run time, wmrgen/structured.py): rows for the modes that still have them
-    jac_modes = [m for m in MODES if f"{m}_jac_x" in cf]
-    for mode in jac_modes:
-        for k in ("x", "u", "p"):
-            rows.append(Row(f"{mode} jac_{k}", [part(f"{mode}_jac_{k}", mode)], TARGET_JAC, "each Jacobian"))
-        rows.append(Row(f"{mode} jac_p_eval (per state)", [part(f"{mode}_jac_p_eval", mode)], TARGET_JAC,
-                        "each Jacobian, per state"))
-        rows.append(Row(f"{mode} jac_p_prepare (per p)", [part(f"{mode}_jac_p_prepare", mode)]))
-        rows.append(Row(f"{mode} jac_p_prepare + eval", [part(f"{mode}_jac_p_prepare", mode),
-                                                        part(f"{mode}_jac_p_eval", mode)], TARGET_JAC,
-                        "each Jacobian, p changing every call"))
-    for mode in [m for m in ("slip", "noslip") if m in jac_modes]:
-        rows.append(Row(f"{mode} jac_x + jac_u + jac_p", [part(f"{mode}_jac_{k}", mode) for k in "xup"],
-                        fused=(f"{mode}_jacobian", ["df_dx", "df_du", "df_dp"])))
-        rows.append(Row(f"{mode} jac_x + jac_u + jac_p_eval",
-                        [part(f"{mode}_jac_{k}", mode) for k in ("x", "u", "p_eval")]))
-    return rows
-
-
 # --- inputs -------------------------------------------------------------------
 
-def sample_inputs(model: wmrgen.Model, n: int, seed: int = 1) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """n random (x, u, p) with valid parameters (the defaults perturbed by up to
-    30 %, friction drawn from [0.05, 1], rejected if Model.check_parameters
-    refuses them), as in tests/test_c_code.py.  Every output is finite there."""
+def sample_inputs(model: wmrgen.Model, n: int, seed: int = 1) -> list[dict[str, np.ndarray]]:
+    """n random inputs {"x", "u", "p", "eps"} with valid parameters (the defaults perturbed by
+    up to 30 %, friction drawn from [0.05, 1], rejected if Model.check_parameters refuses
+    them), as in tests/test_c_code.py.  Every output is finite there.  eps [m/s], the smooth
+    variant's regularization speed, is drawn from [0.005, 0.05] (the smooth model's default
+    is 0.01) by a generator of its own, so that x, u and p are those of earlier runs."""
     rng = np.random.default_rng(seed)
     base = model.parameters()
     pts = []
@@ -197,7 +120,19 @@ def sample_inputs(model: wmrgen.Model, n: int, seed: int = 1) -> list[tuple[np.n
         except wmrgen.InputError:
             continue
         pts.append((rng.normal(size=len(model.state_labels)) * 2, rng.normal(size=len(model.input_labels)) * 4, p))
-    return pts
+    eps = np.random.default_rng(seed + 1).uniform(0.005, 0.05, size=n)
+    return [{"x": x, "u": u, "p": p, "eps": np.array([e])} for (x, u, p), e in zip(pts, eps)]
+
+
+def scalar_args(inputs: list[dict[str, np.ndarray]], names: list[str]) -> list[tuple[float, ...]]:
+    """(a)'s arguments: the named inputs as one tuple of Python floats per ring input."""
+    return [tuple(np.concatenate([inp[k] for k in names]).tolist()) for inp in inputs]
+
+
+def casadi_args(inputs: list[dict[str, np.ndarray]], f: ca.Function, dm: bool = False) -> list[tuple]:
+    """(b)'s arguments for f: its inputs by name, numpy arrays (or casadi.DM, converted here)."""
+    names = [f.name_in(k) for k in range(f.n_in())]
+    return [tuple(ca.DM(inp[k]) if dm else inp[k] for k in names) for inp in inputs]
 
 
 # --- (a) SymPy lambdify ---------------------------------------------------------
@@ -252,7 +187,9 @@ class Lambdified:
         if not jacobian:
             return prog
         if part_mode not in self.jac_programs:
-            self.jac_programs[part_mode] = jacobian_program(prog)
+            # every input but the constants of a stage: the smooth variant's eps too (its jac_eps)
+            wrt = tuple(k for k in ("x", "u", "p", "eps") if k in prog.inputs)
+            self.jac_programs[part_mode] = jacobian_program(prog, wrt)
         return self.jac_programs[part_mode]
 
     def function(self, mode: str, outputs: list[str], jacobian: bool, module: str):
@@ -299,13 +236,14 @@ def _c_array(rows: list[np.ndarray]) -> str:
 def _c_call(prefix: str, c_name: str, sig: dict, bufs: list[str], prepared: str | None = None) -> str:
     """The call of one C function on ring input i; the constants c of an _eval come from
     `prepared` (a buffer the same iteration filled) or from the table prepared in advance."""
-    args = {"x": "X[i]", "u": "U[i]", "p": "P[i]", "c": prepared or f"CST_{sig.get('prepare', '')}[i]"}
+    args = {"x": "X[i]", "u": "U[i]", "p": "P[i]", "eps": "EPS[i]",
+            "c": prepared or f"CST_{sig.get('prepare', '')}[i]"}
     ins = [args[n] for n, _ in sig["inputs"]]
     return f"FN({prefix}_{c_name})({', '.join(ins + bufs)});"
 
 
 def harness_source(prefix: str, header: str, entries: list[tuple[str, list[str]]], manifest: dict,
-                   inputs: list[tuple]) -> str:
+                   inputs: list[dict[str, np.ndarray]]) -> str:
     """The C harness: one timing loop per entry (a name and the C functions
     called, in order, per iteration), a check() that prints the outputs of the
     single functions at the first N_CHECK inputs, and main()."""
@@ -378,11 +316,11 @@ def harness_source(prefix: str, header: str, entries: list[tuple[str, list[str]]
         tables.append(f"static real CST_{c_name}[RING][{nc}];")
         fill.append(f"    for (int i = 0; i < RING; i++) FN({prefix}_{c_name})(P[i], CST_{c_name}[i]);")
     tables += ["", "static void prepare_constants(void)", "{", *fill, "}"]
-    x, u, p = zip(*inputs)
+    x, u, p, eps = ([inp[k] for inp in inputs] for k in ("x", "u", "p", "eps"))
     subst = {
         "@CONSTANTS@": "\n".join(tables),
         "@HEADER@": header, "@RING@": str(RING), "@NX@": str(len(x[0])), "@NU@": str(len(u[0])),
-        "@NP@": str(len(p[0])), "@X@": _c_array(x), "@U@": _c_array(u), "@P@": _c_array(p),
+        "@NP@": str(len(p[0])), "@X@": _c_array(x), "@U@": _c_array(u), "@P@": _c_array(p), "@EPS@": _c_array(eps),
         "@LOOPS@": "\n\n".join(loops), "@LOOP_TABLE@": ", ".join(f"loop_{e}" for e in range(len(entries))),
         "@NAME_TABLE@": ", ".join(f'"{n}"' for n in names), "@CHECK@": "\n".join(check),
     }
@@ -500,12 +438,6 @@ def rel_error(a: np.ndarray, b: np.ndarray) -> float:
 
 # --- main ----------------------------------------------------------------------------------
 
-def fmt_ns(v: float | None) -> str:
-    if v is None:
-        return "-"
-    return f"{v:,.0f}" if v >= 100 else f"{v:.1f}"
-
-
 def time_c(builds: list[CBuild], exes: dict[str, Path], seconds: float, repeats: int, rounds: int) -> dict:
     """{column: {entry: ns per call}}.  The machine may be shared: the builds run
     in turn, for several rounds, and each entry keeps its best, so that a burst
@@ -521,22 +453,24 @@ def time_c(builds: list[CBuild], exes: dict[str, Path], seconds: float, repeats:
 
 
 def cross_check(rows: list[Row], casadi_fns: dict, lam: Lambdified, c_check: dict, builds: list[CBuild],
-                array_args: list, scalar_args: list) -> list[str]:
+                inputs: list[dict[str, np.ndarray]]) -> list[str]:
     """Every single function of (a) and of each C build against CasADi at the
-    first N_CHECK inputs; returns warnings (none expected)."""
+    first N_CHECK inputs; returns the disagreements (none expected)."""
     warnings = []
     parts = {p.c_name: p for r in rows for p in r.parts}
     for c_name, part in parts.items():
         if not part.refs:
             continue  # a _prepare stage: its constants are checked through the _eval that reads them
         f = casadi_fns[part.refs]
+        b_args = casadi_args(inputs[:N_CHECK], f)
         fl = None if part.stage else lam.function(part.mode, part.outputs, part.jacobian, "numpy")
+        a_args = [] if part.stage else scalar_args(inputs[:N_CHECK], part.inputs)
         worst = {"(a)": 0.0, **{b.column: 0.0 for b in builds}}
         for i in range(N_CHECK):
             # np.array of a DM keeps its shape; ravel row-major like the C outputs.
-            ref = np.concatenate([np.array(v).ravel() for v in f.call(list(array_args[i]))])
+            ref = np.concatenate([np.array(v).ravel() for v in f.call(list(b_args[i]))])
             if fl is not None:
-                got = np.concatenate([np.ravel(v) for v in fl(*scalar_args[i])])
+                got = np.concatenate([np.ravel(v) for v in fl(*a_args[i])])
                 worst["(a)"] = max(worst["(a)"], rel_error(got, ref))
             for b in builds:
                 worst[b.column] = max(worst[b.column], rel_error(c_check[b.column][c_name][i], ref))
@@ -548,28 +482,6 @@ def cross_check(rows: list[Row], casadi_fns: dict, lam: Lambdified, c_check: dic
             warnings.append(f"(a) {c_name} differs from CasADi by {worst['(a)']:.2g} "
                             "(derive/ changed since generated/ was written?)")
     return warnings
-
-
-def report(rows: list[Row], cols: list[str], base: str, manifest: dict) -> str:
-    """The table (markdown)."""
-    head = ["function", "C calls timed", "ops"] + [f"{c} [ns]" for c in cols] + \
-           ["(a)/C", "(b)/C", "target (C -O2)", "met"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in rows:
-        ops = sum(manifest["c_functions"][p.c_name]["operations_double"] for p in r.parts)
-        calls = " + ".join(f"`{p.c_name}`" for p in r.parts)
-        c = r.timings[base]
-        met, target = "-", "-"
-        if r.target is not None:
-            target = f"<= {r.target:.0f} ({r.target_text})"
-            met = "yes" if c <= r.target else "**NO**"
-            if "C -O3 native" in r.timings:
-                met += f" (-O3 native: {'yes' if r.timings['C -O3 native'] <= r.target else 'no'})"
-        ratio = lambda col, r=r, c=c: f"{r.timings[col] / c:,.0f}x" if col in r.timings else "-"  # noqa: E731
-        cells = [r.label, calls, str(ops)] + [fmt_ns(r.timings.get(col)) for col in cols] + \
-                [ratio("(a) lambdify numpy"), ratio("(b) CasADi"), target, met]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -587,40 +499,41 @@ def main(argv=None) -> int:
     repeats = args.repeats or (3 if args.quick else 4)
     rounds = args.rounds or (1 if args.quick else 3)
     seconds = args.seconds or (0.02 if args.quick else 0.1)
+    command = " ".join(["python3 benchmarks/bench_functions.py", *(sys.argv[1:] if argv is None else argv)])
 
     info = machine_info()
-    print(f"wmrgen function benchmark, model {args.model!r} ({'quick' if args.quick else 'full'} run)")
-    for k, v in info.items():
-        print(f"  {k:9s} {v}")
-    print(f"  timing    {RING} random valid (x, u, p) cycled; best of {rounds} rounds x {repeats} repeats "
-          f"of ~{seconds:g} s each")
+    print(f"wmrgen function benchmark, model {args.model!r} ({'quick' if args.quick else 'full'} run), "
+          f"{info['date']}, {info['load']}", flush=True)
 
     # Snapshot generated/ now (it may be regenerated while this runs): the
-    # manifest, the C sources, and every CasADi function used.
-    model = wmrgen.Model(args.model)
-    manifest = model.manifest
+    # manifest, the C sources, and every CasADi function used.  A row whose C function
+    # the manifest lacks (generated/ and this script disagree) stops the run here.
+    try:
+        model = wmrgen.Model(args.model)
+        manifest = model.manifest
+        rows = build_rows(manifest, str(model.folder / "manifest.json"))
+        casadi_fns = {}
+        for r in rows:
+            wanted = [p.refs for p in r.parts if p.refs]
+            if r.fused:
+                wanted.append(tuple((r.fused[0], o) for o in r.fused[1]))
+            for key in wanted:
+                if key not in casadi_fns:
+                    casadi_fns[key] = casadi_function(model, key)
+    except wmrgen.WmrgenError as e:
+        print(f"bench_functions.py: nothing timed: {e}", file=sys.stderr)
+        return 2
     prefix = manifest["c_prefix"]
-    rows = build_rows(manifest)
     work = Path(tempfile.mkdtemp(prefix="wmrgen_bench_"))
     cdir = work / "c"
     shutil.copytree(model.folder / "c", cdir)
     c_sha = hashlib.sha256((cdir / f"{prefix}.c").read_bytes()).hexdigest()
-    print(f"  generated {model.folder.relative_to(ROOT) if model.folder.is_relative_to(ROOT) else model.folder}: "
-          f"structure {manifest['model']['structure_hash']}, {prefix}.c sha256 {c_sha[:12]}")
+    folder = model.folder.relative_to(ROOT) if model.folder.is_relative_to(ROOT) else model.folder
+    generated = f"{folder}: structure {manifest['model']['structure_hash']}, {prefix}.c sha256 {c_sha[:12]}"
+    print(f"  {generated}")
     print()
-    casadi_fns = {}
-    for r in rows:
-        wanted = [p.refs for p in r.parts if p.refs]
-        if r.fused:
-            wanted.append(tuple((r.fused[0], o) for o in r.fused[1]))
-        for key in wanted:
-            if key not in casadi_fns:
-                casadi_fns[key] = casadi_function(model, key)
 
     inputs = sample_inputs(model, RING)
-    scalar_args = [tuple(np.concatenate([x, u, p]).tolist()) for x, u, p in inputs]  # (a): 27 floats
-    array_args = [(x, u, p) for x, u, p in inputs]  # (b): numpy arrays
-    dm_args = [(ca.DM(x), ca.DM(u), ca.DM(p)) for x, u, p in inputs]  # (b), extra column
 
     # (C): compile, check, time.
     builds = [CBuild("C -O2", ["-O2"], "double")]
@@ -643,19 +556,21 @@ def main(argv=None) -> int:
     lam = Lambdified(ROOT / manifest["model"]["file"])
     py_columns = ["(a) lambdify numpy"] + ([] if args.no_extra else ["(a) lambdify math"])
     modules = {"(a) lambdify numpy": "numpy", "(a) lambdify math": "math"}
-    calls_a = {}
+    calls_a, args_a = {}, {}
     for r in rows:
         if r.c_only:
             continue
-        parts = [(r.parts[0].mode, r.fused[1], True)] if r.fused else [(p.mode, p.outputs, p.jacobian) for p in r.parts]
+        parts = [(r.parts[0].mode, r.fused[1], True, r.parts[0].inputs)] if r.fused else \
+            [(p.mode, p.outputs, p.jacobian, p.inputs) for p in r.parts]
+        args_a[r.label] = [scalar_args(inputs, names) for *_, names in parts]
         for col in py_columns:
-            calls_a[(r.label, col)] = [lam.function(m, o, j, modules[col]) for m, o, j in parts]
+            calls_a[(r.label, col)] = [lam.function(m, o, j, modules[col]) for m, o, j, _ in parts]
     t_setup = time.perf_counter() - t0
 
-    warnings = cross_check(rows, casadi_fns, lam, c_check, builds, array_args, scalar_args)
+    warnings = cross_check(rows, casadi_fns, lam, c_check, builds, inputs)
 
     # (a) and (b): time, in rounds over all rows like the C, keeping the best.
-    py_overhead = time_python([lambda *a: None], [scalar_args], seconds, repeats)[0]
+    py_overhead = time_python([lambda *a: None], [scalar_args(inputs, ["x", "u", "p"])], seconds, repeats)[0]
     for r in rows:
         for b in builds:
             r.timings[b.column] = c_times[b.column][r.label]
@@ -666,22 +581,30 @@ def main(argv=None) -> int:
                 continue
             measured = {}
             for col in py_columns:
-                fns = calls_a[(r.label, col)]
-                measured[col] = time_python(fns, [scalar_args] * len(fns), seconds, repeats)[0]
+                measured[col] = time_python(calls_a[(r.label, col)], args_a[r.label], seconds, repeats)[0]
             if r.fused:  # the shipped function with all the parts' outputs, one call
                 fns = [casadi_fns[tuple((r.fused[0], o) for o in r.fused[1])]]
             else:
                 fns = [casadi_fns[p.refs] for p in r.parts]
-            measured["(b) CasADi"] = time_python(fns, [array_args] * len(fns), seconds, repeats)[0]
+            measured["(b) CasADi"] = time_python(fns, [casadi_args(inputs, f) for f in fns], seconds, repeats)[0]
             if not args.no_extra:
-                measured["(b) CasADi, DM args"] = time_python(fns, [dm_args] * len(fns), seconds, repeats)[0]
+                measured["(b) CasADi, DM args"] = time_python(fns, [casadi_args(inputs, f, dm=True) for f in fns],
+                                                              seconds, repeats)[0]
             for col, t in measured.items():
                 r.timings[col] = min(t, r.timings.get(col, float("inf")))
     load_after = "load average %.2f %.2f %.2f" % os.getloadavg()
 
-    # Report.
+    # Report: the lines tests/test_benchmark_tables.py reads (model, date, machine), the table, notes.
     base = builds[0].column
     cols = [b.column for b in builds] + py_columns + ["(b) CasADi"] + ([] if args.no_extra else ["(b) CasADi, DM args"])
+    kind = "quick" if args.quick else "full"
+    print()
+    for line in header_lines(
+            args.model, generated, info["date"],
+            f"{info['cpu']}, {info['os']}; {info['load']} at the start, {load_after.split(maxsplit=2)[2]} at the end",
+            f"{info['compiler']}; Python {info['python']}",
+            f"`{command}` ({kind} run: best of {rounds} round(s) x {repeats} repeats of ~{seconds:g} s)"):
+        print(line)
     print()
     print(report(rows, cols, base, manifest))
     print()
@@ -692,21 +615,25 @@ def main(argv=None) -> int:
           + ".  Loop + call overhead (empty function in its own file): "
           + ", ".join(f"{k} {v:.1f} ns" for k, v in overhead.items()) + " (included above, not subtracted).")
     print("  * ops: operations of the generated C (manifest operations_double, also in the header comments).")
-    print(f"  * {prefix}_<mode>_rhs_cf returns xdot and the constraint forces of the sticking contacts in one "
-          "pass; (b) for it is one CasADi function built (cse=True) from <mode>_rhs and <mode>_constraint_forces.")
-    sep = c_times[base]["noslip rhs"] + c_times[base]["noslip outputs (incl. constraint forces)"]
-    print(f"  * 'noslip rhs + outputs (separate calls)': the API before rhs_cf, both calls in one loop; the two "
-          f"{base} rows summed: {sep:.1f} ns.")
-    print(f"  * jac_p in two stages: <mode>_jac_p_prepare(p, c) (once per parameter set) and "
-          f"<mode>_jac_p_eval(x, u, c, df_dp) (per state; its c prepared in advance for each of the {RING} "
-          "inputs).  'prepare + eval' calls both per iteration (p changing every call).  C only: '-' in (a), (b).")
-    print("  * 'jac_x + jac_u + jac_p': three C calls, but one call in (a) (one lambdified function of all "
-          "three blocks) and in (b) (the shipped <mode>_jacobian.casadi, as wmrgen.Model.linearize calls it).")
+    labels = {r.label for r in rows}
+    if "noslip rhs_cf" in labels:
+        print(f"  * {prefix}_<mode>_rhs_cf returns xdot and the constraint forces of the sticking contacts in one "
+              "pass; (b) for it is one CasADi function built (cse=True) from <mode>_rhs and "
+              "<mode>_constraint_forces.")
+    if "noslip rhs + outputs (separate calls)" in labels:
+        sep = c_times[base]["noslip rhs"] + c_times[base]["noslip outputs (incl. constraint forces)"]
+        print(f"  * 'noslip rhs + outputs (separate calls)': the API before rhs_cf, both calls in one loop; the two "
+              f"{base} rows summed: {sep:.1f} ns.")
+    print("  * Two-stage functions: <name>_prepare(p, c) (once per parameter set) and <name>_eval(..., c, ...) "
+          f"(per state; its c prepared in advance for each of the {RING} inputs).  'prepare + eval' calls both per "
+          "iteration (p changing every call).  C only: '-' in (a), (b).")
+    print("  * slip_smooth: the smooth variant, eps drawn from [0.005, 0.05] m/s.  'jac_x + jac_u + jac_p': three "
+          "C calls, but one call in (a) (one lambdified function of all three blocks) and in (b) (the shipped "
+          "slip_smooth_jacobian.casadi cut to its three blocks).")
     print(f"  * (a), (b): Python loop overhead (empty function, 27 arguments) {py_overhead:.0f} ns, included.  "
           f"(a) set-up (derive, differentiate, lambdify) took {t_setup:.1f} s.")
-    print(f"  * {load_after} after the run.")
     if warnings:
-        print("\nWARNINGS (cross-check against CasADi):")
+        print("\nSTALE OR MISWIRED (cross-check against CasADi; the table above is not to be trusted):")
         for w in warnings:
             print("  * " + w)
     else:
@@ -716,7 +643,7 @@ def main(argv=None) -> int:
         print(f"\nbuild directory kept: {work}")
     else:
         shutil.rmtree(work, ignore_errors=True)
-    return 0
+    return 1 if warnings else 0
 
 
 if __name__ == "__main__":
