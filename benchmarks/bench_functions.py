@@ -61,8 +61,8 @@ benchmarks/README.md (benchmarks/function_table.py): the model, date and machine
 lines, then the table.
 
 Usage:
-    python3 benchmarks/bench_functions.py            # full run (about 4.5 minutes, one core)
-    python3 benchmarks/bench_functions.py --quick    # short smoke run (about 45 s; noisy)
+    python3 benchmarks/bench_functions.py            # full run (a few minutes, one core)
+    python3 benchmarks/bench_functions.py --quick    # short smoke run (about 20 s; noisy)
     python3 benchmarks/bench_functions.py --model unequal_wheels
 """
 
