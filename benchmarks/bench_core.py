@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -28,6 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from machine import machine_info  # noqa: E402
+from trees import run_in_tree  # noqa: E402
 
 # (name, torques: (T_r, T_l) [N m], a ramp's end values, or a sinusoid's amplitude [N m], omega [rad/s]
 # and phases (right, left) [rad], t_end [s]); the sinusoids drive the skid-steer through 25-40 switches
@@ -62,12 +61,7 @@ print(json.dumps(out))
 
 
 def measure(tree: Path, model: str, rounds: int) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(tree)}
-    proc = subprocess.run([sys.executable, "-c", CHILD, model, str(rounds), json.dumps(RUNS)], env=env,
-                          capture_output=True, text=True, cwd=tree)
-    if proc.returncode != 0:
-        raise SystemExit(f"bench_core: the runs in {tree} failed: {proc.stderr.strip().splitlines()[-1:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    return run_in_tree("bench_core", tree, CHILD, model, str(rounds), json.dumps(RUNS))
 
 
 def main(argv=None) -> int:

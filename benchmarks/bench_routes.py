@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -27,6 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from machine import machine_info  # noqa: E402
+from trees import run_in_tree  # noqa: E402
 
 CASES = {"III": {}, "II_mu0.1": {"mu": 0.1}}
 
@@ -55,12 +54,7 @@ print(json.dumps(out))
 
 
 def measure(tree: Path, route: str, rounds: int) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(tree)}
-    proc = subprocess.run([sys.executable, "-c", CHILD, route, str(rounds), json.dumps(CASES)], env=env,
-                          capture_output=True, text=True, cwd=tree)
-    if proc.returncode != 0:
-        raise SystemExit(f"bench_routes: the run in {tree} failed: {proc.stderr.strip().splitlines()[-1:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    return run_in_tree("bench_routes", tree, CHILD, route, str(rounds), json.dumps(CASES))
 
 
 def main(argv=None) -> int:
