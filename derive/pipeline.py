@@ -27,7 +27,7 @@ from . import render_cache
 from .backends import casadi as casadi_backend
 from .backends.c.dynamics import c_files
 from .backends.c.hybrid import hybrid_files
-from .catalogue import RUNTIME, catalogue, hybrid_entries
+from .catalogue import CLOSED_FORM_CORE_MODES, RUNTIME, catalogue, hybrid_entries
 from .derivation import derive_model
 from .hybrid.spec import hybrid_spec
 from .manifest import manifest
@@ -114,7 +114,9 @@ def c_readme(model: str) -> list[str]:
     return f"""
 ## C code (`<model>/c/`)
 
-C99, no heap, no static state, no dependencies beyond `<math.h>`; every file has a do-not-modify
+C99, no heap, no static state, no dependencies beyond `<math.h>` and, for a structured core
+(`structured.core_rhs` in the manifest), the runtime's `wmrgen/csrc/wm_structured.{{c,h}}` (`-I` on that
+folder, for the core and for a file that includes its header); every file has a do-not-modify
 preamble.  `_f` files are the single-precision build (float literals and `sinf`, `sqrtf`, ...:
 no double arithmetic anywhere, for an FPU like the Cortex-M4F's).  The dynamics come from one
 source for both precisions: `wmrgen_<model>.c` is the double build as it is, and
@@ -124,7 +126,7 @@ functions and names are the macros `WM_REAL`, `WM_LIT`, `WM_MATH`, `WM_NAME` at 
 
 | file | what |
 |---|---|
-| `wmrgen_<model>.{{c,h}}` (double and float), `wmrgen_<model>_f.{{c,h}}` (the float build's wrappers) | the dynamics: per mode `_outputs`, `_crossing`, `_crossing_post` (the crossing values from the mode's loads and row forces), and where the core takes the closed forms (`structured.core_rhs` in the manifest: a model of at most four modes) also `_rhs`, `_rhs_cf` (xdot and the constraint forces in one pass), `_implicit`; `select`; the structured `kernel` every mode shares and its parameter-only part `kernel_constants` (with the runtime's `wmrgen/csrc/wm_structured.c` they give any mode's dynamics); the smooth variant's Jacobian blocks `slip_smooth_jac_x`, `_jac_u`, `_jac_p`; `slip_velocities`, `energy`, `kinematics`, `velocity_reset` |
+| `wmrgen_<model>.{{c,h}}` (double and float), `wmrgen_<model>_f.{{c,h}}` (the float build's wrappers) | the dynamics: per mode `_outputs`, `_crossing`, `_crossing_post` (the crossing values from the mode's loads and row forces), and where the core takes the closed forms (`structured.core_rhs` in the manifest: a model of at most {CLOSED_FORM_CORE_MODES} modes) also `_rhs`, `_rhs_cf` (xdot and the constraint forces in one pass), `_implicit`; `select`; the structured `kernel` every mode shares and its parameter-only part `kernel_constants` (with the runtime's `wmrgen/csrc/wm_structured.c` they give any mode's dynamics); the smooth variant's Jacobian blocks `slip_smooth_jac_x`, `_jac_u`, `_jac_p`; `slip_velocities`, `energy`, `kinematics`, `velocity_reset` |
 | `wmrgen_<model>_hybrid.{{c,h}}`, `wmrgen_<model>_hybrid_f.{{c,h}}` | the hybrid core: contact-mode switching by the generated spec (crossing values, `select`, resets; a structured core solves each mode by the kernel and the runtime's solve, which it includes: compile with `-I` on `wmrgen/csrc`), a fixed-step stepper with a bounded work per step (`_config_default`, `_init`, `_step`), and in double the adaptive run and the batch the Python simulator uses |
 | `example_<model>.c` | example program: the paper's Case III for 10 s on the fixed-step stepper |
 
@@ -140,10 +142,12 @@ depend on the parameters only (`c`, of length `{U}_<NAME>_NC`), once per paramet
 
 ```bash
 cd generated/{model}/c
-gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 example_{model}.c {P}_hybrid.c {P}.c -lm -o example
+gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 -I ../../../wmrgen/csrc example_{model}.c {P}_hybrid.c {P}.c -lm \\
+    -o example
 ./example    # t, x, y, phi and the mode every 0.5 s, every mode switch, the work per step
 # single precision:
-gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 -DWMRGEN_EXAMPLE_FLOAT example_{model}.c {P}_hybrid_f.c {P}_f.c -lm
+gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 -I ../../../wmrgen/csrc -DWMRGEN_EXAMPLE_FLOAT example_{model}.c \\
+    {P}_hybrid_f.c {P}_f.c -lm
 ```
 
 The stepper's API, its status codes, thresholds and the worst-case work of one step are documented

@@ -76,7 +76,7 @@ INC      := -I$(GEN) -I$(CSRC) -I$(HERE)/support
 
 FW_SRCS  := $(HERE)/example/main.c $(HERE)/support/report.c $(HERE)/qemu/startup.c $(HERE)/qemu/board_qemu.c
 ifeq ($(COUNT_CALLS),1)
-WRAPPED  := kernel_eval $(foreach m,slip noslip slip_r slip_l,$(m)_crossing) first_crossing velocity_reset \
+WRAPPED  := $(foreach m,slip noslip slip_r slip_l,$(m)_rhs $(m)_crossing) first_crossing velocity_reset \
             slip_velocities select
 FW_SRCS  += $(HERE)/support/count_calls.c
 FW_WRAP  := $(foreach f,$(WRAPPED),-Wl,--wrap=$(PREFIX)_$(f)$(SFX))
@@ -116,7 +116,7 @@ endif
 check-gen:
 	@test -f $(GEN)/$(PREFIX)_hybrid$(SFX).c || { echo "no $(GEN)/$(PREFIX)_hybrid$(SFX).c: run 'wmrgen derive' for $(MODEL)" >&2; exit 1; }
 
-$(BUILD)/lib/%.o: $(GEN)/%.c | check-gen
+$(BUILD)/lib/%.o: $(GEN)/%.c $(CSRC)/wm_structured.c $(CSRC)/wm_structured.h | check-gen
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -I$(GEN) -I$(CSRC) -c $< -o $@
 

@@ -494,3 +494,39 @@ def test_a_completed_run_that_chatters_says_so():
         warnings.simplefilter("error", ChatteringWarning)
         calm = sim.run(torques=Sinusoid(4.0), t_end=10.0, mu=0.1)  # stick-slip, switches seconds apart
     assert calm.status == "completed" and len(calm.switches) >= 2 and calm.message == ""
+
+
+def test_a_structured_stepper_follows_a_parameter_change():
+    """A structured core (skid_steer: manifest structured.core_rhs) keeps its mode's solve
+    prepared for the parameters: changing cfg.p between steps prepares it again.  One step after
+    mu halves, while every wheel slides (no held rows, no drift correction), equals RK4 on the
+    CasADi closed form at the new mu (and not at the old one)."""
+    from wmrgen.model import Model
+    m = Model("skid_steer")
+    assert m.manifest["structured"]["core_rhs"] == "structured"
+    stp = load_stepper(m, "double")
+    p0 = m.parameters()
+    p1 = p0.copy()
+    for k in m.parameter_targets("mu"):
+        p1[k] *= 0.5
+    cfg = stp.config(p0)
+    u = np.array([40.0, -40.0])  # a spin beyond the cone: every wheel slides
+    rc, st = stp.init(cfg, np.zeros(len(m.state_labels)), u)
+    assert rc == 0 and stp.spec.names[st.mode] == "slip", stp.spec.names[st.mode]
+    h = 1e-3
+    for _ in range(50):  # (the spin's start may hit the step's work bound: APPROXIMATE, no switch)
+        assert stp.spec.status_name(stp.step(cfg, st, u, h)) == "OK"
+    x = np.array(st.x[:])
+
+    def rk4(p):
+        f = lambda y: np.asarray(m.rhs("slip", y, u, p), float).ravel()  # noqa: E731
+        k1 = f(x)
+        k2 = f(x + h / 2 * k1)
+        k3 = f(x + h / 2 * k2)
+        k4 = f(x + h * k3)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    cfg.p[:] = [float(v) for v in p1]
+    assert stp.step(cfg, st, u, h) == 0 and stp.spec.names[st.mode] == "slip"  # (a whole RK4 step)
+    new, old = np.array(st.x[:]), rk4(p0)
+    assert np.max(np.abs(new - rk4(p1))) < 1e-9
+    assert np.max(np.abs(new - old)) > 1e-5  # (the stale parameters would be seen)

@@ -1,8 +1,8 @@
 /* Timing harness of benchmarks/bench_structured.py: a mode's closed-form right-hand side
  * (generated per mode) against the structured form (the model's kernel + the runtime's
  * wm_mode_eval; the kernel in two stages and the mode prepared once for the parameters
- * (kernel_prepare, wm_mode_prepare), as a core that used it would: the compiled hybrid core
- * still calls the closed forms), on the same states.  Compiled by the script with
+ * (kernel_prepare, wm_mode_prepare), as a structured core does; the closed forms from the
+ * generated C of bench_structured's --baseline commit), on the same states.  Compiled by the script with
  *   -DPREFIX=wmrgen_<model> -DHEADER="wmrgen_<model>.h" -DMODE=<mode> -DHAS_CASTOR=0|1
  *   -DNK_*=sizes, -DN_HELD, -DHELD=..., -DN_SLIDING, -DSLIDING=..., -DN_CASTORS, -DCASTORS=...,
  *   -DKC_OUTS=... (the outputs of kernel_constants, named as the arrays below), -D'K_OUTS(xd)=...'

@@ -82,7 +82,7 @@ def crossing_functions(d: Derivation, hs: HybridSpec) -> dict[str, ca.Function]:
     nh, nw = len(H_NAMES), len(spec_wheels(d))
     out = {}
     for m in hs.modes:
-        gfun = program_function(d.programs[m.name], f"{m.name}_guards", ["guard", "guard_scale", "traction"])
+        gfun = program_function(d.programs[m.name], f"{m.name}_guards", list(POST_OUTPUTS))
         x, u, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", npar), ca.SX.sym("h", nh)
         g, s, traction = gfun(x, u, p)
         out[f"{m.name}_crossing"] = ca.Function(f"{m.name}_crossing", [x, u, p, h],

@@ -66,8 +66,8 @@ CORE_STATUSES = (
     ("TIPPED", "a normal load reached zero (or is <= 0 in the mode select would take, also at init): the planar "
                "model is invalid from here"),
     ("NO_MODE", "no contact mode is consistent at a switching point (or at init)"),
-    ("BAD_INPUT", "non-finite x, u, p or h, h <= 0, a bad mode or bad options; the fixed-step stepper: also a "
-                  "state that became non-finite"),
+    ("BAD_INPUT", "non-finite x, u, p or h, h <= 0, a bad mode or bad options, a mode whose system is singular at "
+                  "p (a structured core); the fixed-step stepper: also a state that became non-finite"),
     ("SWITCH_LIMIT", "more switches than allowed (chattering; see max_switches*)"),
     ("MAX_STEPS", "the adaptive run: more than max_steps steps, accepted and rejected"),
     ("STEP_UNDERFLOW", "the adaptive run: the error test failed at every step size down to the smallest (10 ulp "

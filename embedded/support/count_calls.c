@@ -17,18 +17,14 @@ unsigned long wm_calls[CNT_N];
 const char *const wm_call_names[CNT_N] = {"rhs", "crossing", "first_crossing", "velocity_reset", "slip_velocities",
                                           "select"};
 
-/* one right-hand side: one evaluation of the kernel's per-state stage (the core's structured solve) */
-#define KERNEL_ARGS                                                                                  \
-    const real x[13], const real u[2], const real c[WMRGEN_PAPER_KERNEL_NC], real w[3], real dir2[4],  \
-        real dir1[2], real a_free[3], real xdot_free[13], real X_A[15], real power_torque[1]
-int R(kernel_eval)(KERNEL_ARGS);
-int W(kernel_eval)(KERNEL_ARGS);
-int W(kernel_eval)(KERNEL_ARGS)
-{
-    ++wm_calls[CNT_RHS];
-    return R(kernel_eval)(x, u, c, w, dir2, dir1, a_free, xdot_free, X_A, power_torque);
-}
-
+#define RHS(mode)                                                                                    \
+    int R(mode##_rhs)(const real x[13], const real u[2], const real p[12], real xdot[13]);          \
+    int W(mode##_rhs)(const real x[13], const real u[2], const real p[12], real xdot[13]);          \
+    int W(mode##_rhs)(const real x[13], const real u[2], const real p[12], real xdot[13])           \
+    {                                                                                                \
+        ++wm_calls[CNT_RHS];                                                                         \
+        return R(mode##_rhs)(x, u, p, xdot);                                                         \
+    }
 #define CROSSING(mode, nc)                                                                           \
     int R(mode##_crossing)(const real x[13], const real u[2], const real p[12], const real h[6],     \
                            real c[nc], real f[4]);                                                   \
@@ -41,6 +37,10 @@ int W(kernel_eval)(KERNEL_ARGS)
         return R(mode##_crossing)(x, u, p, h, c, f);                                                 \
     }
 
+RHS(slip)
+RHS(noslip)
+RHS(slip_r)
+RHS(slip_l)
 CROSSING(slip, 4)
 CROSSING(noslip, 5)
 CROSSING(slip_r, 4)

@@ -429,8 +429,9 @@ def build(model: Model, flags=None, precision: str = "double", progress: bool | 
             tmp.mkdir()
             for s, data in zip(files, _verified_bytes(model, files, digests)):
                 (tmp / s.name).write_bytes(data)
-            for s in RUNTIME_SOURCES:  # (beside the model's: the ones found first on the include path)
-                shutil.copyfile(s, tmp / s.name)
+            # the runtime's bytes hashed into the library's name, beside the model's (found first)
+            for s, data in zip(RUNTIME_SOURCES, _runtime_bytes(_LIB_RUNTIME[lib_path])):
+                (tmp / s.name).write_bytes(data)
             out = tmp / lib.name
             compile_program([tmp / s.name for s in srcs], out, flags=flags, shared=True)
             os.replace(out, lib)
@@ -451,23 +452,37 @@ def _library(model: Model, flags: tuple, precision: str) -> tuple[str, list[str]
         prefix = model.manifest["c_prefix"]
         names += [f"c/{prefix}.c", f"c/{prefix}.h"]
     digests = tuple(model.check_file(n, missing=CBuildError) for n in names)  # by their stat while unchanged
-    runtime = tuple((s.stat().st_mtime_ns, s.stat().st_size) for s in RUNTIME_SOURCES)
+    runtime = _runtime_stat()
     key = (digests, runtime, flags)
     name_hash = _LIB_HASHES.get(key)
     if name_hash is None:  # the library's name hashes the sources' bytes (the runtime's too) and the flags
         h = hashlib.sha256()
         for data in _verified_bytes(model, [model.folder / n for n in names], digests):
             h.update(data)
-        for s in RUNTIME_SOURCES:
-            h.update(s.read_bytes())
+        for data in _runtime_bytes(runtime):
+            h.update(data)
         h.update(repr(flags).encode())
         name_hash = _LIB_HASHES[key] = h.hexdigest()[:20]
     sfx = "_f" if precision == "float" else ""
-    return os.path.join(cache_dir_str(), f"libwmcore_{model.manifest['c_prefix']}{sfx}-{name_hash}.so"), names, \
-        digests
+    path = os.path.join(cache_dir_str(), f"libwmcore_{model.manifest['c_prefix']}{sfx}-{name_hash}.so")
+    _LIB_RUNTIME[path] = runtime
+    return path, names, digests
 
 
-_LIB_HASHES: dict = {}  # (sources' sha256s, flags) -> the hash in the library's name
+_LIB_HASHES: dict = {}  # (sources' sha256s, the runtime's stat, flags) -> the hash in the library's name
+_RUNTIME_BYTES: dict = {}  # the runtime's stat -> its files' bytes (what is hashed is what is compiled)
+_LIB_RUNTIME: dict = {}  # a library's path -> the runtime's stat its name was hashed under
+
+
+def _runtime_stat() -> tuple:
+    return tuple((s.stat().st_mtime_ns, s.stat().st_size) for s in RUNTIME_SOURCES)
+
+
+def _runtime_bytes(stat: tuple) -> list[bytes]:
+    """The bytes of the runtime's C (wmrgen/csrc) as read under its stat, read once."""
+    if stat not in _RUNTIME_BYTES:
+        _RUNTIME_BYTES[stat] = [s.read_bytes() for s in RUNTIME_SOURCES]
+    return _RUNTIME_BYTES[stat]
 _COMPILERS: dict = {}  # $PATH -> a host compiler was found
 
 

@@ -250,12 +250,15 @@ static int mode_solve(const {R} kernel_c[KERNEL_NC], const {R} data[MODE_DATA], 
         return wm_mode_eval(&SIZES, &k, data, idata, xdot, NULL, NULL, NULL, NULL, NULL);
     }}
     status = wm_mode_eval(&SIZES, &k, data, idata, xdot, NULL, lam, NULL, NULL, NULL);
+    if (status != 0) {{
+        return status; /* (lam is not written then) */
+    }}
     for (i = 0; i < WM_N_ROWS; ++i) {{
         s += lam[i] * w[i];
     }}
     power[0] = power_torque[0];
     power[1] = s;
-    return status;
+    return 0;
 }}"""]
     return "\n".join(lines)
 
