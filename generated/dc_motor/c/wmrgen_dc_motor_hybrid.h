@@ -55,6 +55,8 @@
  * cfg.max_switches_per_step mode selections.  Worst case per step, in calls:
  *   max_substeps * (5 rhs + 1 crossing + 1 first_crossing + 1 velocity_reset + 3 slip_velocities)
  *   + max_switches_per_step * (select: 11 function calls, + 2 crossing)
+ * (a structured core adds one mode preparation per switch, and one at a step's start where
+ * cfg.p changed since the last: the kernel's constants and an LU of the held rows' block)
  * (defaults: 64 sub-steps, 8 switches).  When a step would need
  * more, it finishes with what it has: a crossing not yet located to event_tol is
  * switched at the end of the last sub-step tried, a step that is still too coarse for
@@ -98,8 +100,9 @@ enum {
     WMRGEN_DC_MOTOR_TIPPED = 2, /* a normal load reached zero (or is <= 0 in the mode select would take, also
                                  * at init): the planar model is invalid from here */
     WMRGEN_DC_MOTOR_NO_MODE = 3, /* no contact mode is consistent at a switching point (or at init) */
-    WMRGEN_DC_MOTOR_BAD_INPUT = 4, /* non-finite x, u, p or h, h <= 0, a bad mode or bad options; the fixed-
-                                    * step stepper: also a state that became non-finite */
+    WMRGEN_DC_MOTOR_BAD_INPUT = 4, /* non-finite x, u, p or h, h <= 0, a bad mode or bad options, a mode whose
+                                    * system is singular at p (a structured core); the fixed-step stepper:
+                                    * also a state that became non-finite */
     WMRGEN_DC_MOTOR_SWITCH_LIMIT = 5, /* more switches than allowed (chattering; see max_switches*) */
     WMRGEN_DC_MOTOR_MAX_STEPS = 6, /* the adaptive run: more than max_steps steps, accepted and rejected */
     WMRGEN_DC_MOTOR_STEP_UNDERFLOW = 7, /* the adaptive run: the error test failed at every step size down to

@@ -295,7 +295,8 @@ static void enter(const wmrgen_payload_config *cfg, wmrgen_payload_state *st, in
     for (k = 0; k < MAXC; ++k) {
         st->armed[k] = 0;
     }
-    (void)prepare(cfg, st); /* (a failure leaves nothing prepared: the right-hand side is NaN, the step stops) */
+    (void)prepare(cfg, st); /* (a structured core: a failure leaves nothing prepared, the right-hand side is NaN
+                             * and the step stops; _init reports it) */
     mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     arm(st, c);
 }
@@ -668,6 +669,9 @@ int wmrgen_payload_init(const wmrgen_payload_config *cfg, wmrgen_payload_state *
         return WMRGEN_PAYLOAD_NO_MODE;
     }
     enter(cfg, st, m, x_new, u);
+    if (prepare(cfg, st) != 0) {
+        return WMRGEN_PAYLOAD_BAD_INPUT; /* the mode's system is singular at cfg.p (a structured core) */
+    }
     return WMRGEN_PAYLOAD_OK;
 }
 
@@ -710,7 +714,7 @@ int wmrgen_payload_n_crossings(int mode)
 /* Dormand-Prince 8(5,3) (DOP853, Hairer, Norsett & Wanner; coefficients and step-size  */
 /* control as in scipy.integrate.solve_ivp's DOP853) with its 7th-order dense output,   */
 /* on the mode's right-hand side plus the work of the torques and of the ground forces  */
-/* (the mode's structured solve: mode_rhs), which take no part in the error test.     */
+/* (mode_rhs: closed forms or the structured solve, core_rhs), not in the error test.  */
 /* Crossings are watched at every accepted step's end and at the output-grid samples    */
 /* inside it (dense output), plus the chord test of a slip passing zero (passage());    */
 /* one is located by the Illinois method on the dense output to event_tol.  The torque  */
@@ -812,13 +816,12 @@ static double law_next_jump(const wmrgen_payload_law *law, double t)
 
 typedef struct {
     const wmrgen_payload_config *cfg;
-    const wmrgen_payload_state *st; /* (its prepared solve: that of mode) */
+    const wmrgen_payload_state *st; /* (a structured core's prepared solve: that of mode) */
     const wmrgen_payload_law *law;
     int mode;
     long nfev;
     double t_cap; /* the law is read at t <= t_cap: a step ending at a jump sees the torques before it */
 } run_ctx;
-
 
 static void run_rhs(run_ctx *c, double t, const double y[NY], double dy[NY])
 {

@@ -306,12 +306,15 @@ static int mode_solve(const float kernel_c[KERNEL_NC], const float data[MODE_DAT
         return wm_mode_eval(&SIZES, &k, data, idata, xdot, NULL, NULL, NULL, NULL, NULL);
     }
     status = wm_mode_eval(&SIZES, &k, data, idata, xdot, NULL, lam, NULL, NULL, NULL);
+    if (status != 0) {
+        return status; /* (lam is not written then) */
+    }
     for (i = 0; i < WM_N_ROWS; ++i) {
         s += lam[i] * w[i];
     }
     power[0] = power_torque[0];
     power[1] = s;
-    return status;
+    return 0;
 }
 
 /* Nothing prepared in st. */
@@ -471,7 +474,8 @@ static void enter(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_steer_state
     for (k = 0; k < MAXC; ++k) {
         st->armed[k] = 0;
     }
-    (void)prepare(cfg, st); /* (a failure leaves nothing prepared: the right-hand side is NaN, the step stops) */
+    (void)prepare(cfg, st); /* (a structured core: a failure leaves nothing prepared, the right-hand side is NaN
+                             * and the step stops; _init reports it) */
     mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     arm(st, c);
 }
@@ -844,6 +848,9 @@ int wmrgen_skid_steer_init_f(const wmrgen_skid_steer_config_f *cfg, wmrgen_skid_
         return WMRGEN_SKID_STEER_NO_MODE;
     }
     enter(cfg, st, m, x_new, u);
+    if (prepare(cfg, st) != 0) {
+        return WMRGEN_SKID_STEER_BAD_INPUT; /* the mode's system is singular at cfg.p (a structured core) */
+    }
     return WMRGEN_SKID_STEER_OK;
 }
 

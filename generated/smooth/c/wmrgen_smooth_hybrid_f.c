@@ -234,7 +234,8 @@ static void enter(const wmrgen_smooth_config_f *cfg, wmrgen_smooth_state_f *st, 
     for (k = 0; k < MAXC; ++k) {
         st->armed[k] = 0;
     }
-    (void)prepare(cfg, st); /* (a failure leaves nothing prepared: the right-hand side is NaN, the step stops) */
+    (void)prepare(cfg, st); /* (a structured core: a failure leaves nothing prepared, the right-hand side is NaN
+                             * and the step stops; _init reports it) */
     mode_crossing(m, x, u, cfg->p, cfg->h, c, force);
     arm(st, c);
 }
@@ -607,6 +608,9 @@ int wmrgen_smooth_init_f(const wmrgen_smooth_config_f *cfg, wmrgen_smooth_state_
         return WMRGEN_SMOOTH_NO_MODE;
     }
     enter(cfg, st, m, x_new, u);
+    if (prepare(cfg, st) != 0) {
+        return WMRGEN_SMOOTH_BAD_INPUT; /* the mode's system is singular at cfg.p (a structured core) */
+    }
     return WMRGEN_SMOOTH_OK;
 }
 
