@@ -60,8 +60,7 @@ i_p = ctypes.POINTER(ctypes.c_int)
 class Structs:
     """ctypes mirrors of the generated structs for one model's sizes."""
 
-    def __init__(self, nx: int, nu: int, np_: int, nh: int, nm: int, nw: int, maxc: int, real=ctypes.c_double,
-                 state_size: int = 0):
+    def __init__(self, nx: int, nu: int, np_: int, nh: int, nm: int, nw: int, maxc: int, real, state_size: int):
         """state_size: sizeof the C state (its <prefix>_state_size): the part after work_max, the
         prepared mode solve, is private to the core and only sized here."""
         D, I, L, R = ctypes.c_double, ctypes.c_int, ctypes.c_long, real
@@ -163,8 +162,8 @@ class Core:
         self.nh = len(self.spec.threshold_names)
         self.maxc = max(len(m.crossings) for m in self.spec.modes)
         lib = self.lib = ctypes.CDLL(str(self.path))
-        self.S = Structs(self.nx, self.nu, self.np, self.nh, self.nm, self.nw, self.maxc,
-                         state_size=_state_size(lib, man["c_prefix"], ""))
+        self.S = Structs(self.nx, self.nu, self.np, self.nh, self.nm, self.nw, self.maxc, ctypes.c_double,
+                         _state_size(lib, man["c_prefix"], ""))
         S, P = self.S, self.prefix
         self._init = getattr(lib, f"{P}_init")
         self._init.argtypes = [ctypes.POINTER(S.Config), ctypes.POINTER(S.State), d_p, d_p]
