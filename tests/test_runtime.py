@@ -577,3 +577,13 @@ def test_friction_ceiling_is_the_generated_load_transfer_bound():
         d = m.parameter_dict(p)
         assert abs(m.friction_ceiling("mu", p) - 0.99 * d["b"] / d["h"]) < 1e-12
     assert wmrgen.Model("smooth").friction_ceiling("mu") > 0
+
+
+def test_a_peak_held_over_an_interval_is_reported_at_its_first_sample():
+    """The tie rule of the reports' peaks (wmrgen.results.first_at_peak): values within 1e-9 of
+    the largest count as the peak, the first wins, whatever the last bit (a sliding wheel's
+    friction use is 1 over its whole slide); NaN is skipped."""
+    from wmrgen.results import first_at_peak
+    assert first_at_peak([0.2, 1.0 - 1e-15, 0.7, 1.0, 1.0 + 2e-16]) == 1
+    assert first_at_peak([0.2, 0.999, 1.0]) == 2  # (a real difference is not a tie)
+    assert first_at_peak([float("nan"), 0.5, 0.49]) == 1

@@ -10,7 +10,7 @@ import numpy as np
 from .base.errors import InputError
 from .cases import CASES, run_case
 from .hybrid import Simulator
-from .results import Results
+from .results import Results, first_at_peak
 from .torques import Sinusoid, Step
 
 SPIN_X0 = {"thetadot_r": 15.0, "thetadot_l": 15.0}  # wheels spinning, body at rest
@@ -62,7 +62,7 @@ def friction_threshold(res: Results) -> float:
 def peak_ratio(res: Results) -> tuple[float, float]:
     dem, lim = res.friction_demand[:, :-1], res.friction_limit[:, :-1]  # per wheel (the last: the vehicle)
     r = np.max(dem / lim, axis=1)
-    return float(r.max()), float(res.t[r.argmax()])
+    return float(r.max()), float(res.t[first_at_peak(r)])
 
 
 def vehicle_ratio(res: Results) -> float:

@@ -17,6 +17,17 @@ from typing import Any
 
 import numpy as np
 
+PEAK_TIE = 1e-9  # relative: values this close to the peak are the peak (the tie rule of first_at_peak)
+
+
+def first_at_peak(values) -> int:
+    """The index of the first value within PEAK_TIE (relative) of the largest, NaN skipped: a
+    peak held over an interval (a sliding wheel's friction use, exactly 1 up to rounding) is
+    reported at its first sample on every machine, not wherever the last bit is largest."""
+    v = np.asarray(values, float)
+    peak = np.nanmax(v)
+    return int(np.flatnonzero(v >= peak - PEAK_TIE * abs(peak))[0])
+
 
 @dataclass(frozen=True)
 class Switch:
@@ -208,7 +219,7 @@ class Results:
         if np.all(np.isnan(ratio)):
             lines.append("peak per-wheel friction demand / limit: no friction available (mu N = 0)")
         else:
-            k = int(np.nanargmax(ratio))
+            k = first_at_peak(ratio)
             lines.append(f"peak per-wheel friction demand / limit: {ratio[k]:.4g} at t = {self.t[k]:.4g} s")
         lines.append(f"peak |slip velocity|: {np.abs(self.slip_velocities).max():.4g} m/s")
         V, W = np.asarray(self.data["potential_energy"], float)[:, 0], np.asarray(self.data["work"], float)
