@@ -42,8 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import casadi as ca  # noqa: E402
 from machine import machine_info  # noqa: E402
 
-import wmrgen  # noqa: E402
-from wmrgen.cbuild import compile_program  # noqa: E402
+from wmrgen.cbuild import RUNTIME_C, compile_program  # noqa: E402
 from wmrgen.model import Model  # noqa: E402
 from wmrgen.sim.core import FLAGS as CORE_FLAGS  # noqa: E402
 from wmrgen.sim.spec import load_spec  # noqa: E402
@@ -54,7 +53,7 @@ HARNESS = Path(__file__).resolve().parent / "harness" / "structured.c"
 # kernel as since: the benchmark says where the current kernel differs)
 CLOSED_FORM_REV = "6a58f11"
 CG_CALLS = 1000
-CSRC = Path(wmrgen.__file__).parent / "csrc"
+CSRC = RUNTIME_C
 
 
 def sizes(name: str) -> str:

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import wmrgen
-from wmrgen.cbuild import CLibrary
+from derive.contacts.kernels import C_CONSTANT_FIELDS, C_KERNEL_FIELDS
+from wmrgen.cbuild import RUNTIME_C, CLibrary
 from wmrgen.model import Model
 from wmrgen.sim.spec import load_spec
 from wmrgen.structured import kernel_sizes, mode_table, structured_table
@@ -22,11 +22,10 @@ from .conftest import C_HEAVY_MODELS, GENERATED
 
 pytestmark = pytest.mark.compiler
 
-CSRC = Path(wmrgen.__file__).parent / "csrc"
+CSRC = RUNTIME_C
 # wm_kernel_out (the per-state kernel's outputs) and wm_kernel_constants (kernel_constants'),
 # b_free and a_free in whichever of the two the model's derivation put them
-KERNEL_FIELDS = ("w", "dir2", "dir1", "dir_castor", "b_free", "a_free", "xdot_free", "X_A")
-CONSTANT_FIELDS = ("delassus", "R_eff", "W", "b_free", "a_free")
+KERNEL_FIELDS, CONSTANT_FIELDS = C_KERNEL_FIELDS, C_CONSTANT_FIELDS
 
 
 class Sizes(ctypes.Structure):

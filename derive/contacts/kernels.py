@@ -68,6 +68,11 @@ KERNEL_OUTPUTS = ("w", "dir2", "dir1", "dir_castor", "b_free", "a_free", "xdot_f
                   "power_torque")
 CONSTANT_OUTPUTS = ("delassus", "R_eff", "W")  # parameter-only in every model (M_b, A_b, R, G constant)
 EITHER_OUTPUTS = ("b_free", "a_free")  # parameter-only where no force depends on the state (paper: b_free)
+# the fields of the C solve's wm_kernel_constants and wm_kernel_out (wmrgen/csrc/wm_structured.h), in
+# the structs' order: the constants' outputs, and the per-state ones it reads (not power_torque, which
+# a core reads itself)
+C_CONSTANT_FIELDS = CONSTANT_OUTPUTS + EITHER_OUTPUTS
+C_KERNEL_FIELDS = tuple(o for o in KERNEL_OUTPUTS if o not in CONSTANT_OUTPUTS and o != "power_torque")
 
 
 def kernel_programs(mech: Mechanics) -> tuple[Program, Program]:

@@ -16,7 +16,7 @@ from wmrgen.base import c_emit as emit_c
 from wmrgen.base.errors import ModelFileError
 
 from ...catalogue import core_rhs
-from ...contacts.kernels import structured_table
+from ...contacts.kernels import C_CONSTANT_FIELDS, C_KERNEL_FIELDS, structured_table
 from ...derivation import Derivation
 from ...hybrid.spec import APPROXIMATE, CORE_STATUSES, RECORD_FIELDS, ROLE_CODE, STATUS_MASK, THRESHOLDS, HybridSpec
 from ..casadi import Built
@@ -163,11 +163,10 @@ def _structured_sizes(d: Derivation, c_signatures: dict) -> dict[str, int]:
             "N_FORCE": len(table["force_states"])}
 
 
-def _structured_defines(d: Derivation, c_signatures: dict, prec: emit_c.Precision) -> str:
+def _structured_defines(sizes: dict[str, int], prec: emit_c.Precision) -> str:
     """Before the core's first include: the runtime's mode solve (wmrgen/csrc/wm_structured.c,
     included by _structured) static to this file, in the core's precision, with the model's
     sizes fixed (its loops unroll, its temporaries are local arrays)."""
-    sizes = _structured_sizes(d, c_signatures)
     return "\n".join(["#define WM_STATIC", *(["#define WM_REAL_FLOAT"] if prec.name == "float" else []),
                       *(f"#define WM_{k} {v}" for k, v in sizes.items())])
 
@@ -212,7 +211,7 @@ def _structured(d: Derivation, c_signatures: dict, prec: emit_c.Precision) -> st
     kc_args = ", ".join(n for n, _ in consts)
     kc_decl = " ".join(f"{R} {n}[{k}];" for n, k in consts)
     kc_fields = "\n".join(f"    kc.{f} = {f if f in dict(consts) else 'NULL'};"
-                          for f in ("delassus", "R_eff", "W", "b_free", "a_free"))
+                          for f in C_CONSTANT_FIELDS)
     lines += [f"""
 /* A mode's data for the parameters p (wm_mode_prepare over the kernel's constants) and kernel_c, the
  * kernel's own parameter stage ({P}_kernel_prepare).  0, or -1 (a zero pivot, a non-finite entry). */
@@ -233,7 +232,7 @@ static int mode_prepare(int mode, const {R} p[NP], {R} data[MODE_DATA], int idat
     decl = " ".join(f"{R} {n}[{kern[n]}];" for n in outs if n != "xdot_free")
     args = ", ".join("xdot" if n == "xdot_free" else n for n in outs)
     fields = "\n".join(f"    k.{f} = {('xdot' if f == 'xdot_free' else f) if f in kern else 'NULL'};"
-                       for f in ("w", "dir2", "dir1", "dir_castor", "b_free", "a_free", "xdot_free", "X_A"))
+                       for f in C_KERNEL_FIELDS)
     lines += [f"""/* xdot of the prepared mode (data, idata; kernel_c its kernel stage) at (x, u), the kernel writing
  * xdot_free into xdot and the solve completing it; where power is not NULL also the power of the
  * torques and of the ground forces (Lambda . w).  0, or -1 (a zero pivot, a non-finite result). */
@@ -291,7 +290,7 @@ def _core_rhs(d: Derivation, hs: HybridSpec, c_signatures: dict, prec: emit_c.Pr
     R = prec.ctype
     dims = f"{sz['N_EQ']}, {sz['N_ROWS']}, {sz['N_CONTACTS']}"
     return {
-        "STRUCTURED_DEFINES": _structured_defines(d, c_signatures, prec),
+        "STRUCTURED_DEFINES": _structured_defines(sz, prec),
         "STRUCTURED_INCLUDE": '#include "wm_structured.h" /* the runtime\'s mode solve (wmrgen/csrc/): its sizes */\n',
         "STRUCTURED_SIZES": (f"/* the prepared mode solve kept in st (wm_structured.h: the model's balance equations, "
                              f"contact rows,\n * load-carrying contacts) */\n"
