@@ -45,7 +45,7 @@ int main(int argc, char **argv)
     static const double p_default[NK_NP] = {P_DEFAULT};
     static double w[NK_NR], dir2[2 * NK_NW], dir1[NK_NW], dir_castor[2 * NK_NCASTOR + 1], b_free[NK_NEQ],
         a_free[NK_NR], xdot_free[NK_NX], delassus[NK_NR * NK_NR], R_eff[NK_NEQ * NK_NR], X_A[NK_NF * NK_NR],
-        W[NK_NC * NK_NEQ];
+        W[NK_NC * NK_NEQ], power_torque[1];
     static double work[WM_WORK_SIZE(NK_NEQ, NK_NR, NK_NC)], data[WM_MODE_DATA_SIZE(NK_NEQ, NK_NR, NK_NC)];
     static double kc[NK_KC];
     static int iwork[WM_IWORK_SIZE(NK_NEQ, NK_NR)], idata[WM_MODE_IDATA_SIZE(NK_NEQ, NK_NR, NK_NC)];
